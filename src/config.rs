@@ -1,0 +1,562 @@
+//! Configuration: `config/default.toml` mirrors [`Config::default`] key for key.
+//!
+//! A file given with `--config` overrides only the keys it names; an unknown key is an error
+//! naming the key (every section is `deny_unknown_fields`). [`Config::validate`] checks ranges
+//! once, so nothing downstream re-checks. Priors are written as multiples of the data scale.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+/// Errors reading or validating a configuration.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read config {path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The TOML did not parse or named an unknown key.
+    #[error("invalid config {path}: {message}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// What toml reported (names the key for unknown keys).
+        message: String,
+    },
+    /// A value is out of its range.
+    #[error("invalid config value {key} = {value}: {reason}")]
+    Value {
+        /// `section.key`.
+        key: &'static str,
+        /// The offending value, printed.
+        value: String,
+        /// What the range is.
+        reason: &'static str,
+    },
+}
+
+/// The whole configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// Dimensionality reduction (SVD/PCA).
+    pub reduce: ReduceConfig,
+    /// The sticky HDP-HMM.
+    pub model: ModelConfig,
+    /// The blocked Gibbs sampler schedule.
+    pub sampler: SamplerConfig,
+    /// The MDL chunker.
+    pub chunker: ChunkerConfig,
+    /// Keyword (unit motion) extraction.
+    pub keywords: KeywordsConfig,
+    /// The daemon's sliding window.
+    pub window: WindowConfig,
+    /// The daemon process.
+    pub daemon: DaemonConfig,
+    /// iceoryx2 service names.
+    pub ipc: IpcConfig,
+}
+
+/// `[reduce]`: SVD/PCA reduction (seed study sec. 4.1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReduceConfig {
+    /// Keep the smallest k whose cumulative explained variance is >= this (0 < v <= 1).
+    pub variance_kept: f64,
+    /// A fixed number of dimensions instead of `variance_kept` (0 = unset).
+    pub dims: usize,
+    /// Divide each channel by its standard deviation before the SVD.
+    pub standardize: bool,
+}
+
+impl Default for ReduceConfig {
+    fn default() -> Self {
+        Self {
+            variance_kept: 0.8,
+            dims: 0,
+            standardize: false,
+        }
+    }
+}
+
+/// How the emission priors are set.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PriorMode {
+    /// Σ₀ = `mean_prior_scale` · diag(var), Δ = `cov_prior_scale` · diag(var) of the reduced data.
+    Auto,
+    /// Σ₀ = `d_s` · I, Δ = `d_f` · I (the seed study's absolute values).
+    Absolute,
+}
+
+/// `[model]`: the sticky HDP-HMM (Fox et al. 2011; seed study sec. 2.4).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelConfig {
+    /// L, the weak-limit truncation (maximum number of states).
+    pub truncation: usize,
+    /// α, transition concentration.
+    pub alpha: f64,
+    /// γ, top-level (β) concentration.
+    pub gamma: f64,
+    /// κ, self-transition bonus.
+    pub kappa: f64,
+    /// `auto` (multiples of the data variance) or `absolute` (d_s, d_f).
+    pub prior: PriorMode,
+    /// With `auto`: Σ₀ = this · diag(var) (mean prior covariance).
+    pub mean_prior_scale: f64,
+    /// With `auto`: Δ = this · diag(var) (inverse-Wishart scale / ν).
+    pub cov_prior_scale: f64,
+    /// With `absolute`: Σ₀ = d_s · I.
+    pub d_s: f64,
+    /// With `absolute`: Δ = d_f · I.
+    pub d_f: f64,
+    /// ν = D + this (inverse-Wishart degrees of freedom; the study uses D + 3).
+    pub nu_offset: f64,
+    /// Resample (α+κ), γ and ρ = κ/(α+κ) each sweep under the hyperpriors below.
+    pub resample_hyperparameters: bool,
+    /// Shape a of the Gamma(a, b) hyperprior on α+κ.
+    pub alpha_kappa_shape: f64,
+    /// Rate b of the Gamma(a, b) hyperprior on α+κ.
+    pub alpha_kappa_rate: f64,
+    /// Shape of the Gamma hyperprior on γ.
+    pub gamma_shape: f64,
+    /// Rate of the Gamma hyperprior on γ.
+    pub gamma_rate: f64,
+    /// c of the Beta(c, d) hyperprior on ρ.
+    pub rho_a: f64,
+    /// d of the Beta(c, d) hyperprior on ρ.
+    pub rho_b: f64,
+    /// Jitter added to a covariance's diagonal, as a multiple of the data variance, when its
+    /// Cholesky factorisation fails (0 = fail with an error instead).
+    pub cov_jitter: f64,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        Self {
+            truncation: 30,
+            alpha: 0.1,
+            gamma: 0.1,
+            kappa: 1.0,
+            prior: PriorMode::Auto,
+            mean_prior_scale: 10.0,
+            cov_prior_scale: 0.1,
+            d_s: 1e-3,
+            d_f: 1e-4,
+            nu_offset: 3.0,
+            resample_hyperparameters: false,
+            alpha_kappa_shape: 1.0,
+            alpha_kappa_rate: 0.01,
+            gamma_shape: 1.0,
+            gamma_rate: 0.01,
+            rho_a: 10.0,
+            rho_b: 1.0,
+            cov_jitter: 1e-9,
+        }
+    }
+}
+
+/// `[sampler]`: the blocked Gibbs schedule.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SamplerConfig {
+    /// Number of blocked Gibbs sweeps.
+    pub sweeps: usize,
+    /// Seed of the named RNG (Xoshiro256++).
+    pub seed: u64,
+}
+
+impl Default for SamplerConfig {
+    fn default() -> Self {
+        Self {
+            sweeps: 100,
+            seed: 0,
+        }
+    }
+}
+
+/// `[chunker]`: the MDL chunker (seed study sec. 3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ChunkerConfig {
+    /// β, inverse temperature of p(z) ∝ exp(-β L).
+    pub beta: f64,
+    /// Gibbs sweeps over all separator bits (per restart).
+    pub sweeps: usize,
+}
+
+impl Default for ChunkerConfig {
+    fn default() -> Self {
+        Self {
+            beta: 1.0,
+            sweeps: 200,
+        }
+    }
+}
+
+/// `[keywords]`: keyword extraction (seed study sec. 3.3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct KeywordsConfig {
+    /// A keyword occurs at least this often (the study: more than once).
+    pub min_count: usize,
+    /// r_τ: the shortest/longest duration ratio of a keyword's occurrences must exceed this.
+    pub r_tau: f64,
+    /// τ_min: the shortest occurrence must last longer than this many seconds.
+    pub tau_min_s: f64,
+    /// Frame rate of the input in Hz, for durations (CSV files carry none).
+    pub frame_rate_hz: f64,
+}
+
+impl Default for KeywordsConfig {
+    fn default() -> Self {
+        Self {
+            min_count: 2,
+            r_tau: 0.5,
+            tau_min_s: 1.0,
+            frame_rate_hz: 60.0,
+        }
+    }
+}
+
+/// `[window]`: the daemon's sliding window over a stream.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WindowConfig {
+    /// W, frames kept in the window.
+    pub frames: usize,
+    /// A tick every this many new frames.
+    pub tick_frames: usize,
+    /// Warm-started blocked Gibbs sweeps per tick.
+    pub sweeps_per_tick: usize,
+    /// Labels this many frames behind the newest are settled.
+    pub settle_frames: usize,
+    /// The PCA is fitted on a stream's first this many frames (unless loaded from a file).
+    pub fit_frames: usize,
+}
+
+impl Default for WindowConfig {
+    fn default() -> Self {
+        Self {
+            frames: 1200,
+            tick_frames: 6,
+            sweeps_per_tick: 2,
+            settle_frames: 120,
+            fit_frames: 300,
+        }
+    }
+}
+
+/// `[daemon]`: the streaming daemon.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DaemonConfig {
+    /// Where checkpoints are written ("" = no checkpoint).
+    pub state_dir: String,
+    /// Seconds between checkpoints.
+    pub checkpoint_interval_s: f64,
+    /// Streams served at most; frames of further streams are rejected and counted.
+    pub max_streams: usize,
+    /// Capacity of each stream's frame ring.
+    pub ring_frames: usize,
+    /// Seconds between counter logs.
+    pub stats_interval_s: f64,
+    /// Also write events as JSON Lines here ("" = off, "-" = stdout).
+    pub events_jsonl: String,
+}
+
+impl Default for DaemonConfig {
+    fn default() -> Self {
+        Self {
+            state_dir: String::new(),
+            checkpoint_interval_s: 60.0,
+            max_streams: 256,
+            ring_frames: 4096,
+            stats_interval_s: 10.0,
+            events_jsonl: String::new(),
+        }
+    }
+}
+
+/// `[ipc]`: iceoryx2 service names.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IpcConfig {
+    /// Publish-subscribe service of incoming frames.
+    pub frames_service: String,
+    /// Publish-subscribe service of outgoing unit-motion events.
+    pub events_service: String,
+}
+
+impl Default for IpcConfig {
+    fn default() -> Self {
+        Self {
+            frames_service: "articulate/frames".into(),
+            events_service: "articulate/events".into(),
+        }
+    }
+}
+
+fn check(
+    ok: bool,
+    key: &'static str,
+    value: impl ToString,
+    reason: &'static str,
+) -> Result<(), ConfigError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(ConfigError::Value {
+            key,
+            value: value.to_string(),
+            reason,
+        })
+    }
+}
+
+impl Config {
+    /// Parses TOML text (keys not named keep their defaults) and validates it.
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        let config: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: path.to_path_buf(),
+            message: e.message().to_string(),
+        })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Reads and validates a config file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml_str(&text, path)
+    }
+
+    /// The file's config, or the defaults without one.
+    pub fn load_or_default(path: Option<&Path>) -> Result<Self, ConfigError> {
+        path.map_or_else(|| Ok(Self::default()), Self::load)
+    }
+
+    /// Checks every range once.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let r = &self.reduce;
+        check(
+            r.variance_kept > 0.0 && r.variance_kept <= 1.0,
+            "reduce.variance_kept",
+            r.variance_kept,
+            "must be in (0, 1]",
+        )?;
+        let m = &self.model;
+        check(
+            m.truncation >= 1,
+            "model.truncation",
+            m.truncation,
+            "must be >= 1",
+        )?;
+        check(
+            m.alpha > 0.0 && m.alpha.is_finite(),
+            "model.alpha",
+            m.alpha,
+            "must be > 0",
+        )?;
+        check(
+            m.gamma > 0.0 && m.gamma.is_finite(),
+            "model.gamma",
+            m.gamma,
+            "must be > 0",
+        )?;
+        check(
+            m.kappa >= 0.0 && m.kappa.is_finite(),
+            "model.kappa",
+            m.kappa,
+            "must be >= 0",
+        )?;
+        for (key, v) in [
+            ("model.mean_prior_scale", m.mean_prior_scale),
+            ("model.cov_prior_scale", m.cov_prior_scale),
+            ("model.d_s", m.d_s),
+            ("model.d_f", m.d_f),
+            ("model.alpha_kappa_shape", m.alpha_kappa_shape),
+            ("model.alpha_kappa_rate", m.alpha_kappa_rate),
+            ("model.gamma_shape", m.gamma_shape),
+            ("model.gamma_rate", m.gamma_rate),
+            ("model.rho_a", m.rho_a),
+            ("model.rho_b", m.rho_b),
+        ] {
+            check(
+                v > 0.0 && v.is_finite(),
+                key,
+                v,
+                "must be a finite number > 0",
+            )?;
+        }
+        check(
+            m.nu_offset > 1.0 && m.nu_offset.is_finite(),
+            "model.nu_offset",
+            m.nu_offset,
+            "must be > 1 (so the inverse-Wishart prior has a mean)",
+        )?;
+        check(
+            m.cov_jitter >= 0.0,
+            "model.cov_jitter",
+            m.cov_jitter,
+            "must be >= 0",
+        )?;
+        let c = &self.chunker;
+        check(
+            c.beta > 0.0 && c.beta.is_finite(),
+            "chunker.beta",
+            c.beta,
+            "must be > 0",
+        )?;
+        let k = &self.keywords;
+        check(
+            k.min_count >= 1,
+            "keywords.min_count",
+            k.min_count,
+            "must be >= 1",
+        )?;
+        check(
+            (0.0..=1.0).contains(&k.r_tau),
+            "keywords.r_tau",
+            k.r_tau,
+            "must be in [0, 1]",
+        )?;
+        check(
+            k.tau_min_s >= 0.0,
+            "keywords.tau_min_s",
+            k.tau_min_s,
+            "must be >= 0",
+        )?;
+        check(
+            k.frame_rate_hz > 0.0 && k.frame_rate_hz.is_finite(),
+            "keywords.frame_rate_hz",
+            k.frame_rate_hz,
+            "must be > 0",
+        )?;
+        let w = &self.window;
+        check(w.frames >= 2, "window.frames", w.frames, "must be >= 2")?;
+        check(
+            w.tick_frames >= 1,
+            "window.tick_frames",
+            w.tick_frames,
+            "must be >= 1",
+        )?;
+        check(
+            w.settle_frames < w.frames,
+            "window.settle_frames",
+            w.settle_frames,
+            "must be < window.frames",
+        )?;
+        check(
+            w.fit_frames >= 2,
+            "window.fit_frames",
+            w.fit_frames,
+            "must be >= 2",
+        )?;
+        let d = &self.daemon;
+        check(
+            d.max_streams >= 1,
+            "daemon.max_streams",
+            d.max_streams,
+            "must be >= 1",
+        )?;
+        check(
+            d.ring_frames >= 1,
+            "daemon.ring_frames",
+            d.ring_frames,
+            "must be >= 1",
+        )?;
+        check(
+            d.stats_interval_s > 0.0,
+            "daemon.stats_interval_s",
+            d.stats_interval_s,
+            "must be > 0",
+        )?;
+        check(
+            d.checkpoint_interval_s > 0.0,
+            "daemon.checkpoint_interval_s",
+            d.checkpoint_interval_s,
+            "must be > 0",
+        )?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn default_file() -> String {
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/config/default.toml"))
+            .unwrap()
+    }
+
+    #[test]
+    fn default_toml_equals_builtin_defaults() {
+        let parsed =
+            Config::from_toml_str(&default_file(), Path::new("config/default.toml")).unwrap();
+        assert_eq!(parsed, Config::default());
+    }
+
+    #[test]
+    fn default_toml_names_every_key_with_a_comment() {
+        // Every key of the serialized defaults appears in the file, each line preceded by a comment.
+        let text = default_file();
+        let builtin = toml::to_string(&Config::default()).unwrap();
+        let value: toml::Table = toml::from_str(&builtin).unwrap();
+        for (section, table) in &value {
+            assert!(
+                text.contains(&format!("[{section}]")),
+                "section [{section}] missing"
+            );
+            for key in table.as_table().unwrap().keys() {
+                let lines: Vec<&str> = text.lines().collect();
+                let i = lines
+                    .iter()
+                    .position(|l| l.trim_start().starts_with(&format!("{key} =")))
+                    .unwrap_or_else(|| {
+                        panic!("key {section}.{key} missing from config/default.toml")
+                    });
+                assert!(
+                    i > 0 && lines[i - 1].trim_start().starts_with('#'),
+                    "key {key} has no comment"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn unknown_key_is_an_error_naming_the_key() {
+        let err = Config::from_toml_str("[model]\nkapa = 2.0\n", Path::new("x.toml")).unwrap_err();
+        let msg = err.to_string();
+        assert!(msg.contains("kapa"), "{msg}");
+        let err = Config::from_toml_str("[modle]\n", Path::new("x.toml")).unwrap_err();
+        assert!(err.to_string().contains("modle"), "{err}");
+    }
+
+    #[test]
+    fn partial_file_overrides_only_named_keys() {
+        let c = Config::from_toml_str("[model]\nkappa = 5.0\n", Path::new("x.toml")).unwrap();
+        assert_eq!(c.model.kappa, 5.0);
+        assert_eq!(c.model.alpha, ModelConfig::default().alpha);
+        assert_eq!(c.window, WindowConfig::default());
+    }
+
+    #[test]
+    fn out_of_range_values_are_rejected_naming_the_key() {
+        let err = Config::from_toml_str("[reduce]\nvariance_kept = 1.5\n", Path::new("x.toml"))
+            .unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "invalid config value reduce.variance_kept = 1.5: must be in (0, 1]"
+        );
+    }
+}

@@ -1,0 +1,37 @@
+//! The crate's error type: each module has its own thiserror enum; [`Error`] wraps them.
+
+use crate::{
+    chunk::ChunkError, config::ConfigError, frame::FrameError, model::ModelError,
+    reduce::ReduceError,
+};
+
+/// Any error of the library.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// Configuration.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// Reading frames (files).
+    #[error(transparent)]
+    Frame(#[from] FrameError),
+    /// Dimensionality reduction.
+    #[error(transparent)]
+    Reduce(#[from] ReduceError),
+    /// The sticky HDP-HMM.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// The chunker.
+    #[error(transparent)]
+    Chunk(#[from] ChunkError),
+    /// Writing output.
+    #[error("cannot write {path}: {source}")]
+    Write {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+}
+
+/// `Result` with [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;

@@ -1,0 +1,29 @@
+//! # articulate
+//!
+//! Live unsupervised segmentation of human motion into *unit motions* by double articulation
+//! (Taniguchi et al.; "the seed study"): frames are reduced by SVD/PCA ([`reduce`]), labelled
+//! with elemental motions by a weak-limit sticky HDP-HMM with a blocked Gibbs sampler
+//! (Fox et al. 2011; [`model`]), the label sequence with repeats removed is a document of
+//! letters, an MDL chunker splits documents into words ([`chunk`]), and recurring words of
+//! stable duration are keywords = unit motions.
+//!
+//! ```
+//! use articulate::{config::Config, rng::seeded};
+//! # fn main() -> Result<(), articulate::Error> {
+//! let config = Config::default();
+//! let mut rng = seeded(config.sampler.seed);
+//! # let _ = &mut rng;
+//! # Ok(())
+//! # }
+//! ```
+
+pub mod chunk;
+pub mod config;
+pub mod error;
+pub mod frame;
+pub mod metrics;
+pub mod model;
+pub mod reduce;
+pub mod rng;
+
+pub use error::{Error, Result};

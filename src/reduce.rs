@@ -1,0 +1,312 @@
+//! Dimensionality reduction by SVD/PCA (seed study sec. 4.1, eq. 17).
+//!
+//! Channels are centred (and optionally standardised); the right singular vectors of the centred
+//! data matrix X (T x D) are the eigenvectors of the scatter XᵀX, and the squared singular values
+//! its eigenvalues. We keep the smallest k whose cumulative explained variance reaches
+//! `variance_kept` (0.8 in the study), or a fixed `dims`. The fitted [`Projection`] is part of
+//! every output and can be saved (`articulate fit`) and loaded by the daemon.
+
+use nalgebra::{DMatrix, SymmetricEigen};
+use serde::{Deserialize, Serialize};
+
+use crate::config::ReduceConfig;
+
+/// Errors of the reduction.
+#[derive(Debug, thiserror::Error)]
+pub enum ReduceError {
+    /// Too few frames to fit.
+    #[error("cannot fit the reduction on {n_frames} frames: need at least 2")]
+    TooFewFrames {
+        /// Frames given.
+        n_frames: usize,
+    },
+    /// `dims` asks for more dimensions than the data has.
+    #[error("reduce.dims = {dims} but the data has {n_dims} channels")]
+    TooManyDims {
+        /// Requested.
+        dims: usize,
+        /// Available.
+        n_dims: usize,
+    },
+    /// All channels are constant.
+    #[error("the data has no variance (every channel is constant)")]
+    NoVariance,
+    /// A frame of the wrong width was projected.
+    #[error("frame has {found} values, the projection expects {expected}")]
+    Width {
+        /// Channels the projection was fitted on.
+        expected: usize,
+        /// Channels given.
+        found: usize,
+    },
+}
+
+/// A fitted linear reduction y = W (x - mean) / scale.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Projection {
+    /// D, channels in.
+    pub dims_in: usize,
+    /// k, dimensions out.
+    pub dims_out: usize,
+    /// Per-channel mean (D).
+    pub mean: Vec<f64>,
+    /// Per-channel divisor (D): 1, or the standard deviation when standardising.
+    pub scale: Vec<f64>,
+    /// k x D row-major: the leading right singular vectors.
+    pub components: Vec<f64>,
+    /// Variance of each kept dimension (eigenvalues of the covariance).
+    pub variances: Vec<f64>,
+    /// Fraction of the total variance each of the D components explains.
+    pub explained_ratio: Vec<f64>,
+    /// Cumulative explained variance of the kept dimensions.
+    pub explained_total: f64,
+}
+
+impl Projection {
+    /// Fits on frames given as row-major blocks of width `n_dims` (several recordings share one fit).
+    pub fn fit(
+        blocks: &[&[f64]],
+        n_dims: usize,
+        config: &ReduceConfig,
+    ) -> Result<Self, ReduceError> {
+        let n_frames: usize = blocks.iter().map(|b| b.len() / n_dims).sum();
+        if n_frames < 2 {
+            return Err(ReduceError::TooFewFrames { n_frames });
+        }
+        if config.dims > n_dims {
+            return Err(ReduceError::TooManyDims {
+                dims: config.dims,
+                n_dims,
+            });
+        }
+        // Two passes (mean, then centred scatter) for accuracy far from the origin.
+        let mut mean = vec![0.0; n_dims];
+        for b in blocks {
+            for row in b.chunks_exact(n_dims) {
+                for (m, v) in mean.iter_mut().zip(row) {
+                    *m += v;
+                }
+            }
+        }
+        mean.iter_mut().for_each(|m| *m /= n_frames as f64);
+        let mut scatter = DMatrix::<f64>::zeros(n_dims, n_dims);
+        let mut centred = vec![0.0; n_dims];
+        for b in blocks {
+            for row in b.chunks_exact(n_dims) {
+                for ((c, v), m) in centred.iter_mut().zip(row).zip(&mean) {
+                    *c = v - m;
+                }
+                for i in 0..n_dims {
+                    for j in 0..=i {
+                        scatter[(i, j)] += centred[i] * centred[j];
+                    }
+                }
+            }
+        }
+        for i in 0..n_dims {
+            for j in 0..i {
+                scatter[(j, i)] = scatter[(i, j)];
+            }
+        }
+        let mut cov = scatter / (n_frames as f64 - 1.0);
+        let mut scale = vec![1.0; n_dims];
+        if config.standardize {
+            for (i, s) in scale.iter_mut().enumerate() {
+                let sd = cov[(i, i)].sqrt();
+                *s = if sd > 0.0 { sd } else { 1.0 };
+            }
+            for i in 0..n_dims {
+                for j in 0..n_dims {
+                    cov[(i, j)] /= scale[i] * scale[j];
+                }
+            }
+        }
+        let eig = SymmetricEigen::new(cov);
+        let mut order: Vec<usize> = (0..n_dims).collect();
+        order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+        let lambdas: Vec<f64> = order.iter().map(|&i| eig.eigenvalues[i].max(0.0)).collect();
+        let total: f64 = lambdas.iter().sum();
+        if total <= 0.0 || !total.is_finite() {
+            return Err(ReduceError::NoVariance);
+        }
+        let explained_ratio: Vec<f64> = lambdas.iter().map(|l| l / total).collect();
+        let dims_out = if config.dims > 0 {
+            config.dims
+        } else {
+            let mut acc = 0.0;
+            let mut k = n_dims;
+            for (i, r) in explained_ratio.iter().enumerate() {
+                acc += r;
+                // A small tolerance so 0.8 of exactly representable data is reached at the exact k.
+                if acc >= config.variance_kept - 1e-12 {
+                    k = i + 1;
+                    break;
+                }
+            }
+            k
+        };
+        let mut components = Vec::with_capacity(dims_out * n_dims);
+        for &i in &order[..dims_out] {
+            let v = eig.eigenvectors.column(i);
+            // Sign convention: the largest-magnitude entry is positive, so fits are reproducible.
+            let pivot = v
+                .iter()
+                .copied()
+                .fold(0.0f64, |a, x| if x.abs() > a.abs() { x } else { a });
+            let sign = if pivot < 0.0 { -1.0 } else { 1.0 };
+            components.extend(v.iter().map(|x| x * sign));
+        }
+        Ok(Self {
+            dims_in: n_dims,
+            dims_out,
+            mean,
+            scale,
+            components,
+            variances: lambdas[..dims_out].to_vec(),
+            explained_total: explained_ratio[..dims_out].iter().sum(),
+            explained_ratio,
+        })
+    }
+
+    /// Projects one frame into `out` (length k). No allocation.
+    pub fn project_into(&self, frame: &[f64], out: &mut [f64]) -> Result<(), ReduceError> {
+        if frame.len() != self.dims_in {
+            return Err(ReduceError::Width {
+                expected: self.dims_in,
+                found: frame.len(),
+            });
+        }
+        debug_assert_eq!(out.len(), self.dims_out);
+        for (k, o) in out.iter_mut().enumerate() {
+            let w = &self.components[k * self.dims_in..(k + 1) * self.dims_in];
+            let mut acc = 0.0;
+            for d in 0..self.dims_in {
+                acc += w[d] * (frame[d] - self.mean[d]) / self.scale[d];
+            }
+            *o = acc;
+        }
+        Ok(())
+    }
+
+    /// Projects a row-major block of frames, returning T x k row-major.
+    pub fn project(&self, block: &[f64]) -> Result<Vec<f64>, ReduceError> {
+        let n = block.len() / self.dims_in;
+        let mut out = vec![0.0; n * self.dims_out];
+        for (row, o) in block
+            .chunks_exact(self.dims_in)
+            .zip(out.chunks_exact_mut(self.dims_out))
+        {
+            self.project_into(row, o)?;
+        }
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::seeded;
+    use rand_distr::{Distribution, StandardNormal};
+
+    #[test]
+    fn recovers_a_planted_subspace_and_its_variance_share() {
+        // 3 latent dims with sds 10, 5, 1 mixed into 8 channels plus tiny noise, far from the origin.
+        let mut rng = seeded(1);
+        let (t, d) = (4000, 8);
+        let mix: Vec<f64> = (0..3 * d)
+            .map(|_| StandardNormal.sample(&mut rng))
+            .collect();
+        let mut data = Vec::with_capacity(t * d);
+        for _ in 0..t {
+            let z: [f64; 3] = [
+                10.0 * Distribution::<f64>::sample(&StandardNormal, &mut rng),
+                5.0 * Distribution::<f64>::sample(&StandardNormal, &mut rng),
+                Distribution::<f64>::sample(&StandardNormal, &mut rng),
+            ];
+            for c in 0..d {
+                let noise: f64 = StandardNormal.sample(&mut rng);
+                data.push(1e4 + (0..3).map(|k| z[k] * mix[k * d + c]).sum::<f64>() + 1e-3 * noise);
+            }
+        }
+        let p = Projection::fit(&[&data], d, &ReduceConfig::default()).unwrap();
+        assert_eq!(
+            p.dims_out, 1,
+            "the first component alone explains ~80%: {:?}",
+            p.explained_ratio
+        );
+        let p = Projection::fit(
+            &[&data],
+            d,
+            &ReduceConfig {
+                variance_kept: 0.999_99,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(p.dims_out, 3);
+        let sum: f64 = p.explained_ratio.iter().sum();
+        assert!((sum - 1.0).abs() < 1e-12);
+        // Projected data has the reported variances and is uncorrelated.
+        let y = p.project(&data).unwrap();
+        for k in 0..3 {
+            let m: f64 = y.iter().skip(k).step_by(3).sum::<f64>() / t as f64;
+            let v: f64 = y
+                .iter()
+                .skip(k)
+                .step_by(3)
+                .map(|x| (x - m).powi(2))
+                .sum::<f64>()
+                / (t as f64 - 1.0);
+            assert!(m.abs() < 1e-6, "mean {m}");
+            assert!(
+                (v / p.variances[k] - 1.0).abs() < 1e-9,
+                "var {v} vs {}",
+                p.variances[k]
+            );
+        }
+        let c01: f64 = (0..t).map(|i| y[i * 3] * y[i * 3 + 1]).sum::<f64>() / t as f64;
+        assert!(c01.abs() < 1e-6 * p.variances[0]);
+    }
+
+    #[test]
+    fn fixed_dims_and_errors() {
+        let data = [1.0, 2.0, 3.0, 2.0, 4.0, 7.0, 3.0, 6.0, 1.0];
+        let p = Projection::fit(
+            &[&data],
+            3,
+            &ReduceConfig {
+                dims: 2,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(p.dims_out, 2);
+        assert!(matches!(
+            Projection::fit(
+                &[&data],
+                3,
+                &ReduceConfig {
+                    dims: 4,
+                    ..Default::default()
+                }
+            ),
+            Err(ReduceError::TooManyDims { dims: 4, n_dims: 3 })
+        ));
+        assert!(matches!(
+            Projection::fit(&[&[1.0, 2.0]], 2, &ReduceConfig::default()),
+            Err(ReduceError::TooFewFrames { .. })
+        ));
+        assert!(matches!(
+            Projection::fit(&[&[1.0, 1.0, 1.0, 1.0]], 2, &ReduceConfig::default()),
+            Err(ReduceError::NoVariance)
+        ));
+        let mut out = [0.0; 2];
+        assert!(matches!(
+            p.project_into(&[1.0], &mut out),
+            Err(ReduceError::Width {
+                expected: 3,
+                found: 1
+            })
+        ));
+    }
+}
