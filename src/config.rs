@@ -268,6 +268,14 @@ pub struct DaemonConfig {
     pub stats_interval_s: f64,
     /// Also write events as JSON Lines here ("" = off, "-" = stdout).
     pub events_jsonl: String,
+    /// Model worker threads shared by all streams (0 = one per core).
+    pub workers: usize,
+    /// Write the counters as JSON here at every stats interval and at shutdown ("" = off).
+    pub stats_file: String,
+    /// At shutdown, keep the events publisher open this long so subscribers take the last events.
+    pub shutdown_linger_s: f64,
+    /// A projection written by `articulate fit` used for every stream ("" = fit per stream).
+    pub projection: String,
 }
 
 impl Default for DaemonConfig {
@@ -279,6 +287,10 @@ impl Default for DaemonConfig {
             ring_frames: 4096,
             stats_interval_s: 10.0,
             events_jsonl: String::new(),
+            workers: 0,
+            stats_file: String::new(),
+            shutdown_linger_s: 0.5,
+            projection: String::new(),
         }
     }
 }
@@ -485,6 +497,12 @@ impl Config {
             "daemon.checkpoint_interval_s",
             d.checkpoint_interval_s,
             "must be > 0",
+        )?;
+        check(
+            d.shutdown_linger_s >= 0.0 && d.shutdown_linger_s <= 60.0,
+            "daemon.shutdown_linger_s",
+            d.shutdown_linger_s,
+            "must be in [0, 60]",
         )?;
         Ok(())
     }

@@ -1,7 +1,7 @@
 //! The crate's error type: each module has its own thiserror enum; [`Error`] wraps them.
 
 use crate::{
-    chunk::ChunkError, config::ConfigError, frame::FrameError, model::ModelError,
+    chunk::ChunkError, config::ConfigError, frame::FrameError, ipc::IpcError, model::ModelError,
     reduce::ReduceError,
 };
 
@@ -23,6 +23,9 @@ pub enum Error {
     /// The chunker.
     #[error(transparent)]
     Chunk(#[from] ChunkError),
+    /// iceoryx2 and the event sink.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
     /// Writing output.
     #[error("cannot write {path}: {source}")]
     Write {

@@ -19,11 +19,15 @@
 
 pub mod chunk;
 pub mod config;
+pub mod daemon;
 pub mod error;
 pub mod frame;
+pub mod ipc;
 pub mod metrics;
 pub mod model;
 pub mod reduce;
 pub mod rng;
+pub mod stream;
+pub mod synth;
 
 pub use error::{Error, Result};

@@ -21,3 +21,5 @@ pub enum ModelError {
     #[error("no frames to sample on")]
     NoData,
 }
+
+pub mod window;

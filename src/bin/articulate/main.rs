@@ -1,8 +1,19 @@
 //! The `articulate` command line.
+//!
+//! Exit codes: 0 success, 2 an error (printed as `error: ...`).
+
+// Printing results is the binary's job; the library writes to a `&mut impl Write`.
+#![allow(clippy::print_stdout)]
 
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+
+mod daemon;
+mod demo;
+mod fit;
+mod listen;
+mod replay;
 
 /// Live unsupervised segmentation of human motion into unit motions.
 #[derive(Parser, Debug)]
@@ -13,11 +24,41 @@ struct Cli {
 }
 
 #[derive(Subcommand, Debug)]
-enum Command {}
+enum Command {
+    /// Starts a daemon, replays the bundled recording into it and prints the unit motions found.
+    Demo(demo::Args),
+    /// Runs the streaming daemon until SIGINT/SIGTERM.
+    Daemon(daemon::Args),
+    /// Publishes a recording's frames to the daemon as a capture process would.
+    Replay(replay::Args),
+    /// Prints unit-motion events as they are published.
+    Listen(listen::Args),
+    /// Fits the SVD/PCA reduction on recordings and saves it for the daemon.
+    Fit(fit::Args),
+}
+
+/// Logs go to standard error; `ARTICULATE_LOG` sets the filter (default `info`).
+fn init_logging() {
+    use std::io::IsTerminal;
+    let filter = tracing_subscriber::EnvFilter::try_from_env("ARTICULATE_LOG")
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .init();
+}
 
 fn run() -> anyhow::Result<ExitCode> {
     let cli = Cli::parse();
-    match cli.command {}
+    init_logging();
+    match &cli.command {
+        Command::Demo(a) => demo::run(a),
+        Command::Daemon(a) => daemon::run(a),
+        Command::Replay(a) => replay::run(a),
+        Command::Listen(a) => listen::run(a),
+        Command::Fit(a) => fit::run(a),
+    }
 }
 
 fn main() -> ExitCode {

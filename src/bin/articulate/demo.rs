@@ -1,0 +1,196 @@
+//! `articulate demo`: daemon + replay of the bundled recording + live events + a summary.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::process::{Command, ExitCode, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use articulate::config::Config;
+use articulate::frame::{Recording, parse_csv};
+use articulate::ipc::ports::{self, EventSubscriber, FramePublisher};
+use articulate::ipc::{Frame, UnitMotionEvent, monotonic_ns};
+use articulate::synth::{Truth, span_scores};
+
+/// The bundled recording (see examples/data/README.md for its source and licence).
+const BUNDLED_CSV: &str = include_str!("../../../examples/data/synthetic_units.csv");
+/// Its ground truth (planted unit motions).
+const BUNDLED_TRUTH: &str = include_str!("../../../examples/data/synthetic_units.truth.json");
+
+/// Starts a daemon, replays a recording into it over iceoryx2, prints events and a summary.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Replay speed as a multiple of real time (0 = as fast as the daemon accepts).
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
+    /// Another recording instead of the bundled one (CSV).
+    #[arg(long)]
+    pub file: Option<PathBuf>,
+    /// Its frame rate in Hz.
+    #[arg(long, default_value_t = 60.0)]
+    pub file_rate: f64,
+    /// Configuration for the daemon (the demo picks its own service names).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+fn sigterm(pid: u32) {
+    // SAFETY: kill(2) on our own child's pid.
+    unsafe {
+        libc::kill(pid as libc::pid_t, libc::SIGTERM);
+    }
+}
+
+pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    if !(args.speed >= 0.0 && args.speed.is_finite()) {
+        bail!("--speed must be >= 0, got {}", args.speed);
+    }
+    let (rec, truth) = match &args.file {
+        Some(path) => (Recording::read(path)?, None),
+        None => (
+            parse_csv(BUNDLED_CSV, "examples/data/synthetic_units.csv".as_ref())?,
+            Some(serde_json::from_str::<Truth>(BUNDLED_TRUTH).context("bundled truth")?),
+        ),
+    };
+    let pid = std::process::id();
+    let mut config = Config::load_or_default(args.config.as_deref())?;
+    config.ipc.frames_service = format!("articulate-demo-{pid}/frames");
+    config.ipc.events_service = format!("articulate-demo-{pid}/events");
+    config.keywords.frame_rate_hz = args.file_rate;
+    let config_path = std::env::temp_dir().join(format!("articulate-demo-{pid}.toml"));
+    std::fs::write(&config_path, toml::to_string(&config)?)
+        .with_context(|| format!("cannot write {}", config_path.display()))?;
+
+    let node = ports::node(&format!("articulate-demo-{pid}"))?;
+    let events = EventSubscriber::new(&node, &config.ipc.events_service)?;
+    let publisher = FramePublisher::new(&node, &config.ipc.frames_service)?;
+    let mut daemon = Command::new(std::env::current_exe()?)
+        .arg("daemon")
+        .arg("--config")
+        .arg(&config_path)
+        .env(
+            "ARTICULATE_LOG",
+            std::env::var("ARTICULATE_LOG").unwrap_or_else(|_| "warn".into()),
+        )
+        .stdin(Stdio::null())
+        .spawn()
+        .context("cannot start the daemon")?;
+    let waited = Instant::now();
+    while publisher.n_subscribers() == 0 {
+        if daemon.try_wait()?.is_some() || waited.elapsed() > Duration::from_secs(30) {
+            let _ = std::fs::remove_file(&config_path);
+            bail!("the daemon did not come up");
+        }
+        if node.wait(Duration::from_millis(5)).is_err() {
+            sigterm(daemon.id());
+            let _ = daemon.wait();
+            return Ok(ExitCode::SUCCESS);
+        }
+    }
+    println!(
+        "articulate demo: {} frames x {} channels at {} Hz, {}x real time ({:.0} s)",
+        rec.n_frames(),
+        rec.n_dims,
+        args.file_rate,
+        args.speed,
+        if args.speed > 0.0 {
+            rec.n_frames() as f64 / args.file_rate / args.speed
+        } else {
+            0.0
+        }
+    );
+    let rate = args.file_rate;
+    let mut got: Vec<UnitMotionEvent> = Vec::new();
+    let show = |e: &UnitMotionEvent, got: &mut Vec<UnitMotionEvent>| {
+        println!(
+            "  event {:>3}: {}",
+            got.len(),
+            crate::listen::describe(e, rate)
+        );
+        got.push(*e);
+    };
+    let period_ns = 1e9 / args.file_rate;
+    let t0 = monotonic_ns();
+    let start = Instant::now();
+    let mut values = vec![0f32; rec.n_dims];
+    let mut interrupted = false;
+    for t in 0..rec.n_frames() {
+        if args.speed > 0.0 {
+            let due = Duration::from_secs_f64(t as f64 / (args.file_rate * args.speed));
+            while start.elapsed() < due {
+                // Sleep on the events listener until the frame is due, printing events live.
+                let left = due.saturating_sub(start.elapsed());
+                events.wait_and_drain(left, |e| show(e, &mut got))?;
+                if node.wait(Duration::ZERO).is_err() {
+                    interrupted = true;
+                    break;
+                }
+            }
+        } else if t % 64 == 0 {
+            events.drain(|e| show(e, &mut got))?;
+            interrupted |= node.wait(Duration::ZERO).is_err();
+        }
+        if interrupted {
+            break;
+        }
+        for (v, x) in values.iter_mut().zip(rec.frame(t)) {
+            *v = *x as f32;
+        }
+        let frame = Frame::new(0, t as u64, t0 + (t as f64 * period_ns) as u64, &values)?;
+        if !publisher.send_delivered(&node, &frame, Duration::from_secs(30))? {
+            break;
+        }
+    }
+    // Let the daemon take the last frames, then stop it: it settles and flushes what it can.
+    let _ = events.wait_and_drain(Duration::from_millis(300), |e| show(e, &mut got));
+    sigterm(daemon.id());
+    while daemon.try_wait()?.is_none() {
+        events.wait_and_drain(Duration::from_millis(20), |e| show(e, &mut got))?;
+    }
+    events.drain(|e| show(e, &mut got))?;
+    let _ = std::fs::remove_file(&config_path);
+
+    println!();
+    println!("keyword  letters              count  mean s  min s  max s");
+    let mut by_kw: BTreeMap<u32, (Vec<u32>, Vec<f64>)> = BTreeMap::new();
+    for e in &got {
+        let d = (e.end_frame() - e.start_frame()) as f64 / rate;
+        by_kw
+            .entry(e.keyword_id())
+            .or_insert_with(|| (e.letters().to_vec(), Vec::new()))
+            .1
+            .push(d);
+    }
+    for (kw, (letters, d)) in &by_kw {
+        let l: Vec<String> = letters.iter().map(u32::to_string).collect();
+        let mean = d.iter().sum::<f64>() / d.len() as f64;
+        let min = d.iter().copied().fold(f64::INFINITY, f64::min);
+        let max = d.iter().copied().fold(0.0, f64::max);
+        println!(
+            "{kw:>7}  {:<20} {:>5}  {mean:>6.2}  {min:>5.2}  {max:>5.2}",
+            l.join(" "),
+            d.len()
+        );
+    }
+    println!("{} events, {} keywords", got.len(), by_kw.len());
+    if let Some(truth) = truth {
+        let planted: Vec<(u64, u64)> = truth
+            .planted
+            .iter()
+            .map(|p| (p.start_frame, p.end_frame))
+            .collect();
+        let detected: Vec<(u64, u64)> = got
+            .iter()
+            .map(|e| (e.start_frame(), e.end_frame()))
+            .collect();
+        let s = span_scores(&planted, &detected, 0.5);
+        println!(
+            "against the {} planted unit motions (concordance >= 0.5): precision {:.2}, recall {:.2}, {:.2} events per planted unit",
+            s.n_planted,
+            s.precision,
+            s.recall,
+            s.n_detected as f64 / s.n_planted.max(1) as f64
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}

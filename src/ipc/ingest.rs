@@ -1,0 +1,527 @@
+//! The ingest side: frames from iceoryx2 into per-stream bounded rings.
+//!
+//! The ingest thread sleeps in a WaitSet on the frames service's listener (no busy polling),
+//! drains every received frame, validates it against its stream ([`Ingest::accept`]) and pushes
+//! it into the stream's ring. It never waits on a model worker: when a ring is full the oldest
+//! unprocessed frame is dropped and counted. Bad frames (NaN/inf values, a value count that
+//! differs from the stream's, a sequence number that goes backwards, a foreign schema version,
+//! one stream too many) are rejected and counted by reason, with one WARN per reason per stats
+//! interval naming the sequence number. f32 values are converted to f64 here, once.
+
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Duration;
+
+use crossbeam_channel::Sender;
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use ringbuf::HeapRb;
+use ringbuf::traits::Observer;
+
+use super::ports::{self, Svc};
+use super::{Frame, IpcError, MAX_VALUES};
+
+/// Why a frame was rejected.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum RejectReason {
+    /// A value is NaN or infinite.
+    NonFinite,
+    /// The value count differs from the stream's first frame's.
+    Width,
+    /// The sequence number is not greater than the stream's last accepted one.
+    Backwards,
+    /// Another schema version or a value count beyond the payload's capacity.
+    Malformed,
+    /// A new stream beyond `daemon.max_streams`.
+    TooManyStreams,
+}
+
+impl RejectReason {
+    /// Every reason, in counter order.
+    pub const ALL: [RejectReason; 5] = [
+        RejectReason::NonFinite,
+        RejectReason::Width,
+        RejectReason::Backwards,
+        RejectReason::Malformed,
+        RejectReason::TooManyStreams,
+    ];
+
+    /// The counter's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            RejectReason::NonFinite => "non_finite",
+            RejectReason::Width => "width",
+            RejectReason::Backwards => "backwards",
+            RejectReason::Malformed => "malformed",
+            RejectReason::TooManyStreams => "too_many_streams",
+        }
+    }
+
+    fn index(self) -> usize {
+        self as usize
+    }
+}
+
+/// A validated frame in a stream's ring (values converted to f64).
+#[derive(Debug, Clone)]
+pub struct RingFrame {
+    /// The publisher's sequence number.
+    pub sequence: u64,
+    /// Capture time, ns.
+    pub capture_ns: u64,
+    n_values: usize,
+    values: [f64; MAX_VALUES],
+}
+
+impl RingFrame {
+    /// Converts a frame's values to f64 (the one f32 -> f64 conversion of the pipeline).
+    pub fn from_frame(frame: &Frame) -> Self {
+        let src = frame.values();
+        let mut values = [0.0; MAX_VALUES];
+        for (d, s) in values.iter_mut().zip(src) {
+            *d = f64::from(*s);
+        }
+        Self {
+            sequence: frame.sequence(),
+            capture_ns: frame.capture_ns(),
+            n_values: src.len(),
+            values,
+        }
+    }
+
+    /// The values.
+    pub fn values(&self) -> &[f64] {
+        &self.values[..self.n_values]
+    }
+}
+
+/// Counters of one stream, shared by the ingest thread, its worker and the stats logger.
+#[derive(Debug, Default)]
+pub struct StreamCounters {
+    /// Frames received for this stream (accepted + rejected).
+    pub received: AtomicU64,
+    /// Frames accepted into the ring.
+    pub accepted: AtomicU64,
+    /// Rejected frames by [`RejectReason`] (index = `RejectReason as usize`).
+    pub rejected: [AtomicU64; 5],
+    /// Accepted frames dropped unprocessed because the ring was full.
+    pub dropped: AtomicU64,
+    /// Frames the model worker has processed.
+    pub processed: AtomicU64,
+    /// Blocked Gibbs sweeps run.
+    pub sweeps: AtomicU64,
+    /// Total sweep time, ns.
+    pub sweep_ns: AtomicU64,
+    /// Letters settled into the document.
+    pub letters_settled: AtomicU64,
+    /// Events handed to the publisher.
+    pub events: AtomicU64,
+    /// Model errors (the stream's worker logs each and keeps going).
+    pub model_errors: AtomicU64,
+}
+
+impl StreamCounters {
+    /// Adds one rejection for `reason`.
+    pub fn reject(&self, reason: RejectReason) {
+        self.rejected[reason.index()].fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// The rejection count for `reason`.
+    pub fn rejected(&self, reason: RejectReason) -> u64 {
+        self.rejected[reason.index()].load(Ordering::Relaxed)
+    }
+}
+
+/// One stream as shared between the ingest thread and the model worker that owns it.
+pub struct Stream {
+    /// The stream id.
+    pub id: u32,
+    ring: Mutex<HeapRb<RingFrame>>,
+    scheduled: AtomicBool,
+    /// Its counters.
+    pub counters: StreamCounters,
+}
+
+impl std::fmt::Debug for Stream {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Stream")
+            .field("id", &self.id)
+            .field("pending", &self.pending())
+            .finish_non_exhaustive()
+    }
+}
+
+impl Stream {
+    fn new(id: u32, ring_frames: usize) -> Self {
+        Self {
+            id,
+            ring: Mutex::new(HeapRb::new(ring_frames)),
+            scheduled: AtomicBool::new(false),
+            counters: StreamCounters::default(),
+        }
+    }
+
+    fn ring(&self) -> MutexGuard<'_, HeapRb<RingFrame>> {
+        // A panic while holding the lock leaves the ring itself consistent; keep serving.
+        self.ring.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Moves up to `max` frames from the ring into `out` (oldest first); returns how many.
+    pub fn pop_into(&self, out: &mut Vec<RingFrame>, max: usize) -> usize {
+        let mut ring = self.ring();
+        let mut n = 0;
+        while n < max {
+            match ring.try_pop() {
+                Some(f) => {
+                    out.push(f);
+                    n += 1;
+                }
+                None => break,
+            }
+        }
+        n
+    }
+
+    /// Frames waiting in the ring.
+    pub fn pending(&self) -> usize {
+        self.ring().occupied_len()
+    }
+
+    /// Called by the worker after draining: true if it must keep going (frames arrived and
+    /// nobody else scheduled the stream), false if it may stop.
+    pub fn reschedule_after_drain(&self) -> bool {
+        self.scheduled.store(false, Ordering::SeqCst);
+        self.pending() > 0 && !self.scheduled.swap(true, Ordering::SeqCst)
+    }
+}
+
+/// All streams, shared with the stats logger (only the ingest thread inserts).
+pub type Registry = Arc<Mutex<BTreeMap<u32, Arc<Stream>>>>;
+
+/// Per-stream validation state, owned by the ingest thread.
+#[derive(Debug)]
+struct Expect {
+    n_values: usize,
+    last_sequence: Option<u64>,
+    stream: Arc<Stream>,
+}
+
+/// The ingest state: validation, rings, scheduling of the stream's worker.
+pub struct Ingest {
+    max_streams: usize,
+    ring_frames: usize,
+    streams: BTreeMap<u32, Expect>,
+    registry: Registry,
+    work: Sender<Arc<Stream>>,
+    /// Rejections of frames that belong to no served stream (too many streams, malformed).
+    pub orphan: Arc<StreamCounters>,
+    warned: [bool; 5],
+}
+
+impl Ingest {
+    /// Empty state; scheduled streams are sent on `work`.
+    pub fn new(
+        max_streams: usize,
+        ring_frames: usize,
+        registry: Registry,
+        work: Sender<Arc<Stream>>,
+    ) -> Self {
+        Self {
+            max_streams,
+            ring_frames,
+            streams: BTreeMap::new(),
+            registry,
+            work,
+            orphan: Arc::new(StreamCounters::default()),
+            warned: [false; 5],
+        }
+    }
+
+    /// Allows one more WARN per reason (called every stats interval).
+    pub fn rearm_warnings(&mut self) {
+        self.warned = [false; 5];
+    }
+
+    fn warn(&mut self, reason: RejectReason, stream: u32, sequence: u64, detail: &str) {
+        if !std::mem::replace(&mut self.warned[reason.index()], true) {
+            tracing::warn!(
+                stream,
+                sequence,
+                reason = reason.name(),
+                "frame rejected: {detail} (further {} rejections this interval are only counted)",
+                reason.name()
+            );
+        }
+    }
+
+    /// Validates one received frame and queues it for its stream's worker; `Err` names why it
+    /// was rejected (already counted and, once per interval, logged).
+    pub fn accept(&mut self, frame: &Frame) -> Result<(), RejectReason> {
+        let (id, seq) = (frame.stream_id(), frame.sequence());
+        if let Err(e) = frame.check() {
+            let counters = self.streams.get(&id).map(|x| x.stream.clone());
+            match counters {
+                Some(s) => {
+                    s.counters.received.fetch_add(1, Ordering::Relaxed);
+                    s.counters.reject(RejectReason::Malformed);
+                }
+                None => self.orphan.reject(RejectReason::Malformed),
+            }
+            self.warn(RejectReason::Malformed, id, seq, &e.to_string());
+            return Err(RejectReason::Malformed);
+        }
+        if !self.streams.contains_key(&id) {
+            if self.streams.len() >= self.max_streams {
+                self.orphan.reject(RejectReason::TooManyStreams);
+                let detail = format!("already serving daemon.max_streams = {}", self.max_streams);
+                self.warn(RejectReason::TooManyStreams, id, seq, &detail);
+                return Err(RejectReason::TooManyStreams);
+            }
+            let stream = Arc::new(Stream::new(id, self.ring_frames));
+            self.registry
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .insert(id, stream.clone());
+            tracing::info!(stream = id, n_values = frame.n_values(), "new stream");
+            self.streams.insert(
+                id,
+                Expect {
+                    n_values: frame.n_values(),
+                    last_sequence: None,
+                    stream,
+                },
+            );
+        }
+        let expect = self.streams.get_mut(&id).expect("inserted above");
+        let stream = expect.stream.clone();
+        stream.counters.received.fetch_add(1, Ordering::Relaxed);
+        let rejection = if frame.n_values() != expect.n_values {
+            Some((
+                RejectReason::Width,
+                format!(
+                    "{} values, the stream has {}",
+                    frame.n_values(),
+                    expect.n_values
+                ),
+            ))
+        } else if expect.last_sequence.is_some_and(|last| seq <= last) {
+            Some((
+                RejectReason::Backwards,
+                format!(
+                    "sequence {seq} after {}",
+                    expect.last_sequence.unwrap_or_default()
+                ),
+            ))
+        } else {
+            frame.values().iter().position(|v| !v.is_finite()).map(|i| {
+                (
+                    RejectReason::NonFinite,
+                    format!("value {i} is {}", frame.values()[i]),
+                )
+            })
+        };
+        if let Some((reason, detail)) = rejection {
+            stream.counters.reject(reason);
+            self.warn(reason, id, seq, &detail);
+            return Err(reason);
+        }
+        expect.last_sequence = Some(seq);
+        stream.counters.accepted.fetch_add(1, Ordering::Relaxed);
+        if stream
+            .ring()
+            .push_overwrite(RingFrame::from_frame(frame))
+            .is_some()
+        {
+            stream.counters.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+        if !stream.scheduled.swap(true, Ordering::SeqCst) {
+            // The pool is gone only during shutdown, after ingest stopped: nothing to do then.
+            let _ = self.work.send(stream);
+        }
+        Ok(())
+    }
+}
+
+/// Runs the ingest loop on this thread until SIGINT/SIGTERM: sleeps in a WaitSet on the frames
+/// listener and a `tick` interval, drains the subscriber into `ingest` on each wake-up, and calls
+/// `on_tick` every `tick`. `on_ready` runs once the ports exist (before any wait).
+pub fn run(
+    node: &Node<Svc>,
+    service: &str,
+    ingest: &mut Ingest,
+    tick: Duration,
+    on_ready: impl FnOnce(),
+    mut on_tick: impl FnMut(&mut Ingest),
+) -> Result<(), IpcError> {
+    let subscriber = ports::frames_service(node, service)?
+        .subscriber_builder()
+        .buffer_size(ports::FRAMES_BUFFER)
+        .create()
+        .map_err(|e| IpcError::iceoryx("create frames subscriber", e))?;
+    let listener = ports::wake_service(node, service)?
+        .listener_builder()
+        .create()
+        .map_err(|e| IpcError::iceoryx("create frames listener", e))?;
+    let waitset = WaitSetBuilder::new()
+        .create::<Svc>()
+        .map_err(|e| IpcError::iceoryx("create waitset", e))?;
+    let on_frames = waitset
+        .attach_notification(&listener)
+        .map_err(|e| IpcError::iceoryx("attach frames listener", e))?;
+    let on_interval = waitset
+        .attach_interval(tick)
+        .map_err(|e| IpcError::iceoryx("attach stats interval", e))?;
+    let mut failure = None;
+    let drain = |ingest: &mut Ingest| -> Result<(), IpcError> {
+        while let Some(sample) = subscriber
+            .receive()
+            .map_err(|e| IpcError::iceoryx("receive frames", e))?
+        {
+            let _ = ingest.accept(sample.payload());
+        }
+        Ok(())
+    };
+    drain(ingest)?;
+    on_ready();
+    let mut on_wake = |id: WaitSetAttachmentId<Svc>| {
+        if id.has_event_from(&on_frames) {
+            if let Err(e) = listener.try_wait(|_| {}) {
+                failure = Some(IpcError::iceoryx("consume frame notifications", e));
+                return CallbackProgression::Stop;
+            }
+            if let Err(e) = drain(ingest) {
+                failure = Some(e);
+                return CallbackProgression::Stop;
+            }
+        } else if id.has_event_from(&on_interval) {
+            // Frames may also arrive from a publisher that never notifies.
+            if let Err(e) = drain(ingest) {
+                failure = Some(e);
+                return CallbackProgression::Stop;
+            }
+            on_tick(ingest);
+        }
+        CallbackProgression::Continue
+    };
+    loop {
+        let result = waitset
+            .wait_and_process(&mut on_wake)
+            .map_err(|e| IpcError::iceoryx("wait for frames", e))?;
+        match result {
+            // SIGINT or SIGTERM (iceoryx2's handler reports both as a termination request).
+            WaitSetRunResult::TerminationRequest => break,
+            // A wait interrupted by some other signal: wait again (a pending termination
+            // request is reported by the next call at once).
+            WaitSetRunResult::Interrupt | WaitSetRunResult::AllEventsHandled => {}
+            WaitSetRunResult::StopRequest => break,
+        }
+    }
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    // Frames that arrived with the signal are still processed.
+    drain(ingest)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ingest(
+        max_streams: usize,
+        ring: usize,
+    ) -> (Ingest, crossbeam_channel::Receiver<Arc<Stream>>) {
+        let (tx, rx) = crossbeam_channel::unbounded();
+        (Ingest::new(max_streams, ring, Registry::default(), tx), rx)
+    }
+
+    fn frame(stream: u32, seq: u64, values: &[f32]) -> Frame {
+        Frame::new(stream, seq, seq * 1000, values).unwrap()
+    }
+
+    #[test]
+    fn bad_frames_are_rejected_by_reason_and_good_ones_continue() {
+        let (mut ing, rx) = ingest(4, 16);
+        assert_eq!(ing.accept(&frame(0, 0, &[1.0, 2.0])), Ok(()));
+        assert_eq!(
+            ing.accept(&frame(0, 1, &[f32::NAN, 2.0])),
+            Err(RejectReason::NonFinite)
+        );
+        assert_eq!(
+            ing.accept(&frame(0, 2, &[f32::INFINITY, 2.0])),
+            Err(RejectReason::NonFinite)
+        );
+        assert_eq!(
+            ing.accept(&frame(0, 3, &[1.0, 2.0, 3.0])),
+            Err(RejectReason::Width)
+        );
+        assert_eq!(ing.accept(&frame(0, 5, &[1.0, 2.0])), Ok(()));
+        assert_eq!(
+            ing.accept(&frame(0, 4, &[1.0, 2.0])),
+            Err(RejectReason::Backwards)
+        );
+        assert_eq!(
+            ing.accept(&frame(0, 5, &[1.0, 2.0])),
+            Err(RejectReason::Backwards)
+        );
+        assert_eq!(ing.accept(&frame(0, 6, &[3.0, 4.0])), Ok(()));
+        let s = rx.try_recv().unwrap();
+        assert!(rx.try_recv().is_err(), "scheduled once while pending");
+        let c = &s.counters;
+        assert_eq!(c.received.load(Ordering::Relaxed), 8);
+        assert_eq!(c.accepted.load(Ordering::Relaxed), 3);
+        assert_eq!(c.rejected(RejectReason::NonFinite), 2);
+        assert_eq!(c.rejected(RejectReason::Width), 1);
+        assert_eq!(c.rejected(RejectReason::Backwards), 2);
+        let mut out = Vec::new();
+        assert_eq!(s.pop_into(&mut out, 100), 3);
+        let seqs: Vec<u64> = out.iter().map(|f| f.sequence).collect();
+        assert_eq!(seqs, [0, 5, 6]);
+        assert_eq!(out[2].values(), &[3.0, 4.0]);
+    }
+
+    #[test]
+    fn ring_overflow_drops_the_oldest_and_counts() {
+        let (mut ing, _rx) = ingest(1, 3);
+        for seq in 0..5 {
+            ing.accept(&frame(7, seq, &[seq as f32])).unwrap();
+        }
+        let s = ing.registry.lock().unwrap()[&7].clone();
+        assert_eq!(s.counters.dropped.load(Ordering::Relaxed), 2);
+        let mut out = Vec::new();
+        s.pop_into(&mut out, 10);
+        let seqs: Vec<u64> = out.iter().map(|f| f.sequence).collect();
+        assert_eq!(seqs, [2, 3, 4]);
+    }
+
+    #[test]
+    fn streams_beyond_the_cap_and_malformed_frames_are_counted_as_orphans() {
+        let (mut ing, _rx) = ingest(1, 4);
+        ing.accept(&frame(0, 0, &[1.0])).unwrap();
+        assert_eq!(
+            ing.accept(&frame(1, 0, &[1.0])),
+            Err(RejectReason::TooManyStreams)
+        );
+        assert_eq!(ing.orphan.rejected(RejectReason::TooManyStreams), 1);
+        assert_eq!(ing.registry.lock().unwrap().len(), 1);
+    }
+
+    #[test]
+    fn rescheduling_after_drain_sees_frames_that_arrived_meanwhile() {
+        let (mut ing, rx) = ingest(1, 4);
+        ing.accept(&frame(0, 0, &[1.0])).unwrap();
+        let s = rx.try_recv().unwrap();
+        let mut out = Vec::new();
+        s.pop_into(&mut out, 10);
+        // A frame arrives while the worker is busy: no second job, the worker must continue.
+        ing.accept(&frame(0, 1, &[1.0])).unwrap();
+        assert!(rx.try_recv().is_err());
+        assert!(s.reschedule_after_drain());
+        s.pop_into(&mut out, 10);
+        assert!(!s.reschedule_after_drain());
+        // Now idle: the next frame schedules a new job.
+        ing.accept(&frame(0, 2, &[1.0])).unwrap();
+        assert!(rx.try_recv().is_ok());
+    }
+}

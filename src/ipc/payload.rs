@@ -1,0 +1,416 @@
+//! The shared-memory payloads of the IPC contract (DESIGN.md sec. 6).
+//!
+//! Both types are `#[repr(C)]`, contain only fixed-size fields (no pointers, no heap), derive
+//! [`ZeroCopySend`] and carry an explicit iceoryx2 type name that includes the schema version,
+//! so a peer built against another layout fails to open the service instead of misreading it.
+//! Fields are private: constructors validate, and accessors of a received payload never read
+//! past the bounded arrays even when a foreign peer wrote an inconsistent count.
+//!
+//! The byte layout for C/C++ peers is documented in the README ("IPC payload layout") and
+//! pinned by tests with [`std::mem::offset_of!`].
+
+use iceoryx2::prelude::ZeroCopySend;
+
+use super::IpcError;
+
+/// Version of both payload layouts; bumped with any layout change (and the type names with it).
+pub const SCHEMA_VERSION: u32 = 1;
+/// Capacity of [`Frame`] values (joint channels per frame).
+pub const MAX_VALUES: usize = 128;
+/// Capacity of [`UnitMotionEvent`] letters (elemental motions per unit motion).
+pub const MAX_LETTERS: usize = 32;
+
+fn check_version(found: u32) -> Result<(), IpcError> {
+    if found == SCHEMA_VERSION {
+        Ok(())
+    } else {
+        Err(IpcError::SchemaVersion {
+            expected: SCHEMA_VERSION,
+            found,
+        })
+    }
+}
+
+/// A bounded array's count must be in 1..=capacity.
+fn check_count(
+    n: usize,
+    capacity: usize,
+    err: impl FnOnce(usize, usize) -> IpcError,
+) -> Result<(), IpcError> {
+    if n == 0 || n > capacity {
+        Err(err(n, capacity))
+    } else {
+        Ok(())
+    }
+}
+
+/// One frame of a capture stream: `n_values` joint-channel values at one instant.
+///
+/// Layout (size 544, alignment 8): see the README.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("articulate.Frame.v1")]
+pub struct Frame {
+    schema_version: u32,
+    stream_id: u32,
+    sequence: u64,
+    capture_ns: u64,
+    n_values: u32,
+    reserved: u32,
+    values: [f32; MAX_VALUES],
+}
+
+impl Frame {
+    /// A frame of stream `stream_id`, sequence number `sequence` (the publisher's frame index),
+    /// captured at `capture_ns` (CLOCK_MONOTONIC ns unless the capture clock says otherwise).
+    ///
+    /// Fails if there are more than [`MAX_VALUES`] values or none. Values are not checked for
+    /// finiteness here: the daemon rejects and counts non-finite frames at ingest.
+    pub fn new(
+        stream_id: u32,
+        sequence: u64,
+        capture_ns: u64,
+        values: &[f32],
+    ) -> Result<Self, IpcError> {
+        check_count(values.len(), MAX_VALUES, |found, capacity| {
+            IpcError::TooManyValues { found, capacity }
+        })?;
+        let mut frame = Self {
+            schema_version: SCHEMA_VERSION,
+            stream_id,
+            sequence,
+            capture_ns,
+            n_values: values.len() as u32,
+            reserved: 0,
+            values: [0.0; MAX_VALUES],
+        };
+        frame.values[..values.len()].copy_from_slice(values);
+        Ok(frame)
+    }
+
+    /// Checks a received frame's header: schema version and value count within capacity.
+    pub fn check(&self) -> Result<(), IpcError> {
+        check_version(self.schema_version)?;
+        check_count(self.n_values as usize, MAX_VALUES, |found, capacity| {
+            IpcError::TooManyValues { found, capacity }
+        })
+    }
+
+    /// The schema version the writer used.
+    pub fn schema_version(&self) -> u32 {
+        self.schema_version
+    }
+
+    /// The stream (person, rig) this frame belongs to.
+    pub fn stream_id(&self) -> u32 {
+        self.stream_id
+    }
+
+    /// The publisher's frame sequence number (input row for `replay`).
+    pub fn sequence(&self) -> u64 {
+        self.sequence
+    }
+
+    /// Capture time in nanoseconds.
+    pub fn capture_ns(&self) -> u64 {
+        self.capture_ns
+    }
+
+    /// The number of values as written (may exceed [`MAX_VALUES`] in a corrupt frame; see
+    /// [`Frame::check`]).
+    pub fn n_values(&self) -> usize {
+        self.n_values as usize
+    }
+
+    /// The values, clamped to the capacity.
+    pub fn values(&self) -> &[f32] {
+        &self.values[..self.n_values().min(MAX_VALUES)]
+    }
+}
+
+/// One occurrence of a unit motion (keyword) in a stream, published when its last letter settles.
+///
+/// Layout (size 192, alignment 8): see the README.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("articulate.UnitMotionEvent.v1")]
+pub struct UnitMotionEvent {
+    schema_version: u32,
+    stream_id: u32,
+    event_sequence: u64,
+    keyword_id: u32,
+    n_letters: u32,
+    start_frame: u64,
+    end_frame: u64,
+    start_ns: u64,
+    end_ns: u64,
+    publish_ns: u64,
+    letters: [u32; MAX_LETTERS],
+}
+
+/// The fields of a [`UnitMotionEvent`] before it is stamped with its sequence number and
+/// publish time.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Occurrence {
+    /// The stream.
+    pub stream_id: u32,
+    /// The keyword's id, stable for the same letter sequence within a daemon's life.
+    pub keyword_id: u32,
+    /// The keyword's letters (elemental-motion state labels).
+    pub letters: Vec<u32>,
+    /// Sequence number of the first frame.
+    pub start_frame: u64,
+    /// Sequence number one past the last frame (end exclusive).
+    pub end_frame: u64,
+    /// Capture time of the first frame, ns.
+    pub start_ns: u64,
+    /// Capture time of the frame at `end_frame` (or the last frame's plus one period), ns.
+    pub end_ns: u64,
+}
+
+impl UnitMotionEvent {
+    /// An event for `occ`, number `event_sequence` of its stream, published at `publish_ns`.
+    ///
+    /// Fails if the letters are empty or exceed [`MAX_LETTERS`], or if the span is empty or
+    /// reversed.
+    pub fn new(occ: &Occurrence, event_sequence: u64, publish_ns: u64) -> Result<Self, IpcError> {
+        check_count(occ.letters.len(), MAX_LETTERS, |found, capacity| {
+            IpcError::TooManyLetters { found, capacity }
+        })?;
+        if occ.end_frame <= occ.start_frame {
+            return Err(IpcError::EmptySpan {
+                start: occ.start_frame,
+                end: occ.end_frame,
+            });
+        }
+        let mut letters = [0; MAX_LETTERS];
+        letters[..occ.letters.len()].copy_from_slice(&occ.letters);
+        Ok(Self {
+            schema_version: SCHEMA_VERSION,
+            stream_id: occ.stream_id,
+            event_sequence,
+            keyword_id: occ.keyword_id,
+            n_letters: occ.letters.len() as u32,
+            start_frame: occ.start_frame,
+            end_frame: occ.end_frame,
+            start_ns: occ.start_ns,
+            end_ns: occ.end_ns,
+            publish_ns,
+            letters,
+        })
+    }
+
+    /// Checks a received event's header: schema version and letter count within capacity.
+    pub fn check(&self) -> Result<(), IpcError> {
+        check_version(self.schema_version)?;
+        check_count(self.n_letters as usize, MAX_LETTERS, |found, capacity| {
+            IpcError::TooManyLetters { found, capacity }
+        })
+    }
+
+    /// The schema version the writer used.
+    pub fn schema_version(&self) -> u32 {
+        self.schema_version
+    }
+
+    /// The stream.
+    pub fn stream_id(&self) -> u32 {
+        self.stream_id
+    }
+
+    /// The event's number within its stream (0, 1, 2, ...).
+    pub fn event_sequence(&self) -> u64 {
+        self.event_sequence
+    }
+
+    /// The keyword (unit motion) id.
+    pub fn keyword_id(&self) -> u32 {
+        self.keyword_id
+    }
+
+    /// The keyword's letters, clamped to the capacity.
+    pub fn letters(&self) -> &[u32] {
+        &self.letters[..(self.n_letters as usize).min(MAX_LETTERS)]
+    }
+
+    /// Sequence number of the first frame.
+    pub fn start_frame(&self) -> u64 {
+        self.start_frame
+    }
+
+    /// Sequence number one past the last frame.
+    pub fn end_frame(&self) -> u64 {
+        self.end_frame
+    }
+
+    /// Capture time of the first frame, ns.
+    pub fn start_ns(&self) -> u64 {
+        self.start_ns
+    }
+
+    /// Capture time at the end of the span, ns.
+    pub fn end_ns(&self) -> u64 {
+        self.end_ns
+    }
+
+    /// When the daemon published the event (CLOCK_MONOTONIC ns).
+    pub fn publish_ns(&self) -> u64 {
+        self.publish_ns
+    }
+
+    /// Stamps the publish time (the publisher does, just before sending).
+    pub fn set_publish_ns(&mut self, ns: u64) {
+        self.publish_ns = ns;
+    }
+
+    /// The event as one JSON Lines record in the DESIGN.md sec. 5 event format (no newline).
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(&EventRecord::from(self)).expect("an EventRecord always serializes")
+    }
+}
+
+/// A [`UnitMotionEvent`] as one JSON Lines object (DESIGN.md sec. 5), keys in the contract's
+/// order, plus the event's sequence number and publish time.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct EventRecord {
+    /// Stream id.
+    pub stream: u32,
+    /// Keyword id.
+    pub keyword: u32,
+    /// The keyword's letters.
+    pub letters: Vec<u32>,
+    /// First frame's sequence number.
+    pub start_frame: u64,
+    /// One past the last frame's sequence number.
+    pub end_frame: u64,
+    /// Capture time of the first frame, ns.
+    pub start_ns: u64,
+    /// Capture time at the end, ns.
+    pub end_ns: u64,
+    /// The event's number within its stream.
+    pub event: u64,
+    /// When the daemon published it, ns.
+    pub publish_ns: u64,
+}
+
+impl From<&UnitMotionEvent> for EventRecord {
+    fn from(e: &UnitMotionEvent) -> Self {
+        Self {
+            stream: e.stream_id,
+            keyword: e.keyword_id,
+            letters: e.letters().to_vec(),
+            start_frame: e.start_frame,
+            end_frame: e.end_frame,
+            start_ns: e.start_ns,
+            end_ns: e.end_ns,
+            event: e.event_sequence,
+            publish_ns: e.publish_ns,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::mem::{align_of, offset_of, size_of};
+
+    #[test]
+    fn frame_layout_matches_the_documented_offsets() {
+        assert_eq!(offset_of!(Frame, schema_version), 0);
+        assert_eq!(offset_of!(Frame, stream_id), 4);
+        assert_eq!(offset_of!(Frame, sequence), 8);
+        assert_eq!(offset_of!(Frame, capture_ns), 16);
+        assert_eq!(offset_of!(Frame, n_values), 24);
+        assert_eq!(offset_of!(Frame, reserved), 28);
+        assert_eq!(offset_of!(Frame, values), 32);
+        assert_eq!(size_of::<Frame>(), 32 + 4 * MAX_VALUES);
+        assert_eq!(size_of::<Frame>(), 544);
+        assert_eq!(align_of::<Frame>(), 8);
+    }
+
+    #[test]
+    fn event_layout_matches_the_documented_offsets() {
+        assert_eq!(offset_of!(UnitMotionEvent, schema_version), 0);
+        assert_eq!(offset_of!(UnitMotionEvent, stream_id), 4);
+        assert_eq!(offset_of!(UnitMotionEvent, event_sequence), 8);
+        assert_eq!(offset_of!(UnitMotionEvent, keyword_id), 16);
+        assert_eq!(offset_of!(UnitMotionEvent, n_letters), 20);
+        assert_eq!(offset_of!(UnitMotionEvent, start_frame), 24);
+        assert_eq!(offset_of!(UnitMotionEvent, end_frame), 32);
+        assert_eq!(offset_of!(UnitMotionEvent, start_ns), 40);
+        assert_eq!(offset_of!(UnitMotionEvent, end_ns), 48);
+        assert_eq!(offset_of!(UnitMotionEvent, publish_ns), 56);
+        assert_eq!(offset_of!(UnitMotionEvent, letters), 64);
+        assert_eq!(size_of::<UnitMotionEvent>(), 64 + 4 * MAX_LETTERS);
+        assert_eq!(size_of::<UnitMotionEvent>(), 192);
+        assert_eq!(align_of::<UnitMotionEvent>(), 8);
+    }
+
+    #[test]
+    fn type_names_carry_the_schema_version() {
+        use iceoryx2::prelude::ZeroCopySend;
+        // SAFETY: type_name only returns the derive's string.
+        let (f, e) = unsafe { (Frame::type_name(), UnitMotionEvent::type_name()) };
+        assert_eq!(f, format!("articulate.Frame.v{SCHEMA_VERSION}"));
+        assert_eq!(e, format!("articulate.UnitMotionEvent.v{SCHEMA_VERSION}"));
+    }
+
+    #[test]
+    fn frame_constructor_bounds_values() {
+        let f = Frame::new(3, 7, 11, &[1.0, 2.0]).unwrap();
+        assert_eq!(
+            (f.stream_id(), f.sequence(), f.capture_ns(), f.values()),
+            (3, 7, 11, &[1.0f32, 2.0][..])
+        );
+        f.check().unwrap();
+        let too_many = vec![0.0; MAX_VALUES + 1];
+        insta::assert_snapshot!(
+            Frame::new(0, 0, 0, &too_many).unwrap_err(),
+            @"a frame holds 1 to 128 values, got 129"
+        );
+        assert!(Frame::new(0, 0, 0, &[]).is_err());
+        assert!(Frame::new(0, 0, 0, &vec![0.0; MAX_VALUES]).is_ok());
+    }
+
+    #[test]
+    fn corrupt_received_frames_fail_check_and_never_read_out_of_bounds() {
+        let mut f = Frame::new(0, 0, 0, &[1.0]).unwrap();
+        f.n_values = 1000;
+        assert!(f.check().is_err());
+        assert_eq!(f.values().len(), MAX_VALUES);
+        let mut g = Frame::new(0, 0, 0, &[1.0]).unwrap();
+        g.schema_version = 99;
+        insta::assert_snapshot!(g.check().unwrap_err(), @"payload schema version 99, expected 1");
+    }
+
+    fn occurrence(letters: Vec<u32>, start: u64, end: u64) -> Occurrence {
+        Occurrence {
+            stream_id: 2,
+            keyword_id: 5,
+            letters,
+            start_frame: start,
+            end_frame: end,
+            start_ns: 100,
+            end_ns: 200,
+        }
+    }
+
+    #[test]
+    fn event_constructor_bounds_letters_and_span() {
+        let e = UnitMotionEvent::new(&occurrence(vec![10, 7, 14], 1200, 1337), 4, 999).unwrap();
+        e.check().unwrap();
+        assert_eq!(e.letters(), &[10, 7, 14]);
+        assert_eq!(
+            e.to_json(),
+            r#"{"stream":2,"keyword":5,"letters":[10,7,14],"start_frame":1200,"end_frame":1337,"start_ns":100,"end_ns":200,"event":4,"publish_ns":999}"#
+        );
+        insta::assert_snapshot!(
+            UnitMotionEvent::new(&occurrence(vec![1; MAX_LETTERS + 1], 0, 1), 0, 0).unwrap_err(),
+            @"an event holds 1 to 32 letters, got 33"
+        );
+        insta::assert_snapshot!(
+            UnitMotionEvent::new(&occurrence(vec![1], 5, 5), 0, 0).unwrap_err(),
+            @"an event's frame span [5, 5) is empty"
+        );
+    }
+}

@@ -1,0 +1,245 @@
+//! Opening the two services with the QoS every peer uses, so `open_or_create` agrees.
+//!
+//! Each publish-subscribe service has an event service of the same name: publishers
+//! `notify()` after sending and subscribers sleep on a listener or WaitSet (no busy polling).
+//!
+//! - Frames: safe overflow off, so a capture publisher is held back (never silently overrun)
+//!   when the daemon's ingest buffer is full; the ingest thread always drains into its rings.
+//! - Events: safe overflow on, so a slow controller loses its oldest events, never blocks the
+//!   daemon.
+
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::{event, publish_subscribe};
+
+use super::{Frame, IpcError, UnitMotionEvent};
+
+/// Samples a frames subscriber buffers before the publisher waits.
+pub const FRAMES_BUFFER: usize = 1024;
+/// Samples an events subscriber buffers before its oldest are overwritten.
+pub const EVENTS_BUFFER: usize = 1024;
+/// Capture publishers (and their notifiers) per frames service.
+pub const MAX_FRAME_PUBLISHERS: usize = 16;
+/// Controllers (subscribers) per events service.
+pub const MAX_EVENT_SUBSCRIBERS: usize = 16;
+
+/// The iceoryx2 service flavour used throughout (inter-process, ports stay on their thread).
+pub type Svc = ipc::Service;
+
+/// A node with iceoryx2's own logging reduced to errors (it warns about a missing config file).
+///
+/// iceoryx2 installs its SIGINT/SIGTERM handler lazily, on the first wait; the node waits once
+/// here so a signal arriving before the process's first real wait is handled, not fatal.
+pub fn node(name: &str) -> Result<Node<Svc>, IpcError> {
+    set_log_level_from_env_or(LogLevel::Error);
+    let node_name =
+        NodeName::new(name).map_err(|e| IpcError::iceoryx(format!("name node {name}"), e))?;
+    let node = NodeBuilder::new()
+        .name(&node_name)
+        .create::<Svc>()
+        .map_err(|e| IpcError::iceoryx("create node", e))?;
+    // An Err means a termination request is already pending: the caller's next wait sees it.
+    let _ = node.wait(core::time::Duration::ZERO);
+    Ok(node)
+}
+
+fn service_name(name: &str) -> Result<ServiceName, IpcError> {
+    ServiceName::new(name).map_err(|e| IpcError::iceoryx(format!("name service {name:?}"), e))
+}
+
+/// The frames publish-subscribe service.
+pub fn frames_service(
+    node: &Node<Svc>,
+    name: &str,
+) -> Result<publish_subscribe::PortFactory<Svc, Frame, ()>, IpcError> {
+    node.service_builder(&service_name(name)?)
+        .publish_subscribe::<Frame>()
+        .enable_safe_overflow(false)
+        .subscriber_max_buffer_size(FRAMES_BUFFER)
+        .history_size(0)
+        .max_publishers(MAX_FRAME_PUBLISHERS)
+        .max_subscribers(4)
+        .open_or_create()
+        .map_err(|e| IpcError::iceoryx(format!("open service {name}"), e))
+}
+
+/// The events publish-subscribe service.
+pub fn events_service(
+    node: &Node<Svc>,
+    name: &str,
+) -> Result<publish_subscribe::PortFactory<Svc, UnitMotionEvent, ()>, IpcError> {
+    node.service_builder(&service_name(name)?)
+        .publish_subscribe::<UnitMotionEvent>()
+        .enable_safe_overflow(true)
+        .subscriber_max_buffer_size(EVENTS_BUFFER)
+        .history_size(0)
+        .max_publishers(2)
+        .max_subscribers(MAX_EVENT_SUBSCRIBERS)
+        .open_or_create()
+        .map_err(|e| IpcError::iceoryx(format!("open service {name}"), e))
+}
+
+/// The wake-up event service paired with publish-subscribe service `name`.
+pub fn wake_service(node: &Node<Svc>, name: &str) -> Result<event::PortFactory<Svc>, IpcError> {
+    node.service_builder(&service_name(name)?)
+        .event()
+        .max_notifiers(MAX_FRAME_PUBLISHERS + 2)
+        .max_listeners(MAX_EVENT_SUBSCRIBERS + 2)
+        .open_or_create()
+        .map_err(|e| IpcError::iceoryx(format!("open event service {name}"), e))
+}
+
+/// A frames publisher with its notifier: what a capture process needs.
+pub struct FramePublisher {
+    service: publish_subscribe::PortFactory<Svc, Frame, ()>,
+    wake: event::PortFactory<Svc>,
+    publisher: Publisher<Svc, Frame, ()>,
+    notifier: iceoryx2::port::notifier::Notifier<Svc>,
+}
+
+impl FramePublisher {
+    /// Opens (or creates) the frames service `service` on `node`.
+    pub fn new(node: &Node<Svc>, service: &str) -> Result<Self, IpcError> {
+        let factory = frames_service(node, service)?;
+        let publisher = factory
+            .publisher_builder()
+            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+            .create()
+            .map_err(|e| IpcError::iceoryx("create frames publisher", e))?;
+        let wake = wake_service(node, service)?;
+        let notifier = wake
+            .notifier_builder()
+            .create()
+            .map_err(|e| IpcError::iceoryx("create frames notifier", e))?;
+        Ok(Self {
+            service: factory,
+            wake,
+            publisher,
+            notifier,
+        })
+    }
+
+    /// Daemons ready to take frames: subscribers that also listen for wake-ups (a daemon
+    /// creates its listener after its subscriber, so this counts daemons fully up).
+    pub fn n_subscribers(&self) -> usize {
+        let subscribers = self.service.dynamic_config().number_of_subscribers();
+        subscribers.min(self.wake.dynamic_config().number_of_listeners())
+    }
+
+    /// Sends one frame and wakes the subscribers; returns how many subscribers got it.
+    ///
+    /// 0 means nobody took it: no daemon, or a daemon that has not connected to this publisher
+    /// yet (iceoryx2 drops a sample for a subscriber that has not connected once its buffer is
+    /// full). [`FramePublisher::send_delivered`] retries until a daemon takes the frame.
+    pub fn send(&self, frame: &Frame) -> Result<usize, IpcError> {
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| IpcError::iceoryx("loan a frame sample", e))?;
+        let n = sample
+            .write_payload(*frame)
+            .send()
+            .map_err(|e| IpcError::iceoryx("send a frame", e))?;
+        self.notifier
+            .notify()
+            .map_err(|e| IpcError::iceoryx("notify frames listeners", e))?;
+        Ok(n)
+    }
+
+    /// Sends `frame` until at least one subscriber takes it, waiting on `node` (so SIGINT and
+    /// SIGTERM still end the process's loops) between tries. Returns `Ok(false)` on a
+    /// termination request, an error if nobody takes it within `timeout`.
+    pub fn send_delivered(
+        &self,
+        node: &Node<Svc>,
+        frame: &Frame,
+        timeout: core::time::Duration,
+    ) -> Result<bool, IpcError> {
+        let start = std::time::Instant::now();
+        loop {
+            if self.send(frame)? > 0 {
+                return Ok(true);
+            }
+            if start.elapsed() > timeout {
+                return Err(IpcError::NotDelivered {
+                    sequence: frame.sequence(),
+                    seconds: timeout.as_secs_f64(),
+                });
+            }
+            if node.wait(core::time::Duration::from_micros(500)).is_err() {
+                return Ok(false);
+            }
+        }
+    }
+}
+
+/// An events subscriber with its listener: what a controller needs.
+pub struct EventSubscriber {
+    subscriber: Subscriber<Svc, UnitMotionEvent, ()>,
+    listener: iceoryx2::port::listener::Listener<Svc>,
+}
+
+impl EventSubscriber {
+    /// Opens (or creates) the events service `service` on `node`.
+    pub fn new(node: &Node<Svc>, service: &str) -> Result<Self, IpcError> {
+        let subscriber = events_service(node, service)?
+            .subscriber_builder()
+            .buffer_size(EVENTS_BUFFER)
+            .create()
+            .map_err(|e| IpcError::iceoryx("create events subscriber", e))?;
+        let listener = wake_service(node, service)?
+            .listener_builder()
+            .create()
+            .map_err(|e| IpcError::iceoryx("create events listener", e))?;
+        // Connect now, so nothing published from here on is lost.
+        let _ = subscriber
+            .receive()
+            .map_err(|e| IpcError::iceoryx("receive events", e))?;
+        Ok(Self {
+            subscriber,
+            listener,
+        })
+    }
+
+    /// The listener, to attach to a WaitSet.
+    pub fn listener(&self) -> &iceoryx2::port::listener::Listener<Svc> {
+        &self.listener
+    }
+
+    /// Sleeps until notified or `timeout` passes, then hands every received event to `f`.
+    /// Events failing [`UnitMotionEvent::check`] are skipped and counted in the return value's
+    /// second field.
+    pub fn wait_and_drain(
+        &self,
+        timeout: core::time::Duration,
+        f: impl FnMut(&UnitMotionEvent),
+    ) -> Result<(usize, usize), IpcError> {
+        self.listener
+            .timed_wait(|_| {}, timeout)
+            .map_err(|e| IpcError::iceoryx("wait for events", e))?;
+        self.drain(f)
+    }
+
+    /// Consumes pending notifications and hands every received event to `f`; returns
+    /// (events handed over, events skipped as malformed).
+    pub fn drain(&self, mut f: impl FnMut(&UnitMotionEvent)) -> Result<(usize, usize), IpcError> {
+        self.listener
+            .try_wait(|_| {})
+            .map_err(|e| IpcError::iceoryx("consume event notifications", e))?;
+        let (mut good, mut bad) = (0, 0);
+        while let Some(sample) = self
+            .subscriber
+            .receive()
+            .map_err(|e| IpcError::iceoryx("receive events", e))?
+        {
+            if sample.payload().check().is_ok() {
+                f(sample.payload());
+                good += 1;
+            } else {
+                bad += 1;
+            }
+        }
+        Ok((good, bad))
+    }
+}

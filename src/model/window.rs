@@ -1,0 +1,184 @@
+//! The daemon's sliding window over one stream's reduced frames (DESIGN.md sec. 3, streaming).
+//!
+//! Holds at most W frames (T x k row-major, contiguous so a sweep sees one `&[f64]`), their
+//! labels, sequence numbers and capture times. Frames are numbered by arrival (`index`, from 0);
+//! labels of frames more than `settle_frames` behind the newest are *settled*, each exactly once,
+//! and only settled frames are ever evicted (so W must exceed `settle_frames`).
+
+/// One settled frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Settled {
+    /// Arrival index within the stream.
+    pub index: u64,
+    /// The publisher's sequence number.
+    pub sequence: u64,
+    /// Capture time, ns.
+    pub capture_ns: u64,
+    /// The frame's final label.
+    pub label: u32,
+}
+
+/// The sliding window.
+#[derive(Debug, Clone)]
+pub struct Window {
+    capacity: usize,
+    n_dims: usize,
+    data: Vec<f64>,
+    labels: Vec<u32>,
+    sequences: Vec<u64>,
+    capture_ns: Vec<u64>,
+    /// Arrival index of the window's first frame.
+    first: u64,
+    /// Arrival index of the first unsettled frame.
+    settled_to: u64,
+}
+
+impl Window {
+    /// An empty window of `capacity` (W) frames of `n_dims` (k) values.
+    pub fn new(capacity: usize, n_dims: usize) -> Self {
+        assert!(capacity >= 1 && n_dims >= 1, "window of 0 frames or dims");
+        // Room for a tick's worth of frames beyond W before eviction, without reallocating.
+        let room = capacity + capacity / 2 + 1;
+        Self {
+            capacity,
+            n_dims,
+            data: Vec::with_capacity(room * n_dims),
+            labels: Vec::with_capacity(room),
+            sequences: Vec::with_capacity(room),
+            capture_ns: Vec::with_capacity(room),
+            first: 0,
+            settled_to: 0,
+        }
+    }
+
+    /// Frames in the window.
+    pub fn len(&self) -> usize {
+        self.labels.len()
+    }
+
+    /// True when empty.
+    pub fn is_empty(&self) -> bool {
+        self.labels.is_empty()
+    }
+
+    /// k.
+    pub fn n_dims(&self) -> usize {
+        self.n_dims
+    }
+
+    /// Frames ever pushed.
+    pub fn n_pushed(&self) -> u64 {
+        self.first + self.len() as u64
+    }
+
+    /// Appends a reduced frame with an initial label (e.g. the previous frame's).
+    pub fn push(&mut self, y: &[f64], label: u32, sequence: u64, capture_ns: u64) {
+        debug_assert_eq!(y.len(), self.n_dims);
+        self.data.extend_from_slice(y);
+        self.labels.push(label);
+        self.sequences.push(sequence);
+        self.capture_ns.push(capture_ns);
+    }
+
+    /// Drops the oldest frames beyond W, but never an unsettled one.
+    pub fn evict(&mut self) {
+        let over = self.len().saturating_sub(self.capacity);
+        let settled_in_window = (self.settled_to - self.first) as usize;
+        let n = over.min(settled_in_window);
+        if n > 0 {
+            self.data.drain(..n * self.n_dims);
+            self.labels.drain(..n);
+            self.sequences.drain(..n);
+            self.capture_ns.drain(..n);
+            self.first += n as u64;
+        }
+    }
+
+    /// The window's frames, T x k row-major.
+    pub fn data(&self) -> &[f64] {
+        &self.data
+    }
+
+    /// The labels (resampled in place by the sweeps).
+    pub fn labels(&self) -> &[u32] {
+        &self.labels
+    }
+
+    /// The labels, mutable.
+    pub fn labels_mut(&mut self) -> &mut [u32] {
+        &mut self.labels
+    }
+
+    /// The newest label, if any.
+    pub fn last_label(&self) -> Option<u32> {
+        self.labels.last().copied()
+    }
+
+    /// Capture time of the newest frame.
+    pub fn last_capture_ns(&self) -> Option<u64> {
+        self.capture_ns.last().copied()
+    }
+
+    /// Hands every not yet settled frame at least `settle_frames` behind the newest to `f`,
+    /// oldest first, each exactly once over the window's life. `settle_frames = 0` settles all.
+    pub fn settle(&mut self, settle_frames: usize, mut f: impl FnMut(Settled)) {
+        let upto = self.n_pushed().saturating_sub(settle_frames as u64);
+        while self.settled_to < upto {
+            let i = (self.settled_to - self.first) as usize;
+            f(Settled {
+                index: self.settled_to,
+                sequence: self.sequences[i],
+                capture_ns: self.capture_ns[i],
+                label: self.labels[i],
+            });
+            self.settled_to += 1;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_frame_settles_once_in_order_and_only_settled_frames_are_evicted() {
+        let mut w = Window::new(10, 2);
+        let mut settled = Vec::new();
+        for t in 0..50u64 {
+            w.push(&[t as f64, -(t as f64)], (t % 3) as u32, 100 + t, 1000 * t);
+            if t % 4 == 3 {
+                w.settle(6, |s| settled.push(s));
+                w.evict();
+                assert!(w.len() <= 10 + 4, "bounded");
+                assert_eq!(w.data().len(), w.len() * 2);
+                // The newest 6 are never settled yet, so still in the window.
+                assert!(w.len() as u64 >= 6.min(t + 1));
+            }
+        }
+        w.settle(0, |s| settled.push(s));
+        let idx: Vec<u64> = settled.iter().map(|s| s.index).collect();
+        assert_eq!(idx, (0..50).collect::<Vec<_>>());
+        assert!(
+            settled
+                .iter()
+                .all(|s| s.sequence == 100 + s.index && s.label == (s.index % 3) as u32)
+        );
+        // The window's first row is the oldest kept frame.
+        w.evict();
+        assert_eq!(w.len(), 10);
+        assert_eq!(w.data()[0], 40.0);
+    }
+
+    #[test]
+    fn unsettled_frames_stay_even_beyond_capacity() {
+        let mut w = Window::new(3, 1);
+        for t in 0..8u64 {
+            w.push(&[t as f64], 0, t, t);
+        }
+        w.settle(6, |_| {});
+        w.evict();
+        // 2 settled, 6 unsettled: only the 2 settled may go, leaving 6 > W.
+        assert_eq!(w.len(), 6);
+        assert_eq!(w.data()[0], 2.0);
+    }
+}

@@ -1,0 +1,384 @@
+//! Seeded synthetic double-articulation recordings with planted unit motions, and span scores.
+//!
+//! The generative story mirrors the seed study's assumption (sec. 2.1): an *elemental motion*
+//! is a Gaussian in joint space (frames drawn i.i.d. around its mean), a *unit motion* is a fixed
+//! left-to-right sequence of elemental motions, and a performance is unit motions separated by
+//! fillers (a few random elemental motions from states no unit uses). Letter durations vary, so
+//! occurrences of one unit differ in length. State means live in a low-rank subspace
+//! (`n_latent` dims mapped linearly to `n_channels` joint channels), so PCA has structure to find.
+//!
+//! [`span_scores`] scores detected spans against the planted ones with the seed study's
+//! concordance rate r_c (sec. 4.3): r_c = 2 · overlap / (len_i + len_j).
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use rand::RngExt;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+use crate::frame::Recording;
+use crate::rng::SeedRng;
+
+/// What to generate.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SynthSpec {
+    /// Seed of the generator.
+    pub seed: u64,
+    /// Joint channels per frame, D.
+    pub n_channels: usize,
+    /// Dimension of the subspace the state means live in.
+    pub n_latent: usize,
+    /// Frame rate, Hz.
+    pub frame_rate_hz: f64,
+    /// Length of the recording in frames (the last unit occurrence ends before it).
+    pub n_frames: usize,
+    /// Unit motions planted.
+    pub n_units: usize,
+    /// Letters (elemental motions) per unit motion.
+    pub letters_per_unit: usize,
+    /// Elemental-motion states used only by fillers.
+    pub n_filler_states: usize,
+    /// Shortest letter duration, frames.
+    pub min_letter_frames: usize,
+    /// Longest letter duration, frames.
+    pub max_letter_frames: usize,
+    /// Fewest filler letters between two unit occurrences.
+    pub min_filler_letters: usize,
+    /// Most filler letters between two unit occurrences.
+    pub max_filler_letters: usize,
+    /// Standard deviation of the state means (per latent dim).
+    pub mean_scale: f64,
+    /// Standard deviation of the per-frame noise (per channel).
+    pub noise_sd: f64,
+}
+
+impl Default for SynthSpec {
+    fn default() -> Self {
+        Self {
+            seed: 7,
+            n_channels: 16,
+            n_latent: 4,
+            frame_rate_hz: 60.0,
+            n_frames: 4800,
+            n_units: 3,
+            letters_per_unit: 3,
+            n_filler_states: 4,
+            min_letter_frames: 24,
+            max_letter_frames: 36,
+            min_filler_letters: 1,
+            max_filler_letters: 2,
+            mean_scale: 1.0,
+            noise_sd: 0.08,
+        }
+    }
+}
+
+/// One planted occurrence of a unit motion.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Planted {
+    /// Which unit motion (index into [`Synthetic::units`]).
+    pub unit: usize,
+    /// First frame.
+    pub start_frame: u64,
+    /// One past the last frame.
+    pub end_frame: u64,
+}
+
+/// A generated recording and its ground truth.
+#[derive(Debug, Clone)]
+pub struct Synthetic {
+    /// What was generated.
+    pub spec: SynthSpec,
+    /// The frames.
+    pub recording: Recording,
+    /// The true elemental-motion state of each frame.
+    pub labels: Vec<u32>,
+    /// Each unit motion's letters (state indices).
+    pub units: Vec<Vec<u32>>,
+    /// The planted occurrences, in time order.
+    pub planted: Vec<Planted>,
+}
+
+/// The ground truth as written next to a generated CSV.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Truth {
+    /// The spec (with its seed) that regenerates the recording.
+    pub spec: SynthSpec,
+    /// Each unit motion's letters.
+    pub units: Vec<Vec<u32>>,
+    /// The planted occurrences.
+    pub planted: Vec<Planted>,
+}
+
+fn normal(rng: &mut SeedRng) -> f64 {
+    Distribution::<f64>::sample(&StandardNormal, rng)
+}
+
+impl Synthetic {
+    /// Generates a recording from `spec` (the same spec gives the same recording).
+    pub fn generate(spec: &SynthSpec) -> Self {
+        let mut rng = crate::rng::seeded(spec.seed);
+        let n_unit_states = spec.n_units * spec.letters_per_unit;
+        let n_states = n_unit_states + spec.n_filler_states;
+        // Linear map latent -> channels, and the state means through it.
+        let map: Vec<f64> = (0..spec.n_channels * spec.n_latent)
+            .map(|_| normal(&mut rng) / (spec.n_latent as f64).sqrt())
+            .collect();
+        let means: Vec<Vec<f64>> = (0..n_states)
+            .map(|_| {
+                let z: Vec<f64> = (0..spec.n_latent)
+                    .map(|_| spec.mean_scale * normal(&mut rng))
+                    .collect();
+                (0..spec.n_channels)
+                    .map(|c| {
+                        (0..spec.n_latent)
+                            .map(|l| map[c * spec.n_latent + l] * z[l])
+                            .sum()
+                    })
+                    .collect()
+            })
+            .collect();
+        // Units use disjoint states 0..n_unit_states in order; fillers use the rest.
+        let units: Vec<Vec<u32>> = (0..spec.n_units)
+            .map(|u| {
+                (0..spec.letters_per_unit)
+                    .map(|l| (u * spec.letters_per_unit + l) as u32)
+                    .collect()
+            })
+            .collect();
+        let mut labels = Vec::with_capacity(spec.n_frames);
+        let mut planted = Vec::new();
+        let letter_len =
+            |rng: &mut SeedRng| rng.random_range(spec.min_letter_frames..=spec.max_letter_frames);
+        let mut last_state = u32::MAX;
+        let max_unit_len = spec.letters_per_unit * spec.max_letter_frames;
+        loop {
+            let n_fill = rng.random_range(spec.min_filler_letters..=spec.max_filler_letters);
+            for _ in 0..n_fill {
+                if spec.n_filler_states == 0 {
+                    break;
+                }
+                let mut s;
+                loop {
+                    s = (n_unit_states + rng.random_range(0..spec.n_filler_states)) as u32;
+                    if s != last_state || spec.n_filler_states == 1 {
+                        break;
+                    }
+                }
+                let len = letter_len(&mut rng);
+                labels.extend(std::iter::repeat_n(s, len));
+                last_state = s;
+            }
+            if labels.len() + max_unit_len > spec.n_frames {
+                break;
+            }
+            let unit = rng.random_range(0..spec.n_units);
+            let start = labels.len();
+            for &s in &units[unit] {
+                let len = letter_len(&mut rng);
+                labels.extend(std::iter::repeat_n(s, len));
+                last_state = s;
+            }
+            planted.push(Planted {
+                unit,
+                start_frame: start as u64,
+                end_frame: labels.len() as u64,
+            });
+        }
+        labels.truncate(spec.n_frames);
+        // Fill up to n_frames with the last state.
+        while labels.len() < spec.n_frames {
+            labels.push(last_state);
+        }
+        let mut values = Vec::with_capacity(spec.n_frames * spec.n_channels);
+        for &s in &labels {
+            for m in &means[s as usize] {
+                values.push(m + spec.noise_sd * normal(&mut rng));
+            }
+        }
+        let recording = Recording {
+            name: format!("synthetic-seed{}", spec.seed),
+            path: PathBuf::new(),
+            n_dims: spec.n_channels,
+            values,
+            channels: Some((0..spec.n_channels).map(|c| format!("ch{c}")).collect()),
+            frame_rate_hz: Some(spec.frame_rate_hz),
+        };
+        Self {
+            spec: spec.clone(),
+            recording,
+            labels,
+            units,
+            planted,
+        }
+    }
+
+    /// The ground truth (spec, units, planted occurrences).
+    pub fn truth(&self) -> Truth {
+        Truth {
+            spec: self.spec.clone(),
+            units: self.units.clone(),
+            planted: self.planted.clone(),
+        }
+    }
+
+    /// Writes the frames as CSV (a header row, 5 decimals) readable by [`Recording::read`].
+    pub fn write_csv(&self, out: &mut impl Write) -> std::io::Result<()> {
+        let names: Vec<String> = (0..self.spec.n_channels)
+            .map(|c| format!("ch{c}"))
+            .collect();
+        writeln!(out, "{}", names.join(","))?;
+        let mut line = String::new();
+        for t in 0..self.recording.n_frames() {
+            line.clear();
+            for (c, v) in self.recording.frame(t).iter().enumerate() {
+                if c > 0 {
+                    line.push(',');
+                }
+                line.push_str(&format!("{v:.5}"));
+            }
+            writeln!(out, "{line}")?;
+        }
+        Ok(())
+    }
+}
+
+/// The seed study's concordance rate of spans [a0, a1) and [b0, b1):
+/// r_c = 2 · (min(a1, b1) − max(a0, b0)) / ((a1 − a0) + (b1 − b0)), 0 when disjoint.
+pub fn concordance(a: (u64, u64), b: (u64, u64)) -> f64 {
+    let overlap = a.1.min(b.1) as f64 - a.0.max(b.0) as f64;
+    let total = (a.1 - a.0 + b.1 - b.0) as f64;
+    if overlap <= 0.0 || total <= 0.0 {
+        0.0
+    } else {
+        2.0 * overlap / total
+    }
+}
+
+/// Precision and recall of detected spans against planted ones.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SpanScores {
+    /// Fraction of detected spans with a planted span at concordance >= the threshold.
+    pub precision: f64,
+    /// Fraction of planted spans with a detected span at concordance >= the threshold.
+    pub recall: f64,
+    /// Detected spans.
+    pub n_detected: usize,
+    /// Planted spans.
+    pub n_planted: usize,
+}
+
+/// Scores `detected` against `planted` spans: a span matches when some span of the other set
+/// has concordance rate >= `min_concordance` with it. Empty sets score 0.
+pub fn span_scores(
+    planted: &[(u64, u64)],
+    detected: &[(u64, u64)],
+    min_concordance: f64,
+) -> SpanScores {
+    let matches = |x: &(u64, u64), set: &[(u64, u64)]| {
+        set.iter().any(|y| concordance(*x, *y) >= min_concordance)
+    };
+    let frac = |n: usize, d: usize| if d == 0 { 0.0 } else { n as f64 / d as f64 };
+    let hit_d = detected.iter().filter(|d| matches(d, planted)).count();
+    let hit_p = planted.iter().filter(|p| matches(p, detected)).count();
+    SpanScores {
+        precision: frac(hit_d, detected.len()),
+        recall: frac(hit_p, planted.len()),
+        n_detected: detected.len(),
+        n_planted: planted.len(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn same_seed_same_recording_and_planted_spans_follow_the_units() {
+        let spec = SynthSpec::default();
+        let (a, b) = (Synthetic::generate(&spec), Synthetic::generate(&spec));
+        assert_eq!(a.recording, b.recording);
+        assert_eq!(a.recording.n_frames(), spec.n_frames);
+        let c = Synthetic::generate(&SynthSpec {
+            seed: 8,
+            ..spec.clone()
+        });
+        assert_ne!(a.recording.values, c.recording.values);
+        assert!(a.planted.len() >= 15, "{}", a.planted.len());
+        for p in &a.planted {
+            // The labels inside a planted span, runs collapsed, are exactly the unit's letters.
+            let mut letters: Vec<u32> =
+                a.labels[p.start_frame as usize..p.end_frame as usize].to_vec();
+            letters.dedup();
+            assert_eq!(letters, a.units[p.unit]);
+            let len = (p.end_frame - p.start_frame) as usize;
+            assert!(len >= spec.letters_per_unit * spec.min_letter_frames);
+            assert!(len <= spec.letters_per_unit * spec.max_letter_frames);
+        }
+        for w in a.planted.windows(2) {
+            assert!(
+                w[0].end_frame < w[1].start_frame,
+                "a filler separates occurrences"
+            );
+        }
+        // Every unit is planted more than once.
+        for u in 0..spec.n_units {
+            assert!(a.planted.iter().filter(|p| p.unit == u).count() >= 2);
+        }
+    }
+
+    #[test]
+    fn csv_round_trips_through_the_reader() {
+        let spec = SynthSpec {
+            n_frames: 300,
+            ..SynthSpec::default()
+        };
+        let s = Synthetic::generate(&spec);
+        let mut buf = Vec::new();
+        s.write_csv(&mut buf).unwrap();
+        let r =
+            crate::frame::parse_csv(std::str::from_utf8(&buf).unwrap(), "x.csv".as_ref()).unwrap();
+        assert_eq!(r.n_frames(), 300);
+        assert_eq!(r.n_dims, spec.n_channels);
+        for (x, y) in r.values.iter().zip(&s.recording.values) {
+            assert!((x - y).abs() <= 5e-6);
+        }
+    }
+
+    #[test]
+    fn the_bundled_recording_is_what_the_generator_writes() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/data/");
+        let s = Synthetic::generate(&SynthSpec::default());
+        let mut csv = Vec::new();
+        s.write_csv(&mut csv).unwrap();
+        let bundled = std::fs::read(format!("{dir}synthetic_units.csv")).unwrap();
+        assert!(
+            csv == bundled,
+            "examples/data/synthetic_units.csv differs from seed 7"
+        );
+        let truth: Truth = serde_json::from_str(
+            &std::fs::read_to_string(format!("{dir}synthetic_units.truth.json")).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(truth, s.truth());
+    }
+
+    #[test]
+    fn concordance_follows_the_study_definition() {
+        assert_eq!(concordance((0, 10), (0, 10)), 1.0);
+        assert_eq!(concordance((0, 10), (10, 20)), 0.0);
+        assert_eq!(concordance((0, 10), (5, 15)), 0.5);
+        assert!((concordance((0, 10), (0, 30)) - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn span_scores_count_matches_both_ways() {
+        let planted = [(0, 10), (20, 30), (40, 50)];
+        let detected = [(1, 10), (21, 31), (100, 110), (22, 29)];
+        let s = span_scores(&planted, &detected, 0.5);
+        assert_eq!(s.precision, 0.75);
+        assert!((s.recall - 2.0 / 3.0).abs() < 1e-12);
+        assert_eq!(span_scores(&planted, &[], 0.5).recall, 0.0);
+    }
+}

@@ -1,0 +1,12 @@
+//! Integration tests: the real `articulate` binary over real iceoryx2 shared memory.
+//!
+//! Each test gets its own service names (test name + pid + counter) and temp dir, so tests run
+//! in parallel; processes are synchronised on readiness (log lines, exits), never on sleeps; a
+//! watchdog only turns a hang into a failure.
+
+/// Process harness: spawning, readiness, signals, stats.
+#[path = "integration/common.rs"]
+mod common;
+/// Frames in: validation, counters, every frame received, publisher faults, shutdown.
+#[path = "integration/ingest.rs"]
+mod ingest;

@@ -1,0 +1,235 @@
+use std::io::{BufRead, BufReader};
+use std::path::PathBuf;
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+use articulate::daemon::Stats;
+use crossbeam_channel::Receiver;
+
+/// Longest any single wait may take before the test fails (a guard, not a synchronisation).
+pub const WATCHDOG: Duration = Duration::from_secs(120);
+
+static COUNTER: AtomicUsize = AtomicUsize::new(0);
+
+/// An isolated environment: temp dir, unique service names, a config file.
+pub struct Env {
+    pub dir: tempfile::TempDir,
+    pub frames: String,
+    pub config: PathBuf,
+    pub stats: PathBuf,
+}
+
+impl Env {
+    /// `extra` is TOML appended to the test's config (sections other than [ipc] and [daemon]
+    /// or daemon keys besides the ones set here).
+    pub fn new(test: &str, daemon_extra: &str, extra: &str) -> Self {
+        let dir = tempfile::tempdir().unwrap();
+        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+        let base = format!("articulate-it/{test}/{}/{n}", std::process::id());
+        let frames = format!("{base}/frames");
+        let events = format!("{base}/events");
+        let stats = dir.path().join("stats.json");
+        let config = dir.path().join("config.toml");
+        let text = format!(
+            "[ipc]\nframes_service = \"{frames}\"\nevents_service = \"{events}\"\n\
+             [daemon]\nstats_file = \"{}\"\nstats_interval_s = 3600.0\n{daemon_extra}\n{extra}\n",
+            stats.display()
+        );
+        std::fs::write(&config, text).unwrap();
+        Self {
+            dir,
+            frames,
+            config,
+            stats,
+        }
+    }
+
+    pub fn path(&self, name: &str) -> PathBuf {
+        self.dir.path().join(name)
+    }
+
+    /// The daemon's final counters (written at shutdown).
+    pub fn final_stats(&self) -> Stats {
+        let s: Stats =
+            serde_json::from_str(&std::fs::read_to_string(&self.stats).unwrap()).unwrap();
+        assert!(s.final_record, "stats file is not the final record");
+        s
+    }
+}
+
+/// A child process whose stderr (and optionally stdout) lines arrive on channels.
+pub struct Proc {
+    pub child: Child,
+    pub stderr: Receiver<String>,
+    pub stdout: Option<Receiver<String>>,
+    pub stderr_seen: Vec<String>,
+}
+
+fn lines(r: impl std::io::Read + Send + 'static) -> Receiver<String> {
+    let (tx, rx) = crossbeam_channel::unbounded();
+    std::thread::spawn(move || {
+        for line in BufReader::new(r).lines() {
+            let Ok(line) = line else { break };
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    rx
+}
+
+pub fn bin() -> &'static str {
+    env!("CARGO_BIN_EXE_articulate")
+}
+
+impl Proc {
+    pub fn spawn(args: &[&str], capture_stdout: bool) -> Self {
+        let mut child = Command::new(bin())
+            .args(args)
+            .env("ARTICULATE_LOG", "info")
+            .stdin(Stdio::null())
+            .stdout(if capture_stdout {
+                Stdio::piped()
+            } else {
+                Stdio::null()
+            })
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let stderr = lines(child.stderr.take().unwrap());
+        let stdout = child.stdout.take().map(lines);
+        Self {
+            child,
+            stderr,
+            stdout,
+            stderr_seen: Vec::new(),
+        }
+    }
+
+    pub fn daemon(env: &Env) -> Self {
+        let mut p = Self::spawn(&["daemon", "--config", env.config.to_str().unwrap()], false);
+        p.wait_stderr("daemon ready");
+        p
+    }
+
+    /// Blocks until a stderr line contains `pat` (the readiness event); panics on EOF/watchdog.
+    pub fn wait_stderr(&mut self, pat: &str) -> String {
+        let deadline = Instant::now() + WATCHDOG;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.stderr.recv_timeout(left) {
+                Ok(line) => {
+                    self.stderr_seen.push(line.clone());
+                    if line.contains(pat) {
+                        return line;
+                    }
+                }
+                Err(e) => panic!(
+                    "waiting for {pat:?} on stderr: {e}; seen:\n{}",
+                    self.stderr_seen.join("\n")
+                ),
+            }
+        }
+    }
+
+    pub fn signal(&self, sig: libc::c_int) {
+        // SAFETY: kill(2) on our own child.
+        let rc = unsafe { libc::kill(self.child.id() as libc::pid_t, sig) };
+        assert_eq!(rc, 0, "kill({}, {sig})", self.child.id());
+    }
+
+    /// Waits for exit under the watchdog, collecting the rest of stderr.
+    pub fn wait_exit(&mut self) -> ExitStatus {
+        let deadline = Instant::now() + WATCHDOG;
+        loop {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                // The reader thread ends at EOF; collect what is left.
+                while let Ok(line) = self.stderr.recv_timeout(Duration::from_secs(10)) {
+                    self.stderr_seen.push(line);
+                }
+                return status;
+            }
+            match self.stderr.recv_timeout(Duration::from_millis(100)) {
+                Ok(line) => self.stderr_seen.push(line),
+                Err(_) if Instant::now() > deadline => {
+                    let _ = self.child.kill();
+                    panic!(
+                        "process did not exit; stderr:\n{}",
+                        self.stderr_seen.join("\n")
+                    );
+                }
+                Err(_) => {}
+            }
+        }
+    }
+
+    /// Every stdout line until EOF (under the watchdog).
+    pub fn stdout_lines(&mut self) -> Vec<String> {
+        let rx = self.stdout.as_ref().expect("stdout captured");
+        let mut out = Vec::new();
+        let deadline = Instant::now() + WATCHDOG;
+        loop {
+            match rx.recv_timeout(deadline.saturating_duration_since(Instant::now())) {
+                Ok(l) => out.push(l),
+                Err(crossbeam_channel::RecvTimeoutError::Disconnected) => return out,
+                Err(e) => panic!("stdout: {e}"),
+            }
+        }
+    }
+
+    pub fn stderr_count(&self, pat: &str) -> usize {
+        self.stderr_seen.iter().filter(|l| l.contains(pat)).count()
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        // A failing test must not leave processes behind.
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// Writes a seeded synthetic recording as CSV; returns its path and frame count.
+pub fn synthetic_csv(env: &Env, spec: &articulate::synth::SynthSpec) -> (PathBuf, usize) {
+    let s = articulate::synth::Synthetic::generate(spec);
+    let path = env.path("rec.csv");
+    let mut f = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
+    s.write_csv(&mut f).unwrap();
+    (path, s.recording.n_frames())
+}
+
+/// Parses `sent N frames` from a replay's stdout.
+pub fn sent_frames(lines: &[String]) -> u64 {
+    let line = lines
+        .iter()
+        .find(|l| l.starts_with("sent "))
+        .unwrap_or_else(|| panic!("no 'sent' line in {lines:?}"));
+    line.split_whitespace().nth(1).unwrap().parse().unwrap()
+}
+
+/// True if an iceoryx2 node of process `pid` still exists (alive or dead).
+pub fn node_of_pid_exists(pid: u32) -> bool {
+    use iceoryx2::node::{NodeState, NodeView};
+    use iceoryx2::prelude::*;
+    let mut found = false;
+    Node::<ipc::Service>::list(Config::global_config(), |state| {
+        let details = match &state {
+            NodeState::Alive(v) => v.details().clone(),
+            NodeState::Dead(v) => v.details().clone(),
+            _ => None,
+        };
+        if let Some(d) = details
+            && d.process_id().value() as u32 == pid
+        {
+            found = true;
+            return CallbackProgression::Stop;
+        }
+        CallbackProgression::Continue
+    })
+    .unwrap();
+    found
+}

@@ -1,0 +1,161 @@
+use articulate::ipc::Frame;
+use articulate::ipc::ports::{self, FramePublisher};
+use articulate::synth::SynthSpec;
+
+use crate::common::{Env, Proc, node_of_pid_exists, sent_frames, synthetic_csv};
+
+fn publisher(env: &Env, name: &str) -> (iceoryx2::node::Node<ports::Svc>, FramePublisher) {
+    let node = ports::node(name).unwrap();
+    let publisher = FramePublisher::new(&node, &env.frames).unwrap();
+    assert!(publisher.n_subscribers() >= 1, "the daemon is ready");
+    (node, publisher)
+}
+
+fn frame(seq: u64, values: &[f32]) -> Frame {
+    Frame::new(0, seq, 1_000 * seq, values).unwrap()
+}
+
+#[test]
+fn bad_frames_are_rejected_and_counted_while_the_daemon_keeps_running() {
+    let env = Env::new("bad-frames", "workers = 1", "");
+    let mut daemon = Proc::daemon(&env);
+    let (node, publisher) = publisher(&env, "it-bad-frames");
+    let good = [0.5f32; 8];
+    let mut seq = 0;
+    let timeout = std::time::Duration::from_secs(60);
+    let send = |values: &[f32], seq: u64| {
+        assert!(
+            publisher
+                .send_delivered(&node, &frame(seq, values), timeout)
+                .unwrap()
+        )
+    };
+    for _ in 0..10 {
+        send(&good, seq);
+        seq += 1;
+    }
+    let mut nan = good;
+    nan[3] = f32::NAN;
+    send(&nan, seq); // rejected: NaN
+    seq += 1;
+    let mut inf = good;
+    inf[0] = f32::NEG_INFINITY;
+    send(&inf, seq); // rejected: inf
+    seq += 1;
+    send(&[0.5; 9], seq); // rejected: 9 values, the stream has 8
+    seq += 1;
+    send(&good, seq - 5); // rejected: backwards (the last accepted is 9)
+    send(&good, 9); // rejected: repeats the last accepted sequence number
+    for _ in 0..10 {
+        send(&good, seq);
+        seq += 1;
+    }
+    // The daemon is still running: it sees the next good frame's stream too.
+    daemon.signal(libc::SIGTERM);
+    assert!(daemon.wait_exit().success());
+    let stats = env.final_stats();
+    let s = &stats.streams[0];
+    assert_eq!(s.received, 25);
+    assert_eq!(s.accepted, 20);
+    assert_eq!(s.processed, 20);
+    assert_eq!(s.rejected["non_finite"], 2);
+    assert_eq!(s.rejected["width"], 1);
+    assert_eq!(s.rejected["backwards"], 2);
+    // One warning per reason per interval, not one per frame.
+    assert_eq!(daemon.stderr_count("frame rejected"), 3);
+    assert_eq!(daemon.stderr_count("reason=\"backwards\""), 1);
+}
+
+#[test]
+fn every_frame_sent_by_replay_is_received_accepted_and_processed() {
+    let env = Env::new("every-frame", "", "");
+    let (csv, n) = synthetic_csv(&env, &SynthSpec::default());
+    let mut daemon = Proc::daemon(&env);
+    let mut replay = Proc::spawn(
+        &[
+            "replay",
+            csv.to_str().unwrap(),
+            "--speed",
+            "0",
+            "--config",
+            env.config.to_str().unwrap(),
+        ],
+        true,
+    );
+    assert!(replay.wait_exit().success());
+    let sent = sent_frames(&replay.stdout_lines());
+    assert_eq!(sent, n as u64);
+    daemon.signal(libc::SIGTERM);
+    assert!(daemon.wait_exit().success());
+    let s = &env.final_stats().streams[0];
+    assert_eq!(
+        (s.received, s.accepted, s.processed, s.dropped),
+        (sent, sent, sent, 0)
+    );
+}
+
+#[test]
+fn a_sigkilled_publisher_restarted_continues_the_stream() {
+    let env = Env::new("publisher-kill", "", "");
+    let (csv, _) = synthetic_csv(&env, &SynthSpec::default());
+    let mut daemon = Proc::daemon(&env);
+    let config = env.config.to_str().unwrap();
+    let csv = csv.to_str().unwrap();
+    let mut first = Proc::spawn(&["replay", csv, "--speed", "1", "--config", config], false);
+    // The daemon has the stream: the publisher is mid-recording when it is killed.
+    daemon.wait_stderr("new stream");
+    first.signal(libc::SIGKILL);
+    assert!(!first.wait_exit().success());
+    // The restarted capture continues the numbering.
+    let mut second = Proc::spawn(
+        &[
+            "replay",
+            csv,
+            "--speed",
+            "0",
+            "--first-sequence",
+            "1000000",
+            "--config",
+            config,
+        ],
+        true,
+    );
+    assert!(second.wait_exit().success());
+    let sent = sent_frames(&second.stdout_lines());
+    daemon.signal(libc::SIGTERM);
+    assert!(daemon.wait_exit().success());
+    let s = &env.final_stats().streams[0];
+    assert!(
+        s.received > sent,
+        "frames of both publishers: {}",
+        s.received
+    );
+    assert_eq!(s.accepted, s.received);
+    assert_eq!(s.processed, s.received);
+    assert_eq!(s.rejected.values().sum::<u64>(), 0);
+    assert_eq!(daemon.stderr_count("ERROR"), 0);
+}
+
+#[test]
+fn sigterm_exits_cleanly_and_releases_the_daemons_iceoryx2_resources() {
+    let env = Env::new("sigterm", "", "");
+    let mut daemon = Proc::daemon(&env);
+    let pid = daemon.child.id();
+    assert!(node_of_pid_exists(pid));
+    daemon.signal(libc::SIGTERM);
+    let status = daemon.wait_exit();
+    assert!(status.success(), "{status:?}");
+    assert!(daemon.stderr_count("daemon stopped cleanly") == 1);
+    assert!(!node_of_pid_exists(pid), "the daemon's node is gone");
+    // The final stats were written.
+    assert!(env.final_stats().streams.is_empty());
+}
+
+#[test]
+fn sigint_also_shuts_down_cleanly() {
+    let env = Env::new("sigint", "", "");
+    let mut daemon = Proc::daemon(&env);
+    daemon.signal(libc::SIGINT);
+    assert!(daemon.wait_exit().success());
+    assert_eq!(daemon.stderr_count("daemon stopped cleanly"), 1);
+}
