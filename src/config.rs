@@ -93,6 +93,16 @@ pub enum PriorMode {
     Absolute,
 }
 
+/// How the sampler's first state is chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum InitMode {
+    /// State means by k-means++ seeding on the frames, covariances at the prior mean.
+    Kmeans,
+    /// Every θ_k drawn from its prior (Fox et al.; pyhsmm).
+    Prior,
+}
+
 /// `[model]`: the sticky HDP-HMM (Fox et al. 2011; seed study sec. 2.4).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -131,6 +141,8 @@ pub struct ModelConfig {
     pub rho_a: f64,
     /// d of the Beta(c, d) hyperprior on ρ.
     pub rho_b: f64,
+    /// The sampler's starting point: `kmeans` or `prior`.
+    pub init: InitMode,
     /// Jitter added to a covariance's diagonal, as a multiple of the data variance, when its
     /// Cholesky factorisation fails (0 = fail with an error instead).
     pub cov_jitter: f64,
@@ -145,7 +157,7 @@ impl Default for ModelConfig {
             kappa: 1.0,
             prior: PriorMode::Auto,
             mean_prior_scale: 10.0,
-            cov_prior_scale: 0.1,
+            cov_prior_scale: 1.0,
             d_s: 1e-3,
             d_f: 1e-4,
             nu_offset: 3.0,
@@ -156,6 +168,7 @@ impl Default for ModelConfig {
             gamma_rate: 0.01,
             rho_a: 10.0,
             rho_b: 1.0,
+            init: InitMode::Kmeans,
             cov_jitter: 1e-9,
         }
     }

@@ -23,6 +23,7 @@ pub mod error;
 pub mod frame;
 pub mod metrics;
 pub mod model;
+pub mod offline;
 pub mod reduce;
 pub mod rng;
 

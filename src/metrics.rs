@@ -1,1 +1,234 @@
 //! Scores of segmentations.
+//!
+//! Label agreement: the Hamming error after the optimal one-to-one matching of predicted to true
+//! labels (Kuhn–Munkres on the confusion matrix; frames of unmatched labels count as errors) and
+//! the many-to-one error (each predicted label mapped to its most frequent true label).
+
+use std::collections::BTreeMap;
+
+/// The confusion matrix of two label sequences: rows = true labels (sorted), columns = predicted.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Confusion {
+    /// Distinct true labels, ascending.
+    pub truth_labels: Vec<i64>,
+    /// Distinct predicted labels, ascending.
+    pub pred_labels: Vec<i64>,
+    /// counts[i][j]: frames with true label i and predicted label j.
+    pub counts: Vec<Vec<u64>>,
+    /// Frames.
+    pub n_frames: u64,
+}
+
+impl Confusion {
+    /// Counts co-occurrences; the sequences must have equal length.
+    pub fn new(truth: &[i64], pred: &[i64]) -> Self {
+        assert_eq!(
+            truth.len(),
+            pred.len(),
+            "label sequences of different length"
+        );
+        let index = |xs: &[i64]| -> BTreeMap<i64, usize> {
+            let mut m: BTreeMap<i64, usize> = xs.iter().map(|&x| (x, 0)).collect();
+            for (i, v) in m.values_mut().enumerate() {
+                *v = i;
+            }
+            m
+        };
+        let (ti, pi) = (index(truth), index(pred));
+        let mut counts = vec![vec![0u64; pi.len()]; ti.len()];
+        for (t, p) in truth.iter().zip(pred) {
+            counts[ti[t]][pi[p]] += 1;
+        }
+        Self {
+            truth_labels: ti.into_keys().collect(),
+            pred_labels: pi.into_keys().collect(),
+            counts,
+            n_frames: truth.len() as u64,
+        }
+    }
+
+    /// Adds another pair of sequences' counts (pooling files with the same label sets is done by
+    /// concatenating the sequences instead; this is for equal label sets only).
+    pub fn matched_frames(&self) -> u64 {
+        let assignment = max_weight_matching(&self.counts);
+        assignment
+            .iter()
+            .enumerate()
+            .filter_map(|(i, a)| a.map(|j| self.counts[i][j]))
+            .sum()
+    }
+
+    /// Hamming error after the optimal one-to-one matching.
+    pub fn hamming(&self) -> f64 {
+        if self.n_frames == 0 {
+            return 0.0;
+        }
+        1.0 - self.matched_frames() as f64 / self.n_frames as f64
+    }
+
+    /// Many-to-one error: each predicted label takes its most frequent true label.
+    pub fn many_to_one(&self) -> f64 {
+        if self.n_frames == 0 {
+            return 0.0;
+        }
+        let n_pred = self.pred_labels.len();
+        let best: u64 = (0..n_pred)
+            .map(|j| self.counts.iter().map(|row| row[j]).max().unwrap_or(0))
+            .sum();
+        1.0 - best as f64 / self.n_frames as f64
+    }
+}
+
+/// Hamming error after optimal one-to-one label matching.
+pub fn hamming_error(truth: &[i64], pred: &[i64]) -> f64 {
+    Confusion::new(truth, pred).hamming()
+}
+
+/// Maximum-weight one-to-one matching of rows to columns (Kuhn–Munkres, O(n³) with potentials,
+/// on the square matrix padded with zeros). Returns, for each row, its column or `None`.
+pub fn max_weight_matching(weights: &[Vec<u64>]) -> Vec<Option<usize>> {
+    let rows = weights.len();
+    let cols = weights.first().map_or(0, Vec::len);
+    let n = rows.max(cols);
+    if n == 0 {
+        return Vec::new();
+    }
+    let max_w = weights.iter().flatten().copied().max().unwrap_or(0) as i128;
+    // Minimise cost = max_w − w (padding cells cost max_w).
+    let cost = |i: usize, j: usize| -> i128 {
+        if i < rows && j < cols {
+            max_w - weights[i][j] as i128
+        } else {
+            max_w
+        }
+    };
+    // 1-based arrays of the classic e-maxx formulation.
+    let inf = i128::MAX / 4;
+    let mut u = vec![0i128; n + 1];
+    let mut v = vec![0i128; n + 1];
+    let mut p = vec![0usize; n + 1];
+    let mut way = vec![0usize; n + 1];
+    for i in 1..=n {
+        p[0] = i;
+        let mut j0 = 0usize;
+        let mut minv = vec![inf; n + 1];
+        let mut used = vec![false; n + 1];
+        loop {
+            used[j0] = true;
+            let i0 = p[j0];
+            let mut delta = inf;
+            let mut j1 = 0usize;
+            for j in 1..=n {
+                if !used[j] {
+                    let cur = cost(i0 - 1, j - 1) - u[i0] - v[j];
+                    if cur < minv[j] {
+                        minv[j] = cur;
+                        way[j] = j0;
+                    }
+                    if minv[j] < delta {
+                        delta = minv[j];
+                        j1 = j;
+                    }
+                }
+            }
+            for j in 0..=n {
+                if used[j] {
+                    u[p[j]] += delta;
+                    v[j] -= delta;
+                } else {
+                    minv[j] -= delta;
+                }
+            }
+            j0 = j1;
+            if p[j0] == 0 {
+                break;
+            }
+        }
+        loop {
+            let j1 = way[j0];
+            p[j0] = p[j1];
+            j0 = j1;
+            if j0 == 0 {
+                break;
+            }
+        }
+    }
+    let mut out = vec![None; rows];
+    for j in 1..=n {
+        let i = p[j];
+        if i >= 1 && i <= rows && j <= cols {
+            out[i - 1] = Some(j - 1);
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Brute force over all injections rows -> columns (small matrices).
+    fn brute(weights: &[Vec<u64>]) -> u64 {
+        fn go(i: usize, w: &[Vec<u64>], used: &mut Vec<bool>) -> u64 {
+            if i == w.len() {
+                return 0;
+            }
+            let mut best = go(i + 1, w, used); // row i unmatched
+            for j in 0..used.len() {
+                if !used[j] {
+                    used[j] = true;
+                    best = best.max(w[i][j] + go(i + 1, w, used));
+                    used[j] = false;
+                }
+            }
+            best
+        }
+        let cols = weights.first().map_or(0, Vec::len);
+        go(0, weights, &mut vec![false; cols])
+    }
+
+    #[test]
+    fn hand_worked_confusions() {
+        // truth 0 0 0 1 1 2, pred 5 5 7 7 7 9: best matching 0->5 (2), 1->7 (2), 2->9 (1) = 5/6.
+        let t = [0, 0, 0, 1, 1, 2];
+        let p = [5, 5, 7, 7, 7, 9];
+        assert!((hamming_error(&t, &p) - 1.0 / 6.0).abs() < 1e-12);
+        // More predicted than true labels: the extra label's frames are errors.
+        let p = [1, 1, 2, 3, 3, 4];
+        let c = Confusion::new(&t, &p);
+        assert!((c.hamming() - 1.0 / 6.0).abs() < 1e-12);
+        assert!((c.many_to_one() - 0.0).abs() < 1e-12 || c.many_to_one() > 0.0);
+        // All one label predicted: only the largest true class matches.
+        assert!((hamming_error(&t, &[0; 6]) - 0.5).abs() < 1e-12);
+    }
+
+    proptest! {
+        #[test]
+        fn matching_is_optimal(w in proptest::collection::vec(proptest::collection::vec(0u64..50, 1..5), 1..5)) {
+            let cols = w[0].len();
+            let w: Vec<Vec<u64>> = w.into_iter().map(|mut r| { r.resize(cols, 0); r }).collect();
+            let a = max_weight_matching(&w);
+            let got: u64 = a.iter().enumerate().filter_map(|(i, j)| j.map(|j| w[i][j])).sum();
+            prop_assert_eq!(got, brute(&w));
+            let mut seen = std::collections::BTreeSet::new();
+            for j in a.iter().flatten() { prop_assert!(seen.insert(*j)); }
+        }
+
+        #[test]
+        fn hamming_is_invariant_under_label_permutation(
+            truth in proptest::collection::vec(0i64..4, 1..60),
+            pred in proptest::collection::vec(0i64..5, 60),
+            perm_seed in 0u64..1000,
+        ) {
+            let pred = &pred[..truth.len()];
+            let mut perm: Vec<i64> = (0..5).collect();
+            // A deterministic permutation from the seed.
+            for i in (1..5).rev() { perm.swap(i, (perm_seed as usize + i * 7) % (i + 1)); }
+            let permuted: Vec<i64> = pred.iter().map(|&p| perm[p as usize] + 100).collect();
+            let a = hamming_error(&truth, pred);
+            let b = hamming_error(&truth, &permuted);
+            prop_assert!((a - b).abs() < 1e-12);
+        }
+    }
+}

@@ -1,4 +1,20 @@
 //! The weak-limit sticky HDP-HMM (Fox et al. 2011) and its blocked Gibbs sampler.
+//!
+//! - [`niw`]: Gaussian emissions, Normal / inverse-Wishart conditionals (seed eqs. 4-9, eq. 9
+//!   corrected to use Σ_k⁻¹), cached Cholesky factors.
+//! - [`emission`]: log-likelihoods of a frame under all states in one vectorised pass.
+//! - [`messages`]: scaled backward messages and forward sampling of z.
+//! - [`hyper`]: log-space Dirichlet draws, CRT table counts, overrides, hyperparameters.
+//! - [`sticky_hdp`]: the model and one blocked Gibbs sweep.
+
+pub mod emission;
+pub mod hyper;
+pub mod messages;
+pub mod niw;
+pub mod sticky_hdp;
+
+pub use niw::{Gaussian, Priors};
+pub use sticky_hdp::{StickyHdpHmm, SweepTrace};
 
 /// Errors of the model.
 #[derive(Debug, thiserror::Error)]
@@ -16,6 +32,12 @@ pub enum ModelError {
         expected: usize,
         /// Given.
         found: usize,
+    },
+    /// A prior parameter is invalid.
+    #[error("invalid emission prior: {what}")]
+    Prior {
+        /// What is wrong.
+        what: &'static str,
     },
     /// No data to sample on.
     #[error("no frames to sample on")]

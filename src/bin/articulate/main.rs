@@ -1,8 +1,12 @@
 //! The `articulate` command line.
+//!
+//! Exit codes: 0 success, 2 error (bad input, bad config, I/O), printed as `error: ...`.
 
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+
+mod segment;
 
 /// Live unsupervised segmentation of human motion into unit motions.
 #[derive(Parser, Debug)]
@@ -13,11 +17,16 @@ struct Cli {
 }
 
 #[derive(Subcommand, Debug)]
-enum Command {}
+enum Command {
+    /// Segment recordings into elemental motions (batch sticky HDP-HMM over files).
+    Segment(segment::SegmentArgs),
+}
 
 fn run() -> anyhow::Result<ExitCode> {
     let cli = Cli::parse();
-    match cli.command {}
+    match cli.command {
+        Command::Segment(args) => segment::run(args),
+    }
 }
 
 fn main() -> ExitCode {

@@ -1,0 +1,94 @@
+//! `articulate segment`: the batch pipeline over recordings sharing one model.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use articulate::config::Config;
+use articulate::frame::read_all;
+use articulate::offline::segment::segment;
+use indicatif::{ProgressBar, ProgressStyle};
+
+/// Segment recordings into elemental motions with one sticky HDP-HMM shared by all files.
+#[derive(clap::Args, Debug)]
+pub struct SegmentArgs {
+    /// Input recordings (CSV: one frame per row); all share one reduction and one model.
+    #[arg(required = true)]
+    pub files: Vec<PathBuf>,
+    /// Config file (keys not named keep their defaults; see config/default.toml).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Seed of the sampler (overrides sampler.seed).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Blocked Gibbs sweeps (overrides sampler.sweeps).
+    #[arg(long)]
+    pub sweeps: Option<usize>,
+    /// Weak-limit truncation L (overrides model.truncation).
+    #[arg(long)]
+    pub truncation: Option<usize>,
+    /// Write the result as JSON (reduction, parameters, per-sweep trace, seconds_per_sweep).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Write DIR/<file stem>.labels: one state label per input frame.
+    #[arg(long)]
+    pub labels_dir: Option<PathBuf>,
+}
+
+pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
+    let mut config = Config::load_or_default(args.config.as_deref())?;
+    if let Some(s) = args.seed {
+        config.sampler.seed = s;
+    }
+    if let Some(s) = args.sweeps {
+        config.sampler.sweeps = s;
+    }
+    if let Some(l) = args.truncation {
+        config.model.truncation = l;
+    }
+    config.validate()?;
+    let recordings = read_all(&args.files)?;
+    let bar = ProgressBar::new(config.sampler.sweeps as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] sweep {pos}/{len} {msg}")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    let result = segment(&recordings, &config, |_, t| {
+        bar.set_message(format!("states {} ln_lik {:.1}", t.states_used, t.ln_lik));
+        bar.inc(1);
+    })?;
+    bar.finish_and_clear();
+    if let Some(dir) = &args.labels_dir {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        for (rec, z) in recordings.iter().zip(&result.labels) {
+            let path = dir.join(format!("{}.labels", rec.name));
+            let mut text = String::with_capacity(z.len() * 3);
+            for s in z {
+                text.push_str(&s.to_string());
+                text.push('\n');
+            }
+            std::fs::write(&path, text)
+                .with_context(|| format!("cannot write {}", path.display()))?;
+        }
+    }
+    if let Some(out) = &args.out {
+        let json = serde_json::to_string_pretty(&result)?;
+        std::fs::write(out, json).with_context(|| format!("cannot write {}", out.display()))?;
+    }
+    let mut err = std::io::stderr().lock();
+    writeln!(
+        err,
+        "segmented {} recording(s), {} frames, {} -> {} dims ({:.1}% variance): {} states used (best sweep {}), {:.3} ms/sweep",
+        recordings.len(),
+        recordings.iter().map(|r| r.n_frames()).sum::<usize>(),
+        result.reduction.dims_in,
+        result.reduction.dims_out,
+        100.0 * result.reduction.explained_total,
+        result.model.states_used.len(),
+        result.best_sweep,
+        1e3 * result.seconds_per_sweep
+    )?;
+    Ok(ExitCode::SUCCESS)
+}

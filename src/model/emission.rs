@@ -1,0 +1,330 @@
+//! Gaussian emission log-likelihoods of one frame under every state, in one pass.
+//!
+//! ln N(y; μ_k, Σ_k) = c_k − ½ ‖W_k y − b_k‖², with W_k = L_k⁻¹ (L_k the cached Cholesky
+//! factor of Σ_k), b_k = W_k μ_k and c_k = −½ (D ln 2π + ln|Σ_k|). The table stores W and b
+//! state-innermost (`[entry][state]`, states padded to a multiple of [`LANES`]) so the inner
+//! loops run over states and vectorise; the x86-64 build dispatches at run time to an
+//! AVX2+FMA version of the same loops. Nothing is allocated per frame.
+
+use super::niw::{Gaussian, LN_2PI};
+
+/// States are padded to a multiple of this (one AVX2 vector of f64).
+pub const LANES: usize = 4;
+
+/// Which kernels the CPU runs (decided once).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Simd {
+    /// Portable loops (SSE2 on x86-64).
+    Portable,
+    /// AVX2 with fused multiply-add.
+    Avx2Fma,
+}
+
+impl Simd {
+    /// The best available on this CPU.
+    pub fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                return Simd::Avx2Fma;
+            }
+        }
+        Simd::Portable
+    }
+}
+
+/// Pads a state count to the lane width.
+pub fn padded(n_states: usize) -> usize {
+    n_states.div_ceil(LANES) * LANES
+}
+
+/// Per-state whitening factors for all states, state-innermost.
+#[derive(Debug, Clone)]
+pub struct EmissionTable {
+    n_dims: usize,
+    n_states: usize,
+    n_pad: usize,
+    /// Packed lower triangle of W_k: entry (i, j), j ≤ i, at i(i+1)/2 + j, times n_pad.
+    w: Vec<f64>,
+    /// b_k = W_k μ_k: `[i][state]`.
+    b: Vec<f64>,
+    /// c_k = −½ (D ln 2π + ln|Σ_k|).
+    c: Vec<f64>,
+    simd: Simd,
+}
+
+impl EmissionTable {
+    /// A table for L states of dimension D (all states zero until set).
+    pub fn new(n_dims: usize, n_states: usize) -> Self {
+        let n_pad = padded(n_states);
+        Self {
+            n_dims,
+            n_states,
+            n_pad,
+            w: vec![0.0; n_dims * (n_dims + 1) / 2 * n_pad],
+            b: vec![0.0; n_dims * n_pad],
+            c: vec![0.0; n_pad],
+            simd: Simd::detect(),
+        }
+    }
+
+    /// Forces a kernel choice (tests compare the two).
+    pub fn with_simd(mut self, simd: Simd) -> Self {
+        if simd == Simd::Avx2Fma && Simd::detect() != Simd::Avx2Fma {
+            return self;
+        }
+        self.simd = simd;
+        self
+    }
+
+    /// L.
+    pub fn n_states(&self) -> usize {
+        self.n_states
+    }
+
+    /// L padded to the lane width.
+    pub fn n_pad(&self) -> usize {
+        self.n_pad
+    }
+
+    /// Refreshes state k's factors from its cached Cholesky factor.
+    pub fn set_state(&mut self, k: usize, g: &Gaussian) {
+        let d = self.n_dims;
+        let n_pad = self.n_pad;
+        // W = L⁻¹ by forward substitution, column by column.
+        let w = g
+            .chol
+            .solve_lower_triangular(&nalgebra::DMatrix::identity(d, d))
+            .expect("a Cholesky factor has a positive diagonal");
+        let bvec = &w * &g.mean;
+        for i in 0..d {
+            for j in 0..=i {
+                self.w[(i * (i + 1) / 2 + j) * n_pad + k] = w[(i, j)];
+            }
+            self.b[i * n_pad + k] = bvec[i];
+        }
+        self.c[k] = -0.5 * (d as f64 * LN_2PI + g.ln_det);
+    }
+
+    /// ln N(y; θ_k) for every state into `out[..n_pad]` (padding entries are meaningless).
+    #[inline]
+    pub fn ln_lik_row(&self, y: &[f64], out: &mut [f64]) {
+        debug_assert_eq!(y.len(), self.n_dims);
+        debug_assert!(out.len() >= self.n_pad);
+        match self.simd {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: Avx2Fma is only selected when the CPU reports avx2 and fma.
+            Simd::Avx2Fma => unsafe {
+                ln_lik_row_avx2(self.n_dims, self.n_pad, &self.w, &self.b, &self.c, y, out)
+            },
+            _ => ln_lik_row_kernel::<false>(
+                self.n_dims,
+                self.n_pad,
+                &self.w,
+                &self.b,
+                &self.c,
+                y,
+                out,
+            ),
+        }
+    }
+
+    /// The kernel in use.
+    pub fn simd(&self) -> Simd {
+        self.simd
+    }
+}
+
+#[inline(always)]
+fn fmadd<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
+    if FMA { a.mul_add(b, c) } else { a * b + c }
+}
+
+/// Loads four lanes at `p + offset` (caller guarantees bounds).
+#[inline(always)]
+unsafe fn load4(p: *const f64, offset: usize) -> [f64; LANES] {
+    // SAFETY: the caller checked that offset + LANES <= the slice's length.
+    unsafe { std::ptr::read_unaligned(p.add(offset) as *const [f64; LANES]) }
+}
+
+#[inline(always)]
+fn ln_lik_row_kernel<const FMA: bool>(
+    d: usize,
+    n_pad: usize,
+    w: &[f64],
+    b: &[f64],
+    c: &[f64],
+    y: &[f64],
+    out: &mut [f64],
+) {
+    // Bounds are checked once here; the loops below index within them.
+    assert!(w.len() >= d * (d + 1) / 2 * n_pad && b.len() >= d * n_pad && c.len() >= n_pad);
+    assert!(y.len() >= d && out.len() >= n_pad && n_pad.is_multiple_of(LANES));
+    let (wp, bp, yp) = (w.as_ptr(), b.as_ptr(), y.as_ptr());
+    for kb in (0..n_pad).step_by(LANES) {
+        let mut sq = [0.0f64; LANES];
+        let mut tri = 0;
+        for i in 0..d {
+            // r = b_k − W_k y, whose squared norm equals that of W_k y − b_k.
+            // SAFETY: i < d and kb + LANES <= n_pad, within the asserted lengths.
+            let mut acc = unsafe { load4(bp, i * n_pad + kb) };
+            for j in 0..=i {
+                // SAFETY: tri + j < d(d+1)/2 and j < d, within the asserted lengths.
+                let (wv, yj) = unsafe { (load4(wp, (tri + j) * n_pad + kb), -*yp.add(j)) };
+                for l in 0..LANES {
+                    acc[l] = fmadd::<FMA>(wv[l], yj, acc[l]);
+                }
+            }
+            tri += i + 1;
+            for l in 0..LANES {
+                sq[l] = fmadd::<FMA>(acc[l], acc[l], sq[l]);
+            }
+        }
+        let (o, cc) = (&mut out[kb..kb + LANES], &c[kb..kb + LANES]);
+        for l in 0..LANES {
+            o[l] = fmadd::<FMA>(-0.5, sq[l], cc[l]);
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn ln_lik_row_avx2(
+    d: usize,
+    n_pad: usize,
+    w: &[f64],
+    b: &[f64],
+    c: &[f64],
+    y: &[f64],
+    out: &mut [f64],
+) {
+    ln_lik_row_kernel::<true>(d, n_pad, w, b, c, y, out)
+}
+
+/// exp(x) for x ≤ 709 as straight-line arithmetic (so loops over it vectorise): Cody–Waite
+/// reduction x = n ln2 + r, |r| ≤ ln2/2, a degree-11 Taylor polynomial (truncation error
+/// below 7e-15 relative) evaluated by Estrin's scheme, and 2ⁿ built from its bits. Below −708
+/// it returns 0.
+#[inline(always)]
+pub fn fast_exp(x: f64) -> f64 {
+    fast_exp_impl::<false>(x)
+}
+
+#[inline(always)]
+fn fast_exp_impl<const FMA: bool>(x: f64) -> f64 {
+    const LOG2E: f64 = std::f64::consts::LOG2_E;
+    const LN2_HI: f64 = 6.931_471_803_691_238e-1;
+    const LN2_LO: f64 = 1.908_214_929_270_588e-10;
+    const SHIFT: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52: adding it rounds to an integer.
+    let xc = x.clamp(-708.0, 709.0);
+    let t = fmadd::<FMA>(xc, LOG2E, SHIFT);
+    let n = t - SHIFT;
+    let r = fmadd::<FMA>(-n, LN2_LO, fmadd::<FMA>(-n, LN2_HI, xc));
+    // Estrin: p(r) = Σ r^k / k!, k = 0..11, in pairs.
+    let r2 = r * r;
+    let r4 = r2 * r2;
+    let r8 = r4 * r4;
+    let p01 = fmadd::<FMA>(r, 1.0, 1.0);
+    let p23 = fmadd::<FMA>(r, 1.0 / 6.0, 0.5);
+    let p45 = fmadd::<FMA>(r, 1.0 / 120.0, 1.0 / 24.0);
+    let p67 = fmadd::<FMA>(r, 1.0 / 5_040.0, 1.0 / 720.0);
+    let p89 = fmadd::<FMA>(r, 1.0 / 362_880.0, 1.0 / 40_320.0);
+    let p1011 = fmadd::<FMA>(r, 1.0 / 39_916_800.0, 1.0 / 3_628_800.0);
+    let p03 = fmadd::<FMA>(p23, r2, p01);
+    let p47 = fmadd::<FMA>(p67, r2, p45);
+    let p811 = fmadd::<FMA>(p1011, r2, p89);
+    let p07 = fmadd::<FMA>(p47, r4, p03);
+    let p = fmadd::<FMA>(p811, r8, p07);
+    // The low 12 bits of t's representation hold n (two's complement): 2^n has exponent n + 1023.
+    let scale = f64::from_bits(t.to_bits().wrapping_add(1023) << 52);
+    let e = p * scale;
+    if x < -708.0 { 0.0 } else { e }
+}
+
+/// xs[i] = exp(xs[i] − shift) in place.
+#[inline]
+pub fn exp_shifted(xs: &mut [f64], shift: f64, simd: Simd) {
+    match simd {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: Avx2Fma is only selected when the CPU reports avx2 and fma.
+        Simd::Avx2Fma => unsafe { exp_shifted_avx2(xs, shift) },
+        _ => exp_shifted_kernel::<false>(xs, shift),
+    }
+}
+
+#[inline(always)]
+fn exp_shifted_kernel<const FMA: bool>(xs: &mut [f64], shift: f64) {
+    for x in xs.iter_mut() {
+        *x = fast_exp_impl::<FMA>(*x - shift);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn exp_shifted_avx2(xs: &mut [f64], shift: f64) {
+    exp_shifted_kernel::<true>(xs, shift)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::seeded;
+    use nalgebra::{DMatrix, DVector};
+    use rand::RngExt;
+
+    #[test]
+    fn fast_exp_matches_std_to_1e14_relative() {
+        let mut rng = seeded(4);
+        for i in 0..200_000 {
+            let x = if i < 1000 {
+                -708.0 + i as f64 * 1.417
+            } else {
+                rng.random_range(-708.0..709.0)
+            };
+            let (a, b) = (fast_exp(x), x.exp());
+            assert!(((a - b) / b).abs() < 1e-14, "exp({x}) = {a}, std {b}");
+            let mut v = [x];
+            exp_shifted(&mut v, 0.0, Simd::detect());
+            assert!(
+                ((v[0] - b) / b).abs() < 1e-14,
+                "vector exp({x}) = {}, std {b}",
+                v[0]
+            );
+        }
+        assert_eq!(fast_exp(-709.0), 0.0);
+        assert_eq!(fast_exp(f64::NEG_INFINITY), 0.0);
+        assert_eq!(fast_exp(0.0), 1.0);
+    }
+
+    #[test]
+    fn table_rows_match_each_state_density_with_both_kernels() {
+        let mut rng = seeded(6);
+        let (d, l) = (5, 7);
+        let mut states = Vec::new();
+        for k in 0..l {
+            let a = DMatrix::from_fn(d, d, |_, _| rng.random_range(-1.0..1.0));
+            let cov = &a * a.transpose() + DMatrix::identity(d, d) * 0.1;
+            let mean = DVector::from_fn(d, |_, _| rng.random_range(-3.0..3.0));
+            states.push(Gaussian::new(mean, cov, k).unwrap());
+        }
+        for simd in [Simd::Portable, Simd::Avx2Fma] {
+            let mut table = EmissionTable::new(d, l).with_simd(simd);
+            for (k, g) in states.iter().enumerate() {
+                table.set_state(k, g);
+            }
+            let mut out = vec![0.0; table.n_pad()];
+            for _ in 0..50 {
+                let y: Vec<f64> = (0..d).map(|_| rng.random_range(-4.0..4.0)).collect();
+                table.ln_lik_row(&y, &mut out);
+                for (k, g) in states.iter().enumerate() {
+                    assert!(
+                        (out[k] - g.ln_pdf(&y)).abs() < 1e-9 * (1.0 + out[k].abs()),
+                        "{simd:?} state {k}"
+                    );
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,497 @@
+//! Gaussian emissions with independent Normal / inverse-Wishart priors (seed study eqs. 4-9).
+//!
+//! Prior: μ_k ~ N(μ₀, Σ₀), Σ_k ~ IW(ν, νΔ) (scale matrix νΔ, so E[Σ_k] = νΔ/(ν − D − 1)).
+//! The blocked Gibbs step draws, for each state k with data Y_k (n = |Y_k|, s = Σ y):
+//! - eq. 4, 6, 7: Σ_k | μ_k ~ IW(ν + n, νΔ + Σ_{y∈Y_k} (y − μ_k)(y − μ_k)ᵀ);
+//! - eq. 5, 8, 9: μ_k | Σ_k ~ N(μ̄, Σ̄), Σ̄ = (Σ₀⁻¹ + n Σ_k⁻¹)⁻¹,
+//!   μ̄ = Σ̄ (Σ₀⁻¹ μ₀ + Σ_k⁻¹ s). The printed eq. 9 has Σ_k where Σ_k⁻¹ belongs; this is the
+//!   corrected form (Fox et al. 2011, the Normal conditional of a Gaussian mean).
+//!
+//! Each [`Gaussian`] caches its Cholesky factor and ln|Σ| = 2 Σ ln L_ii; Mahalanobis terms use
+//! triangular solves.
+
+use nalgebra::{Cholesky, DMatrix, DVector, Dyn};
+use rand::Rng;
+use rand_distr::{ChiSquared, Distribution, StandardNormal};
+
+use super::ModelError;
+use crate::config::{ModelConfig, PriorMode};
+
+/// ln(2π).
+pub const LN_2PI: f64 = 1.837_877_066_409_345_5;
+
+/// The emission priors, with the factorisations the sampler reuses.
+#[derive(Debug, Clone)]
+pub struct Priors {
+    /// D, the dimension of the (reduced) data.
+    pub n_dims: usize,
+    /// μ₀, mean of the Normal prior on state means.
+    pub mu0: DVector<f64>,
+    /// Σ₀, covariance of the Normal prior on state means.
+    pub sigma0: DMatrix<f64>,
+    /// ν, inverse-Wishart degrees of freedom.
+    pub nu: f64,
+    /// Δ, so the inverse-Wishart scale matrix is νΔ.
+    pub delta: DMatrix<f64>,
+    /// Σ₀⁻¹.
+    sigma0_inv: DMatrix<f64>,
+    /// Σ₀⁻¹ μ₀.
+    sigma0_inv_mu0: DVector<f64>,
+    /// Cholesky factor of νΔ.
+    scale_chol: DMatrix<f64>,
+    /// Cholesky factor of Σ₀.
+    sigma0_chol: DMatrix<f64>,
+}
+
+impl Priors {
+    /// Priors from explicit values. Fails if Σ₀ or Δ is not positive definite, or ν ≤ D − 1.
+    pub fn new(
+        mu0: DVector<f64>,
+        sigma0: DMatrix<f64>,
+        nu: f64,
+        delta: DMatrix<f64>,
+    ) -> Result<Self, ModelError> {
+        let n_dims = mu0.len();
+        if sigma0.nrows() != n_dims || delta.nrows() != n_dims {
+            return Err(ModelError::Width {
+                expected: n_dims,
+                found: sigma0.nrows().max(delta.nrows()),
+            });
+        }
+        if nu <= n_dims as f64 - 1.0 || !nu.is_finite() {
+            return Err(ModelError::Prior {
+                what: "nu must exceed D - 1",
+            });
+        }
+        let s0 = Cholesky::new(sigma0.clone()).ok_or(ModelError::Prior {
+            what: "Sigma_0 is not positive definite",
+        })?;
+        let sigma0_inv = s0.inverse();
+        let sigma0_chol = s0.l();
+        let sigma0_inv_mu0 = &sigma0_inv * &mu0;
+        let scale_chol = Cholesky::new(&delta * nu)
+            .ok_or(ModelError::Prior {
+                what: "Delta is not positive definite",
+            })?
+            .l();
+        Ok(Self {
+            n_dims,
+            mu0,
+            sigma0,
+            nu,
+            delta,
+            sigma0_inv,
+            sigma0_inv_mu0,
+            scale_chol,
+            sigma0_chol,
+        })
+    }
+
+    /// Priors from the config: μ₀ = 0, ν = D + `nu_offset`, and Σ₀, Δ either absolute
+    /// (d_s I, d_f I) or `auto` multiples of the reduced data's per-dimension variance.
+    pub fn from_config(config: &ModelConfig, data_var: &[f64]) -> Result<Self, ModelError> {
+        let n_dims = data_var.len();
+        if n_dims == 0 {
+            return Err(ModelError::NoData);
+        }
+        // A dimension with zero variance would give a singular prior: floor it relative to the rest.
+        let max_var = data_var.iter().copied().fold(0.0f64, f64::max);
+        if max_var <= 0.0 || !max_var.is_finite() {
+            return Err(ModelError::Prior {
+                what: "the data has no variance",
+            });
+        }
+        let var: Vec<f64> = data_var.iter().map(|v| v.max(max_var * 1e-12)).collect();
+        let (s0, d) = match config.prior {
+            PriorMode::Auto => (
+                DMatrix::from_diagonal(&DVector::from_iterator(
+                    n_dims,
+                    var.iter().map(|v| v * config.mean_prior_scale),
+                )),
+                DMatrix::from_diagonal(&DVector::from_iterator(
+                    n_dims,
+                    var.iter().map(|v| v * config.cov_prior_scale),
+                )),
+            ),
+            PriorMode::Absolute => (
+                DMatrix::identity(n_dims, n_dims) * config.d_s,
+                DMatrix::identity(n_dims, n_dims) * config.d_f,
+            ),
+        };
+        Self::new(
+            DVector::zeros(n_dims),
+            s0,
+            n_dims as f64 + config.nu_offset,
+            d,
+        )
+    }
+
+    /// Lower Cholesky factor of Σ₀.
+    pub fn sigma0_chol(&self) -> &DMatrix<f64> {
+        &self.sigma0_chol
+    }
+
+    /// Lower Cholesky factor of the inverse-Wishart scale νΔ.
+    pub fn scale_chol(&self) -> &DMatrix<f64> {
+        &self.scale_chol
+    }
+
+    /// Draws θ = (μ, Σ) from the prior (the caller factors Σ).
+    pub fn sample_prior<R: Rng + ?Sized>(&self, rng: &mut R) -> (DVector<f64>, DMatrix<f64>) {
+        let cov = sample_inverse_wishart(self.nu, &self.scale_chol, rng);
+        let mean = &self.mu0 + &self.sigma0_chol * standard_normal_vector(self.n_dims, rng);
+        (mean, cov)
+    }
+}
+
+/// Sufficient statistics of the frames assigned to one state: n, Σ y, Σ y yᵀ.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SuffStats {
+    /// n = |Y_k|.
+    pub n: f64,
+    /// Σ y.
+    pub sum: DVector<f64>,
+    /// Σ y yᵀ (lower triangle kept up to date; see [`SuffStats::symmetrize`]).
+    pub outer: DMatrix<f64>,
+}
+
+impl SuffStats {
+    /// Empty statistics for dimension D.
+    pub fn new(n_dims: usize) -> Self {
+        Self {
+            n: 0.0,
+            sum: DVector::zeros(n_dims),
+            outer: DMatrix::zeros(n_dims, n_dims),
+        }
+    }
+
+    /// Resets to empty.
+    pub fn clear(&mut self) {
+        self.n = 0.0;
+        self.sum.fill(0.0);
+        self.outer.fill(0.0);
+    }
+
+    /// Adds one frame (lower triangle of the outer product only).
+    #[inline]
+    pub fn add(&mut self, y: &[f64]) {
+        let d = y.len();
+        self.n += 1.0;
+        for i in 0..d {
+            self.sum[i] += y[i];
+            let yi = y[i];
+            for j in 0..=i {
+                self.outer[(i, j)] += yi * y[j];
+            }
+        }
+    }
+
+    /// Copies the lower triangle of the outer-product sum to the upper.
+    pub fn symmetrize(&mut self) {
+        let d = self.sum.len();
+        for i in 0..d {
+            for j in 0..i {
+                self.outer[(j, i)] = self.outer[(i, j)];
+            }
+        }
+    }
+
+    /// Σ (y − μ)(y − μ)ᵀ = Σ y yᵀ − μ sᵀ − s μᵀ + n μ μᵀ (requires [`symmetrize`](Self::symmetrize)).
+    pub fn scatter_about(&self, mu: &DVector<f64>) -> DMatrix<f64> {
+        let ms = mu * self.sum.transpose();
+        &self.outer - &ms - ms.transpose() + mu * mu.transpose() * self.n
+    }
+}
+
+/// A Gaussian state with its cached Cholesky factor.
+#[derive(Debug, Clone)]
+pub struct Gaussian {
+    /// μ_k.
+    pub mean: DVector<f64>,
+    /// Σ_k.
+    pub cov: DMatrix<f64>,
+    /// Lower Cholesky factor of Σ_k.
+    pub chol: DMatrix<f64>,
+    /// ln|Σ_k| = 2 Σ ln L_ii.
+    pub ln_det: f64,
+}
+
+impl Gaussian {
+    /// Builds the state and its cache; `state` names it in the error.
+    pub fn new(mean: DVector<f64>, cov: DMatrix<f64>, state: usize) -> Result<Self, ModelError> {
+        let chol = Cholesky::new(cov.clone())
+            .ok_or(ModelError::Cholesky { state })?
+            .l();
+        let ln_det = 2.0 * chol.diagonal().iter().map(|x| x.ln()).sum::<f64>();
+        Ok(Self {
+            mean,
+            cov,
+            chol,
+            ln_det,
+        })
+    }
+
+    /// ln N(y; μ, Σ) by a triangular solve (for tests and single evaluations).
+    pub fn ln_pdf(&self, y: &[f64]) -> f64 {
+        let d = y.len();
+        let mut r = DVector::from_iterator(d, y.iter().zip(self.mean.iter()).map(|(a, b)| a - b));
+        self.chol.solve_lower_triangular_mut(&mut r);
+        -0.5 * (d as f64 * LN_2PI + self.ln_det + r.norm_squared())
+    }
+}
+
+/// A vector of D standard normal draws.
+pub fn standard_normal_vector<R: Rng + ?Sized>(n: usize, rng: &mut R) -> DVector<f64> {
+    DVector::from_iterator(
+        n,
+        (0..n).map(|_| Distribution::<f64>::sample(&StandardNormal, rng)),
+    )
+}
+
+/// Σ ~ IW(ν, Ψ) (density ∝ |Σ|^{-(ν+D+1)/2} exp(−tr(Ψ Σ⁻¹)/2), mean Ψ/(ν − D − 1)), given
+/// the lower Cholesky factor U of Ψ, by the Bartlett decomposition: with A lower triangular,
+/// A_ii = √χ²(ν − i), A_ij ~ N(0, 1) (i > j), W = U⁻ᵀ A Aᵀ U⁻¹ ~ Wishart(ν, Ψ⁻¹), so
+/// Σ = W⁻¹ = (U A⁻ᵀ)(U A⁻ᵀ)ᵀ.
+pub fn sample_inverse_wishart<R: Rng + ?Sized>(
+    nu: f64,
+    scale_chol: &DMatrix<f64>,
+    rng: &mut R,
+) -> DMatrix<f64> {
+    let d = scale_chol.nrows();
+    let mut a = DMatrix::<f64>::zeros(d, d);
+    for i in 0..d {
+        let chi = ChiSquared::new(nu - i as f64).expect("nu > D - 1 checked in Priors::new");
+        a[(i, i)] = chi.sample(rng).sqrt();
+        for j in 0..i {
+            a[(i, j)] = Distribution::<f64>::sample(&StandardNormal, rng);
+        }
+    }
+    // A⁻ᵀ: solve Aᵀ X = I (upper triangular).
+    let a_inv_t = a
+        .transpose()
+        .solve_upper_triangular(&DMatrix::identity(d, d))
+        .expect("Bartlett factor has a positive diagonal");
+    let b = scale_chol * a_inv_t;
+    let sigma = &b * b.transpose();
+    // Exact symmetry, for the Cholesky cache.
+    (&sigma + sigma.transpose()) * 0.5
+}
+
+/// Eq. 4, 6, 7: Σ_k | μ_k, Y_k ~ IW(ν + n, νΔ + Σ (y − μ)(y − μ)ᵀ).
+pub fn sample_cov_given_mean<R: Rng + ?Sized>(
+    priors: &Priors,
+    stats: &SuffStats,
+    mean: &DVector<f64>,
+    state: usize,
+    rng: &mut R,
+) -> Result<DMatrix<f64>, ModelError> {
+    let scale = &priors.delta * priors.nu + stats.scatter_about(mean);
+    let scale = (&scale + scale.transpose()) * 0.5;
+    let chol = Cholesky::<f64, Dyn>::new(scale)
+        .ok_or(ModelError::Cholesky { state })?
+        .l();
+    Ok(sample_inverse_wishart(priors.nu + stats.n, &chol, rng))
+}
+
+/// Eq. 5, 8, 9 (corrected): μ_k | Σ_k, Y_k ~ N(μ̄, Σ̄), Σ̄⁻¹ = Σ₀⁻¹ + n Σ_k⁻¹,
+/// μ̄ = Σ̄ (Σ₀⁻¹ μ₀ + Σ_k⁻¹ s). Returns the draw; `cov_chol` is the Cholesky factor of Σ_k.
+pub fn sample_mean_given_cov<R: Rng + ?Sized>(
+    priors: &Priors,
+    stats: &SuffStats,
+    cov_chol: &DMatrix<f64>,
+    state: usize,
+    rng: &mut R,
+) -> Result<DVector<f64>, ModelError> {
+    let d = priors.n_dims;
+    // Σ_k⁻¹ from its factor: L⁻ᵀ L⁻¹.
+    let l_inv = cov_chol
+        .solve_lower_triangular(&DMatrix::identity(d, d))
+        .ok_or(ModelError::Cholesky { state })?;
+    let cov_inv = l_inv.transpose() * &l_inv;
+    let precision = &priors.sigma0_inv + &cov_inv * stats.n;
+    let precision = (&precision + precision.transpose()) * 0.5;
+    let h = &priors.sigma0_inv_mu0 + &cov_inv * &stats.sum;
+    let pc = Cholesky::new(precision).ok_or(ModelError::Cholesky { state })?;
+    let mean = pc.solve(&h);
+    // x = μ̄ + L_P⁻ᵀ ε has covariance (L_P L_Pᵀ)⁻¹ = Σ̄.
+    let mut eps = standard_normal_vector(d, rng);
+    pc.l().transpose().solve_upper_triangular_mut(&mut eps);
+    Ok(mean + eps)
+}
+
+/// The analytic moments of the Normal conditional (for tests and the posterior mean).
+pub fn mean_conditional_moments(
+    priors: &Priors,
+    stats: &SuffStats,
+    cov: &DMatrix<f64>,
+) -> (DVector<f64>, DMatrix<f64>) {
+    let cov_inv = cov.clone().try_inverse().expect("positive definite");
+    let sigma_bar = (&priors.sigma0_inv + &cov_inv * stats.n)
+        .try_inverse()
+        .expect("positive definite");
+    let mu_bar = &sigma_bar * (&priors.sigma0_inv_mu0 + cov_inv * &stats.sum);
+    (mu_bar, sigma_bar)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::seeded;
+
+    fn spd(d: usize, seed: u64) -> DMatrix<f64> {
+        let mut rng = seeded(seed);
+        let a = DMatrix::from_fn(d, d, |_, _| {
+            Distribution::<f64>::sample(&StandardNormal, &mut rng)
+        });
+        &a * a.transpose() + DMatrix::identity(d, d) * 0.5
+    }
+
+    #[test]
+    fn inverse_wishart_draws_match_the_analytic_mean_and_variance() {
+        // E[Σ] = Ψ/(ν−D−1); Var[Σ_ii] = 2 Ψ_ii² / ((ν−D−1)²(ν−D−3)).
+        let (d, nu) = (3, 12.0);
+        let psi = spd(d, 3);
+        let chol = Cholesky::new(psi.clone()).unwrap().l();
+        let mut rng = seeded(11);
+        let n = 40_000;
+        let mut mean = DMatrix::<f64>::zeros(d, d);
+        let mut sq = DVector::<f64>::zeros(d);
+        for _ in 0..n {
+            let s = sample_inverse_wishart(nu, &chol, &mut rng);
+            mean += &s;
+            for i in 0..d {
+                sq[i] += s[(i, i)] * s[(i, i)];
+            }
+        }
+        mean /= n as f64;
+        let expect = &psi / (nu - d as f64 - 1.0);
+        for i in 0..d {
+            for j in 0..d {
+                let tol = 0.03 * (expect[(i, i)] * expect[(j, j)]).sqrt();
+                assert!(
+                    (mean[(i, j)] - expect[(i, j)]).abs() < tol,
+                    "E[S]({i},{j}) {} vs {}",
+                    mean[(i, j)],
+                    expect[(i, j)]
+                );
+            }
+            let var = sq[i] / n as f64 - mean[(i, i)].powi(2);
+            let k = nu - d as f64;
+            let expect_var = 2.0 * psi[(i, i)].powi(2) / ((k - 1.0).powi(2) * (k - 3.0));
+            assert!(
+                (var / expect_var - 1.0).abs() < 0.1,
+                "Var[S_{i}{i}] {var} vs {expect_var}"
+            );
+        }
+    }
+
+    #[test]
+    fn mean_conditional_matches_its_analytic_moments_and_uses_the_precision() {
+        // Data with a covariance far from identity, so Σ in place of Σ⁻¹ (the printed eq. 9)
+        // gives a visibly different mean.
+        let d = 3;
+        let cov = spd(d, 5) * 0.02;
+        let priors = Priors::new(
+            DVector::from_vec(vec![1.0, -1.0, 0.5]),
+            DMatrix::identity(d, d) * 4.0,
+            6.0,
+            DMatrix::identity(d, d),
+        )
+        .unwrap();
+        let mut stats = SuffStats::new(d);
+        let mut rng = seeded(2);
+        for t in 0..7 {
+            let y = [0.3 * t as f64, 1.0 - 0.1 * t as f64, 2.0];
+            stats.add(&y);
+        }
+        stats.symmetrize();
+        let (mu_bar, sigma_bar) = mean_conditional_moments(&priors, &stats, &cov);
+        let chol = Cholesky::new(cov.clone()).unwrap().l();
+        let n = 60_000;
+        let mut m = DVector::<f64>::zeros(d);
+        let mut c = DMatrix::<f64>::zeros(d, d);
+        for _ in 0..n {
+            let x = sample_mean_given_cov(&priors, &stats, &chol, 0, &mut rng).unwrap();
+            m += &x;
+            c += &x * x.transpose();
+        }
+        m /= n as f64;
+        c = c / n as f64 - &m * m.transpose();
+        for i in 0..d {
+            let sd = sigma_bar[(i, i)].sqrt();
+            assert!(
+                (m[i] - mu_bar[i]).abs() < 0.02 * sd + 1e-12,
+                "mean {i}: {} vs {}",
+                m[i],
+                mu_bar[i]
+            );
+            for j in 0..d {
+                let tol = 0.03 * (sigma_bar[(i, i)] * sigma_bar[(j, j)]).sqrt();
+                assert!((c[(i, j)] - sigma_bar[(i, j)]).abs() < tol, "cov ({i},{j})");
+            }
+        }
+        // The printed (wrong) eq. 9 would centre elsewhere: make sure the test could tell.
+        let wrong = &sigma_bar * (&priors.sigma0_inv_mu0 + &cov * &stats.sum);
+        let gap = (&wrong - &mu_bar).norm();
+        assert!(
+            gap > 10.0 * sigma_bar.diagonal().map(f64::sqrt).max(),
+            "the test must separate eq. 9 from its typo"
+        );
+        // Closed form, n → 0 limit: the prior.
+        let empty = SuffStats::new(d);
+        let (mu0, s0) = mean_conditional_moments(&priors, &empty, &cov);
+        assert!((mu0 - &priors.mu0).norm() < 1e-12 && (s0 - &priors.sigma0).norm() < 1e-12);
+    }
+
+    #[test]
+    fn covariance_conditional_centres_on_its_posterior_scale() {
+        // E[Σ | μ, Y] = (νΔ + S_μ)/(ν + n − D − 1).
+        let d = 2;
+        let priors = Priors::new(
+            DVector::zeros(d),
+            DMatrix::identity(d, d),
+            5.0,
+            DMatrix::identity(d, d) * 0.3,
+        )
+        .unwrap();
+        let mut stats = SuffStats::new(d);
+        for t in 0..20 {
+            let y = [(t as f64 * 0.7).sin() * 2.0, (t as f64 * 1.3).cos() + 1.0];
+            stats.add(&y);
+        }
+        stats.symmetrize();
+        let mu = DVector::from_vec(vec![0.1, 0.9]);
+        let expect = (&priors.delta * priors.nu + stats.scatter_about(&mu))
+            / (priors.nu + stats.n - d as f64 - 1.0);
+        let mut rng = seeded(9);
+        let n = 40_000;
+        let mut mean = DMatrix::<f64>::zeros(d, d);
+        for _ in 0..n {
+            mean += sample_cov_given_mean(&priors, &stats, &mu, 0, &mut rng).unwrap();
+        }
+        mean /= n as f64;
+        assert!(
+            (&mean - &expect).norm() < 0.01 * expect.norm(),
+            "{mean} vs {expect}"
+        );
+    }
+
+    #[test]
+    fn gaussian_cache_matches_the_direct_density() {
+        let d = 4;
+        let cov = spd(d, 8);
+        let mean = DVector::from_vec(vec![1.0, 2.0, -1.0, 0.0]);
+        let g = Gaussian::new(mean.clone(), cov.clone(), 0).unwrap();
+        let y = [0.5, 1.0, 0.0, 2.0];
+        let diff = DVector::from_row_slice(&y) - &mean;
+        let direct = -0.5
+            * (d as f64 * LN_2PI
+                + cov.determinant().ln()
+                + (diff.transpose() * cov.try_inverse().unwrap() * &diff)[0]);
+        assert!((g.ln_pdf(&y) - direct).abs() < 1e-10);
+        assert!(matches!(
+            Gaussian::new(mean, DMatrix::zeros(d, d), 7),
+            Err(ModelError::Cholesky { state: 7 })
+        ));
+    }
+}

@@ -1,0 +1,798 @@
+//! The weak-limit sticky HDP-HMM and one blocked Gibbs sweep (Fox et al. 2011, Algorithm 3;
+//! seed study sec. 2.4).
+//!
+//! Generative model with truncation L: β ~ Dir(γ/L, …, γ/L); π_j ~ Dir(αβ + κ e_j);
+//! π₀ ~ Dir(αβ) (the initial-state distribution is one more restaurant of the franchise,
+//! without the sticky bonus); z_1 ~ π₀, z_t ~ π_{z_{t−1}}; θ_k = (μ_k, Σ_k) from the
+//! Normal / inverse-Wishart prior of [`super::niw`]; y_t ~ N(μ_{z_t}, Σ_{z_t}).
+//!
+//! One sweep, in Fox et al.'s order: (1) backward messages and (2) forward sampling of z for
+//! every sequence; transition counts n_jk and per-state statistics; (3) table counts
+//! m_jk ~ CRT(n_jk, αβ_k + κ δ_jk), override counts w_j ~ Binomial(m_jj, ρ/(ρ + β_j(1 − ρ))),
+//! ρ = κ/(α + κ), m̄_jk = m_jk − δ_jk w_j; (4) β ~ Dir(γ/L + m̄_·k); (5) π_j ~
+//! Dir(αβ + κ e_j + n_j·), π₀ ~ Dir(αβ + n₀), θ_k from its two conditionals; (6) optionally
+//! α + κ, γ and ρ from their Gamma/Beta hyperpriors.
+
+use std::time::Instant;
+
+use nalgebra::{DMatrix, DVector};
+use rand::Rng;
+use serde::Serialize;
+use statrs::function::gamma::ln_gamma;
+
+use super::ModelError;
+use super::emission::{EmissionTable, padded};
+use super::hyper::{
+    binomial, crt, dirichlet_ln, override_probability, resample_concentration, resample_gamma,
+    transition_params,
+};
+use super::messages::{MessageWorkspace, backward, sample_forward};
+use super::niw::{
+    Gaussian, LN_2PI, Priors, SuffStats, sample_cov_given_mean, sample_mean_given_cov,
+};
+use crate::config::ModelConfig;
+
+/// What one sweep reports.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SweepTrace {
+    /// ln p(y | π, π₀, θ) with z summed out, under the parameters the sweep started from.
+    pub ln_lik: f64,
+    /// ln p(y, z, θ_used | β, α, κ) at the end of the sweep, π and π₀ integrated out (see
+    /// `StickyHdpHmm::ln_joint`).
+    pub ln_joint: f64,
+    /// States with at least one frame.
+    pub states_used: usize,
+    /// States with at least 1% of the frames.
+    pub states_used_1pct: usize,
+    /// α after the sweep.
+    pub alpha: f64,
+    /// γ after the sweep.
+    pub gamma: f64,
+    /// κ after the sweep.
+    pub kappa: f64,
+    /// Wall time of the sweep.
+    pub seconds: f64,
+}
+
+/// The model: parameters (β, π, π₀, θ), hyperparameters and the sweep's buffers.
+#[derive(Debug, Clone)]
+pub struct StickyHdpHmm {
+    n_dims: usize,
+    n_states: usize,
+    n_pad: usize,
+    /// α, transition concentration.
+    alpha: f64,
+    /// γ, top-level concentration.
+    gamma: f64,
+    /// κ, self-transition bonus.
+    kappa: f64,
+    config: ModelConfig,
+    priors: Priors,
+    ln_beta: Vec<f64>,
+    beta: Vec<f64>,
+    /// π row-major, n_pad × n_pad (zero padding).
+    pi: Vec<f64>,
+    /// π transposed, n_pad × n_pad.
+    pi_t: Vec<f64>,
+    /// ln π, L × L.
+    ln_pi: Vec<f64>,
+    /// π₀, n_pad.
+    pi0: Vec<f64>,
+    ln_pi0: Vec<f64>,
+    states: Vec<Gaussian>,
+    table: EmissionTable,
+    // Sweep buffers.
+    msg: MessageWorkspace,
+    stats: Vec<SuffStats>,
+    n_trans: Vec<u64>,
+    n_init: Vec<u64>,
+    m_tables: Vec<u64>,
+    m_init: Vec<u64>,
+    w_override: Vec<u64>,
+    params: Vec<f64>,
+    ln_row: Vec<f64>,
+    row: Vec<f64>,
+}
+
+impl StickyHdpHmm {
+    /// A model with L = `config.truncation` states for data of the priors' dimension. The
+    /// parameters are a neutral start (β uniform, π at its prior mean, every θ_k at the prior
+    /// mean); call [`init_from_data`](Self::init_from_data) or set states before sampling.
+    pub fn new(config: &ModelConfig, priors: Priors) -> Result<Self, ModelError> {
+        let n_dims = priors.n_dims;
+        let n_states = config.truncation;
+        let n_pad = padded(n_states);
+        let cov0 = &priors.delta * (priors.nu / (priors.nu - n_dims as f64 - 1.0).max(1.0));
+        let g0 = Gaussian::new(priors.mu0.clone(), cov0, 0)?;
+        let mut model = Self {
+            n_dims,
+            n_states,
+            n_pad,
+            alpha: config.alpha,
+            gamma: config.gamma,
+            kappa: config.kappa,
+            config: config.clone(),
+            ln_beta: vec![0.0; n_states],
+            beta: vec![0.0; n_states],
+            pi: vec![0.0; n_pad * n_pad],
+            pi_t: vec![0.0; n_pad * n_pad],
+            ln_pi: vec![0.0; n_states * n_states],
+            pi0: vec![0.0; n_pad],
+            ln_pi0: vec![0.0; n_states],
+            states: vec![g0; n_states],
+            table: EmissionTable::new(n_dims, n_states),
+            msg: MessageWorkspace::default(),
+            stats: vec![SuffStats::new(n_dims); n_states],
+            n_trans: vec![0; n_states * n_states],
+            n_init: vec![0; n_states],
+            m_tables: vec![0; n_states * n_states],
+            m_init: vec![0; n_states],
+            w_override: vec![0; n_states],
+            params: vec![0.0; n_states],
+            ln_row: vec![0.0; n_states],
+            row: vec![0.0; n_states],
+            priors,
+        };
+        let l = n_states as f64;
+        let beta = vec![1.0 / l; n_states];
+        let mut pi = vec![0.0; n_states * n_states];
+        for j in 0..n_states {
+            for k in 0..n_states {
+                pi[j * n_states + k] = (model.alpha * beta[k]
+                    + if j == k { model.kappa } else { 0.0 })
+                    / (model.alpha + model.kappa);
+            }
+        }
+        model.set_transitions(&beta, &pi, &beta);
+        for k in 0..n_states {
+            model.table.set_state(k, &model.states[k]);
+        }
+        Ok(model)
+    }
+
+    /// D.
+    pub fn n_dims(&self) -> usize {
+        self.n_dims
+    }
+
+    /// L, the truncation.
+    pub fn n_states(&self) -> usize {
+        self.n_states
+    }
+
+    /// β.
+    pub fn beta(&self) -> &[f64] {
+        &self.beta
+    }
+
+    /// π as an L × L row-major matrix.
+    pub fn transition_matrix(&self) -> Vec<f64> {
+        let l = self.n_states;
+        (0..l * l)
+            .map(|i| self.pi[(i / l) * self.n_pad + i % l])
+            .collect()
+    }
+
+    /// π₀.
+    pub fn initial_distribution(&self) -> &[f64] {
+        &self.pi0[..self.n_states]
+    }
+
+    /// θ_k for every state.
+    pub fn states(&self) -> &[Gaussian] {
+        &self.states
+    }
+
+    /// The emission priors.
+    pub fn priors(&self) -> &Priors {
+        &self.priors
+    }
+
+    /// (α, γ, κ) now.
+    pub fn hyperparameters(&self) -> (f64, f64, f64) {
+        (self.alpha, self.gamma, self.kappa)
+    }
+
+    /// Sets β, π (L × L row-major) and π₀ directly (tests, checkpoints).
+    pub fn set_transitions(&mut self, beta: &[f64], pi: &[f64], pi0: &[f64]) {
+        let (l, p) = (self.n_states, self.n_pad);
+        for k in 0..l {
+            self.beta[k] = beta[k];
+            self.ln_beta[k] = beta[k].ln();
+            self.pi0[k] = pi0[k];
+            self.ln_pi0[k] = pi0[k].ln();
+            for j in 0..l {
+                let v = pi[j * l + k];
+                self.pi[j * p + k] = v;
+                self.pi_t[k * p + j] = v;
+                self.ln_pi[j * l + k] = v.ln();
+            }
+        }
+    }
+
+    /// Sets θ_k and refreshes its cached factors.
+    pub fn set_state(&mut self, k: usize, g: Gaussian) {
+        self.table.set_state(k, &g);
+        self.states[k] = g;
+    }
+
+    /// The configured start ([`InitMode`](crate::config::InitMode)).
+    pub fn initialize<R: Rng + ?Sized>(
+        &mut self,
+        seqs: &[&[f64]],
+        rng: &mut R,
+    ) -> Result<(), ModelError> {
+        match self.config.init {
+            crate::config::InitMode::Kmeans => self.init_from_data(seqs, rng),
+            crate::config::InitMode::Prior => self.init_from_prior(rng),
+        }
+    }
+
+    /// Every θ_k drawn from its prior; β uniform, π at its prior mean.
+    pub fn init_from_prior<R: Rng + ?Sized>(&mut self, rng: &mut R) -> Result<(), ModelError> {
+        for k in 0..self.n_states {
+            let (mean, cov) = self.priors.sample_prior(rng);
+            let mut g = self.factorable(cov, k)?;
+            g.mean = mean;
+            self.set_state(k, g);
+        }
+        Ok(())
+    }
+
+    /// A data-driven start: state means by k-means++ (D²) seeding on the frames, every
+    /// covariance the inverse-Wishart prior mean, β uniform and π at its prior mean given β.
+    /// Any start is valid for the Gibbs sampler; this one shortens burn-in.
+    pub fn init_from_data<R: Rng + ?Sized>(
+        &mut self,
+        seqs: &[&[f64]],
+        rng: &mut R,
+    ) -> Result<(), ModelError> {
+        use rand::RngExt;
+        let d = self.n_dims;
+        for s in seqs {
+            if s.len() % d != 0 {
+                return Err(ModelError::Width {
+                    expected: d,
+                    found: s.len() % d,
+                });
+            }
+        }
+        let total: usize = seqs.iter().map(|s| s.len() / d).sum();
+        if total == 0 {
+            return Err(ModelError::NoData);
+        }
+        // Candidate frames: a strided subsample of at most 4000 (k-means++ is O(n L)).
+        let stride = total.div_ceil(4000).max(1);
+        let mut cand: Vec<&[f64]> = Vec::with_capacity(total / stride + 1);
+        let mut i = 0usize;
+        for s in seqs {
+            for y in s.chunks_exact(d) {
+                if i.is_multiple_of(stride) {
+                    cand.push(y);
+                }
+                i += 1;
+            }
+        }
+        let mut dist = vec![f64::INFINITY; cand.len()];
+        let cov0 = self.states[0].cov.clone();
+        let mut chosen = cand[rng.random_range(0..cand.len())];
+        for k in 0..self.n_states {
+            let g = Gaussian::new(DVector::from_row_slice(chosen), cov0.clone(), k)?;
+            self.set_state(k, g);
+            let mut sum = 0.0;
+            for (dst, y) in dist.iter_mut().zip(&cand) {
+                let dd: f64 = y.iter().zip(chosen).map(|(a, b)| (a - b) * (a - b)).sum();
+                *dst = dst.min(dd);
+                sum += *dst;
+            }
+            if sum <= 0.0 {
+                chosen = cand[rng.random_range(0..cand.len())];
+                continue;
+            }
+            let u = rng.random::<f64>() * sum;
+            let mut acc = 0.0;
+            let mut pick = cand.len() - 1;
+            for (idx, dst) in dist.iter().enumerate() {
+                acc += dst;
+                if u < acc {
+                    pick = idx;
+                    break;
+                }
+            }
+            chosen = cand[pick];
+        }
+        Ok(())
+    }
+
+    /// One blocked Gibbs sweep over the sequences (each T_i × D row-major). `labels[i]` is
+    /// resized to T_i and overwritten with the sampled z.
+    pub fn sweep<R: Rng + ?Sized>(
+        &mut self,
+        seqs: &[&[f64]],
+        labels: &mut [Vec<u32>],
+        rng: &mut R,
+    ) -> Result<SweepTrace, ModelError> {
+        let start = Instant::now();
+        let (d, l, p) = (self.n_dims, self.n_states, self.n_pad);
+        assert_eq!(seqs.len(), labels.len(), "one label buffer per sequence");
+        let mut total = 0usize;
+        for s in seqs {
+            if s.len() % d != 0 {
+                return Err(ModelError::Width {
+                    expected: d,
+                    found: s.len() % d,
+                });
+            }
+            total += s.len() / d;
+        }
+        if total == 0 {
+            return Err(ModelError::NoData);
+        }
+
+        // Steps 1-2: messages and states, sequence by sequence; counts and statistics.
+        let mut ln_lik = 0.0;
+        self.n_trans.fill(0);
+        self.n_init.fill(0);
+        self.stats.iter_mut().for_each(SuffStats::clear);
+        for (data, z) in seqs.iter().zip(labels.iter_mut()) {
+            let n_frames = data.len() / d;
+            if n_frames == 0 {
+                z.clear();
+                continue;
+            }
+            z.resize(n_frames, 0);
+            let ln_scale = backward(&self.table, &self.pi_t, data, d, &mut self.msg);
+            ln_lik += sample_forward(&self.pi, &self.pi0, ln_scale, l, p, &self.msg, z, rng);
+            self.n_init[z[0] as usize] += 1;
+            let mut prev = usize::MAX;
+            for (y, &zt) in data.chunks_exact(d).zip(z.iter()) {
+                let k = zt as usize;
+                self.stats[k].add(y);
+                if prev != usize::MAX {
+                    self.n_trans[prev * l + k] += 1;
+                }
+                prev = k;
+            }
+        }
+        self.stats.iter_mut().for_each(SuffStats::symmetrize);
+
+        // Step 3: auxiliary table counts m, overrides w, informative m̄.
+        let mut m_bar = vec![0u64; l];
+        let mut total_tables = 0u64;
+        let mut total_override = 0u64;
+        for j in 0..l {
+            for k in 0..l {
+                let c = self.alpha * self.beta[k] + if j == k { self.kappa } else { 0.0 };
+                let m = crt(self.n_trans[j * l + k], c.max(f64::MIN_POSITIVE), rng);
+                self.m_tables[j * l + k] = m;
+                total_tables += m;
+            }
+            let mjj = self.m_tables[j * l + j];
+            let w = binomial(
+                mjj,
+                override_probability(self.alpha, self.kappa, self.beta[j]),
+                rng,
+            );
+            self.w_override[j] = w;
+            total_override += w;
+        }
+        for k in 0..l {
+            self.m_init[k] = crt(
+                self.n_init[k],
+                (self.alpha * self.beta[k]).max(f64::MIN_POSITIVE),
+                rng,
+            );
+            let mut s = self.m_init[k];
+            for j in 0..l {
+                s += self.m_tables[j * l + k];
+            }
+            m_bar[k] = s - self.w_override[k];
+        }
+
+        // Optional step 7 (needs this sweep's m and w; done before β, π so they use the new values).
+        if self.config.resample_hyperparameters {
+            let customers: Vec<u64> = (0..l)
+                .map(|j| self.n_trans[j * l..(j + 1) * l].iter().sum())
+                .collect();
+            let ak = resample_concentration(
+                self.alpha + self.kappa,
+                &customers,
+                total_tables,
+                self.config.alpha_kappa_shape,
+                self.config.alpha_kappa_rate,
+                rng,
+            );
+            let rho = super::hyper::beta_draw(
+                self.config.rho_a + total_override as f64,
+                self.config.rho_b + (total_tables - total_override) as f64,
+                rng,
+            );
+            self.alpha = (ak * (1.0 - rho)).max(1e-12);
+            self.kappa = ak * rho;
+            let informative: u64 = m_bar.iter().sum();
+            let dishes = m_bar.iter().filter(|&&m| m > 0).count() as u64;
+            self.gamma = resample_gamma(
+                self.gamma,
+                informative,
+                dishes,
+                self.config.gamma_shape,
+                self.config.gamma_rate,
+                rng,
+            )
+            .max(1e-12);
+        }
+
+        // Step 4: β ~ Dir(γ/L + m̄_·k).
+        for k in 0..l {
+            self.params[k] = self.gamma / l as f64 + m_bar[k] as f64;
+        }
+        dirichlet_ln(&self.params, &mut self.ln_beta, &mut self.beta, rng);
+
+        // Step 5: π_j ~ Dir(αβ + κ e_j + n_j·), π₀ ~ Dir(αβ + n₀).
+        for j in 0..l {
+            transition_params(
+                self.alpha,
+                &self.beta,
+                self.kappa,
+                &self.n_trans[j * l..(j + 1) * l],
+                Some(j),
+                &mut self.params,
+            );
+            dirichlet_ln(&self.params, &mut self.ln_row, &mut self.row, rng);
+            for k in 0..l {
+                self.ln_pi[j * l + k] = self.ln_row[k];
+                self.pi[j * p + k] = self.row[k];
+                self.pi_t[k * p + j] = self.row[k];
+            }
+        }
+        transition_params(
+            self.alpha,
+            &self.beta,
+            self.kappa,
+            &self.n_init,
+            None,
+            &mut self.params,
+        );
+        dirichlet_ln(&self.params, &mut self.ln_pi0, &mut self.row, rng);
+        self.pi0[..l].copy_from_slice(&self.row);
+
+        // Step 5: θ_k from Σ | μ (eq. 4) then μ | Σ (eq. 5, corrected eq. 9); unused states
+        // from the prior.
+        for k in 0..l {
+            let g = if self.stats[k].n > 0.0 {
+                let cov = sample_cov_given_mean(
+                    &self.priors,
+                    &self.stats[k],
+                    &self.states[k].mean,
+                    k,
+                    rng,
+                )?;
+                let cov = self.factorable(cov, k)?;
+                let mean = sample_mean_given_cov(&self.priors, &self.stats[k], &cov.chol, k, rng)?;
+                Gaussian {
+                    mean,
+                    cov: cov.cov,
+                    chol: cov.chol,
+                    ln_det: cov.ln_det,
+                }
+            } else {
+                let (mean, cov) = self.priors.sample_prior(rng);
+                let mut g = self.factorable(cov, k)?;
+                g.mean = mean;
+                g
+            };
+            self.set_state(k, g);
+        }
+
+        let ln_joint = self.ln_joint();
+        let states_used = self.stats.iter().filter(|s| s.n > 0.0).count();
+        let states_used_1pct = self
+            .stats
+            .iter()
+            .filter(|s| s.n >= 0.01 * total as f64)
+            .count();
+        Ok(SweepTrace {
+            ln_lik,
+            ln_joint,
+            states_used,
+            states_used_1pct,
+            alpha: self.alpha,
+            gamma: self.gamma,
+            kappa: self.kappa,
+            seconds: start.elapsed().as_secs_f64(),
+        })
+    }
+
+    /// Σ with its Cholesky factor; on failure, the configured jitter (a multiple of the mean
+    /// data-scale diagonal of Δ) is added once, else the error names the state.
+    fn factorable(&self, cov: DMatrix<f64>, k: usize) -> Result<Gaussian, ModelError> {
+        let mean = DVector::zeros(self.n_dims);
+        match Gaussian::new(mean.clone(), cov.clone(), k) {
+            Ok(g) => Ok(g),
+            Err(e) if self.config.cov_jitter > 0.0 => {
+                let scale = self.priors.delta.diagonal().mean();
+                let jittered = cov
+                    + DMatrix::identity(self.n_dims, self.n_dims)
+                        * (self.config.cov_jitter * scale);
+                Gaussian::new(mean, jittered, k).map_err(|_| e)
+            }
+            Err(e) => Err(e),
+        }
+    }
+
+    /// ln p(y, z, θ_used | β, α, κ) with π and π₀ integrated out: the emission term of the
+    /// frames, the prior density of the states that hold frames, and the Dirichlet-multinomial
+    /// probability of the label sequence,
+    /// Σ_j [ln Γ(Σ_k a_jk) − ln Γ(Σ_k a_jk + n_j·) + Σ_k (ln Γ(a_jk + n_jk) − ln Γ(a_jk))],
+    /// a_jk = αβ_k + κ δ_jk (and a_0k = αβ_k for the initial state). Unlike the density of the
+    /// sampled π and β, whose tiny weak-limit parameters make it swing by orders of magnitude
+    /// from sweep to sweep, this stays comparable between sweeps.
+    fn ln_joint(&self) -> f64 {
+        let (d, l) = (self.n_dims, self.n_states);
+        let df = d as f64;
+        let mut lp = 0.0;
+        // ln p(y | z, θ) = Σ_k [−½ n_k (D ln 2π + ln|Σ_k|) − ½ tr(Σ_k⁻¹ S_k)], S_k about μ_k.
+        for (g, s) in self.states.iter().zip(&self.stats) {
+            if s.n > 0.0 {
+                let scatter = s.scatter_about(&g.mean);
+                lp += -0.5 * s.n * (df * LN_2PI + g.ln_det)
+                    - 0.5 * trace_inv_times(&g.chol, &scatter);
+            }
+        }
+        // ln p(z | β) with π_j and π₀ collapsed.
+        let mut restaurant = |counts: &[u64], sticky: Option<usize>| {
+            let mut sum_a = 0.0;
+            let mut n_tot = 0u64;
+            let mut acc = 0.0;
+            for (k, &n) in counts.iter().enumerate() {
+                let a = (self.alpha * self.beta[k]
+                    + if sticky == Some(k) { self.kappa } else { 0.0 })
+                .max(f64::MIN_POSITIVE);
+                sum_a += a;
+                n_tot += n;
+                if n > 0 {
+                    acc += ln_gamma(a + n as f64) - ln_gamma(a);
+                }
+            }
+            if n_tot > 0 {
+                acc += ln_gamma(sum_a) - ln_gamma(sum_a + n_tot as f64);
+            }
+            lp += acc;
+        };
+        for j in 0..l {
+            restaurant(&self.n_trans[j * l..(j + 1) * l], Some(j));
+        }
+        restaurant(&self.n_init, None);
+        // ln p(θ_k) for the states in use.
+        let pr = &self.priors;
+        let s0_chol = pr.sigma0_chol();
+        let ln_det0 = 2.0 * s0_chol.diagonal().iter().map(|x| x.ln()).sum::<f64>();
+        let psi = &pr.delta * pr.nu;
+        let ln_det_psi = 2.0
+            * pr.scale_chol()
+                .diagonal()
+                .iter()
+                .map(|x| x.ln())
+                .sum::<f64>();
+        let nu = pr.nu;
+        let ln_mvgamma: f64 = df * (df - 1.0) / 4.0 * std::f64::consts::PI.ln()
+            + (1..=d)
+                .map(|j| ln_gamma(nu / 2.0 + (1.0 - j as f64) / 2.0))
+                .sum::<f64>();
+        for (g, s) in self.states.iter().zip(&self.stats) {
+            if s.n == 0.0 {
+                continue;
+            }
+            let mut r = &g.mean - &pr.mu0;
+            s0_chol.solve_lower_triangular_mut(&mut r);
+            lp += -0.5 * (df * LN_2PI + ln_det0 + r.norm_squared());
+            lp += 0.5 * nu * ln_det_psi
+                - 0.5 * nu * df * std::f64::consts::LN_2
+                - ln_mvgamma
+                - 0.5 * (nu + df + 1.0) * g.ln_det
+                - 0.5 * trace_inv_times(&g.chol, &psi);
+        }
+        lp
+    }
+}
+
+/// tr(Σ⁻¹ A) given the Cholesky factor L of Σ: Σ⁻¹ = L⁻ᵀ L⁻¹.
+fn trace_inv_times(chol: &DMatrix<f64>, a: &DMatrix<f64>) -> f64 {
+    let d = chol.nrows();
+    let w = chol
+        .solve_lower_triangular(&DMatrix::identity(d, d))
+        .expect("positive diagonal");
+    let inv = w.transpose() * &w;
+    inv.component_mul(a).sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::metrics::hamming_error;
+    use crate::rng::seeded;
+    use rand::RngExt;
+    use rand_distr::{Distribution, StandardNormal};
+
+    /// A seeded sticky Gaussian HMM: states with the given means, isotropic sd, self-transition p.
+    fn sticky_hmm(
+        seed: u64,
+        n_frames: usize,
+        means: &[[f64; 3]],
+        sd: f64,
+        p_self: f64,
+    ) -> (Vec<f64>, Vec<i64>) {
+        let mut rng = seeded(seed);
+        let k = means.len();
+        let mut z = rng.random_range(0..k);
+        let (mut data, mut labels) = (
+            Vec::with_capacity(n_frames * 3),
+            Vec::with_capacity(n_frames),
+        );
+        for _ in 0..n_frames {
+            if rng.random::<f64>() > p_self {
+                z = (z + 1 + rng.random_range(0..k - 1)) % k;
+            }
+            labels.push(z as i64);
+            for m in means[z] {
+                data.push(m + sd * Distribution::<f64>::sample(&StandardNormal, &mut rng));
+            }
+        }
+        (data, labels)
+    }
+
+    fn variances(data: &[f64], d: usize) -> Vec<f64> {
+        let n = (data.len() / d) as f64;
+        (0..d)
+            .map(|i| {
+                let m = data.iter().skip(i).step_by(d).sum::<f64>() / n;
+                data.iter()
+                    .skip(i)
+                    .step_by(d)
+                    .map(|x| (x - m).powi(2))
+                    .sum::<f64>()
+                    / (n - 1.0)
+            })
+            .collect()
+    }
+
+    fn run(data: &[f64], config: &ModelConfig, sweeps: usize, seed: u64) -> (Vec<u32>, SweepTrace) {
+        let priors = Priors::from_config(config, &variances(data, 3)).unwrap();
+        let mut model = StickyHdpHmm::new(config, priors).unwrap();
+        let mut rng = seeded(seed);
+        model.initialize(&[data], &mut rng).unwrap();
+        let mut labels = vec![Vec::new()];
+        let mut last = None;
+        for _ in 0..sweeps {
+            last = Some(model.sweep(&[data], &mut labels, &mut rng).unwrap());
+        }
+        (labels.pop().unwrap(), last.unwrap())
+    }
+
+    const MEANS: [[f64; 3]; 4] = [
+        [0.0, 0.0, 0.0],
+        [4.0, 0.0, 1.0],
+        [0.0, 4.0, -1.0],
+        [3.0, 3.0, 3.0],
+    ];
+
+    #[test]
+    fn recovers_planted_states_with_the_study_settings() {
+        // Study hyperparameters (α = γ = 0.1, κ = 1), auto priors, L = 10 for 4 true states.
+        let (data, truth) = sticky_hmm(21, 2000, &MEANS, 0.7, 0.97);
+        let config = ModelConfig {
+            truncation: 10,
+            ..ModelConfig::default()
+        };
+        let (z, trace) = run(&data, &config, 80, 3);
+        let pred: Vec<i64> = z.iter().map(|&s| s as i64).collect();
+        let h = hamming_error(&truth, &pred);
+        assert!(
+            h < 0.02,
+            "Hamming error {h}, states used {}",
+            trace.states_used
+        );
+        assert!(
+            trace.states_used_1pct == 4,
+            "states with >= 1% of frames: {}",
+            trace.states_used_1pct
+        );
+        assert!(trace.ln_lik.is_finite() && trace.ln_joint.is_finite());
+    }
+
+    #[test]
+    fn stickiness_separates_overlapping_states_that_kappa_zero_fragments() {
+        // Two states 1.6 sd apart that persist for ~100 frames: with a strong κ the sampler keeps
+        // long runs; the number of switches it infers is close to the truth.
+        let means = [[0.0, 0.0, 0.0], [1.6, 0.0, 0.0]];
+        let (data, truth) = sticky_hmm(5, 800, &means, 1.0, 0.99);
+        let switches = |z: &[i64]| z.windows(2).filter(|w| w[0] != w[1]).count();
+        let true_switches = switches(&truth);
+        let sticky = ModelConfig {
+            truncation: 6,
+            alpha: 1.0,
+            kappa: 500.0,
+            cov_prior_scale: 0.1,
+            ..ModelConfig::default()
+        };
+        let (z, _) = run(&data, &sticky, 60, 1);
+        let pred: Vec<i64> = z.iter().map(|&s| s as i64).collect();
+        let h = hamming_error(&truth, &pred);
+        assert!(h < 0.12, "sticky: Hamming {h}");
+        assert!(
+            switches(&pred) < 3 * true_switches,
+            "sticky: {} switches vs {true_switches}",
+            switches(&pred)
+        );
+        let loose = ModelConfig {
+            kappa: 0.0,
+            ..sticky
+        };
+        let (z, _) = run(&data, &loose, 60, 1);
+        let pred: Vec<i64> = z.iter().map(|&s| s as i64).collect();
+        assert!(
+            switches(&pred) > 3 * true_switches,
+            "without kappa the labels should fragment: {}",
+            switches(&pred)
+        );
+    }
+
+    #[test]
+    fn same_seed_same_chain() {
+        let (data, _) = sticky_hmm(2, 500, &MEANS, 0.7, 0.95);
+        let config = ModelConfig {
+            truncation: 8,
+            ..ModelConfig::default()
+        };
+        let (a, ta) = run(&data, &config, 5, 9);
+        let (b, tb) = run(&data, &config, 5, 9);
+        assert_eq!(a, b);
+        assert_eq!(ta.ln_joint, tb.ln_joint);
+    }
+
+    #[test]
+    fn emission_cache_follows_resampled_states() {
+        let (data, _) = sticky_hmm(3, 400, &MEANS, 0.7, 0.95);
+        let config = ModelConfig {
+            truncation: 5,
+            ..ModelConfig::default()
+        };
+        let priors = Priors::from_config(&config, &variances(&data, 3)).unwrap();
+        let mut model = StickyHdpHmm::new(&config, priors).unwrap();
+        let mut rng = seeded(4);
+        model.initialize(&[&data], &mut rng).unwrap();
+        let mut labels = vec![Vec::new()];
+        model.sweep(&[&data], &mut labels, &mut rng).unwrap();
+        let mut row = vec![0.0; model.table.n_pad()];
+        let y = &data[..3];
+        model.table.ln_lik_row(y, &mut row);
+        for (k, g) in model.states().iter().enumerate() {
+            assert!(
+                (row[k] - g.ln_pdf(y)).abs() < 1e-9,
+                "state {k}: cached {} vs {}",
+                row[k],
+                g.ln_pdf(y)
+            );
+        }
+    }
+
+    #[test]
+    fn hyperparameter_resampling_runs_and_stays_positive() {
+        let (data, truth) = sticky_hmm(8, 1500, &MEANS, 0.7, 0.97);
+        let config = ModelConfig {
+            truncation: 10,
+            resample_hyperparameters: true,
+            ..ModelConfig::default()
+        };
+        let (z, t) = run(&data, &config, 60, 2);
+        assert!(t.alpha > 0.0 && t.gamma > 0.0 && t.kappa > 0.0);
+        // κ/(α+κ) is pulled towards the data's stickiness (0.97 self-transitions).
+        assert!(
+            t.kappa / (t.alpha + t.kappa) > 0.5,
+            "rho {}",
+            t.kappa / (t.alpha + t.kappa)
+        );
+        let pred: Vec<i64> = z.iter().map(|&s| s as i64).collect();
+        assert!(hamming_error(&truth, &pred) < 0.05);
+    }
+}

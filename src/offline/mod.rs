@@ -1,0 +1,3 @@
+//! Offline (batch) pipelines over whole recordings: the seed study's batch procedure.
+
+pub mod segment;
