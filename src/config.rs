@@ -59,6 +59,8 @@ pub struct Config {
     pub daemon: DaemonConfig,
     /// iceoryx2 service names.
     pub ipc: IpcConfig,
+    /// How input files become frames.
+    pub input: InputConfig,
 }
 
 /// `[reduce]`: SVD/PCA reduction (seed study sec. 4.1).
@@ -302,6 +304,29 @@ impl Default for IpcConfig {
     }
 }
 
+/// `[input]`: how BVH/AMC (and headed CSV) files become frames.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InputConfig {
+    /// Keep only these joints (all their channels) or channels (`lowerback.rx`); empty = all.
+    pub joints: Vec<String>,
+    /// Rotation features: `euler` (as written), `quat` (hemisphere-continuous), `expmap`
+    /// (unwrapped exponential map).
+    pub features: crate::formats::Features,
+    /// Keep the root's translation channels.
+    pub root_translation: bool,
+}
+
+impl Default for InputConfig {
+    fn default() -> Self {
+        Self {
+            joints: Vec::new(),
+            features: crate::formats::Features::Expmap,
+            root_translation: true,
+        }
+    }
+}
+
 fn check(
     ok: bool,
     key: &'static str,
@@ -486,6 +511,14 @@ impl Config {
             d.checkpoint_interval_s,
             "must be > 0",
         )?;
+        for j in &self.input.joints {
+            check(
+                !j.trim().is_empty() && !j.contains(','),
+                "input.joints",
+                format!("{j:?}"),
+                "names must be non-empty and hold no comma",
+            )?;
+        }
         Ok(())
     }
 }

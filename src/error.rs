@@ -1,8 +1,8 @@
 //! The crate's error type: each module has its own thiserror enum; [`Error`] wraps them.
 
 use crate::{
-    chunk::ChunkError, config::ConfigError, frame::FrameError, model::ModelError,
-    reduce::ReduceError,
+    chunk::ChunkError, config::ConfigError, formats::FormatError, frame::FrameError,
+    model::ModelError, reduce::ReduceError,
 };
 
 /// Any error of the library.
@@ -14,6 +14,9 @@ pub enum Error {
     /// Reading frames (files).
     #[error(transparent)]
     Frame(#[from] FrameError),
+    /// Motion-capture files (BVH, ASF/AMC).
+    #[error(transparent)]
+    Format(#[from] FormatError),
     /// Dimensionality reduction.
     #[error(transparent)]
     Reduce(#[from] ReduceError),

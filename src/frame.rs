@@ -1,9 +1,14 @@
 //! Recordings read from files: a T x D matrix of frames (row-major f64) with its source.
 //!
 //! CSV: one frame per row, comma-separated numbers; an optional header row (no cell a number)
-//! names the channels. Errors name the file, line and column.
+//! names the channels. Errors name the file, line and column. BVH (`.bvh`) and CMU AMC
+//! (`.amc`, with its ASF skeleton) are read by [`crate::formats`], as features chosen by
+//! [`ReadOptions`].
 
 use std::path::{Path, PathBuf};
+
+use crate::config::InputConfig;
+use crate::formats::{self, Features, FormatError};
 
 /// Errors reading frames.
 #[derive(Debug, thiserror::Error)]
@@ -75,11 +80,56 @@ pub enum FrameError {
         found: usize,
     },
     /// The file's format is not known.
-    #[error("{path}: unknown input format (expected .csv)")]
+    #[error("{path}: unknown input format (expected .csv, .bvh or .amc)")]
     UnknownFormat {
         /// The file.
         path: PathBuf,
     },
+    /// A BVH or ASF/AMC file (or a joint selection) is malformed.
+    #[error(transparent)]
+    Format(#[from] FormatError),
+    /// A frame-rate override that is not a positive number.
+    #[error("frame rate {rate_hz} Hz: must be a finite number > 0")]
+    Rate {
+        /// The rate given.
+        rate_hz: f64,
+    },
+}
+
+/// How files are read: which channels, as which features, at which rate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReadOptions {
+    /// The ASF skeleton of AMC files (default: found beside the AMC, see
+    /// [`formats::amc::find_skeleton`]).
+    pub asf: Option<PathBuf>,
+    /// Keep only these joints (all their channels) or channels (`joint.rx`); empty = all.
+    /// For CSV, the header's names (a column `a.b` belongs to joint `a`).
+    pub joints: Vec<String>,
+    /// Rotation features of BVH/AMC joints.
+    pub features: Features,
+    /// Keep the root's translation channels.
+    pub root_translation: bool,
+    /// Overrides the file's frame rate (BVH `Frame Time`, AMC's 120 Hz; CSV states none).
+    pub rate_hz: Option<f64>,
+}
+
+impl Default for ReadOptions {
+    fn default() -> Self {
+        Self::from_config(&InputConfig::default())
+    }
+}
+
+impl ReadOptions {
+    /// The options an `[input]` config section sets (no ASF override, the file's rate).
+    pub fn from_config(config: &InputConfig) -> Self {
+        Self {
+            asf: None,
+            joints: config.joints.clone(),
+            features: config.features,
+            root_translation: config.root_translation,
+            rate_hz: None,
+        }
+    }
 }
 
 /// One recording: frames x channels, row-major.
@@ -110,27 +160,107 @@ impl Recording {
         &self.values[t * self.n_dims..(t + 1) * self.n_dims]
     }
 
-    /// Reads a file by its extension (CSV today).
+    /// Reads a file by its extension (`.csv`/`.txt`/none, `.bvh`, `.amc`) with the default
+    /// [`ReadOptions`].
     pub fn read(path: &Path) -> Result<Self, FrameError> {
-        match path
+        Self::read_with(path, &ReadOptions::default())
+    }
+
+    /// Reads a file by its extension with `options`.
+    pub fn read_with(path: &Path, options: &ReadOptions) -> Result<Self, FrameError> {
+        if let Some(rate_hz) = options.rate_hz
+            && !(rate_hz > 0.0 && rate_hz.is_finite())
+        {
+            return Err(FrameError::Rate { rate_hz });
+        }
+        let motion = match path
             .extension()
             .and_then(|e| e.to_str())
             .map(str::to_ascii_lowercase)
             .as_deref()
         {
-            Some("csv") | Some("txt") | None => read_csv(path),
-            _ => Err(FrameError::UnknownFormat {
-                path: path.to_path_buf(),
-            }),
-        }
+            Some("csv") | Some("txt") | None => {
+                let mut r = read_csv(path)?;
+                r.select(&options.joints)?;
+                r.frame_rate_hz = options.rate_hz;
+                return Ok(r);
+            }
+            Some("bvh") => formats::bvh::read(path)?,
+            Some("amc") => formats::amc::read(path, options.asf.as_deref())?,
+            _ => {
+                return Err(FrameError::UnknownFormat {
+                    path: path.to_path_buf(),
+                });
+            }
+        };
+        let f = formats::features::extract(
+            &motion,
+            options.features,
+            options.root_translation,
+            &options.joints,
+            path,
+        )?;
+        Ok(Recording {
+            name: stem(path),
+            path: path.to_path_buf(),
+            n_dims: f.channels.len(),
+            values: f.values,
+            channels: Some(f.channels),
+            frame_rate_hz: Some(options.rate_hz.unwrap_or(motion.frame_rate_hz)),
+        })
     }
+
+    /// Keeps the channels a joint selection names (see [`ReadOptions::joints`]); the
+    /// recording must name its channels.
+    fn select(&mut self, joints: &[String]) -> Result<(), FormatError> {
+        if joints.is_empty() {
+            return Ok(());
+        }
+        let Some(channels) = &self.channels else {
+            return Err(FormatError::NoHeader {
+                path: self.path.clone(),
+            });
+        };
+        let mut names: Vec<&str> = Vec::new();
+        for c in channels {
+            let j = c.rsplit_once('.').map_or(c.as_str(), |(j, _)| j);
+            if !names.contains(&j) {
+                names.push(j);
+            }
+        }
+        let keep = formats::features::select(channels, &names, joints, &self.path)?;
+        let n_frames = self.n_frames();
+        let values = (0..n_frames)
+            .flat_map(|t| keep.iter().map(move |&j| (t, j)))
+            .map(|(t, j)| self.values[t * self.n_dims + j])
+            .collect();
+        self.channels = Some(keep.iter().map(|&j| channels[j].clone()).collect());
+        self.values = values;
+        self.n_dims = keep.len();
+        Ok(())
+    }
+}
+
+fn stem(path: &Path) -> String {
+    path.file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("recording")
+        .to_string()
 }
 
 /// Reads several files that share one model: all must have the same width.
 pub fn read_all(paths: &[PathBuf]) -> Result<Vec<Recording>, FrameError> {
+    read_all_with(paths, &ReadOptions::default())
+}
+
+/// Reads several files that share one model with `options`: all must have the same width.
+pub fn read_all_with(
+    paths: &[PathBuf],
+    options: &ReadOptions,
+) -> Result<Vec<Recording>, FrameError> {
     let mut out: Vec<Recording> = Vec::with_capacity(paths.len());
     for p in paths {
-        let r = Recording::read(p)?;
+        let r = Recording::read_with(p, options)?;
         if let Some(first) = out.first()
             && first.n_dims != r.n_dims
         {
@@ -213,13 +343,8 @@ pub fn parse_csv(text: &str, path: &Path) -> Result<Recording, FrameError> {
             path: path.to_path_buf(),
         });
     }
-    let name = path
-        .file_stem()
-        .and_then(|s| s.to_str())
-        .unwrap_or("recording")
-        .to_string();
     Ok(Recording {
-        name,
+        name: stem(path),
         path: path.to_path_buf(),
         n_dims,
         values,

@@ -20,6 +20,7 @@
 pub mod chunk;
 pub mod config;
 pub mod error;
+pub mod formats;
 pub mod frame;
 pub mod metrics;
 pub mod model;

@@ -1,5 +1,8 @@
 //! The `articulate` command line.
 
+mod convert;
+mod input_args;
+
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
@@ -13,11 +16,16 @@ struct Cli {
 }
 
 #[derive(Subcommand, Debug)]
-enum Command {}
+enum Command {
+    /// Writes the feature matrix the model sees (a header row naming the channels).
+    Convert(convert::ConvertArgs),
+}
 
 fn run() -> anyhow::Result<ExitCode> {
     let cli = Cli::parse();
-    match cli.command {}
+    match cli.command {
+        Command::Convert(args) => convert::run(args),
+    }
 }
 
 fn main() -> ExitCode {
