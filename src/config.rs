@@ -584,6 +584,27 @@ mod tests {
     }
 
     #[test]
+    fn input_section_parses_features_and_checks_joint_names() {
+        let c = Config::from_toml_str(
+            "[input]\nfeatures = \"quat\"\njoints = [\"root\", \"lowerback.rx\"]\n",
+            Path::new("x.toml"),
+        )
+        .unwrap();
+        assert_eq!(c.input.features, crate::formats::Features::Quat);
+        assert_eq!(c.input.joints, ["root", "lowerback.rx"]);
+        assert!(c.input.root_translation);
+        let err = Config::from_toml_str("[input]\nfeatures = \"eul\"\n", Path::new("x.toml"))
+            .unwrap_err();
+        assert!(err.to_string().contains("eul"), "{err}");
+        let err = Config::from_toml_str("[input]\njoints = [\"a,b\"]\n", Path::new("x.toml"))
+            .unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "invalid config value input.joints = \"a,b\": names must be non-empty and hold no comma"
+        );
+    }
+
+    #[test]
     fn out_of_range_values_are_rejected_naming_the_key() {
         let err = Config::from_toml_str("[reduce]\nvariance_kept = 1.5\n", Path::new("x.toml"))
             .unwrap_err();

@@ -331,3 +331,67 @@ fn convert_reports_malformed_input_and_exits_2() {
         )
     );
 }
+
+#[test]
+fn csv_selection_uses_the_header_and_the_rate_override() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("h.csv");
+    std::fs::write(&csv, "root.ty,knee.rx,knee.rz,hand\n1,2,3,4\n5,6,7,8\n").unwrap();
+    let options = ReadOptions {
+        joints: strings(&["hand", "knee.rz", "root"]),
+        rate_hz: Some(60.0),
+        ..ReadOptions::default()
+    };
+    let r = Recording::read_with(&csv, &options).unwrap();
+    assert_eq!(
+        r.channels.as_deref().unwrap(),
+        &strings(&["root.ty", "knee.rz", "hand"])[..]
+    );
+    assert_eq!(r.values, [1.0, 3.0, 4.0, 5.0, 7.0, 8.0]);
+    assert_eq!(r.frame_rate_hz, Some(60.0));
+    // Without options a CSV reads as before: every column, no rate.
+    let r = Recording::read(&csv).unwrap();
+    assert_eq!((r.n_dims, r.frame_rate_hz), (4, None));
+
+    let bare = dir.path().join("bare.csv");
+    std::fs::write(&bare, "1,2\n").unwrap();
+    let e = Recording::read_with(&bare, &options).unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        format!(
+            "{}: a joint selection needs a CSV header row naming the channels",
+            bare.display()
+        )
+    );
+    let bad_rate = ReadOptions {
+        rate_hz: Some(0.0),
+        ..ReadOptions::default()
+    };
+    let e = Recording::read_with(&csv, &bad_rate).unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "frame rate 0 Hz: must be a finite number > 0"
+    );
+    let e = Recording::read(&dir.path().join("x.c3d")).unwrap_err();
+    assert!(
+        e.to_string()
+            .ends_with("x.c3d: unknown input format (expected .csv, .bvh or .amc)")
+    );
+}
+
+#[test]
+fn read_all_with_rejects_recordings_of_different_widths() {
+    let paths = [fixture("zxy.bvh"), fixture("cmu/99_01.amc")];
+    let e = articulate::frame::read_all_with(&paths, &ReadOptions::default()).unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        format!(
+            "{}: 51 values per frame, but {} has 15; files sharing one model must agree",
+            paths[1].display(),
+            paths[0].display()
+        )
+    );
+    let same = [fixture("zxy.bvh"), fixture("zxy.bvh")];
+    let rs = articulate::frame::read_all_with(&same, &ReadOptions::default()).unwrap();
+    assert_eq!(rs.len(), 2);
+}
