@@ -437,6 +437,57 @@ mod tests {
         assert!((e[14] + 10.0f64.to_radians()).abs() < 1e-12);
     }
 
+    /// Rotations of a random walk, each given as q or -q at random.
+    fn walk(steps: &[(f64, f64, f64, f64, bool)]) -> Vec<DQuat> {
+        let mut q = DQuat::IDENTITY;
+        steps
+            .iter()
+            .map(|&(x, y, z, angle, flip)| {
+                let axis = DVec3::new(x, y, z);
+                let axis = if axis.length() > 1e-3 {
+                    axis.normalize()
+                } else {
+                    DVec3::X
+                };
+                q = (q * DQuat::from_axis_angle(axis, angle)).normalize();
+                if flip { -q } else { q }
+            })
+            .collect()
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn tracks_represent_each_rotation_and_take_the_nearest_representative(
+            steps in proptest::collection::vec(
+                (-1.0..1.0f64, -1.0..1.0f64, -1.0..1.0f64, -0.3..0.3f64, proptest::bool::ANY),
+                1..200,
+            )
+        ) {
+            let quats = walk(&steps);
+            let e = expmap_track(quats.iter().copied());
+            let q = quat_track(quats.iter().copied());
+            for (t, want) in quats.iter().enumerate() {
+                let got = DQuat::from_scaled_axis(DVec3::from_slice(&e[3 * t..3 * t + 3]));
+                proptest::prop_assert!(got.dot(*want).abs() > 1.0 - 1e-9);
+                let got = DQuat::from_xyzw(q[4 * t + 1], q[4 * t + 2], q[4 * t + 3], q[4 * t]);
+                proptest::prop_assert!(got.dot(*want).abs() > 1.0 - 1e-12);
+                if t > 0 {
+                    let prev = DQuat::from_xyzw(q[4 * t - 3], q[4 * t - 2], q[4 * t - 1], q[4 * t - 4]);
+                    proptest::prop_assert!(got.dot(prev) >= 0.0);
+                    // No representative u·(θ + 2πk) is nearer the previous vector.
+                    let p = DVec3::from_slice(&e[3 * t - 3..3 * t]);
+                    let chosen = (DVec3::from_slice(&e[3 * t..3 * t + 3]) - p).length();
+                    let c = if want.w < 0.0 { -*want } else { *want };
+                    let (u, theta) = c.to_axis_angle();
+                    for k in -3..=3 {
+                        let other = u * (theta + TAU * k as f64);
+                        proptest::prop_assert!(chosen <= (other - p).length() + 1e-9);
+                    }
+                }
+            }
+        }
+    }
+
     #[test]
     fn selection_keeps_file_order_and_names_unknowns() {
         let ch: Vec<String> = ["a.tx", "a.rx", "b.rx", "b.rz", "c.ex"]
