@@ -76,20 +76,20 @@ pub fn parse(text: &str, path: &Path, skeleton: &Skeleton) -> Result<Motion, For
     // Bone indices into the skeleton, in the first frame's order.
     let mut order: Vec<usize> = Vec::new();
     let mut first_frame_done = false;
-    // The frame being read (its number and line) and each bone's values, by position in `order`.
-    let mut frame: Option<(i64, usize)> = None;
+    // The number of the frame being read, and each bone's values by position in `order`.
+    let mut frame: Option<i64> = None;
     let mut row: Vec<Option<Vec<f64>>> = Vec::new();
     let mut values = Vec::new();
     let mut n_frames = 0usize;
     let mut last_line = 0;
 
-    let finish = |frame: Option<(i64, usize)>,
+    let finish = |frame: Option<i64>,
                   row: &mut Vec<Option<Vec<f64>>>,
                   order: &[usize],
                   values: &mut Vec<f64>,
                   line: usize|
      -> Result<(), FormatError> {
-        let Some((number, _)) = frame else {
+        let Some(number) = frame else {
             return Ok(());
         };
         for (slot, &b) in row.iter_mut().zip(order) {
@@ -114,7 +114,8 @@ pub fn parse(text: &str, path: &Path, skeleton: &Skeleton) -> Result<Motion, For
         if l.is_empty() || l.starts_with('#') {
             continue;
         }
-        last_line = line;
+        // The last line of the frame before, should this line begin a new one.
+        let previous = std::mem::replace(&mut last_line, line);
         if let Some(keyword) = l.strip_prefix(':') {
             match keyword.to_ascii_uppercase().as_str() {
                 "DEGREES" => angle_to_rad = std::f64::consts::PI / 180.0,
@@ -127,7 +128,7 @@ pub fn parse(text: &str, path: &Path, skeleton: &Skeleton) -> Result<Motion, For
         if cells.len() == 1
             && let Ok(n) = cells[0].parse::<i64>()
         {
-            if let Some((prev, _)) = frame {
+            if let Some(prev) = frame {
                 if prev + 1 != n {
                     return Err(FormatError::Syntax {
                         path: path.to_path_buf(),
@@ -136,15 +137,14 @@ pub fn parse(text: &str, path: &Path, skeleton: &Skeleton) -> Result<Motion, For
                         found: quoted(l),
                     });
                 }
-                // The previous frame ends on the line before this one.
-                finish(frame, &mut row, &order, &mut values, line - 1)?;
+                finish(frame, &mut row, &order, &mut values, previous)?;
                 first_frame_done = true;
                 n_frames += 1;
             }
-            frame = Some((n, line));
+            frame = Some(n);
             continue;
         }
-        let Some((frame_no, _)) = frame else {
+        let Some(frame_no) = frame else {
             return Err(FormatError::Syntax {
                 path: path.to_path_buf(),
                 line,
@@ -336,6 +336,20 @@ knee -45
         assert_eq!(
             err(MOTION.trim_end().strip_suffix("knee -45").unwrap()),
             "t.amc:10: frame 2 lacks bone knee (every frame must give every bone)"
+        );
+        // The frame's end is its last line, not the blank or comment lines after it.
+        assert_eq!(
+            err(&MOTION.replace(
+                "knee -45\n",
+                "\n# gap\n3\nroot 0 0 0 0 0 0\nknee 1\nankle 1 1\n"
+            )),
+            "t.amc:10: frame 2 lacks bone knee (every frame must give every bone)"
+        );
+        assert_eq!(
+            err(&format!(
+                "{MOTION}\n# note\n3\nroot 1 1 1 0 0 0\nknee 1\n\n"
+            )),
+            "t.amc:16: frame 3 lacks bone ankle (every frame must give every bone)"
         );
         assert_eq!(
             err(&MOTION.replace("ankle 0 30", "ankle 0")),
