@@ -395,3 +395,32 @@ fn read_all_with_rejects_recordings_of_different_widths() {
     let rs = articulate::frame::read_all_with(&same, &ReadOptions::default()).unwrap();
     assert_eq!(rs.len(), 2);
 }
+
+#[test]
+fn convert_to_a_reader_that_stops_early_exits_0() {
+    use std::io::{BufRead, BufReader};
+    use std::process::Stdio;
+    let dir = tempfile::tempdir().unwrap();
+    // 100000 rows of output: far more than a pipe buffer holds, so the writer must meet the
+    // closed pipe.
+    let path = spinning_bvh(dir.path(), 100_000, 0.01);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_articulate"))
+        .args(["convert", path.to_str().unwrap(), "--to", "csv"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut header = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut header)
+        .unwrap();
+    assert_eq!(header, "Spin.ex,Spin.ey,Spin.ez\n");
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stderr).as_ref()
+        ),
+        (Some(0), "")
+    );
+}

@@ -55,9 +55,11 @@ pub fn run(args: ConvertArgs) -> anyhow::Result<ExitCode> {
         }
         None => {
             let mut w = BufWriter::new(std::io::stdout().lock());
-            write_csv(&recording, &mut w)
-                .and_then(|()| w.flush())
-                .context("cannot write to standard output")?;
+            match write_csv(&recording, &mut w).and_then(|()| w.flush()) {
+                // A reader that stops early (`| head`) is not an error.
+                Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {}
+                other => other.context("cannot write to standard output")?,
+            }
         }
     }
     Ok(ExitCode::SUCCESS)
