@@ -59,6 +59,8 @@ pub struct Config {
     pub daemon: DaemonConfig,
     /// iceoryx2 service names.
     pub ipc: IpcConfig,
+    /// How input files become frames.
+    pub input: InputConfig,
 }
 
 /// `[reduce]`: SVD/PCA reduction (seed study sec. 4.1).
@@ -315,6 +317,29 @@ impl Default for IpcConfig {
     }
 }
 
+/// `[input]`: how BVH/AMC (and headed CSV) files become frames.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InputConfig {
+    /// Keep only these joints (all their channels) or channels (`lowerback.rx`); empty = all.
+    pub joints: Vec<String>,
+    /// Rotation features: `euler` (as written), `quat` (hemisphere-continuous), `expmap`
+    /// (unwrapped exponential map).
+    pub features: crate::formats::Features,
+    /// Keep the root's translation channels.
+    pub root_translation: bool,
+}
+
+impl Default for InputConfig {
+    fn default() -> Self {
+        Self {
+            joints: Vec::new(),
+            features: crate::formats::Features::Expmap,
+            root_translation: true,
+        }
+    }
+}
+
 fn check(
     ok: bool,
     key: &'static str,
@@ -499,6 +524,14 @@ impl Config {
             d.checkpoint_interval_s,
             "must be > 0",
         )?;
+        for j in &self.input.joints {
+            check(
+                !j.trim().is_empty() && !j.contains(','),
+                "input.joints",
+                format!("{j:?}"),
+                "names must be non-empty and hold no comma",
+            )?;
+        }
         Ok(())
     }
 }
@@ -561,6 +594,27 @@ mod tests {
         assert_eq!(c.model.kappa, 5.0);
         assert_eq!(c.model.alpha, ModelConfig::default().alpha);
         assert_eq!(c.window, WindowConfig::default());
+    }
+
+    #[test]
+    fn input_section_parses_features_and_checks_joint_names() {
+        let c = Config::from_toml_str(
+            "[input]\nfeatures = \"quat\"\njoints = [\"root\", \"lowerback.rx\"]\n",
+            Path::new("x.toml"),
+        )
+        .unwrap();
+        assert_eq!(c.input.features, crate::formats::Features::Quat);
+        assert_eq!(c.input.joints, ["root", "lowerback.rx"]);
+        assert!(c.input.root_translation);
+        let err = Config::from_toml_str("[input]\nfeatures = \"eul\"\n", Path::new("x.toml"))
+            .unwrap_err();
+        assert!(err.to_string().contains("eul"), "{err}");
+        let err = Config::from_toml_str("[input]\njoints = [\"a,b\"]\n", Path::new("x.toml"))
+            .unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "invalid config value input.joints = \"a,b\": names must be non-empty and hold no comma"
+        );
     }
 
     #[test]

@@ -149,7 +149,10 @@ fn message_step_kernel<const FMA: bool>(
     const W: usize = super::emission::LANES;
     // Bounds are checked once here; the loops below index within them.
     assert!(
-        pi_t.len() >= n_states * n_pad && b.len() >= n_states && m.len() >= n_pad && n_pad.is_multiple_of(W)
+        pi_t.len() >= n_states * n_pad
+            && b.len() >= n_states
+            && m.len() >= n_pad
+            && n_pad.is_multiple_of(W)
     );
     let (pp, bp) = (pi_t.as_ptr(), b.as_ptr());
     // Register tiles of up to four blocks of W states, each with two accumulators (even and odd

@@ -6,6 +6,8 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod convert;
+mod input_args;
 mod segment;
 
 /// Live unsupervised segmentation of human motion into unit motions.
@@ -20,12 +22,15 @@ struct Cli {
 enum Command {
     /// Segment recordings into elemental motions (batch sticky HDP-HMM over files).
     Segment(segment::SegmentArgs),
+    /// Writes the feature matrix the model sees (a header row naming the channels).
+    Convert(convert::ConvertArgs),
 }
 
 fn run() -> anyhow::Result<ExitCode> {
     let cli = Cli::parse();
     match cli.command {
         Command::Segment(args) => segment::run(args),
+        Command::Convert(args) => convert::run(args),
     }
 }
 

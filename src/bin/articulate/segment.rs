@@ -6,14 +6,16 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use articulate::config::Config;
-use articulate::frame::read_all;
+use articulate::frame::read_all_with;
 use articulate::offline::segment::segment;
 use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::input_args::InputArgs;
 
 /// Segment recordings into elemental motions with one sticky HDP-HMM shared by all files.
 #[derive(clap::Args, Debug)]
 pub struct SegmentArgs {
-    /// Input recordings (CSV: one frame per row); all share one reduction and one model.
+    /// Input recordings (CSV, BVH, or AMC with its ASF); all share one reduction and one model.
     #[arg(required = true)]
     pub files: Vec<PathBuf>,
     /// Config file (keys not named keep their defaults; see config/default.toml).
@@ -34,6 +36,9 @@ pub struct SegmentArgs {
     /// Write DIR/<file stem>.labels: one state label per input frame.
     #[arg(long)]
     pub labels_dir: Option<PathBuf>,
+    /// How input files become frames.
+    #[command(flatten)]
+    pub input: InputArgs,
 }
 
 pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
@@ -48,7 +53,7 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
         config.model.truncation = l;
     }
     config.validate()?;
-    let recordings = read_all(&args.files)?;
+    let recordings = read_all_with(&args.files, &args.input.read_options(&config.input))?;
     let bar = ProgressBar::new(config.sampler.sweeps as u64);
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:30}] sweep {pos}/{len} {msg}")
