@@ -59,6 +59,8 @@ pub struct Config {
     pub daemon: DaemonConfig,
     /// iceoryx2 service names.
     pub ipc: IpcConfig,
+    /// How input files become frames.
+    pub input: InputConfig,
 }
 
 /// `[reduce]`: SVD/PCA reduction (seed study sec. 4.1).
@@ -91,6 +93,16 @@ pub enum PriorMode {
     Auto,
     /// Σ₀ = `d_s` · I, Δ = `d_f` · I (the seed study's absolute values).
     Absolute,
+}
+
+/// How the sampler's first state is chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum InitMode {
+    /// State means by k-means++ seeding on the frames, covariances at the prior mean.
+    Kmeans,
+    /// Every θ_k drawn from its prior (Fox et al.; pyhsmm).
+    Prior,
 }
 
 /// `[model]`: the sticky HDP-HMM (Fox et al. 2011; seed study sec. 2.4).
@@ -131,6 +143,8 @@ pub struct ModelConfig {
     pub rho_a: f64,
     /// d of the Beta(c, d) hyperprior on ρ.
     pub rho_b: f64,
+    /// The sampler's starting point: `kmeans` or `prior`.
+    pub init: InitMode,
     /// Jitter added to a covariance's diagonal, as a multiple of the data variance, when its
     /// Cholesky factorisation fails (0 = fail with an error instead).
     pub cov_jitter: f64,
@@ -145,7 +159,7 @@ impl Default for ModelConfig {
             kappa: 1.0,
             prior: PriorMode::Auto,
             mean_prior_scale: 10.0,
-            cov_prior_scale: 0.1,
+            cov_prior_scale: 1.0,
             d_s: 1e-3,
             d_f: 1e-4,
             nu_offset: 3.0,
@@ -156,6 +170,7 @@ impl Default for ModelConfig {
             gamma_rate: 0.01,
             rho_a: 10.0,
             rho_b: 1.0,
+            init: InitMode::Kmeans,
             cov_jitter: 1e-9,
         }
     }
@@ -310,6 +325,29 @@ impl Default for IpcConfig {
         Self {
             frames_service: "articulate/frames".into(),
             events_service: "articulate/events".into(),
+        }
+    }
+}
+
+/// `[input]`: how BVH/AMC (and headed CSV) files become frames.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InputConfig {
+    /// Keep only these joints (all their channels) or channels (`lowerback.rx`); empty = all.
+    pub joints: Vec<String>,
+    /// Rotation features: `euler` (as written), `quat` (hemisphere-continuous), `expmap`
+    /// (unwrapped exponential map).
+    pub features: crate::formats::Features,
+    /// Keep the root's translation channels.
+    pub root_translation: bool,
+}
+
+impl Default for InputConfig {
+    fn default() -> Self {
+        Self {
+            joints: Vec::new(),
+            features: crate::formats::Features::Expmap,
+            root_translation: true,
         }
     }
 }
@@ -504,6 +542,14 @@ impl Config {
             d.shutdown_linger_s,
             "must be in [0, 60]",
         )?;
+        for j in &self.input.joints {
+            check(
+                !j.trim().is_empty() && !j.contains(','),
+                "input.joints",
+                format!("{j:?}"),
+                "names must be non-empty and hold no comma",
+            )?;
+        }
         Ok(())
     }
 }
@@ -566,6 +612,27 @@ mod tests {
         assert_eq!(c.model.kappa, 5.0);
         assert_eq!(c.model.alpha, ModelConfig::default().alpha);
         assert_eq!(c.window, WindowConfig::default());
+    }
+
+    #[test]
+    fn input_section_parses_features_and_checks_joint_names() {
+        let c = Config::from_toml_str(
+            "[input]\nfeatures = \"quat\"\njoints = [\"root\", \"lowerback.rx\"]\n",
+            Path::new("x.toml"),
+        )
+        .unwrap();
+        assert_eq!(c.input.features, crate::formats::Features::Quat);
+        assert_eq!(c.input.joints, ["root", "lowerback.rx"]);
+        assert!(c.input.root_translation);
+        let err = Config::from_toml_str("[input]\nfeatures = \"eul\"\n", Path::new("x.toml"))
+            .unwrap_err();
+        assert!(err.to_string().contains("eul"), "{err}");
+        let err = Config::from_toml_str("[input]\njoints = [\"a,b\"]\n", Path::new("x.toml"))
+            .unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "invalid config value input.joints = \"a,b\": names must be non-empty and hold no comma"
+        );
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! The `articulate` command line.
 //!
-//! Exit codes: 0 success, 2 an error (printed as `error: ...`).
+//! Exit codes: 0 success, 2 error (bad input, bad config, I/O), printed as `error: ...`.
 
 // Printing results is the binary's job; the library writes to a `&mut impl Write`.
 #![allow(clippy::print_stdout)]
@@ -9,11 +9,14 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod convert;
 mod daemon;
 mod demo;
 mod fit;
+mod input_args;
 mod listen;
 mod replay;
+mod segment;
 
 /// Live unsupervised segmentation of human motion into unit motions.
 #[derive(Parser, Debug)]
@@ -35,6 +38,10 @@ enum Command {
     Listen(listen::Args),
     /// Fits the SVD/PCA reduction on recordings and saves it for the daemon.
     Fit(fit::Args),
+    /// Segment recordings into elemental motions (batch sticky HDP-HMM over files).
+    Segment(segment::SegmentArgs),
+    /// Writes the feature matrix the model sees (a header row naming the channels).
+    Convert(convert::ConvertArgs),
 }
 
 /// Logs go to standard error; `ARTICULATE_LOG` sets the filter (default `info`).
@@ -52,12 +59,14 @@ fn init_logging() {
 fn run() -> anyhow::Result<ExitCode> {
     let cli = Cli::parse();
     init_logging();
-    match &cli.command {
-        Command::Demo(a) => demo::run(a),
-        Command::Daemon(a) => daemon::run(a),
-        Command::Replay(a) => replay::run(a),
-        Command::Listen(a) => listen::run(a),
-        Command::Fit(a) => fit::run(a),
+    match cli.command {
+        Command::Demo(a) => demo::run(&a),
+        Command::Daemon(a) => daemon::run(&a),
+        Command::Replay(a) => replay::run(&a),
+        Command::Listen(a) => listen::run(&a),
+        Command::Fit(a) => fit::run(&a),
+        Command::Segment(args) => segment::run(args),
+        Command::Convert(args) => convert::run(args),
     }
 }
 
