@@ -180,21 +180,86 @@ impl Default for SamplerConfig {
     }
 }
 
+/// Order in which a sweep visits the separator bits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ScanOrder {
+    /// A fresh random permutation of the positions every sweep.
+    Random,
+    /// Left to right through the corpus.
+    Sequential,
+}
+
+/// How a chain's initial separators are drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum InitMode {
+    /// Each separator independently with probability `init_boundary_prob`.
+    Random,
+    /// Documents read one at a time, each resampled given the ones before (as in streaming).
+    Incremental,
+}
+
 /// `[chunker]`: the MDL chunker (seed study sec. 3).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ChunkerConfig {
-    /// β, inverse temperature of p(z) ∝ exp(-β L).
+    /// β, inverse temperature of p(z) ∝ exp(-β L), L in nats (β = 1: the code's own distribution).
     pub beta: f64,
-    /// Gibbs sweeps over all separator bits (per restart).
+    /// Spell each dictionary entry with a final end-of-word letter in L(dict) (a decodable
+    /// dictionary code; the seed's eq. 12 has none).
+    pub dict_end_marker: bool,
+    /// Gibbs sweeps over all separator bits (per restart), annealing sweeps included.
     pub sweeps: usize,
+    /// `random` or `sequential` scan order of a sweep.
+    pub scan: ScanOrder,
+    /// β of the first sweep when annealing (β rises geometrically from this to `beta`).
+    pub beta_start: f64,
+    /// Sweeps over which β rises from `beta_start` to `beta` (0 = no annealing).
+    pub anneal_sweeps: usize,
+    /// After every this many sweeps, one sweep of type-based block moves (Liang et al. 2010):
+    /// all places where the same letters read `w` or `w1 | w2` are resampled jointly (0 = never).
+    pub block_every: usize,
+    /// Zero-temperature sweeps after `sweeps` (a flip is taken only if it lowers L).
+    pub greedy_sweeps: usize,
+    /// Independent chains from fresh random initial separators; the lowest L over all is kept.
+    pub restarts: usize,
+    /// `random` or `incremental` initial separators of a chain.
+    pub init: InitMode,
+    /// Probability of a separator at each position in a chain's initial state.
+    pub init_boundary_prob: f64,
+    /// Streaming: letters of history kept (older words are dropped with their counts).
+    pub history_letters: usize,
+    /// Streaming: separators this many letters or more behind the newest letter are settled
+    /// (never resampled again); a word is final when the separator after it is settled.
+    pub settle_letters: usize,
+    /// Streaming: random unsettled positions resampled per step, besides the new letters'.
+    pub resample_budget: usize,
+    /// Streaming: sweeps over the new letters' separators per step.
+    pub stream_sweeps: usize,
+    /// Streaming: at most this many keyword ids (further keywords are counted, not reported).
+    pub max_keywords: usize,
 }
 
 impl Default for ChunkerConfig {
     fn default() -> Self {
         Self {
             beta: 1.0,
+            dict_end_marker: true,
             sweeps: 200,
+            scan: ScanOrder::Random,
+            beta_start: 0.1,
+            anneal_sweeps: 0,
+            block_every: 10,
+            greedy_sweeps: 0,
+            restarts: 1,
+            init: InitMode::Incremental,
+            init_boundary_prob: 0.5,
+            history_letters: 2000,
+            settle_letters: 50,
+            resample_budget: 64,
+            stream_sweeps: 2,
+            max_keywords: 4096,
         }
     }
 }
@@ -415,6 +480,48 @@ impl Config {
             "chunker.beta",
             c.beta,
             "must be > 0",
+        )?;
+        check(
+            c.beta_start > 0.0 && c.beta_start.is_finite(),
+            "chunker.beta_start",
+            c.beta_start,
+            "must be > 0",
+        )?;
+        check(
+            c.anneal_sweeps <= c.sweeps,
+            "chunker.anneal_sweeps",
+            c.anneal_sweeps,
+            "must be <= chunker.sweeps",
+        )?;
+        check(
+            c.restarts >= 1,
+            "chunker.restarts",
+            c.restarts,
+            "must be >= 1",
+        )?;
+        check(
+            (0.0..=1.0).contains(&c.init_boundary_prob),
+            "chunker.init_boundary_prob",
+            c.init_boundary_prob,
+            "must be in [0, 1]",
+        )?;
+        check(
+            c.settle_letters >= 1,
+            "chunker.settle_letters",
+            c.settle_letters,
+            "must be >= 1",
+        )?;
+        check(
+            c.history_letters > 2 * c.settle_letters,
+            "chunker.history_letters",
+            c.history_letters,
+            "must be > 2 * chunker.settle_letters",
+        )?;
+        check(
+            c.max_keywords >= 1,
+            "chunker.max_keywords",
+            c.max_keywords,
+            "must be >= 1",
         )?;
         let k = &self.keywords;
         check(

@@ -1,4 +1,18 @@
 //! The MDL chunker (seed study sec. 3): documents of letters into words, and keywords.
+//!
+//! - [`document`]: letters with frame spans ([`Letter`], [`Document::from_labels`]) and the text
+//!   formats of `articulate chunk`.
+//! - [`mdl`]: the two-part code length L(d) + L(dict) (eqs. 10-13), kept incrementally.
+//! - [`gibbs`]: the Gibbs sampler over separator bits (eqs. 14-16) and [`chunk_corpus`].
+//! - [`keywords`]: unit motions (sec. 3.3) with every occurrence.
+//! - [`stream`]: the daemon's incremental chunker with a stable keyword registry.
+
+pub mod document;
+pub mod gibbs;
+pub mod mdl;
+
+pub use document::{Document, Letter, TextCorpus, TextFormat};
+pub use gibbs::{ChunkResult, DictEntry, TracePoint, chunk_corpus};
 
 /// Errors of the chunker.
 #[derive(Debug, thiserror::Error)]

@@ -4,6 +4,8 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod chunk;
+
 /// Live unsupervised segmentation of human motion into unit motions.
 #[derive(Parser, Debug)]
 #[command(name = "articulate", version, about, long_about = None)]
@@ -13,11 +15,16 @@ struct Cli {
 }
 
 #[derive(Subcommand, Debug)]
-enum Command {}
+enum Command {
+    /// Chunk documents (one per line) into words (MDL Gibbs sampler).
+    Chunk(chunk::ChunkArgs),
+}
 
 fn run() -> anyhow::Result<ExitCode> {
     let cli = Cli::parse();
-    match cli.command {}
+    match cli.command {
+        Command::Chunk(args) => chunk::run(args),
+    }
 }
 
 fn main() -> ExitCode {

@@ -1,0 +1,885 @@
+//! The Gibbs sampler over separator bits (seed study sec. 3.2, eqs. 14-16).
+//!
+//! `z_l = 1` puts a separator after letter `l`. The last letter of every document always carries
+//! one (documents never share a word). Sampling `z_l` given the rest only changes the words
+//! around `l`: either one word `w = [s, e)` (no separator) or the two words `w1 = [s, l]` and
+//! `w2 = [l+1, e)` (separator). [`Segmenter::sample_site`] removes the current words from the
+//! [`Lexicon`], evaluates L = L(d) + L(dict) with each alternative added back, and draws
+//! `z_l = 1` with probability `1 / (1 + exp(β (L₁ - L₀)))`. Finding `s` and `e` and hashing the
+//! words costs O(word length); the count updates are O(1) (plus O(length) when a word enters or
+//! leaves the dictionary).
+//!
+//! [`chunk_corpus`] runs `restarts` chains of `sweeps` sweeps (random or sequential scan), with
+//! an optional geometric annealing of β over the first `anneal_sweeps` sweeps, optional
+//! zero-temperature sweeps at the end (accept a flip only if it lowers L), and keeps the sample
+//! with the lowest L over all sweeps and restarts (the seed's ẑ).
+
+use std::collections::BTreeMap;
+
+use rand::seq::SliceRandom;
+use rand::{Rng, RngExt};
+
+use super::mdl::{FxHashMap, Lexicon, WordId};
+use crate::config::{ChunkerConfig, InitMode, ScanOrder};
+
+/// Separator bits over a corpus of letters, with the lexicon of the words they make.
+#[derive(Debug, Clone)]
+pub struct Segmenter {
+    letters: Vec<u32>,
+    /// `bound[i]`: a separator after letter `i`.
+    bound: Vec<bool>,
+    /// `forced[i]`: letter `i` ends a document (its separator never changes).
+    forced: Vec<bool>,
+    lex: Lexicon,
+}
+
+impl Segmenter {
+    /// A segmenter over documents of dense letters with the given separators (`bound[i]` after
+    /// letter `i` of the concatenated documents; document ends are set regardless).
+    pub fn new(
+        docs: &[Vec<u32>],
+        end_marker: bool,
+        mut init: impl FnMut(usize) -> bool,
+    ) -> Segmenter {
+        let n: usize = docs.iter().map(Vec::len).sum();
+        let mut seg = Segmenter {
+            letters: Vec::with_capacity(n),
+            bound: Vec::with_capacity(n),
+            forced: Vec::with_capacity(n),
+            lex: Lexicon::with_end_marker(end_marker),
+        };
+        for doc in docs {
+            seg.extend(doc, &mut init);
+        }
+        seg
+    }
+
+    /// Appends a document (its last letter ends it).
+    pub fn extend(&mut self, doc: &[u32], mut init: impl FnMut(usize) -> bool) {
+        let first = self.letters.len();
+        for (k, &a) in doc.iter().enumerate() {
+            let i = first + k;
+            let last = k + 1 == doc.len();
+            self.letters.push(a);
+            self.forced.push(last);
+            self.bound.push(last || init(i));
+        }
+        let mut start = first;
+        for i in first..self.letters.len() {
+            if self.bound[i] {
+                let id = self.lex.intern(&self.letters[start..=i]);
+                self.lex.add(id);
+                start = i + 1;
+            }
+        }
+    }
+
+    /// The letters (dense).
+    pub fn letters(&self) -> &[u32] {
+        &self.letters
+    }
+
+    /// The separator bits.
+    pub fn bounds(&self) -> &[bool] {
+        &self.bound
+    }
+
+    /// Whether the separator after letter `i` is forced (a document end).
+    pub fn is_forced(&self, i: usize) -> bool {
+        self.forced[i]
+    }
+
+    /// The lexicon of the current words.
+    pub fn lexicon(&self) -> &Lexicon {
+        &self.lex
+    }
+
+    /// First letter of the word containing letter `i`.
+    #[inline]
+    pub fn word_start(&self, i: usize) -> usize {
+        let mut s = i;
+        while s > 0 && !self.bound[s - 1] {
+            s -= 1;
+        }
+        s
+    }
+
+    /// One past the last letter of the word containing letter `i`.
+    #[inline]
+    pub fn word_end(&self, i: usize) -> usize {
+        let mut e = i;
+        while !self.bound[e] {
+            e += 1;
+        }
+        e + 1
+    }
+
+    /// The ids of the words around separator `i`: the merged word and the two split words.
+    #[inline]
+    fn site_words(&mut self, i: usize) -> [WordId; 3] {
+        let (s, e) = (self.word_start(i), self.word_end(i + 1));
+        [
+            self.lex.intern(&self.letters[s..e]),
+            self.lex.intern(&self.letters[s..=i]),
+            self.lex.intern(&self.letters[i + 1..e]),
+        ]
+    }
+
+    /// L(d) + L(dict) without (`.0`) and with (`.1`) separator `i`, leaving the state as it was.
+    #[inline]
+    fn cost_both(&mut self, i: usize, [w, w1, w2]: [WordId; 3]) -> (f64, f64) {
+        if self.bound[i] {
+            self.lex.remove(w1);
+            self.lex.remove(w2);
+        } else {
+            self.lex.remove(w);
+        }
+        self.lex.add(w);
+        let l0 = self.lex.dl_total();
+        self.lex.remove(w);
+        self.lex.add(w1);
+        self.lex.add(w2);
+        let l1 = self.lex.dl_total();
+        if !self.bound[i] {
+            self.lex.remove(w1);
+            self.lex.remove(w2);
+            self.lex.add(w);
+        }
+        (l0, l1)
+    }
+
+    #[inline]
+    fn apply(&mut self, i: usize, b: bool, [w, w1, w2]: [WordId; 3]) {
+        if b {
+            self.lex.remove(w);
+            self.lex.add(w1);
+            self.lex.add(w2);
+        } else {
+            self.lex.remove(w1);
+            self.lex.remove(w2);
+            self.lex.add(w);
+        }
+        self.bound[i] = b;
+    }
+
+    /// Sets separator `i` (not forced) to `b`, updating the counts.
+    pub fn set(&mut self, i: usize, b: bool) {
+        debug_assert!(!self.forced[i], "separator {i} is forced");
+        if self.bound[i] != b {
+            let ids = self.site_words(i);
+            self.apply(i, b, ids);
+        }
+    }
+
+    /// Resamples separator `i` (not forced) from its conditional at inverse temperature `beta`;
+    /// `beta = ∞` takes the lower L (keeping the current bit on a tie). Returns whether it changed.
+    #[inline]
+    pub fn sample_site(&mut self, i: usize, beta: f64, rng: &mut impl Rng) -> bool {
+        debug_assert!(!self.forced[i], "separator {i} is forced");
+        let ids = self.site_words(i);
+        let (l0, l1) = self.cost_both(i, ids);
+        let b = if beta.is_infinite() {
+            if l1 == l0 { self.bound[i] } else { l1 < l0 }
+        } else {
+            // p(z=1) = e^{-βL1} / (e^{-βL0} + e^{-βL1}).
+            let p1 = 1.0 / (1.0 + (beta * (l1 - l0)).exp());
+            rng.random::<f64>() < p1
+        };
+        let changed = b != self.bound[i];
+        if changed {
+            self.apply(i, b, ids);
+        }
+        changed
+    }
+
+    /// The positions whose separator is free (not a document end).
+    pub fn free_sites(&self) -> Vec<usize> {
+        (0..self.letters.len())
+            .filter(|&i| !self.forced[i])
+            .collect()
+    }
+
+    /// Recomputes the lexicon's sums (removes floating-point drift).
+    pub fn refresh(&mut self) {
+        self.lex.refresh();
+    }
+
+    /// Replaces all separators (a saved sample) and recounts.
+    pub fn restore(&mut self, bound: &[bool]) {
+        debug_assert_eq!(bound.len(), self.bound.len());
+        for (i, &b) in bound.iter().enumerate() {
+            if !self.forced[i] && self.bound[i] != b {
+                self.set(i, b);
+            }
+        }
+        self.refresh();
+    }
+}
+
+/// One sweep's description lengths.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TracePoint {
+    /// The restart (chain), from 0.
+    pub restart: usize,
+    /// The sweep within the restart, from 0.
+    pub sweep: usize,
+    /// β used in this sweep (`inf` for a zero-temperature sweep).
+    pub beta: f64,
+    /// L(d), nats, after the sweep.
+    pub dl_doc: f64,
+    /// L(dict), nats, after the sweep.
+    pub dl_dict: f64,
+    /// L(d) + L(dict).
+    pub dl_total: f64,
+    /// Separators that changed in the sweep.
+    pub flips: usize,
+}
+
+/// A dictionary entry of the best sample.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct DictEntry {
+    /// The word's letters (the input symbols).
+    pub letters: Vec<u32>,
+    /// Its count in the segmented corpus.
+    pub count: u64,
+}
+
+/// The chunker's result: the lowest-L sample.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ChunkResult {
+    /// Per document, the exclusive end of each word in letters (the last equals the length).
+    pub word_ends: Vec<Vec<usize>>,
+    /// Every word of the best sample with its count, by count descending then letters.
+    pub dictionary: Vec<DictEntry>,
+    /// L(d), L(dict) and their sum after every sweep of every restart.
+    pub trace: Vec<TracePoint>,
+    /// The lowest L(d) + L(dict) seen (that of `word_ends`).
+    pub best_total: f64,
+    /// L(d) of the best sample.
+    pub best_dl_doc: f64,
+    /// L(dict) of the best sample.
+    pub best_dl_dict: f64,
+    /// The L of the initial segmentation of the first restart.
+    pub initial_total: f64,
+}
+
+impl ChunkResult {
+    /// The words of document `doc` as letter ranges.
+    pub fn words(&self, doc: usize) -> impl Iterator<Item = std::ops::Range<usize>> + '_ {
+        let ends = &self.word_ends[doc];
+        ends.iter()
+            .enumerate()
+            .map(move |(k, &e)| if k == 0 { 0 } else { ends[k - 1] }..e)
+    }
+}
+
+/// β of sweep `sweep` under the config's annealing schedule: geometric from `beta_start` to
+/// `beta` over the first `anneal_sweeps` sweeps, `beta` afterwards.
+pub fn beta_at(config: &ChunkerConfig, sweep: usize) -> f64 {
+    if sweep < config.anneal_sweeps {
+        let t = sweep as f64 / config.anneal_sweeps as f64;
+        config.beta_start * (config.beta / config.beta_start).powf(t)
+    } else {
+        config.beta
+    }
+}
+
+/// Letters of documents mapped to dense indices `0..n` (sorted symbol order), and back.
+pub(crate) fn densify(docs: &[Vec<u32>]) -> (Vec<Vec<u32>>, Vec<u32>) {
+    let mut index: BTreeMap<u32, u32> = docs.iter().flatten().map(|&a| (a, 0)).collect();
+    let symbols: Vec<u32> = index.keys().copied().collect();
+    for (k, v) in index.values_mut().enumerate() {
+        *v = k as u32;
+    }
+    let dense = docs
+        .iter()
+        .map(|d| d.iter().map(|a| index[a]).collect())
+        .collect();
+    (dense, symbols)
+}
+
+/// One sweep over `sites` at inverse temperature `beta`; returns the number of flips.
+pub fn sweep(
+    seg: &mut Segmenter,
+    sites: &mut [usize],
+    scan: ScanOrder,
+    beta: f64,
+    rng: &mut impl Rng,
+) -> usize {
+    if scan == ScanOrder::Random {
+        sites.shuffle(rng);
+    }
+    let mut flips = 0;
+    for &i in sites.iter() {
+        flips += usize::from(seg.sample_site(i, beta, rng));
+    }
+    seg.refresh();
+    flips
+}
+
+/// Whether a word with `len` letters currently starts at `p` and ends at a separator.
+#[inline]
+fn is_word_at(bound: &[bool], p: usize, len: usize) -> bool {
+    (p == 0 || bound[p - 1])
+        && p + len <= bound.len()
+        && bound[p + len - 1]
+        && !bound[p..p + len - 1].iter().any(|&b| b)
+}
+
+/// `NONE` in the second slot of an occurrence key: the occurrence of a single word.
+const NONE: WordId = WordId::MAX;
+
+/// One sweep of type-based block moves (Liang, Jordan and Klein 2010, "Type-based MCMC"):
+/// visiting the sites in random order, each unvisited site `i` with merged word `w = w1 w2`
+/// gathers every non-overlapping place where the same letters currently read either `w` or
+/// `w1 | w2`, and all of them are resampled jointly: the number `m` of them split is drawn from
+/// `p(m) ∝ C(n, m) exp(-β L(m))` (all places are exchangeable, so L depends only on `m`), and
+/// a random `m` of them get the separator. One move can split or merge a word type everywhere
+/// at once, which single-site Gibbs does only through a long uphill path of single flips.
+///
+/// The occurrence index is built at the start of the sweep and updated with the words the
+/// moves create (not with the new neighbour pairs they create), so a block may miss places
+/// that became eligible during the sweep: the move is a search move for the lowest L (the
+/// sampler keeps the best sample) rather than an exact Gibbs step. Returns the number of
+/// separators that changed.
+pub fn type_sweep(
+    seg: &mut Segmenter,
+    sites: &mut [usize],
+    beta: f64,
+    rng: &mut impl Rng,
+) -> usize {
+    let n_letters = seg.letters.len();
+    let mut occ: FxHashMap<(WordId, WordId), Vec<u32>> = FxHashMap::default();
+    let mut prev: Option<(WordId, usize)> = None;
+    let mut start = 0;
+    for i in 0..n_letters {
+        if seg.bound[i] {
+            let id = seg.lex.intern(&seg.letters[start..=i]);
+            occ.entry((id, NONE)).or_default().push(start as u32);
+            if let Some((pid, pstart)) = prev {
+                occ.entry((pid, id)).or_default().push(pstart as u32);
+            }
+            prev = if seg.forced[i] {
+                None
+            } else {
+                Some((id, start))
+            };
+            start = i + 1;
+        }
+    }
+    sites.shuffle(rng);
+    let mut visited = vec![false; n_letters];
+    let mut flips = 0;
+    let mut cands: Vec<(usize, bool)> = Vec::new();
+    let mut block: Vec<(usize, bool)> = Vec::new();
+    let mut ln_p: Vec<f64> = Vec::new();
+    for &i in sites.iter() {
+        if visited[i] {
+            continue;
+        }
+        let (s, e) = (seg.word_start(i), seg.word_end(i + 1));
+        let [w, w1, w2] = seg.site_words(i);
+        let (len, len1) = (e - s, i + 1 - s);
+        cands.clear();
+        if let Some(ps) = occ.get(&(w, NONE)) {
+            for &p in ps {
+                let p = p as usize;
+                if p != s && is_word_at(&seg.bound, p, len) {
+                    cands.push((p, false));
+                }
+            }
+        }
+        if let Some(ps) = occ.get(&(w1, w2)) {
+            for &p in ps {
+                let p = p as usize;
+                if p != s
+                    && is_word_at(&seg.bound, p, len1)
+                    && is_word_at(&seg.bound, p + len1, len - len1)
+                {
+                    cands.push((p, true));
+                }
+            }
+        }
+        cands.sort_unstable();
+        block.clear();
+        block.push((s, seg.bound[i]));
+        let mut free_from = 0;
+        for &(p, split) in &cands[..] {
+            // Keep non-overlapping places: the site's own span first, then left to right.
+            let clear_of_site = p + len <= s || p >= s + len;
+            if p >= free_from && clear_of_site {
+                block.push((p, split));
+                free_from = p + len;
+            }
+        }
+        let n = block.len();
+        for &(p, split) in &block {
+            visited[p + len1 - 1] = true;
+            if split {
+                seg.lex.remove(w1);
+                seg.lex.remove(w2);
+            } else {
+                seg.lex.remove(w);
+            }
+        }
+        for _ in 0..n {
+            seg.lex.add(w);
+        }
+        ln_p.clear();
+        let mut ln_choose = 0.0;
+        for m in 0..=n {
+            if m > 0 {
+                seg.lex.remove(w);
+                seg.lex.add(w1);
+                seg.lex.add(w2);
+                ln_choose += ((n - m + 1) as f64 / m as f64).ln();
+            }
+            let l = seg.lex.dl_total();
+            ln_p.push(if beta.is_infinite() {
+                -l
+            } else {
+                ln_choose - beta * l
+            });
+        }
+        let m = sample_index(&ln_p, beta.is_infinite(), rng);
+        for _ in m..n {
+            seg.lex.remove(w1);
+            seg.lex.remove(w2);
+            seg.lex.add(w);
+        }
+        block.shuffle(rng);
+        for (k, &(p, was_split)) in block.iter().enumerate() {
+            let split = k < m;
+            seg.bound[p + len1 - 1] = split;
+            if split != was_split {
+                flips += 1;
+                if split {
+                    occ.entry((w1, w2)).or_default().push(p as u32);
+                    occ.entry((w1, NONE)).or_default().push(p as u32);
+                    occ.entry((w2, NONE)).or_default().push((p + len1) as u32);
+                } else {
+                    occ.entry((w, NONE)).or_default().push(p as u32);
+                }
+            }
+        }
+    }
+    seg.refresh();
+    flips
+}
+
+/// Draws an index with probability ∝ exp(ln_p), or the first maximum when `argmax`.
+fn sample_index(ln_p: &[f64], argmax: bool, rng: &mut impl Rng) -> usize {
+    let max = ln_p.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    if argmax {
+        return ln_p.iter().position(|&x| x == max).unwrap_or(0);
+    }
+    let total: f64 = ln_p.iter().map(|&x| (x - max).exp()).sum();
+    let mut u = rng.random::<f64>() * total;
+    for (k, &x) in ln_p.iter().enumerate() {
+        u -= (x - max).exp();
+        if u <= 0.0 {
+            return k;
+        }
+    }
+    ln_p.len() - 1
+}
+
+/// The separators found by reading the documents one at a time, as the streaming chunker does:
+/// each new document starts from random separators (`init_boundary_prob`) and its sites are
+/// resampled `stream_sweeps` times given the words of the documents before it, plus
+/// `resample_budget` random earlier sites (like Brent's MBDP-1 and Venkataraman's incremental
+/// segmenters, the lexicon grows with the corpus instead of all documents being searched at once).
+pub fn incremental_init(
+    docs: &[Vec<u32>],
+    config: &ChunkerConfig,
+    rng: &mut impl Rng,
+) -> Vec<bool> {
+    let p = config.init_boundary_prob;
+    let mut seg = Segmenter::new(&[], config.dict_end_marker, |_| false);
+    let mut new_sites = Vec::new();
+    for doc in docs {
+        let first = seg.letters.len();
+        seg.extend(doc, |_| rng.random::<f64>() < p);
+        new_sites.clear();
+        new_sites.extend((first..seg.letters.len()).filter(|&i| !seg.forced[i]));
+        for _ in 0..config.stream_sweeps {
+            new_sites.shuffle(rng);
+            for &i in &new_sites {
+                seg.sample_site(i, config.beta, rng);
+            }
+        }
+        if first > 0 {
+            for _ in 0..config.resample_budget {
+                let i = rng.random_range(0..first);
+                if !seg.forced[i] {
+                    seg.sample_site(i, config.beta, rng);
+                }
+            }
+        }
+    }
+    seg.bound
+}
+
+/// Chunks a corpus: documents of letter symbols (any `u32`; consecutive repeats are allowed and
+/// kept) into words, minimising L(d) + L(dict) by Gibbs sampling. Deterministic for the RNG's
+/// state. Empty documents give no words.
+pub fn chunk_corpus(docs: &[Vec<u32>], config: &ChunkerConfig, rng: &mut impl Rng) -> ChunkResult {
+    let (dense, symbols) = densify(docs);
+    let mut trace = Vec::new();
+    let mut best: Option<(f64, Vec<bool>)> = None;
+    let mut initial_total = f64::NAN;
+    let mut seg = Segmenter::new(&dense, config.dict_end_marker, |_| false);
+    let mut sites = seg.free_sites();
+    for restart in 0..config.restarts.max(1) {
+        let init = match config.init {
+            InitMode::Random => {
+                let p = config.init_boundary_prob;
+                (0..seg.letters.len())
+                    .map(|_| rng.random::<f64>() < p)
+                    .collect()
+            }
+            InitMode::Incremental => incremental_init(&dense, config, rng),
+        };
+        seg.restore(&init);
+        if restart == 0 {
+            initial_total = seg.lexicon().dl_total();
+        }
+        let n_sweeps = config.sweeps + config.greedy_sweeps;
+        sites.sort_unstable();
+        for s in 0..n_sweeps {
+            let beta = if s < config.sweeps {
+                beta_at(config, s)
+            } else {
+                f64::INFINITY
+            };
+            let mut flips = sweep(&mut seg, &mut sites, config.scan, beta, rng);
+            if config.block_every > 0 && (s + 1) % config.block_every == 0 {
+                flips += type_sweep(&mut seg, &mut sites, beta, rng);
+            }
+            let lex = seg.lexicon();
+            let total = lex.dl_total();
+            trace.push(TracePoint {
+                restart,
+                sweep: s,
+                beta,
+                dl_doc: lex.dl_doc(),
+                dl_dict: lex.dl_dict(),
+                dl_total: total,
+                flips,
+            });
+            if best.as_ref().is_none_or(|(b, _)| total < *b) {
+                best = Some((total, seg.bounds().to_vec()));
+            }
+        }
+        if n_sweeps == 0 {
+            let total = seg.lexicon().dl_total();
+            if best.as_ref().is_none_or(|(b, _)| total < *b) {
+                best = Some((total, seg.bounds().to_vec()));
+            }
+        }
+    }
+    let (_, bound) = best.unwrap_or_default();
+    if !bound.is_empty() {
+        seg.restore(&bound);
+    }
+    finish(&seg, docs, &symbols, trace, initial_total)
+}
+
+fn finish(
+    seg: &Segmenter,
+    docs: &[Vec<u32>],
+    symbols: &[u32],
+    trace: Vec<TracePoint>,
+    initial_total: f64,
+) -> ChunkResult {
+    let bound = seg.bounds();
+    let mut word_ends = Vec::with_capacity(docs.len());
+    let mut offset = 0;
+    for d in docs {
+        let ends: Vec<usize> = (0..d.len())
+            .filter(|&k| bound[offset + k])
+            .map(|k| k + 1)
+            .collect();
+        offset += d.len();
+        word_ends.push(ends);
+    }
+    let lex = seg.lexicon();
+    let mut dictionary: Vec<DictEntry> = lex
+        .words()
+        .map(|(w, count)| DictEntry {
+            letters: w.iter().map(|&a| symbols[a as usize]).collect(),
+            count,
+        })
+        .collect();
+    dictionary.sort_by(|a, b| {
+        b.count
+            .cmp(&a.count)
+            .then_with(|| a.letters.cmp(&b.letters))
+    });
+    ChunkResult {
+        word_ends,
+        dictionary,
+        trace,
+        best_total: lex.dl_total(),
+        best_dl_doc: lex.dl_doc(),
+        best_dl_dict: lex.dl_dict(),
+        initial_total,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::chunk::mdl::description_length;
+    use crate::metrics::token_prf;
+    use crate::rng::seeded;
+    use proptest::prelude::*;
+    use std::collections::BTreeMap;
+
+    /// The words of a segmenter's current state, as letter slices.
+    fn words_of(seg: &Segmenter) -> Vec<Vec<u32>> {
+        let mut out = Vec::new();
+        let mut start = 0;
+        for i in 0..seg.letters().len() {
+            if seg.bounds()[i] {
+                out.push(seg.letters()[start..=i].to_vec());
+                start = i + 1;
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn seed_example_description_lengths_by_hand() {
+        // Seed study sec. 3.2: d = (a b a b a a b c a b), z = (0,1,0,1,1,0,1,0,1,1)
+        // gives [a b][a b][a][a b][c a][b]. With a=0, b=1, c=2:
+        let d = vec![0, 1, 0, 1, 0, 0, 1, 2, 0, 1];
+        let z = [0, 1, 0, 1, 1, 0, 1, 0, 1, 1];
+        let seg = Segmenter::new(&[d], false, |i| z[i] == 1);
+        let words = words_of(&seg);
+        assert_eq!(
+            words,
+            vec![
+                vec![0, 1],
+                vec![0, 1],
+                vec![0],
+                vec![0, 1],
+                vec![2, 0],
+                vec![1]
+            ]
+        );
+        // L(d), eq. 10-11: N = 6 tokens; #[ab] = 3, #[a] = #[ca] = #[b] = 1.
+        //   L(d) = -(3 ln(3/6) + 3 · 1 ln(1/6)) = 3 ln 2 + 3 ln 6 = 3 ln 12 = 7.454719949364
+        // L(dict), eq. 12-13: dict = {ab, a, ca, b}; letters a: 3 (ab, a, ca), b: 2 (ab, b),
+        //   c: 1 (ca); M = 6.
+        //   L(dict) = -(3 ln(3/6) + 2 ln(2/6) + 1 ln(1/6)) = 3 ln 2 + 2 ln 3 + ln 6
+        //           = 2.079442 + 2.197225 + 1.791759 = 6.068425588244
+        // Sum: 13.523145537608.
+        let lex = seg.lexicon();
+        assert!(
+            (lex.dl_doc() - 7.454_719_949_364).abs() < 1e-9,
+            "{}",
+            lex.dl_doc()
+        );
+        assert!(
+            (lex.dl_dict() - 6.068_425_588_244).abs() < 1e-9,
+            "{}",
+            lex.dl_dict()
+        );
+        assert!((lex.dl_total() - 13.523_145_537_608).abs() < 1e-9);
+        // With the end-of-word letter: 4 types add #(end) = 4, M = 10:
+        //   L(dict) = -(3 ln .3 + 2 ln .2 + ln .1 + 4 ln .4) = 3.611918 + 3.218876 + 2.302585
+        //           + 3.665163 = 12.798542
+        let seg = Segmenter::new(&[vec![0, 1, 0, 1, 0, 0, 1, 2, 0, 1]], true, |i| z[i] == 1);
+        let expect = -(3.0 * 0.3f64.ln() + 2.0 * 0.2f64.ln() + 0.1f64.ln() + 4.0 * 0.4f64.ln());
+        assert!((seg.lexicon().dl_dict() - expect).abs() < 1e-9);
+        assert!((expect - 12.798_542).abs() < 1e-6);
+    }
+
+    #[derive(Debug, Clone)]
+    enum Op {
+        Flip(usize),
+        Sample(usize),
+        Block,
+    }
+
+    fn corpus() -> impl Strategy<Value = Vec<Vec<u32>>> {
+        prop::collection::vec(prop::collection::vec(0u32..3, 0..12), 1..5)
+    }
+
+    fn ops() -> impl Strategy<Value = Vec<Op>> {
+        prop::collection::vec(
+            prop_oneof![
+                4 => any::<usize>().prop_map(Op::Flip),
+                2 => any::<usize>().prop_map(Op::Sample),
+                1 => Just(Op::Block),
+            ],
+            0..60,
+        )
+    }
+
+    proptest! {
+        #[test]
+        fn incremental_counts_equal_a_full_recount(
+            docs in corpus(),
+            init in any::<u64>(),
+            ops in ops(),
+            end_marker in any::<bool>(),
+            seed in any::<u64>(),
+        ) {
+            let mut seg = Segmenter::new(&docs, end_marker, |i| (init >> (i % 64)) & 1 == 1);
+            let mut sites = seg.free_sites();
+            let mut rng = seeded(seed);
+            for op in ops {
+                if sites.is_empty() {
+                    break;
+                }
+                match op {
+                    Op::Flip(k) => {
+                        let i = sites[k % sites.len()];
+                        let b = !seg.bounds()[i];
+                        seg.set(i, b);
+                    }
+                    Op::Sample(k) => {
+                        seg.sample_site(sites[k % sites.len()], 0.7, &mut rng);
+                    }
+                    Op::Block => {
+                        type_sweep(&mut seg, &mut sites, 1.0, &mut rng);
+                    }
+                }
+            }
+            let words = words_of(&seg);
+            let (dl_doc, dl_dict) = description_length(words.iter().map(Vec::as_slice), end_marker);
+            let lex = seg.lexicon();
+            prop_assert!((lex.dl_doc() - dl_doc).abs() < 1e-9 * (1.0 + dl_doc), "{} {}", lex.dl_doc(), dl_doc);
+            prop_assert!((lex.dl_dict() - dl_dict).abs() < 1e-9 * (1.0 + dl_dict), "{} {}", lex.dl_dict(), dl_dict);
+            let mut counts: BTreeMap<&[u32], u64> = BTreeMap::new();
+            for w in &words {
+                *counts.entry(w).or_default() += 1;
+            }
+            prop_assert_eq!(lex.n_tokens(), words.len() as u64);
+            prop_assert_eq!(lex.n_types(), counts.len());
+            for (w, &c) in &counts {
+                prop_assert_eq!(lex.count(lex.get(w).unwrap()), c);
+            }
+            let dict: Vec<_> = lex.words().map(|(w, c)| (w.to_vec(), c)).collect();
+            prop_assert_eq!(dict.len(), counts.len());
+            // Document ends stay separators.
+            let mut end = 0;
+            for d in &docs {
+                end += d.len();
+                if !d.is_empty() {
+                    prop_assert!(seg.bounds()[end - 1]);
+                }
+            }
+        }
+    }
+
+    /// Documents, their gold word ends, and the lexicon they were drawn from.
+    pub(crate) type Planted = (Vec<Vec<u32>>, Vec<Vec<usize>>, Vec<Vec<u32>>);
+
+    /// Documents of words drawn from a random lexicon, with the gold word ends.
+    pub(crate) fn planted(seed: u64, n_words: usize, n_docs: usize) -> Planted {
+        let mut rng = seeded(seed);
+        let mut lexicon: Vec<Vec<u32>> = Vec::new();
+        while lexicon.len() < n_words {
+            let len = rng.random_range(2..6);
+            let w: Vec<u32> = (0..len).map(|_| rng.random_range(0..8)).collect();
+            if !lexicon.contains(&w) {
+                lexicon.push(w);
+            }
+        }
+        let (mut docs, mut gold) = (Vec::new(), Vec::new());
+        for _ in 0..n_docs {
+            let (mut doc, mut ends) = (Vec::new(), Vec::new());
+            for _ in 0..rng.random_range(2..7) {
+                doc.extend_from_slice(&lexicon[rng.random_range(0..n_words)]);
+                ends.push(doc.len());
+            }
+            docs.push(doc);
+            gold.push(ends);
+        }
+        (docs, gold, lexicon)
+    }
+
+    #[test]
+    fn planted_lexicon_is_recovered() {
+        let (docs, gold, _) = planted(3, 10, 300);
+        let config = ChunkerConfig::default();
+        let result = chunk_corpus(&docs, &config, &mut seeded(1));
+        let t = token_prf(&gold, &result.word_ends);
+        assert!(
+            t.f >= 0.95,
+            "token F {:.3} (P {:.3} R {:.3})",
+            t.f,
+            t.precision,
+            t.recall
+        );
+        assert!(result.best_total < result.initial_total);
+        // The trace has one point per sweep and the best is the minimum of it.
+        assert_eq!(result.trace.len(), config.sweeps + config.greedy_sweeps);
+        let min = result
+            .trace
+            .iter()
+            .map(|p| p.dl_total)
+            .fold(f64::INFINITY, f64::min);
+        assert!((result.best_total - min).abs() < 1e-6 * min);
+    }
+
+    #[test]
+    fn same_seed_same_result_and_dictionary_is_sorted() {
+        let (docs, _, _) = planted(5, 6, 60);
+        let config = ChunkerConfig {
+            sweeps: 20,
+            restarts: 2,
+            block_every: 5,
+            ..ChunkerConfig::default()
+        };
+        let a = chunk_corpus(&docs, &config, &mut seeded(9));
+        let b = chunk_corpus(&docs, &config, &mut seeded(9));
+        assert_eq!(a, b);
+        assert_eq!(a.trace.len(), 40);
+        for pair in a.dictionary.windows(2) {
+            assert!(
+                pair[0].count > pair[1].count
+                    || (pair[0].count == pair[1].count && pair[0].letters < pair[1].letters)
+            );
+        }
+        let total: u64 = a.dictionary.iter().map(|e| e.count).sum();
+        assert_eq!(
+            total as usize,
+            a.word_ends.iter().map(Vec::len).sum::<usize>()
+        );
+    }
+
+    #[test]
+    fn symbols_are_kept_and_empty_documents_allowed() {
+        let docs = vec![vec![], vec![100, 7, 100, 7], vec![7]];
+        let result = chunk_corpus(&docs, &ChunkerConfig::default(), &mut seeded(0));
+        assert!(result.word_ends[0].is_empty());
+        assert_eq!(result.word_ends[1].last(), Some(&4));
+        assert_eq!(result.word_ends[2], vec![1]);
+        assert!(
+            result
+                .dictionary
+                .iter()
+                .all(|e| e.letters.iter().all(|a| [7, 100].contains(a)))
+        );
+        let ranges: Vec<_> = result.words(2).collect();
+        assert_eq!(ranges, vec![0..1]);
+    }
+
+    #[test]
+    fn annealing_schedule_is_geometric() {
+        let config = ChunkerConfig {
+            beta: 1.0,
+            beta_start: 0.01,
+            anneal_sweeps: 2,
+            ..ChunkerConfig::default()
+        };
+        assert!((beta_at(&config, 0) - 0.01).abs() < 1e-12);
+        assert!((beta_at(&config, 1) - 0.1).abs() < 1e-12);
+        assert_eq!(beta_at(&config, 2), 1.0);
+        assert_eq!(beta_at(&config, 50), 1.0);
+    }
+}

@@ -1,0 +1,365 @@
+//! The two-part code length of a segmented corpus (seed study eqs. 10-13), kept incrementally.
+//!
+//! With `#(w)` the count of word `w` in the segmented corpus, `N = Σ #(w)`, and `#(a)` the count
+//! of letter `a` over the dictionary's entries (each distinct word once), `M = Σ #(a)`:
+//!
+//! - eq. 10-11: `L(d) = -Σ_w #(w) ln(#(w)/N) = N ln N - Σ_w #(w) ln #(w)`
+//! - eq. 12-13: `L(dict) = -Σ_a #(a) ln(#(a)/M) = M ln M - Σ_a #(a) ln #(a)`
+//!
+//! Code lengths are in nats, so that `exp(-L)` is the probability the code assigns and
+//! β = 1 in `p(z) ∝ exp(-β L)` (eq. 14) samples the code's own distribution.
+//!
+//! [`Lexicon`] keeps the counts and the two sums `Σ n ln n` as words are added and removed:
+//! adding or removing one occurrence is O(1), plus O(word length) when the word enters or leaves
+//! the dictionary (its letters change the letter counts). Letters here are dense indices
+//! `0..n_letters` (the callers map symbols to them).
+
+use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
+
+/// `n ln n`, with `0 ln 0 = 0`.
+#[inline]
+pub fn xlnx(n: u64) -> f64 {
+    if n < 2 {
+        0.0
+    } else {
+        let x = n as f64;
+        x * x.ln()
+    }
+}
+
+/// FxHash (rustc's hasher): fast and deterministic. Only used for lookups; nothing that affects
+/// results iterates the map.
+#[derive(Default, Clone, Copy)]
+pub struct FxHasher {
+    hash: u64,
+}
+
+const FX_SEED: u64 = 0x51_7c_c1_b7_27_22_0a_95;
+
+impl FxHasher {
+    #[inline]
+    fn add(&mut self, word: u64) {
+        self.hash = (self.hash.rotate_left(5) ^ word).wrapping_mul(FX_SEED);
+    }
+}
+
+impl Hasher for FxHasher {
+    #[inline]
+    fn write(&mut self, bytes: &[u8]) {
+        let mut chunks = bytes.chunks_exact(8);
+        for c in &mut chunks {
+            let mut b = [0u8; 8];
+            b.copy_from_slice(c);
+            self.add(u64::from_le_bytes(b));
+        }
+        let rest = chunks.remainder();
+        if !rest.is_empty() {
+            let mut b = [0u8; 8];
+            b[..rest.len()].copy_from_slice(rest);
+            self.add(u64::from_le_bytes(b));
+        }
+    }
+    #[inline]
+    fn write_u32(&mut self, i: u32) {
+        self.add(u64::from(i));
+    }
+    #[inline]
+    fn write_u64(&mut self, i: u64) {
+        self.add(i);
+    }
+    #[inline]
+    fn write_usize(&mut self, i: usize) {
+        self.add(i as u64);
+    }
+    #[inline]
+    fn finish(&self) -> u64 {
+        self.hash
+    }
+}
+
+/// A `HashMap` with [`FxHasher`].
+pub type FxHashMap<K, V> = HashMap<K, V, BuildHasherDefault<FxHasher>>;
+
+/// Index of a word type in a [`Lexicon`].
+pub type WordId = u32;
+
+/// Word and letter counts of a segmented corpus with its code lengths, updated incrementally.
+#[derive(Debug, Clone, Default)]
+pub struct Lexicon {
+    ids: FxHashMap<Box<[u32]>, WordId>,
+    /// Letters of word `id` are `arena[spans[id].0 .. spans[id].0 + spans[id].1]`.
+    arena: Vec<u32>,
+    spans: Vec<(u32, u32)>,
+    counts: Vec<u64>,
+    letter_counts: Vec<u64>,
+    n_tokens: u64,
+    n_types: usize,
+    n_dict_letters: u64,
+    /// Σ_w #(w) ln #(w).
+    s_tokens: f64,
+    /// Σ_a #(a) ln #(a) over the dictionary's letters.
+    s_letters: f64,
+    /// Whether every dictionary entry ends with an end-of-word letter (see [`Lexicon::with_end_marker`]).
+    end_marker: bool,
+}
+
+impl Lexicon {
+    /// An empty lexicon.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// An empty lexicon whose dictionary code spells every entry with a final end-of-word letter
+    /// (counted like a letter in eq. 12-13, `#(end) = ` the number of types), which makes the
+    /// dictionary a decodable code: without it, eq. 12 does not say where entries end.
+    pub fn with_end_marker(end_marker: bool) -> Self {
+        Self {
+            end_marker,
+            ..Self::default()
+        }
+    }
+
+    /// The id of the word with these letters, interning it (with count 0) if new.
+    #[inline]
+    pub fn intern(&mut self, letters: &[u32]) -> WordId {
+        if let Some(&id) = self.ids.get(letters) {
+            return id;
+        }
+        let id = WordId::try_from(self.spans.len()).expect("more than 2^32 word types");
+        let start = u32::try_from(self.arena.len()).expect("word arena exceeds 2^32 letters");
+        self.arena.extend_from_slice(letters);
+        self.spans.push((start, letters.len() as u32));
+        self.counts.push(0);
+        self.ids.insert(letters.into(), id);
+        id
+    }
+
+    /// The id of a word if it was interned.
+    pub fn get(&self, letters: &[u32]) -> Option<WordId> {
+        self.ids.get(letters).copied()
+    }
+
+    /// The letters of word `id`.
+    #[inline]
+    pub fn letters(&self, id: WordId) -> &[u32] {
+        let (s, n) = self.spans[id as usize];
+        &self.arena[s as usize..(s + n) as usize]
+    }
+
+    /// `#(w)` of word `id`.
+    #[inline]
+    pub fn count(&self, id: WordId) -> u64 {
+        self.counts[id as usize]
+    }
+
+    /// `#(a)` over the dictionary (distinct words) of dense letter `a`.
+    pub fn letter_count(&self, a: u32) -> u64 {
+        self.letter_counts.get(a as usize).copied().unwrap_or(0)
+    }
+
+    /// N, the number of word tokens.
+    pub fn n_tokens(&self) -> u64 {
+        self.n_tokens
+    }
+
+    /// The number of distinct words with a positive count (the dictionary size).
+    pub fn n_types(&self) -> usize {
+        self.n_types
+    }
+
+    /// The number of interned word ids (including words whose count fell to 0).
+    pub fn n_interned(&self) -> usize {
+        self.spans.len()
+    }
+
+    /// Adds one occurrence of word `id`.
+    #[inline]
+    pub fn add(&mut self, id: WordId) {
+        let n = self.counts[id as usize];
+        self.counts[id as usize] = n + 1;
+        self.s_tokens += xlnx(n + 1) - xlnx(n);
+        self.n_tokens += 1;
+        if n == 0 {
+            self.n_types += 1;
+            self.change_letters(id, true);
+        }
+    }
+
+    /// Removes one occurrence of word `id` (which must have one).
+    #[inline]
+    pub fn remove(&mut self, id: WordId) {
+        let n = self.counts[id as usize];
+        debug_assert!(n > 0, "removing word {id} with count 0");
+        self.counts[id as usize] = n - 1;
+        self.s_tokens += xlnx(n - 1) - xlnx(n);
+        self.n_tokens -= 1;
+        if n == 1 {
+            self.n_types -= 1;
+            self.change_letters(id, false);
+        }
+    }
+
+    fn change_letters(&mut self, id: WordId, add: bool) {
+        let (s, n) = self.spans[id as usize];
+        for k in s..s + n {
+            let a = self.arena[k as usize] as usize;
+            if a >= self.letter_counts.len() {
+                self.letter_counts.resize(a + 1, 0);
+            }
+            let m = self.letter_counts[a];
+            let m2 = if add { m + 1 } else { m - 1 };
+            self.letter_counts[a] = m2;
+            self.s_letters += xlnx(m2) - xlnx(m);
+        }
+        let mut n = u64::from(n);
+        if self.end_marker {
+            // The end-of-word letter's count is the number of types (already updated).
+            let t = self.n_types as u64;
+            let before = if add { t - 1 } else { t + 1 };
+            self.s_letters += xlnx(t) - xlnx(before);
+            n += 1;
+        }
+        if add {
+            self.n_dict_letters += n;
+        } else {
+            self.n_dict_letters -= n;
+        }
+    }
+
+    /// L(d), eq. 10, in nats.
+    #[inline]
+    pub fn dl_doc(&self) -> f64 {
+        xlnx(self.n_tokens) - self.s_tokens
+    }
+
+    /// L(dict), eq. 12, in nats.
+    #[inline]
+    pub fn dl_dict(&self) -> f64 {
+        xlnx(self.n_dict_letters) - self.s_letters
+    }
+
+    /// L(d) + L(dict) in nats.
+    #[inline]
+    pub fn dl_total(&self) -> f64 {
+        self.dl_doc() + self.dl_dict()
+    }
+
+    /// Recomputes the two sums from the counts, removing floating-point drift of the running sums.
+    pub fn refresh(&mut self) {
+        self.s_tokens = self.counts.iter().map(|&n| xlnx(n)).sum();
+        self.s_letters = self.letter_counts.iter().map(|&m| xlnx(m)).sum();
+        if self.end_marker {
+            self.s_letters += xlnx(self.n_types as u64);
+        }
+    }
+
+    /// Drops the interned words whose count is 0 (ids change; counts and code lengths do not).
+    /// Keeps memory bounded when the lexicon lives long (the streaming chunker).
+    pub fn compact(&mut self) {
+        let mut fresh = Lexicon {
+            letter_counts: std::mem::take(&mut self.letter_counts),
+            n_tokens: self.n_tokens,
+            n_types: self.n_types,
+            n_dict_letters: self.n_dict_letters,
+            s_tokens: self.s_tokens,
+            s_letters: self.s_letters,
+            end_marker: self.end_marker,
+            ..Lexicon::default()
+        };
+        for id in 0..self.spans.len() as WordId {
+            let n = self.counts[id as usize];
+            if n > 0 {
+                let new = fresh.intern(self.letters(id));
+                fresh.counts[new as usize] = n;
+            }
+        }
+        *self = fresh;
+    }
+
+    /// The dictionary: every word with a positive count, with its letters, in id order.
+    pub fn words(&self) -> impl Iterator<Item = (&[u32], u64)> + '_ {
+        (0..self.spans.len() as WordId)
+            .filter(|&id| self.counts[id as usize] > 0)
+            .map(|id| (self.letters(id), self.counts[id as usize]))
+    }
+}
+
+/// L(d) and L(dict) (nats) of a list of words computed from scratch, straight from eqs. 10-13:
+/// the reference the incremental [`Lexicon`] is tested against.
+pub fn description_length<'a>(
+    words: impl IntoIterator<Item = &'a [u32]>,
+    end_marker: bool,
+) -> (f64, f64) {
+    use std::collections::BTreeMap;
+    let mut word_counts: BTreeMap<&[u32], u64> = BTreeMap::new();
+    for w in words {
+        *word_counts.entry(w).or_default() += 1;
+    }
+    let n: u64 = word_counts.values().sum();
+    if n == 0 {
+        return (0.0, 0.0);
+    }
+    let dl_doc = -word_counts
+        .values()
+        .map(|&c| c as f64 * (c as f64 / n as f64).ln())
+        .sum::<f64>();
+    let mut letter_counts: BTreeMap<u32, u64> = BTreeMap::new();
+    for w in word_counts.keys() {
+        for &a in *w {
+            *letter_counts.entry(a).or_default() += 1;
+        }
+    }
+    let mut letter_counts: Vec<u64> = letter_counts.into_values().collect();
+    if end_marker {
+        letter_counts.push(word_counts.len() as u64);
+    }
+    let m: u64 = letter_counts.iter().sum();
+    let dl_dict = -letter_counts
+        .iter()
+        .map(|&c| c as f64 * (c as f64 / m as f64).ln())
+        .sum::<f64>();
+    (dl_doc, dl_dict)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn add_then_remove_restores_the_empty_lexicon() {
+        let mut lex = Lexicon::new();
+        let ab = lex.intern(&[0, 1]);
+        let a = lex.intern(&[0]);
+        lex.add(ab);
+        lex.add(ab);
+        lex.add(a);
+        assert_eq!(lex.n_tokens(), 3);
+        assert_eq!(lex.n_types(), 2);
+        assert_eq!(lex.letter_count(0), 2);
+        lex.remove(ab);
+        lex.remove(a);
+        lex.remove(ab);
+        assert_eq!(lex.n_tokens(), 0);
+        assert_eq!(lex.letter_count(0), 0);
+        assert!(lex.dl_total().abs() < 1e-12);
+    }
+
+    #[test]
+    fn compact_keeps_counts_and_lengths() {
+        let mut lex = Lexicon::new();
+        let ids: Vec<_> = [&[0u32, 1][..], &[2], &[0, 1, 2], &[1]]
+            .iter()
+            .map(|w| lex.intern(w))
+            .collect();
+        lex.add(ids[0]);
+        lex.add(ids[2]);
+        lex.add(ids[2]);
+        let before = (lex.dl_doc(), lex.dl_dict());
+        lex.compact();
+        assert_eq!(lex.n_interned(), 2);
+        assert_eq!((lex.dl_doc(), lex.dl_dict()), before);
+        assert_eq!(lex.count(lex.get(&[0, 1, 2]).unwrap()), 2);
+        assert!(lex.get(&[2]).is_none());
+    }
+}
