@@ -233,6 +233,8 @@ pub struct ChunkerConfig {
     /// Streaming: separators this many letters or more behind the newest letter are settled
     /// (never resampled again); a word is final when the separator after it is settled.
     pub settle_letters: usize,
+    /// Streaming: a word is closed once it has this many settled letters.
+    pub max_word_letters: usize,
     /// Streaming: random unsettled positions resampled per step, besides the new letters'.
     pub resample_budget: usize,
     /// Streaming: sweeps over the new letters' separators per step.
@@ -257,6 +259,7 @@ impl Default for ChunkerConfig {
             init_boundary_prob: 0.5,
             history_letters: 2000,
             settle_letters: 50,
+            max_word_letters: 32,
             resample_budget: 64,
             stream_sweeps: 2,
             max_keywords: 4096,
@@ -516,6 +519,12 @@ impl Config {
             "chunker.history_letters",
             c.history_letters,
             "must be > 2 * chunker.settle_letters",
+        )?;
+        check(
+            c.max_word_letters >= 1,
+            "chunker.max_word_letters",
+            c.max_word_letters,
+            "must be >= 1",
         )?;
         check(
             c.max_keywords >= 1,

@@ -74,9 +74,55 @@ impl Segmenter {
         }
     }
 
+    /// Lets the separator after the last letter be sampled (it was a document end); the
+    /// streaming chunker calls this before appending the next letter.
+    pub(crate) fn unforce_last(&mut self) {
+        if let Some(f) = self.forced.last_mut() {
+            *f = false;
+        }
+    }
+
+    /// Removes the first `n` letters, which must end at a separator, with their words.
+    pub(crate) fn drain_front(&mut self, n: usize) {
+        debug_assert!(
+            n == 0 || self.bound[n - 1],
+            "drain_front({n}) splits a word"
+        );
+        let mut start = 0;
+        for i in 0..n {
+            if self.bound[i] {
+                let id = self.lex.intern(&self.letters[start..=i]);
+                self.lex.remove(id);
+                start = i + 1;
+            }
+        }
+        self.letters.drain(..n);
+        self.bound.drain(..n);
+        self.forced.drain(..n);
+    }
+
+    /// Drops interned words with count 0 when they outnumber the live ones (bounded memory).
+    pub(crate) fn compact_if_sparse(&mut self) {
+        if self.lex.n_interned() > 4 * self.lex.n_types() + 1024 {
+            self.lex.compact();
+        }
+    }
+
     /// The letters (dense).
     pub fn letters(&self) -> &[u32] {
         &self.letters
+    }
+
+    /// The current words, in corpus order.
+    pub fn words(&self) -> impl Iterator<Item = &[u32]> + '_ {
+        let mut start = 0;
+        (0..self.letters.len())
+            .filter(|&i| self.bound[i])
+            .map(move |i| {
+                let w = &self.letters[start..=i];
+                start = i + 1;
+                w
+            })
     }
 
     /// The separator bits.
@@ -342,9 +388,12 @@ const NONE: WordId = WordId::MAX;
 /// that became eligible during the sweep: the move is a search move for the lowest L (the
 /// sampler keeps the best sample) rather than an exact Gibbs step. Returns the number of
 /// separators that changed.
+///
+/// Separators before `frozen_below` are never changed (the streaming chunker's settled part).
 pub fn type_sweep(
     seg: &mut Segmenter,
     sites: &mut [usize],
+    frozen_below: usize,
     beta: f64,
     rng: &mut impl Rng,
 ) -> usize {
@@ -407,7 +456,7 @@ pub fn type_sweep(
         for &(p, split) in &cands[..] {
             // Keep non-overlapping places: the site's own span first, then left to right.
             let clear_of_site = p + len <= s || p >= s + len;
-            if p >= free_from && clear_of_site {
+            if p >= free_from && clear_of_site && p + len1 > frozen_below {
                 block.push((p, split));
                 free_from = p + len;
             }
@@ -553,8 +602,8 @@ pub fn chunk_corpus(docs: &[Vec<u32>], config: &ChunkerConfig, rng: &mut impl Rn
                 f64::INFINITY
             };
             let mut flips = sweep(&mut seg, &mut sites, config.scan, beta, rng);
-            if config.block_every > 0 && (s + 1) % config.block_every == 0 {
-                flips += type_sweep(&mut seg, &mut sites, beta, rng);
+            if config.block_every > 0 && (s + 1).is_multiple_of(config.block_every) {
+                flips += type_sweep(&mut seg, &mut sites, 0, beta, rng);
             }
             let lex = seg.lexicon();
             let total = lex.dl_total();
@@ -636,17 +685,8 @@ mod tests {
     use proptest::prelude::*;
     use std::collections::BTreeMap;
 
-    /// The words of a segmenter's current state, as letter slices.
     fn words_of(seg: &Segmenter) -> Vec<Vec<u32>> {
-        let mut out = Vec::new();
-        let mut start = 0;
-        for i in 0..seg.letters().len() {
-            if seg.bounds()[i] {
-                out.push(seg.letters()[start..=i].to_vec());
-                start = i + 1;
-            }
-        }
-        out
+        seg.words().map(<[u32]>::to_vec).collect()
     }
 
     #[test]
@@ -744,7 +784,7 @@ mod tests {
                         seg.sample_site(sites[k % sites.len()], 0.7, &mut rng);
                     }
                     Op::Block => {
-                        type_sweep(&mut seg, &mut sites, 1.0, &mut rng);
+                        type_sweep(&mut seg, &mut sites, 0, 1.0, &mut rng);
                     }
                 }
             }

@@ -9,10 +9,14 @@
 
 pub mod document;
 pub mod gibbs;
+pub mod keywords;
 pub mod mdl;
+pub mod stream;
 
 pub use document::{Document, Letter, TextCorpus, TextFormat};
 pub use gibbs::{ChunkResult, DictEntry, TracePoint, chunk_corpus};
+pub use keywords::{Keyword, Occurrence};
+pub use stream::{KeywordEvent, StreamChunker};
 
 /// Errors of the chunker.
 #[derive(Debug, thiserror::Error)]
@@ -24,6 +28,14 @@ pub enum ChunkError {
         path: std::path::PathBuf,
         /// 1-based line.
         line: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// A letter handed to the streaming chunker is inconsistent with the stream.
+    #[error("stream letter {index}: {message}")]
+    Stream {
+        /// 0-based index of the letter in the stream.
+        index: u64,
         /// What is wrong.
         message: String,
     },

@@ -1,0 +1,242 @@
+//! Keywords = unit motions (seed study sec. 3.3): words of the chunked corpus that
+//!
+//! 1. occur at least `min_count` times (the study: more than once),
+//! 2. have `t_min / t_max > r_tau` over their occurrences' durations, and
+//! 3. have `t_min > tau_min` seconds,
+//!
+//! with durations from the letters' frame spans and the frame rate.
+
+use std::collections::BTreeMap;
+
+use super::{ChunkResult, Document};
+use crate::config::KeywordsConfig;
+
+/// One occurrence of a keyword.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Occurrence {
+    /// Index of the document (recording) in the corpus.
+    pub doc: usize,
+    /// Index of the word's first letter in the document.
+    pub start_letter: usize,
+    /// First frame of the word.
+    pub start_frame: usize,
+    /// One past its last frame.
+    pub end_frame: usize,
+    /// `start_frame` in seconds.
+    pub start_s: f64,
+    /// `end_frame` in seconds.
+    pub end_s: f64,
+}
+
+/// A keyword with every occurrence.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Keyword {
+    /// Its index in the list [`extract`] returns (dictionary order: count, then letters).
+    pub id: u32,
+    /// Its letters (state labels).
+    pub letters: Vec<u32>,
+    /// Shortest occurrence, seconds (t_min).
+    pub t_min_s: f64,
+    /// Longest occurrence, seconds (t_max).
+    pub t_max_s: f64,
+    /// Every occurrence, in corpus order.
+    pub occurrences: Vec<Occurrence>,
+}
+
+/// Whether occurrences with these durations (frames) make a keyword (the three criteria).
+pub fn qualifies(
+    durations_frames: impl IntoIterator<Item = usize>,
+    config: &KeywordsConfig,
+    frame_rate_hz: f64,
+) -> bool {
+    let (mut n, mut t_min, mut t_max) = (0usize, usize::MAX, 0usize);
+    for d in durations_frames {
+        n += 1;
+        t_min = t_min.min(d);
+        t_max = t_max.max(d);
+    }
+    n >= config.min_count
+        && n > 0
+        && t_max > 0
+        && (t_min as f64 / t_max as f64) > config.r_tau
+        && (t_min as f64 / frame_rate_hz) > config.tau_min_s
+}
+
+/// The keywords of a chunked corpus with every occurrence.
+///
+/// # Panics
+/// If `docs` is not the corpus `result` was computed from (different numbers of documents or
+/// letters).
+pub fn extract(
+    docs: &[Document],
+    result: &ChunkResult,
+    config: &KeywordsConfig,
+    frame_rate_hz: f64,
+) -> Vec<Keyword> {
+    assert_eq!(
+        docs.len(),
+        result.word_ends.len(),
+        "keywords::extract: documents and chunk result differ"
+    );
+    let mut by_word: BTreeMap<Vec<u32>, Vec<Occurrence>> = BTreeMap::new();
+    for (d, doc) in docs.iter().enumerate() {
+        assert_eq!(
+            result.word_ends[d].last().copied().unwrap_or(0),
+            doc.len(),
+            "keywords::extract: document {d} has another length than in the chunk result"
+        );
+        for range in result.words(d) {
+            let letters = &doc.letters[range.clone()];
+            let (start_frame, end_frame) =
+                (letters[0].start_frame, letters[letters.len() - 1].end_frame);
+            by_word
+                .entry(letters.iter().map(|l| l.symbol).collect())
+                .or_default()
+                .push(Occurrence {
+                    doc: d,
+                    start_letter: range.start,
+                    start_frame,
+                    end_frame,
+                    start_s: start_frame as f64 / frame_rate_hz,
+                    end_s: end_frame as f64 / frame_rate_hz,
+                });
+        }
+    }
+    let mut keywords: Vec<Keyword> = by_word
+        .into_iter()
+        .filter(|(_, occ)| {
+            qualifies(
+                occ.iter().map(|o| o.end_frame - o.start_frame),
+                config,
+                frame_rate_hz,
+            )
+        })
+        .map(|(letters, occurrences)| {
+            let dur = |o: &Occurrence| o.end_s - o.start_s;
+            Keyword {
+                id: 0,
+                t_min_s: occurrences.iter().map(dur).fold(f64::INFINITY, f64::min),
+                t_max_s: occurrences.iter().map(dur).fold(0.0, f64::max),
+                letters,
+                occurrences,
+            }
+        })
+        .collect();
+    keywords.sort_by(|a, b| {
+        b.occurrences
+            .len()
+            .cmp(&a.occurrences.len())
+            .then_with(|| a.letters.cmp(&b.letters))
+    });
+    for (k, kw) in keywords.iter_mut().enumerate() {
+        kw.id = k as u32;
+    }
+    keywords
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::chunk::{Letter, chunk_corpus};
+    use crate::config::ChunkerConfig;
+    use crate::rng::seeded;
+
+    fn doc(spans: &[(u32, usize)]) -> Document {
+        // (symbol, duration in frames), laid end to end from frame 0.
+        let mut t = 0;
+        let letters = spans
+            .iter()
+            .map(|&(symbol, n)| {
+                t += n;
+                Letter {
+                    symbol,
+                    start_frame: t - n,
+                    end_frame: t,
+                }
+            })
+            .collect();
+        Document { letters }
+    }
+
+    fn result_of(word_ends: Vec<Vec<usize>>) -> ChunkResult {
+        ChunkResult {
+            word_ends,
+            dictionary: vec![],
+            trace: vec![],
+            best_total: 0.0,
+            best_dl_doc: 0.0,
+            best_dl_dict: 0.0,
+            initial_total: 0.0,
+        }
+    }
+
+    #[test]
+    fn the_three_criteria_by_hand() {
+        let config = KeywordsConfig {
+            min_count: 2,
+            r_tau: 0.5,
+            tau_min_s: 1.0,
+            frame_rate_hz: 10.0,
+        };
+        // Words [1 2] (durations 20 and 30 frames = 2 s, 3 s: ratio 0.67 > 0.5, t_min 2 s > 1 s:
+        // a keyword), [3] (5 and 50 frames: ratio 0.1, fails r_tau), [4] (8 and 9 frames: 0.8 s
+        // fails tau_min), [5] once (fails the count).
+        let docs = vec![
+            doc(&[(1, 10), (2, 10), (3, 5), (4, 8), (5, 40)]),
+            doc(&[(4, 9), (1, 15), (2, 15), (3, 50)]),
+        ];
+        let result = result_of(vec![vec![2, 3, 4, 5], vec![1, 3, 4]]);
+        let kws = extract(&docs, &result, &config, 10.0);
+        assert_eq!(kws.len(), 1);
+        let kw = &kws[0];
+        assert_eq!(kw.letters, vec![1, 2]);
+        assert_eq!((kw.t_min_s, kw.t_max_s), (2.0, 3.0));
+        let occ: Vec<_> = kw
+            .occurrences
+            .iter()
+            .map(|o| (o.doc, o.start_letter, o.start_frame, o.end_frame))
+            .collect();
+        assert_eq!(occ, vec![(0, 0, 0, 20), (1, 1, 9, 39)]);
+        assert_eq!(kw.occurrences[1].start_s, 0.9);
+        // Loosening each criterion admits the word it rejected.
+        let loose = KeywordsConfig {
+            r_tau: 0.05,
+            tau_min_s: 0.1,
+            min_count: 1,
+            ..config
+        };
+        let all: Vec<_> = extract(&docs, &result, &loose, 10.0)
+            .into_iter()
+            .map(|k| k.letters)
+            .collect();
+        assert_eq!(all, vec![vec![1, 2], vec![3], vec![4], vec![5]]);
+    }
+
+    #[test]
+    fn keywords_of_a_chunked_motion_like_corpus() {
+        // A unit motion [10 7 14] of ~1.5 s repeated between varying filler states.
+        let mut labels = Vec::new();
+        for k in 0..12u32 {
+            for (s, n) in [(10, 30), (7, 30), (14, 30), (20 + k % 4, 20)] {
+                labels.extend(std::iter::repeat_n(s, n + (k as usize % 3)));
+            }
+        }
+        let docs = vec![Document::from_labels(&labels)];
+        let result = chunk_corpus(
+            &[docs[0].symbols()],
+            &ChunkerConfig::default(),
+            &mut seeded(2),
+        );
+        let config = KeywordsConfig::default();
+        let kws = extract(&docs, &result, &config, 60.0);
+        assert!(
+            kws.iter()
+                .any(|k| k.letters.windows(3).any(|w| w == [10, 7, 14])),
+            "{:?}",
+            kws.iter().map(|k| &k.letters).collect::<Vec<_>>()
+        );
+        for k in &kws {
+            assert!(k.occurrences.len() >= 2 && k.t_min_s > 1.0 && k.t_min_s / k.t_max_s > 0.5);
+        }
+    }
+}

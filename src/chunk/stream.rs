@@ -1,0 +1,532 @@
+//! The streaming chunker of the daemon (DESIGN.md sec. 4 "Streaming").
+//!
+//! Settled letters arrive one at a time ([`StreamChunker::push`]) with their frame spans. Each
+//! [`StreamChunker::step`]:
+//!
+//! 1. resamples, `stream_sweeps` times, the separators of the letters that arrived since the
+//!    last step, then `resample_budget` random unsettled separators of the history (the same
+//!    Gibbs conditional as the batch sampler, eq. 16, at β = `beta`); the separator after the
+//!    newest letter is held set, so the newest word is counted like the others;
+//!    every `block_every` steps, one sweep of type-based block moves over the unsettled
+//!    separators ([`type_sweep`]; settled ones are left alone);
+//! 2. settles every separator `settle_letters` or more letters behind the newest letter: a
+//!    settled separator is never resampled again;
+//! 3. **finalises** each word whose closing separator is settled (its opening one, earlier, is
+//!    settled too, so the word can no longer change), and reports keyword occurrences; a word
+//!    reaching `max_word_letters` settled letters is closed there, so every letter becomes part
+//!    of a final word within `max_word_letters + settle_letters` letters;
+//! 4. drops the oldest final words, with their counts, while the history exceeds
+//!    `history_letters`, and compacts the lexicon when dead entries pile up.
+//!
+//! **Reporting.** A final word is an occurrence of a keyword when its letter sequence meets the
+//! keyword criteria (sec. 3.3: count, r_τ, τ_min) over the final occurrences of that sequence
+//! still in the history. Each occurrence is reported exactly once: at the step it becomes final
+//! if its word is a keyword then; otherwise at the first later step its word becomes a keyword,
+//! provided the occurrence is still in the history (so an event can come after the occurrence's
+//! own step, never twice, and never for a word that can still change).
+//!
+//! **Keyword ids.** A [`BTreeMap`] from letter sequence to id, assigned in order of first
+//! qualification and never changed or reused; at most `max_keywords` ids, further keywords are
+//! counted in [`StreamChunker::dropped_keywords`] and not reported.
+
+use std::collections::{BTreeMap, VecDeque};
+
+use rand::seq::SliceRandom;
+use rand::{Rng, RngExt};
+
+use super::gibbs::{Segmenter, type_sweep};
+use super::keywords::qualifies;
+use super::{ChunkError, Letter};
+use crate::config::{ChunkerConfig, KeywordsConfig};
+
+/// One reported occurrence of a keyword.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct KeywordEvent {
+    /// The keyword's stable id.
+    pub keyword: u32,
+    /// Its letters (state labels).
+    pub letters: Vec<u32>,
+    /// Index of the occurrence's first letter in the stream (from 0).
+    pub start_letter: u64,
+    /// First frame of the occurrence.
+    pub start_frame: usize,
+    /// One past its last frame.
+    pub end_frame: usize,
+}
+
+#[derive(Debug, Clone)]
+struct FinalWord {
+    start_letter: u64,
+    letters: Vec<u32>,
+    start_frame: usize,
+    end_frame: usize,
+    reported: bool,
+}
+
+/// The incremental chunker of one stream.
+#[derive(Debug, Clone)]
+pub struct StreamChunker {
+    chunker: ChunkerConfig,
+    keywords: KeywordsConfig,
+    frame_rate_hz: f64,
+    seg: Segmenter,
+    /// Frame spans of the history's letters, aligned with `seg`'s letters.
+    spans: VecDeque<(usize, usize)>,
+    /// Dense letter index -> symbol, and back.
+    symbols: Vec<u32>,
+    dense: BTreeMap<u32, u32>,
+    /// Stream index of the history's first letter.
+    offset: u64,
+    /// Letters pushed so far.
+    n_pushed: u64,
+    /// Stream index of the first letter not yet resampled as "new".
+    new_from: u64,
+    /// Separators after letters with stream index < this are settled.
+    settled: u64,
+    /// Stream index one past the last final word.
+    final_end: u64,
+    final_words: VecDeque<FinalWord>,
+    registry: BTreeMap<Vec<u32>, u32>,
+    dropped_keywords: u64,
+    last_end_frame: Option<usize>,
+    /// Whether the newest letter's document is open (not ended by [`StreamChunker::flush`]).
+    doc_open: bool,
+    /// Steps taken (a block sweep every `block_every` steps).
+    n_steps: u64,
+}
+
+impl StreamChunker {
+    /// A chunker with the given settings; durations use `frame_rate_hz`.
+    pub fn new(chunker: &ChunkerConfig, keywords: &KeywordsConfig, frame_rate_hz: f64) -> Self {
+        StreamChunker {
+            chunker: chunker.clone(),
+            keywords: keywords.clone(),
+            frame_rate_hz,
+            seg: Segmenter::new(&[], chunker.dict_end_marker, |_| false),
+            spans: VecDeque::new(),
+            symbols: Vec::new(),
+            dense: BTreeMap::new(),
+            offset: 0,
+            n_pushed: 0,
+            new_from: 0,
+            settled: 0,
+            final_end: 0,
+            final_words: VecDeque::new(),
+            registry: BTreeMap::new(),
+            dropped_keywords: 0,
+            last_end_frame: None,
+            doc_open: false,
+            n_steps: 0,
+        }
+    }
+
+    /// Appends a settled letter. Its frames must follow the previous letter's and it must
+    /// differ from it (runs are collapsed before the chunker).
+    pub fn push(&mut self, letter: Letter) -> Result<(), ChunkError> {
+        let index = self.n_pushed;
+        let bad = |message: String| Err(ChunkError::Stream { index, message });
+        if letter.end_frame <= letter.start_frame {
+            return bad(format!(
+                "empty frame span {}..{}",
+                letter.start_frame, letter.end_frame
+            ));
+        }
+        if let Some(prev) = self.last_end_frame
+            && letter.start_frame < prev
+        {
+            return bad(format!(
+                "starts at frame {} before the previous letter's end {prev}",
+                letter.start_frame
+            ));
+        }
+        let next = self.symbols.len() as u32;
+        let a = *self.dense.entry(letter.symbol).or_insert(next);
+        if a == next {
+            self.symbols.push(letter.symbol);
+        }
+        if self.doc_open {
+            if self.seg.letters().last() == Some(&a) {
+                return bad(format!("repeats the previous letter {}", letter.symbol));
+            }
+            self.seg.unforce_last();
+        }
+        self.seg.extend(&[a], |_| false);
+        self.doc_open = true;
+        self.spans.push_back((letter.start_frame, letter.end_frame));
+        self.last_end_frame = Some(letter.end_frame);
+        self.n_pushed += 1;
+        Ok(())
+    }
+
+    /// Resamples, settles, finalises and reports (see the module docs); returns the keyword
+    /// occurrences reported by this step, in stream order of their words.
+    pub fn step(&mut self, rng: &mut impl Rng) -> Vec<KeywordEvent> {
+        self.resample(rng);
+        let settled = self
+            .n_pushed
+            .saturating_sub(self.chunker.settle_letters as u64);
+        self.settled = self.settled.max(settled);
+        self.finish_step()
+    }
+
+    /// Ends the stream's current document: settles every separator (the newest letter ends a
+    /// word), finalises and reports. Later letters start a new document.
+    pub fn flush(&mut self, rng: &mut impl Rng) -> Vec<KeywordEvent> {
+        self.resample(rng);
+        self.settled = self.n_pushed;
+        self.doc_open = false;
+        self.finish_step()
+    }
+
+    fn finish_step(&mut self) -> Vec<KeywordEvent> {
+        let events = self.finalise();
+        self.trim();
+        self.seg.compact_if_sparse();
+        events
+    }
+
+    /// History index of the free (resamplable, unsettled) separators in `[from, to)` stream
+    /// indices.
+    fn free_range(&self, from: u64, to: u64) -> std::ops::Range<usize> {
+        let lo = from.max(self.settled).max(self.offset) - self.offset;
+        let hi = to.max(self.offset) - self.offset;
+        lo as usize..(hi as usize).max(lo as usize)
+    }
+
+    fn resample(&mut self, rng: &mut impl Rng) {
+        let beta = self.chunker.beta;
+        // The newest letter's separator stays set (it is the open end of the stream).
+        let last = self.n_pushed.saturating_sub(1);
+        let mut sites: Vec<usize> = self
+            .free_range(self.new_from.saturating_sub(1), last)
+            .filter(|&i| !self.seg.is_forced(i))
+            .collect();
+        // New letters start from random separators, as in the batch incremental init.
+        for &i in &sites[sites
+            .len()
+            .saturating_sub((self.n_pushed - self.new_from) as usize)..]
+        {
+            let b = rng.random::<f64>() < self.chunker.init_boundary_prob;
+            self.seg.set(i, b);
+        }
+        for _ in 0..self.chunker.stream_sweeps {
+            sites.shuffle(rng);
+            for &i in &sites {
+                self.seg.sample_site(i, beta, rng);
+            }
+        }
+        let range = self.free_range(0, last);
+        self.n_steps += 1;
+        let every = self.chunker.block_every;
+        if every > 0 && self.n_steps.is_multiple_of(every as u64) && !range.is_empty() {
+            let mut open: Vec<usize> = range.clone().filter(|&i| !self.seg.is_forced(i)).collect();
+            type_sweep(&mut self.seg, &mut open, range.start, beta, rng);
+        }
+        if !range.is_empty() {
+            for _ in 0..self.chunker.resample_budget {
+                let i = rng.random_range(range.clone());
+                if !self.seg.is_forced(i) {
+                    self.seg.sample_site(i, beta, rng);
+                }
+            }
+        }
+        self.seg.refresh();
+        self.new_from = self.n_pushed;
+    }
+
+    fn finalise(&mut self) -> Vec<KeywordEvent> {
+        let mut events = Vec::new();
+        let mut start = self.final_end;
+        let mut fresh = Vec::new();
+        for abs in self.final_end..self.settled {
+            let i = (abs - self.offset) as usize;
+            if !self.seg.bounds()[i] && abs + 1 - start >= self.chunker.max_word_letters as u64 {
+                // A word never outgrows `max_word_letters`: the history stays trimmable.
+                self.seg.set(i, true);
+            }
+            if self.seg.bounds()[i] {
+                let (s, e) = ((start - self.offset) as usize, i + 1);
+                let letters = self.seg.letters()[s..e]
+                    .iter()
+                    .map(|&a| self.symbols[a as usize])
+                    .collect();
+                self.final_words.push_back(FinalWord {
+                    start_letter: start,
+                    letters,
+                    start_frame: self.spans[s].0,
+                    end_frame: self.spans[e - 1].1,
+                    reported: false,
+                });
+                fresh.push(self.final_words.len() - 1);
+                start = abs + 1;
+            }
+        }
+        self.final_end = start;
+        for k in fresh {
+            if self.final_words[k].reported {
+                continue;
+            }
+            let word = self.final_words[k].letters.clone();
+            let durations = self
+                .final_words
+                .iter()
+                .filter(|w| w.letters == word)
+                .map(|w| w.end_frame - w.start_frame);
+            if !qualifies(durations, &self.keywords, self.frame_rate_hz) {
+                continue;
+            }
+            let id = match self.registry.get(&word) {
+                Some(&id) => id,
+                None if self.registry.len() < self.chunker.max_keywords => {
+                    let id = self.registry.len() as u32;
+                    self.registry.insert(word.clone(), id);
+                    id
+                }
+                None => {
+                    self.dropped_keywords += 1;
+                    continue;
+                }
+            };
+            for w in self.final_words.iter_mut() {
+                if !w.reported && w.letters == word {
+                    w.reported = true;
+                    events.push(KeywordEvent {
+                        keyword: id,
+                        letters: word.clone(),
+                        start_letter: w.start_letter,
+                        start_frame: w.start_frame,
+                        end_frame: w.end_frame,
+                    });
+                }
+            }
+        }
+        events.sort_by_key(|e| e.start_letter);
+        events
+    }
+
+    fn trim(&mut self) {
+        let cap = self.chunker.history_letters;
+        let mut drop = 0usize;
+        while self.seg.letters().len() - drop > cap {
+            let Some(w) = self.final_words.pop_front() else {
+                break;
+            };
+            drop += w.letters.len();
+        }
+        if drop > 0 {
+            self.seg.drain_front(drop);
+            self.spans.drain(..drop);
+            self.offset += drop as u64;
+        }
+    }
+
+    /// Letters currently in the history.
+    pub fn history_len(&self) -> usize {
+        self.seg.letters().len()
+    }
+
+    /// Letters pushed so far.
+    pub fn n_pushed(&self) -> u64 {
+        self.n_pushed
+    }
+
+    /// The keyword registry: letter sequence -> stable id.
+    pub fn registry(&self) -> &BTreeMap<Vec<u32>, u32> {
+        &self.registry
+    }
+
+    /// Keywords that qualified after the registry was full (not reported).
+    pub fn dropped_keywords(&self) -> u64 {
+        self.dropped_keywords
+    }
+
+    /// Word types interned in the lexicon (bounded by compaction).
+    pub fn n_interned_words(&self) -> usize {
+        self.seg.lexicon().n_interned()
+    }
+
+    /// L(d) + L(dict) of the history's current words, nats.
+    pub fn dl_total(&self) -> f64 {
+        self.seg.lexicon().dl_total()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::seeded;
+    use std::collections::BTreeSet;
+
+    /// A stream of letters: words of a small lexicon (each letter held 20-27 frames) between
+    /// random filler letters, so the lexicon's words recur with stable durations.
+    fn letters(seed: u64, n_words: usize) -> Vec<Letter> {
+        let mut rng = seeded(seed);
+        let lexicon: [&[u32]; 3] = [&[1, 2, 3], &[4, 5, 6, 7], &[8, 9]];
+        let mut out: Vec<Letter> = Vec::new();
+        let mut t = 0;
+        let mut push = |out: &mut Vec<Letter>, symbol: u32, n: usize| {
+            if out.last().map(|l| l.symbol) == Some(symbol) {
+                return;
+            }
+            out.push(Letter {
+                symbol,
+                start_frame: t,
+                end_frame: t + n,
+            });
+            t += n;
+        };
+        for _ in 0..n_words {
+            let w = lexicon[rng.random_range(0..lexicon.len())];
+            for &a in w {
+                let n = rng.random_range(20..28);
+                push(&mut out, a, n);
+            }
+            if rng.random_bool(0.3) {
+                let f = rng.random_range(10..14);
+                push(&mut out, f, 15);
+            }
+        }
+        out
+    }
+
+    fn run(seed: u64, input: &[Letter], every: usize) -> (Vec<KeywordEvent>, StreamChunker) {
+        let config = ChunkerConfig {
+            history_letters: 400,
+            settle_letters: 30,
+            ..ChunkerConfig::default()
+        };
+        let mut sc = StreamChunker::new(&config, &KeywordsConfig::default(), 60.0);
+        let mut rng = seeded(seed);
+        let mut events = Vec::new();
+        for (k, &l) in input.iter().enumerate() {
+            sc.push(l).unwrap();
+            if (k + 1) % every == 0 {
+                events.extend(sc.step(&mut rng));
+                assert!(
+                    sc.history_len() <= 400 + every,
+                    "history {} final words {} final_end {} settled {} pushed {} offset {}",
+                    sc.history_len(),
+                    sc.final_words.len(),
+                    sc.final_end,
+                    sc.settled,
+                    sc.n_pushed,
+                    sc.offset
+                );
+            }
+        }
+        events.extend(sc.flush(&mut rng));
+        (events, sc)
+    }
+
+    #[test]
+    fn same_input_same_seed_same_events() {
+        let input = letters(1, 300);
+        let (a, _) = run(4, &input, 5);
+        let (b, _) = run(4, &input, 5);
+        assert_eq!(a, b);
+        assert!(!a.is_empty());
+    }
+
+    #[test]
+    fn every_occurrence_reported_once_and_ids_stable() {
+        let input = letters(2, 600);
+        let (events, sc) = run(7, &input, 3);
+        let mut seen = BTreeSet::new();
+        let mut ids: BTreeMap<Vec<u32>, u32> = BTreeMap::new();
+        for e in &events {
+            assert!(
+                seen.insert(e.start_letter),
+                "occurrence at {} twice",
+                e.start_letter
+            );
+            assert_eq!(
+                *ids.entry(e.letters.clone()).or_insert(e.keyword),
+                e.keyword
+            );
+            assert_eq!(sc.registry()[&e.letters], e.keyword);
+            // The event's frames are the span of its letters in the input.
+            let s = e.start_letter as usize;
+            let n = e.letters.len();
+            assert_eq!(e.start_frame, input[s].start_frame);
+            assert_eq!(e.end_frame, input[s + n - 1].end_frame);
+            let symbols: Vec<u32> = input[s..s + n].iter().map(|l| l.symbol).collect();
+            assert_eq!(symbols, e.letters);
+            assert!((e.end_frame - e.start_frame) as f64 / 60.0 > 1.0);
+        }
+        // The planted words are found as keywords.
+        assert!(
+            sc.registry().contains_key(&vec![4, 5, 6, 7]),
+            "{:?}",
+            sc.registry()
+        );
+    }
+
+    #[test]
+    fn memory_stays_bounded_on_a_long_stream() {
+        let input = letters(3, 20_000);
+        let (events, sc) = run(1, &input, 8);
+        assert!(sc.n_pushed() > 40_000);
+        assert!(sc.history_len() <= 400);
+        assert!(
+            sc.n_interned_words() < 4 * 400 + 1024 + 400,
+            "{} interned words",
+            sc.n_interned_words()
+        );
+        assert!(sc.registry().len() <= ChunkerConfig::default().max_keywords);
+        assert!(events.len() > 1000);
+        // Counts stay consistent with the history after all the dropping.
+        let (dl_doc, dl_dict) = crate::chunk::mdl::description_length(sc.seg.words(), true);
+        assert!((sc.dl_total() - dl_doc - dl_dict).abs() < 1e-6 * (1.0 + dl_doc));
+    }
+
+    #[test]
+    fn history_stays_bounded_without_any_recurring_word() {
+        // Random letters from a large alphabet: nothing recurs, words would grow without the
+        // max_word_letters rule and the history could never be trimmed.
+        let mut rng = seeded(11);
+        let config = ChunkerConfig {
+            history_letters: 300,
+            settle_letters: 20,
+            max_word_letters: 16,
+            ..ChunkerConfig::default()
+        };
+        let mut sc = StreamChunker::new(&config, &KeywordsConfig::default(), 60.0);
+        let mut prev = u32::MAX;
+        for t in 0..5000 {
+            let mut a = rng.random_range(0..500u32);
+            if a == prev {
+                a += 1;
+            }
+            prev = a;
+            sc.push(Letter {
+                symbol: a,
+                start_frame: t,
+                end_frame: t + 1,
+            })
+            .unwrap();
+            if t % 4 == 3 {
+                sc.step(&mut rng);
+                assert!(sc.history_len() <= 300, "history {}", sc.history_len());
+                assert!(sc.final_end + 16 + 20 >= sc.n_pushed());
+            }
+        }
+    }
+
+    #[test]
+    fn bad_letters_are_errors() {
+        let mut sc =
+            StreamChunker::new(&ChunkerConfig::default(), &KeywordsConfig::default(), 60.0);
+        let l = |symbol, start_frame, end_frame| Letter {
+            symbol,
+            start_frame,
+            end_frame,
+        };
+        sc.push(l(1, 0, 10)).unwrap();
+        let err = sc.push(l(2, 5, 12)).unwrap_err();
+        insta::assert_snapshot!(err.to_string(), @"stream letter 1: starts at frame 5 before the previous letter's end 10");
+        assert!(sc.push(l(1, 10, 12)).is_err());
+        assert!(sc.push(l(3, 12, 12)).is_err());
+        sc.push(l(2, 10, 12)).unwrap();
+        assert_eq!(sc.n_pushed(), 2);
+    }
+}
