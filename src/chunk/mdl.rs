@@ -17,14 +17,27 @@
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
 
-/// `n ln n`, with `0 ln 0 = 0`.
-#[inline]
-pub fn xlnx(n: u64) -> f64 {
+/// Size of the `n ln n` table (counts below it are looked up, not computed).
+const XLNX_TABLE: usize = 1 << 16;
+
+static XLNX: std::sync::LazyLock<Box<[f64]>> =
+    std::sync::LazyLock::new(|| (0..XLNX_TABLE as u64).map(xlnx_exact).collect());
+
+fn xlnx_exact(n: u64) -> f64 {
     if n < 2 {
         0.0
     } else {
         let x = n as f64;
         x * x.ln()
+    }
+}
+
+/// `n ln n`, with `0 ln 0 = 0` (tabulated for small `n`: the sampler's hot path).
+#[inline]
+pub fn xlnx(n: u64) -> f64 {
+    match XLNX.get(n as usize) {
+        Some(&v) => v,
+        None => xlnx_exact(n),
     }
 }
 

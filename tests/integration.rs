@@ -1,0 +1,5 @@
+//! Integration tests: the real `articulate` binary. One test binary; one module per command.
+
+// `articulate chunk` on small files (issue 3).
+#[path = "integration/chunk_cli.rs"]
+mod chunk_cli;
