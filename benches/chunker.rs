@@ -60,7 +60,13 @@ fn bench_sweeps(c: &mut Criterion) {
                     (seg, sites)
                 },
                 |(mut seg, mut sites)| {
-                    black_box(sweep(&mut seg, &mut sites, ScanOrder::Random, 1.0, &mut rng))
+                    black_box(sweep(
+                        &mut seg,
+                        &mut sites,
+                        ScanOrder::Random,
+                        1.0,
+                        &mut rng,
+                    ))
                 },
                 BatchSize::LargeInput,
             );
@@ -73,7 +79,9 @@ fn bench_sweeps(c: &mut Criterion) {
                     let sites = seg.free_sites();
                     (seg, sites)
                 },
-                |(mut seg, mut sites)| black_box(type_sweep(&mut seg, &mut sites, 0, 1.0, &mut rng)),
+                |(mut seg, mut sites)| {
+                    black_box(type_sweep(&mut seg, &mut sites, 0, 1.0, &mut rng))
+                },
                 BatchSize::LargeInput,
             );
         });

@@ -11,13 +11,18 @@ fn planted_lines() -> Vec<String> {
     let lexicon = ["abc", "dea", "fgh", "ibd"];
     let mut x: u64 = 7;
     let mut next = || {
-        x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        x = x
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         (x >> 33) as usize
     };
     (0..80)
         .map(|_| {
             let n = 2 + next() % 4;
-            (0..n).map(|_| lexicon[next() % 4]).collect::<Vec<_>>().join(" ")
+            (0..n)
+                .map(|_| lexicon[next() % 4])
+                .collect::<Vec<_>>()
+                .join(" ")
         })
         .collect()
 }
@@ -30,7 +35,13 @@ fn chunk_chars_writes_words_that_spell_the_input() {
     std::fs::write(&input, gold.join("\n") + "\n").unwrap();
     let out = dir.path().join("out.txt");
     let status = articulate()
-        .args(["chunk", input.to_str().unwrap(), "--strip-spaces", "--seed", "3"])
+        .args([
+            "chunk",
+            input.to_str().unwrap(),
+            "--strip-spaces",
+            "--seed",
+            "3",
+        ])
         .arg("--out")
         .arg(&out)
         .status()
@@ -41,14 +52,31 @@ fn chunk_chars_writes_words_that_spell_the_input() {
     assert_eq!(lines.len(), gold.len());
     for (o, g) in lines.iter().zip(&gold) {
         assert_eq!(o.replace(' ', ""), g.replace(' ', ""));
-        assert!(!o.contains("  ") && !o.starts_with(' ') && !o.ends_with(' '), "{o:?}");
+        assert!(
+            !o.contains("  ") && !o.starts_with(' ') && !o.ends_with(' '),
+            "{o:?}"
+        );
     }
     // The planted words are found: most lines come back exactly as the gold.
-    let exact = lines.iter().zip(&gold).filter(|(o, g)| **o == g.as_str()).count();
-    assert!(exact * 10 >= gold.len() * 9, "{exact} of {} lines exact", gold.len());
+    let exact = lines
+        .iter()
+        .zip(&gold)
+        .filter(|(o, g)| **o == g.as_str())
+        .count();
+    assert!(
+        exact * 10 >= gold.len() * 9,
+        "{exact} of {} lines exact",
+        gold.len()
+    );
     // Same seed, same output, on standard output this time.
     let again = articulate()
-        .args(["chunk", input.to_str().unwrap(), "--strip-spaces", "--seed", "3"])
+        .args([
+            "chunk",
+            input.to_str().unwrap(),
+            "--strip-spaces",
+            "--seed",
+            "3",
+        ])
         .output()
         .unwrap();
     assert_eq!(String::from_utf8(again.stdout).unwrap(), text);
@@ -64,7 +92,11 @@ fn chunk_tokens_puts_bars_between_words() {
         .args(["chunk", input.to_str().unwrap(), "--format", "tokens"])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = String::from_utf8(out.stdout).unwrap();
     for l in text.lines() {
         let letters: Vec<&str> = l.split_whitespace().filter(|t| *t != "|").collect();
