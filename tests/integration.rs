@@ -1,9 +1,13 @@
-//! Integration tests: the real `articulate` binary over real iceoryx2 shared memory.
+//! Integration tests: the real `articulate` binary (over real iceoryx2 shared memory for the
+//! daemon). One test binary; one module per command or concern.
 //!
-//! Each test gets its own service names (test name + pid + counter) and temp dir, so tests run
-//! in parallel; processes are synchronised on readiness (log lines, exits), never on sleeps; a
-//! watchdog only turns a hang into a failure.
+//! Daemon tests give each test its own service names (test name + pid + counter) and temp dir,
+//! so tests run in parallel; processes are synchronised on readiness (log lines, exits), never
+//! on sleeps; a watchdog only turns a hang into a failure.
 
+// `articulate chunk` on small files (issue 3).
+#[path = "integration/chunk_cli.rs"]
+mod chunk_cli;
 /// Process harness: spawning, readiness, signals, stats.
 #[path = "integration/common.rs"]
 mod common;

@@ -9,6 +9,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod chunk;
 mod convert;
 mod daemon;
 mod demo;
@@ -42,6 +43,8 @@ enum Command {
     Segment(segment::SegmentArgs),
     /// Writes the feature matrix the model sees (a header row naming the channels).
     Convert(convert::ConvertArgs),
+    /// Chunk documents (one per line) into words (MDL Gibbs sampler).
+    Chunk(chunk::ChunkArgs),
 }
 
 /// Logs go to standard error; `ARTICULATE_LOG` sets the filter (default `info`).
@@ -67,6 +70,7 @@ fn run() -> anyhow::Result<ExitCode> {
         Command::Fit(a) => fit::run(&a),
         Command::Segment(args) => segment::run(args),
         Command::Convert(args) => convert::run(args),
+        Command::Chunk(args) => chunk::run(args),
     }
 }
 
