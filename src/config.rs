@@ -321,6 +321,8 @@ pub struct WindowConfig {
     pub settle_frames: usize,
     /// The PCA is fitted on a stream's first this many frames (unless loaded from a file).
     pub fit_frames: usize,
+    /// Burn-in sweeps when a stream's model starts (its first tick).
+    pub init_sweeps: usize,
 }
 
 impl Default for WindowConfig {
@@ -331,6 +333,7 @@ impl Default for WindowConfig {
             sweeps_per_tick: 2,
             settle_frames: 120,
             fit_frames: 300,
+            init_sweeps: 20,
         }
     }
 }

@@ -1,8 +1,8 @@
 //! The crate's error type: each module has its own thiserror enum; [`Error`] wraps them.
 
 use crate::{
-    chunk::ChunkError, config::ConfigError, formats::FormatError, frame::FrameError,
-    ipc::IpcError, model::ModelError, reduce::ReduceError,
+    chunk::ChunkError, config::ConfigError, formats::FormatError, frame::FrameError, ipc::IpcError,
+    model::ModelError, reduce::ReduceError,
 };
 
 /// Any error of the library.

@@ -1,16 +1,50 @@
-//! The per-stream streaming pipeline a daemon worker runs (DESIGN.md sec. 2-4):
-//! reduce (PCA fitted on the stream's first `fit_frames` frames, or loaded) -> sliding window.
+//! The per-stream streaming pipeline a daemon worker runs (DESIGN.md sec. 2-4).
 //!
-//! This is the [`Stage`] the daemon makes for every new stream.
+//! reduce (PCA fitted on the stream's first `fit_frames` frames, or loaded) -> sliding window of
+//! W frames ([`Window`]) -> every `tick_frames` new frames, `sweeps_per_tick` warm-started blocked
+//! Gibbs sweeps of the sticky HDP-HMM over the window (the model's parameters persist between
+//! ticks, so state identities persist) -> labels `settle_frames` behind the newest frame settled
+//! once -> runs collapsed into letters -> the streaming MDL chunker with its keyword registry
+//! ([`StreamChunker`]) -> one occurrence per keyword occurrence, reported when its word is final.
+//!
+//! The model is created at the first tick with `min(fit_frames, W)` frames in the window (nothing
+//! settles before): priors from the window's per-dimension variance, k-means++ start on the window, `init_sweeps` sweeps of burn-in.
+//! Frame indices handed to the chunker are the publisher's sequence numbers, so event spans are in
+//! the publisher's numbering (input rows for `replay`). Memory is bounded: the window (W plus a
+//! tick), the chunker's history (`chunker.history_letters`) and registry (`max_keywords`), and the
+//! capture-time lookup of the letters the chunker can still report.
 
+use std::collections::VecDeque;
 use std::sync::Arc;
 
+use crate::chunk::{Letter, StreamChunker};
 use crate::config::Config;
 use crate::daemon::{Stage, StageFactory, StageStats};
 use crate::ipc::Occurrence;
 use crate::ipc::ingest::RingFrame;
-use crate::model::window::Window;
+use crate::model::window::{Settled, Window};
+use crate::model::{Priors, StickyHdpHmm};
 use crate::reduce::{Projection, ReduceError};
+use crate::rng::SeedRng;
+
+/// The letter being settled (its run may still grow).
+#[derive(Debug, Clone, Copy)]
+struct OpenLetter {
+    symbol: u32,
+    start_frame: u64,
+    end_frame: u64,
+    start_ns: u64,
+    last_ns: u64,
+}
+
+/// A letter's span in sequence numbers and capture time, for the events' timestamps.
+#[derive(Debug, Clone, Copy)]
+struct LetterTimes {
+    start_frame: u64,
+    end_frame: u64,
+    start_ns: u64,
+    end_ns: u64,
+}
 
 /// One stream's model state.
 pub struct StreamModel {
@@ -23,6 +57,15 @@ pub struct StreamModel {
     fit_meta: Vec<(u64, u64)>,
     window: Option<Window>,
     y: Vec<f64>,
+    model: Option<StickyHdpHmm>,
+    labels: Vec<Vec<u32>>,
+    since_tick: usize,
+    open: Option<OpenLetter>,
+    chunker: StreamChunker,
+    letters_pushed: usize,
+    times: VecDeque<LetterTimes>,
+    period_ns: f64,
+    rng: SeedRng,
     stats: StageStats,
 }
 
@@ -43,7 +86,11 @@ impl StreamModel {
             });
         }
         let fit_frames = config.window.fit_frames;
+        let rate = config.keywords.frame_rate_hz;
         let mut model = Self {
+            chunker: StreamChunker::new(&config.chunker, &config.keywords, rate),
+            rng: crate::rng::child(config.sampler.seed, u64::from(stream_id)),
+            period_ns: 1e9 / rate,
             config,
             stream_id,
             n_values,
@@ -52,6 +99,12 @@ impl StreamModel {
             fit_meta: Vec::with_capacity(fit_frames),
             window: None,
             y: Vec::new(),
+            model: None,
+            labels: vec![Vec::new()],
+            since_tick: 0,
+            open: None,
+            letters_pushed: 0,
+            times: VecDeque::new(),
             stats: StageStats::default(),
         };
         if let Some(p) = projection {
@@ -70,6 +123,7 @@ impl StreamModel {
         );
         self.y = vec![0.0; p.dims_out];
         self.window = Some(Window::new(self.config.window.frames, p.dims_out));
+        self.labels = vec![Vec::with_capacity(self.config.window.frames * 2)];
         self.projection = Some(p);
     }
 
@@ -83,20 +137,197 @@ impl StreamModel {
         self.window.as_ref()
     }
 
-    fn add(&mut self, values: &[f64], sequence: u64, capture_ns: u64) -> crate::Result<()> {
+    fn add(
+        &mut self,
+        values: &[f64],
+        sequence: u64,
+        capture_ns: u64,
+        out: &mut Vec<Occurrence>,
+    ) -> crate::Result<()> {
         let (Some(p), Some(w)) = (&self.projection, &mut self.window) else {
             unreachable!("add runs after start");
         };
         p.project_into(values, &mut self.y)?;
         let label = w.last_label().unwrap_or(0);
         w.push(&self.y, label, sequence, capture_ns);
-        w.evict();
+        self.since_tick += 1;
+        if self.since_tick >= self.config.window.tick_frames {
+            self.since_tick = 0;
+            self.tick(out)?;
+        }
         Ok(())
+    }
+
+    fn sweep(&mut self, n: usize) -> crate::Result<()> {
+        let (Some(model), Some(w)) = (&mut self.model, &mut self.window) else {
+            return Ok(());
+        };
+        for _ in 0..n {
+            let trace = model.sweep(&[w.data()], &mut self.labels, &mut self.rng)?;
+            self.stats.sweeps += 1;
+            tracing::debug!(
+                stream = self.stream_id,
+                ln_lik = trace.ln_lik,
+                states = trace.states_used,
+                t = w.len(),
+                "sweep"
+            );
+            self.stats.sweep_ns += (trace.seconds * 1e9) as u64;
+        }
+        if n > 0 {
+            w.labels_mut().copy_from_slice(&self.labels[0]);
+        }
+        Ok(())
+    }
+
+    /// Creates the model on the window (first tick), or runs the tick's warm-started sweeps;
+    /// then settles, chunks and reports.
+    fn tick(&mut self, out: &mut Vec<Occurrence>) -> crate::Result<()> {
+        if self.model.is_none() {
+            let w = self.window.as_ref().expect("ticks run after start");
+            // Nothing settles before the model has labelled a window's worth of frames.
+            if w.len() < self.config.window.fit_frames.min(self.config.window.frames) {
+                return Ok(());
+            }
+            let var = column_variance(w.data(), w.n_dims());
+            let priors = Priors::from_config(&self.config.model, &var)?;
+            let mut model = StickyHdpHmm::new(&self.config.model, priors)?;
+            model.init_from_data(&[w.data()], &mut self.rng)?;
+            let frames = w.len();
+            self.model = Some(model);
+            self.sweep(self.config.window.init_sweeps)?;
+            tracing::info!(
+                stream = self.stream_id,
+                frames,
+                states = self.config.model.truncation,
+                "model started"
+            );
+        }
+        self.sweep(self.config.window.sweeps_per_tick)?;
+        self.settle(self.config.window.settle_frames)?;
+        self.step_chunker(false, out);
+        if let Some(w) = &mut self.window {
+            w.evict();
+        }
+        Ok(())
+    }
+
+    /// Settles the window's labels at least `settle_frames` behind the newest into letters.
+    fn settle(&mut self, settle_frames: usize) -> crate::Result<()> {
+        let Some(w) = &mut self.window else {
+            return Ok(());
+        };
+        let mut done: Vec<Settled> = Vec::new();
+        w.settle(settle_frames, |s| done.push(s));
+        for s in done {
+            match &mut self.open {
+                Some(l) if l.symbol == s.label => {
+                    l.end_frame = s.sequence + 1;
+                    l.last_ns = s.capture_ns;
+                }
+                _ => {
+                    self.close_letter()?;
+                    self.open = Some(OpenLetter {
+                        symbol: s.label,
+                        start_frame: s.sequence,
+                        end_frame: s.sequence + 1,
+                        start_ns: s.capture_ns,
+                        last_ns: s.capture_ns,
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Hands the open letter to the chunker.
+    fn close_letter(&mut self) -> crate::Result<()> {
+        let Some(l) = self.open.take() else {
+            return Ok(());
+        };
+        self.chunker.push(Letter {
+            symbol: l.symbol,
+            start_frame: l.start_frame as usize,
+            end_frame: l.end_frame as usize,
+        })?;
+        self.letters_pushed += 1;
+        self.stats.letters_settled += 1;
+        tracing::trace!(
+            stream = self.stream_id,
+            symbol = l.symbol,
+            start = l.start_frame,
+            end = l.end_frame,
+            "letter"
+        );
+        self.times.push_back(LetterTimes {
+            start_frame: l.start_frame,
+            end_frame: l.end_frame,
+            start_ns: l.start_ns,
+            end_ns: l.last_ns + self.period_ns as u64,
+        });
+        let keep = self.config.chunker.history_letters + self.config.chunker.settle_letters + 64;
+        while self.times.len() > keep {
+            self.times.pop_front();
+        }
+        Ok(())
+    }
+
+    fn step_chunker(&mut self, flush: bool, out: &mut Vec<Occurrence>) {
+        if self.letters_pushed == 0 && !flush {
+            return;
+        }
+        self.letters_pushed = 0;
+        let events = if flush {
+            self.chunker.flush(&mut self.rng)
+        } else {
+            self.chunker.step(&mut self.rng)
+        };
+        for e in events {
+            let (start, end) = (e.start_frame as u64, e.end_frame as u64);
+            let start_ns = self
+                .times
+                .iter()
+                .find(|t| t.start_frame == start)
+                .map_or(0, |t| t.start_ns);
+            let end_ns = self
+                .times
+                .iter()
+                .rev()
+                .find(|t| t.end_frame == end)
+                .map_or(0, |t| t.end_ns);
+            out.push(Occurrence {
+                stream_id: self.stream_id,
+                keyword_id: e.keyword,
+                letters: e.letters,
+                start_frame: start,
+                end_frame: end,
+                start_ns,
+                end_ns,
+            });
+        }
     }
 }
 
+/// Per-column variance of a T x D row-major block.
+fn column_variance(data: &[f64], n_dims: usize) -> Vec<f64> {
+    let n = (data.len() / n_dims).max(1) as f64;
+    let mut mean = vec![0.0; n_dims];
+    for row in data.chunks_exact(n_dims) {
+        for (m, x) in mean.iter_mut().zip(row) {
+            *m += x / n;
+        }
+    }
+    let mut var = vec![0.0; n_dims];
+    for row in data.chunks_exact(n_dims) {
+        for ((v, x), m) in var.iter_mut().zip(row).zip(&mean) {
+            *v += (x - m) * (x - m) / n;
+        }
+    }
+    var
+}
+
 impl Stage for StreamModel {
-    fn push(&mut self, frame: &RingFrame, _out: &mut Vec<Occurrence>) -> crate::Result<()> {
+    fn push(&mut self, frame: &RingFrame, out: &mut Vec<Occurrence>) -> crate::Result<()> {
         let values = frame.values();
         if values.len() != self.n_values {
             return Err(ReduceError::Width {
@@ -116,14 +347,34 @@ impl Stage for StreamModel {
             let buf = std::mem::take(&mut self.fit_buf);
             let meta = std::mem::take(&mut self.fit_meta);
             for (row, (seq, ts)) in buf.chunks_exact(self.n_values).zip(meta) {
-                self.add(row, seq, ts)?;
+                self.add(row, seq, ts, out)?;
             }
             return Ok(());
         }
-        self.add(values, frame.sequence, frame.capture_ns)
+        self.add(values, frame.sequence, frame.capture_ns, out)
     }
 
-    fn finish(&mut self, _out: &mut Vec<Occurrence>) -> crate::Result<()> {
+    fn finish(&mut self, out: &mut Vec<Occurrence>) -> crate::Result<()> {
+        if self.window.as_ref().is_none_or(|w| w.is_empty()) {
+            return Ok(());
+        }
+        // The frames since the last tick get their sweeps, then everything settles.
+        if self.since_tick > 0 && self.model.is_some() {
+            self.sweep(self.config.window.sweeps_per_tick)?;
+        }
+        if self.model.is_none() {
+            return Ok(()); // too few frames to have started the model
+        }
+        self.settle(0)?;
+        self.close_letter()?;
+        self.step_chunker(true, out);
+        tracing::debug!(
+            stream = self.stream_id,
+            letters = self.chunker.n_pushed(),
+            history = self.chunker.history_len(),
+            keywords = self.chunker.registry().len(),
+            "stream finished"
+        );
         Ok(())
     }
 

@@ -58,7 +58,7 @@ impl Default for SynthSpec {
         Self {
             seed: 7,
             n_channels: 16,
-            n_latent: 4,
+            n_latent: 3,
             frame_rate_hz: 60.0,
             n_frames: 4800,
             n_units: 3,
@@ -67,7 +67,7 @@ impl Default for SynthSpec {
             min_letter_frames: 24,
             max_letter_frames: 36,
             min_filler_letters: 1,
-            max_filler_letters: 2,
+            max_filler_letters: 1,
             mean_scale: 1.0,
             noise_sd: 0.08,
         }
@@ -121,19 +121,35 @@ impl Synthetic {
         let mut rng = crate::rng::seeded(spec.seed);
         let n_unit_states = spec.n_units * spec.letters_per_unit;
         let n_states = n_unit_states + spec.n_filler_states;
-        // Linear map latent -> channels, and the state means through it.
-        let map: Vec<f64> = (0..spec.n_channels * spec.n_latent)
-            .map(|_| normal(&mut rng) / (spec.n_latent as f64).sqrt())
-            .collect();
+        // An orthonormal map latent -> channels, and state means whitened in the latent space
+        // (their sample covariance is mean_scale² I), so every latent direction carries the same
+        // share of the variance and PCA has a clear subspace to find.
+        let map = nalgebra::DMatrix::<f64>::from_fn(spec.n_channels, spec.n_latent, |_, _| {
+            normal(&mut rng)
+        })
+        .qr()
+        .q();
+        let mut z =
+            nalgebra::DMatrix::<f64>::from_fn(n_states, spec.n_latent, |_, _| normal(&mut rng));
+        let centre = z.row_mean();
+        for mut row in z.row_iter_mut() {
+            row -= &centre;
+        }
+        let cov = z.transpose() * &z / n_states as f64;
+        if let Some(chol) = cov.cholesky() {
+            // z L^-T has identity sample covariance.
+            let l_inv_t = chol.inverse().cholesky().map_or_else(
+                || nalgebra::DMatrix::identity(spec.n_latent, spec.n_latent),
+                |c| c.l(),
+            );
+            z = &z * l_inv_t;
+        }
         let means: Vec<Vec<f64>> = (0..n_states)
-            .map(|_| {
-                let z: Vec<f64> = (0..spec.n_latent)
-                    .map(|_| spec.mean_scale * normal(&mut rng))
-                    .collect();
+            .map(|k| {
                 (0..spec.n_channels)
                     .map(|c| {
                         (0..spec.n_latent)
-                            .map(|l| map[c * spec.n_latent + l] * z[l])
+                            .map(|l| map[(c, l)] * spec.mean_scale * z[(k, l)])
                             .sum()
                     })
                     .collect()

@@ -14,3 +14,6 @@ mod common;
 /// Frames in: validation, counters, every frame received, publisher faults, shutdown.
 #[path = "integration/ingest.rs"]
 mod ingest;
+/// Three processes end to end: planted unit motions found; subscriber faults.
+#[path = "integration/pipeline.rs"]
+mod pipeline;

@@ -113,6 +113,18 @@ impl Proc {
         p
     }
 
+    /// `articulate replay CSV --config <env> ARGS...` with stdout captured.
+    pub fn replay(env: &Env, csv: &std::path::Path, args: &[&str]) -> Self {
+        let mut all = vec![
+            "replay",
+            csv.to_str().unwrap(),
+            "--config",
+            env.config.to_str().unwrap(),
+        ];
+        all.extend_from_slice(args);
+        Self::spawn(&all, true)
+    }
+
     /// Blocks until a stderr line contains `pat` (the readiness event); panics on EOF/watchdog.
     pub fn wait_stderr(&mut self, pat: &str) -> String {
         let deadline = Instant::now() + WATCHDOG;

@@ -68,20 +68,11 @@ fn bad_frames_are_rejected_and_counted_while_the_daemon_keeps_running() {
 
 #[test]
 fn every_frame_sent_by_replay_is_received_accepted_and_processed() {
-    let env = Env::new("every-frame", "", "");
+    // A ring that holds the whole recording: the model may lag behind a replay at full speed.
+    let env = Env::new("every-frame", "ring_frames = 20000", "");
     let (csv, n) = synthetic_csv(&env, &SynthSpec::default());
     let mut daemon = Proc::daemon(&env);
-    let mut replay = Proc::spawn(
-        &[
-            "replay",
-            csv.to_str().unwrap(),
-            "--speed",
-            "0",
-            "--config",
-            env.config.to_str().unwrap(),
-        ],
-        true,
-    );
+    let mut replay = Proc::replay(&env, &csv, &["--speed", "0"]);
     assert!(replay.wait_exit().success());
     let sent = sent_frames(&replay.stdout_lines());
     assert_eq!(sent, n as u64);
@@ -96,7 +87,7 @@ fn every_frame_sent_by_replay_is_received_accepted_and_processed() {
 
 #[test]
 fn a_sigkilled_publisher_restarted_continues_the_stream() {
-    let env = Env::new("publisher-kill", "", "");
+    let env = Env::new("publisher-kill", "ring_frames = 20000", "");
     let (csv, _) = synthetic_csv(&env, &SynthSpec::default());
     let mut daemon = Proc::daemon(&env);
     let config = env.config.to_str().unwrap();
@@ -158,4 +149,21 @@ fn sigint_also_shuts_down_cleanly() {
     daemon.signal(libc::SIGINT);
     assert!(daemon.wait_exit().success());
     assert_eq!(daemon.stderr_count("daemon stopped cleanly"), 1);
+}
+
+#[test]
+fn a_full_ring_drops_the_oldest_frames_and_counts_them() {
+    // A ring of 64 frames behind a replay at full speed: whatever the model keeps up with,
+    // every accepted frame is either processed or counted as dropped, never silently lost.
+    let env = Env::new("overflow", "ring_frames = 64", "");
+    let (csv, n) = synthetic_csv(&env, &SynthSpec::default());
+    let mut daemon = Proc::daemon(&env);
+    let mut replay = Proc::replay(&env, &csv, &["--speed", "0"]);
+    assert!(replay.wait_exit().success());
+    assert_eq!(sent_frames(&replay.stdout_lines()), n as u64);
+    daemon.signal(libc::SIGTERM);
+    assert!(daemon.wait_exit().success());
+    let s = &env.final_stats().streams[0];
+    assert_eq!((s.received, s.accepted), (n as u64, n as u64));
+    assert_eq!(s.processed + s.dropped, s.accepted);
 }

@@ -16,6 +16,8 @@ use articulate::synth::{Truth, span_scores};
 const BUNDLED_CSV: &str = include_str!("../../../examples/data/synthetic_units.csv");
 /// Its ground truth (planted unit motions).
 const BUNDLED_TRUTH: &str = include_str!("../../../examples/data/synthetic_units.truth.json");
+/// The demo's configuration (the defaults plus streaming-chunker effort; see the file).
+const DEMO_CONFIG: &str = include_str!("../../../examples/data/demo.toml");
 
 /// Starts a daemon, replays a recording into it over iceoryx2, prints events and a summary.
 #[derive(clap::Args, Debug)]
@@ -29,9 +31,33 @@ pub struct Args {
     /// Its frame rate in Hz.
     #[arg(long, default_value_t = 60.0)]
     pub file_rate: f64,
-    /// Configuration for the daemon (the demo picks its own service names).
+    /// Configuration for the daemon, over examples/data/demo.toml (the demo picks its own
+    /// service names).
     #[arg(long)]
     pub config: Option<PathBuf>,
+}
+
+/// examples/data/demo.toml, with the keys of `user` (if any) over it.
+fn demo_config(user: Option<&std::path::Path>) -> anyhow::Result<Config> {
+    let mut table: toml::Table = toml::from_str(DEMO_CONFIG).context("bundled demo.toml")?;
+    if let Some(path) = user {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        let over: toml::Table =
+            toml::from_str(&text).with_context(|| format!("invalid config {}", path.display()))?;
+        for (section, keys) in over {
+            match (table.get_mut(&section), keys) {
+                (Some(toml::Value::Table(t)), toml::Value::Table(k)) => t.extend(k),
+                (_, v) => {
+                    table.insert(section, v);
+                }
+            }
+        }
+    }
+    Ok(Config::from_toml_str(
+        &toml::to_string(&table)?,
+        user.unwrap_or("examples/data/demo.toml".as_ref()),
+    )?)
 }
 
 fn sigterm(pid: u32) {
@@ -53,7 +79,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         ),
     };
     let pid = std::process::id();
-    let mut config = Config::load_or_default(args.config.as_deref())?;
+    let mut config = demo_config(args.config.as_deref())?;
     config.ipc.frames_service = format!("articulate-demo-{pid}/frames");
     config.ipc.events_service = format!("articulate-demo-{pid}/events");
     config.keywords.frame_rate_hz = args.file_rate;

@@ -1,0 +1,100 @@
+use articulate::ipc::EventRecord;
+use articulate::synth::{SynthSpec, Synthetic, span_scores};
+use std::collections::BTreeMap;
+
+use crate::common::{Env, Proc, sent_frames};
+
+/// The demo's configuration: the defaults plus streaming-chunker effort.
+const DEMO_CONFIG: &str = include_str!("../../examples/data/demo.toml");
+
+fn listen(env: &Env) -> Proc {
+    let mut p = Proc::spawn(
+        &["listen", "--json", "--config", env.config.to_str().unwrap()],
+        true,
+    );
+    p.wait_stderr("listening on");
+    p
+}
+
+/// Issue 4's acceptance test: daemon, replay at 10x real time and `listen --json` as three
+/// processes on a seeded synthetic recording with planted unit motions. Alongside, a second
+/// listener is SIGKILLed after its first event and a third is SIGSTOPped for the whole run (a
+/// subscriber that never reads): the daemon must be unaffected by both.
+#[test]
+fn three_processes_find_the_planted_unit_motions_while_other_subscribers_die_or_stall() {
+    let env = Env::new("pipeline", "", DEMO_CONFIG);
+    let synth = Synthetic::generate(&SynthSpec::default());
+    let csv = env.path("rec.csv");
+    synth
+        .write_csv(&mut std::io::BufWriter::new(
+            std::fs::File::create(&csv).unwrap(),
+        ))
+        .unwrap();
+    let mut daemon = Proc::daemon(&env);
+    let mut listener = listen(&env);
+    let mut doomed = listen(&env);
+    let stalled = listen(&env);
+    stalled.signal(libc::SIGSTOP);
+    let mut replay = Proc::replay(&env, &csv, &["--speed", "10"]);
+    // The doomed listener dies once events flow.
+    let first = doomed
+        .stdout
+        .as_ref()
+        .unwrap()
+        .recv_timeout(crate::common::WATCHDOG);
+    assert!(first.is_ok(), "no event reached the second listener");
+    doomed.signal(libc::SIGKILL);
+    assert!(!doomed.wait_exit().success());
+    assert!(replay.wait_exit().success());
+    let sent = sent_frames(&replay.stdout_lines());
+    daemon.signal(libc::SIGTERM);
+    assert!(
+        daemon.wait_exit().success(),
+        "{}",
+        daemon.stderr_seen.join("\n")
+    );
+    listener.signal(libc::SIGTERM);
+    assert!(listener.wait_exit().success());
+    stalled.signal(libc::SIGCONT);
+    stalled.signal(libc::SIGTERM);
+
+    // Every frame sent was received, accepted and processed.
+    let stats = env.final_stats();
+    let s = &stats.streams[0];
+    assert_eq!(sent, synth.recording.n_frames() as u64);
+    assert_eq!(
+        (s.received, s.accepted, s.processed, s.dropped),
+        (sent, sent, sent, 0)
+    );
+    // Every event the daemon published reached the healthy listener, in order.
+    let events: Vec<EventRecord> = listener
+        .stdout_lines()
+        .iter()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(events.len() as u64, stats.events_published);
+    assert_eq!(events.len() as u64, s.events);
+    assert!(events.iter().enumerate().all(|(i, e)| e.event == i as u64));
+    // Keyword ids are stable for the same letters.
+    let mut ids: BTreeMap<Vec<u32>, u32> = BTreeMap::new();
+    for e in &events {
+        assert_eq!(
+            *ids.entry(e.letters.clone()).or_insert(e.keyword),
+            e.keyword
+        );
+        assert!(e.end_frame > e.start_frame && e.end_ns > e.start_ns);
+    }
+    // The events' spans match the planted occurrences (seed study: concordance >= 0.5).
+    let planted: Vec<(u64, u64)> = synth
+        .planted
+        .iter()
+        .map(|p| (p.start_frame, p.end_frame))
+        .collect();
+    let detected: Vec<(u64, u64)> = events
+        .iter()
+        .map(|e| (e.start_frame, e.end_frame))
+        .collect();
+    let score = span_scores(&planted, &detected, 0.5);
+    eprintln!("{score:?}, {} keywords", ids.len());
+    assert!(score.precision >= 0.8 && score.recall >= 0.8, "{score:?}");
+}
