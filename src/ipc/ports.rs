@@ -9,6 +9,7 @@
 //!   daemon.
 
 use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::listener::ListenerWaitError;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
@@ -215,9 +216,12 @@ impl EventSubscriber {
         timeout: core::time::Duration,
         f: impl FnMut(&UnitMotionEvent),
     ) -> Result<(usize, usize), IpcError> {
-        self.listener
-            .timed_wait(|_| {}, timeout)
-            .map_err(|e| IpcError::iceoryx("wait for events", e))?;
+        match self.listener.timed_wait(|_| {}, timeout) {
+            // A signal interrupted the wait (SIGCHLD, SIGWINCH, or a termination request the
+            // caller sees on its next node.wait): just drain what is there.
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+            Err(e) => return Err(IpcError::iceoryx("wait for events", e)),
+        }
         self.drain(f)
     }
 
