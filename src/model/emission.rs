@@ -8,8 +8,8 @@
 
 use super::niw::{Gaussian, LN_2PI};
 
-/// States are padded to a multiple of this (one AVX2 vector of f64).
-pub const LANES: usize = 4;
+/// States are padded to a multiple of this (one AVX-512 vector, two AVX2 vectors of f64).
+pub const LANES: usize = 8;
 
 /// Which kernels the CPU runs (decided once).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -18,6 +18,8 @@ pub enum Simd {
     Portable,
     /// AVX2 with fused multiply-add.
     Avx2Fma,
+    /// AVX-512F (with FMA).
+    Avx512,
 }
 
 impl Simd {
@@ -25,6 +27,11 @@ impl Simd {
     pub fn detect() -> Self {
         #[cfg(target_arch = "x86_64")]
         {
+            if std::arch::is_x86_feature_detected!("avx512f")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                return Simd::Avx512;
+            }
             if std::arch::is_x86_feature_detected!("avx2")
                 && std::arch::is_x86_feature_detected!("fma")
             {
@@ -32,6 +39,25 @@ impl Simd {
             }
         }
         Simd::Portable
+    }
+}
+
+impl Simd {
+    /// Whether this CPU runs these kernels.
+    pub fn available(self) -> bool {
+        match self {
+            Simd::Portable => true,
+            Simd::Avx2Fma => Simd::detect() != Simd::Portable,
+            Simd::Avx512 => Simd::detect() == Simd::Avx512,
+        }
+    }
+
+    /// Every kernel set this CPU runs (tests compare them).
+    pub fn all_available() -> Vec<Simd> {
+        [Simd::Portable, Simd::Avx2Fma, Simd::Avx512]
+            .into_iter()
+            .filter(|s| s.available())
+            .collect()
     }
 }
 
@@ -65,17 +91,21 @@ impl EmissionTable {
             n_pad,
             w: vec![0.0; n_dims * (n_dims + 1) / 2 * n_pad],
             b: vec![0.0; n_dims * n_pad],
-            c: vec![0.0; n_pad],
+            // Padding states have zero density (ln = −∞), so whole padded rows can be processed.
+            c: (0..n_pad)
+                .map(|k| if k < n_states { 0.0 } else { f64::NEG_INFINITY })
+                .collect(),
             simd: Simd::detect(),
         }
     }
 
-    /// Forces a kernel choice (tests compare the two).
+    /// Forces a kernel choice (tests compare them); one the CPU lacks falls back to portable.
     pub fn with_simd(mut self, simd: Simd) -> Self {
-        if simd == Simd::Avx2Fma && Simd::detect() != Simd::Avx2Fma {
-            return self;
-        }
-        self.simd = simd;
+        self.simd = if simd.available() {
+            simd
+        } else {
+            Simd::Portable
+        };
         self
     }
 
@@ -108,12 +138,17 @@ impl EmissionTable {
         self.c[k] = -0.5 * (d as f64 * LN_2PI + g.ln_det);
     }
 
-    /// ln N(y; θ_k) for every state into `out[..n_pad]` (padding entries are meaningless).
+    /// ln N(y; θ_k) for every state into `out[..n_pad]` (padding entries are −∞).
     #[inline]
     pub fn ln_lik_row(&self, y: &[f64], out: &mut [f64]) {
         debug_assert_eq!(y.len(), self.n_dims);
         debug_assert!(out.len() >= self.n_pad);
         match self.simd {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: Avx512 is only selected when the CPU reports avx512f and fma.
+            Simd::Avx512 => unsafe {
+                ln_lik_row_avx512(self.n_dims, self.n_pad, &self.w, &self.b, &self.c, y, out)
+            },
             #[cfg(target_arch = "x86_64")]
             // SAFETY: Avx2Fma is only selected when the CPU reports avx2 and fma.
             Simd::Avx2Fma => unsafe {
@@ -131,6 +166,11 @@ impl EmissionTable {
         }
     }
 
+    /// (D, n_pad, W, b, c) for fused kernels.
+    pub(crate) fn raw(&self) -> (usize, usize, &[f64], &[f64], &[f64]) {
+        (self.n_dims, self.n_pad, &self.w, &self.b, &self.c)
+    }
+
     /// The kernel in use.
     pub fn simd(&self) -> Simd {
         self.simd
@@ -138,7 +178,7 @@ impl EmissionTable {
 }
 
 #[inline(always)]
-fn fmadd<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
+pub(crate) fn fmadd<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
     if FMA { a.mul_add(b, c) } else { a * b + c }
 }
 
@@ -150,7 +190,7 @@ unsafe fn load4(p: *const f64, offset: usize) -> [f64; LANES] {
 }
 
 #[inline(always)]
-fn ln_lik_row_kernel<const FMA: bool>(
+pub(crate) fn ln_lik_row_kernel<const FMA: bool>(
     d: usize,
     n_pad: usize,
     w: &[f64],
@@ -203,6 +243,20 @@ unsafe fn ln_lik_row_avx2(
     ln_lik_row_kernel::<true>(d, n_pad, w, b, c, y, out)
 }
 
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+unsafe fn ln_lik_row_avx512(
+    d: usize,
+    n_pad: usize,
+    w: &[f64],
+    b: &[f64],
+    c: &[f64],
+    y: &[f64],
+    out: &mut [f64],
+) {
+    ln_lik_row_kernel::<true>(d, n_pad, w, b, c, y, out)
+}
+
 /// exp(x) for x ≤ 709 as straight-line arithmetic (so loops over it vectorise): Cody–Waite
 /// reduction x = n ln2 + r, |r| ≤ ln2/2, a degree-11 Taylor polynomial (truncation error
 /// below 7e-15 relative) evaluated by Estrin's scheme, and 2ⁿ built from its bits. Below −708
@@ -213,7 +267,7 @@ pub fn fast_exp(x: f64) -> f64 {
 }
 
 #[inline(always)]
-fn fast_exp_impl<const FMA: bool>(x: f64) -> f64 {
+pub(crate) fn fast_exp_impl<const FMA: bool>(x: f64) -> f64 {
     const LOG2E: f64 = std::f64::consts::LOG2_E;
     const LN2_HI: f64 = 6.931_471_803_691_238e-1;
     const LN2_LO: f64 = 1.908_214_929_270_588e-10;
@@ -248,6 +302,9 @@ fn fast_exp_impl<const FMA: bool>(x: f64) -> f64 {
 pub fn exp_shifted(xs: &mut [f64], shift: f64, simd: Simd) {
     match simd {
         #[cfg(target_arch = "x86_64")]
+        // SAFETY: Avx512 is only selected when the CPU reports avx512f and fma.
+        Simd::Avx512 => unsafe { exp_shifted_avx512(xs, shift) },
+        #[cfg(target_arch = "x86_64")]
         // SAFETY: Avx2Fma is only selected when the CPU reports avx2 and fma.
         Simd::Avx2Fma => unsafe { exp_shifted_avx2(xs, shift) },
         _ => exp_shifted_kernel::<false>(xs, shift),
@@ -264,6 +321,12 @@ fn exp_shifted_kernel<const FMA: bool>(xs: &mut [f64], shift: f64) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn exp_shifted_avx2(xs: &mut [f64], shift: f64) {
+    exp_shifted_kernel::<true>(xs, shift)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+unsafe fn exp_shifted_avx512(xs: &mut [f64], shift: f64) {
     exp_shifted_kernel::<true>(xs, shift)
 }
 
@@ -309,7 +372,7 @@ mod tests {
             let mean = DVector::from_fn(d, |_, _| rng.random_range(-3.0..3.0));
             states.push(Gaussian::new(mean, cov, k).unwrap());
         }
-        for simd in [Simd::Portable, Simd::Avx2Fma] {
+        for simd in Simd::all_available() {
             let mut table = EmissionTable::new(d, l).with_simd(simd);
             for (k, g) in states.iter().enumerate() {
                 table.set_state(k, g);

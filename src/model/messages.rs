@@ -13,7 +13,7 @@
 use rand::Rng;
 use rand::RngExt;
 
-use super::emission::{EmissionTable, Simd, exp_shifted, fast_exp};
+use super::emission::{EmissionTable, LANES, Simd, fast_exp, fast_exp_impl, ln_lik_row_kernel};
 
 /// Buffers for one sweep, sized once and reused (nothing is allocated per frame).
 #[derive(Debug, Clone, Default)]
@@ -55,49 +55,109 @@ pub fn backward(
     ws: &mut MessageWorkspace,
 ) -> f64 {
     let n_frames = data.len() / n_dims;
-    let n_states = table.n_states();
-    let n_pad = table.n_pad();
-    ws.reserve(n_frames, n_pad);
-    let simd = table.simd();
-    let MessageWorkspace { b, ll, m } = ws;
-    m[..n_states].fill(1.0);
-    m[n_states..n_pad].fill(0.0);
-    let mut ln_scale = 0.0;
-    for t in (0..n_frames).rev() {
-        let y = &data[t * n_dims..(t + 1) * n_dims];
-        table.ln_lik_row(y, ll);
-        let ln_max = ll[..n_states]
-            .iter()
-            .copied()
-            .fold(f64::NEG_INFINITY, f64::max);
-        let row = &mut b[t * n_pad..(t + 1) * n_pad];
-        row[..n_states].copy_from_slice(&ll[..n_states]);
-        exp_shifted(&mut row[..n_states], ln_max, simd);
-        row[n_states..].fill(0.0);
-        let mut sum = 0.0;
-        for (r, mk) in row.iter_mut().zip(m.iter()) {
-            *r *= mk;
-            sum += *r;
-        }
-        let ln_sum = if sum > 1e-300 && sum.is_finite() {
-            let inv = 1.0 / sum;
-            row.iter_mut().for_each(|r| *r *= inv);
-            sum.ln()
-        } else {
-            log_space_row(&ll[..n_states], ln_max, &m[..n_states], row)
-        };
-        ln_scale += ln_max + ln_sum;
-        if t > 0 {
-            let m_max = message_step(pi_t, row, m, n_states, n_pad, simd);
-            ln_scale += m_max.ln();
+    ws.reserve(n_frames, table.n_pad());
+    match table.simd() {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: Avx512 is only selected when the CPU reports avx512f and fma.
+        Simd::Avx512 => unsafe { backward_avx512(table, pi_t, data, n_dims, ws) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: Avx2Fma is only selected when the CPU reports avx2 and fma.
+        Simd::Avx2Fma => unsafe { backward_avx2(table, pi_t, data, n_dims, ws) },
+        _ => backward_kernel::<false>(table, pi_t, data, n_dims, ws),
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn backward_avx2(
+    table: &EmissionTable,
+    pi_t: &[f64],
+    data: &[f64],
+    n_dims: usize,
+    ws: &mut MessageWorkspace,
+) -> f64 {
+    backward_kernel::<true>(table, pi_t, data, n_dims, ws)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+unsafe fn backward_avx512(
+    table: &EmissionTable,
+    pi_t: &[f64],
+    data: &[f64],
+    n_dims: usize,
+    ws: &mut MessageWorkspace,
+) -> f64 {
+    backward_kernel::<true>(table, pi_t, data, n_dims, ws)
+}
+
+/// The largest entry, lane-wise so it vectorises (`xs.len()` a multiple of [`LANES`]).
+#[inline(always)]
+fn lane_max(xs: &[f64]) -> f64 {
+    let mut acc = [f64::NEG_INFINITY; LANES];
+    for c in xs.chunks_exact(LANES) {
+        for l in 0..LANES {
+            acc[l] = if c[l] > acc[l] { c[l] } else { acc[l] };
         }
     }
-    ln_scale
+    acc.iter()
+        .copied()
+        .fold(f64::NEG_INFINITY, |a, x| if x > a { x } else { a })
+}
+
+/// One sequence's backward pass, every per-frame step fused and inlined. Rows b_t are kept
+/// with their maximum near 1 (not normalised to sum 1: every use is scale-free per frame);
+/// the log of every dropped scale factor goes into the returned ln C_1, with the logs of the
+/// message maxima multiplied up and taken only when the product leaves [1e-150, 1].
+#[inline(always)]
+fn backward_kernel<const FMA: bool>(
+    table: &EmissionTable,
+    pi_t: &[f64],
+    data: &[f64],
+    n_dims: usize,
+    ws: &mut MessageWorkspace,
+) -> f64 {
+    let n_frames = data.len() / n_dims;
+    let n_states = table.n_states();
+    let (d, n_pad, w, bb, c) = table.raw();
+    debug_assert_eq!(d, n_dims);
+    let MessageWorkspace { b, ll, m } = ws;
+    let m = &mut m[..n_pad];
+    let ll = &mut ll[..n_pad];
+    m[..n_states].fill(1.0);
+    m[n_states..].fill(0.0);
+    let mut ln_scale = 0.0;
+    let mut prod = 1.0f64;
+    for t in (0..n_frames).rev() {
+        let y = &data[t * n_dims..(t + 1) * n_dims];
+        ln_lik_row_kernel::<FMA>(d, n_pad, w, bb, c, y, ll);
+        let ln_max = lane_max(ll);
+        let row = &mut b[t * n_pad..(t + 1) * n_pad];
+        for ((r, &l), &mk) in row.iter_mut().zip(ll.iter()).zip(m.iter()) {
+            *r = fast_exp_impl::<FMA>(l - ln_max) * mk;
+        }
+        let row_max = lane_max(row);
+        ln_scale += ln_max;
+        if row_max <= 1e-290 || row_max.is_nan() {
+            ln_scale += log_space_row(&ll[..n_states], ln_max, &m[..n_states], row);
+        }
+        if t > 0 {
+            let m_max = message_step_kernel::<FMA>(pi_t, row, m, n_states, n_pad);
+            prod *= m_max;
+            if prod <= 1e-150 || prod.is_nan() {
+                ln_scale += prod.ln();
+                prod = 1.0;
+            }
+        }
+    }
+    ln_scale + prod.ln()
 }
 
 /// The row b(k) = e(k) m(k) recomputed in log space when the direct product underflows:
-/// normalises `row` and returns the log of its sum relative to exp(ln_max).
+/// leaves the row with maximum 1 and returns the log of the factor it was divided by
+/// (relative to exp(ln_max)).
 #[cold]
+#[inline(never)]
 fn log_space_row(ll: &[f64], ln_max: f64, m: &[f64], row: &mut [f64]) -> f64 {
     let n_states = ll.len();
     let mut best = f64::NEG_INFINITY;
@@ -110,34 +170,13 @@ fn log_space_row(ll: &[f64], ln_max: f64, m: &[f64], row: &mut [f64]) -> f64 {
         row[k] = v;
         best = best.max(v);
     }
-    let mut sum = 0.0;
     for r in row[..n_states].iter_mut() {
         *r = fast_exp(*r - best);
-        sum += *r;
     }
-    let inv = 1.0 / sum;
-    row[..n_states].iter_mut().for_each(|r| *r *= inv);
-    best + sum.ln()
+    best
 }
 
 /// m(k) = Σ_j π_k(j) b(j), then divided by its maximum; returns the maximum.
-#[inline]
-fn message_step(
-    pi_t: &[f64],
-    b: &[f64],
-    m: &mut [f64],
-    n_states: usize,
-    n_pad: usize,
-    simd: Simd,
-) -> f64 {
-    match simd {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: Avx2Fma is only selected when the CPU reports avx2 and fma.
-        Simd::Avx2Fma => unsafe { message_step_avx2(pi_t, b, m, n_states, n_pad) },
-        _ => message_step_kernel::<false>(pi_t, b, m, n_states, n_pad),
-    }
-}
-
 #[inline(always)]
 fn message_step_kernel<const FMA: bool>(
     pi_t: &[f64],
@@ -157,7 +196,7 @@ fn message_step_kernel<const FMA: bool>(
     let (pp, bp) = (pi_t.as_ptr(), b.as_ptr());
     // Register tiles of up to four blocks of W states, each with two accumulators (even and odd
     // j), so eight independent FMA chains hide the FMA latency.
-    const G: usize = 4;
+    const G: usize = 2;
     let mut kb = 0;
     while kb < n_pad {
         let g = ((n_pad - kb) / W).min(G);
@@ -219,28 +258,16 @@ fn message_step_kernel<const FMA: bool>(
         }
         kb += g * W;
     }
-    let m_max = m[..n_states].iter().copied().fold(0.0f64, f64::max);
+    let m_max = lane_max(&m[..n_pad]);
     if m_max > 0.0 {
         let inv = 1.0 / m_max;
-        m[..n_states].iter_mut().for_each(|x| *x *= inv);
+        m[..n_pad].iter_mut().for_each(|x| *x *= inv);
         m_max
     } else {
         // No state can reach the future: impossible for a valid π and b; keep the sampler alive.
         m[..n_states].fill(1.0);
         f64::MIN_POSITIVE
     }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn message_step_avx2(
-    pi_t: &[f64],
-    b: &[f64],
-    m: &mut [f64],
-    n_states: usize,
-    n_pad: usize,
-) -> f64 {
-    message_step_kernel::<true>(pi_t, b, m, n_states, n_pad)
 }
 
 /// Draws z_{1:T} after [`backward`] and returns ln p(y_{1:T} | π, π₀, θ).
@@ -365,7 +392,7 @@ mod tests {
             *p = lp.exp();
         }
         let evidence: f64 = probs.iter().sum();
-        for simd in [Simd::Portable, Simd::Avx2Fma] {
+        for simd in Simd::all_available() {
             let mut table = EmissionTable::new(1, l).with_simd(simd);
             for (k, g) in states.iter().enumerate() {
                 table.set_state(k, g);

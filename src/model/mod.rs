@@ -6,12 +6,14 @@
 //! - [`messages`]: scaled backward messages and forward sampling of z.
 //! - [`hyper`]: log-space Dirichlet draws, CRT table counts, overrides, hyperparameters.
 //! - [`sticky_hdp`]: the model and one blocked Gibbs sweep.
+//! - [`synthetic`]: seeded sticky Gaussian HMM data for tests and benchmarks.
 
 pub mod emission;
 pub mod hyper;
 pub mod messages;
 pub mod niw;
 pub mod sticky_hdp;
+pub mod synthetic;
 
 pub use niw::{Gaussian, Priors};
 pub use sticky_hdp::{StickyHdpHmm, SweepTrace};

@@ -176,12 +176,17 @@ impl SuffStats {
     #[inline]
     pub fn add(&mut self, y: &[f64]) {
         let d = y.len();
+        debug_assert_eq!(d, self.sum.len());
         self.n += 1.0;
-        for i in 0..d {
-            self.sum[i] += y[i];
-            let yi = y[i];
-            for j in 0..=i {
-                self.outer[(i, j)] += yi * y[j];
+        for (s, v) in self.sum.as_mut_slice().iter_mut().zip(y) {
+            *s += v;
+        }
+        // Column-major storage: column j holds (i, j) for i >= j at j·D + i.
+        let outer = self.outer.as_mut_slice();
+        for (j, &yj) in y.iter().enumerate() {
+            let col = &mut outer[j * d + j..(j + 1) * d];
+            for (o, &yi) in col.iter_mut().zip(&y[j..]) {
+                *o += yi * yj;
             }
         }
     }
