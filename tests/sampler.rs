@@ -9,7 +9,9 @@ use articulate::metrics::hamming_error;
 use articulate::offline::segment::segment;
 
 fn data(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(name)
 }
 
 fn truth() -> Vec<i64> {
@@ -51,7 +53,10 @@ fn issue_2_reference_chain_with_the_study_settings() {
 }
 
 fn articulate(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_articulate")).args(args).output().unwrap()
+    Command::new(env!("CARGO_BIN_EXE_articulate"))
+        .args(args)
+        .output()
+        .unwrap()
 }
 
 #[test]
@@ -85,7 +90,8 @@ fn segment_writes_labels_and_json() {
     let z: Vec<u32> = lab.lines().map(|l| l.parse().unwrap()).collect();
     assert_eq!(z.len(), 200);
     assert_ne!(z[10], z[150], "the two regimes get different states");
-    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out).unwrap()).unwrap();
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out).unwrap()).unwrap();
     assert_eq!(json["trace"].as_array().unwrap().len(), 20);
     assert_eq!(json["reduction"]["dims_in"], 3);
     assert!(json["seconds_per_sweep"].as_f64().unwrap() > 0.0);
@@ -100,12 +106,20 @@ fn segment_rejects_bad_input_with_one_line_errors() {
     let o = articulate(&["segment", bad.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(err.trim(), format!("error: {}:2: column 2: not a number: \"x\"", bad.display()));
+    assert_eq!(
+        err.trim(),
+        format!("error: {}:2: column 2: not a number: \"x\"", bad.display())
+    );
     let cfg = dir.path().join("c.toml");
     std::fs::write(&cfg, "[model]\nkapa = 1.0\n").unwrap();
     let good = dir.path().join("good.csv");
     std::fs::write(&good, "1,2\n3,4\n5,7\n").unwrap();
-    let o = articulate(&["segment", good.to_str().unwrap(), "--config", cfg.to_str().unwrap()]);
+    let o = articulate(&[
+        "segment",
+        good.to_str().unwrap(),
+        "--config",
+        cfg.to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("kapa") && err.lines().count() == 1, "{err}");

@@ -147,7 +147,15 @@ impl EmissionTable {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: Avx512 is only selected when the CPU reports avx512f and fma.
             Simd::Avx512 => unsafe {
-                ln_lik_row_avx512(self.n_dims, self.n_pad, &self.w, &self.b, &self.c, y, out)
+                ln_lik_row_avx512_intrinsics(
+                    self.n_dims,
+                    self.n_pad,
+                    &self.w,
+                    &self.b,
+                    &self.c,
+                    y,
+                    out,
+                )
             },
             #[cfg(target_arch = "x86_64")]
             // SAFETY: Avx2Fma is only selected when the CPU reports avx2 and fma.
@@ -243,9 +251,12 @@ unsafe fn ln_lik_row_avx2(
     ln_lik_row_kernel::<true>(d, n_pad, w, b, c, y, out)
 }
 
+/// The AVX-512 emission row with explicit intrinsics: pairs of 8-state blocks share each
+/// broadcast y_j; the triangular W walks by one row of `n_pad` per entry.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
-unsafe fn ln_lik_row_avx512(
+#[inline]
+pub(crate) unsafe fn ln_lik_row_avx512_intrinsics(
     d: usize,
     n_pad: usize,
     w: &[f64],
@@ -254,7 +265,71 @@ unsafe fn ln_lik_row_avx512(
     y: &[f64],
     out: &mut [f64],
 ) {
-    ln_lik_row_kernel::<true>(d, n_pad, w, b, c, y, out)
+    use std::arch::x86_64::*;
+    assert!(
+        LANES == 8
+            && w.len() >= d * (d + 1) / 2 * n_pad
+            && b.len() >= d * n_pad
+            && c.len() >= n_pad
+    );
+    assert!(y.len() >= d && out.len() >= n_pad && n_pad.is_multiple_of(8));
+    let (wp, bp, cp, yp, op) = (
+        w.as_ptr(),
+        b.as_ptr(),
+        c.as_ptr(),
+        y.as_ptr(),
+        out.as_mut_ptr(),
+    );
+    let n_blocks = n_pad / 8;
+    let half = _mm512_set1_pd(-0.5);
+    // SAFETY (whole body): entry e of W is read at e·n_pad + kb (+8) < d(d+1)/2·n_pad, b at
+    // i·n_pad + kb (+8), c and out at kb (+8) < n_pad, y at j < d: all within the asserted lengths.
+    unsafe {
+        let mut blk = 0;
+        while blk + 2 <= n_blocks {
+            let kb = blk * 8;
+            let (mut sq0, mut sq1) = (_mm512_setzero_pd(), _mm512_setzero_pd());
+            let mut wq = wp.add(kb);
+            for i in 0..d {
+                let mut a0 = _mm512_loadu_pd(bp.add(i * n_pad + kb));
+                let mut a1 = _mm512_loadu_pd(bp.add(i * n_pad + kb + 8));
+                for j in 0..=i {
+                    let yj = _mm512_set1_pd(*yp.add(j));
+                    a0 = _mm512_fnmadd_pd(_mm512_loadu_pd(wq), yj, a0);
+                    a1 = _mm512_fnmadd_pd(_mm512_loadu_pd(wq.add(8)), yj, a1);
+                    wq = wq.add(n_pad);
+                }
+                sq0 = _mm512_fmadd_pd(a0, a0, sq0);
+                sq1 = _mm512_fmadd_pd(a1, a1, sq1);
+            }
+            _mm512_storeu_pd(
+                op.add(kb),
+                _mm512_fmadd_pd(half, sq0, _mm512_loadu_pd(cp.add(kb))),
+            );
+            _mm512_storeu_pd(
+                op.add(kb + 8),
+                _mm512_fmadd_pd(half, sq1, _mm512_loadu_pd(cp.add(kb + 8))),
+            );
+            blk += 2;
+        }
+        if blk < n_blocks {
+            let kb = blk * 8;
+            let mut sq0 = _mm512_setzero_pd();
+            let mut wq = wp.add(kb);
+            for i in 0..d {
+                let mut a0 = _mm512_loadu_pd(bp.add(i * n_pad + kb));
+                for j in 0..=i {
+                    a0 = _mm512_fnmadd_pd(_mm512_loadu_pd(wq), _mm512_set1_pd(*yp.add(j)), a0);
+                    wq = wq.add(n_pad);
+                }
+                sq0 = _mm512_fmadd_pd(a0, a0, sq0);
+            }
+            _mm512_storeu_pd(
+                op.add(kb),
+                _mm512_fmadd_pd(half, sq0, _mm512_loadu_pd(cp.add(kb))),
+            );
+        }
+    }
 }
 
 /// exp(x) for x ≤ 709 as straight-line arithmetic (so loops over it vectorise): Cody–Waite

@@ -13,7 +13,9 @@
 use rand::Rng;
 use rand::RngExt;
 
-use super::emission::{EmissionTable, LANES, Simd, fast_exp, fast_exp_impl, ln_lik_row_kernel};
+use super::emission::{
+    EmissionTable, LANES, Simd, fast_exp, fast_exp_impl, fmadd, ln_lik_row_kernel,
+};
 
 /// Buffers for one sweep, sized once and reused (nothing is allocated per frame).
 #[derive(Debug, Clone, Default)]
@@ -63,7 +65,7 @@ pub fn backward(
         #[cfg(target_arch = "x86_64")]
         // SAFETY: Avx2Fma is only selected when the CPU reports avx2 and fma.
         Simd::Avx2Fma => unsafe { backward_avx2(table, pi_t, data, n_dims, ws) },
-        _ => backward_kernel::<false>(table, pi_t, data, n_dims, ws),
+        _ => backward_kernel::<false, false>(table, pi_t, data, n_dims, ws),
     }
 }
 
@@ -76,7 +78,7 @@ unsafe fn backward_avx2(
     n_dims: usize,
     ws: &mut MessageWorkspace,
 ) -> f64 {
-    backward_kernel::<true>(table, pi_t, data, n_dims, ws)
+    backward_kernel::<true, false>(table, pi_t, data, n_dims, ws)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -88,7 +90,7 @@ unsafe fn backward_avx512(
     n_dims: usize,
     ws: &mut MessageWorkspace,
 ) -> f64 {
-    backward_kernel::<true>(table, pi_t, data, n_dims, ws)
+    backward_kernel::<true, true>(table, pi_t, data, n_dims, ws)
 }
 
 /// The largest entry, lane-wise so it vectorises (`xs.len()` a multiple of [`LANES`]).
@@ -110,7 +112,7 @@ fn lane_max(xs: &[f64]) -> f64 {
 /// the log of every dropped scale factor goes into the returned ln C_1, with the logs of the
 /// message maxima multiplied up and taken only when the product leaves [1e-150, 1].
 #[inline(always)]
-fn backward_kernel<const FMA: bool>(
+fn backward_kernel<const FMA: bool, const AVX512: bool>(
     table: &EmissionTable,
     pi_t: &[f64],
     data: &[f64],
@@ -127,48 +129,98 @@ fn backward_kernel<const FMA: bool>(
     m[..n_states].fill(1.0);
     m[n_states..].fill(0.0);
     let mut ln_scale = 0.0;
+    // Product of the row maxima not yet folded into ln_scale (each in (1e-290, 1]).
     let mut prod = 1.0f64;
-    for t in (0..n_frames).rev() {
-        let y = &data[t * n_dims..(t + 1) * n_dims];
-        ln_lik_row_kernel::<FMA>(d, n_pad, w, bb, c, y, ll);
-        let ln_max = lane_max(ll);
-        let row = &mut b[t * n_pad..(t + 1) * n_pad];
-        for ((r, &l), &mk) in row.iter_mut().zip(ll.iter()).zip(m.iter()) {
-            *r = fast_exp_impl::<FMA>(l - ln_max) * mk;
-        }
-        let row_max = lane_max(row);
-        ln_scale += ln_max;
-        if row_max <= 1e-290 || row_max.is_nan() {
-            ln_scale += log_space_row(&ll[..n_states], ln_max, &m[..n_states], row);
-        }
-        if t > 0 {
-            let m_max = message_step_kernel::<FMA>(pi_t, row, m, n_states, n_pad);
-            prod *= m_max;
-            if prod <= 1e-150 || prod.is_nan() {
-                ln_scale += prod.ln();
-                prod = 1.0;
+    // 1 / max of the previous (later) row: m is scaled by it when the next row is formed, so the
+    // maximum is computed beside the message instead of before it.
+    let mut inv = 1.0f64;
+    // Frames go backwards in chunks: first every frame's exp(ln e_t − max) (independent
+    // across frames, so throughput-bound), then the recursion over the chunk, the only
+    // sequential part.
+    const CHUNK: usize = 64;
+    let mut end = n_frames;
+    while end > 0 {
+        let start = end.saturating_sub(CHUNK);
+        for t in start..end {
+            let y = &data[t * n_dims..(t + 1) * n_dims];
+            #[cfg(target_arch = "x86_64")]
+            if AVX512 {
+                // SAFETY: AVX512 is true only inside backward_avx512, which requires avx512f.
+                unsafe { super::emission::ln_lik_row_avx512_intrinsics(d, n_pad, w, bb, c, y, ll) };
+            } else {
+                ln_lik_row_kernel::<FMA>(d, n_pad, w, bb, c, y, ll);
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            ln_lik_row_kernel::<FMA>(d, n_pad, w, bb, c, y, ll);
+            let ln_max = lane_max(ll);
+            ln_scale += ln_max;
+            let row = &mut b[t * n_pad..(t + 1) * n_pad];
+            for (r, &l) in row.iter_mut().zip(ll.iter()) {
+                *r = fast_exp_impl::<FMA>(l - ln_max);
             }
         }
+        for t in (start..end).rev() {
+            let row = &mut b[t * n_pad..(t + 1) * n_pad];
+            for (r, &mk) in row.iter_mut().zip(m.iter()) {
+                *r = (*r * inv) * mk;
+            }
+            let mut row_max = lane_max(row);
+            if row_max <= 1e-290 || row_max.is_nan() {
+                // Rare: the product underflowed; rebuild this row in log space.
+                let y = &data[t * n_dims..(t + 1) * n_dims];
+                ln_lik_row_kernel::<FMA>(d, n_pad, w, bb, c, y, ll);
+                let ln_max = lane_max(ll);
+                ln_scale += log_space_row(&ll[..n_states], ln_max, &m[..n_states], inv, row);
+                row_max = 1.0;
+            }
+            if t > 0 {
+                #[cfg(target_arch = "x86_64")]
+                if AVX512 {
+                    // SAFETY: AVX512 is true only inside backward_avx512, which requires avx512f.
+                    unsafe { message_step_avx512(pi_t, row, m, n_states, n_pad) };
+                } else {
+                    message_step_kernel::<FMA>(pi_t, row, m, n_states, n_pad);
+                }
+                #[cfg(not(target_arch = "x86_64"))]
+                message_step_kernel::<FMA>(pi_t, row, m, n_states, n_pad);
+                prod *= row_max;
+                inv = 1.0 / row_max;
+                if prod <= 1e-150 {
+                    ln_scale += prod.ln();
+                    prod = 1.0;
+                }
+            }
+        }
+        end = start;
     }
     ln_scale + prod.ln()
 }
 
-/// The row b(k) = e(k) m(k) recomputed in log space when the direct product underflows:
-/// leaves the row with maximum 1 and returns the log of the factor it was divided by
-/// (relative to exp(ln_max)).
+/// The row b(k) = e(k) m(k) / r recomputed in log space when the direct product underflows
+/// (`inv` = 1/r): leaves the row with maximum 1 and returns the log of the factor it was
+/// divided by (relative to exp(ln_max)). Where m(k) itself underflowed to 0 the state has no
+/// path to the future; if that holds for every state with emission mass, the chain restarts
+/// from a uniform message (a degenerate case, reported through the likelihood).
 #[cold]
 #[inline(never)]
-fn log_space_row(ll: &[f64], ln_max: f64, m: &[f64], row: &mut [f64]) -> f64 {
+fn log_space_row(ll: &[f64], ln_max: f64, m: &[f64], inv: f64, row: &mut [f64]) -> f64 {
     let n_states = ll.len();
+    let ln_inv = inv.ln();
     let mut best = f64::NEG_INFINITY;
     for (k, (&l, &mk)) in ll.iter().zip(m).enumerate() {
         let v = if mk > 0.0 {
-            l - ln_max + mk.ln()
+            l - ln_max + mk.ln() + ln_inv
         } else {
             f64::NEG_INFINITY
         };
         row[k] = v;
         best = best.max(v);
+    }
+    if best == f64::NEG_INFINITY {
+        for (r, &l) in row[..n_states].iter_mut().zip(ll) {
+            *r = l - ln_max;
+        }
+        best = 0.0;
     }
     for r in row[..n_states].iter_mut() {
         *r = fast_exp(*r - best);
@@ -176,7 +228,7 @@ fn log_space_row(ll: &[f64], ln_max: f64, m: &[f64], row: &mut [f64]) -> f64 {
     best
 }
 
-/// m(k) = Σ_j π_k(j) b(j), then divided by its maximum; returns the maximum.
+/// m(k) = Σ_j π_k(j) b(j) over the padded states, in register tiles.
 #[inline(always)]
 fn message_step_kernel<const FMA: bool>(
     pi_t: &[f64],
@@ -184,89 +236,194 @@ fn message_step_kernel<const FMA: bool>(
     m: &mut [f64],
     n_states: usize,
     n_pad: usize,
-) -> f64 {
-    const W: usize = super::emission::LANES;
-    // Bounds are checked once here; the loops below index within them.
+) {
+    // Bounds are checked once here; the tiles index within them.
     assert!(
         pi_t.len() >= n_states * n_pad
             && b.len() >= n_states
             && m.len() >= n_pad
-            && n_pad.is_multiple_of(W)
+            && n_pad.is_multiple_of(LANES)
     );
-    let (pp, bp) = (pi_t.as_ptr(), b.as_ptr());
-    // Register tiles of up to four blocks of W states, each with two accumulators (even and odd
-    // j), so eight independent FMA chains hide the FMA latency.
-    const G: usize = 2;
-    let mut kb = 0;
-    while kb < n_pad {
-        let g = ((n_pad - kb) / W).min(G);
-        let mut even = [[0.0f64; W]; G];
-        let mut odd = [[0.0f64; W]; G];
-        let mut j = 0;
-        while j + 1 < n_states {
-            // SAFETY: j + 1 < n_states and kb + g·W <= n_pad, within the asserted lengths.
-            let (b0, b1, r0, r1) = unsafe {
-                (
-                    *bp.add(j),
-                    *bp.add(j + 1),
-                    pp.add(j * n_pad + kb),
-                    pp.add((j + 1) * n_pad + kb),
-                )
-            };
-            for blk in 0..g {
-                // SAFETY: blk < g, so the lanes lie within rows j and j + 1.
-                let (p0, p1) = unsafe {
-                    (
-                        std::ptr::read_unaligned(r0.add(blk * W) as *const [f64; W]),
-                        std::ptr::read_unaligned(r1.add(blk * W) as *const [f64; W]),
-                    )
-                };
-                for l in 0..W {
-                    even[blk][l] = if FMA {
-                        p0[l].mul_add(b0, even[blk][l])
-                    } else {
-                        p0[l] * b0 + even[blk][l]
-                    };
-                    odd[blk][l] = if FMA {
-                        p1[l].mul_add(b1, odd[blk][l])
-                    } else {
-                        p1[l] * b1 + odd[blk][l]
-                    };
-                }
-            }
-            j += 2;
-        }
-        if j < n_states {
-            // SAFETY: as above.
-            let (b0, r0) = unsafe { (*bp.add(j), pp.add(j * n_pad + kb)) };
-            for blk in 0..g {
-                // SAFETY: as above.
-                let p0 = unsafe { std::ptr::read_unaligned(r0.add(blk * W) as *const [f64; W]) };
-                for l in 0..W {
-                    even[blk][l] = if FMA {
-                        p0[l].mul_add(b0, even[blk][l])
-                    } else {
-                        p0[l] * b0 + even[blk][l]
-                    };
-                }
-            }
-        }
-        for blk in 0..g {
-            for l in 0..W {
-                m[kb + blk * W + l] = even[blk][l] + odd[blk][l];
-            }
-        }
-        kb += g * W;
+    let n_blocks = n_pad / LANES;
+    let mut blk = 0;
+    while blk + 2 <= n_blocks {
+        message_tile::<2, 4, FMA>(pi_t, b, m, n_states, n_pad, blk * LANES);
+        blk += 2;
     }
-    let m_max = lane_max(&m[..n_pad]);
-    if m_max > 0.0 {
-        let inv = 1.0 / m_max;
-        m[..n_pad].iter_mut().for_each(|x| *x *= inv);
-        m_max
-    } else {
-        // No state can reach the future: impossible for a valid π and b; keep the sampler alive.
-        m[..n_states].fill(1.0);
-        f64::MIN_POSITIVE
+    if blk < n_blocks {
+        message_tile::<1, 4, FMA>(pi_t, b, m, n_states, n_pad, blk * LANES);
+    }
+}
+
+/// The AVX-512 message step with explicit intrinsics: pairs of 8-lane blocks with the sum over
+/// j split four ways (eight zmm accumulators), then single blocks.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+#[inline]
+unsafe fn message_step_avx512(
+    pi_t: &[f64],
+    b: &[f64],
+    m: &mut [f64],
+    n_states: usize,
+    n_pad: usize,
+) {
+    use std::arch::x86_64::*;
+    assert!(
+        LANES == 8
+            && pi_t.len() >= n_states * n_pad
+            && b.len() >= n_states
+            && m.len() >= n_pad
+            && n_pad.is_multiple_of(8)
+    );
+    let (pp, bp, mp) = (pi_t.as_ptr(), b.as_ptr(), m.as_mut_ptr());
+    let n_blocks = n_pad / 8;
+    let mut blk = 0;
+    // SAFETY (whole body): every load reads row j < n_states at offset kb + 16 <= n_pad (or
+    // kb + 8 for single blocks), within the asserted lengths; stores write m[kb..kb + 16].
+    unsafe {
+        while blk + 2 <= n_blocks {
+            let kb = blk * 8;
+            let (mut a0, mut a1, mut a2, mut a3) = (
+                _mm512_setzero_pd(),
+                _mm512_setzero_pd(),
+                _mm512_setzero_pd(),
+                _mm512_setzero_pd(),
+            );
+            let (mut c0, mut c1, mut c2, mut c3) = (
+                _mm512_setzero_pd(),
+                _mm512_setzero_pd(),
+                _mm512_setzero_pd(),
+                _mm512_setzero_pd(),
+            );
+            let mut j = 0;
+            while j + 4 <= n_states {
+                let r = pp.add(j * n_pad + kb);
+                let b0 = _mm512_set1_pd(*bp.add(j));
+                let b1 = _mm512_set1_pd(*bp.add(j + 1));
+                let b2 = _mm512_set1_pd(*bp.add(j + 2));
+                let b3 = _mm512_set1_pd(*bp.add(j + 3));
+                a0 = _mm512_fmadd_pd(_mm512_loadu_pd(r), b0, a0);
+                c0 = _mm512_fmadd_pd(_mm512_loadu_pd(r.add(8)), b0, c0);
+                a1 = _mm512_fmadd_pd(_mm512_loadu_pd(r.add(n_pad)), b1, a1);
+                c1 = _mm512_fmadd_pd(_mm512_loadu_pd(r.add(n_pad + 8)), b1, c1);
+                a2 = _mm512_fmadd_pd(_mm512_loadu_pd(r.add(2 * n_pad)), b2, a2);
+                c2 = _mm512_fmadd_pd(_mm512_loadu_pd(r.add(2 * n_pad + 8)), b2, c2);
+                a3 = _mm512_fmadd_pd(_mm512_loadu_pd(r.add(3 * n_pad)), b3, a3);
+                c3 = _mm512_fmadd_pd(_mm512_loadu_pd(r.add(3 * n_pad + 8)), b3, c3);
+                j += 4;
+            }
+            while j < n_states {
+                let r = pp.add(j * n_pad + kb);
+                let b0 = _mm512_set1_pd(*bp.add(j));
+                a0 = _mm512_fmadd_pd(_mm512_loadu_pd(r), b0, a0);
+                c0 = _mm512_fmadd_pd(_mm512_loadu_pd(r.add(8)), b0, c0);
+                j += 1;
+            }
+            _mm512_storeu_pd(
+                mp.add(kb),
+                _mm512_add_pd(_mm512_add_pd(a0, a1), _mm512_add_pd(a2, a3)),
+            );
+            _mm512_storeu_pd(
+                mp.add(kb + 8),
+                _mm512_add_pd(_mm512_add_pd(c0, c1), _mm512_add_pd(c2, c3)),
+            );
+            blk += 2;
+        }
+        if blk < n_blocks {
+            let kb = blk * 8;
+            let (mut a0, mut a1, mut a2, mut a3) = (
+                _mm512_setzero_pd(),
+                _mm512_setzero_pd(),
+                _mm512_setzero_pd(),
+                _mm512_setzero_pd(),
+            );
+            let mut j = 0;
+            while j + 4 <= n_states {
+                let r = pp.add(j * n_pad + kb);
+                a0 = _mm512_fmadd_pd(_mm512_loadu_pd(r), _mm512_set1_pd(*bp.add(j)), a0);
+                a1 = _mm512_fmadd_pd(
+                    _mm512_loadu_pd(r.add(n_pad)),
+                    _mm512_set1_pd(*bp.add(j + 1)),
+                    a1,
+                );
+                a2 = _mm512_fmadd_pd(
+                    _mm512_loadu_pd(r.add(2 * n_pad)),
+                    _mm512_set1_pd(*bp.add(j + 2)),
+                    a2,
+                );
+                a3 = _mm512_fmadd_pd(
+                    _mm512_loadu_pd(r.add(3 * n_pad)),
+                    _mm512_set1_pd(*bp.add(j + 3)),
+                    a3,
+                );
+                j += 4;
+            }
+            while j < n_states {
+                a0 = _mm512_fmadd_pd(
+                    _mm512_loadu_pd(pp.add(j * n_pad + kb)),
+                    _mm512_set1_pd(*bp.add(j)),
+                    a0,
+                );
+                j += 1;
+            }
+            _mm512_storeu_pd(
+                mp.add(kb),
+                _mm512_add_pd(_mm512_add_pd(a0, a1), _mm512_add_pd(a2, a3)),
+            );
+        }
+    }
+}
+
+/// G blocks of LANES states starting at `kb`, the sum over j split S ways so G·S independent
+/// FMA chains hide the FMA latency.
+#[inline(always)]
+fn message_tile<const G: usize, const S: usize, const FMA: bool>(
+    pi_t: &[f64],
+    b: &[f64],
+    m: &mut [f64],
+    n_states: usize,
+    n_pad: usize,
+    kb: usize,
+) {
+    debug_assert!(kb + G * LANES <= n_pad && pi_t.len() >= n_states * n_pad && b.len() >= n_states);
+    let (pp, bp) = (pi_t.as_ptr(), b.as_ptr());
+    let mut acc = [[[0.0f64; LANES]; G]; S];
+    let mut j = 0;
+    while j + S <= n_states {
+        for s in 0..S {
+            // SAFETY: j + s < n_states and kb + G·LANES <= n_pad (asserted by the caller).
+            let (bj, row) = unsafe { (*bp.add(j + s), pp.add((j + s) * n_pad + kb)) };
+            for g in 0..G {
+                // SAFETY: as above.
+                let p =
+                    unsafe { std::ptr::read_unaligned(row.add(g * LANES) as *const [f64; LANES]) };
+                for l in 0..LANES {
+                    acc[s][g][l] = fmadd::<FMA>(p[l], bj, acc[s][g][l]);
+                }
+            }
+        }
+        j += S;
+    }
+    while j < n_states {
+        // SAFETY: as above.
+        let (bj, row) = unsafe { (*bp.add(j), pp.add(j * n_pad + kb)) };
+        for g in 0..G {
+            // SAFETY: as above.
+            let p = unsafe { std::ptr::read_unaligned(row.add(g * LANES) as *const [f64; LANES]) };
+            for l in 0..LANES {
+                acc[0][g][l] = fmadd::<FMA>(p[l], bj, acc[0][g][l]);
+            }
+        }
+        j += 1;
+    }
+    for g in 0..G {
+        for l in 0..LANES {
+            let mut sum = acc[0][g][l];
+            for s in 1..S {
+                sum += acc[s][g][l];
+            }
+            m[kb + g * LANES + l] = sum;
+        }
     }
 }
 
