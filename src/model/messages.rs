@@ -442,37 +442,58 @@ pub fn sample_forward<R: Rng + ?Sized>(
     let n_frames = z.len();
     let mut ln_lik = ln_scale;
     let mut prev = usize::MAX;
+    assert!(pi.len() >= n_states * n_pad && pi0.len() >= n_pad && ws.b.len() >= n_frames * n_pad);
     for (t, zt) in z.iter_mut().enumerate() {
-        let row = &ws.b[t * n_pad..t * n_pad + n_states];
+        // Whole padded rows (padding carries zero mass) so the total vectorises lane-wise.
+        let row = &ws.b[t * n_pad..(t + 1) * n_pad];
         let weights = if t == 0 {
-            &pi0[..n_states]
+            &pi0[..n_pad]
         } else {
-            &pi[prev * n_pad..prev * n_pad + n_states]
+            &pi[prev * n_pad..(prev + 1) * n_pad]
         };
-        let mut total = 0.0;
-        for (w, r) in weights.iter().zip(row) {
-            total += w * r;
+        let mut lanes = [0.0f64; LANES];
+        for (wc, rc) in weights.chunks_exact(LANES).zip(row.chunks_exact(LANES)) {
+            for l in 0..LANES {
+                lanes[l] += wc[l] * rc[l];
+            }
         }
+        let total: f64 = lanes.iter().sum();
         if t == 0 {
             ln_lik += total.ln();
         }
         let u = rng.random::<f64>() * total;
-        let mut acc = 0.0;
-        let mut pick = n_states - 1;
-        for k in 0..n_states {
-            acc += weights[k] * row[k];
-            if u < acc {
-                pick = k;
-                break;
+        // The interval [0, total) is laid out with the previous state's mass first (by far the
+        // likeliest outcome under a sticky π), then the others in order: an exact draw that
+        // usually needs no scan.
+        let stay = if t > 0 {
+            weights[prev] * row[prev]
+        } else {
+            0.0
+        };
+        let pick = if u < stay {
+            prev
+        } else {
+            let mut acc = stay;
+            let mut pick = usize::MAX;
+            for k in 0..n_states {
+                if k == prev {
+                    continue;
+                }
+                acc += weights[k] * row[k];
+                if u < acc {
+                    pick = k;
+                    break;
+                }
             }
-        }
-        // Floating-point slack can leave u ≥ acc: take the last state with mass.
-        if u >= acc {
-            pick = (0..n_states)
-                .rev()
-                .find(|&k| weights[k] * row[k] > 0.0)
-                .unwrap_or(pick);
-        }
+            if pick == usize::MAX {
+                // Floating-point slack left u ≥ acc: take the last state with mass.
+                pick = (0..n_states)
+                    .rev()
+                    .find(|&k| weights[k] * row[k] > 0.0)
+                    .unwrap_or(n_states - 1);
+            }
+            pick
+        };
         *zt = pick as u32;
         prev = pick;
     }
