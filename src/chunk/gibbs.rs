@@ -30,6 +30,9 @@ pub struct Segmenter {
     bound: Vec<bool>,
     /// `forced[i]`: letter `i` ends a document (its separator never changes).
     forced: Vec<bool>,
+    /// `start_id[s]`: the id of the word starting at letter `s` (meaningful only where a word
+    /// starts), so the current words around a site need no lookup.
+    start_id: Vec<WordId>,
     lex: Lexicon,
 }
 
@@ -46,6 +49,7 @@ impl Segmenter {
             letters: Vec::with_capacity(n),
             bound: Vec::with_capacity(n),
             forced: Vec::with_capacity(n),
+            start_id: Vec::with_capacity(n),
             lex: Lexicon::with_end_marker(end_marker),
         };
         for doc in docs {
@@ -63,12 +67,14 @@ impl Segmenter {
             self.letters.push(a);
             self.forced.push(last);
             self.bound.push(last || init(i));
+            self.start_id.push(WordId::MAX);
         }
         let mut start = first;
         for i in first..self.letters.len() {
             if self.bound[i] {
                 let id = self.lex.intern(&self.letters[start..=i]);
                 self.lex.add(id);
+                self.start_id[start] = id;
                 start = i + 1;
             }
         }
@@ -99,12 +105,21 @@ impl Segmenter {
         self.letters.drain(..n);
         self.bound.drain(..n);
         self.forced.drain(..n);
+        self.start_id.drain(..n);
     }
 
     /// Drops interned words with count 0 when they outnumber the live ones (bounded memory).
     pub(crate) fn compact_if_sparse(&mut self) {
         if self.lex.n_interned() > 4 * self.lex.n_types() + 1024 {
             self.lex.compact();
+            // Ids changed: look the current words up again.
+            let mut start = 0;
+            for i in 0..self.letters.len() {
+                if self.bound[i] {
+                    self.start_id[start] = self.lex.intern(&self.letters[start..=i]);
+                    start = i + 1;
+                }
+            }
         }
     }
 
@@ -160,15 +175,28 @@ impl Segmenter {
         e + 1
     }
 
-    /// The ids of the words around separator `i`: the merged word and the two split words.
+    /// The ids of the words around separator `i`: the merged word and the two split words
+    /// (the current ones come from `start_id`, only the alternative is looked up).
     #[inline]
     fn site_words(&mut self, i: usize) -> [WordId; 3] {
         let (s, e) = (self.word_start(i), self.word_end(i + 1));
-        [
-            self.lex.intern(&self.letters[s..e]),
-            self.lex.intern(&self.letters[s..=i]),
-            self.lex.intern(&self.letters[i + 1..e]),
-        ]
+        let ids = if self.bound[i] {
+            [
+                self.lex.intern(&self.letters[s..e]),
+                self.start_id[s],
+                self.start_id[i + 1],
+            ]
+        } else {
+            [
+                self.start_id[s],
+                self.lex.intern(&self.letters[s..=i]),
+                self.lex.intern(&self.letters[i + 1..e]),
+            ]
+        };
+        debug_assert_eq!(self.lex.letters(ids[0]), &self.letters[s..e]);
+        debug_assert_eq!(self.lex.letters(ids[1]), &self.letters[s..=i]);
+        debug_assert_eq!(self.lex.letters(ids[2]), &self.letters[i + 1..e]);
+        ids
     }
 
     /// L(d) + L(dict) without (`.0`) and with (`.1`) separator `i`, leaving the state as it was.
@@ -196,14 +224,18 @@ impl Segmenter {
 
     #[inline]
     fn apply(&mut self, i: usize, b: bool, [w, w1, w2]: [WordId; 3]) {
+        let s = self.word_start(i);
         if b {
             self.lex.remove(w);
             self.lex.add(w1);
             self.lex.add(w2);
+            self.start_id[s] = w1;
+            self.start_id[i + 1] = w2;
         } else {
             self.lex.remove(w1);
             self.lex.remove(w2);
             self.lex.add(w);
+            self.start_id[s] = w;
         }
         self.bound[i] = b;
     }
@@ -359,6 +391,7 @@ pub fn sweep(
     for &i in sites.iter() {
         flips += usize::from(seg.sample_site(i, beta, rng));
     }
+    seg.compact_if_sparse();
     seg.refresh();
     flips
 }
@@ -500,6 +533,12 @@ pub fn type_sweep(
         for (k, &(p, was_split)) in block.iter().enumerate() {
             let split = k < m;
             seg.bound[p + len1 - 1] = split;
+            if split {
+                seg.start_id[p] = w1;
+                seg.start_id[p + len1] = w2;
+            } else {
+                seg.start_id[p] = w;
+            }
             if split != was_split {
                 flips += 1;
                 if split {
