@@ -68,6 +68,29 @@ fn chunk_chars_writes_words_that_spell_the_input() {
         "{exact} of {} lines exact",
         gold.len()
     );
+    // The JSON result has the trace (one point per sweep) and the dictionary.
+    let json_path = dir.path().join("result.json");
+    let status = articulate()
+        .args([
+            "chunk",
+            input.to_str().unwrap(),
+            "--strip-spaces",
+            "--sweeps",
+            "30",
+        ])
+        .arg("--result")
+        .arg(&json_path)
+        .arg("--out")
+        .arg(dir.path().join("o2.txt"))
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json_path).unwrap()).unwrap();
+    assert_eq!(json["trace"].as_array().unwrap().len(), 30);
+    assert_eq!(json["word_ends"].as_array().unwrap().len(), gold.len());
+    assert!(json["best_total"].as_f64().unwrap() > 0.0);
+    assert!(!json["dictionary"].as_array().unwrap().is_empty());
     // Same seed, same output, on standard output this time.
     let again = articulate()
         .args([

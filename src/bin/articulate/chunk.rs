@@ -43,6 +43,10 @@ pub struct ChunkArgs {
     /// Override `[chunker] sweeps`.
     #[arg(long)]
     pub sweeps: Option<usize>,
+    /// Also write the full result as JSON here: word ends per document, the dictionary with
+    /// counts, the description-length trace per sweep and the best L.
+    #[arg(long)]
+    pub result: Option<PathBuf>,
     /// With `--strip-spaces`: score the words against the input's spaces (token and boundary
     /// precision/recall/F) and print them with the wall time to standard error.
     #[arg(long)]
@@ -82,6 +86,10 @@ pub fn run(args: ChunkArgs) -> anyhow::Result<ExitCode> {
         Some(path) => std::fs::write(path, &out)
             .with_context(|| format!("cannot write {}", path.display()))?,
         None => std::io::stdout().lock().write_all(out.as_bytes())?,
+    }
+    if let Some(path) = &args.result {
+        let json = serde_json::to_string(&result)?;
+        std::fs::write(path, json).with_context(|| format!("cannot write {}", path.display()))?;
     }
     if args.score {
         let gold: Vec<Vec<usize>> = text.lines().map(word_ends_of_spaced).collect();
