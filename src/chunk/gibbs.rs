@@ -384,8 +384,10 @@ pub fn sweep(
     beta: f64,
     rng: &mut impl Rng,
 ) -> usize {
-    if scan == ScanOrder::Random {
-        sites.shuffle(rng);
+    match scan {
+        ScanOrder::Random => sites.shuffle(rng),
+        // Block sweeps shuffle `sites`; restore left-to-right order (cheap when sorted).
+        ScanOrder::Sequential => sites.sort_unstable(),
     }
     let mut flips = 0;
     for &i in sites.iter() {
@@ -946,6 +948,25 @@ mod tests {
         );
         let ranges: Vec<_> = result.words(2).collect();
         assert_eq!(ranges, vec![0..1]);
+    }
+
+    #[test]
+    fn sequential_scan_visits_left_to_right_after_a_block_sweep() {
+        let (docs, gold, _) = planted(4, 6, 80);
+        let mut rng = seeded(2);
+        let mut seg = Segmenter::new(&docs, true, |_| rng.random_bool(0.5));
+        let mut sites = seg.free_sites();
+        type_sweep(&mut seg, &mut sites, 0, 1.0, &mut rng);
+        assert!(!sites.is_sorted());
+        sweep(&mut seg, &mut sites, ScanOrder::Sequential, 1.0, &mut rng);
+        assert!(sites.is_sorted());
+        let config = ChunkerConfig {
+            scan: ScanOrder::Sequential,
+            ..ChunkerConfig::default()
+        };
+        let result = chunk_corpus(&docs, &config, &mut seeded(3));
+        let t = token_prf(&gold, &result.word_ends);
+        assert!(t.f >= 0.9, "sequential scan token F {:.3}", t.f);
     }
 
     #[test]
