@@ -39,4 +39,10 @@ pub enum ChunkError {
         /// What is wrong.
         message: String,
     },
+    /// A keyword registry handed to the streaming chunker is inconsistent.
+    #[error("invalid keyword registry: {message}")]
+    Registry {
+        /// What is wrong.
+        message: String,
+    },
 }

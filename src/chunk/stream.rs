@@ -93,6 +93,8 @@ pub struct StreamChunker {
     doc_open: bool,
     /// Steps taken (a block sweep every `block_every` steps).
     n_steps: u64,
+    /// The id the next new keyword gets.
+    next_id: u32,
 }
 
 impl StreamChunker {
@@ -117,6 +119,7 @@ impl StreamChunker {
             last_end_frame: None,
             doc_open: false,
             n_steps: 0,
+            next_id: 0,
         }
     }
 
@@ -278,7 +281,8 @@ impl StreamChunker {
             let id = match self.registry.get(&word) {
                 Some(&id) => id,
                 None if self.registry.len() < self.chunker.max_keywords => {
-                    let id = self.registry.len() as u32;
+                    let id = self.next_id;
+                    self.next_id += 1;
                     self.registry.insert(word.clone(), id);
                     id
                 }
@@ -333,6 +337,25 @@ impl StreamChunker {
     /// The keyword registry: letter sequence -> stable id.
     pub fn registry(&self) -> &BTreeMap<Vec<u32>, u32> {
         &self.registry
+    }
+
+    /// Restores a registry saved from [`StreamChunker::registry`] (a daemon checkpoint), so the
+    /// same letter sequences keep their ids across restarts; new keywords get ids above the
+    /// largest restored one. Ids must be distinct.
+    pub fn restore_registry(
+        &mut self,
+        registry: BTreeMap<Vec<u32>, u32>,
+    ) -> Result<(), ChunkError> {
+        let mut ids: Vec<u32> = registry.values().copied().collect();
+        ids.sort_unstable();
+        if let Some(w) = ids.windows(2).find(|w| w[0] == w[1]) {
+            return Err(ChunkError::Registry {
+                message: format!("keyword id {} is used twice", w[0]),
+            });
+        }
+        self.next_id = ids.last().map_or(0, |&m| m + 1);
+        self.registry = registry;
+        Ok(())
     }
 
     /// Keywords that qualified after the registry was full (not reported).
@@ -510,6 +533,43 @@ mod tests {
                 assert!(sc.final_end + 16 + 20 >= sc.n_pushed());
             }
         }
+    }
+
+    #[test]
+    fn a_restored_registry_keeps_ids_and_new_ids_do_not_collide() {
+        let input = letters(2, 300);
+        let (_, first) = run(7, &input, 3);
+        let saved = first.registry().clone();
+        assert!(saved.len() >= 2);
+        // A second life of the daemon: same sequences, same ids, on different input.
+        let config = ChunkerConfig {
+            history_letters: 400,
+            settle_letters: 30,
+            ..ChunkerConfig::default()
+        };
+        let mut sc = StreamChunker::new(&config, &KeywordsConfig::default(), 60.0);
+        let mut shifted = saved.clone();
+        for v in shifted.values_mut() {
+            *v += 100;
+        }
+        sc.restore_registry(shifted.clone()).unwrap();
+        let mut rng = seeded(99);
+        let mut events = Vec::new();
+        for &l in &letters(5, 300) {
+            sc.push(l).unwrap();
+            events.extend(sc.step(&mut rng));
+        }
+        for e in &events {
+            match shifted.get(&e.letters) {
+                Some(&id) => assert_eq!(e.keyword, id),
+                None => assert!(e.keyword > *shifted.values().max().unwrap()),
+            }
+        }
+        let mut dup = BTreeMap::new();
+        dup.insert(vec![1], 3);
+        dup.insert(vec![2], 3);
+        let err = sc.restore_registry(dup).unwrap_err();
+        insta::assert_snapshot!(err.to_string(), @"invalid keyword registry: keyword id 3 is used twice");
     }
 
     #[test]
