@@ -6,6 +6,17 @@ fn articulate() -> Command {
     Command::new(env!("CARGO_BIN_EXE_articulate"))
 }
 
+/// Runs the command and asserts it succeeded, showing its standard error if not.
+fn run_ok(cmd: &mut Command) -> std::process::Output {
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
 /// A planted corpus: lines of words from a 4-word lexicon, so the words are recoverable.
 fn planted_lines() -> Vec<String> {
     let lexicon = ["abc", "dea", "fgh", "ibd"];
@@ -34,19 +45,14 @@ fn chunk_chars_writes_words_that_spell_the_input() {
     let input = dir.path().join("in.txt");
     std::fs::write(&input, gold.join("\n") + "\n").unwrap();
     let out = dir.path().join("out.txt");
-    let status = articulate()
-        .args([
-            "chunk",
-            input.to_str().unwrap(),
-            "--strip-spaces",
-            "--seed",
-            "3",
-        ])
-        .arg("--out")
-        .arg(&out)
-        .status()
-        .unwrap();
-    assert!(status.success());
+    let seeded = [
+        "chunk",
+        input.to_str().unwrap(),
+        "--strip-spaces",
+        "--seed",
+        "3",
+    ];
+    run_ok(articulate().args(seeded).arg("--out").arg(&out));
     let text = std::fs::read_to_string(&out).unwrap();
     let lines: Vec<&str> = text.lines().collect();
     assert_eq!(lines.len(), gold.len());
@@ -70,21 +76,20 @@ fn chunk_chars_writes_words_that_spell_the_input() {
     );
     // The JSON result has the trace (one point per sweep) and the dictionary.
     let json_path = dir.path().join("result.json");
-    let status = articulate()
-        .args([
-            "chunk",
-            input.to_str().unwrap(),
-            "--strip-spaces",
-            "--sweeps",
-            "30",
-        ])
-        .arg("--result")
-        .arg(&json_path)
-        .arg("--out")
-        .arg(dir.path().join("o2.txt"))
-        .status()
-        .unwrap();
-    assert!(status.success());
+    run_ok(
+        articulate()
+            .args([
+                "chunk",
+                input.to_str().unwrap(),
+                "--strip-spaces",
+                "--sweeps",
+                "30",
+            ])
+            .arg("--result")
+            .arg(&json_path)
+            .arg("--out")
+            .arg(dir.path().join("o2.txt")),
+    );
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json_path).unwrap()).unwrap();
     assert_eq!(json["trace"].as_array().unwrap().len(), 30);
@@ -92,16 +97,7 @@ fn chunk_chars_writes_words_that_spell_the_input() {
     assert!(json["best_total"].as_f64().unwrap() > 0.0);
     assert!(!json["dictionary"].as_array().unwrap().is_empty());
     // Same seed, same output, on standard output this time.
-    let again = articulate()
-        .args([
-            "chunk",
-            input.to_str().unwrap(),
-            "--strip-spaces",
-            "--seed",
-            "3",
-        ])
-        .output()
-        .unwrap();
+    let again = run_ok(articulate().args(seeded));
     assert_eq!(String::from_utf8(again.stdout).unwrap(), text);
 }
 
@@ -111,21 +107,37 @@ fn chunk_tokens_puts_bars_between_words() {
     let input = dir.path().join("doc.txt");
     let line = "10 7 14 3 10 7 14 22 10 7 14 3";
     std::fs::write(&input, format!("{line}\n{line}\n")).unwrap();
-    let out = articulate()
-        .args(["chunk", input.to_str().unwrap(), "--format", "tokens"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = run_ok(articulate().args(["chunk", input.to_str().unwrap(), "--format", "tokens"]));
     let text = String::from_utf8(out.stdout).unwrap();
     for l in text.lines() {
         let letters: Vec<&str> = l.split_whitespace().filter(|t| *t != "|").collect();
         assert_eq!(letters.join(" "), line);
         assert!(!l.starts_with('|') && !l.ends_with('|'));
     }
+}
+
+#[test]
+fn the_brent_config_loads_and_chunks() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("in.txt");
+    std::fs::write(&input, planted_lines().join("\n")).unwrap();
+    let brent = concat!(env!("CARGO_MANIFEST_DIR"), "/config/brent.toml");
+    let out = run_ok(
+        articulate()
+            .args([
+                "chunk",
+                input.to_str().unwrap(),
+                "--strip-spaces",
+                "--score",
+            ])
+            .args(["--config", brent, "--out"])
+            .arg(dir.path().join("o.txt")),
+    );
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert!(
+        err.contains("token    P") && err.contains("boundary P"),
+        "{err}"
+    );
 }
 
 #[test]
