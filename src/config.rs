@@ -239,6 +239,9 @@ pub struct ChunkerConfig {
     pub resample_budget: usize,
     /// Streaming: sweeps over the new letters' separators per step.
     pub stream_sweeps: usize,
+    /// Streaming: every this many steps, re-draw the unsettled separators from scratch, resample
+    /// them and keep the result if L is lower (0 = never).
+    pub stream_restart_every: usize,
     /// Streaming: at most this many keyword ids (further keywords are counted, not reported).
     pub max_keywords: usize,
 }
@@ -262,6 +265,7 @@ impl Default for ChunkerConfig {
             max_word_letters: 32,
             resample_budget: 64,
             stream_sweeps: 2,
+            stream_restart_every: 1,
             max_keywords: 4096,
         }
     }

@@ -8,7 +8,8 @@
 //!    Gibbs conditional as the batch sampler, eq. 16, at β = `beta`); the separator after the
 //!    newest letter is held set, so the newest word is counted like the others;
 //!    every `block_every` steps, one sweep of type-based block moves over the unsettled
-//!    separators ([`type_sweep`]; settled ones are left alone);
+//!    separators ([`type_sweep`]; settled ones are left alone); every `stream_restart_every`
+//!    steps, a restart of the unsettled separators from random ones, kept only if it lowers L;
 //! 2. settles every separator `settle_letters` or more letters behind the newest letter: a
 //!    settled separator is never resampled again;
 //! 3. **finalises** each word whose closing separator is settled (its opening one, earlier, is
@@ -205,25 +206,19 @@ impl StreamChunker {
             .filter(|&i| !self.seg.is_forced(i))
             .collect();
         // New letters start from random separators, as in the batch incremental init.
-        for &i in &sites[sites
-            .len()
-            .saturating_sub((self.n_pushed - self.new_from) as usize)..]
-        {
-            let b = rng.random::<f64>() < self.chunker.init_boundary_prob;
-            self.seg.set(i, b);
-        }
-        for _ in 0..self.chunker.stream_sweeps {
-            sites.shuffle(rng);
-            for &i in &sites {
-                self.seg.sample_site(i, beta, rng);
-            }
-        }
+        let n_new = (self.n_pushed - self.new_from) as usize;
+        self.redraw(&sites[sites.len().saturating_sub(n_new)..], rng);
+        self.sweep_sites(&mut sites, rng);
         let range = self.free_range(0, last);
         self.n_steps += 1;
         let every = self.chunker.block_every;
         if every > 0 && self.n_steps.is_multiple_of(every as u64) && !range.is_empty() {
             let mut open: Vec<usize> = range.clone().filter(|&i| !self.seg.is_forced(i)).collect();
             type_sweep(&mut self.seg, &mut open, range.start, beta, rng);
+        }
+        let restart = self.chunker.stream_restart_every;
+        if restart > 0 && self.n_steps.is_multiple_of(restart as u64) && !range.is_empty() {
+            self.propose_restart(range.clone(), rng);
         }
         if !range.is_empty() {
             for _ in 0..self.chunker.resample_budget {
@@ -235,6 +230,45 @@ impl StreamChunker {
         }
         self.seg.refresh();
         self.new_from = self.n_pushed;
+    }
+
+    /// Sets each of `sites` to a separator with probability `init_boundary_prob`.
+    fn redraw(&mut self, sites: &[usize], rng: &mut impl Rng) {
+        for &i in sites {
+            let b = rng.random::<f64>() < self.chunker.init_boundary_prob;
+            self.seg.set(i, b);
+        }
+    }
+
+    /// `stream_sweeps` Gibbs sweeps over `sites` in random order.
+    fn sweep_sites(&mut self, sites: &mut [usize], rng: &mut impl Rng) {
+        for _ in 0..self.chunker.stream_sweeps {
+            sites.shuffle(rng);
+            for &i in sites.iter() {
+                self.seg.sample_site(i, self.chunker.beta, rng);
+            }
+        }
+    }
+
+    /// Re-draws the separators of the unsettled history `range` from scratch (probability
+    /// `init_boundary_prob` each), resamples them `stream_sweeps` times, and keeps the result only
+    /// if it lowers L (otherwise the old separators come back). A search move that lets the
+    /// stream leave states single flips cannot: early on, while the history is short, MDL
+    /// prefers one long word, and once it is long no single separator pays for itself.
+    fn propose_restart(&mut self, range: std::ops::Range<usize>, rng: &mut impl Rng) {
+        let before: Vec<bool> = self.seg.bounds()[range.clone()].to_vec();
+        let l_before = self.seg.lexicon().dl_total();
+        let mut sites: Vec<usize> = range.clone().filter(|&i| !self.seg.is_forced(i)).collect();
+        self.redraw(&sites, rng);
+        self.sweep_sites(&mut sites, rng);
+        if self.seg.lexicon().dl_total() > l_before {
+            for (k, &b) in before.iter().enumerate() {
+                let i = range.start + k;
+                if !self.seg.is_forced(i) {
+                    self.seg.set(i, b);
+                }
+            }
+        }
     }
 
     fn finalise(&mut self) -> Vec<KeywordEvent> {
@@ -481,6 +515,40 @@ mod tests {
             sc.registry().contains_key(&vec![4, 5, 6, 7]),
             "{:?}",
             sc.registry()
+        );
+    }
+
+    #[test]
+    fn default_settings_report_the_planted_unit_motions() {
+        // [1 2 3] and [4 5 6 7] last 60-81 frames = 1-1.35 s at 60 Hz; [8 9] is too short for
+        // tau_min = 1 s. Occurrence recall and precision of the two, with the default settings
+        // (without the restart move, this seed falls into ever-longer unique words: 0 events).
+        let input = letters(1, 3000);
+        let symbols: Vec<u32> = input.iter().map(|l| l.symbol).collect();
+        let planted = symbols.windows(3).filter(|w| *w == [1, 2, 3]).count()
+            + symbols.windows(4).filter(|w| *w == [4, 5, 6, 7]).count();
+        let mut sc =
+            StreamChunker::new(&ChunkerConfig::default(), &KeywordsConfig::default(), 60.0);
+        let mut rng = seeded(11);
+        let mut events = Vec::new();
+        for (k, &l) in input.iter().enumerate() {
+            sc.push(l).unwrap();
+            if (k + 1) % 3 == 0 {
+                events.extend(sc.step(&mut rng));
+            }
+        }
+        events.extend(sc.flush(&mut rng));
+        let hits = events
+            .iter()
+            .filter(|e| e.letters == [1, 2, 3] || e.letters == [4, 5, 6, 7])
+            .count();
+        let (recall, precision) = (
+            hits as f64 / planted as f64,
+            hits as f64 / events.len() as f64,
+        );
+        assert!(
+            recall >= 0.9 && precision >= 0.9,
+            "recall {recall:.2} precision {precision:.2}"
         );
     }
 
