@@ -948,6 +948,12 @@ mod tests {
         );
         let ranges: Vec<_> = result.words(2).collect();
         assert_eq!(ranges, vec![0..1]);
+        for docs in [vec![], vec![vec![]]] {
+            let r = chunk_corpus(&docs, &ChunkerConfig::default(), &mut seeded(0));
+            assert_eq!(r.word_ends.len(), docs.len());
+            assert!(r.dictionary.is_empty());
+            assert_eq!(r.best_total, 0.0);
+        }
     }
 
     #[test]
