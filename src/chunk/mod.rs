@@ -1,4 +1,22 @@
 //! The MDL chunker (seed study sec. 3): documents of letters into words, and keywords.
+//!
+//! - [`document`]: letters with frame spans ([`Letter`], [`Document::from_labels`]) and the text
+//!   formats of `articulate chunk`.
+//! - [`mdl`]: the two-part code length L(d) + L(dict) (eqs. 10-13), kept incrementally.
+//! - [`gibbs`]: the Gibbs sampler over separator bits (eqs. 14-16) and [`chunk_corpus`].
+//! - [`keywords`]: unit motions (sec. 3.3) with every occurrence.
+//! - [`stream`]: the daemon's incremental chunker with a stable keyword registry.
+
+pub mod document;
+pub mod gibbs;
+pub mod keywords;
+pub mod mdl;
+pub mod stream;
+
+pub use document::{Document, Letter, TextCorpus, TextFormat};
+pub use gibbs::{ChunkResult, DictEntry, TracePoint, chunk_corpus};
+pub use keywords::{Keyword, Occurrence};
+pub use stream::{KeywordEvent, StreamChunker};
 
 /// Errors of the chunker.
 #[derive(Debug, thiserror::Error)]
@@ -10,6 +28,20 @@ pub enum ChunkError {
         path: std::path::PathBuf,
         /// 1-based line.
         line: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// A letter handed to the streaming chunker is inconsistent with the stream.
+    #[error("stream letter {index}: {message}")]
+    Stream {
+        /// 0-based index of the letter in the stream.
+        index: u64,
+        /// What is wrong.
+        message: String,
+    },
+    /// A keyword registry handed to the streaming chunker is inconsistent.
+    #[error("invalid keyword registry: {message}")]
+    Registry {
         /// What is wrong.
         message: String,
     },

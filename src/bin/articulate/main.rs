@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod chunk;
 mod convert;
 mod input_args;
 mod segment;
@@ -24,6 +25,8 @@ enum Command {
     Segment(segment::SegmentArgs),
     /// Writes the feature matrix the model sees (a header row naming the channels).
     Convert(convert::ConvertArgs),
+    /// Chunk documents (one per line) into words (MDL Gibbs sampler).
+    Chunk(chunk::ChunkArgs),
 }
 
 fn run() -> anyhow::Result<ExitCode> {
@@ -31,6 +34,7 @@ fn run() -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Segment(args) => segment::run(args),
         Command::Convert(args) => convert::run(args),
+        Command::Chunk(args) => chunk::run(args),
     }
 }
 
