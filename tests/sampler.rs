@@ -127,3 +127,107 @@ fn segment_rejects_bad_input_with_one_line_errors() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("missing.csv"));
 }
+
+/// Issue 3, item 6: `segment` chunks its labels; a planted unit motion (three elemental motions
+/// in a fixed order, 10 times between random fillers) comes out as a keyword with its
+/// occurrences, in the JSON and as events in `--events-out`.
+#[test]
+fn issue_3_segment_finds_a_planted_unit_motion() {
+    use rand::RngExt;
+    use rand_distr::{Distribution, StandardNormal};
+    let mut rng = articulate::rng::seeded(4);
+    let means = [
+        [0.0, 0.0, 0.0],
+        [6.0, 0.0, 0.0],
+        [0.0, 6.0, 0.0],
+        [0.0, 0.0, 6.0],
+        [6.0, 6.0, 0.0],
+        [-6.0, 0.0, 6.0],
+    ];
+    let mut states: Vec<usize> = Vec::new();
+    let mut planted = Vec::new();
+    for _ in 0..10 {
+        for _ in 0..rng.random_range(1..3) {
+            states.push(3 + rng.random_range(0..3));
+        }
+        planted.push(states.len());
+        states.extend([0, 1, 2]);
+    }
+    states.push(3);
+    let mut text = String::new();
+    let mut planted_frames = Vec::new();
+    let mut frame = 0usize;
+    for (i, &s) in states.iter().enumerate() {
+        if planted.contains(&i) {
+            planted_frames.push(frame);
+        }
+        for _ in 0..rng.random_range(25..35) {
+            let row: Vec<String> = means[s]
+                .iter()
+                .map(|m| {
+                    format!(
+                        "{:.6}",
+                        m + 0.5 * Distribution::<f64>::sample(&StandardNormal, &mut rng)
+                    )
+                })
+                .collect();
+            text.push_str(&row.join(","));
+            text.push('\n');
+            frame += 1;
+        }
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("planted.csv");
+    std::fs::write(&csv, text).unwrap();
+    let (out, events) = (dir.path().join("o.json"), dir.path().join("ev.jsonl"));
+    let o = articulate(&[
+        "segment",
+        csv.to_str().unwrap(),
+        "--truncation",
+        "12",
+        "--out",
+        out.to_str().unwrap(),
+        "--events-out",
+        events.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out).unwrap()).unwrap();
+    let keywords = json["chunking"]["keywords"].as_array().unwrap();
+    let unit = keywords
+        .iter()
+        .find(|k| k["letters"].as_array().unwrap().len() == 3)
+        .unwrap_or_else(|| panic!("no 3-letter keyword among {keywords:?}"));
+    let starts: Vec<usize> = unit["occurrences"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|o| o["start_frame"].as_u64().unwrap() as usize)
+        .collect();
+    let hits = planted_frames
+        .iter()
+        .filter(|&&p| starts.iter().any(|&s| s.abs_diff(p) <= 3))
+        .count();
+    assert!(
+        hits >= 9,
+        "planted at {planted_frames:?}, found at {starts:?}"
+    );
+    let lines = std::fs::read_to_string(events).unwrap();
+    let n_occ: usize = keywords
+        .iter()
+        .map(|k| k["occurrences"].as_array().unwrap().len())
+        .sum();
+    assert_eq!(lines.lines().count(), n_occ);
+    let first: serde_json::Value = serde_json::from_str(lines.lines().next().unwrap()).unwrap();
+    for key in [
+        "stream",
+        "keyword",
+        "letters",
+        "start_frame",
+        "end_frame",
+        "start_ns",
+        "end_ns",
+    ] {
+        assert!(first.get(key).is_some(), "event lacks {key}: {first}");
+    }
+}

@@ -1,16 +1,20 @@
 //! The batch segmentation pipeline: one reduction and one sticky HDP-HMM shared by all
 //! recordings, `sweeps` blocked Gibbs sweeps, and the labels of the best sample.
 //!
-//! The reported sample is the one with the highest log joint density ln p(y, z, θ, π, β)
-//! over the sweeps (a MAP-style summary of the chain; the trace shows every sweep).
+//! The reported sample is the one with the highest log joint density (see
+//! [`SweepTrace::ln_joint`]) over the sweeps (a MAP-style summary of the chain; the trace shows
+//! every sweep). Its labels are then chunked (the second articulation, [`crate::chunk`]) into
+//! words, and the keywords among them are the unit motions.
 
 use serde::Serialize;
 
+use crate::chunk::keywords::{self, Keyword};
+use crate::chunk::{ChunkResult, Document, chunk_corpus};
 use crate::config::Config;
 use crate::frame::Recording;
 use crate::model::{Priors, StickyHdpHmm, SweepTrace};
 use crate::reduce::Projection;
-use crate::rng::seeded;
+use crate::rng::{child, seeded};
 
 /// The parameters of one sample, for output.
 #[derive(Debug, Clone, Serialize)]
@@ -101,9 +105,83 @@ pub struct Segmentation {
     pub seconds_per_sweep: f64,
     /// The seed used.
     pub seed: u64,
+    /// The second articulation: documents, dictionary, description lengths, keywords.
+    pub chunking: Chunking,
     /// The best sample's state label per frame, per recording.
     #[serde(skip)]
     pub labels: Vec<Vec<u32>>,
+}
+
+/// One line of `--events-out`, keys in the contract's order (DESIGN.md sec. 5).
+#[derive(Serialize)]
+struct OfflineEvent<'a> {
+    stream: usize,
+    keyword: u32,
+    letters: &'a [u32],
+    start_frame: usize,
+    end_frame: usize,
+    start_ns: u64,
+    end_ns: u64,
+}
+
+/// The labels chunked into words and the keywords (unit motions) found among them.
+#[derive(Debug, Clone, Serialize)]
+pub struct Chunking {
+    /// Frame rate the durations use (Hz).
+    pub frame_rate_hz: f64,
+    /// Per recording, its document: the labels with runs collapsed, each letter with its frames.
+    pub documents: Vec<Document>,
+    /// The chunker's best sample: word ends per document, dictionary with counts, the
+    /// description-length trace per sweep and the best L(d) + L(dict).
+    pub result: ChunkResult,
+    /// Keywords with every occurrence (`doc` = recording index; frames end-exclusive).
+    pub keywords: Vec<Keyword>,
+}
+
+impl Chunking {
+    /// Chunks per-recording label sequences and extracts keywords (seed study sec. 3).
+    pub fn of_labels(labels: &[Vec<u32>], config: &Config, frame_rate_hz: f64, seed: u64) -> Self {
+        let documents: Vec<Document> = labels.iter().map(|z| Document::from_labels(z)).collect();
+        let symbols: Vec<Vec<u32>> = documents.iter().map(Document::symbols).collect();
+        // A child stream, so the chunker's draws do not depend on how many the sampler made.
+        let mut rng = child(seed, 1);
+        let result = chunk_corpus(&symbols, &config.chunker, &mut rng);
+        let keywords = keywords::extract(&documents, &result, &config.keywords, frame_rate_hz);
+        Self {
+            frame_rate_hz,
+            documents,
+            result,
+            keywords,
+        }
+    }
+
+    /// One event per keyword occurrence in the DESIGN.md event format (JSON Lines), in time
+    /// order per recording: `stream` is the recording's index, times are ns from its start.
+    pub fn events_jsonl(&self) -> String {
+        let mut rows: Vec<(usize, usize, &Keyword, usize)> = Vec::new();
+        for k in &self.keywords {
+            for o in &k.occurrences {
+                rows.push((o.doc, o.start_frame, k, o.end_frame));
+            }
+        }
+        rows.sort_by_key(|&(doc, start, k, _)| (doc, start, k.id));
+        let ns = |frame: usize| (frame as f64 / self.frame_rate_hz * 1e9).round() as u64;
+        let mut out = String::new();
+        for (doc, start, k, end) in rows {
+            let row = OfflineEvent {
+                stream: doc,
+                keyword: k.id,
+                letters: &k.letters,
+                start_frame: start,
+                end_frame: end,
+                start_ns: ns(start),
+                end_ns: ns(end),
+            };
+            out.push_str(&serde_json::to_string(&row).expect("plain numbers serialise"));
+            out.push('\n');
+        }
+        out
+    }
 }
 
 /// A recording's line in the output.
@@ -155,6 +233,11 @@ pub fn segment(
         });
     }
     let (_, best_sweep, labels, snapshot) = best.expect("at least one sweep");
+    let frame_rate_hz = recordings
+        .first()
+        .and_then(|r| r.frame_rate_hz)
+        .unwrap_or(config.keywords.frame_rate_hz);
+    let chunking = Chunking::of_labels(&labels, config, frame_rate_hz, config.sampler.seed);
     let mut secs: Vec<f64> = trace.iter().map(|r| r.trace.seconds).collect();
     secs.sort_by(f64::total_cmp);
     let seconds_per_sweep = secs[secs.len() / 2];
@@ -173,6 +256,7 @@ pub fn segment(
         best_sweep,
         seconds_per_sweep,
         seed: config.sampler.seed,
+        chunking,
         labels,
     })
 }

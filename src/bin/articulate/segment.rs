@@ -36,6 +36,9 @@ pub struct SegmentArgs {
     /// Write DIR/<file stem>.labels: one state label per input frame.
     #[arg(long)]
     pub labels_dir: Option<PathBuf>,
+    /// Write one unit-motion event per keyword occurrence (JSON Lines, DESIGN.md event format).
+    #[arg(long)]
+    pub events_out: Option<PathBuf>,
     /// How input files become frames.
     #[command(flatten)]
     pub input: InputArgs,
@@ -82,6 +85,10 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
         let json = serde_json::to_string_pretty(&result)?;
         std::fs::write(out, json).with_context(|| format!("cannot write {}", out.display()))?;
     }
+    if let Some(path) = &args.events_out {
+        std::fs::write(path, result.chunking.events_jsonl())
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
     let mut err = std::io::stderr().lock();
     writeln!(
         err,
@@ -94,6 +101,21 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
         result.model.states_used.len(),
         result.best_sweep,
         1e3 * result.seconds_per_sweep
+    )?;
+    let ch = &result.chunking;
+    writeln!(
+        err,
+        "chunked {} letters into {} words ({} distinct), description length {:.1} -> {:.1} nats: {} keyword(s), {} occurrence(s)",
+        ch.documents.iter().map(|d| d.len()).sum::<usize>(),
+        ch.result.word_ends.iter().map(Vec::len).sum::<usize>(),
+        ch.result.dictionary.len(),
+        ch.result.initial_total,
+        ch.result.best_total,
+        ch.keywords.len(),
+        ch.keywords
+            .iter()
+            .map(|k| k.occurrences.len())
+            .sum::<usize>()
     )?;
     Ok(ExitCode::SUCCESS)
 }
