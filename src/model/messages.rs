@@ -17,6 +17,52 @@ use super::emission::{
     EmissionTable, LANES, Simd, fast_exp, fast_exp_impl, fmadd, ln_lik_row_kernel,
 };
 
+/// While alive, subnormal floating-point results are flushed to zero and subnormal inputs read
+/// as zero (x86 MXCSR FTZ and DAZ), restoring the previous mode on drop. Products of tiny
+/// transition probabilities and messages otherwise fall into the subnormal range, where each
+/// FMA takes a microcode assist costing ~100 cycles: measured at L = 50, T = 60000 it made a
+/// sweep ten times slower. Values below 2.2e-308 are far below anything a sampling probability
+/// resolves, so zero is exact for our purposes; the state is per thread.
+pub struct FlushSubnormals {
+    #[cfg(target_arch = "x86_64")]
+    saved: u32,
+}
+
+impl FlushSubnormals {
+    /// Sets FTZ and DAZ on this thread.
+    #[allow(deprecated)] // _mm_getcsr/_mm_setcsr: the documented way to reach MXCSR from Rust.
+    pub fn new() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::x86_64::{_mm_getcsr, _mm_setcsr};
+            // SAFETY: reading and writing MXCSR only changes this thread's rounding of
+            // subnormals; bits 15 (FTZ) and 6 (DAZ) are defined on every x86-64 CPU with SSE2.
+            let saved = unsafe { _mm_getcsr() };
+            unsafe { _mm_setcsr(saved | (1 << 15) | (1 << 6)) };
+            Self { saved }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        Self {}
+    }
+}
+
+impl Default for FlushSubnormals {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Drop for FlushSubnormals {
+    #[allow(deprecated)]
+    fn drop(&mut self) {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: restores the mode saved in `new`.
+        unsafe {
+            std::arch::x86_64::_mm_setcsr(self.saved)
+        };
+    }
+}
+
 /// Buffers for one sweep, sized once and reused (nothing is allocated per frame).
 #[derive(Debug, Clone, Default)]
 pub struct MessageWorkspace {

@@ -26,7 +26,7 @@ use super::hyper::{
     binomial, crt, dirichlet_ln, override_probability, resample_concentration, resample_gamma,
     transition_params,
 };
-use super::messages::{MessageWorkspace, backward, sample_forward};
+use super::messages::{FlushSubnormals, MessageWorkspace, backward, sample_forward};
 use super::niw::{
     Gaussian, LN_2PI, Priors, SuffStats, sample_cov_given_mean, sample_mean_given_cov,
 };
@@ -334,6 +334,7 @@ impl StickyHdpHmm {
         self.n_trans.fill(0);
         self.n_init.fill(0);
         self.stats.iter_mut().for_each(SuffStats::clear);
+        let flush = FlushSubnormals::new();
         for (data, z) in seqs.iter().zip(labels.iter_mut()) {
             let n_frames = data.len() / d;
             if n_frames == 0 {
@@ -354,6 +355,7 @@ impl StickyHdpHmm {
                 prev = k;
             }
         }
+        drop(flush);
         self.stats.iter_mut().for_each(SuffStats::symmetrize);
 
         // Step 3: auxiliary table counts m, overrides w, informative m̄.
