@@ -332,6 +332,72 @@ pub(crate) unsafe fn ln_lik_row_avx512_intrinsics(
     }
 }
 
+/// Four frames' emission rows at once (AVX-512): each W entry is loaded once and used by four
+/// independent FMA chains. Frame f's row goes to `out[f * n_pad..(f + 1) * n_pad]`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+#[inline]
+pub(crate) unsafe fn ln_lik_rows4_avx512(
+    d: usize,
+    n_pad: usize,
+    w: &[f64],
+    b: &[f64],
+    c: &[f64],
+    ys: &[f64],
+    out: &mut [f64],
+) {
+    use std::arch::x86_64::*;
+    assert!(
+        LANES == 8
+            && w.len() >= d * (d + 1) / 2 * n_pad
+            && b.len() >= d * n_pad
+            && c.len() >= n_pad
+    );
+    assert!(ys.len() >= 4 * d && out.len() >= 4 * n_pad && n_pad.is_multiple_of(8));
+    let (wp, bp, cp, yp, op) = (
+        w.as_ptr(),
+        b.as_ptr(),
+        c.as_ptr(),
+        ys.as_ptr(),
+        out.as_mut_ptr(),
+    );
+    let half = _mm512_set1_pd(-0.5);
+    // SAFETY (whole body): W entry e is read at e·n_pad + kb < d(d+1)/2·n_pad, b at i·n_pad + kb,
+    // c at kb, frames f < 4 at f·d + j < 4d, out at f·n_pad + kb: all within the asserted lengths.
+    unsafe {
+        for kb in (0..n_pad).step_by(8) {
+            let (mut s0, mut s1, mut s2, mut s3) = (
+                _mm512_setzero_pd(),
+                _mm512_setzero_pd(),
+                _mm512_setzero_pd(),
+                _mm512_setzero_pd(),
+            );
+            let mut wq = wp.add(kb);
+            for i in 0..d {
+                let bi = _mm512_loadu_pd(bp.add(i * n_pad + kb));
+                let (mut a0, mut a1, mut a2, mut a3) = (bi, bi, bi, bi);
+                for j in 0..=i {
+                    let wv = _mm512_loadu_pd(wq);
+                    a0 = _mm512_fnmadd_pd(wv, _mm512_set1_pd(*yp.add(j)), a0);
+                    a1 = _mm512_fnmadd_pd(wv, _mm512_set1_pd(*yp.add(d + j)), a1);
+                    a2 = _mm512_fnmadd_pd(wv, _mm512_set1_pd(*yp.add(2 * d + j)), a2);
+                    a3 = _mm512_fnmadd_pd(wv, _mm512_set1_pd(*yp.add(3 * d + j)), a3);
+                    wq = wq.add(n_pad);
+                }
+                s0 = _mm512_fmadd_pd(a0, a0, s0);
+                s1 = _mm512_fmadd_pd(a1, a1, s1);
+                s2 = _mm512_fmadd_pd(a2, a2, s2);
+                s3 = _mm512_fmadd_pd(a3, a3, s3);
+            }
+            let cv = _mm512_loadu_pd(cp.add(kb));
+            _mm512_storeu_pd(op.add(kb), _mm512_fmadd_pd(half, s0, cv));
+            _mm512_storeu_pd(op.add(n_pad + kb), _mm512_fmadd_pd(half, s1, cv));
+            _mm512_storeu_pd(op.add(2 * n_pad + kb), _mm512_fmadd_pd(half, s2, cv));
+            _mm512_storeu_pd(op.add(3 * n_pad + kb), _mm512_fmadd_pd(half, s3, cv));
+        }
+    }
+}
+
 /// exp(x) for x ≤ 709 as straight-line arithmetic (so loops over it vectorise): Cody–Waite
 /// reduction x = n ln2 + r, |r| ≤ ln2/2, a degree-11 Taylor polynomial (truncation error
 /// below 7e-15 relative) evaluated by Estrin's scheme, and 2ⁿ built from its bits. Below −708

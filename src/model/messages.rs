@@ -187,7 +187,34 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
     let mut end = n_frames;
     while end > 0 {
         let start = end.saturating_sub(CHUNK);
-        for t in start..end {
+        let mut t = start;
+        while t < end {
+            #[cfg(target_arch = "x86_64")]
+            if AVX512 && t + 4 <= end {
+                // Four frames' log-likelihood rows straight into their b rows.
+                let rows = &mut b[t * n_pad..(t + 4) * n_pad];
+                // SAFETY: AVX512 is true only inside backward_avx512, which requires avx512f.
+                unsafe {
+                    super::emission::ln_lik_rows4_avx512(
+                        d,
+                        n_pad,
+                        w,
+                        bb,
+                        c,
+                        &data[t * n_dims..(t + 4) * n_dims],
+                        rows,
+                    )
+                };
+                for row in rows.chunks_exact_mut(n_pad) {
+                    let ln_max = lane_max(row);
+                    ln_scale += ln_max;
+                    for r in row.iter_mut() {
+                        *r = fast_exp_impl::<FMA>(*r - ln_max);
+                    }
+                }
+                t += 4;
+                continue;
+            }
             let y = &data[t * n_dims..(t + 1) * n_dims];
             #[cfg(target_arch = "x86_64")]
             if AVX512 {
@@ -204,11 +231,14 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
             for (r, &l) in row.iter_mut().zip(ll.iter()) {
                 *r = fast_exp_impl::<FMA>(l - ln_max);
             }
+            t += 1;
         }
         for t in (start..end).rev() {
             let row = &mut b[t * n_pad..(t + 1) * n_pad];
-            for (r, &mk) in row.iter_mut().zip(m.iter()) {
-                *r = (*r * inv) * mk;
+            for (rc, mc) in row.chunks_exact_mut(LANES).zip(m.chunks_exact(LANES)) {
+                for l in 0..LANES {
+                    rc[l] = (rc[l] * inv) * mc[l];
+                }
             }
             let mut row_max = lane_max(row);
             if row_max <= 1e-290 || row_max.is_nan() {

@@ -208,6 +208,64 @@ impl SuffStats {
     }
 }
 
+/// Per-state sufficient statistics of one pass in flat buffers: for state k, n, Σ y (D) and the
+/// packed lower triangle of Σ y yᵀ (row i holds (i, 0..=i)), so the per-frame update is a few
+/// short contiguous loops with no bounds checks of a matrix index.
+#[derive(Debug, Clone, Default)]
+pub struct StatsAccumulator {
+    n_dims: usize,
+    stride: usize,
+    buf: Vec<f64>,
+}
+
+impl StatsAccumulator {
+    /// Zeroed statistics for `n_states` states of dimension D (reuses the buffer).
+    pub fn reset(&mut self, n_states: usize, n_dims: usize) {
+        self.n_dims = n_dims;
+        self.stride = 1 + n_dims + n_dims * (n_dims + 1) / 2;
+        self.buf.clear();
+        self.buf.resize(n_states * self.stride, 0.0);
+    }
+
+    /// Adds frame `y` to state k.
+    #[inline]
+    pub fn add(&mut self, k: usize, y: &[f64]) {
+        let d = self.n_dims;
+        let acc = &mut self.buf[k * self.stride..(k + 1) * self.stride];
+        let (n, rest) = acc.split_first_mut().expect("stride >= 1");
+        *n += 1.0;
+        let (sum, mut outer) = rest.split_at_mut(d);
+        for (s, v) in sum.iter_mut().zip(y) {
+            *s += v;
+        }
+        for (i, &yi) in y.iter().enumerate() {
+            let (row, tail) = outer.split_at_mut(i + 1);
+            for (o, &yj) in row.iter_mut().zip(&y[..=i]) {
+                *o += yi * yj;
+            }
+            outer = tail;
+        }
+    }
+
+    /// Writes the statistics into `out` (one per state, symmetric outer products).
+    pub fn write_to(&self, out: &mut [SuffStats]) {
+        let d = self.n_dims;
+        for (k, s) in out.iter_mut().enumerate() {
+            let acc = &self.buf[k * self.stride..(k + 1) * self.stride];
+            s.n = acc[0];
+            s.sum.as_mut_slice().copy_from_slice(&acc[1..1 + d]);
+            let mut idx = 1 + d;
+            for i in 0..d {
+                for j in 0..=i {
+                    s.outer[(i, j)] = acc[idx];
+                    s.outer[(j, i)] = acc[idx];
+                    idx += 1;
+                }
+            }
+        }
+    }
+}
+
 /// A Gaussian state with its cached Cholesky factor.
 #[derive(Debug, Clone)]
 pub struct Gaussian {
@@ -479,6 +537,26 @@ mod tests {
             (&mean - &expect).norm() < 0.01 * expect.norm(),
             "{mean} vs {expect}"
         );
+    }
+
+    #[test]
+    fn flat_accumulator_matches_the_matrix_statistics() {
+        let mut rng = seeded(3);
+        let (d, l) = (4, 3);
+        let mut acc = StatsAccumulator::default();
+        acc.reset(l, d);
+        let mut direct = vec![SuffStats::new(d); l];
+        for t in 0..200 {
+            let y: Vec<f64> = (0..d)
+                .map(|_| Distribution::<f64>::sample(&StandardNormal, &mut rng) + 1e3)
+                .collect();
+            acc.add(t % l, &y);
+            direct[t % l].add(&y);
+        }
+        direct.iter_mut().for_each(SuffStats::symmetrize);
+        let mut flat = vec![SuffStats::new(d); l];
+        acc.write_to(&mut flat);
+        assert_eq!(flat, direct);
     }
 
     #[test]

@@ -28,7 +28,8 @@ use super::hyper::{
 };
 use super::messages::{FlushSubnormals, MessageWorkspace, backward, sample_forward};
 use super::niw::{
-    Gaussian, LN_2PI, Priors, SuffStats, sample_cov_given_mean, sample_mean_given_cov,
+    Gaussian, LN_2PI, Priors, StatsAccumulator, SuffStats, sample_cov_given_mean,
+    sample_mean_given_cov,
 };
 use crate::config::ModelConfig;
 
@@ -84,6 +85,7 @@ pub struct StickyHdpHmm {
     // Sweep buffers.
     msg: MessageWorkspace,
     stats: Vec<SuffStats>,
+    acc: StatsAccumulator,
     n_trans: Vec<u64>,
     n_init: Vec<u64>,
     m_tables: Vec<u64>,
@@ -123,6 +125,7 @@ impl StickyHdpHmm {
             table: EmissionTable::new(n_dims, n_states),
             msg: MessageWorkspace::default(),
             stats: vec![SuffStats::new(n_dims); n_states],
+            acc: StatsAccumulator::default(),
             n_trans: vec![0; n_states * n_states],
             n_init: vec![0; n_states],
             m_tables: vec![0; n_states * n_states],
@@ -333,7 +336,7 @@ impl StickyHdpHmm {
         let mut ln_lik = 0.0;
         self.n_trans.fill(0);
         self.n_init.fill(0);
-        self.stats.iter_mut().for_each(SuffStats::clear);
+        self.acc.reset(l, d);
         let flush = FlushSubnormals::new();
         for (data, z) in seqs.iter().zip(labels.iter_mut()) {
             let n_frames = data.len() / d;
@@ -348,7 +351,7 @@ impl StickyHdpHmm {
             let mut prev = usize::MAX;
             for (y, &zt) in data.chunks_exact(d).zip(z.iter()) {
                 let k = zt as usize;
-                self.stats[k].add(y);
+                self.acc.add(k, y);
                 if prev != usize::MAX {
                     self.n_trans[prev * l + k] += 1;
                 }
@@ -356,7 +359,7 @@ impl StickyHdpHmm {
             }
         }
         drop(flush);
-        self.stats.iter_mut().for_each(SuffStats::symmetrize);
+        self.acc.write_to(&mut self.stats);
 
         // Step 3: auxiliary table counts m, overrides w, informative m̄.
         let mut m_bar = vec![0u64; l];
