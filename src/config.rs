@@ -208,7 +208,7 @@ pub enum ScanOrder {
 /// How a chain's initial separators are drawn.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
-pub enum ChunkInitMode {
+pub enum ChunkInit {
     /// Each separator independently with probability `init_boundary_prob`.
     Random,
     /// Documents read one at a time, each resampled given the ones before (as in streaming).
@@ -240,7 +240,7 @@ pub struct ChunkerConfig {
     /// Independent chains from fresh random initial separators; the lowest L over all is kept.
     pub restarts: usize,
     /// `random` or `incremental` initial separators of a chain.
-    pub init: ChunkInitMode,
+    pub init: ChunkInit,
     /// Probability of a separator at each position in a chain's initial state.
     pub init_boundary_prob: f64,
     /// Streaming: letters of history kept (older words are dropped with their counts).
@@ -254,6 +254,9 @@ pub struct ChunkerConfig {
     pub resample_budget: usize,
     /// Streaming: sweeps over the new letters' separators per step.
     pub stream_sweeps: usize,
+    /// Streaming: every this many steps, re-draw the unsettled separators from scratch, resample
+    /// them and keep the result if L is lower (0 = never).
+    pub stream_restart_every: usize,
     /// Streaming: at most this many keyword ids (further keywords are counted, not reported).
     pub max_keywords: usize,
 }
@@ -270,13 +273,14 @@ impl Default for ChunkerConfig {
             block_every: 10,
             greedy_sweeps: 0,
             restarts: 1,
-            init: ChunkInitMode::Incremental,
+            init: ChunkInit::Incremental,
             init_boundary_prob: 0.5,
             history_letters: 2000,
             settle_letters: 50,
             max_word_letters: 32,
             resample_budget: 64,
             stream_sweeps: 2,
+            stream_restart_every: 1,
             max_keywords: 4096,
         }
     }

@@ -8,7 +8,8 @@
 //!    Gibbs conditional as the batch sampler, eq. 16, at β = `beta`); the separator after the
 //!    newest letter is held set, so the newest word is counted like the others;
 //!    every `block_every` steps, one sweep of type-based block moves over the unsettled
-//!    separators ([`type_sweep`]; settled ones are left alone);
+//!    separators ([`type_sweep`]; settled ones are left alone); every `stream_restart_every`
+//!    steps, a restart of the unsettled separators from random ones, kept only if it lowers L;
 //! 2. settles every separator `settle_letters` or more letters behind the newest letter: a
 //!    settled separator is never resampled again;
 //! 3. **finalises** each word whose closing separator is settled (its opening one, earlier, is
@@ -93,6 +94,8 @@ pub struct StreamChunker {
     doc_open: bool,
     /// Steps taken (a block sweep every `block_every` steps).
     n_steps: u64,
+    /// The id the next new keyword gets.
+    next_id: u32,
 }
 
 impl StreamChunker {
@@ -117,6 +120,7 @@ impl StreamChunker {
             last_end_frame: None,
             doc_open: false,
             n_steps: 0,
+            next_id: 0,
         }
     }
 
@@ -202,25 +206,19 @@ impl StreamChunker {
             .filter(|&i| !self.seg.is_forced(i))
             .collect();
         // New letters start from random separators, as in the batch incremental init.
-        for &i in &sites[sites
-            .len()
-            .saturating_sub((self.n_pushed - self.new_from) as usize)..]
-        {
-            let b = rng.random::<f64>() < self.chunker.init_boundary_prob;
-            self.seg.set(i, b);
-        }
-        for _ in 0..self.chunker.stream_sweeps {
-            sites.shuffle(rng);
-            for &i in &sites {
-                self.seg.sample_site(i, beta, rng);
-            }
-        }
+        let n_new = (self.n_pushed - self.new_from) as usize;
+        self.redraw(&sites[sites.len().saturating_sub(n_new)..], rng);
+        self.sweep_sites(&mut sites, rng);
         let range = self.free_range(0, last);
         self.n_steps += 1;
         let every = self.chunker.block_every;
         if every > 0 && self.n_steps.is_multiple_of(every as u64) && !range.is_empty() {
             let mut open: Vec<usize> = range.clone().filter(|&i| !self.seg.is_forced(i)).collect();
             type_sweep(&mut self.seg, &mut open, range.start, beta, rng);
+        }
+        let restart = self.chunker.stream_restart_every;
+        if restart > 0 && self.n_steps.is_multiple_of(restart as u64) && !range.is_empty() {
+            self.propose_restart(range.clone(), rng);
         }
         if !range.is_empty() {
             for _ in 0..self.chunker.resample_budget {
@@ -232,6 +230,45 @@ impl StreamChunker {
         }
         self.seg.refresh();
         self.new_from = self.n_pushed;
+    }
+
+    /// Sets each of `sites` to a separator with probability `init_boundary_prob`.
+    fn redraw(&mut self, sites: &[usize], rng: &mut impl Rng) {
+        for &i in sites {
+            let b = rng.random::<f64>() < self.chunker.init_boundary_prob;
+            self.seg.set(i, b);
+        }
+    }
+
+    /// `stream_sweeps` Gibbs sweeps over `sites` in random order.
+    fn sweep_sites(&mut self, sites: &mut [usize], rng: &mut impl Rng) {
+        for _ in 0..self.chunker.stream_sweeps {
+            sites.shuffle(rng);
+            for &i in sites.iter() {
+                self.seg.sample_site(i, self.chunker.beta, rng);
+            }
+        }
+    }
+
+    /// Re-draws the separators of the unsettled history `range` from scratch (probability
+    /// `init_boundary_prob` each), resamples them `stream_sweeps` times, and keeps the result only
+    /// if it lowers L (otherwise the old separators come back). A search move that lets the
+    /// stream leave states single flips cannot: early on, while the history is short, MDL
+    /// prefers one long word, and once it is long no single separator pays for itself.
+    fn propose_restart(&mut self, range: std::ops::Range<usize>, rng: &mut impl Rng) {
+        let before: Vec<bool> = self.seg.bounds()[range.clone()].to_vec();
+        let l_before = self.seg.lexicon().dl_total();
+        let mut sites: Vec<usize> = range.clone().filter(|&i| !self.seg.is_forced(i)).collect();
+        self.redraw(&sites, rng);
+        self.sweep_sites(&mut sites, rng);
+        if self.seg.lexicon().dl_total() > l_before {
+            for (k, &b) in before.iter().enumerate() {
+                let i = range.start + k;
+                if !self.seg.is_forced(i) {
+                    self.seg.set(i, b);
+                }
+            }
+        }
     }
 
     fn finalise(&mut self) -> Vec<KeywordEvent> {
@@ -278,7 +315,8 @@ impl StreamChunker {
             let id = match self.registry.get(&word) {
                 Some(&id) => id,
                 None if self.registry.len() < self.chunker.max_keywords => {
-                    let id = self.registry.len() as u32;
+                    let id = self.next_id;
+                    self.next_id += 1;
                     self.registry.insert(word.clone(), id);
                     id
                 }
@@ -333,6 +371,25 @@ impl StreamChunker {
     /// The keyword registry: letter sequence -> stable id.
     pub fn registry(&self) -> &BTreeMap<Vec<u32>, u32> {
         &self.registry
+    }
+
+    /// Restores a registry saved from [`StreamChunker::registry`] (a daemon checkpoint), so the
+    /// same letter sequences keep their ids across restarts; new keywords get ids above the
+    /// largest restored one. Ids must be distinct.
+    pub fn restore_registry(
+        &mut self,
+        registry: BTreeMap<Vec<u32>, u32>,
+    ) -> Result<(), ChunkError> {
+        let mut ids: Vec<u32> = registry.values().copied().collect();
+        ids.sort_unstable();
+        if let Some(w) = ids.windows(2).find(|w| w[0] == w[1]) {
+            return Err(ChunkError::Registry {
+                message: format!("keyword id {} is used twice", w[0]),
+            });
+        }
+        self.next_id = ids.last().map_or(0, |&m| m + 1);
+        self.registry = registry;
+        Ok(())
     }
 
     /// Keywords that qualified after the registry was full (not reported).
@@ -462,6 +519,40 @@ mod tests {
     }
 
     #[test]
+    fn default_settings_report_the_planted_unit_motions() {
+        // [1 2 3] and [4 5 6 7] last 60-81 frames = 1-1.35 s at 60 Hz; [8 9] is too short for
+        // tau_min = 1 s. Occurrence recall and precision of the two, with the default settings
+        // (without the restart move, this seed falls into ever-longer unique words: 0 events).
+        let input = letters(1, 3000);
+        let symbols: Vec<u32> = input.iter().map(|l| l.symbol).collect();
+        let planted = symbols.windows(3).filter(|w| *w == [1, 2, 3]).count()
+            + symbols.windows(4).filter(|w| *w == [4, 5, 6, 7]).count();
+        let mut sc =
+            StreamChunker::new(&ChunkerConfig::default(), &KeywordsConfig::default(), 60.0);
+        let mut rng = seeded(11);
+        let mut events = Vec::new();
+        for (k, &l) in input.iter().enumerate() {
+            sc.push(l).unwrap();
+            if (k + 1) % 3 == 0 {
+                events.extend(sc.step(&mut rng));
+            }
+        }
+        events.extend(sc.flush(&mut rng));
+        let hits = events
+            .iter()
+            .filter(|e| e.letters == [1, 2, 3] || e.letters == [4, 5, 6, 7])
+            .count();
+        let (recall, precision) = (
+            hits as f64 / planted as f64,
+            hits as f64 / events.len() as f64,
+        );
+        assert!(
+            recall >= 0.9 && precision >= 0.9,
+            "recall {recall:.2} precision {precision:.2}"
+        );
+    }
+
+    #[test]
     fn memory_stays_bounded_on_a_long_stream() {
         let input = letters(3, 20_000);
         let (events, sc) = run(1, &input, 8);
@@ -510,6 +601,43 @@ mod tests {
                 assert!(sc.final_end + 16 + 20 >= sc.n_pushed());
             }
         }
+    }
+
+    #[test]
+    fn a_restored_registry_keeps_ids_and_new_ids_do_not_collide() {
+        let input = letters(2, 300);
+        let (_, first) = run(7, &input, 3);
+        let saved = first.registry().clone();
+        assert!(saved.len() >= 2);
+        // A second life of the daemon: same sequences, same ids, on different input.
+        let config = ChunkerConfig {
+            history_letters: 400,
+            settle_letters: 30,
+            ..ChunkerConfig::default()
+        };
+        let mut sc = StreamChunker::new(&config, &KeywordsConfig::default(), 60.0);
+        let mut shifted = saved.clone();
+        for v in shifted.values_mut() {
+            *v += 100;
+        }
+        sc.restore_registry(shifted.clone()).unwrap();
+        let mut rng = seeded(99);
+        let mut events = Vec::new();
+        for &l in &letters(5, 300) {
+            sc.push(l).unwrap();
+            events.extend(sc.step(&mut rng));
+        }
+        for e in &events {
+            match shifted.get(&e.letters) {
+                Some(&id) => assert_eq!(e.keyword, id),
+                None => assert!(e.keyword > *shifted.values().max().unwrap()),
+            }
+        }
+        let mut dup = BTreeMap::new();
+        dup.insert(vec![1], 3);
+        dup.insert(vec![2], 3);
+        let err = sc.restore_registry(dup).unwrap_err();
+        insta::assert_snapshot!(err.to_string(), @"invalid keyword registry: keyword id 3 is used twice");
     }
 
     #[test]

@@ -8,8 +8,8 @@
 
 use super::niw::{Gaussian, LN_2PI};
 
-/// States are padded to a multiple of this (one AVX2 vector of f64).
-pub const LANES: usize = 4;
+/// States are padded to a multiple of this (one AVX-512 vector, two AVX2 vectors of f64).
+pub const LANES: usize = 8;
 
 /// Which kernels the CPU runs (decided once).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -18,6 +18,8 @@ pub enum Simd {
     Portable,
     /// AVX2 with fused multiply-add.
     Avx2Fma,
+    /// AVX-512F (with FMA).
+    Avx512,
 }
 
 impl Simd {
@@ -25,6 +27,11 @@ impl Simd {
     pub fn detect() -> Self {
         #[cfg(target_arch = "x86_64")]
         {
+            if std::arch::is_x86_feature_detected!("avx512f")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                return Simd::Avx512;
+            }
             if std::arch::is_x86_feature_detected!("avx2")
                 && std::arch::is_x86_feature_detected!("fma")
             {
@@ -32,6 +39,25 @@ impl Simd {
             }
         }
         Simd::Portable
+    }
+}
+
+impl Simd {
+    /// Whether this CPU runs these kernels.
+    pub fn available(self) -> bool {
+        match self {
+            Simd::Portable => true,
+            Simd::Avx2Fma => Simd::detect() != Simd::Portable,
+            Simd::Avx512 => Simd::detect() == Simd::Avx512,
+        }
+    }
+
+    /// Every kernel set this CPU runs (tests compare them).
+    pub fn all_available() -> Vec<Simd> {
+        [Simd::Portable, Simd::Avx2Fma, Simd::Avx512]
+            .into_iter()
+            .filter(|s| s.available())
+            .collect()
     }
 }
 
@@ -65,17 +91,21 @@ impl EmissionTable {
             n_pad,
             w: vec![0.0; n_dims * (n_dims + 1) / 2 * n_pad],
             b: vec![0.0; n_dims * n_pad],
-            c: vec![0.0; n_pad],
+            // Padding states have zero density (ln = −∞), so whole padded rows can be processed.
+            c: (0..n_pad)
+                .map(|k| if k < n_states { 0.0 } else { f64::NEG_INFINITY })
+                .collect(),
             simd: Simd::detect(),
         }
     }
 
-    /// Forces a kernel choice (tests compare the two).
+    /// Forces a kernel choice (tests compare them); one the CPU lacks falls back to portable.
     pub fn with_simd(mut self, simd: Simd) -> Self {
-        if simd == Simd::Avx2Fma && Simd::detect() != Simd::Avx2Fma {
-            return self;
-        }
-        self.simd = simd;
+        self.simd = if simd.available() {
+            simd
+        } else {
+            Simd::Portable
+        };
         self
     }
 
@@ -108,12 +138,25 @@ impl EmissionTable {
         self.c[k] = -0.5 * (d as f64 * LN_2PI + g.ln_det);
     }
 
-    /// ln N(y; θ_k) for every state into `out[..n_pad]` (padding entries are meaningless).
+    /// ln N(y; θ_k) for every state into `out[..n_pad]` (padding entries are −∞).
     #[inline]
     pub fn ln_lik_row(&self, y: &[f64], out: &mut [f64]) {
         debug_assert_eq!(y.len(), self.n_dims);
         debug_assert!(out.len() >= self.n_pad);
         match self.simd {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: Avx512 is only selected when the CPU reports avx512f and fma.
+            Simd::Avx512 => unsafe {
+                ln_lik_row_avx512_intrinsics(
+                    self.n_dims,
+                    self.n_pad,
+                    &self.w,
+                    &self.b,
+                    &self.c,
+                    y,
+                    out,
+                )
+            },
             #[cfg(target_arch = "x86_64")]
             // SAFETY: Avx2Fma is only selected when the CPU reports avx2 and fma.
             Simd::Avx2Fma => unsafe {
@@ -131,6 +174,11 @@ impl EmissionTable {
         }
     }
 
+    /// (D, n_pad, W, b, c) for fused kernels.
+    pub(crate) fn raw(&self) -> (usize, usize, &[f64], &[f64], &[f64]) {
+        (self.n_dims, self.n_pad, &self.w, &self.b, &self.c)
+    }
+
     /// The kernel in use.
     pub fn simd(&self) -> Simd {
         self.simd
@@ -138,7 +186,7 @@ impl EmissionTable {
 }
 
 #[inline(always)]
-fn fmadd<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
+pub(crate) fn fmadd<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
     if FMA { a.mul_add(b, c) } else { a * b + c }
 }
 
@@ -150,7 +198,7 @@ unsafe fn load4(p: *const f64, offset: usize) -> [f64; LANES] {
 }
 
 #[inline(always)]
-fn ln_lik_row_kernel<const FMA: bool>(
+pub(crate) fn ln_lik_row_kernel<const FMA: bool>(
     d: usize,
     n_pad: usize,
     w: &[f64],
@@ -203,6 +251,153 @@ unsafe fn ln_lik_row_avx2(
     ln_lik_row_kernel::<true>(d, n_pad, w, b, c, y, out)
 }
 
+/// The AVX-512 emission row with explicit intrinsics: pairs of 8-state blocks share each
+/// broadcast y_j; the triangular W walks by one row of `n_pad` per entry.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+#[inline]
+pub(crate) unsafe fn ln_lik_row_avx512_intrinsics(
+    d: usize,
+    n_pad: usize,
+    w: &[f64],
+    b: &[f64],
+    c: &[f64],
+    y: &[f64],
+    out: &mut [f64],
+) {
+    use std::arch::x86_64::*;
+    assert!(
+        LANES == 8
+            && w.len() >= d * (d + 1) / 2 * n_pad
+            && b.len() >= d * n_pad
+            && c.len() >= n_pad
+    );
+    assert!(y.len() >= d && out.len() >= n_pad && n_pad.is_multiple_of(8));
+    let (wp, bp, cp, yp, op) = (
+        w.as_ptr(),
+        b.as_ptr(),
+        c.as_ptr(),
+        y.as_ptr(),
+        out.as_mut_ptr(),
+    );
+    let n_blocks = n_pad / 8;
+    let half = _mm512_set1_pd(-0.5);
+    // SAFETY (whole body): entry e of W is read at e·n_pad + kb (+8) < d(d+1)/2·n_pad, b at
+    // i·n_pad + kb (+8), c and out at kb (+8) < n_pad, y at j < d: all within the asserted lengths.
+    unsafe {
+        let mut blk = 0;
+        while blk + 2 <= n_blocks {
+            let kb = blk * 8;
+            let (mut sq0, mut sq1) = (_mm512_setzero_pd(), _mm512_setzero_pd());
+            let mut wq = wp.add(kb);
+            for i in 0..d {
+                let mut a0 = _mm512_loadu_pd(bp.add(i * n_pad + kb));
+                let mut a1 = _mm512_loadu_pd(bp.add(i * n_pad + kb + 8));
+                for j in 0..=i {
+                    let yj = _mm512_set1_pd(*yp.add(j));
+                    a0 = _mm512_fnmadd_pd(_mm512_loadu_pd(wq), yj, a0);
+                    a1 = _mm512_fnmadd_pd(_mm512_loadu_pd(wq.add(8)), yj, a1);
+                    wq = wq.add(n_pad);
+                }
+                sq0 = _mm512_fmadd_pd(a0, a0, sq0);
+                sq1 = _mm512_fmadd_pd(a1, a1, sq1);
+            }
+            _mm512_storeu_pd(
+                op.add(kb),
+                _mm512_fmadd_pd(half, sq0, _mm512_loadu_pd(cp.add(kb))),
+            );
+            _mm512_storeu_pd(
+                op.add(kb + 8),
+                _mm512_fmadd_pd(half, sq1, _mm512_loadu_pd(cp.add(kb + 8))),
+            );
+            blk += 2;
+        }
+        if blk < n_blocks {
+            let kb = blk * 8;
+            let mut sq0 = _mm512_setzero_pd();
+            let mut wq = wp.add(kb);
+            for i in 0..d {
+                let mut a0 = _mm512_loadu_pd(bp.add(i * n_pad + kb));
+                for j in 0..=i {
+                    a0 = _mm512_fnmadd_pd(_mm512_loadu_pd(wq), _mm512_set1_pd(*yp.add(j)), a0);
+                    wq = wq.add(n_pad);
+                }
+                sq0 = _mm512_fmadd_pd(a0, a0, sq0);
+            }
+            _mm512_storeu_pd(
+                op.add(kb),
+                _mm512_fmadd_pd(half, sq0, _mm512_loadu_pd(cp.add(kb))),
+            );
+        }
+    }
+}
+
+/// Four frames' emission rows at once (AVX-512): each W entry is loaded once and used by four
+/// independent FMA chains. Frame f's row goes to `out[f * n_pad..(f + 1) * n_pad]`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+#[inline]
+pub(crate) unsafe fn ln_lik_rows4_avx512(
+    d: usize,
+    n_pad: usize,
+    w: &[f64],
+    b: &[f64],
+    c: &[f64],
+    ys: &[f64],
+    out: &mut [f64],
+) {
+    use std::arch::x86_64::*;
+    assert!(
+        LANES == 8
+            && w.len() >= d * (d + 1) / 2 * n_pad
+            && b.len() >= d * n_pad
+            && c.len() >= n_pad
+    );
+    assert!(ys.len() >= 4 * d && out.len() >= 4 * n_pad && n_pad.is_multiple_of(8));
+    let (wp, bp, cp, yp, op) = (
+        w.as_ptr(),
+        b.as_ptr(),
+        c.as_ptr(),
+        ys.as_ptr(),
+        out.as_mut_ptr(),
+    );
+    let half = _mm512_set1_pd(-0.5);
+    // SAFETY (whole body): W entry e is read at e·n_pad + kb < d(d+1)/2·n_pad, b at i·n_pad + kb,
+    // c at kb, frames f < 4 at f·d + j < 4d, out at f·n_pad + kb: all within the asserted lengths.
+    unsafe {
+        for kb in (0..n_pad).step_by(8) {
+            let (mut s0, mut s1, mut s2, mut s3) = (
+                _mm512_setzero_pd(),
+                _mm512_setzero_pd(),
+                _mm512_setzero_pd(),
+                _mm512_setzero_pd(),
+            );
+            let mut wq = wp.add(kb);
+            for i in 0..d {
+                let bi = _mm512_loadu_pd(bp.add(i * n_pad + kb));
+                let (mut a0, mut a1, mut a2, mut a3) = (bi, bi, bi, bi);
+                for j in 0..=i {
+                    let wv = _mm512_loadu_pd(wq);
+                    a0 = _mm512_fnmadd_pd(wv, _mm512_set1_pd(*yp.add(j)), a0);
+                    a1 = _mm512_fnmadd_pd(wv, _mm512_set1_pd(*yp.add(d + j)), a1);
+                    a2 = _mm512_fnmadd_pd(wv, _mm512_set1_pd(*yp.add(2 * d + j)), a2);
+                    a3 = _mm512_fnmadd_pd(wv, _mm512_set1_pd(*yp.add(3 * d + j)), a3);
+                    wq = wq.add(n_pad);
+                }
+                s0 = _mm512_fmadd_pd(a0, a0, s0);
+                s1 = _mm512_fmadd_pd(a1, a1, s1);
+                s2 = _mm512_fmadd_pd(a2, a2, s2);
+                s3 = _mm512_fmadd_pd(a3, a3, s3);
+            }
+            let cv = _mm512_loadu_pd(cp.add(kb));
+            _mm512_storeu_pd(op.add(kb), _mm512_fmadd_pd(half, s0, cv));
+            _mm512_storeu_pd(op.add(n_pad + kb), _mm512_fmadd_pd(half, s1, cv));
+            _mm512_storeu_pd(op.add(2 * n_pad + kb), _mm512_fmadd_pd(half, s2, cv));
+            _mm512_storeu_pd(op.add(3 * n_pad + kb), _mm512_fmadd_pd(half, s3, cv));
+        }
+    }
+}
+
 /// exp(x) for x ≤ 709 as straight-line arithmetic (so loops over it vectorise): Cody–Waite
 /// reduction x = n ln2 + r, |r| ≤ ln2/2, a degree-11 Taylor polynomial (truncation error
 /// below 7e-15 relative) evaluated by Estrin's scheme, and 2ⁿ built from its bits. Below −708
@@ -213,7 +408,7 @@ pub fn fast_exp(x: f64) -> f64 {
 }
 
 #[inline(always)]
-fn fast_exp_impl<const FMA: bool>(x: f64) -> f64 {
+pub(crate) fn fast_exp_impl<const FMA: bool>(x: f64) -> f64 {
     const LOG2E: f64 = std::f64::consts::LOG2_E;
     const LN2_HI: f64 = 6.931_471_803_691_238e-1;
     const LN2_LO: f64 = 1.908_214_929_270_588e-10;
@@ -248,6 +443,9 @@ fn fast_exp_impl<const FMA: bool>(x: f64) -> f64 {
 pub fn exp_shifted(xs: &mut [f64], shift: f64, simd: Simd) {
     match simd {
         #[cfg(target_arch = "x86_64")]
+        // SAFETY: Avx512 is only selected when the CPU reports avx512f and fma.
+        Simd::Avx512 => unsafe { exp_shifted_avx512(xs, shift) },
+        #[cfg(target_arch = "x86_64")]
         // SAFETY: Avx2Fma is only selected when the CPU reports avx2 and fma.
         Simd::Avx2Fma => unsafe { exp_shifted_avx2(xs, shift) },
         _ => exp_shifted_kernel::<false>(xs, shift),
@@ -264,6 +462,12 @@ fn exp_shifted_kernel<const FMA: bool>(xs: &mut [f64], shift: f64) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn exp_shifted_avx2(xs: &mut [f64], shift: f64) {
+    exp_shifted_kernel::<true>(xs, shift)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+unsafe fn exp_shifted_avx512(xs: &mut [f64], shift: f64) {
     exp_shifted_kernel::<true>(xs, shift)
 }
 
@@ -309,7 +513,7 @@ mod tests {
             let mean = DVector::from_fn(d, |_, _| rng.random_range(-3.0..3.0));
             states.push(Gaussian::new(mean, cov, k).unwrap());
         }
-        for simd in [Simd::Portable, Simd::Avx2Fma] {
+        for simd in Simd::all_available() {
             let mut table = EmissionTable::new(d, l).with_simd(simd);
             for (k, g) in states.iter().enumerate() {
                 table.set_state(k, g);

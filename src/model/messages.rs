@@ -13,7 +13,55 @@
 use rand::Rng;
 use rand::RngExt;
 
-use super::emission::{EmissionTable, Simd, exp_shifted, fast_exp};
+use super::emission::{
+    EmissionTable, LANES, Simd, fast_exp, fast_exp_impl, fmadd, ln_lik_row_kernel,
+};
+
+/// While alive, subnormal floating-point results are flushed to zero and subnormal inputs read
+/// as zero (x86 MXCSR FTZ and DAZ), restoring the previous mode on drop. Products of tiny
+/// transition probabilities and messages otherwise fall into the subnormal range, where each
+/// FMA takes a microcode assist costing ~100 cycles: measured at L = 50, T = 60000 it made a
+/// sweep ten times slower. Values below 2.2e-308 are far below anything a sampling probability
+/// resolves, so zero is exact for our purposes; the state is per thread.
+pub struct FlushSubnormals {
+    #[cfg(target_arch = "x86_64")]
+    saved: u32,
+}
+
+impl FlushSubnormals {
+    /// Sets FTZ and DAZ on this thread.
+    #[allow(deprecated)] // _mm_getcsr/_mm_setcsr: the documented way to reach MXCSR from Rust.
+    pub fn new() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::x86_64::{_mm_getcsr, _mm_setcsr};
+            // SAFETY: reading and writing MXCSR only changes this thread's rounding of
+            // subnormals; bits 15 (FTZ) and 6 (DAZ) are defined on every x86-64 CPU with SSE2.
+            let saved = unsafe { _mm_getcsr() };
+            unsafe { _mm_setcsr(saved | (1 << 15) | (1 << 6)) };
+            Self { saved }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        Self {}
+    }
+}
+
+impl Default for FlushSubnormals {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Drop for FlushSubnormals {
+    #[allow(deprecated)]
+    fn drop(&mut self) {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: restores the mode saved in `new`.
+        unsafe {
+            std::arch::x86_64::_mm_setcsr(self.saved)
+        };
+    }
+}
 
 /// Buffers for one sweep, sized once and reused (nothing is allocated per frame).
 #[derive(Debug, Clone, Default)]
@@ -55,89 +103,208 @@ pub fn backward(
     ws: &mut MessageWorkspace,
 ) -> f64 {
     let n_frames = data.len() / n_dims;
-    let n_states = table.n_states();
-    let n_pad = table.n_pad();
-    ws.reserve(n_frames, n_pad);
-    let simd = table.simd();
-    let MessageWorkspace { b, ll, m } = ws;
-    m[..n_states].fill(1.0);
-    m[n_states..n_pad].fill(0.0);
-    let mut ln_scale = 0.0;
-    for t in (0..n_frames).rev() {
-        let y = &data[t * n_dims..(t + 1) * n_dims];
-        table.ln_lik_row(y, ll);
-        let ln_max = ll[..n_states]
-            .iter()
-            .copied()
-            .fold(f64::NEG_INFINITY, f64::max);
-        let row = &mut b[t * n_pad..(t + 1) * n_pad];
-        row[..n_states].copy_from_slice(&ll[..n_states]);
-        exp_shifted(&mut row[..n_states], ln_max, simd);
-        row[n_states..].fill(0.0);
-        let mut sum = 0.0;
-        for (r, mk) in row.iter_mut().zip(m.iter()) {
-            *r *= mk;
-            sum += *r;
-        }
-        let ln_sum = if sum > 1e-300 && sum.is_finite() {
-            let inv = 1.0 / sum;
-            row.iter_mut().for_each(|r| *r *= inv);
-            sum.ln()
-        } else {
-            log_space_row(&ll[..n_states], ln_max, &m[..n_states], row)
-        };
-        ln_scale += ln_max + ln_sum;
-        if t > 0 {
-            let m_max = message_step(pi_t, row, m, n_states, n_pad, simd);
-            ln_scale += m_max.ln();
-        }
+    ws.reserve(n_frames, table.n_pad());
+    match table.simd() {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: Avx512 is only selected when the CPU reports avx512f and fma.
+        Simd::Avx512 => unsafe { backward_avx512(table, pi_t, data, n_dims, ws) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: Avx2Fma is only selected when the CPU reports avx2 and fma.
+        Simd::Avx2Fma => unsafe { backward_avx2(table, pi_t, data, n_dims, ws) },
+        _ => backward_kernel::<false, false>(table, pi_t, data, n_dims, ws),
     }
-    ln_scale
 }
 
-/// The row b(k) = e(k) m(k) recomputed in log space when the direct product underflows:
-/// normalises `row` and returns the log of its sum relative to exp(ln_max).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn backward_avx2(
+    table: &EmissionTable,
+    pi_t: &[f64],
+    data: &[f64],
+    n_dims: usize,
+    ws: &mut MessageWorkspace,
+) -> f64 {
+    backward_kernel::<true, false>(table, pi_t, data, n_dims, ws)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+unsafe fn backward_avx512(
+    table: &EmissionTable,
+    pi_t: &[f64],
+    data: &[f64],
+    n_dims: usize,
+    ws: &mut MessageWorkspace,
+) -> f64 {
+    backward_kernel::<true, true>(table, pi_t, data, n_dims, ws)
+}
+
+/// The largest entry, lane-wise so it vectorises (`xs.len()` a multiple of [`LANES`]).
+#[inline(always)]
+fn lane_max(xs: &[f64]) -> f64 {
+    let mut acc = [f64::NEG_INFINITY; LANES];
+    for c in xs.chunks_exact(LANES) {
+        for l in 0..LANES {
+            acc[l] = if c[l] > acc[l] { c[l] } else { acc[l] };
+        }
+    }
+    acc.iter()
+        .copied()
+        .fold(f64::NEG_INFINITY, |a, x| if x > a { x } else { a })
+}
+
+/// One sequence's backward pass, every per-frame step fused and inlined. Rows b_t are kept
+/// with their maximum near 1 (not normalised to sum 1: every use is scale-free per frame);
+/// the log of every dropped scale factor goes into the returned ln C_1, with the logs of the
+/// message maxima multiplied up and taken only when the product leaves [1e-150, 1].
+#[inline(always)]
+fn backward_kernel<const FMA: bool, const AVX512: bool>(
+    table: &EmissionTable,
+    pi_t: &[f64],
+    data: &[f64],
+    n_dims: usize,
+    ws: &mut MessageWorkspace,
+) -> f64 {
+    let n_frames = data.len() / n_dims;
+    let n_states = table.n_states();
+    let (d, n_pad, w, bb, c) = table.raw();
+    debug_assert_eq!(d, n_dims);
+    let MessageWorkspace { b, ll, m } = ws;
+    let m = &mut m[..n_pad];
+    let ll = &mut ll[..n_pad];
+    m[..n_states].fill(1.0);
+    m[n_states..].fill(0.0);
+    let mut ln_scale = 0.0;
+    // Product of the row maxima not yet folded into ln_scale (each in (1e-290, 1]).
+    let mut prod = 1.0f64;
+    // 1 / max of the previous (later) row: m is scaled by it when the next row is formed, so the
+    // maximum is computed beside the message instead of before it.
+    let mut inv = 1.0f64;
+    // Frames go backwards in chunks: first every frame's exp(ln e_t − max) (independent
+    // across frames, so throughput-bound), then the recursion over the chunk, the only
+    // sequential part.
+    const CHUNK: usize = 64;
+    let mut end = n_frames;
+    while end > 0 {
+        let start = end.saturating_sub(CHUNK);
+        let mut t = start;
+        while t < end {
+            #[cfg(target_arch = "x86_64")]
+            if AVX512 && t + 4 <= end {
+                // Four frames' log-likelihood rows straight into their b rows.
+                let rows = &mut b[t * n_pad..(t + 4) * n_pad];
+                // SAFETY: AVX512 is true only inside backward_avx512, which requires avx512f.
+                unsafe {
+                    super::emission::ln_lik_rows4_avx512(
+                        d,
+                        n_pad,
+                        w,
+                        bb,
+                        c,
+                        &data[t * n_dims..(t + 4) * n_dims],
+                        rows,
+                    )
+                };
+                for row in rows.chunks_exact_mut(n_pad) {
+                    let ln_max = lane_max(row);
+                    ln_scale += ln_max;
+                    for r in row.iter_mut() {
+                        *r = fast_exp_impl::<FMA>(*r - ln_max);
+                    }
+                }
+                t += 4;
+                continue;
+            }
+            let y = &data[t * n_dims..(t + 1) * n_dims];
+            #[cfg(target_arch = "x86_64")]
+            if AVX512 {
+                // SAFETY: AVX512 is true only inside backward_avx512, which requires avx512f.
+                unsafe { super::emission::ln_lik_row_avx512_intrinsics(d, n_pad, w, bb, c, y, ll) };
+            } else {
+                ln_lik_row_kernel::<FMA>(d, n_pad, w, bb, c, y, ll);
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            ln_lik_row_kernel::<FMA>(d, n_pad, w, bb, c, y, ll);
+            let ln_max = lane_max(ll);
+            ln_scale += ln_max;
+            let row = &mut b[t * n_pad..(t + 1) * n_pad];
+            for (r, &l) in row.iter_mut().zip(ll.iter()) {
+                *r = fast_exp_impl::<FMA>(l - ln_max);
+            }
+            t += 1;
+        }
+        for t in (start..end).rev() {
+            let row = &mut b[t * n_pad..(t + 1) * n_pad];
+            for (rc, mc) in row.chunks_exact_mut(LANES).zip(m.chunks_exact(LANES)) {
+                for l in 0..LANES {
+                    rc[l] = (rc[l] * inv) * mc[l];
+                }
+            }
+            let mut row_max = lane_max(row);
+            if row_max <= 1e-290 || row_max.is_nan() {
+                // Rare: the product underflowed; rebuild this row in log space.
+                let y = &data[t * n_dims..(t + 1) * n_dims];
+                ln_lik_row_kernel::<FMA>(d, n_pad, w, bb, c, y, ll);
+                let ln_max = lane_max(ll);
+                ln_scale += log_space_row(&ll[..n_states], ln_max, &m[..n_states], inv, row);
+                row_max = 1.0;
+            }
+            if t > 0 {
+                #[cfg(target_arch = "x86_64")]
+                if AVX512 {
+                    // SAFETY: AVX512 is true only inside backward_avx512, which requires avx512f.
+                    unsafe { message_step_avx512(pi_t, row, m, n_states, n_pad) };
+                } else {
+                    message_step_kernel::<FMA>(pi_t, row, m, n_states, n_pad);
+                }
+                #[cfg(not(target_arch = "x86_64"))]
+                message_step_kernel::<FMA>(pi_t, row, m, n_states, n_pad);
+                prod *= row_max;
+                inv = 1.0 / row_max;
+                if prod <= 1e-150 {
+                    ln_scale += prod.ln();
+                    prod = 1.0;
+                }
+            }
+        }
+        end = start;
+    }
+    ln_scale + prod.ln()
+}
+
+/// The row b(k) = e(k) m(k) / r recomputed in log space when the direct product underflows
+/// (`inv` = 1/r): leaves the row with maximum 1 and returns the log of the factor it was
+/// divided by (relative to exp(ln_max)). Where m(k) itself underflowed to 0 the state has no
+/// path to the future; if that holds for every state with emission mass, the chain restarts
+/// from a uniform message (a degenerate case, reported through the likelihood).
 #[cold]
-fn log_space_row(ll: &[f64], ln_max: f64, m: &[f64], row: &mut [f64]) -> f64 {
+#[inline(never)]
+fn log_space_row(ll: &[f64], ln_max: f64, m: &[f64], inv: f64, row: &mut [f64]) -> f64 {
     let n_states = ll.len();
+    let ln_inv = inv.ln();
     let mut best = f64::NEG_INFINITY;
     for (k, (&l, &mk)) in ll.iter().zip(m).enumerate() {
         let v = if mk > 0.0 {
-            l - ln_max + mk.ln()
+            l - ln_max + mk.ln() + ln_inv
         } else {
             f64::NEG_INFINITY
         };
         row[k] = v;
         best = best.max(v);
     }
-    let mut sum = 0.0;
+    if best == f64::NEG_INFINITY {
+        for (r, &l) in row[..n_states].iter_mut().zip(ll) {
+            *r = l - ln_max;
+        }
+        best = 0.0;
+    }
     for r in row[..n_states].iter_mut() {
         *r = fast_exp(*r - best);
-        sum += *r;
     }
-    let inv = 1.0 / sum;
-    row[..n_states].iter_mut().for_each(|r| *r *= inv);
-    best + sum.ln()
+    best
 }
 
-/// m(k) = Σ_j π_k(j) b(j), then divided by its maximum; returns the maximum.
-#[inline]
-fn message_step(
-    pi_t: &[f64],
-    b: &[f64],
-    m: &mut [f64],
-    n_states: usize,
-    n_pad: usize,
-    simd: Simd,
-) -> f64 {
-    match simd {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: Avx2Fma is only selected when the CPU reports avx2 and fma.
-        Simd::Avx2Fma => unsafe { message_step_avx2(pi_t, b, m, n_states, n_pad) },
-        _ => message_step_kernel::<false>(pi_t, b, m, n_states, n_pad),
-    }
-}
-
+/// m(k) = Σ_j π_k(j) b(j) over the padded states, in register tiles.
 #[inline(always)]
 fn message_step_kernel<const FMA: bool>(
     pi_t: &[f64],
@@ -145,102 +312,195 @@ fn message_step_kernel<const FMA: bool>(
     m: &mut [f64],
     n_states: usize,
     n_pad: usize,
-) -> f64 {
-    const W: usize = super::emission::LANES;
-    // Bounds are checked once here; the loops below index within them.
+) {
+    // Bounds are checked once here; the tiles index within them.
     assert!(
         pi_t.len() >= n_states * n_pad
             && b.len() >= n_states
             && m.len() >= n_pad
-            && n_pad.is_multiple_of(W)
+            && n_pad.is_multiple_of(LANES)
     );
-    let (pp, bp) = (pi_t.as_ptr(), b.as_ptr());
-    // Register tiles of up to four blocks of W states, each with two accumulators (even and odd
-    // j), so eight independent FMA chains hide the FMA latency.
-    const G: usize = 4;
-    let mut kb = 0;
-    while kb < n_pad {
-        let g = ((n_pad - kb) / W).min(G);
-        let mut even = [[0.0f64; W]; G];
-        let mut odd = [[0.0f64; W]; G];
-        let mut j = 0;
-        while j + 1 < n_states {
-            // SAFETY: j + 1 < n_states and kb + g·W <= n_pad, within the asserted lengths.
-            let (b0, b1, r0, r1) = unsafe {
-                (
-                    *bp.add(j),
-                    *bp.add(j + 1),
-                    pp.add(j * n_pad + kb),
-                    pp.add((j + 1) * n_pad + kb),
-                )
-            };
-            for blk in 0..g {
-                // SAFETY: blk < g, so the lanes lie within rows j and j + 1.
-                let (p0, p1) = unsafe {
-                    (
-                        std::ptr::read_unaligned(r0.add(blk * W) as *const [f64; W]),
-                        std::ptr::read_unaligned(r1.add(blk * W) as *const [f64; W]),
-                    )
-                };
-                for l in 0..W {
-                    even[blk][l] = if FMA {
-                        p0[l].mul_add(b0, even[blk][l])
-                    } else {
-                        p0[l] * b0 + even[blk][l]
-                    };
-                    odd[blk][l] = if FMA {
-                        p1[l].mul_add(b1, odd[blk][l])
-                    } else {
-                        p1[l] * b1 + odd[blk][l]
-                    };
-                }
-            }
-            j += 2;
-        }
-        if j < n_states {
-            // SAFETY: as above.
-            let (b0, r0) = unsafe { (*bp.add(j), pp.add(j * n_pad + kb)) };
-            for blk in 0..g {
-                // SAFETY: as above.
-                let p0 = unsafe { std::ptr::read_unaligned(r0.add(blk * W) as *const [f64; W]) };
-                for l in 0..W {
-                    even[blk][l] = if FMA {
-                        p0[l].mul_add(b0, even[blk][l])
-                    } else {
-                        p0[l] * b0 + even[blk][l]
-                    };
-                }
-            }
-        }
-        for blk in 0..g {
-            for l in 0..W {
-                m[kb + blk * W + l] = even[blk][l] + odd[blk][l];
-            }
-        }
-        kb += g * W;
+    let n_blocks = n_pad / LANES;
+    let mut blk = 0;
+    while blk + 2 <= n_blocks {
+        message_tile::<2, 4, FMA>(pi_t, b, m, n_states, n_pad, blk * LANES);
+        blk += 2;
     }
-    let m_max = m[..n_states].iter().copied().fold(0.0f64, f64::max);
-    if m_max > 0.0 {
-        let inv = 1.0 / m_max;
-        m[..n_states].iter_mut().for_each(|x| *x *= inv);
-        m_max
-    } else {
-        // No state can reach the future: impossible for a valid π and b; keep the sampler alive.
-        m[..n_states].fill(1.0);
-        f64::MIN_POSITIVE
+    if blk < n_blocks {
+        message_tile::<1, 4, FMA>(pi_t, b, m, n_states, n_pad, blk * LANES);
     }
 }
 
+/// The AVX-512 message step with explicit intrinsics: pairs of 8-lane blocks with the sum over
+/// j split four ways (eight zmm accumulators), then single blocks.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn message_step_avx2(
+#[target_feature(enable = "avx512f,fma")]
+#[inline]
+unsafe fn message_step_avx512(
     pi_t: &[f64],
     b: &[f64],
     m: &mut [f64],
     n_states: usize,
     n_pad: usize,
-) -> f64 {
-    message_step_kernel::<true>(pi_t, b, m, n_states, n_pad)
+) {
+    use std::arch::x86_64::*;
+    assert!(
+        LANES == 8
+            && pi_t.len() >= n_states * n_pad
+            && b.len() >= n_states
+            && m.len() >= n_pad
+            && n_pad.is_multiple_of(8)
+    );
+    let (pp, bp, mp) = (pi_t.as_ptr(), b.as_ptr(), m.as_mut_ptr());
+    let n_blocks = n_pad / 8;
+    let mut blk = 0;
+    // SAFETY (whole body): every load reads row j < n_states at offset kb + 16 <= n_pad (or
+    // kb + 8 for single blocks), within the asserted lengths; stores write m[kb..kb + 16].
+    unsafe {
+        while blk + 2 <= n_blocks {
+            let kb = blk * 8;
+            let (mut a0, mut a1, mut a2, mut a3) = (
+                _mm512_setzero_pd(),
+                _mm512_setzero_pd(),
+                _mm512_setzero_pd(),
+                _mm512_setzero_pd(),
+            );
+            let (mut c0, mut c1, mut c2, mut c3) = (
+                _mm512_setzero_pd(),
+                _mm512_setzero_pd(),
+                _mm512_setzero_pd(),
+                _mm512_setzero_pd(),
+            );
+            let mut j = 0;
+            while j + 4 <= n_states {
+                let r = pp.add(j * n_pad + kb);
+                let b0 = _mm512_set1_pd(*bp.add(j));
+                let b1 = _mm512_set1_pd(*bp.add(j + 1));
+                let b2 = _mm512_set1_pd(*bp.add(j + 2));
+                let b3 = _mm512_set1_pd(*bp.add(j + 3));
+                a0 = _mm512_fmadd_pd(_mm512_loadu_pd(r), b0, a0);
+                c0 = _mm512_fmadd_pd(_mm512_loadu_pd(r.add(8)), b0, c0);
+                a1 = _mm512_fmadd_pd(_mm512_loadu_pd(r.add(n_pad)), b1, a1);
+                c1 = _mm512_fmadd_pd(_mm512_loadu_pd(r.add(n_pad + 8)), b1, c1);
+                a2 = _mm512_fmadd_pd(_mm512_loadu_pd(r.add(2 * n_pad)), b2, a2);
+                c2 = _mm512_fmadd_pd(_mm512_loadu_pd(r.add(2 * n_pad + 8)), b2, c2);
+                a3 = _mm512_fmadd_pd(_mm512_loadu_pd(r.add(3 * n_pad)), b3, a3);
+                c3 = _mm512_fmadd_pd(_mm512_loadu_pd(r.add(3 * n_pad + 8)), b3, c3);
+                j += 4;
+            }
+            while j < n_states {
+                let r = pp.add(j * n_pad + kb);
+                let b0 = _mm512_set1_pd(*bp.add(j));
+                a0 = _mm512_fmadd_pd(_mm512_loadu_pd(r), b0, a0);
+                c0 = _mm512_fmadd_pd(_mm512_loadu_pd(r.add(8)), b0, c0);
+                j += 1;
+            }
+            _mm512_storeu_pd(
+                mp.add(kb),
+                _mm512_add_pd(_mm512_add_pd(a0, a1), _mm512_add_pd(a2, a3)),
+            );
+            _mm512_storeu_pd(
+                mp.add(kb + 8),
+                _mm512_add_pd(_mm512_add_pd(c0, c1), _mm512_add_pd(c2, c3)),
+            );
+            blk += 2;
+        }
+        if blk < n_blocks {
+            let kb = blk * 8;
+            let (mut a0, mut a1, mut a2, mut a3) = (
+                _mm512_setzero_pd(),
+                _mm512_setzero_pd(),
+                _mm512_setzero_pd(),
+                _mm512_setzero_pd(),
+            );
+            let mut j = 0;
+            while j + 4 <= n_states {
+                let r = pp.add(j * n_pad + kb);
+                a0 = _mm512_fmadd_pd(_mm512_loadu_pd(r), _mm512_set1_pd(*bp.add(j)), a0);
+                a1 = _mm512_fmadd_pd(
+                    _mm512_loadu_pd(r.add(n_pad)),
+                    _mm512_set1_pd(*bp.add(j + 1)),
+                    a1,
+                );
+                a2 = _mm512_fmadd_pd(
+                    _mm512_loadu_pd(r.add(2 * n_pad)),
+                    _mm512_set1_pd(*bp.add(j + 2)),
+                    a2,
+                );
+                a3 = _mm512_fmadd_pd(
+                    _mm512_loadu_pd(r.add(3 * n_pad)),
+                    _mm512_set1_pd(*bp.add(j + 3)),
+                    a3,
+                );
+                j += 4;
+            }
+            while j < n_states {
+                a0 = _mm512_fmadd_pd(
+                    _mm512_loadu_pd(pp.add(j * n_pad + kb)),
+                    _mm512_set1_pd(*bp.add(j)),
+                    a0,
+                );
+                j += 1;
+            }
+            _mm512_storeu_pd(
+                mp.add(kb),
+                _mm512_add_pd(_mm512_add_pd(a0, a1), _mm512_add_pd(a2, a3)),
+            );
+        }
+    }
+}
+
+/// G blocks of LANES states starting at `kb`, the sum over j split S ways so G·S independent
+/// FMA chains hide the FMA latency.
+#[inline(always)]
+fn message_tile<const G: usize, const S: usize, const FMA: bool>(
+    pi_t: &[f64],
+    b: &[f64],
+    m: &mut [f64],
+    n_states: usize,
+    n_pad: usize,
+    kb: usize,
+) {
+    debug_assert!(kb + G * LANES <= n_pad && pi_t.len() >= n_states * n_pad && b.len() >= n_states);
+    let (pp, bp) = (pi_t.as_ptr(), b.as_ptr());
+    let mut acc = [[[0.0f64; LANES]; G]; S];
+    let mut j = 0;
+    while j + S <= n_states {
+        for s in 0..S {
+            // SAFETY: j + s < n_states and kb + G·LANES <= n_pad (asserted by the caller).
+            let (bj, row) = unsafe { (*bp.add(j + s), pp.add((j + s) * n_pad + kb)) };
+            for g in 0..G {
+                // SAFETY: as above.
+                let p =
+                    unsafe { std::ptr::read_unaligned(row.add(g * LANES) as *const [f64; LANES]) };
+                for l in 0..LANES {
+                    acc[s][g][l] = fmadd::<FMA>(p[l], bj, acc[s][g][l]);
+                }
+            }
+        }
+        j += S;
+    }
+    while j < n_states {
+        // SAFETY: as above.
+        let (bj, row) = unsafe { (*bp.add(j), pp.add(j * n_pad + kb)) };
+        for g in 0..G {
+            // SAFETY: as above.
+            let p = unsafe { std::ptr::read_unaligned(row.add(g * LANES) as *const [f64; LANES]) };
+            for l in 0..LANES {
+                acc[0][g][l] = fmadd::<FMA>(p[l], bj, acc[0][g][l]);
+            }
+        }
+        j += 1;
+    }
+    for g in 0..G {
+        for l in 0..LANES {
+            let mut sum = acc[0][g][l];
+            for s in 1..S {
+                sum += acc[s][g][l];
+            }
+            m[kb + g * LANES + l] = sum;
+        }
+    }
 }
 
 /// Draws z_{1:T} after [`backward`] and returns ln p(y_{1:T} | π, π₀, θ).
@@ -258,37 +518,58 @@ pub fn sample_forward<R: Rng + ?Sized>(
     let n_frames = z.len();
     let mut ln_lik = ln_scale;
     let mut prev = usize::MAX;
+    assert!(pi.len() >= n_states * n_pad && pi0.len() >= n_pad && ws.b.len() >= n_frames * n_pad);
     for (t, zt) in z.iter_mut().enumerate() {
-        let row = &ws.b[t * n_pad..t * n_pad + n_states];
+        // Whole padded rows (padding carries zero mass) so the total vectorises lane-wise.
+        let row = &ws.b[t * n_pad..(t + 1) * n_pad];
         let weights = if t == 0 {
-            &pi0[..n_states]
+            &pi0[..n_pad]
         } else {
-            &pi[prev * n_pad..prev * n_pad + n_states]
+            &pi[prev * n_pad..(prev + 1) * n_pad]
         };
-        let mut total = 0.0;
-        for (w, r) in weights.iter().zip(row) {
-            total += w * r;
+        let mut lanes = [0.0f64; LANES];
+        for (wc, rc) in weights.chunks_exact(LANES).zip(row.chunks_exact(LANES)) {
+            for l in 0..LANES {
+                lanes[l] += wc[l] * rc[l];
+            }
         }
+        let total: f64 = lanes.iter().sum();
         if t == 0 {
             ln_lik += total.ln();
         }
         let u = rng.random::<f64>() * total;
-        let mut acc = 0.0;
-        let mut pick = n_states - 1;
-        for k in 0..n_states {
-            acc += weights[k] * row[k];
-            if u < acc {
-                pick = k;
-                break;
+        // The interval [0, total) is laid out with the previous state's mass first (by far the
+        // likeliest outcome under a sticky π), then the others in order: an exact draw that
+        // usually needs no scan.
+        let stay = if t > 0 {
+            weights[prev] * row[prev]
+        } else {
+            0.0
+        };
+        let pick = if u < stay {
+            prev
+        } else {
+            let mut acc = stay;
+            let mut pick = usize::MAX;
+            for k in 0..n_states {
+                if k == prev {
+                    continue;
+                }
+                acc += weights[k] * row[k];
+                if u < acc {
+                    pick = k;
+                    break;
+                }
             }
-        }
-        // Floating-point slack can leave u ≥ acc: take the last state with mass.
-        if u >= acc {
-            pick = (0..n_states)
-                .rev()
-                .find(|&k| weights[k] * row[k] > 0.0)
-                .unwrap_or(pick);
-        }
+            if pick == usize::MAX {
+                // Floating-point slack left u ≥ acc: take the last state with mass.
+                pick = (0..n_states)
+                    .rev()
+                    .find(|&k| weights[k] * row[k] > 0.0)
+                    .unwrap_or(n_states - 1);
+            }
+            pick
+        };
         *zt = pick as u32;
         prev = pick;
     }
@@ -365,7 +646,7 @@ mod tests {
             *p = lp.exp();
         }
         let evidence: f64 = probs.iter().sum();
-        for simd in [Simd::Portable, Simd::Avx2Fma] {
+        for simd in Simd::all_available() {
             let mut table = EmissionTable::new(1, l).with_simd(simd);
             for (k, g) in states.iter().enumerate() {
                 table.set_state(k, g);
