@@ -8,8 +8,8 @@
 //! - Events: safe overflow on, so a slow controller loses its oldest events, never blocks the
 //!   daemon.
 
-use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::listener::ListenerWaitError;
+use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};

@@ -21,8 +21,7 @@ pub struct Env {
 }
 
 impl Env {
-    /// `extra` is TOML appended to the test's config (sections other than [ipc] and [daemon]
-    /// or daemon keys besides the ones set here).
+    /// `daemon_extra` are more `[daemon]` keys; `extra` is TOML merged over the config.
     pub fn new(test: &str, daemon_extra: &str, extra: &str) -> Self {
         let dir = tempfile::tempdir().unwrap();
         let n = COUNTER.fetch_add(1, Ordering::Relaxed);
@@ -31,11 +30,23 @@ impl Env {
         let events = format!("{base}/events");
         let stats = dir.path().join("stats.json");
         let config = dir.path().join("config.toml");
-        let text = format!(
+        let own = format!(
             "[ipc]\nframes_service = \"{frames}\"\nevents_service = \"{events}\"\n\
-             [daemon]\nstats_file = \"{}\"\nstats_interval_s = 3600.0\n{daemon_extra}\n{extra}\n",
+             [daemon]\nstats_file = \"{}\"\nstats_interval_s = 3600.0\n{daemon_extra}\n",
             stats.display()
         );
+        // `extra` may name sections of its own, [daemon] included: merge key by key.
+        let mut table: toml::Table = toml::from_str(&own).unwrap();
+        let over: toml::Table = toml::from_str(extra).unwrap();
+        for (section, keys) in over {
+            match (table.get_mut(&section), keys) {
+                (Some(toml::Value::Table(t)), toml::Value::Table(k)) => t.extend(k),
+                (_, v) => {
+                    table.insert(section, v);
+                }
+            }
+        }
+        let text = toml::to_string(&table).unwrap();
         std::fs::write(&config, text).unwrap();
         Self {
             dir,

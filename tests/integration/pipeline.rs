@@ -22,6 +22,8 @@ fn listen(env: &Env) -> Proc {
 /// subscriber that never reads): the daemon must be unaffected by both.
 #[test]
 fn three_processes_find_the_planted_unit_motions_while_other_subscribers_die_or_stall() {
+    // The demo's config holds the recording in the ring: the model may lag at 10x in a debug
+    // build, and a dropped frame would make the result depend on timing.
     let env = Env::new("pipeline", "", DEMO_CONFIG);
     let synth = Synthetic::generate(&SynthSpec::default());
     let csv = env.path("rec.csv");

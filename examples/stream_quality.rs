@@ -1,0 +1,77 @@
+//! Scores the daemon's per-stream pipeline in process on seeded synthetic recordings.
+//!
+//! `cargo run --release --example stream_quality -- [CONFIG.toml] [SEEDS] [N_FRAMES]`
+//! (default: built-in config, seeds 7..12, 4800 frames). For each seed it feeds the frames of
+//! `Synthetic::generate` through `articulate::stream::StreamModel` exactly as a daemon worker
+//! does (f32 payload values, sequence numbers = rows), finishes the stream as a shutdown does,
+//! and prints precision/recall of the events' spans against the planted unit motions
+//! (concordance >= 0.5), events per planted unit and the mean sweep time.
+
+use std::sync::Arc;
+
+use articulate::config::Config;
+use articulate::daemon::Stage;
+use articulate::ipc::{Frame, ingest::RingFrame};
+use articulate::stream::StreamModel;
+use articulate::synth::{SynthSpec, Synthetic, span_scores};
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    // ARTICULATE_LOG=articulate::stream=trace prints every settled letter.
+    if let Ok(filter) = std::env::var("ARTICULATE_LOG") {
+        tracing_subscriber::fmt()
+            .with_env_filter(filter)
+            .with_ansi(false)
+            .with_writer(std::io::stderr)
+            .init();
+    }
+    let mut args = std::env::args().skip(1);
+    let config = match args.next().filter(|a| !a.is_empty()) {
+        Some(path) => Config::load(path.as_ref())?,
+        None => Config::default(),
+    };
+    let seeds: Vec<u64> = match args.next() {
+        Some(s) => s.split(',').map(str::parse).collect::<Result<_, _>>()?,
+        None => (7..13).collect(),
+    };
+    let n_frames: usize = args.next().map_or(Ok(4800), |s| s.parse())?;
+    let config = Arc::new(config);
+    eprintln!("seed  planted  events  precision  recall  events/planted  live  ms/sweep");
+    for seed in seeds {
+        let s = Synthetic::generate(&SynthSpec {
+            seed,
+            n_frames,
+            ..SynthSpec::default()
+        });
+        let d = s.recording.n_dims;
+        let mut model = StreamModel::new(config.clone(), 0, d, None)?;
+        let (mut out, mut values) = (Vec::new(), vec![0f32; d]);
+        let period_ns = 1e9 / s.spec.frame_rate_hz;
+        for t in 0..s.recording.n_frames() {
+            for (v, x) in values.iter_mut().zip(s.recording.frame(t)) {
+                *v = *x as f32;
+            }
+            let frame = Frame::new(0, t as u64, (t as f64 * period_ns) as u64, &values)?;
+            model.push(&RingFrame::from_frame(&frame), &mut out)?;
+        }
+        let live = out.len();
+        model.finish(&mut out)?;
+        let planted: Vec<(u64, u64)> = s
+            .planted
+            .iter()
+            .map(|p| (p.start_frame, p.end_frame))
+            .collect();
+        let detected: Vec<(u64, u64)> = out.iter().map(|o| (o.start_frame, o.end_frame)).collect();
+        let sc = span_scores(&planted, &detected, 0.5);
+        let st = model.stats();
+        eprintln!(
+            "{seed:>4}  {:>7}  {:>6}  {:>9.2}  {:>6.2}  {:>14.2}  {live:>4}  {:>8.3}",
+            sc.n_planted,
+            sc.n_detected,
+            sc.precision,
+            sc.recall,
+            sc.n_detected as f64 / sc.n_planted.max(1) as f64,
+            st.sweep_ns as f64 / st.sweeps.max(1) as f64 / 1e6
+        );
+    }
+    Ok(())
+}
