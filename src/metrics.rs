@@ -13,7 +13,7 @@ pub struct Confusion {
     pub truth_labels: Vec<i64>,
     /// Distinct predicted labels, ascending.
     pub pred_labels: Vec<i64>,
-    /// counts[i][j]: frames with true label i and predicted label j.
+    /// `counts[i][j]`: frames with true label i and predicted label j.
     pub counts: Vec<Vec<u64>>,
     /// Frames.
     pub n_frames: u64,

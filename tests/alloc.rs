@@ -3,7 +3,7 @@
 //! counting allocator is global.
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
 use articulate::config::ModelConfig;
 use articulate::model::synthetic::sticky_gaussian_hmm;
@@ -12,12 +12,24 @@ use articulate::rng::seeded;
 
 struct Counting;
 
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    // Per thread, so tests running in parallel do not count each other's allocations.
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn allocations() -> usize {
+    ALLOCATIONS.with(Cell::get)
+}
+
+fn count() {
+    // try_with: the allocator may run while a thread's locals are being torn down.
+    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+}
 
 // SAFETY: forwards to the system allocator, only counting calls.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         // SAFETY: same contract as the caller's.
         unsafe { System.alloc(layout) }
     }
@@ -26,7 +38,7 @@ unsafe impl GlobalAlloc for Counting {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         // SAFETY: same contract as the caller's.
         unsafe { System.realloc(ptr, layout, new_size) }
     }
@@ -50,9 +62,9 @@ fn allocations_of_one_sweep(n_frames: usize) -> usize {
     for _ in 0..3 {
         model.sweep(&[&chain.data], &mut labels, &mut rng).unwrap();
     }
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = allocations();
     model.sweep(&[&chain.data], &mut labels, &mut rng).unwrap();
-    ALLOCATIONS.load(Ordering::Relaxed) - before
+    allocations() - before
 }
 
 #[test]
@@ -108,10 +120,10 @@ fn messages_and_forward_sampling_allocate_nothing_once_sized() {
     let mut z = vec![0u32; 8000];
     let mut rng = seeded(1);
     for n in [100usize, 8000] {
-        let before = ALLOCATIONS.load(Ordering::Relaxed);
+        let before = allocations();
         let ln_scale = backward(&table, &pi_t, &chain.data[..n * d], d, &mut ws);
         let ln_lik = sample_forward(&pi, &pi0, ln_scale, l, p, &ws, &mut z[..n], &mut rng);
-        assert_eq!(ALLOCATIONS.load(Ordering::Relaxed) - before, 0, "T = {n}");
+        assert_eq!(allocations() - before, 0, "T = {n}");
         assert!(ln_lik.is_finite());
     }
 }

@@ -438,7 +438,7 @@ pub(crate) fn fast_exp_impl<const FMA: bool>(x: f64) -> f64 {
     if x < -708.0 { 0.0 } else { e }
 }
 
-/// xs[i] = exp(xs[i] − shift) in place.
+/// `xs[i] = exp(xs[i] − shift)` in place.
 #[inline]
 pub fn exp_shifted(xs: &mut [f64], shift: f64, simd: Simd) {
     match simd {

@@ -1,6 +1,6 @@
 //! Gaussian emissions with independent Normal / inverse-Wishart priors (seed study eqs. 4-9).
 //!
-//! Prior: μ_k ~ N(μ₀, Σ₀), Σ_k ~ IW(ν, νΔ) (scale matrix νΔ, so E[Σ_k] = νΔ/(ν − D − 1)).
+//! Prior: μ_k ~ N(μ₀, Σ₀), Σ_k ~ IW(ν, νΔ) (scale matrix νΔ, so E(Σ_k) = νΔ/(ν − D − 1)).
 //! The blocked Gibbs step draws, for each state k with data Y_k (n = |Y_k|, s = Σ y):
 //! - eq. 4, 6, 7: Σ_k | μ_k ~ IW(ν + n, νΔ + Σ_{y∈Y_k} (y − μ_k)(y − μ_k)ᵀ);
 //! - eq. 5, 8, 9: μ_k | Σ_k ~ N(μ̄, Σ̄), Σ̄ = (Σ₀⁻¹ + n Σ_k⁻¹)⁻¹,
