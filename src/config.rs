@@ -61,6 +61,8 @@ pub struct Config {
     pub ipc: IpcConfig,
     /// How input files become frames.
     pub input: InputConfig,
+    /// The model `segment` fits, and the classical baselines.
+    pub baseline: BaselineConfig,
 }
 
 /// `[reduce]`: SVD/PCA reduction (seed study sec. 4.1).
@@ -340,6 +342,48 @@ impl Default for InputConfig {
     }
 }
 
+/// Which model `segment` fits (the seed study sec. 5.3 compares all three).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum ModelKind {
+    /// The weak-limit sticky HDP-HMM (`[model]`, L = `model.truncation`).
+    #[default]
+    StickyHdp,
+    /// A finite Bayesian HMM with K = `baseline.states` states by blocked Gibbs: symmetric
+    /// Dirichlet rows, the same emission priors.
+    BayesHmm,
+    /// A maximum-likelihood HMM with K states by Baum-Welch (EM), k-means initialisation.
+    MlHmm,
+}
+
+/// `[baseline]`: the model kind and the finite HMM baselines (seed study sec. 5.3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BaselineConfig {
+    /// The model `segment` fits.
+    pub model: ModelKind,
+    /// K, the number of states of the finite HMMs.
+    pub states: usize,
+    /// a, each transition row of the Bayes-HMM is π_j ~ Dir(a, …, a) a priori (π₀ too).
+    pub row_concentration: f64,
+    /// ε, the ML-HMM's covariance regulariser: Σ_k = (weighted scatter)/n_k + ε I.
+    pub epsilon: f64,
+    /// Lloyd iterations of the ML-HMM's k-means initialisation.
+    pub kmeans_iterations: usize,
+}
+
+impl Default for BaselineConfig {
+    fn default() -> Self {
+        Self {
+            model: ModelKind::StickyHdp,
+            states: 12,
+            row_concentration: 1.0,
+            epsilon: 1e-4,
+            kmeans_iterations: 20,
+        }
+    }
+}
+
 fn check(
     ok: bool,
     key: &'static str,
@@ -523,6 +567,20 @@ impl Config {
             "daemon.checkpoint_interval_s",
             d.checkpoint_interval_s,
             "must be > 0",
+        )?;
+        let b = &self.baseline;
+        check(b.states >= 1, "baseline.states", b.states, "must be >= 1")?;
+        check(
+            b.row_concentration > 0.0 && b.row_concentration.is_finite(),
+            "baseline.row_concentration",
+            b.row_concentration,
+            "must be a finite number > 0",
+        )?;
+        check(
+            b.epsilon >= 0.0 && b.epsilon.is_finite(),
+            "baseline.epsilon",
+            b.epsilon,
+            "must be a finite number >= 0",
         )?;
         for j in &self.input.joints {
             check(

@@ -2,7 +2,7 @@
 
 use crate::{
     chunk::ChunkError, config::ConfigError, formats::FormatError, frame::FrameError,
-    model::ModelError, reduce::ReduceError,
+    model::ModelError, offline::evaluate::EvalError, reduce::ReduceError,
 };
 
 /// Any error of the library.
@@ -26,6 +26,9 @@ pub enum Error {
     /// The chunker.
     #[error(transparent)]
     Chunk(#[from] ChunkError),
+    /// Evaluation inputs.
+    #[error(transparent)]
+    Eval(#[from] EvalError),
     /// Writing output.
     #[error("cannot write {path}: {source}")]
     Write {

@@ -232,3 +232,182 @@ mod tests {
         }
     }
 }
+
+// ---- Unit-motion scores (issue 6): the concordance rate r_c and event precision / recall / F. ----
+//
+// A true unit motion and a detected one (an event) are frame intervals [start, end), end exclusive.
+// Their concordance rate is the seed study's r_c (sec. 4.3),
+// r_c = 2 (min(end_i, end_j) − max(start_i, start_j)) / ((end_i − start_i) + (end_j − start_j)),
+// 1 for identical intervals and 0 (not negative) for disjoint ones. An event is correct when it
+// matches a true segment not matched before with r_c >= `min_rc`.
+
+/// A frame interval [start, end).
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, serde::Serialize, serde::Deserialize,
+)]
+pub struct Span {
+    /// First frame.
+    pub start: u64,
+    /// One past the last frame.
+    pub end: u64,
+}
+
+impl Span {
+    /// Frames in the interval (0 when `end <= start`).
+    pub fn len(&self) -> u64 {
+        self.end.saturating_sub(self.start)
+    }
+
+    /// True when the interval holds no frame.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// The seed study's concordance rate r_c of two intervals (sec. 4.3), in [0, 1].
+pub fn concordance_rate(a: Span, b: Span) -> f64 {
+    let total = a.len() + b.len();
+    if total == 0 {
+        return 0.0;
+    }
+    let overlap = a.end.min(b.end).saturating_sub(a.start.max(b.start));
+    2.0 * overlap as f64 / total as f64
+}
+
+/// One event matched to one true segment.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct SpanMatch {
+    /// Index of the event in the given order.
+    pub event: usize,
+    /// Index of the true segment.
+    pub segment: usize,
+    /// Their concordance rate.
+    pub rc: f64,
+}
+
+/// Unit-motion precision / recall / F of events against true segments.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct UnitMotionScore {
+    /// Matched events / events (0 without events).
+    pub precision: f64,
+    /// Matched segments / true segments (0 without segments).
+    pub recall: f64,
+    /// Harmonic mean of precision and recall (0 when both are 0).
+    pub f: f64,
+    /// Events.
+    pub events: usize,
+    /// True segments.
+    pub segments: usize,
+    /// Matches made.
+    pub matched: usize,
+    /// Mean r_c over the matches (0 without a match).
+    pub mean_rc: f64,
+    /// The threshold used.
+    pub min_rc: f64,
+    /// Every match, in event order.
+    pub matches: Vec<SpanMatch>,
+}
+
+/// Matches events to true segments: events in order of (start, end), each taking the unused true
+/// segment with the highest r_c >= `min_rc` (ties: the earliest segment), and scores them.
+pub fn unit_motion_scores(truth: &[Span], events: &[Span], min_rc: f64) -> UnitMotionScore {
+    let mut order: Vec<usize> = (0..events.len()).collect();
+    order.sort_by_key(|&i| (events[i], i));
+    let mut used = vec![false; truth.len()];
+    let mut matches = Vec::new();
+    for &e in &order {
+        let mut best: Option<(usize, f64)> = None;
+        for (s, seg) in truth.iter().enumerate() {
+            if used[s] {
+                continue;
+            }
+            let rc = concordance_rate(events[e], *seg);
+            if rc >= min_rc && rc > 0.0 && best.is_none_or(|(_, b)| rc > b) {
+                best = Some((s, rc));
+            }
+        }
+        if let Some((s, rc)) = best {
+            used[s] = true;
+            matches.push(SpanMatch {
+                event: e,
+                segment: s,
+                rc,
+            });
+        }
+    }
+    matches.sort_by_key(|m| m.event);
+    let matched = matches.len();
+    let ratio = |a: usize, b: usize| if b == 0 { 0.0 } else { a as f64 / b as f64 };
+    let (precision, recall) = (ratio(matched, events.len()), ratio(matched, truth.len()));
+    let f = if precision + recall > 0.0 {
+        2.0 * precision * recall / (precision + recall)
+    } else {
+        0.0
+    };
+    let mean_rc = if matched == 0 {
+        0.0
+    } else {
+        matches.iter().map(|m| m.rc).sum::<f64>() / matched as f64
+    };
+    UnitMotionScore {
+        precision,
+        recall,
+        f,
+        events: events.len(),
+        segments: truth.len(),
+        matched,
+        mean_rc,
+        min_rc,
+        matches,
+    }
+}
+
+#[cfg(test)]
+mod unit_motion_tests {
+    use super::*;
+
+    fn sp(start: u64, end: u64) -> Span {
+        Span { start, end }
+    }
+
+    #[test]
+    fn concordance_rate_by_hand() {
+        // [0,10) and [5,15): overlap 5, lengths 10 + 10: 2*5/20 = 0.5.
+        assert_eq!(concordance_rate(sp(0, 10), sp(5, 15)), 0.5);
+        assert_eq!(concordance_rate(sp(3, 9), sp(3, 9)), 1.0);
+        assert_eq!(concordance_rate(sp(0, 4), sp(4, 8)), 0.0);
+        assert_eq!(concordance_rate(sp(0, 4), sp(10, 18)), 0.0);
+        // [0,20) contains [5,10): 2*5/25 = 0.4.
+        assert!((concordance_rate(sp(0, 20), sp(5, 10)) - 0.4).abs() < 1e-15);
+        assert_eq!(concordance_rate(sp(2, 2), sp(2, 2)), 0.0);
+    }
+
+    #[test]
+    fn events_match_unused_segments_above_the_threshold() {
+        let truth = [sp(0, 10), sp(10, 20), sp(30, 40)];
+        // Events go in order of start: e1 [0,9) takes seg 0 (r_c 18/19); e0 [1,10) would take
+        // seg 0 too but it is used and it overlaps no other; e2 matches seg 1 exactly; e3
+        // overlaps nothing.
+        let events = [sp(1, 10), sp(0, 9), sp(10, 20), sp(50, 60)];
+        let s = unit_motion_scores(&truth, &events, 0.5);
+        assert_eq!(s.matched, 2);
+        assert_eq!(
+            s.matches
+                .iter()
+                .map(|m| (m.event, m.segment))
+                .collect::<Vec<_>>(),
+            [(1, 0), (2, 1)]
+        );
+        assert!((s.precision - 0.5).abs() < 1e-15);
+        assert!((s.recall - 2.0 / 3.0).abs() < 1e-15);
+        assert!((s.f - 2.0 * 0.5 * (2.0 / 3.0) / (0.5 + 2.0 / 3.0)).abs() < 1e-15);
+        let rc0 = 2.0 * 9.0 / 19.0;
+        assert!((s.mean_rc - (rc0 + 1.0) / 2.0).abs() < 1e-15);
+        // A lower threshold lets nothing new match here (e1 has no unused overlapping segment).
+        assert_eq!(unit_motion_scores(&truth, &events, 0.0).matched, 2);
+        // A threshold above every r_c matches only the exact event.
+        assert_eq!(unit_motion_scores(&truth, &events, 0.99).matched, 1);
+        let none = unit_motion_scores(&truth, &[], 0.5);
+        assert_eq!((none.precision, none.recall, none.f), (0.0, 0.0, 0.0));
+    }
+}

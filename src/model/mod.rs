@@ -5,16 +5,39 @@
 //! - [`emission`]: log-likelihoods of a frame under all states in one vectorised pass.
 //! - [`messages`]: scaled backward messages and forward sampling of z.
 //! - [`hyper`]: log-space Dirichlet draws, CRT table counts, overrides, hyperparameters.
-//! - [`sticky_hdp`]: the model and one blocked Gibbs sweep.
+//! - [`sticky_hdp`]: the model and one blocked Gibbs sweep; [`StickyHdpHmm::finite`] is the
+//!   finite Bayesian HMM baseline.
+//! - [`baum_welch`]: the maximum-likelihood HMM baseline (Baum-Welch from k-means).
 
+pub mod baum_welch;
 pub mod emission;
 pub mod hyper;
 pub mod messages;
 pub mod niw;
 pub mod sticky_hdp;
 
+pub use baum_welch::MlHmm;
 pub use niw::{Gaussian, Priors};
 pub use sticky_hdp::{StickyHdpHmm, SweepTrace};
+
+/// Σ T_i over sequences of T_i × D values; an error if one is not a whole number of frames
+/// or there is no frame at all.
+pub(crate) fn count_frames(seqs: &[&[f64]], n_dims: usize) -> Result<usize, ModelError> {
+    let mut total = 0;
+    for s in seqs {
+        if !s.len().is_multiple_of(n_dims) {
+            return Err(ModelError::Width {
+                expected: n_dims,
+                found: s.len() % n_dims,
+            });
+        }
+        total += s.len() / n_dims;
+    }
+    if total == 0 {
+        return Err(ModelError::NoData);
+    }
+    Ok(total)
+}
 
 /// Errors of the model.
 #[derive(Debug, thiserror::Error)]

@@ -186,6 +186,20 @@ impl SuffStats {
         }
     }
 
+    /// Adds one frame with weight w (a posterior responsibility; lower triangle only).
+    #[inline]
+    pub fn add_weighted(&mut self, y: &[f64], w: f64) {
+        let d = y.len();
+        self.n += w;
+        for i in 0..d {
+            let wyi = w * y[i];
+            self.sum[i] += wyi;
+            for j in 0..=i {
+                self.outer[(i, j)] += wyi * y[j];
+            }
+        }
+    }
+
     /// Copies the lower triangle of the outer-product sum to the upper.
     pub fn symmetrize(&mut self) {
         let d = self.sum.len();

@@ -67,6 +67,8 @@ pub struct StickyHdpHmm {
     /// κ, self-transition bonus.
     kappa: f64,
     config: ModelConfig,
+    /// β held at uniform (a finite Bayesian HMM, [`StickyHdpHmm::finite`]).
+    fixed_beta: bool,
     priors: Priors,
     ln_beta: Vec<f64>,
     beta: Vec<f64>,
@@ -112,6 +114,7 @@ impl StickyHdpHmm {
             gamma: config.gamma,
             kappa: config.kappa,
             config: config.clone(),
+            fixed_beta: false,
             ln_beta: vec![0.0; n_states],
             beta: vec![0.0; n_states],
             pi: vec![0.0; n_pad * n_pad],
@@ -147,6 +150,29 @@ impl StickyHdpHmm {
         for k in 0..n_states {
             model.table.set_state(k, &model.states[k]);
         }
+        Ok(model)
+    }
+
+    /// The finite Bayesian HMM of the seed study's comparison (sec. 5.3, "Bayes-HMM") with
+    /// K = `n_states` states: π_j ~ Dir(a, …, a) and π₀ ~ Dir(a, …, a) with a =
+    /// `row_concentration`, the same emission priors and start as `config`, and the same blocked
+    /// Gibbs sweep. It is this model with β held at uniform (α = aK, so αβ_k = a), κ = 0 and no
+    /// hyperparameter resampling: steps 3-4 and 6 of the sweep are skipped.
+    pub fn finite(
+        config: &ModelConfig,
+        priors: Priors,
+        n_states: usize,
+        row_concentration: f64,
+    ) -> Result<Self, ModelError> {
+        let finite = ModelConfig {
+            truncation: n_states,
+            alpha: row_concentration * n_states as f64,
+            kappa: 0.0,
+            resample_hyperparameters: false,
+            ..config.clone()
+        };
+        let mut model = Self::new(&finite, priors)?;
+        model.fixed_beta = true;
         Ok(model)
     }
 
@@ -315,19 +341,7 @@ impl StickyHdpHmm {
         let start = Instant::now();
         let (d, l, p) = (self.n_dims, self.n_states, self.n_pad);
         assert_eq!(seqs.len(), labels.len(), "one label buffer per sequence");
-        let mut total = 0usize;
-        for s in seqs {
-            if s.len() % d != 0 {
-                return Err(ModelError::Width {
-                    expected: d,
-                    found: s.len() % d,
-                });
-            }
-            total += s.len() / d;
-        }
-        if total == 0 {
-            return Err(ModelError::NoData);
-        }
+        let total = super::count_frames(seqs, d)?;
 
         // Steps 1-2: messages and states, sequence by sequence; counts and statistics.
         let mut ln_lik = 0.0;
@@ -356,77 +370,10 @@ impl StickyHdpHmm {
         }
         self.stats.iter_mut().for_each(SuffStats::symmetrize);
 
-        // Step 3: auxiliary table counts m, overrides w, informative m̄.
-        let mut m_bar = vec![0u64; l];
-        let mut total_tables = 0u64;
-        let mut total_override = 0u64;
-        for j in 0..l {
-            for k in 0..l {
-                let c = self.alpha * self.beta[k] + if j == k { self.kappa } else { 0.0 };
-                let m = crt(self.n_trans[j * l + k], c.max(f64::MIN_POSITIVE), rng);
-                self.m_tables[j * l + k] = m;
-                total_tables += m;
-            }
-            let mjj = self.m_tables[j * l + j];
-            let w = binomial(
-                mjj,
-                override_probability(self.alpha, self.kappa, self.beta[j]),
-                rng,
-            );
-            self.w_override[j] = w;
-            total_override += w;
+        // Steps 3-4 (and the optional hyperparameter step); a finite HMM keeps β fixed.
+        if !self.fixed_beta {
+            self.sample_top_level(rng);
         }
-        for k in 0..l {
-            self.m_init[k] = crt(
-                self.n_init[k],
-                (self.alpha * self.beta[k]).max(f64::MIN_POSITIVE),
-                rng,
-            );
-            let mut s = self.m_init[k];
-            for j in 0..l {
-                s += self.m_tables[j * l + k];
-            }
-            m_bar[k] = s - self.w_override[k];
-        }
-
-        // Optional step 7 (needs this sweep's m and w; done before β, π so they use the new values).
-        if self.config.resample_hyperparameters {
-            let customers: Vec<u64> = (0..l)
-                .map(|j| self.n_trans[j * l..(j + 1) * l].iter().sum())
-                .collect();
-            let ak = resample_concentration(
-                self.alpha + self.kappa,
-                &customers,
-                total_tables,
-                self.config.alpha_kappa_shape,
-                self.config.alpha_kappa_rate,
-                rng,
-            );
-            let rho = super::hyper::beta_draw(
-                self.config.rho_a + total_override as f64,
-                self.config.rho_b + (total_tables - total_override) as f64,
-                rng,
-            );
-            self.alpha = (ak * (1.0 - rho)).max(1e-12);
-            self.kappa = ak * rho;
-            let informative: u64 = m_bar.iter().sum();
-            let dishes = m_bar.iter().filter(|&&m| m > 0).count() as u64;
-            self.gamma = resample_gamma(
-                self.gamma,
-                informative,
-                dishes,
-                self.config.gamma_shape,
-                self.config.gamma_rate,
-                rng,
-            )
-            .max(1e-12);
-        }
-
-        // Step 4: β ~ Dir(γ/L + m̄_·k).
-        for k in 0..l {
-            self.params[k] = self.gamma / l as f64 + m_bar[k] as f64;
-        }
-        dirichlet_ln(&self.params, &mut self.ln_beta, &mut self.beta, rng);
 
         // Step 5: π_j ~ Dir(αβ + κ e_j + n_j·), π₀ ~ Dir(αβ + n₀).
         for j in 0..l {
@@ -501,6 +448,83 @@ impl StickyHdpHmm {
             kappa: self.kappa,
             seconds: start.elapsed().as_secs_f64(),
         })
+    }
+
+    /// Steps 3-4: table counts m, overrides w and m̄, then optionally α + κ, γ, ρ (step 7, which
+    /// needs this sweep's m and w, so it runs before β and π use them), then β ~ Dir(γ/L + m̄_·k).
+    fn sample_top_level<R: Rng + ?Sized>(&mut self, rng: &mut R) {
+        let l = self.n_states;
+        // Step 3: auxiliary table counts m, overrides w, informative m̄.
+        let mut m_bar = vec![0u64; l];
+        let mut total_tables = 0u64;
+        let mut total_override = 0u64;
+        for j in 0..l {
+            for k in 0..l {
+                let c = self.alpha * self.beta[k] + if j == k { self.kappa } else { 0.0 };
+                let m = crt(self.n_trans[j * l + k], c.max(f64::MIN_POSITIVE), rng);
+                self.m_tables[j * l + k] = m;
+                total_tables += m;
+            }
+            let mjj = self.m_tables[j * l + j];
+            let w = binomial(
+                mjj,
+                override_probability(self.alpha, self.kappa, self.beta[j]),
+                rng,
+            );
+            self.w_override[j] = w;
+            total_override += w;
+        }
+        for k in 0..l {
+            self.m_init[k] = crt(
+                self.n_init[k],
+                (self.alpha * self.beta[k]).max(f64::MIN_POSITIVE),
+                rng,
+            );
+            let mut s = self.m_init[k];
+            for j in 0..l {
+                s += self.m_tables[j * l + k];
+            }
+            m_bar[k] = s - self.w_override[k];
+        }
+
+        // Optional step 7 (needs this sweep's m and w; done before β, π so they use the new values).
+        if self.config.resample_hyperparameters {
+            let customers: Vec<u64> = (0..l)
+                .map(|j| self.n_trans[j * l..(j + 1) * l].iter().sum())
+                .collect();
+            let ak = resample_concentration(
+                self.alpha + self.kappa,
+                &customers,
+                total_tables,
+                self.config.alpha_kappa_shape,
+                self.config.alpha_kappa_rate,
+                rng,
+            );
+            let rho = super::hyper::beta_draw(
+                self.config.rho_a + total_override as f64,
+                self.config.rho_b + (total_tables - total_override) as f64,
+                rng,
+            );
+            self.alpha = (ak * (1.0 - rho)).max(1e-12);
+            self.kappa = ak * rho;
+            let informative: u64 = m_bar.iter().sum();
+            let dishes = m_bar.iter().filter(|&&m| m > 0).count() as u64;
+            self.gamma = resample_gamma(
+                self.gamma,
+                informative,
+                dishes,
+                self.config.gamma_shape,
+                self.config.gamma_rate,
+                rng,
+            )
+            .max(1e-12);
+        }
+
+        // Step 4: β ~ Dir(γ/L + m̄_·k).
+        for k in 0..l {
+            self.params[k] = self.gamma / l as f64 + m_bar[k] as f64;
+        }
+        dirichlet_ln(&self.params, &mut self.ln_beta, &mut self.beta, rng);
     }
 
     /// Σ with its Cholesky factor; on failure, the configured jitter (a multiple of the mean

@@ -1,3 +1,4 @@
 //! Offline (batch) pipelines over whole recordings: the seed study's batch procedure.
 
+pub mod evaluate;
 pub mod segment;

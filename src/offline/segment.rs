@@ -1,14 +1,17 @@
-//! The batch segmentation pipeline: one reduction and one sticky HDP-HMM shared by all
-//! recordings, `sweeps` blocked Gibbs sweeps, and the labels of the best sample.
+//! The batch segmentation pipeline: one reduction and one model shared by all recordings,
+//! `sweeps` iterations, and the labels of the best sample.
 //!
-//! The reported sample is the one with the highest log joint density ln p(y, z, θ, π, β)
-//! over the sweeps (a MAP-style summary of the chain; the trace shows every sweep).
+//! The model is `baseline.model`: the sticky HDP-HMM, or one of the seed study's baselines
+//! (sec. 5.3), the finite Bayes-HMM (the same blocked Gibbs sweep with β fixed) or the ML-HMM
+//! (Baum-Welch). For the samplers the reported sample is the one with the highest log joint
+//! density over the sweeps (a MAP-style summary of the chain; the trace shows every sweep); for
+//! the ML-HMM it is the last iteration's parameters with their Viterbi labels.
 
 use serde::Serialize;
 
-use crate::config::Config;
+use crate::config::{Config, ModelKind};
 use crate::frame::Recording;
-use crate::model::{Priors, StickyHdpHmm, SweepTrace};
+use crate::model::{Gaussian, MlHmm, Priors, StickyHdpHmm, SweepTrace};
 use crate::reduce::Projection;
 use crate::rng::seeded;
 
@@ -39,29 +42,57 @@ pub struct ModelSnapshot {
 
 impl ModelSnapshot {
     fn of(model: &StickyHdpHmm, labels: &[Vec<u32>]) -> Self {
+        let (alpha, gamma, kappa) = model.hyperparameters();
+        Self::from_parts(
+            [alpha, gamma, kappa],
+            model.beta().to_vec(),
+            &model.transition_matrix(),
+            model.initial_distribution().to_vec(),
+            model.states(),
+            labels,
+        )
+    }
+
+    fn of_ml(model: &MlHmm, labels: &[Vec<u32>]) -> Self {
         let l = model.n_states();
+        Self::from_parts(
+            [0.0; 3],
+            vec![1.0 / l as f64; l],
+            model.transition_matrix(),
+            model.initial_distribution().to_vec(),
+            model.states(),
+            labels,
+        )
+    }
+
+    /// From the parameters: (α, γ, κ), β, π (L × L row-major), π₀, θ.
+    fn from_parts(
+        [alpha, gamma, kappa]: [f64; 3],
+        beta: Vec<f64>,
+        pi: &[f64],
+        pi0: Vec<f64>,
+        states: &[Gaussian],
+        labels: &[Vec<u32>],
+    ) -> Self {
+        let l = states.len();
         let mut used = vec![false; l];
         for z in labels.iter().flatten() {
             used[*z as usize] = true;
         }
-        let pi = model.transition_matrix();
-        let (alpha, gamma, kappa) = model.hyperparameters();
         Self {
             truncation: l,
             states_used: (0..l).filter(|&k| used[k]).collect(),
             alpha,
             gamma,
             kappa,
-            beta: model.beta().to_vec(),
+            beta,
             pi: pi.chunks(l).map(<[f64]>::to_vec).collect(),
-            pi0: model.initial_distribution().to_vec(),
-            means: model
-                .states()
+            pi0,
+            means: states
                 .iter()
                 .map(|g| g.mean.iter().copied().collect())
                 .collect(),
-            covs: model
-                .states()
+            covs: states
                 .iter()
                 .map(|g| {
                     g.cov
@@ -87,6 +118,8 @@ pub struct TraceRow {
 /// Everything `segment` produces.
 #[derive(Debug, Clone, Serialize)]
 pub struct Segmentation {
+    /// The model fitted (`baseline.model`).
+    pub kind: ModelKind,
     /// The fitted reduction.
     pub reduction: Projection,
     /// Per recording: name and frame count.
@@ -131,34 +164,65 @@ pub fn segment(
         .map(|b| reduction.project(b))
         .collect::<Result<_, _>>()?;
     let seqs: Vec<&[f64]> = reduced.iter().map(Vec::as_slice).collect();
-    let priors = Priors::from_config(&config.model, &reduction.variances)?;
-    let mut model = StickyHdpHmm::new(&config.model, priors)?;
     let mut rng = seeded(config.sampler.seed);
-    model.initialize(&seqs, &mut rng)?;
     let mut labels: Vec<Vec<u32>> = vec![Vec::new(); seqs.len()];
     let mut trace = Vec::with_capacity(config.sampler.sweeps);
     let mut best: Option<(f64, usize, Vec<Vec<u32>>, ModelSnapshot)> = None;
-    for i in 0..config.sampler.sweeps.max(1) {
-        let t = model.sweep(&seqs, &mut labels, &mut rng)?;
-        on_sweep(i + 1, &t);
-        if best.as_ref().is_none_or(|b| t.ln_joint > b.0) {
-            best = Some((
-                t.ln_joint,
-                i + 1,
-                labels.clone(),
-                ModelSnapshot::of(&model, &labels),
-            ));
+    let n_sweeps = config.sampler.sweeps.max(1);
+    let kind = config.baseline.model;
+    if let ModelKind::MlHmm = kind {
+        // Baum-Welch: the reported parameters are the last iteration's, labels their Viterbi path.
+        let b = &config.baseline;
+        let mut model = MlHmm::new(reduction.dims_out, b.states, b.epsilon)?;
+        model.init_kmeans(&seqs, b.kmeans_iterations, &mut rng)?;
+        for i in 0..n_sweeps {
+            let t = model.iterate(&seqs)?;
+            on_sweep(i + 1, &t);
+            trace.push(TraceRow {
+                sweep: i + 1,
+                trace: t,
+            });
         }
-        trace.push(TraceRow {
-            sweep: i + 1,
-            trace: t,
-        });
+        for (data, z) in seqs.iter().zip(labels.iter_mut()) {
+            model.viterbi(data, z)?;
+        }
+        let snapshot = ModelSnapshot::of_ml(&model, &labels);
+        best = Some((0.0, n_sweeps, labels, snapshot));
+    } else {
+        let priors = Priors::from_config(&config.model, &reduction.variances)?;
+        let mut model = match kind {
+            ModelKind::BayesHmm => StickyHdpHmm::finite(
+                &config.model,
+                priors,
+                config.baseline.states,
+                config.baseline.row_concentration,
+            )?,
+            _ => StickyHdpHmm::new(&config.model, priors)?,
+        };
+        model.initialize(&seqs, &mut rng)?;
+        for i in 0..n_sweeps {
+            let t = model.sweep(&seqs, &mut labels, &mut rng)?;
+            on_sweep(i + 1, &t);
+            if best.as_ref().is_none_or(|b| t.ln_joint > b.0) {
+                best = Some((
+                    t.ln_joint,
+                    i + 1,
+                    labels.clone(),
+                    ModelSnapshot::of(&model, &labels),
+                ));
+            }
+            trace.push(TraceRow {
+                sweep: i + 1,
+                trace: t,
+            });
+        }
     }
     let (_, best_sweep, labels, snapshot) = best.expect("at least one sweep");
     let mut secs: Vec<f64> = trace.iter().map(|r| r.trace.seconds).collect();
     secs.sort_by(f64::total_cmp);
     let seconds_per_sweep = secs[secs.len() / 2];
     Ok(Segmentation {
+        kind,
         reduction,
         recordings: recordings
             .iter()
@@ -175,4 +239,80 @@ pub fn segment(
         seed: config.sampler.seed,
         labels,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::metrics::hamming_error;
+    use crate::model::baum_welch::planted_hmm;
+
+    /// Two recordings of one planted 4-state HMM in 3 dimensions.
+    fn recordings() -> (Vec<Recording>, Vec<i64>) {
+        let means = vec![
+            vec![0.0, 0.0, 0.0],
+            vec![4.0, 0.0, 1.0],
+            vec![0.0, 4.0, -1.0],
+            vec![3.0, 3.0, 3.0],
+        ];
+        let mut pi = vec![0.01; 16];
+        for k in 0..4 {
+            pi[k * 4 + k] = 0.97;
+        }
+        let (data, truth) = planted_hmm(11, 1200, &means, 0.7, &pi);
+        let rec = |name: &str, values: &[f64]| Recording {
+            name: name.into(),
+            path: format!("{name}.csv").into(),
+            n_dims: 3,
+            channels: None,
+            frame_rate_hz: None,
+            values: values.to_vec(),
+        };
+        (
+            vec![rec("a", &data[..700 * 3]), rec("b", &data[700 * 3..])],
+            truth,
+        )
+    }
+
+    fn run(kind: ModelKind, states: usize) -> (Segmentation, f64) {
+        let (recs, truth) = recordings();
+        let mut config = Config::default();
+        config.reduce.dims = 3;
+        config.sampler.sweeps = 40;
+        config.sampler.seed = 3;
+        config.model.truncation = 10;
+        config.baseline.model = kind;
+        config.baseline.states = states;
+        let s = segment(&recs, &config, |_, _| {}).unwrap();
+        let pred: Vec<i64> = s.labels.iter().flatten().map(|&z| z as i64).collect();
+        let h = hamming_error(&truth, &pred);
+        (s, h)
+    }
+
+    #[test]
+    fn bayes_hmm_recovers_planted_states() {
+        let (s, h) = run(ModelKind::BayesHmm, 4);
+        assert!(h < 0.02, "Hamming {h}");
+        assert_eq!(s.kind, ModelKind::BayesHmm);
+        assert_eq!(s.model.truncation, 4);
+        // β stays uniform and κ = 0 in the finite model.
+        assert!(s.model.beta.iter().all(|&b| (b - 0.25).abs() < 1e-15));
+        assert_eq!(s.model.kappa, 0.0);
+        assert_eq!(s.trace.len(), 40);
+    }
+
+    #[test]
+    fn every_model_kind_segments_planted_data() {
+        let (s, h) = run(ModelKind::MlHmm, 4);
+        assert!(h < 0.02, "ML-HMM Hamming {h}");
+        assert_eq!((s.best_sweep, s.model.states_used.len()), (40, 4));
+        let rows: Vec<f64> = s.model.pi.iter().map(|r| r.iter().sum()).collect();
+        assert!(rows.iter().all(|r| (r - 1.0).abs() < 1e-9), "{rows:?}");
+        let (s, h) = run(ModelKind::StickyHdp, 4);
+        assert!(h < 0.02, "sticky Hamming {h}");
+        assert_eq!(s.model.truncation, 10);
+        let json = serde_json::to_value(&s).unwrap();
+        assert_eq!(json["kind"], "sticky-hdp");
+        assert!(json["trace"][0]["ln_lik"].is_f64());
+    }
 }

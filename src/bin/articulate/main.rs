@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod convert;
+mod eval;
 mod input_args;
 mod segment;
 
@@ -24,6 +25,8 @@ enum Command {
     Segment(segment::SegmentArgs),
     /// Writes the feature matrix the model sees (a header row naming the channels).
     Convert(convert::ConvertArgs),
+    /// Score a segmentation against ground truth (labels, unit-motion events, words).
+    Eval(eval::EvalArgs),
 }
 
 fn run() -> anyhow::Result<ExitCode> {
@@ -31,6 +34,7 @@ fn run() -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Segment(args) => segment::run(args),
         Command::Convert(args) => convert::run(args),
+        Command::Eval(args) => eval::run(args),
     }
 }
 

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
-use articulate::config::Config;
+use articulate::config::{Config, ModelKind};
 use articulate::frame::read_all_with;
 use articulate::offline::segment::segment;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -30,6 +30,13 @@ pub struct SegmentArgs {
     /// Weak-limit truncation L (overrides model.truncation).
     #[arg(long)]
     pub truncation: Option<usize>,
+    /// The model: the sticky HDP-HMM, or the seed study's baselines (finite Bayes-HMM by blocked
+    /// Gibbs, ML-HMM by Baum-Welch) [config: baseline.model].
+    #[arg(long, value_enum)]
+    pub model: Option<ModelKind>,
+    /// K, the states of the finite baselines (overrides baseline.states).
+    #[arg(long, value_name = "K")]
+    pub states: Option<usize>,
     /// Write the result as JSON (reduction, parameters, per-sweep trace, seconds_per_sweep).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -51,6 +58,12 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
     }
     if let Some(l) = args.truncation {
         config.model.truncation = l;
+    }
+    if let Some(m) = args.model {
+        config.baseline.model = m;
+    }
+    if let Some(k) = args.states {
+        config.baseline.states = k;
     }
     config.validate()?;
     let recordings = read_all_with(&args.files, &args.input.read_options(&config.input))?;

@@ -1,0 +1,123 @@
+//! `articulate eval`: scores a segmentation against ground truth.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::bail;
+use articulate::offline::evaluate::{LabelPair, evaluate_events, evaluate_labels, pair_dirs};
+
+/// Score a segmentation: frame labels (Hamming after optimal one-to-one matching, many-to-one),
+/// unit-motion events (precision/recall/F by concordance rate), or words (boundary/token P/R/F).
+#[derive(clap::Args, Debug)]
+pub struct EvalArgs {
+    /// True labels (one integer per line); pair each with a --pred, in order. Repeatable.
+    #[arg(long, value_name = "T.labels")]
+    pub truth: Vec<PathBuf>,
+    /// Predicted labels for the same frames as the --truth at the same position. Repeatable.
+    #[arg(long, value_name = "P.labels")]
+    pub pred: Vec<PathBuf>,
+    /// A directory of true <stem>.labels, paired by stem with --pred-dir.
+    #[arg(long, value_name = "DIR", requires = "pred_dir")]
+    pub truth_dir: Option<PathBuf>,
+    /// A directory of predicted <stem>.labels (e.g. `segment --labels-dir`).
+    #[arg(long, value_name = "DIR", requires = "truth_dir")]
+    pub pred_dir: Option<PathBuf>,
+    /// True unit-motion segments: {"segments":[{"start":..,"end":..}]} (frames, end exclusive).
+    #[arg(long, value_name = "S.json", requires = "events")]
+    pub truth_segments: Option<PathBuf>,
+    /// Unit-motion events, JSON Lines with start_frame and end_frame (`segment --events-out`).
+    #[arg(long, value_name = "EV.jsonl", requires = "truth_segments")]
+    pub events: Option<PathBuf>,
+    /// An event matches an unused true segment when their concordance rate r_c reaches this.
+    #[arg(long, default_value_t = 0.5, value_name = "R")]
+    pub min_rc: f64,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
+    let labels_mode = !args.truth.is_empty() || !args.pred.is_empty() || args.truth_dir.is_some();
+    let events_mode = args.truth_segments.is_some();
+    let mut out = std::io::stdout().lock();
+    match (labels_mode, events_mode) {
+        (true, true) => bail!(
+            "score either labels (--truth/--pred, --truth-dir/--pred-dir) or events (--truth-segments/--events), not both"
+        ),
+        (false, false) => bail!(
+            "nothing to score: give --truth/--pred, --truth-dir/--pred-dir, or --truth-segments/--events"
+        ),
+        (true, false) => {
+            if args.truth.len() != args.pred.len() {
+                bail!(
+                    "{} --truth but {} --pred: give them in pairs",
+                    args.truth.len(),
+                    args.pred.len()
+                );
+            }
+            let mut pairs: Vec<LabelPair> = args
+                .truth
+                .iter()
+                .zip(&args.pred)
+                .map(|(t, p)| LabelPair::new(t.clone(), p.clone()))
+                .collect();
+            if let (Some(t), Some(p)) = (&args.truth_dir, &args.pred_dir) {
+                pairs.extend(pair_dirs(t, p)?);
+            }
+            let report = evaluate_labels(&pairs)?;
+            if args.json {
+                writeln!(out, "{}", serde_json::to_string(&report)?)?;
+            } else {
+                let width = report
+                    .per_file
+                    .iter()
+                    .map(|f| f.name.len())
+                    .max()
+                    .unwrap_or(0)
+                    .max(6);
+                writeln!(
+                    out,
+                    "{:<width$}  {:>7}  {:>4}  {:>4}  {:>7}  {:>11}",
+                    "file", "frames", "true", "pred", "hamming", "many_to_one"
+                )?;
+                let rows = report
+                    .per_file
+                    .iter()
+                    .map(|f| (f.name.as_str(), &f.score))
+                    .chain(std::iter::once(("pooled", &report.pooled)));
+                for (name, s) in rows {
+                    writeln!(
+                        out,
+                        "{name:<width$}  {:>7}  {:>4}  {:>4}  {:>7.4}  {:>11.4}",
+                        s.frames, s.true_labels, s.pred_labels, s.hamming, s.many_to_one
+                    )?;
+                }
+            }
+        }
+        (false, true) => {
+            if !(0.0..=1.0).contains(&args.min_rc) {
+                bail!("--min-rc {} must be in [0, 1]", args.min_rc);
+            }
+            let (Some(s), Some(e)) = (&args.truth_segments, &args.events) else {
+                bail!("--truth-segments needs --events");
+            };
+            let score = evaluate_events(s, e, args.min_rc)?;
+            if args.json {
+                writeln!(out, "{}", serde_json::to_string(&score)?)?;
+            } else {
+                writeln!(
+                    out,
+                    "unit motions: {} events, {} true segments, {} matched (r_c >= {})",
+                    score.events, score.segments, score.matched, score.min_rc
+                )?;
+                writeln!(
+                    out,
+                    "precision {:.4}  recall {:.4}  F {:.4}  mean r_c {:.4}",
+                    score.precision, score.recall, score.f, score.mean_rc
+                )?;
+            }
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}

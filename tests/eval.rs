@@ -1,0 +1,197 @@
+//! `articulate eval` and `segment --model` as a user runs them: the real binary on small files.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn articulate(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_articulate"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> String {
+    let path = dir.join(name);
+    std::fs::write(&path, text).unwrap();
+    path.display().to_string()
+}
+
+fn stdout_json(out: &Output) -> serde_json::Value {
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("one JSON object")
+}
+
+#[test]
+fn labels_pairs_and_directories_pooled_and_per_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let (truth, pred) = (dir.path().join("truth"), dir.path().join("pred"));
+    std::fs::create_dir_all(&truth).unwrap();
+    std::fs::create_dir_all(&pred).unwrap();
+    // a: confusion [[2, 1], [0, 2]] (Hamming 1/5); b: [[1, 0], [2, 1]] (Hamming 2/4); pooled
+    // [[2, 2, 0], [0, 4, 1]]: 6 of 9 matched.
+    write(&truth, "a.labels", "1\n1\n1\n2\n2\n");
+    write(&pred, "a.labels", "7\n7\n8\n8\n8\n");
+    write(&truth, "b.labels", "1\n2\n2\n2\n");
+    write(&pred, "b.labels", "8\n8\n8\n9\n");
+    let t = truth.display().to_string();
+    let p = pred.display().to_string();
+    let json = stdout_json(&articulate(&[
+        "eval",
+        "--truth-dir",
+        &t,
+        "--pred-dir",
+        &p,
+        "--json",
+    ]));
+    assert!((json["hamming"].as_f64().unwrap() - 3.0 / 9.0).abs() < 1e-12);
+    assert!((json["many_to_one"].as_f64().unwrap() - 2.0 / 9.0).abs() < 1e-12);
+    assert_eq!(
+        (json["true_labels"].as_u64(), json["pred_labels"].as_u64()),
+        (Some(2), Some(3))
+    );
+    assert_eq!(json["per_file"][0]["name"], "a");
+    assert!((json["per_file"][0]["hamming"].as_f64().unwrap() - 0.2).abs() < 1e-12);
+    assert!((json["per_file"][1]["hamming"].as_f64().unwrap() - 0.5).abs() < 1e-12);
+    // The same pairs given one by one.
+    let ta = truth.join("a.labels").display().to_string();
+    let pa = pred.join("a.labels").display().to_string();
+    let out = articulate(&["eval", "--truth", &ta, "--pred", &pa]);
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.lines().next().unwrap().contains("hamming"), "{text}");
+    assert!(text.contains("pooled") && text.contains("0.2000"), "{text}");
+    // Mismatched lengths are an error naming both files, exit 2.
+    let out = articulate(&[
+        "eval",
+        "--truth",
+        &ta,
+        "--pred",
+        &truth.join("b.labels").display().to_string(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("has 5 labels but") && err.contains("b.labels has 4"),
+        "{err}"
+    );
+    let out = articulate(&["eval", "--truth", &ta]);
+    assert_eq!(out.status.code(), Some(2));
+}
+
+#[test]
+fn unit_motion_events_by_concordance_rate() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = write(
+        dir.path(),
+        "s.json",
+        r#"{"segments":[{"start":0,"end":10},{"start":10,"end":20},{"start":30,"end":40}]}"#,
+    );
+    let e = write(
+        dir.path(),
+        "ev.jsonl",
+        "{\"stream\":0,\"keyword\":1,\"letters\":[3,4],\"start_frame\":0,\"end_frame\":9,\"start_ns\":0,\"end_ns\":9}\n\
+         {\"stream\":0,\"keyword\":2,\"letters\":[5],\"start_frame\":12,\"end_frame\":20,\"start_ns\":0,\"end_ns\":1}\n\
+         {\"stream\":0,\"keyword\":1,\"letters\":[3,4],\"start_frame\":50,\"end_frame\":60,\"start_ns\":0,\"end_ns\":1}\n",
+    );
+    let json = stdout_json(&articulate(&[
+        "eval",
+        "--truth-segments",
+        &s,
+        "--events",
+        &e,
+        "--json",
+    ]));
+    // r_c 18/19 and 16/18 = 8/9: two matches of three events and three segments.
+    assert_eq!(json["matched"], 2);
+    assert!((json["precision"].as_f64().unwrap() - 2.0 / 3.0).abs() < 1e-12);
+    assert!((json["recall"].as_f64().unwrap() - 2.0 / 3.0).abs() < 1e-12);
+    let mean = (18.0 / 19.0 + 8.0 / 9.0) / 2.0;
+    assert!((json["mean_rc"].as_f64().unwrap() - mean).abs() < 1e-12);
+    // A threshold above 8/9 keeps one match.
+    let json = stdout_json(&articulate(&[
+        "eval",
+        "--truth-segments",
+        &s,
+        "--events",
+        &e,
+        "--min-rc",
+        "0.9",
+        "--json",
+    ]));
+    assert_eq!(json["matched"], 1);
+    let out = articulate(&[
+        "eval",
+        "--truth-segments",
+        &s,
+        "--events",
+        &e,
+        "--min-rc",
+        "2",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+}
+
+#[test]
+fn segment_baselines_write_labels_that_eval_scores() {
+    // Two well-separated regimes in 2-D, 60 frames each, alternating: every model finds them.
+    let dir = tempfile::tempdir().unwrap();
+    let mut csv = String::new();
+    let mut truth = String::new();
+    for t in 0..240 {
+        let k = (t / 60) % 2;
+        let wobble = ((t * 7919) % 13) as f64 / 13.0 - 0.5;
+        let (x, y) = if k == 0 {
+            (wobble, 1.0 - wobble)
+        } else {
+            (10.0 + wobble, -8.0 + wobble)
+        };
+        csv.push_str(&format!("{x},{y}\n"));
+        truth.push_str(&format!("{k}\n"));
+    }
+    let data = write(dir.path(), "run.csv", &csv);
+    let truth_dir = dir.path().join("truth");
+    std::fs::create_dir_all(&truth_dir).unwrap();
+    write(&truth_dir, "run.labels", &truth);
+    for model in ["ml-hmm", "bayes-hmm", "sticky-hdp"] {
+        let labels = dir.path().join(model);
+        let out_json = dir.path().join(format!("{model}.json"));
+        let out = articulate(&[
+            "segment",
+            &data,
+            "--model",
+            model,
+            "--states",
+            "2",
+            "--truncation",
+            "5",
+            "--sweeps",
+            "15",
+            "--labels-dir",
+            &labels.display().to_string(),
+            "--out",
+            &out_json.display().to_string(),
+        ]);
+        assert!(
+            out.status.success(),
+            "{model}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let result: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&out_json).unwrap()).unwrap();
+        assert_eq!(result["kind"], model);
+        assert_eq!(result["trace"].as_array().unwrap().len(), 15);
+        assert!(result["trace"][14]["ln_lik"].as_f64().unwrap().is_finite());
+        let json = stdout_json(&articulate(&[
+            "eval",
+            "--truth-dir",
+            &truth_dir.display().to_string(),
+            "--pred-dir",
+            &labels.display().to_string(),
+            "--json",
+        ]));
+        assert!(json["hamming"].as_f64().unwrap() < 0.05, "{model}: {json}");
+    }
+}
