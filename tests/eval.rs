@@ -194,4 +194,32 @@ fn segment_baselines_write_labels_that_eval_scores() {
         ]));
         assert!(json["hamming"].as_f64().unwrap() < 0.05, "{model}: {json}");
     }
+    // The report, with the true labels beneath; a truth file of the wrong length is an error.
+    let report = dir.path().join("report.html");
+    let truth_arg = truth_dir.display().to_string();
+    let args = [
+        "segment",
+        &data,
+        "--sweeps",
+        "5",
+        "--truncation",
+        "5",
+        "--report",
+        report.to_str().unwrap(),
+        "--truth-dir",
+        &truth_arg,
+    ];
+    let out = articulate(&args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stderr).contains("Hamming"));
+    let html = std::fs::read_to_string(&report).unwrap();
+    assert!(html.contains("<h3>run ") && html.contains("<title>true label 1"));
+    write(&truth_dir, "run.labels", "0\n1\n");
+    let out = articulate(&args);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("has 2 labels but"));
 }

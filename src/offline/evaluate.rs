@@ -228,6 +228,27 @@ pub fn score_labels(files: &[(String, Vec<i64>, Vec<i64>)]) -> LabelReport {
     }
 }
 
+/// Scores a segmentation's labels against the recordings' true labels where known (`None`
+/// when no recording has them).
+pub fn score_recordings(
+    names: &[&str],
+    truth: &[Option<Vec<i64>>],
+    labels: &[Vec<u32>],
+) -> Option<LabelReport> {
+    let files: Vec<(String, Vec<i64>, Vec<i64>)> = names
+        .iter()
+        .zip(truth)
+        .zip(labels)
+        .filter_map(|((name, t), z)| {
+            t.as_ref().map(|t| {
+                let pred = z.iter().map(|&s| i64::from(s)).collect();
+                (name.to_string(), t.clone(), pred)
+            })
+        })
+        .collect();
+    (!files.is_empty()).then(|| score_labels(&files))
+}
+
 /// Reads and scores the pairs.
 pub fn evaluate_labels(pairs: &[LabelPair]) -> Result<LabelReport, EvalError> {
     if pairs.is_empty() {

@@ -242,13 +242,13 @@ pub fn segment(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::metrics::hamming_error;
     use crate::model::baum_welch::planted_hmm;
 
-    /// Two recordings of one planted 4-state HMM in 3 dimensions.
-    fn recordings() -> (Vec<Recording>, Vec<i64>) {
+    /// Two recordings of one planted 4-state HMM in 3 dimensions, and the true labels of both.
+    pub(crate) fn recordings() -> (Vec<Recording>, Vec<i64>) {
         let means = vec![
             vec![0.0, 0.0, 0.0],
             vec![4.0, 0.0, 1.0],
@@ -274,7 +274,7 @@ mod tests {
         )
     }
 
-    fn run(kind: ModelKind, states: usize) -> (Segmentation, f64) {
+    pub(crate) fn run(kind: ModelKind, states: usize) -> (Segmentation, f64) {
         let (recs, truth) = recordings();
         let mut config = Config::default();
         config.reduce.dims = 3;

@@ -7,6 +7,8 @@ use std::process::ExitCode;
 use anyhow::Context;
 use articulate::config::{Config, ModelKind};
 use articulate::frame::read_all_with;
+use articulate::offline::evaluate::{read_labels, score_recordings};
+use articulate::offline::report::{ReportInput, write_report};
 use articulate::offline::segment::segment;
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -43,6 +45,13 @@ pub struct SegmentArgs {
     /// Write DIR/<file stem>.labels: one state label per input frame.
     #[arg(long)]
     pub labels_dir: Option<PathBuf>,
+    /// Write a self-contained HTML report (SVG plots: trace, transition matrix, timelines).
+    #[arg(long, value_name = "REPORT.html")]
+    pub report: Option<PathBuf>,
+    /// A directory of true <stem>.labels: the report draws them beneath the states and the
+    /// summary scores against them.
+    #[arg(long, value_name = "DIR")]
+    pub truth_dir: Option<PathBuf>,
     /// How input files become frames.
     #[command(flatten)]
     pub input: InputArgs,
@@ -95,6 +104,42 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
         let json = serde_json::to_string_pretty(&result)?;
         std::fs::write(out, json).with_context(|| format!("cannot write {}", out.display()))?;
     }
+    let truth = match &args.truth_dir {
+        Some(dir) => recordings
+            .iter()
+            .map(|r| {
+                let path = dir.join(format!("{}.labels", r.name));
+                let t = read_labels(&path)?;
+                if t.len() != r.n_frames() {
+                    anyhow::bail!(
+                        "{} has {} labels but {} has {} frames",
+                        path.display(),
+                        t.len(),
+                        r.path.display(),
+                        r.n_frames()
+                    );
+                }
+                Ok(Some(t))
+            })
+            .collect::<anyhow::Result<Vec<_>>>()?,
+        None => vec![None; recordings.len()],
+    };
+    let names: Vec<&str> = recordings.iter().map(|r| r.name.as_str()).collect();
+    if let Some(path) = &args.report {
+        let input = ReportInput {
+            title: format!("articulate segment: {}", names.join(", ")),
+            segmentation: &result,
+            truth: truth.clone(),
+            frame_rate_hz: args.input.rate.or(recordings[0].frame_rate_hz),
+            chunker: None,
+        };
+        let file = std::fs::File::create(path)
+            .with_context(|| format!("cannot create {}", path.display()))?;
+        let mut w = std::io::BufWriter::new(file);
+        write_report(&input, &mut w)
+            .and_then(|()| w.flush())
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
     let mut err = std::io::stderr().lock();
     writeln!(
         err,
@@ -108,5 +153,19 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
         result.best_sweep,
         1e3 * result.seconds_per_sweep
     )?;
+    if let Some(report) = score_recordings(&names, &truth, &result.labels) {
+        let s = report.pooled;
+        writeln!(
+            err,
+            "against {}: Hamming {:.4}, many-to-one {:.4} ({} true labels, {} states)",
+            args.truth_dir
+                .as_ref()
+                .map_or(String::new(), |d| d.display().to_string()),
+            s.hamming,
+            s.many_to_one,
+            s.true_labels,
+            s.pred_labels
+        )?;
+    }
     Ok(ExitCode::SUCCESS)
 }

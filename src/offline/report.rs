@@ -1,0 +1,772 @@
+//! `segment --report`: one self-contained HTML file with inline SVG plots of a segmentation.
+//!
+//! Sections, each drawn only when its data is there: a summary (and the Hamming error when true
+//! labels are given); states used and ln p(y) per sweep; the transition matrix of the reported
+//! sample as a heat map over the states in use; a timeline per recording with a colour per
+//! state, keyword occurrences above it and the true labels beneath it (each true label drawn in
+//! the colour of the state the optimal one-to-one matching pairs it with, so agreement shows as
+//! matching colours; unmatched true labels are hatched grey); and, from the chunker, the
+//! description length per chunker sweep and a table of keywords with their durations.
+//!
+//! Nothing is fetched: no script, no stylesheet, no font from elsewhere.
+
+use std::fmt::Write as _;
+use std::io::Write;
+
+use crate::metrics::{Confusion, max_weight_matching};
+use crate::offline::evaluate::score_recordings;
+use crate::offline::segment::Segmentation;
+
+/// The chunker's part of the report (filled in by the pipeline that runs the chunker).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ChunkerReport {
+    /// Description length L(d) + L(dict) in bits after each chunker sweep, as
+    /// (sweep, corpus bits, dictionary bits).
+    pub description_length: Vec<(usize, f64, f64)>,
+    /// The keywords (unit motions) with every occurrence.
+    pub keywords: Vec<KeywordReport>,
+}
+
+/// One keyword of the report.
+#[derive(Debug, Clone, PartialEq)]
+pub struct KeywordReport {
+    /// The keyword's id.
+    pub id: u64,
+    /// Its letters (state labels, repeats removed).
+    pub letters: Vec<u32>,
+    /// (recording index, start frame, end frame exclusive) of each occurrence.
+    pub occurrences: Vec<(usize, u64, u64)>,
+}
+
+/// What the report draws.
+#[derive(Debug, Clone)]
+pub struct ReportInput<'a> {
+    /// The page's title.
+    pub title: String,
+    /// The segmentation (trace, reported sample, labels).
+    pub segmentation: &'a Segmentation,
+    /// True labels per recording (same order as the segmentation's), where known.
+    pub truth: Vec<Option<Vec<i64>>>,
+    /// Frames per second, for time axes in seconds (frames otherwise).
+    pub frame_rate_hz: Option<f64>,
+    /// The chunker's sweeps and keywords, when it ran.
+    pub chunker: Option<ChunkerReport>,
+}
+
+/// 20 distinguishable colours (Tableau 20 reordered so neighbours in the list differ).
+const PALETTE: [&str; 20] = [
+    "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f",
+    "#bcbd22", "#17becf", "#aec7e8", "#ffbb78", "#98df8a", "#ff9896", "#c5b0d5", "#c49c94",
+    "#f7b6d2", "#c7c7c7", "#dbdb8d", "#9edae5",
+];
+
+/// Escapes text for HTML and SVG.
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+/// About `n` round tick values covering [lo, hi].
+fn ticks(lo: f64, hi: f64, n: usize) -> Vec<f64> {
+    if !lo.is_finite() || !hi.is_finite() || hi <= lo {
+        return vec![lo];
+    }
+    let raw = (hi - lo) / n.max(1) as f64;
+    let mag = 10f64.powf(raw.log10().floor());
+    let step = [1.0, 2.0, 5.0, 10.0]
+        .iter()
+        .map(|m| m * mag)
+        .find(|s| *s >= raw)
+        .unwrap_or(10.0 * mag);
+    let first = (lo / step).ceil() * step;
+    let mut out = Vec::new();
+    let mut v = first;
+    while v <= hi + step * 1e-9 {
+        out.push(if v.abs() < step * 1e-9 { 0.0 } else { v });
+        v += step;
+    }
+    out
+}
+
+fn fmt_tick(v: f64) -> String {
+    let a = v.abs();
+    if a >= 1e5 {
+        format!("{v:.3e}")
+    } else if a >= 10.0 || v == v.round() {
+        format!("{v:.0}")
+    } else {
+        format!("{v:.2}")
+    }
+}
+
+/// A line chart of y against x (points joined), with axes, ticks and a title.
+fn line_chart(title: &str, x_label: &str, series: &[(f64, f64)], colour: &str) -> String {
+    let (w, h) = (460.0, 240.0);
+    let (left, right, top, bottom) = (70.0, 15.0, 28.0, 40.0);
+    let mut s = String::new();
+    let _ = write!(
+        s,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" role="img"><title>{t}</title><text x="{cx}" y="18" class="ct">{t}</text>"#,
+        t = esc(title),
+        cx = w / 2.0
+    );
+    let finite: Vec<(f64, f64)> = series
+        .iter()
+        .copied()
+        .filter(|(x, y)| x.is_finite() && y.is_finite())
+        .collect();
+    if finite.is_empty() {
+        s.push_str("</svg>");
+        return s;
+    }
+    let (mut x0, mut x1) = (f64::INFINITY, f64::NEG_INFINITY);
+    let (mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY);
+    for &(x, y) in &finite {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    if x1 <= x0 {
+        x1 = x0 + 1.0;
+    }
+    if y1 <= y0 {
+        let pad = y0.abs().max(1.0) * 0.05;
+        y0 -= pad;
+        y1 += pad;
+    } else {
+        let pad = (y1 - y0) * 0.05;
+        y0 -= pad;
+        y1 += pad;
+    }
+    let px = |x: f64| left + (x - x0) / (x1 - x0) * (w - left - right);
+    let py = |y: f64| h - bottom - (y - y0) / (y1 - y0) * (h - top - bottom);
+    let _ = write!(
+        s,
+        r#"<rect x="{left}" y="{top}" width="{pw}" height="{ph}" class="frame"/>"#,
+        pw = w - left - right,
+        ph = h - top - bottom
+    );
+    for t in ticks(y0, y1, 5) {
+        let y = py(t);
+        let _ = write!(
+            s,
+            r#"<line x1="{left}" x2="{x2}" y1="{y:.1}" y2="{y:.1}" class="grid"/><text x="{tx}" y="{ty:.1}" class="yt">{v}</text>"#,
+            x2 = w - right,
+            tx = left - 5.0,
+            ty = y + 4.0,
+            v = fmt_tick(t)
+        );
+    }
+    for t in ticks(x0, x1, 6) {
+        let x = px(t);
+        let _ = write!(
+            s,
+            r#"<line x1="{x:.1}" x2="{x:.1}" y1="{yb}" y2="{yt}" class="tick"/><text x="{x:.1}" y="{ty}" class="xt">{v}</text>"#,
+            yb = h - bottom,
+            yt = h - bottom + 4.0,
+            ty = h - bottom + 16.0,
+            v = fmt_tick(t)
+        );
+    }
+    let _ = write!(
+        s,
+        r#"<text x="{cx}" y="{y}" class="xl">{l}</text>"#,
+        cx = left + (w - left - right) / 2.0,
+        y = h - 6.0,
+        l = esc(x_label)
+    );
+    let pts: Vec<String> = finite
+        .iter()
+        .map(|&(x, y)| format!("{:.1},{:.1}", px(x), py(y)))
+        .collect();
+    let _ = write!(
+        s,
+        r#"<polyline points="{}" fill="none" stroke="{colour}" stroke-width="1.8"/>"#,
+        pts.join(" ")
+    );
+    if finite.len() <= 60 {
+        for &(x, y) in &finite {
+            let _ = write!(
+                s,
+                r#"<circle cx="{:.1}" cy="{:.1}" r="2.2" fill="{colour}"><title>{}: {}</title></circle>"#,
+                px(x),
+                py(y),
+                fmt_tick(x),
+                y
+            );
+        }
+    }
+    s.push_str("</svg>");
+    s
+}
+
+/// White to dark blue.
+fn heat_colour(v: f64) -> String {
+    let v = v.clamp(0.0, 1.0).sqrt();
+    let lerp = |a: f64, b: f64| (a + (b - a) * v).round() as u8;
+    format!(
+        "#{:02x}{:02x}{:02x}",
+        lerp(247.0, 8.0),
+        lerp(251.0, 48.0),
+        lerp(255.0, 107.0)
+    )
+}
+
+/// The transition matrix over the given states as a heat map (colour ∝ √π so small
+/// off-diagonal mass stays visible).
+fn heat_map(pi: &[Vec<f64>], states: &[usize]) -> String {
+    let n = states.len();
+    let cell = if n <= 15 {
+        28.0
+    } else {
+        (560.0 / n as f64).max(10.0)
+    };
+    let (left, top) = (44.0, 44.0);
+    let (w, h) = (left + cell * n as f64 + 90.0, top + cell * n as f64 + 20.0);
+    let mut s = String::new();
+    let _ = write!(
+        s,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" role="img"><title>transition matrix</title><text x="{left}" y="14" class="lt">to state →</text><text x="12" y="{ly}" class="lt" transform="rotate(-90 12 {ly})">from state →</text>"#,
+        ly = top + cell * n as f64 / 2.0
+    );
+    for (i, &k) in states.iter().enumerate() {
+        let c = left + cell * (i as f64 + 0.5);
+        let _ = write!(
+            s,
+            r#"<text x="{c:.1}" y="{y}" class="xt">{k}</text><text x="{x}" y="{cy:.1}" class="yt">{k}</text>"#,
+            y = top - 6.0,
+            x = left - 5.0,
+            cy = top + cell * (i as f64 + 0.5) + 4.0
+        );
+    }
+    for (i, &j) in states.iter().enumerate() {
+        for (col, &k) in states.iter().enumerate() {
+            let v = pi.get(j).and_then(|r| r.get(k)).copied().unwrap_or(0.0);
+            let _ = write!(
+                s,
+                r#"<rect x="{x:.1}" y="{y:.1}" width="{cell:.1}" height="{cell:.1}" fill="{f}"><title>π[{j}→{k}] = {v:.4}</title></rect>"#,
+                x = left + cell * col as f64,
+                y = top + cell * i as f64,
+                f = heat_colour(v)
+            );
+            if cell >= 26.0 && v >= 0.005 {
+                let _ = write!(
+                    s,
+                    r#"<text x="{x:.1}" y="{y:.1}" class="cell" fill="{tc}">{v:.2}</text>"#,
+                    x = left + cell * (col as f64 + 0.5),
+                    y = top + cell * (i as f64 + 0.5) + 3.5,
+                    tc = if v > 0.3 { "#fff" } else { "#222" }
+                );
+            }
+        }
+    }
+    // Colour bar.
+    let bx = left + cell * n as f64 + 20.0;
+    let bh = (cell * n as f64).max(60.0);
+    for step in 0..50 {
+        let v = 1.0 - step as f64 / 50.0;
+        let _ = write!(
+            s,
+            r#"<rect x="{bx}" y="{y:.1}" width="14" height="{hh:.2}" fill="{f}"/>"#,
+            y = top + bh * step as f64 / 50.0,
+            hh = bh / 50.0 + 0.5,
+            f = heat_colour(v)
+        );
+    }
+    for v in [1.0f64, 0.5, 0.1, 0.0] {
+        let y = top + bh * (1.0 - v.sqrt());
+        let _ = write!(
+            s,
+            r#"<text x="{x}" y="{y:.1}" class="lt">{v}</text>"#,
+            x = bx + 18.0,
+            y = y + 4.0
+        );
+    }
+    s.push_str("</svg>");
+    s
+}
+
+/// Runs of equal labels: (start, end exclusive, label).
+fn runs<T: Copy + PartialEq>(z: &[T]) -> Vec<(usize, usize, T)> {
+    let mut out = Vec::new();
+    let mut start = 0;
+    for t in 1..=z.len() {
+        if t == z.len() || z[t] != z[start] {
+            out.push((start, t, z[start]));
+            start = t;
+        }
+    }
+    out
+}
+
+/// Colours: each state in use gets a palette entry in order; each true label the colour of its
+/// matched state (or `None`, drawn hatched).
+struct Colours {
+    state: Vec<&'static str>,
+    truth: Vec<(i64, Option<&'static str>)>,
+}
+
+impl Colours {
+    fn new(seg: &Segmentation, truth: &[Option<Vec<i64>>]) -> Self {
+        let l = seg.model.truncation;
+        let mut state = vec!["#000000"; l];
+        for (i, &k) in seg.model.states_used.iter().enumerate() {
+            if k < l {
+                state[k] = PALETTE[i % PALETTE.len()];
+            }
+        }
+        let (mut t_all, mut p_all) = (Vec::new(), Vec::new());
+        for (t, z) in truth.iter().zip(&seg.labels) {
+            if let Some(t) = t {
+                t_all.extend_from_slice(t);
+                p_all.extend(z.iter().map(|&s| i64::from(s)));
+            }
+        }
+        let mut truth_colours = Vec::new();
+        if !t_all.is_empty() {
+            let c = Confusion::new(&t_all, &p_all);
+            let m = max_weight_matching(&c.counts);
+            for (i, &label) in c.truth_labels.iter().enumerate() {
+                let colour = m[i]
+                    .filter(|&j| c.counts[i][j] > 0)
+                    .and_then(|j| usize::try_from(c.pred_labels[j]).ok())
+                    .and_then(|k| state.get(k).copied());
+                truth_colours.push((label, colour));
+            }
+        }
+        Self {
+            state,
+            truth: truth_colours,
+        }
+    }
+
+    fn of_truth(&self, label: i64) -> Option<&'static str> {
+        self.truth
+            .iter()
+            .find(|(l, _)| *l == label)
+            .and_then(|(_, c)| *c)
+    }
+}
+
+/// One recording's timeline: keyword occurrences, the states, the true labels.
+fn timeline(
+    name: &str,
+    z: &[u32],
+    truth: Option<&[i64]>,
+    occurrences: &[(u64, u64, u64)],
+    colours: &Colours,
+    rate: Option<f64>,
+    max_frames: usize,
+) -> String {
+    let (left, right) = (10.0, 20.0);
+    let width = 1000.0;
+    let scale = (width - left - right) / max_frames.max(1) as f64;
+    let kw_h = if occurrences.is_empty() { 0.0 } else { 22.0 };
+    let row_h = 26.0;
+    let top = 4.0 + kw_h;
+    let truth_top = top + row_h + 4.0;
+    let axis_y = truth_top + if truth.is_some() { row_h + 4.0 } else { 0.0 };
+    let h = axis_y + 24.0;
+    let mut s = String::new();
+    let _ = write!(
+        s,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{h}" viewBox="0 0 {width} {h}" role="img"><title>{n}</title>"#,
+        n = esc(name)
+    );
+    for &(id, a, b) in occurrences {
+        let x = left + a as f64 * scale;
+        let ww = ((b - a) as f64 * scale).max(1.0);
+        let _ = write!(
+            s,
+            r##"<g><title>keyword {id}: frames {a}-{b}</title><rect x="{x:.1}" y="6" width="{ww:.1}" height="12" rx="3" class="kw"/><text x="{tx:.1}" y="16" class="kwt">{id}</text></g>"##,
+            tx = x + ww / 2.0
+        );
+    }
+    for (a, b, k) in runs(z) {
+        let fill = colours.state.get(k as usize).copied().unwrap_or("#000");
+        let _ = write!(
+            s,
+            r#"<rect x="{x:.2}" y="{top}" width="{ww:.2}" height="{row_h}" fill="{fill}"><title>state {k}: frames {a}-{b}</title></rect>"#,
+            x = left + a as f64 * scale,
+            ww = (b - a) as f64 * scale
+        );
+    }
+    if let Some(t) = truth {
+        for (a, b, label) in runs(t) {
+            let fill = colours
+                .of_truth(label)
+                .map_or_else(|| "url(#hatch)".to_string(), str::to_string);
+            let _ = write!(
+                s,
+                r#"<rect x="{x:.2}" y="{truth_top}" width="{ww:.2}" height="{row_h}" fill="{fill}"><title>true label {label}: frames {a}-{b}</title></rect>"#,
+                x = left + a as f64 * scale,
+                ww = (b - a) as f64 * scale
+            );
+            if (b - a) as f64 * scale > 24.0 {
+                let _ = write!(
+                    s,
+                    r#"<text x="{x:.1}" y="{y}" class="tl">{label}</text>"#,
+                    x = left + (a + b) as f64 * scale / 2.0,
+                    y = truth_top + row_h / 2.0 + 4.0
+                );
+            }
+        }
+    }
+    let n = z.len();
+    let _ = write!(
+        s,
+        r#"<line x1="{left}" x2="{x2:.1}" y1="{axis_y}" y2="{axis_y}" class="tick"/>"#,
+        x2 = left + n as f64 * scale
+    );
+    let (unit_scale, unit) = match rate {
+        Some(r) if r > 0.0 => (1.0 / r, "s"),
+        _ => (1.0, "frames"),
+    };
+    for t in ticks(0.0, n as f64 * unit_scale, 10) {
+        let x = left + t / unit_scale * scale;
+        let _ = write!(
+            s,
+            r#"<line x1="{x:.1}" x2="{x:.1}" y1="{axis_y}" y2="{y2}" class="tick"/><text x="{x:.1}" y="{ty}" class="xt">{v}</text>"#,
+            y2 = axis_y + 4.0,
+            ty = axis_y + 16.0,
+            v = fmt_tick(t)
+        );
+    }
+    let _ = write!(
+        s,
+        r#"<text x="{x}" y="{y}" class="lt" text-anchor="end">{unit}</text>"#,
+        x = width - 2.0,
+        y = axis_y + 16.0
+    );
+    s.push_str("</svg>");
+    s
+}
+
+const STYLE: &str = "body{font:14px/1.4 system-ui,-apple-system,'Segoe UI',sans-serif;margin:24px;color:#222;max-width:1060px}\
+h1{font-size:22px;margin:0 0 4px}h2{font-size:17px;margin:26px 0 8px;border-bottom:1px solid #ddd;padding-bottom:3px}\
+h3{font-size:14px;margin:12px 0 2px;font-weight:600}\
+table{border-collapse:collapse;font-variant-numeric:tabular-nums}td,th{padding:3px 10px;border-bottom:1px solid #eee;text-align:right}\
+th{background:#f5f5f5}td.l,th.l{text-align:left}.row{display:flex;flex-wrap:wrap;gap:16px}\
+.ct{font-size:13px;font-weight:600;text-anchor:middle}.xt{font-size:10px;text-anchor:middle;fill:#444}\
+.yt{font-size:10px;text-anchor:end;fill:#444}.xl{font-size:11px;text-anchor:middle;fill:#444}.lt{font-size:11px;fill:#444}\
+.cell{font-size:9px;text-anchor:middle}.tl{font-size:10px;text-anchor:middle;fill:#fff;font-weight:600}\
+.frame{fill:none;stroke:#bbb}.grid{stroke:#eee}.tick{stroke:#888}.kw{fill:#333}.kwt{font-size:9px;fill:#fff;text-anchor:middle}\
+.legend span{display:inline-block;margin:0 10px 4px 0;font-size:12px}.legend i{display:inline-block;width:12px;height:12px;margin-right:4px;vertical-align:-1px}\
+.muted{color:#666}";
+
+/// Writes the report.
+pub fn write_report(input: &ReportInput<'_>, w: &mut impl Write) -> std::io::Result<()> {
+    let seg = input.segmentation;
+    let colours = Colours::new(seg, &input.truth);
+    let mut h = String::new();
+    let _ = write!(
+        h,
+        "<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>{t}</title><style>{STYLE}</style></head><body>\
+         <svg width=\"0\" height=\"0\" style=\"position:absolute\"><defs><pattern id=\"hatch\" width=\"6\" height=\"6\" patternUnits=\"userSpaceOnUse\" patternTransform=\"rotate(45)\"><rect width=\"6\" height=\"6\" fill=\"#ddd\"/><line x1=\"0\" y1=\"0\" x2=\"0\" y2=\"6\" stroke=\"#999\" stroke-width=\"2\"/></pattern></defs></svg>\
+         <h1>{t}</h1>",
+        t = esc(&input.title)
+    );
+
+    // Summary.
+    let frames: usize = seg.recordings.iter().map(|r| r.frames).sum();
+    let kind = serde_json::to_value(seg.kind)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_string))
+        .unwrap_or_default();
+    let _ = write!(
+        h,
+        "<p class=\"muted\">model <b>{kind}</b> · {n} recording(s), {frames} frames · {di} → {do_} dims ({ev:.1}% variance) · \
+         {used} states used of {l} · reported sweep {best} of {sweeps} · seed {seed} · {ms:.1} ms/sweep</p>",
+        n = seg.recordings.len(),
+        di = seg.reduction.dims_in,
+        do_ = seg.reduction.dims_out,
+        ev = 100.0 * seg.reduction.explained_total,
+        used = seg.model.states_used.len(),
+        l = seg.model.truncation,
+        best = seg.best_sweep,
+        sweeps = seg.trace.len(),
+        seed = seg.seed,
+        ms = 1e3 * seg.seconds_per_sweep
+    );
+    let names: Vec<&str> = seg.recordings.iter().map(|r| r.name.as_str()).collect();
+    if let Some(report) = score_recordings(&names, &input.truth, &seg.labels) {
+        h.push_str("<table><tr><th class=\"l\">recording</th><th>frames</th><th>true labels</th><th>states</th><th>Hamming</th><th>many-to-one</th></tr>");
+        let rows = report
+            .per_file
+            .iter()
+            .map(|f| (f.name.as_str(), &f.score))
+            .chain(std::iter::once(("all (one matching)", &report.pooled)));
+        for (name, s) in rows {
+            let _ = write!(
+                h,
+                "<tr><td class=\"l\">{}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.3}</td><td>{:.3}</td></tr>",
+                esc(name),
+                s.frames,
+                s.true_labels,
+                s.pred_labels,
+                s.hamming,
+                s.many_to_one
+            );
+        }
+        h.push_str("</table>");
+    }
+
+    // Trace.
+    h.push_str("<h2>Sampler trace</h2><div class=\"row\">");
+    let states: Vec<(f64, f64)> = seg
+        .trace
+        .iter()
+        .map(|r| (r.sweep as f64, r.trace.states_used as f64))
+        .collect();
+    let ln_lik: Vec<(f64, f64)> = seg
+        .trace
+        .iter()
+        .map(|r| (r.sweep as f64, r.trace.ln_lik))
+        .collect();
+    h.push_str(&line_chart("states used", "sweep", &states, "#d62728"));
+    h.push_str(&line_chart(
+        "log-likelihood ln p(y)",
+        "sweep",
+        &ln_lik,
+        "#1f77b4",
+    ));
+    h.push_str("</div>");
+
+    // Chunker trace.
+    if let Some(ch) = input
+        .chunker
+        .as_ref()
+        .filter(|c| !c.description_length.is_empty())
+    {
+        h.push_str("<h2>Chunker: description length</h2><div class=\"row\">");
+        let total: Vec<(f64, f64)> = ch
+            .description_length
+            .iter()
+            .map(|&(s, c, d)| (s as f64, c + d))
+            .collect();
+        let corpus: Vec<(f64, f64)> = ch
+            .description_length
+            .iter()
+            .map(|&(s, c, _)| (s as f64, c))
+            .collect();
+        let dict: Vec<(f64, f64)> = ch
+            .description_length
+            .iter()
+            .map(|&(s, _, d)| (s as f64, d))
+            .collect();
+        h.push_str(&line_chart(
+            "L(d) + L(dict), bits",
+            "chunker sweep",
+            &total,
+            "#2ca02c",
+        ));
+        h.push_str(&line_chart(
+            "corpus L(d), bits",
+            "chunker sweep",
+            &corpus,
+            "#9467bd",
+        ));
+        h.push_str(&line_chart(
+            "dictionary L(dict), bits",
+            "chunker sweep",
+            &dict,
+            "#8c564b",
+        ));
+        h.push_str("</div>");
+    }
+
+    // Transition matrix.
+    let _ = write!(
+        h,
+        "<h2>Transition matrix π of the reported sample</h2><p class=\"muted\">Rows and columns: the {} states in use; colour ∝ √π.</p>",
+        seg.model.states_used.len()
+    );
+    h.push_str(&heat_map(&seg.model.pi, &seg.model.states_used));
+
+    // Timelines.
+    h.push_str("<h2>Timelines</h2><p class=\"muted\">");
+    h.push_str(if input.truth.iter().any(Option::is_some) {
+        "Top: inferred states; beneath: true labels, each in the colour of the state matched to it (hatched: no state matched)."
+    } else {
+        "Inferred states (give --truth-dir to draw the true labels beneath)."
+    });
+    if input
+        .chunker
+        .as_ref()
+        .is_some_and(|c| !c.keywords.is_empty())
+    {
+        h.push_str(" Black bars above: keyword occurrences.");
+    }
+    h.push_str("</p><div class=\"legend\">");
+    for &k in &seg.model.states_used {
+        let _ = write!(
+            h,
+            "<span><i style=\"background:{}\"></i>{k}</span>",
+            colours.state.get(k).copied().unwrap_or("#000")
+        );
+    }
+    h.push_str("</div>");
+    let max_frames = seg.labels.iter().map(Vec::len).max().unwrap_or(1);
+    for (i, (rec, z)) in seg.recordings.iter().zip(&seg.labels).enumerate() {
+        let occ: Vec<(u64, u64, u64)> = input
+            .chunker
+            .iter()
+            .flat_map(|c| &c.keywords)
+            .flat_map(|k| {
+                k.occurrences
+                    .iter()
+                    .filter(move |o| o.0 == i)
+                    .map(move |o| (k.id, o.1, o.2))
+            })
+            .collect();
+        let _ = write!(
+            h,
+            "<h3>{} <span class=\"muted\">({} frames)</span></h3>",
+            esc(&rec.name),
+            rec.frames
+        );
+        h.push_str(&timeline(
+            &rec.name,
+            z,
+            input.truth.get(i).and_then(|t| t.as_deref()),
+            &occ,
+            &colours,
+            input.frame_rate_hz,
+            max_frames,
+        ));
+    }
+
+    // Keywords.
+    if let Some(ch) = input.chunker.as_ref().filter(|c| !c.keywords.is_empty()) {
+        h.push_str("<h2>Keywords (unit motions)</h2><table><tr><th>id</th><th class=\"l\">letters</th><th>occurrences</th><th>shortest</th><th>mean</th><th>longest</th><th>shortest/longest</th></tr>");
+        let unit = |frames: f64| match input.frame_rate_hz {
+            Some(r) if r > 0.0 => format!("{:.2} s", frames / r),
+            _ => format!("{frames:.0} frames"),
+        };
+        for k in &ch.keywords {
+            let d: Vec<f64> = k.occurrences.iter().map(|o| (o.2 - o.1) as f64).collect();
+            let (lo, hi) = d
+                .iter()
+                .fold((f64::INFINITY, 0.0f64), |(a, b), &x| (a.min(x), b.max(x)));
+            let mean = d.iter().sum::<f64>() / d.len().max(1) as f64;
+            let letters: Vec<String> = k
+                .letters
+                .iter()
+                .map(|&l| {
+                    format!(
+                        "<span style=\"color:{}\">■</span>{l}",
+                        colours.state.get(l as usize).copied().unwrap_or("#000")
+                    )
+                })
+                .collect();
+            let _ = write!(
+                h,
+                "<tr><td>{}</td><td class=\"l\">{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.2}</td></tr>",
+                k.id,
+                letters.join(" "),
+                d.len(),
+                if d.is_empty() { "-".into() } else { unit(lo) },
+                unit(mean),
+                unit(hi),
+                if hi > 0.0 { lo / hi } else { 0.0 }
+            );
+        }
+        h.push_str("</table>");
+    }
+    h.push_str("</body></html>\n");
+    w.write_all(h.as_bytes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    use crate::config::ModelKind;
+    use crate::offline::segment::tests::{recordings, run};
+
+    fn render(input: &ReportInput<'_>) -> String {
+        let mut out = Vec::new();
+        write_report(input, &mut out).unwrap();
+        String::from_utf8(out).unwrap()
+    }
+
+    #[test]
+    fn sections_appear_when_their_data_is_there() {
+        let (seg, _) = run(ModelKind::BayesHmm, 4);
+        let (_, truth) = recordings();
+        let bare = render(&ReportInput {
+            title: "t <1>".into(),
+            segmentation: &seg,
+            truth: vec![None, None],
+            frame_rate_hz: None,
+            chunker: None,
+        });
+        assert!(bare.starts_with("<!DOCTYPE html>") && bare.contains("<title>t &lt;1&gt;</title>"));
+        // Nothing is fetched from elsewhere.
+        assert!(!bare.contains("src=") && !bare.contains("href=") && !bare.contains("@import"));
+        assert_eq!(
+            bare.matches("<h3>").count(),
+            2,
+            "one timeline per recording"
+        );
+        assert!(bare.contains("states used") && bare.contains("Transition matrix"));
+        assert_eq!(
+            bare.matches("<title>π[").count(),
+            16,
+            "4 x 4 heat-map cells"
+        );
+        for absent in [
+            "Hamming",
+            "<title>true label ",
+            "Chunker",
+            "Keywords",
+            "keyword ",
+        ] {
+            assert!(!bare.contains(absent), "{absent} drawn without its data");
+        }
+        let chunker = ChunkerReport {
+            description_length: vec![(1, 900.0, 120.0), (2, 850.0, 110.0)],
+            keywords: vec![KeywordReport {
+                id: 7,
+                letters: vec![0, 2],
+                occurrences: vec![(0, 10, 40), (1, 5, 25)],
+            }],
+        };
+        let full = render(&ReportInput {
+            title: "t".into(),
+            segmentation: &seg,
+            truth: vec![Some(truth[..700].to_vec()), Some(truth[700..].to_vec())],
+            frame_rate_hz: Some(10.0),
+            chunker: Some(chunker),
+        });
+        assert!(full.contains("<th>Hamming</th>") && full.contains("all (one matching)"));
+        assert!(full.contains("<title>true label "));
+        assert!(full.contains("Chunker: description length") && full.contains("L(d) + L(dict)"));
+        assert!(full.contains("<title>keyword 7: frames 10-40</title>"));
+        assert!(full.contains("<title>keyword 7: frames 5-25</title>"));
+        // Durations 30 and 20 frames at 10 fps.
+        assert!(full.contains("<td>2.00 s</td><td>2.50 s</td><td>3.00 s</td><td>0.67</td>"));
+        // Well recovered: every true label takes a state's colour (none hatched).
+        assert!(!full.contains("fill=\"url(#hatch)\""));
+    }
+
+    #[test]
+    fn ticks_are_round_and_cover_the_range() {
+        assert_eq!(ticks(0.0, 100.0, 5), [0.0, 20.0, 40.0, 60.0, 80.0, 100.0]);
+        // (1345 / 5 = 269) rounds up to steps of 500.
+        let t = ticks(-12_345.0, -11_000.0, 5);
+        assert_eq!(t, [-12_000.0, -11_500.0, -11_000.0]);
+        assert!(t[0] >= -12_345.0 && *t.last().unwrap() <= -11_000.0);
+        assert_eq!(ticks(3.0, 3.0, 5), [3.0]);
+    }
+
+    #[test]
+    fn runs_and_escaping() {
+        assert_eq!(runs(&[1, 1, 2, 2, 2, 1]), [(0, 2, 1), (2, 5, 2), (5, 6, 1)]);
+        assert!(runs::<u32>(&[]).is_empty());
+        assert_eq!(esc("a<b & \"c\">"), "a&lt;b &amp; &quot;c&quot;&gt;");
+    }
+}
