@@ -67,6 +67,7 @@ impl MlHmm {
         }
         let g = Gaussian::new(DVector::zeros(n_dims), DMatrix::identity(n_dims, n_dims), 0)?;
         let k = n_states as f64;
+        let table = EmissionTable::new(n_dims, n_states);
         let mut model = Self {
             n_dims,
             n_states,
@@ -74,11 +75,11 @@ impl MlHmm {
             pi: vec![1.0 / k; n_states * n_states],
             pi0: vec![1.0 / k; n_states],
             states: vec![g; n_states],
-            table: EmissionTable::new(n_dims, n_states),
+            row: vec![0.0; table.n_pad()],
+            table,
             ln_e: Vec::new(),
             ln_a: Vec::new(),
             ln_b: Vec::new(),
-            row: vec![0.0; n_states.div_ceil(4) * 4],
             stats: vec![SuffStats::new(n_dims); n_states],
             xi: vec![0.0; n_states * n_states],
             first: vec![0.0; n_states],

@@ -8,6 +8,7 @@
 //! - [`sticky_hdp`]: the model and one blocked Gibbs sweep; [`StickyHdpHmm::finite`] is the
 //!   finite Bayesian HMM baseline.
 //! - [`baum_welch`]: the maximum-likelihood HMM baseline (Baum-Welch from k-means).
+//! - [`synthetic`]: seeded sticky Gaussian HMM data for tests and benchmarks.
 
 pub mod baum_welch;
 pub mod emission;
@@ -15,6 +16,7 @@ pub mod hyper;
 pub mod messages;
 pub mod niw;
 pub mod sticky_hdp;
+pub mod synthetic;
 
 pub use baum_welch::MlHmm;
 pub use niw::{Gaussian, Priors};
