@@ -60,6 +60,20 @@ const PALETTE: [&str; 20] = [
     "#f7b6d2", "#c7c7c7", "#dbdb8d", "#9edae5",
 ];
 
+/// The i-th categorical colour: the palette, then golden-angle hues (so more than 20 states
+/// still get distinct colours).
+fn colour(i: usize) -> String {
+    match PALETTE.get(i) {
+        Some(c) => (*c).to_string(),
+        None => format!(
+            "hsl({:.0},{}%,{}%)",
+            (i as f64 * 137.508) % 360.0,
+            if i.is_multiple_of(2) { 60 } else { 45 },
+            if (i / 2).is_multiple_of(2) { 40 } else { 62 }
+        ),
+    }
+}
+
 /// Escapes text for HTML and SVG.
 fn esc(s: &str) -> String {
     s.replace('&', "&amp;")
@@ -305,17 +319,17 @@ fn runs<T: Copy + PartialEq>(z: &[T]) -> Vec<(usize, usize, T)> {
 /// Colours: each state in use gets a palette entry in order; each true label the colour of its
 /// matched state (or `None`, drawn hatched).
 struct Colours {
-    state: Vec<&'static str>,
-    truth: Vec<(i64, Option<&'static str>)>,
+    state: Vec<String>,
+    truth: Vec<(i64, Option<String>)>,
 }
 
 impl Colours {
     fn new(seg: &Segmentation, truth: &[Option<Vec<i64>>]) -> Self {
         let l = seg.model.truncation;
-        let mut state = vec!["#000000"; l];
+        let mut state = vec!["#000000".to_string(); l];
         for (i, &k) in seg.model.states_used.iter().enumerate() {
             if k < l {
-                state[k] = PALETTE[i % PALETTE.len()];
+                state[k] = colour(i);
             }
         }
         let (mut t_all, mut p_all) = (Vec::new(), Vec::new());
@@ -333,7 +347,7 @@ impl Colours {
                 let colour = m[i]
                     .filter(|&j| c.counts[i][j] > 0)
                     .and_then(|j| usize::try_from(c.pred_labels[j]).ok())
-                    .and_then(|k| state.get(k).copied());
+                    .and_then(|k| state.get(k).cloned());
                 truth_colours.push((label, colour));
             }
         }
@@ -343,11 +357,15 @@ impl Colours {
         }
     }
 
-    fn of_truth(&self, label: i64) -> Option<&'static str> {
+    fn of_truth(&self, label: i64) -> Option<&str> {
         self.truth
             .iter()
             .find(|(l, _)| *l == label)
-            .and_then(|(_, c)| *c)
+            .and_then(|(_, c)| c.as_deref())
+    }
+
+    fn of_state(&self, k: usize) -> &str {
+        self.state.get(k).map_or("#000", String::as_str)
     }
 }
 
@@ -361,7 +379,7 @@ fn timeline(
     rate: Option<f64>,
     max_frames: usize,
 ) -> String {
-    let (left, right) = (10.0, 20.0);
+    let (left, right) = (10.0, 48.0);
     let width = 1000.0;
     let scale = (width - left - right) / max_frames.max(1) as f64;
     let kw_h = if occurrences.is_empty() { 0.0 } else { 22.0 };
@@ -386,7 +404,7 @@ fn timeline(
         );
     }
     for (a, b, k) in runs(z) {
-        let fill = colours.state.get(k as usize).copied().unwrap_or("#000");
+        let fill = colours.of_state(k as usize);
         let _ = write!(
             s,
             r#"<rect x="{x:.2}" y="{top}" width="{ww:.2}" height="{row_h}" fill="{fill}"><title>state {k}: frames {a}-{b}</title></rect>"#,
@@ -437,9 +455,9 @@ fn timeline(
     }
     let _ = write!(
         s,
-        r#"<text x="{x}" y="{y}" class="lt" text-anchor="end">{unit}</text>"#,
-        x = width - 2.0,
-        y = axis_y + 16.0
+        r#"<text x="{x:.1}" y="{y}" class="lt">{unit}</text>"#,
+        x = left + n as f64 * scale + 8.0,
+        y = axis_y + 4.0
     );
     s.push_str("</svg>");
     s
@@ -452,7 +470,7 @@ table{border-collapse:collapse;font-variant-numeric:tabular-nums}td,th{padding:3
 th{background:#f5f5f5}td.l,th.l{text-align:left}.row{display:flex;flex-wrap:wrap;gap:16px}\
 .ct{font-size:13px;font-weight:600;text-anchor:middle}.xt{font-size:10px;text-anchor:middle;fill:#444}\
 .yt{font-size:10px;text-anchor:end;fill:#444}.xl{font-size:11px;text-anchor:middle;fill:#444}.lt{font-size:11px;fill:#444}\
-.cell{font-size:9px;text-anchor:middle}.tl{font-size:10px;text-anchor:middle;fill:#fff;font-weight:600}\
+.cell{font-size:9px;text-anchor:middle}.tl{font-size:10px;text-anchor:middle;fill:#fff;font-weight:600;paint-order:stroke;stroke:rgba(0,0,0,.55);stroke-width:2px}\
 .frame{fill:none;stroke:#bbb}.grid{stroke:#eee}.tick{stroke:#888}.kw{fill:#333}.kwt{font-size:9px;fill:#fff;text-anchor:middle}\
 .legend span{display:inline-block;margin:0 10px 4px 0;font-size:12px}.legend i{display:inline-block;width:12px;height:12px;margin-right:4px;vertical-align:-1px}\
 .muted{color:#666}";
@@ -605,7 +623,7 @@ pub fn write_report(input: &ReportInput<'_>, w: &mut impl Write) -> std::io::Res
         let _ = write!(
             h,
             "<span><i style=\"background:{}\"></i>{k}</span>",
-            colours.state.get(k).copied().unwrap_or("#000")
+            colours.of_state(k)
         );
     }
     h.push_str("</div>");
@@ -658,7 +676,7 @@ pub fn write_report(input: &ReportInput<'_>, w: &mut impl Write) -> std::io::Res
                 .map(|&l| {
                     format!(
                         "<span style=\"color:{}\">■</span>{l}",
-                        colours.state.get(l as usize).copied().unwrap_or("#000")
+                        colours.of_state(l as usize)
                     )
                 })
                 .collect();

@@ -130,7 +130,12 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
             title: format!("articulate segment: {}", names.join(", ")),
             segmentation: &result,
             truth: truth.clone(),
-            frame_rate_hz: args.input.rate.or(recordings[0].frame_rate_hz),
+            frame_rate_hz: Some(
+                args.input
+                    .rate
+                    .or(recordings[0].frame_rate_hz)
+                    .unwrap_or(config.keywords.frame_rate_hz),
+            ),
             chunker: None,
         };
         let file = std::fs::File::create(path)
