@@ -135,6 +135,51 @@ fn unit_motion_events_by_concordance_rate() {
 }
 
 #[test]
+fn words_boundary_and_token_scores() {
+    let dir = tempfile::tempdir().unwrap();
+    let g = write(dir.path(), "g.txt", "ab c de\nxy\n");
+    let p = write(dir.path(), "p.txt", "ab cde\nx y\n");
+    let json = stdout_json(&articulate(&[
+        "eval",
+        "--gold-words",
+        &g,
+        "--pred-words",
+        &p,
+        "--json",
+    ]));
+    assert_eq!(json["documents"], 2);
+    assert_eq!(json["boundary"]["correct"], 1);
+    assert!((json["boundary"]["f"].as_f64().unwrap() - 0.5).abs() < 1e-12);
+    assert!((json["token"]["precision"].as_f64().unwrap() - 0.25).abs() < 1e-12);
+    let t = write(dir.path(), "t.txt", "10 7 | 14\n");
+    let u = write(dir.path(), "u.txt", "10 7 | 14\n");
+    let json = stdout_json(&articulate(&[
+        "eval",
+        "--gold-words",
+        &t,
+        "--pred-words",
+        &u,
+        "--words-format",
+        "tokens",
+        "--json",
+    ]));
+    assert_eq!(json["token"]["f"], 1.0);
+    // Mixing kinds is an error.
+    let out = articulate(&[
+        "eval",
+        "--gold-words",
+        &g,
+        "--pred-words",
+        &p,
+        "--truth",
+        &g,
+        "--pred",
+        &p,
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+}
+
+#[test]
 fn segment_baselines_write_labels_that_eval_scores() {
     // Two well-separated regimes in 2-D, 60 frames each, alternating: every model finds them.
     let dir = tempfile::tempdir().unwrap();

@@ -8,13 +8,18 @@
 //! - Unit motions: events (JSON Lines with `start_frame`/`end_frame`) against true segments
 //!   (`{"segments":[{"start":..,"end":..}]}`) by the seed study's concordance rate
 //!   ([`unit_motion_scores`]).
+//! - Words: a predicted word segmentation against gold words, boundary and token
+//!   precision/recall/F ([`boundary_prf`], [`token_prf`]), documents one per line.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::metrics::{Confusion, Span, UnitMotionScore, unit_motion_scores};
+use crate::metrics::{
+    Confusion, Prf, Span, UnitMotionScore, boundary_prf, token_prf, unit_motion_scores,
+    word_ends_of_spaced,
+};
 
 /// Errors of the evaluation inputs.
 #[derive(Debug, thiserror::Error)]
@@ -346,6 +351,100 @@ pub fn evaluate_events(
     Ok(unit_motion_scores(&truth, &found, min_rc))
 }
 
+/// How a words file writes a document (the formats of `articulate chunk`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum WordsFormat {
+    /// Each character a letter, words separated by spaces (`ab c de`).
+    #[default]
+    Chars,
+    /// Letters separated by spaces, words by `|` (`10 7 | 14`).
+    Tokens,
+}
+
+/// One document of a words file: its letters and the exclusive end of each word.
+fn parse_words(line: &str, format: WordsFormat) -> (Vec<String>, Vec<usize>) {
+    match format {
+        WordsFormat::Chars => (
+            line.chars()
+                .filter(|c| !c.is_whitespace())
+                .map(String::from)
+                .collect(),
+            word_ends_of_spaced(line),
+        ),
+        WordsFormat::Tokens => {
+            let (mut letters, mut ends) = (Vec::new(), Vec::new());
+            for word in line.split('|') {
+                let before = letters.len();
+                letters.extend(word.split_whitespace().map(str::to_string));
+                if letters.len() > before {
+                    ends.push(letters.len());
+                }
+            }
+            (letters, ends)
+        }
+    }
+}
+
+/// Boundary and token scores of a word segmentation.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct WordScore {
+    /// Document-internal word boundaries.
+    pub boundary: Prf,
+    /// Word tokens (both ends right).
+    pub token: Prf,
+    /// Documents scored.
+    pub documents: usize,
+}
+
+/// Reads gold and predicted words (one document per line, the same letters line by line) and
+/// scores the prediction.
+pub fn evaluate_words(
+    gold: &Path,
+    pred: &Path,
+    format: WordsFormat,
+) -> Result<WordScore, EvalError> {
+    let (gold_text, pred_text) = (read_text(gold)?, read_text(pred)?);
+    let (g_lines, p_lines): (Vec<&str>, Vec<&str>) =
+        (gold_text.lines().collect(), pred_text.lines().collect());
+    if g_lines.len() != p_lines.len() {
+        return Err(EvalError::Parse {
+            path: pred.to_path_buf(),
+            line: g_lines.len().min(p_lines.len()) + 1,
+            message: format!(
+                "{} documents here but {} in {}: one document per line in both",
+                p_lines.len(),
+                g_lines.len(),
+                gold.display()
+            ),
+        });
+    }
+    let (mut g_ends, mut p_ends) = (Vec::new(), Vec::new());
+    for (i, (g, p)) in g_lines.iter().zip(&p_lines).enumerate() {
+        let (gl, ge) = parse_words(g, format);
+        let (pl, pe) = parse_words(p, format);
+        if gl != pl {
+            return Err(EvalError::Parse {
+                path: pred.to_path_buf(),
+                line: i + 1,
+                message: format!(
+                    "the letters differ from line {} of {} ({} vs {} letters): only the word boundaries may differ",
+                    i + 1,
+                    gold.display(),
+                    pl.len(),
+                    gl.len()
+                ),
+            });
+        }
+        g_ends.push(ge);
+        p_ends.push(pe);
+    }
+    Ok(WordScore {
+        boundary: boundary_prf(&g_ends, &p_ends),
+        token: token_prf(&g_ends, &p_ends),
+        documents: g_ends.len(),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -457,6 +556,48 @@ mod tests {
             err.contains("e.jsonl:3:") && err.contains("end_frame"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn words_in_both_formats_and_mismatched_letters() {
+        let dir = tempfile::tempdir().unwrap();
+        let g = dir.path().join("g.txt");
+        let p = dir.path().join("p.txt");
+        std::fs::write(&g, "ab c de\nxy\n").unwrap();
+        std::fs::write(&p, "ab cde\nx y\n").unwrap();
+        let s = evaluate_words(&g, &p, WordsFormat::Chars).unwrap();
+        // Boundaries: gold {2, 3} and {}, predicted {2} and {1}: 1 of 2 predicted, 1 of 2 gold.
+        assert_eq!(
+            (s.boundary.correct, s.boundary.predicted, s.boundary.gold),
+            (1, 2, 2)
+        );
+        // Tokens: gold (0,2),(2,3),(3,5),(0,2); predicted (0,2),(2,5),(0,1),(1,2).
+        assert_eq!(
+            (s.token.correct, s.token.predicted, s.token.gold),
+            (1, 4, 4)
+        );
+        assert_eq!(s.documents, 2);
+        std::fs::write(&g, "10 7 | 14\n3\n").unwrap();
+        std::fs::write(&p, "10 | 7 14\n3\n").unwrap();
+        let s = evaluate_words(&g, &p, WordsFormat::Tokens).unwrap();
+        assert_eq!(
+            (s.boundary.correct, s.boundary.predicted, s.boundary.gold),
+            (0, 1, 1)
+        );
+        assert_eq!(
+            (s.token.correct, s.token.predicted, s.token.gold),
+            (1, 3, 3)
+        );
+        std::fs::write(&p, "10 | 7 15\n3\n").unwrap();
+        let err = evaluate_words(&g, &p, WordsFormat::Tokens)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("p.txt:1: the letters differ"), "{err}");
+        std::fs::write(&p, "10 | 7 14\n").unwrap();
+        let err = evaluate_words(&g, &p, WordsFormat::Tokens)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("1 documents here but 2"), "{err}");
     }
 
     #[test]

@@ -5,10 +5,13 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::bail;
-use articulate::offline::evaluate::{LabelPair, evaluate_events, evaluate_labels, pair_dirs};
+use articulate::offline::evaluate::{
+    LabelPair, WordsFormat, evaluate_events, evaluate_labels, evaluate_words, pair_dirs,
+};
 
 /// Score a segmentation: frame labels (Hamming after optimal one-to-one matching, many-to-one),
 /// unit-motion events (precision/recall/F by concordance rate), or words (boundary/token P/R/F).
+/// Exactly one of the three kinds per call.
 #[derive(clap::Args, Debug)]
 pub struct EvalArgs {
     /// True labels (one integer per line); pair each with a --pred, in order. Repeatable.
@@ -32,6 +35,16 @@ pub struct EvalArgs {
     /// An event matches an unused true segment when their concordance rate r_c reaches this.
     #[arg(long, default_value_t = 0.5, value_name = "R")]
     pub min_rc: f64,
+    /// Gold words, one document per line (e.g. Brent: words separated by spaces).
+    #[arg(long, value_name = "G.txt", requires = "pred_words")]
+    pub gold_words: Option<PathBuf>,
+    /// Predicted words for the same documents (`articulate chunk` output).
+    #[arg(long, value_name = "P.txt", requires = "gold_words")]
+    pub pred_words: Option<PathBuf>,
+    /// How the words files write documents: `chars` (each character a letter, spaces between
+    /// words) or `tokens` (space-separated letters, `|` between words).
+    #[arg(long, value_enum, default_value_t = WordsFormat::Chars)]
+    pub words_format: WordsFormat,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -41,12 +54,31 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     let labels_mode = !args.truth.is_empty() || !args.pred.is_empty() || args.truth_dir.is_some();
     let events_mode = args.truth_segments.is_some();
     let mut out = std::io::stdout().lock();
+    if let (Some(g), Some(p)) = (&args.gold_words, &args.pred_words) {
+        if labels_mode || events_mode {
+            bail!("score one kind per call: words (--gold-words/--pred-words) or labels or events");
+        }
+        let score = evaluate_words(g, p, args.words_format)?;
+        if args.json {
+            writeln!(out, "{}", serde_json::to_string(&score)?)?;
+        } else {
+            writeln!(out, "{} documents", score.documents)?;
+            for (name, s) in [("boundary", &score.boundary), ("token", &score.token)] {
+                writeln!(
+                    out,
+                    "{name:<8}  precision {:.4}  recall {:.4}  F {:.4}  ({} correct, {} predicted, {} gold)",
+                    s.precision, s.recall, s.f, s.correct, s.predicted, s.gold
+                )?;
+            }
+        }
+        return Ok(ExitCode::SUCCESS);
+    }
     match (labels_mode, events_mode) {
         (true, true) => bail!(
-            "score either labels (--truth/--pred, --truth-dir/--pred-dir) or events (--truth-segments/--events), not both"
+            "score one kind per call: labels (--truth/--pred, --truth-dir/--pred-dir) or events (--truth-segments/--events)"
         ),
         (false, false) => bail!(
-            "nothing to score: give --truth/--pred, --truth-dir/--pred-dir, or --truth-segments/--events"
+            "nothing to score: give --truth/--pred, --truth-dir/--pred-dir, --truth-segments/--events or --gold-words/--pred-words"
         ),
         (true, false) => {
             if args.truth.len() != args.pred.len() {
