@@ -368,8 +368,11 @@ pub struct BaselineConfig {
     pub row_concentration: f64,
     /// ε, the ML-HMM's covariance regulariser: Σ_k = (weighted scatter)/n_k + ε I.
     pub epsilon: f64,
-    /// Lloyd iterations of the ML-HMM's k-means initialisation.
+    /// Lloyd iterations of the finite HMMs' k-means initialisation.
     pub kmeans_iterations: usize,
+    /// k-means runs from fresh k-means++ seeds; the one with the least within-cluster sum of
+    /// squares starts the finite HMMs.
+    pub kmeans_restarts: usize,
 }
 
 impl Default for BaselineConfig {
@@ -380,6 +383,7 @@ impl Default for BaselineConfig {
             row_concentration: 1.0,
             epsilon: 1e-4,
             kmeans_iterations: 20,
+            kmeans_restarts: 5,
         }
     }
 }

@@ -15,10 +15,13 @@
 use std::time::Instant;
 
 use nalgebra::{DMatrix, DVector};
-use rand::{Rng, RngExt};
+use rand::Rng;
+#[cfg(test)]
+use rand::RngExt;
 
 use super::ModelError;
 use super::emission::EmissionTable;
+use super::kmeans::kmeans;
 use super::niw::{Gaussian, SuffStats};
 use super::sticky_hdp::SweepTrace;
 
@@ -124,72 +127,21 @@ impl MlHmm {
         super::count_frames(seqs, self.n_dims)
     }
 
-    /// k-means start: k-means++ (D²) seeding on all frames, `iterations` Lloyd steps, then each
-    /// state's mean and covariance (+ ε I) from its cluster (the pooled covariance for a cluster
-    /// too small to have one), π from the clusters' label transitions with one added count per
+    /// k-means start ([`kmeans`] over all frames, the best of `restarts`), then each state's
+    /// mean and covariance (+ ε I) from its cluster (the pooled covariance for a cluster too
+    /// small to have one), π from the clusters' label transitions with one added count per
     /// entry, π₀ uniform.
     pub fn init_kmeans<R: Rng + ?Sized>(
         &mut self,
         seqs: &[&[f64]],
         iterations: usize,
+        restarts: usize,
         rng: &mut R,
     ) -> Result<(), ModelError> {
-        let total = self.check(seqs)?;
+        self.check(seqs)?;
         let (d, kk) = (self.n_dims, self.n_states);
         let frames: Vec<&[f64]> = seqs.iter().flat_map(|s| s.chunks_exact(d)).collect();
-        let dist2 =
-            |a: &[f64], b: &[f64]| -> f64 { a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum() };
-        // k-means++ seeding.
-        let mut centres: Vec<Vec<f64>> = vec![frames[rng.random_range(0..total)].to_vec()];
-        let mut nearest: Vec<f64> = frames.iter().map(|y| dist2(y, &centres[0])).collect();
-        while centres.len() < kk {
-            let sum: f64 = nearest.iter().sum();
-            let pick = if sum > 0.0 {
-                let u = rng.random::<f64>() * sum;
-                let mut acc = 0.0;
-                nearest
-                    .iter()
-                    .position(|&w| {
-                        acc += w;
-                        u < acc
-                    })
-                    .unwrap_or(total - 1)
-            } else {
-                rng.random_range(0..total)
-            };
-            centres.push(frames[pick].to_vec());
-            let c = centres.last().expect("just pushed");
-            for (n, y) in nearest.iter_mut().zip(&frames) {
-                *n = n.min(dist2(y, c));
-            }
-        }
-        // Lloyd.
-        let mut assign = vec![0usize; total];
-        for _ in 0..iterations.max(1) {
-            let mut changed = false;
-            for (a, y) in assign.iter_mut().zip(&frames) {
-                let best = (0..kk)
-                    .min_by(|&i, &j| dist2(y, &centres[i]).total_cmp(&dist2(y, &centres[j])))
-                    .expect("K >= 1");
-                changed |= *a != best;
-                *a = best;
-            }
-            let mut sums = vec![vec![0.0; d]; kk];
-            let mut counts = vec![0usize; kk];
-            for (&a, y) in assign.iter().zip(&frames) {
-                counts[a] += 1;
-                sums[a].iter_mut().zip(y.iter()).for_each(|(s, v)| *s += v);
-            }
-            for k in 0..kk {
-                // An empty cluster keeps its centre.
-                if counts[k] > 0 {
-                    centres[k] = sums[k].iter().map(|s| s / counts[k] as f64).collect();
-                }
-            }
-            if !changed {
-                break;
-            }
-        }
+        let (centres, assign) = kmeans(&frames, kk, iterations, restarts, rng);
         // Parameters from the clusters.
         let mut pooled = SuffStats::new(d);
         self.stats.iter_mut().for_each(SuffStats::clear);
@@ -484,7 +436,7 @@ mod tests {
     fn fit(data: &[f64], k: usize, eps: f64, iters: usize, seed: u64) -> (MlHmm, Vec<f64>) {
         let mut m = MlHmm::new(2, k, eps).unwrap();
         let mut rng = seeded(seed);
-        m.init_kmeans(&[data], 10, &mut rng).unwrap();
+        m.init_kmeans(&[data], 10, 1, &mut rng).unwrap();
         let lls = (0..iters)
             .map(|_| m.iterate(&[data]).unwrap().ln_lik)
             .collect();
@@ -605,7 +557,7 @@ mod tests {
         assert!(m.states().iter().any(|g| g.cov[(0, 0)] < 1e-3));
         let mut bad = MlHmm::new(2, 4, 0.0).unwrap();
         let mut rng = seeded(1);
-        bad.init_kmeans(&[&data], 10, &mut rng).unwrap();
+        bad.init_kmeans(&[&data], 10, 1, &mut rng).unwrap();
         assert!(matches!(
             (0..5).try_for_each(|_| bad.iterate(&[&data]).map(|_| ())),
             Err(ModelError::Cholesky { .. })

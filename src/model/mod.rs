@@ -8,11 +8,13 @@
 //! - [`sticky_hdp`]: the model and one blocked Gibbs sweep; [`StickyHdpHmm::finite`] is the
 //!   finite Bayesian HMM baseline.
 //! - [`baum_welch`]: the maximum-likelihood HMM baseline (Baum-Welch from k-means).
+//! - [`kmeans`]: k-means++ and Lloyd, the finite baselines' start.
 //! - [`synthetic`]: seeded sticky Gaussian HMM data for tests and benchmarks.
 
 pub mod baum_welch;
 pub mod emission;
 pub mod hyper;
+pub mod kmeans;
 pub mod messages;
 pub mod niw;
 pub mod sticky_hdp;

@@ -9,8 +9,9 @@
 
 use serde::Serialize;
 
-use crate::config::{Config, ModelKind};
+use crate::config::{Config, InitMode, ModelKind};
 use crate::frame::Recording;
+use crate::model::kmeans::kmeans;
 use crate::model::{Gaussian, MlHmm, Priors, StickyHdpHmm, SweepTrace};
 use crate::reduce::Projection;
 use crate::rng::seeded;
@@ -174,7 +175,7 @@ pub fn segment(
         // Baum-Welch: the reported parameters are the last iteration's, labels their Viterbi path.
         let b = &config.baseline;
         let mut model = MlHmm::new(reduction.dims_out, b.states, b.epsilon)?;
-        model.init_kmeans(&seqs, b.kmeans_iterations, &mut rng)?;
+        model.init_kmeans(&seqs, b.kmeans_iterations, b.kmeans_restarts, &mut rng)?;
         for i in 0..n_sweeps {
             let t = model.iterate(&seqs)?;
             on_sweep(i + 1, &t);
@@ -199,7 +200,29 @@ pub fn segment(
             )?,
             _ => StickyHdpHmm::new(&config.model, priors)?,
         };
-        model.initialize(&seqs, &mut rng)?;
+        let b = &config.baseline;
+        if kind == ModelKind::BayesHmm && config.model.init == InitMode::Kmeans {
+            // K states and K clusters: a seeding alone often leaves two clusters to one state,
+            // a mode the sampler rarely leaves; start from refined k-means centres instead.
+            let frames: Vec<&[f64]> = seqs
+                .iter()
+                .flat_map(|s| s.chunks_exact(reduction.dims_out))
+                .collect();
+            let (centres, _) = kmeans(
+                &frames,
+                b.states,
+                b.kmeans_iterations,
+                b.kmeans_restarts,
+                &mut rng,
+            );
+            for (k, c) in centres.into_iter().enumerate() {
+                let mut g = model.states()[k].clone();
+                g.mean = nalgebra::DVector::from_vec(c);
+                model.set_state(k, g);
+            }
+        } else {
+            model.initialize(&seqs, &mut rng)?;
+        }
         for i in 0..n_sweeps {
             let t = model.sweep(&seqs, &mut labels, &mut rng)?;
             on_sweep(i + 1, &t);
@@ -287,6 +310,27 @@ pub(crate) mod tests {
         let pred: Vec<i64> = s.labels.iter().flatten().map(|&z| z as i64).collect();
         let h = hamming_error(&truth, &pred);
         (s, h)
+    }
+
+    #[test]
+    fn finite_baselines_recover_planted_states_from_every_seed() {
+        // The k-means start (best of 5 restarts) keeps K = 4 states off the local mode where
+        // two true states share one: checked over five seeds, not one.
+        for seed in 0..5 {
+            for kind in [ModelKind::BayesHmm, ModelKind::MlHmm] {
+                let (recs, truth) = recordings();
+                let mut config = Config::default();
+                config.reduce.dims = 3;
+                config.sampler.sweeps = 20;
+                config.sampler.seed = seed;
+                config.baseline.model = kind;
+                config.baseline.states = 4;
+                let s = segment(&recs, &config, |_, _| {}).unwrap();
+                let pred: Vec<i64> = s.labels.iter().flatten().map(|&z| z as i64).collect();
+                let h = hamming_error(&truth, &pred);
+                assert!(h < 0.02, "seed {seed} {kind:?}: Hamming {h}");
+            }
+        }
     }
 
     #[test]
