@@ -20,8 +20,8 @@ use crate::offline::segment::Segmentation;
 /// The chunker's part of the report (filled in by the pipeline that runs the chunker).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ChunkerReport {
-    /// Description length L(d) + L(dict) in bits after each chunker sweep, as
-    /// (sweep, corpus bits, dictionary bits).
+    /// Description length after each chunker sweep (restarts one after another), as
+    /// (sweep number, L(d), L(dict)) in nats, the chunker's `TracePoint` unit.
     pub description_length: Vec<(usize, f64, f64)>,
     /// The keywords (unit motions) with every occurrence.
     pub keywords: Vec<KeywordReport>,
@@ -576,19 +576,19 @@ pub fn write_report(input: &ReportInput<'_>, w: &mut impl Write) -> std::io::Res
             .map(|&(s, _, d)| (s as f64, d))
             .collect();
         h.push_str(&line_chart(
-            "L(d) + L(dict), bits",
+            "L(d) + L(dict), nats",
             "chunker sweep",
             &total,
             "#2ca02c",
         ));
         h.push_str(&line_chart(
-            "corpus L(d), bits",
+            "corpus L(d), nats",
             "chunker sweep",
             &corpus,
             "#9467bd",
         ));
         h.push_str(&line_chart(
-            "dictionary L(dict), bits",
+            "dictionary L(dict), nats",
             "chunker sweep",
             &dict,
             "#8c564b",
