@@ -16,6 +16,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::chunk::TextFormat;
 use crate::metrics::{
     Confusion, Prf, Span, UnitMotionScore, boundary_prf, token_prf, unit_motion_scores,
     word_ends_of_spaced,
@@ -351,27 +352,19 @@ pub fn evaluate_events(
     Ok(unit_motion_scores(&truth, &found, min_rc))
 }
 
-/// How a words file writes a document (the formats of `articulate chunk`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
-pub enum WordsFormat {
-    /// Each character a letter, words separated by spaces (`ab c de`).
-    #[default]
-    Chars,
-    /// Letters separated by spaces, words by `|` (`10 7 | 14`).
-    Tokens,
-}
-
-/// One document of a words file: its letters and the exclusive end of each word.
-fn parse_words(line: &str, format: WordsFormat) -> (Vec<String>, Vec<usize>) {
+/// One document of a word-segmented file (the output formats of `articulate chunk`: chars with
+/// spaces between words, or tokens with `|` between words): its letters and the exclusive end
+/// of each word.
+fn parse_words(line: &str, format: TextFormat) -> (Vec<String>, Vec<usize>) {
     match format {
-        WordsFormat::Chars => (
+        TextFormat::Chars => (
             line.chars()
                 .filter(|c| !c.is_whitespace())
                 .map(String::from)
                 .collect(),
             word_ends_of_spaced(line),
         ),
-        WordsFormat::Tokens => {
+        TextFormat::Tokens => {
             let (mut letters, mut ends) = (Vec::new(), Vec::new());
             for word in line.split('|') {
                 let before = letters.len();
@@ -401,7 +394,7 @@ pub struct WordScore {
 pub fn evaluate_words(
     gold: &Path,
     pred: &Path,
-    format: WordsFormat,
+    format: TextFormat,
 ) -> Result<WordScore, EvalError> {
     let (gold_text, pred_text) = (read_text(gold)?, read_text(pred)?);
     let (g_lines, p_lines): (Vec<&str>, Vec<&str>) =
@@ -565,7 +558,7 @@ mod tests {
         let p = dir.path().join("p.txt");
         std::fs::write(&g, "ab c de\nxy\n").unwrap();
         std::fs::write(&p, "ab cde\nx y\n").unwrap();
-        let s = evaluate_words(&g, &p, WordsFormat::Chars).unwrap();
+        let s = evaluate_words(&g, &p, TextFormat::Chars).unwrap();
         // Boundaries: gold {2, 3} and {}, predicted {2} and {1}: 1 of 2 predicted, 1 of 2 gold.
         assert_eq!(
             (s.boundary.correct, s.boundary.predicted, s.boundary.gold),
@@ -579,7 +572,7 @@ mod tests {
         assert_eq!(s.documents, 2);
         std::fs::write(&g, "10 7 | 14\n3\n").unwrap();
         std::fs::write(&p, "10 | 7 14\n3\n").unwrap();
-        let s = evaluate_words(&g, &p, WordsFormat::Tokens).unwrap();
+        let s = evaluate_words(&g, &p, TextFormat::Tokens).unwrap();
         assert_eq!(
             (s.boundary.correct, s.boundary.predicted, s.boundary.gold),
             (0, 1, 1)
@@ -589,12 +582,12 @@ mod tests {
             (1, 3, 3)
         );
         std::fs::write(&p, "10 | 7 15\n3\n").unwrap();
-        let err = evaluate_words(&g, &p, WordsFormat::Tokens)
+        let err = evaluate_words(&g, &p, TextFormat::Tokens)
             .unwrap_err()
             .to_string();
         assert!(err.contains("p.txt:1: the letters differ"), "{err}");
         std::fs::write(&p, "10 | 7 14\n").unwrap();
-        let err = evaluate_words(&g, &p, WordsFormat::Tokens)
+        let err = evaluate_words(&g, &p, TextFormat::Tokens)
             .unwrap_err()
             .to_string();
         assert!(err.contains("1 documents here but 2"), "{err}");

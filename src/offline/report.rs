@@ -13,6 +13,7 @@
 use std::fmt::Write as _;
 use std::io::Write;
 
+use crate::chunk::{ChunkResult, Keyword};
 use crate::metrics::{Confusion, max_weight_matching};
 use crate::offline::evaluate::score_recordings;
 use crate::offline::segment::Segmentation;
@@ -25,6 +26,33 @@ pub struct ChunkerReport {
     pub description_length: Vec<(usize, f64, f64)>,
     /// The keywords (unit motions) with every occurrence.
     pub keywords: Vec<KeywordReport>,
+}
+
+impl ChunkerReport {
+    /// From the chunker's result (its trace, every restart in order) and the keywords extracted
+    /// from it ([`crate::chunk::keywords::extract`]); keyword ids are their list indices.
+    pub fn from_chunker(result: &ChunkResult, keywords: &[Keyword]) -> Self {
+        Self {
+            description_length: result
+                .trace
+                .iter()
+                .enumerate()
+                .map(|(i, t)| (i + 1, t.dl_doc, t.dl_dict))
+                .collect(),
+            keywords: keywords
+                .iter()
+                .map(|k| KeywordReport {
+                    id: u64::from(k.id),
+                    letters: k.letters.clone(),
+                    occurrences: k
+                        .occurrences
+                        .iter()
+                        .map(|o| (o.doc, o.start_frame as u64, o.end_frame as u64))
+                        .collect(),
+                })
+                .collect(),
+        }
+    }
 }
 
 /// One keyword of the report.
@@ -769,6 +797,38 @@ mod tests {
         assert!(full.contains("<td>2.00 s</td><td>2.50 s</td><td>3.00 s</td><td>0.67</td>"));
         // Well recovered: every true label takes a state's colour (none hatched).
         assert!(!full.contains("fill=\"url(#hatch)\""));
+    }
+
+    #[test]
+    fn chunker_sections_come_from_the_real_chunker() {
+        use crate::chunk::{Document, chunk_corpus, keywords::extract};
+        let (seg, _) = run(ModelKind::MlHmm, 4);
+        let docs: Vec<Document> = seg
+            .labels
+            .iter()
+            .map(|z| Document::from_labels(z))
+            .collect();
+        let config = crate::config::Config::default();
+        let symbols: Vec<Vec<u32>> = docs.iter().map(Document::symbols).collect();
+        let result = chunk_corpus(&symbols, &config.chunker, &mut crate::rng::seeded(1));
+        let keywords = extract(&docs, &result, &config.keywords, 10.0);
+        let ch = ChunkerReport::from_chunker(&result, &keywords);
+        assert_eq!(ch.description_length.len(), result.trace.len());
+        assert!(!ch.description_length.is_empty());
+        let html = render(&ReportInput {
+            title: "t".into(),
+            segmentation: &seg,
+            truth: vec![None, None],
+            frame_rate_hz: Some(10.0),
+            chunker: Some(ch.clone()),
+        });
+        assert!(html.contains("Chunker: description length"));
+        let n_occ: usize = ch.keywords.iter().map(|k| k.occurrences.len()).sum();
+        assert_eq!(html.matches("<title>keyword ").count(), n_occ);
+        assert_eq!(
+            html.contains("Keywords (unit motions)"),
+            !ch.keywords.is_empty()
+        );
     }
 
     #[test]

@@ -5,9 +5,12 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::bail;
+use articulate::chunk::TextFormat;
 use articulate::offline::evaluate::{
-    LabelPair, WordsFormat, evaluate_events, evaluate_labels, evaluate_words, pair_dirs,
+    LabelPair, evaluate_events, evaluate_labels, evaluate_words, pair_dirs,
 };
+
+use crate::chunk::Format;
 
 /// Score a segmentation: frame labels (Hamming after optimal one-to-one matching, many-to-one),
 /// unit-motion events (precision/recall/F by concordance rate), or words (boundary/token P/R/F).
@@ -43,8 +46,8 @@ pub struct EvalArgs {
     pub pred_words: Option<PathBuf>,
     /// How the words files write documents: `chars` (each character a letter, spaces between
     /// words) or `tokens` (space-separated letters, `|` between words).
-    #[arg(long, value_enum, default_value_t = WordsFormat::Chars)]
-    pub words_format: WordsFormat,
+    #[arg(long, value_enum, default_value_t = Format::Chars)]
+    pub words_format: Format,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -58,7 +61,11 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
         if labels_mode || events_mode {
             bail!("score one kind per call: words (--gold-words/--pred-words) or labels or events");
         }
-        let score = evaluate_words(g, p, args.words_format)?;
+        let format = match args.words_format {
+            Format::Chars => TextFormat::Chars,
+            Format::Tokens => TextFormat::Tokens,
+        };
+        let score = evaluate_words(g, p, format)?;
         if args.json {
             writeln!(out, "{}", serde_json::to_string(&score)?)?;
         } else {

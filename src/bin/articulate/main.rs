@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod chunk;
 mod convert;
 mod eval;
 mod input_args;
@@ -25,6 +26,8 @@ enum Command {
     Segment(segment::SegmentArgs),
     /// Writes the feature matrix the model sees (a header row naming the channels).
     Convert(convert::ConvertArgs),
+    /// Chunk documents (one per line) into words (MDL Gibbs sampler).
+    Chunk(chunk::ChunkArgs),
     /// Score a segmentation against ground truth (labels, unit-motion events, words).
     Eval(eval::EvalArgs),
 }
@@ -34,6 +37,7 @@ fn run() -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Segment(args) => segment::run(args),
         Command::Convert(args) => convert::run(args),
+        Command::Chunk(args) => chunk::run(args),
         Command::Eval(args) => eval::run(args),
     }
 }
