@@ -268,3 +268,62 @@ fn segment_baselines_write_labels_that_eval_scores() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("has 2 labels but"));
 }
+
+#[test]
+fn words_scores_agree_with_chunk_score() {
+    // Gold text with spaces; `chunk --strip-spaces --score` scores its own output against them.
+    let dir = tempfile::tempdir().unwrap();
+    let lexicon = ["ba", "dugo", "kip", "lamu", "se"];
+    let mut text = String::new();
+    for i in 0..60usize {
+        let words: Vec<&str> = (0..2 + i % 4)
+            .map(|j| lexicon[(i * 7 + j * 3) % 5])
+            .collect();
+        text.push_str(&words.join(" "));
+        text.push('\n');
+    }
+    let gold = write(dir.path(), "gold.txt", &text);
+    let pred = dir.path().join("pred.txt").display().to_string();
+    let out = articulate(&[
+        "chunk",
+        &gold,
+        "--strip-spaces",
+        "--score",
+        "--sweeps",
+        "30",
+        "--seed",
+        "2",
+        "--out",
+        &pred,
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    // "token    P 0.6066 R 0.6116 F 0.6091" and the same for "boundary".
+    let f_of = |kind: &str| -> f64 {
+        let line = stderr
+            .lines()
+            .find(|l| l.starts_with(kind))
+            .expect("score line");
+        line.split_whitespace().last().unwrap().parse().unwrap()
+    };
+    let json = stdout_json(&articulate(&[
+        "eval",
+        "--gold-words",
+        &gold,
+        "--pred-words",
+        &pred,
+        "--json",
+    ]));
+    for kind in ["token", "boundary"] {
+        let ours = json[kind]["f"].as_f64().unwrap();
+        assert!(
+            (ours - f_of(kind)).abs() < 6e-5,
+            "{kind}: eval {ours}, chunk {}",
+            f_of(kind)
+        );
+    }
+}
