@@ -148,7 +148,10 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
     let mut err = std::io::stderr().lock();
     writeln!(
         err,
-        "segmented {} recording(s), {} frames, {} -> {} dims ({:.1}% variance): {} states used (best sweep {}), {:.3} ms/sweep",
+        "{}: segmented {} recording(s), {} frames, {} -> {} dims ({:.1}% variance): {} states used (best sweep {}), {:.3} ms/sweep",
+        serde_json::to_value(result.kind)?
+            .as_str()
+            .unwrap_or("model"),
         recordings.len(),
         recordings.iter().map(|r| r.n_frames()).sum::<usize>(),
         result.reduction.dims_in,
