@@ -506,6 +506,76 @@ mod tests {
     }
 
     #[test]
+    fn one_em_step_equals_the_m_step_of_exact_posteriors() {
+        // K = 2, T = 6, 1-D: γ and ξ by enumerating all 2^6 paths, then the M-step by hand.
+        let eps = 0.01;
+        let states = vec![
+            Gaussian::new(
+                DVector::from_vec(vec![0.0]),
+                DMatrix::from_element(1, 1, 1.0),
+                0,
+            )
+            .unwrap(),
+            Gaussian::new(
+                DVector::from_vec(vec![1.5]),
+                DMatrix::from_element(1, 1, 0.5),
+                1,
+            )
+            .unwrap(),
+        ];
+        let (pi, pi0) = ([0.8f64, 0.2, 0.3, 0.7], [0.6f64, 0.4]);
+        let data = [0.1, 1.2, 1.9, -0.4, 0.8, 2.2];
+        let n = data.len();
+        let (mut gamma, mut xi, mut z_sum) = (vec![[0.0f64; 2]; n], [[0.0f64; 2]; 2], 0.0);
+        for idx in 0..(1usize << n) {
+            let z: Vec<usize> = (0..n).map(|t| (idx >> t) & 1).collect();
+            let mut lp = pi0[z[0]].ln() + states[z[0]].ln_pdf(&[data[0]]);
+            for t in 1..n {
+                lp += pi[z[t - 1] * 2 + z[t]].ln() + states[z[t]].ln_pdf(&[data[t]]);
+            }
+            let w = lp.exp();
+            z_sum += w;
+            for t in 0..n {
+                gamma[t][z[t]] += w;
+                if t + 1 < n {
+                    xi[z[t]][z[t + 1]] += w;
+                }
+            }
+        }
+        let mut m = MlHmm::new(1, 2, eps).unwrap();
+        m.set_parameters(&pi, &pi0, states);
+        m.iterate(&[&data]).unwrap();
+        for k in 0..2 {
+            let nk: f64 = gamma.iter().map(|g| g[k] / z_sum).sum();
+            let mu = gamma
+                .iter()
+                .zip(&data)
+                .map(|(g, y)| g[k] / z_sum * y)
+                .sum::<f64>()
+                / nk;
+            let var = gamma
+                .iter()
+                .zip(&data)
+                .map(|(g, y)| g[k] / z_sum * (y - mu).powi(2))
+                .sum::<f64>()
+                / nk
+                + eps;
+            assert!((m.states()[k].mean[0] - mu).abs() < 1e-10, "mean {k}");
+            assert!(
+                (m.states()[k].cov[(0, 0)] - var).abs() < 1e-10,
+                "variance {k}"
+            );
+            assert!((m.initial_distribution()[k] - gamma[0][k] / z_sum).abs() < 1e-10);
+            let row: f64 = xi[k].iter().sum();
+            for j in 0..2 {
+                let want = xi[k][j] / row;
+                let got = m.transition_matrix()[k * 2 + j];
+                assert!((got - want).abs() < 1e-10, "pi[{k}][{j}] {got} vs {want}");
+            }
+        }
+    }
+
+    #[test]
     fn recovers_a_planted_hmm() {
         let (data, truth) = planted_hmm(7, 3000, &means3(), 0.5, &PI3);
         let (mut m, _) = fit(&data, 3, 1e-4, 40, 5);
