@@ -342,6 +342,8 @@ pub(crate) mod tests {
         // β stays uniform and κ = 0 in the finite model.
         assert!(s.model.beta.iter().all(|&b| (b - 0.25).abs() < 1e-15));
         assert_eq!(s.model.kappa, 0.0);
+        // π_j ~ Dir(αβ + n_j) with αβ_k = a = row_concentration (1): α = aK.
+        assert_eq!(s.model.alpha, 4.0);
         assert_eq!(s.trace.len(), 40);
     }
 
