@@ -143,6 +143,28 @@ fn fmt_tick(v: f64) -> String {
     }
 }
 
+/// Tick labels with as many decimals as their spacing needs (so 11.5, 12, 12.5 stay distinct).
+fn tick_labels(ts: &[f64]) -> Vec<String> {
+    let step = ts
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .fold(f64::INFINITY, f64::min);
+    let decimals = if step.is_finite() && step > 0.0 {
+        (-step.log10().floor()).clamp(0.0, 6.0) as usize
+    } else {
+        0
+    };
+    ts.iter()
+        .map(|&v| {
+            if v.abs() >= 1e5 {
+                format!("{v:.3e}")
+            } else {
+                format!("{v:.decimals$}")
+            }
+        })
+        .collect()
+}
+
 /// A line chart of y against x (points joined), with axes, ticks and a title.
 fn line_chart(title: &str, x_label: &str, series: &[(f64, f64)], colour: &str) -> String {
     let (w, h) = (460.0, 240.0);
@@ -175,7 +197,7 @@ fn line_chart(title: &str, x_label: &str, series: &[(f64, f64)], colour: &str) -
         x1 = x0 + 1.0;
     }
     if y1 <= y0 {
-        let pad = y0.abs().max(1.0) * 0.05;
+        let pad = (y0.abs() * 0.05).max(1.0);
         y0 -= pad;
         y1 += pad;
     } else {
@@ -191,7 +213,8 @@ fn line_chart(title: &str, x_label: &str, series: &[(f64, f64)], colour: &str) -
         pw = w - left - right,
         ph = h - top - bottom
     );
-    for t in ticks(y0, y1, 5) {
+    let yt = ticks(y0, y1, 5);
+    for (&t, label) in yt.iter().zip(tick_labels(&yt)) {
         let y = py(t);
         let _ = write!(
             s,
@@ -199,10 +222,11 @@ fn line_chart(title: &str, x_label: &str, series: &[(f64, f64)], colour: &str) -
             x2 = w - right,
             tx = left - 5.0,
             ty = y + 4.0,
-            v = fmt_tick(t)
+            v = label
         );
     }
-    for t in ticks(x0, x1, 6) {
+    let xt = ticks(x0, x1, 6);
+    for (&t, label) in xt.iter().zip(tick_labels(&xt)) {
         let x = px(t);
         let _ = write!(
             s,
@@ -210,7 +234,7 @@ fn line_chart(title: &str, x_label: &str, series: &[(f64, f64)], colour: &str) -
             yb = h - bottom,
             yt = h - bottom + 4.0,
             ty = h - bottom + 16.0,
-            v = fmt_tick(t)
+            v = label
         );
     }
     let _ = write!(
@@ -471,14 +495,15 @@ fn timeline(
         Some(r) if r > 0.0 => (1.0 / r, "s"),
         _ => (1.0, "frames"),
     };
-    for t in ticks(0.0, n as f64 * unit_scale, 10) {
+    let ts = ticks(0.0, n as f64 * unit_scale, 10);
+    for (&t, label) in ts.iter().zip(tick_labels(&ts)) {
         let x = left + t / unit_scale * scale;
         let _ = write!(
             s,
             r#"<line x1="{x:.1}" x2="{x:.1}" y1="{axis_y}" y2="{y2}" class="tick"/><text x="{x:.1}" y="{ty}" class="xt">{v}</text>"#,
             y2 = axis_y + 4.0,
             ty = axis_y + 16.0,
-            v = fmt_tick(t)
+            v = label
         );
     }
     let _ = write!(
@@ -561,7 +586,11 @@ pub fn write_report(input: &ReportInput<'_>, w: &mut impl Write) -> std::io::Res
     }
 
     // Trace.
-    h.push_str("<h2>Sampler trace</h2><div class=\"row\">");
+    let (trace_title, step_name) = match seg.kind {
+        crate::config::ModelKind::MlHmm => ("Baum-Welch trace", "iteration"),
+        _ => ("Sampler trace", "sweep"),
+    };
+    let _ = write!(h, "<h2>{trace_title}</h2><div class=\"row\">");
     let states: Vec<(f64, f64)> = seg
         .trace
         .iter()
@@ -572,10 +601,10 @@ pub fn write_report(input: &ReportInput<'_>, w: &mut impl Write) -> std::io::Res
         .iter()
         .map(|r| (r.sweep as f64, r.trace.ln_lik))
         .collect();
-    h.push_str(&line_chart("states used", "sweep", &states, "#d62728"));
+    h.push_str(&line_chart("states used", step_name, &states, "#d62728"));
     h.push_str(&line_chart(
         "log-likelihood ln p(y)",
-        "sweep",
+        step_name,
         &ln_lik,
         "#1f77b4",
     ));
@@ -839,6 +868,9 @@ mod tests {
         assert_eq!(t, [-12_000.0, -11_500.0, -11_000.0]);
         assert!(t[0] >= -12_345.0 && *t.last().unwrap() <= -11_000.0);
         assert_eq!(ticks(3.0, 3.0, 5), [3.0]);
+        assert_eq!(tick_labels(&[11.5, 12.0, 12.5]), ["11.5", "12.0", "12.5"]);
+        assert_eq!(tick_labels(&[-12_000.0, -11_500.0]), ["-12000", "-11500"]);
+        assert_eq!(tick_labels(&[0.02, 0.04]), ["0.02", "0.04"]);
     }
 
     #[test]
