@@ -17,6 +17,52 @@ use super::emission::{
     EmissionTable, LANES, Simd, fast_exp, fast_exp_impl, fmadd, ln_lik_row_kernel,
 };
 
+/// While alive, subnormal floating-point results are flushed to zero and subnormal inputs read
+/// as zero (x86 MXCSR FTZ and DAZ), restoring the previous mode on drop. Products of tiny
+/// transition probabilities and messages otherwise fall into the subnormal range, where each
+/// FMA takes a microcode assist costing ~100 cycles: measured at L = 50, T = 60000 it made a
+/// sweep ten times slower. Values below 2.2e-308 are far below anything a sampling probability
+/// resolves, so zero is exact for our purposes; the state is per thread.
+pub struct FlushSubnormals {
+    #[cfg(target_arch = "x86_64")]
+    saved: u32,
+}
+
+impl FlushSubnormals {
+    /// Sets FTZ and DAZ on this thread.
+    #[allow(deprecated)] // _mm_getcsr/_mm_setcsr: the documented way to reach MXCSR from Rust.
+    pub fn new() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::x86_64::{_mm_getcsr, _mm_setcsr};
+            // SAFETY: reading and writing MXCSR only changes this thread's rounding of
+            // subnormals; bits 15 (FTZ) and 6 (DAZ) are defined on every x86-64 CPU with SSE2.
+            let saved = unsafe { _mm_getcsr() };
+            unsafe { _mm_setcsr(saved | (1 << 15) | (1 << 6)) };
+            Self { saved }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        Self {}
+    }
+}
+
+impl Default for FlushSubnormals {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Drop for FlushSubnormals {
+    #[allow(deprecated)]
+    fn drop(&mut self) {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: restores the mode saved in `new`.
+        unsafe {
+            std::arch::x86_64::_mm_setcsr(self.saved)
+        };
+    }
+}
+
 /// Buffers for one sweep, sized once and reused (nothing is allocated per frame).
 #[derive(Debug, Clone, Default)]
 pub struct MessageWorkspace {
@@ -141,7 +187,34 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
     let mut end = n_frames;
     while end > 0 {
         let start = end.saturating_sub(CHUNK);
-        for t in start..end {
+        let mut t = start;
+        while t < end {
+            #[cfg(target_arch = "x86_64")]
+            if AVX512 && t + 4 <= end {
+                // Four frames' log-likelihood rows straight into their b rows.
+                let rows = &mut b[t * n_pad..(t + 4) * n_pad];
+                // SAFETY: AVX512 is true only inside backward_avx512, which requires avx512f.
+                unsafe {
+                    super::emission::ln_lik_rows4_avx512(
+                        d,
+                        n_pad,
+                        w,
+                        bb,
+                        c,
+                        &data[t * n_dims..(t + 4) * n_dims],
+                        rows,
+                    )
+                };
+                for row in rows.chunks_exact_mut(n_pad) {
+                    let ln_max = lane_max(row);
+                    ln_scale += ln_max;
+                    for r in row.iter_mut() {
+                        *r = fast_exp_impl::<FMA>(*r - ln_max);
+                    }
+                }
+                t += 4;
+                continue;
+            }
             let y = &data[t * n_dims..(t + 1) * n_dims];
             #[cfg(target_arch = "x86_64")]
             if AVX512 {
@@ -158,11 +231,14 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
             for (r, &l) in row.iter_mut().zip(ll.iter()) {
                 *r = fast_exp_impl::<FMA>(l - ln_max);
             }
+            t += 1;
         }
         for t in (start..end).rev() {
             let row = &mut b[t * n_pad..(t + 1) * n_pad];
-            for (r, &mk) in row.iter_mut().zip(m.iter()) {
-                *r = (*r * inv) * mk;
+            for (rc, mc) in row.chunks_exact_mut(LANES).zip(m.chunks_exact(LANES)) {
+                for l in 0..LANES {
+                    rc[l] = (rc[l] * inv) * mc[l];
+                }
             }
             let mut row_max = lane_max(row);
             if row_max <= 1e-290 || row_max.is_nan() {

@@ -26,9 +26,10 @@ use super::hyper::{
     binomial, crt, dirichlet_ln, override_probability, resample_concentration, resample_gamma,
     transition_params,
 };
-use super::messages::{MessageWorkspace, backward, sample_forward};
+use super::messages::{FlushSubnormals, MessageWorkspace, backward, sample_forward};
 use super::niw::{
-    Gaussian, LN_2PI, Priors, SuffStats, sample_cov_given_mean, sample_mean_given_cov,
+    Gaussian, LN_2PI, Priors, StatsAccumulator, SuffStats, sample_cov_given_mean,
+    sample_mean_given_cov,
 };
 use crate::config::ModelConfig;
 
@@ -86,6 +87,7 @@ pub struct StickyHdpHmm {
     // Sweep buffers.
     msg: MessageWorkspace,
     stats: Vec<SuffStats>,
+    acc: StatsAccumulator,
     n_trans: Vec<u64>,
     n_init: Vec<u64>,
     m_tables: Vec<u64>,
@@ -126,6 +128,7 @@ impl StickyHdpHmm {
             table: EmissionTable::new(n_dims, n_states),
             msg: MessageWorkspace::default(),
             stats: vec![SuffStats::new(n_dims); n_states],
+            acc: StatsAccumulator::default(),
             n_trans: vec![0; n_states * n_states],
             n_init: vec![0; n_states],
             m_tables: vec![0; n_states * n_states],
@@ -347,7 +350,8 @@ impl StickyHdpHmm {
         let mut ln_lik = 0.0;
         self.n_trans.fill(0);
         self.n_init.fill(0);
-        self.stats.iter_mut().for_each(SuffStats::clear);
+        self.acc.reset(l, d);
+        let flush = FlushSubnormals::new();
         for (data, z) in seqs.iter().zip(labels.iter_mut()) {
             let n_frames = data.len() / d;
             if n_frames == 0 {
@@ -361,14 +365,15 @@ impl StickyHdpHmm {
             let mut prev = usize::MAX;
             for (y, &zt) in data.chunks_exact(d).zip(z.iter()) {
                 let k = zt as usize;
-                self.stats[k].add(y);
+                self.acc.add(k, y);
                 if prev != usize::MAX {
                     self.n_trans[prev * l + k] += 1;
                 }
                 prev = k;
             }
         }
-        self.stats.iter_mut().for_each(SuffStats::symmetrize);
+        drop(flush);
+        self.acc.write_to(&mut self.stats);
 
         // Steps 3-4 (and the optional hyperparameter step); a finite HMM keeps β fixed.
         if !self.fixed_beta {

@@ -830,19 +830,9 @@ mod tests {
 
     #[test]
     fn chunker_sections_come_from_the_real_chunker() {
-        use crate::chunk::{Document, chunk_corpus, keywords::extract};
         let (seg, _) = run(ModelKind::MlHmm, 4);
-        let docs: Vec<Document> = seg
-            .labels
-            .iter()
-            .map(|z| Document::from_labels(z))
-            .collect();
-        let config = crate::config::Config::default();
-        let symbols: Vec<Vec<u32>> = docs.iter().map(Document::symbols).collect();
-        let result = chunk_corpus(&symbols, &config.chunker, &mut crate::rng::seeded(1));
-        let keywords = extract(&docs, &result, &config.keywords, 10.0);
-        let ch = ChunkerReport::from_chunker(&result, &keywords);
-        assert_eq!(ch.description_length.len(), result.trace.len());
+        let ch = ChunkerReport::from_chunker(&seg.chunking.result, &seg.chunking.keywords);
+        assert_eq!(ch.description_length.len(), seg.chunking.result.trace.len());
         assert!(!ch.description_length.is_empty());
         let html = render(&ReportInput {
             title: "t".into(),

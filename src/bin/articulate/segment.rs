@@ -8,7 +8,7 @@ use anyhow::Context;
 use articulate::config::{Config, ModelKind};
 use articulate::frame::read_all_with;
 use articulate::offline::evaluate::{read_labels, score_recordings};
-use articulate::offline::report::{ReportInput, write_report};
+use articulate::offline::report::{ChunkerReport, ReportInput, write_report};
 use articulate::offline::segment::segment;
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -52,6 +52,9 @@ pub struct SegmentArgs {
     /// summary scores against them.
     #[arg(long, value_name = "DIR")]
     pub truth_dir: Option<PathBuf>,
+    /// Write one unit-motion event per keyword occurrence (JSON Lines, DESIGN.md event format).
+    #[arg(long)]
+    pub events_out: Option<PathBuf>,
     /// How input files become frames.
     #[command(flatten)]
     pub input: InputArgs,
@@ -104,6 +107,10 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
         let json = serde_json::to_string_pretty(&result)?;
         std::fs::write(out, json).with_context(|| format!("cannot write {}", out.display()))?;
     }
+    if let Some(path) = &args.events_out {
+        std::fs::write(path, result.chunking.events_jsonl())
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
     let truth = match &args.truth_dir {
         Some(dir) => recordings
             .iter()
@@ -130,13 +137,11 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
             title: format!("articulate segment: {}", names.join(", ")),
             segmentation: &result,
             truth: truth.clone(),
-            frame_rate_hz: Some(
-                args.input
-                    .rate
-                    .or(recordings[0].frame_rate_hz)
-                    .unwrap_or(config.keywords.frame_rate_hz),
-            ),
-            chunker: None,
+            frame_rate_hz: Some(result.chunking.frame_rate_hz),
+            chunker: Some(ChunkerReport::from_chunker(
+                &result.chunking.result,
+                &result.chunking.keywords,
+            )),
         };
         let file = std::fs::File::create(path)
             .with_context(|| format!("cannot create {}", path.display()))?;
@@ -160,6 +165,21 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
         result.model.states_used.len(),
         result.best_sweep,
         1e3 * result.seconds_per_sweep
+    )?;
+    let ch = &result.chunking;
+    writeln!(
+        err,
+        "chunked {} letters into {} words ({} distinct), description length {:.1} -> {:.1} nats: {} keyword(s), {} occurrence(s)",
+        ch.documents.iter().map(|d| d.len()).sum::<usize>(),
+        ch.result.word_ends.iter().map(Vec::len).sum::<usize>(),
+        ch.result.dictionary.len(),
+        ch.result.initial_total,
+        ch.result.best_total,
+        ch.keywords.len(),
+        ch.keywords
+            .iter()
+            .map(|k| k.occurrences.len())
+            .sum::<usize>()
     )?;
     if let Some(report) = score_recordings(&names, &truth, &result.labels) {
         let s = report.pooled;
