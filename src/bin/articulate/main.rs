@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 
 mod chunk;
 mod convert;
+mod eval;
 mod input_args;
 mod segment;
 
@@ -27,6 +28,8 @@ enum Command {
     Convert(convert::ConvertArgs),
     /// Chunk documents (one per line) into words (MDL Gibbs sampler).
     Chunk(chunk::ChunkArgs),
+    /// Score a segmentation against ground truth (labels, unit-motion events, words).
+    Eval(eval::EvalArgs),
 }
 
 fn run() -> anyhow::Result<ExitCode> {
@@ -35,6 +38,7 @@ fn run() -> anyhow::Result<ExitCode> {
         Command::Segment(args) => segment::run(args),
         Command::Convert(args) => convert::run(args),
         Command::Chunk(args) => chunk::run(args),
+        Command::Eval(args) => eval::run(args),
     }
 }
 
