@@ -6,6 +6,7 @@
 //! loops run over states and vectorise; the x86-64 build dispatches at run time to an
 //! AVX2+FMA version of the same loops. Nothing is allocated per frame.
 
+use super::aligned::AlignedVec;
 use super::niw::{Gaussian, LN_2PI};
 
 /// States are padded to a multiple of this (one AVX-512 vector, two AVX2 vectors of f64).
@@ -73,11 +74,11 @@ pub struct EmissionTable {
     n_states: usize,
     n_pad: usize,
     /// Packed lower triangle of W_k: entry (i, j), j ≤ i, at i(i+1)/2 + j, times n_pad.
-    w: Vec<f64>,
+    w: AlignedVec,
     /// b_k = W_k μ_k: `[i][state]`.
-    b: Vec<f64>,
+    b: AlignedVec,
     /// c_k = −½ (D ln 2π + ln|Σ_k|).
-    c: Vec<f64>,
+    c: AlignedVec,
     simd: Simd,
 }
 
@@ -89,12 +90,14 @@ impl EmissionTable {
             n_dims,
             n_states,
             n_pad,
-            w: vec![0.0; n_dims * (n_dims + 1) / 2 * n_pad],
-            b: vec![0.0; n_dims * n_pad],
+            w: AlignedVec::zeros(n_dims * (n_dims + 1) / 2 * n_pad),
+            b: AlignedVec::zeros(n_dims * n_pad),
             // Padding states have zero density (ln = −∞), so whole padded rows can be processed.
-            c: (0..n_pad)
-                .map(|k| if k < n_states { 0.0 } else { f64::NEG_INFINITY })
-                .collect(),
+            c: {
+                let mut c = AlignedVec::zeros(n_pad);
+                c[n_states..].fill(f64::NEG_INFINITY);
+                c
+            },
             simd: Simd::detect(),
         }
     }

@@ -13,6 +13,7 @@
 use rand::Rng;
 use rand::RngExt;
 
+use super::aligned::AlignedVec;
 use super::emission::{
     EmissionTable, LANES, Simd, fast_exp, fast_exp_impl, fmadd, ln_lik_row_kernel,
 };
@@ -67,22 +68,22 @@ impl Drop for FlushSubnormals {
 #[derive(Debug, Clone, Default)]
 pub struct MessageWorkspace {
     /// b_t rows, T × n_pad.
-    b: Vec<f64>,
+    b: AlignedVec,
     /// One row of emission log-likelihoods.
-    ll: Vec<f64>,
+    ll: AlignedVec,
     /// The message m_{t+1,t}.
-    m: Vec<f64>,
+    m: AlignedVec,
 }
 
 impl MessageWorkspace {
     /// Grows the buffers for T frames and `n_pad` states (a no-op when they are large enough).
     pub fn reserve(&mut self, n_frames: usize, n_pad: usize) {
         if self.b.len() < n_frames * n_pad {
-            self.b.resize(n_frames * n_pad, 0.0);
+            self.b.resize(n_frames * n_pad);
         }
         if self.ll.len() < n_pad {
-            self.ll.resize(n_pad, 0.0);
-            self.m.resize(n_pad, 0.0);
+            self.ll.resize(n_pad);
+            self.m.resize(n_pad);
         }
     }
 

@@ -11,6 +11,7 @@
 //! - [`kmeans`]: k-means++ and Lloyd, the finite baselines' start.
 //! - [`synthetic`]: seeded sticky Gaussian HMM data for tests and benchmarks.
 
+pub mod aligned;
 pub mod baum_welch;
 pub mod emission;
 pub mod hyper;

@@ -21,6 +21,7 @@ use serde::Serialize;
 use statrs::function::gamma::ln_gamma;
 
 use super::ModelError;
+use super::aligned::AlignedVec;
 use super::emission::{EmissionTable, padded};
 use super::hyper::{
     binomial, crt, dirichlet_ln, override_probability, resample_concentration, resample_gamma,
@@ -74,9 +75,9 @@ pub struct StickyHdpHmm {
     ln_beta: Vec<f64>,
     beta: Vec<f64>,
     /// π row-major, n_pad × n_pad (zero padding).
-    pi: Vec<f64>,
+    pi: AlignedVec,
     /// π transposed, n_pad × n_pad.
-    pi_t: Vec<f64>,
+    pi_t: AlignedVec,
     /// ln π, L × L.
     ln_pi: Vec<f64>,
     /// π₀, n_pad.
@@ -119,8 +120,8 @@ impl StickyHdpHmm {
             fixed_beta: false,
             ln_beta: vec![0.0; n_states],
             beta: vec![0.0; n_states],
-            pi: vec![0.0; n_pad * n_pad],
-            pi_t: vec![0.0; n_pad * n_pad],
+            pi: AlignedVec::zeros(n_pad * n_pad),
+            pi_t: AlignedVec::zeros(n_pad * n_pad),
             ln_pi: vec![0.0; n_states * n_states],
             pi0: vec![0.0; n_pad],
             ln_pi0: vec![0.0; n_states],
