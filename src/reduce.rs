@@ -1,12 +1,13 @@
 //! Dimensionality reduction by SVD/PCA (seed study sec. 4.1, eq. 17).
 //!
 //! Channels are centred (and optionally standardised); the right singular vectors of the centred
-//! data matrix X (T x D) are the eigenvectors of the scatter XᵀX, and the squared singular values
-//! its eigenvalues. We keep the smallest k whose cumulative explained variance reaches
+//! data matrix X (T x D) are those of its covariance XᵀX/(T − 1), whose singular values are
+//! the squared singular values of X over T − 1 (nalgebra's SVD of the D x D covariance, so a
+//! fit costs one pass over the frames). We keep the smallest k whose cumulative explained variance reaches
 //! `variance_kept` (0.8 in the study), or a fixed `dims`. The fitted [`Projection`] is part of
 //! every output and can be saved (`articulate fit`) and loaded by the daemon.
 
-use nalgebra::{DMatrix, SymmetricEigen};
+use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 use crate::config::ReduceConfig;
@@ -121,10 +122,17 @@ impl Projection {
                 }
             }
         }
-        let eig = SymmetricEigen::new(cov);
+        // The SVD of the (symmetric, positive semi-definite) covariance: its singular values are
+        // the variances along the principal axes (the squared singular values of X / (T − 1))
+        // and its right singular vectors the principal axes (those of X).
+        let svd = cov.svd(false, true);
+        let v_t = svd.v_t.expect("requested V^T");
         let mut order: Vec<usize> = (0..n_dims).collect();
-        order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
-        let lambdas: Vec<f64> = order.iter().map(|&i| eig.eigenvalues[i].max(0.0)).collect();
+        order.sort_by(|&a, &b| svd.singular_values[b].total_cmp(&svd.singular_values[a]));
+        let lambdas: Vec<f64> = order
+            .iter()
+            .map(|&i| svd.singular_values[i].max(0.0))
+            .collect();
         let total: f64 = lambdas.iter().sum();
         if total <= 0.0 || !total.is_finite() {
             return Err(ReduceError::NoVariance);
@@ -147,7 +155,7 @@ impl Projection {
         };
         let mut components = Vec::with_capacity(dims_out * n_dims);
         for &i in &order[..dims_out] {
-            let v = eig.eigenvectors.column(i);
+            let v = v_t.row(i).transpose();
             // Sign convention: the largest-magnitude entry is positive, so fits are reproducible.
             let pivot = v
                 .iter()
