@@ -5,15 +5,16 @@
 //! `Synthetic::generate` through `articulate::stream::StreamModel` exactly as a daemon worker
 //! does (f32 payload values, sequence numbers = rows), finishes the stream as a shutdown does,
 //! and prints precision/recall of the events' spans against the planted unit motions
-//! (concordance >= 0.5), events per planted unit and the mean sweep time.
+//! (one-to-one, concordance >= 0.5, `metrics::unit_motion_scores`), events per planted unit and the mean sweep time.
 
 use std::sync::Arc;
 
 use articulate::config::Config;
 use articulate::daemon::Stage;
 use articulate::ipc::{Frame, ingest::RingFrame};
+use articulate::metrics::{Span, unit_motion_scores};
 use articulate::stream::StreamModel;
-use articulate::synth::{SynthSpec, Synthetic, span_scores};
+use articulate::synth::{SynthSpec, Synthetic};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     // ARTICULATE_LOG=articulate::stream=trace prints every settled letter.
@@ -55,21 +56,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
         let live = out.len();
         model.finish(&mut out)?;
-        let planted: Vec<(u64, u64)> = s
-            .planted
+        let detected: Vec<Span> = out
             .iter()
-            .map(|p| (p.start_frame, p.end_frame))
+            .map(|o| Span {
+                start: o.start_frame,
+                end: o.end_frame,
+            })
             .collect();
-        let detected: Vec<(u64, u64)> = out.iter().map(|o| (o.start_frame, o.end_frame)).collect();
-        let sc = span_scores(&planted, &detected, 0.5);
+        let sc = unit_motion_scores(&s.planted_spans(), &detected, 0.5);
         let st = model.stats();
         eprintln!(
             "{seed:>4}  {:>7}  {:>6}  {:>9.2}  {:>6.2}  {:>14.2}  {live:>4}  {:>8.3}",
-            sc.n_planted,
-            sc.n_detected,
+            sc.segments,
+            sc.events,
             sc.precision,
             sc.recall,
-            sc.n_detected as f64 / sc.n_planted.max(1) as f64,
+            sc.events as f64 / sc.segments.max(1) as f64,
             st.sweep_ns as f64 / st.sweeps.max(1) as f64 / 1e6
         );
     }

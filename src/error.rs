@@ -2,7 +2,7 @@
 
 use crate::{
     chunk::ChunkError, config::ConfigError, formats::FormatError, frame::FrameError, ipc::IpcError,
-    model::ModelError, reduce::ReduceError,
+    model::ModelError, offline::evaluate::EvalError, reduce::ReduceError,
 };
 
 /// Any error of the library.
@@ -29,6 +29,9 @@ pub enum Error {
     /// iceoryx2 and the event sink.
     #[error(transparent)]
     Ipc(#[from] IpcError),
+    /// Evaluation inputs.
+    #[error(transparent)]
+    Eval(#[from] EvalError),
     /// Writing output.
     #[error("cannot write {path}: {source}")]
     Write {

@@ -7,8 +7,8 @@
 //! occurrences of one unit differ in length. State means live in a low-rank subspace
 //! (`n_latent` dims mapped linearly to `n_channels` joint channels), so PCA has structure to find.
 //!
-//! [`span_scores`] scores detected spans against the planted ones with the seed study's
-//! concordance rate r_c (sec. 4.3): r_c = 2 · overlap / (len_i + len_j).
+//! [`Synthetic::planted_spans`] gives the planted occurrences as
+//! [`Span`](crate::metrics::Span)s for [`unit_motion_scores`](crate::metrics::unit_motion_scores).
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -109,6 +109,19 @@ pub struct Truth {
     pub units: Vec<Vec<u32>>,
     /// The planted occurrences.
     pub planted: Vec<Planted>,
+}
+
+impl Truth {
+    /// The planted occurrences as frame spans.
+    pub fn planted_spans(&self) -> Vec<crate::metrics::Span> {
+        self.planted
+            .iter()
+            .map(|p| crate::metrics::Span {
+                start: p.start_frame,
+                end: p.end_frame,
+            })
+            .collect()
+    }
 }
 
 fn normal(rng: &mut SeedRng) -> f64 {
@@ -230,6 +243,11 @@ impl Synthetic {
         }
     }
 
+    /// The planted occurrences as frame spans, for [`crate::metrics::unit_motion_scores`].
+    pub fn planted_spans(&self) -> Vec<crate::metrics::Span> {
+        self.truth().planted_spans()
+    }
+
     /// The ground truth (spec, units, planted occurrences).
     pub fn truth(&self) -> Truth {
         Truth {
@@ -257,52 +275,6 @@ impl Synthetic {
             writeln!(out, "{line}")?;
         }
         Ok(())
-    }
-}
-
-/// The seed study's concordance rate of spans [a0, a1) and [b0, b1):
-/// r_c = 2 · (min(a1, b1) − max(a0, b0)) / ((a1 − a0) + (b1 − b0)), 0 when disjoint.
-pub fn concordance(a: (u64, u64), b: (u64, u64)) -> f64 {
-    let overlap = a.1.min(b.1) as f64 - a.0.max(b.0) as f64;
-    let total = (a.1 - a.0 + b.1 - b.0) as f64;
-    if overlap <= 0.0 || total <= 0.0 {
-        0.0
-    } else {
-        2.0 * overlap / total
-    }
-}
-
-/// Precision and recall of detected spans against planted ones.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct SpanScores {
-    /// Fraction of detected spans with a planted span at concordance >= the threshold.
-    pub precision: f64,
-    /// Fraction of planted spans with a detected span at concordance >= the threshold.
-    pub recall: f64,
-    /// Detected spans.
-    pub n_detected: usize,
-    /// Planted spans.
-    pub n_planted: usize,
-}
-
-/// Scores `detected` against `planted` spans: a span matches when some span of the other set
-/// has concordance rate >= `min_concordance` with it. Empty sets score 0.
-pub fn span_scores(
-    planted: &[(u64, u64)],
-    detected: &[(u64, u64)],
-    min_concordance: f64,
-) -> SpanScores {
-    let matches = |x: &(u64, u64), set: &[(u64, u64)]| {
-        set.iter().any(|y| concordance(*x, *y) >= min_concordance)
-    };
-    let frac = |n: usize, d: usize| if d == 0 { 0.0 } else { n as f64 / d as f64 };
-    let hit_d = detected.iter().filter(|d| matches(d, planted)).count();
-    let hit_p = planted.iter().filter(|p| matches(p, detected)).count();
-    SpanScores {
-        precision: frac(hit_d, detected.len()),
-        recall: frac(hit_p, planted.len()),
-        n_detected: detected.len(),
-        n_planted: planted.len(),
     }
 }
 
@@ -378,23 +350,5 @@ mod tests {
         )
         .unwrap();
         assert_eq!(truth, s.truth());
-    }
-
-    #[test]
-    fn concordance_follows_the_study_definition() {
-        assert_eq!(concordance((0, 10), (0, 10)), 1.0);
-        assert_eq!(concordance((0, 10), (10, 20)), 0.0);
-        assert_eq!(concordance((0, 10), (5, 15)), 0.5);
-        assert!((concordance((0, 10), (0, 30)) - 0.5).abs() < 1e-12);
-    }
-
-    #[test]
-    fn span_scores_count_matches_both_ways() {
-        let planted = [(0, 10), (20, 30), (40, 50)];
-        let detected = [(1, 10), (21, 31), (100, 110), (22, 29)];
-        let s = span_scores(&planted, &detected, 0.5);
-        assert_eq!(s.precision, 0.75);
-        assert!((s.recall - 2.0 / 3.0).abs() < 1e-12);
-        assert_eq!(span_scores(&planted, &[], 0.5).recall, 0.0);
     }
 }

@@ -8,9 +8,13 @@
 // `articulate chunk` on small files (issue 3).
 #[path = "integration/chunk_cli.rs"]
 mod chunk_cli;
+
+// `articulate eval`, and `segment --model/--report` feeding it (issue 6).
 /// Process harness: spawning, readiness, signals, stats.
 #[path = "integration/common.rs"]
 mod common;
+#[path = "integration/eval_cli.rs"]
+mod eval_cli;
 /// Frames in: validation, counters, every frame received, publisher faults, shutdown.
 #[path = "integration/ingest.rs"]
 mod ingest;

@@ -1,5 +1,6 @@
 use articulate::ipc::EventRecord;
-use articulate::synth::{SynthSpec, Synthetic, span_scores};
+use articulate::metrics::{Span, unit_motion_scores};
+use articulate::synth::{SynthSpec, Synthetic};
 use std::collections::BTreeMap;
 
 use crate::common::{Env, Proc, sent_frames};
@@ -86,17 +87,15 @@ fn three_processes_find_the_planted_unit_motions_while_other_subscribers_die_or_
         );
         assert!(e.end_frame > e.start_frame && e.end_ns > e.start_ns);
     }
-    // The events' spans match the planted occurrences (seed study: concordance >= 0.5).
-    let planted: Vec<(u64, u64)> = synth
-        .planted
+    // The events' spans match the planted occurrences one to one (seed study: r_c >= 0.5).
+    let detected: Vec<Span> = events
         .iter()
-        .map(|p| (p.start_frame, p.end_frame))
+        .map(|o| Span {
+            start: o.start_frame,
+            end: o.end_frame,
+        })
         .collect();
-    let detected: Vec<(u64, u64)> = events
-        .iter()
-        .map(|e| (e.start_frame, e.end_frame))
-        .collect();
-    let score = span_scores(&planted, &detected, 0.5);
+    let score = unit_motion_scores(&synth.planted_spans(), &detected, 0.5);
     eprintln!("{score:?}, {} keywords", ids.len());
     assert!(score.precision >= 0.8 && score.recall >= 0.8, "{score:?}");
 }

@@ -13,6 +13,7 @@ mod chunk;
 mod convert;
 mod daemon;
 mod demo;
+mod eval;
 mod fit;
 mod input_args;
 mod listen;
@@ -45,6 +46,8 @@ enum Command {
     Convert(convert::ConvertArgs),
     /// Chunk documents (one per line) into words (MDL Gibbs sampler).
     Chunk(chunk::ChunkArgs),
+    /// Score a segmentation against ground truth (labels, unit-motion events, words).
+    Eval(eval::EvalArgs),
 }
 
 /// Logs go to standard error; `ARTICULATE_LOG` sets the filter (default `info`).
@@ -71,6 +74,7 @@ fn run() -> anyhow::Result<ExitCode> {
         Command::Segment(args) => segment::run(args),
         Command::Convert(args) => convert::run(args),
         Command::Chunk(args) => chunk::run(args),
+        Command::Eval(args) => eval::run(args),
     }
 }
 

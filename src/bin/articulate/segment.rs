@@ -5,8 +5,10 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
-use articulate::config::Config;
+use articulate::config::{Config, ModelKind};
 use articulate::frame::read_all_with;
+use articulate::offline::evaluate::{read_labels, score_recordings};
+use articulate::offline::report::{ChunkerReport, ReportInput, write_report};
 use articulate::offline::segment::segment;
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -30,12 +32,26 @@ pub struct SegmentArgs {
     /// Weak-limit truncation L (overrides model.truncation).
     #[arg(long)]
     pub truncation: Option<usize>,
+    /// The model: the sticky HDP-HMM, or the seed study's baselines (finite Bayes-HMM by blocked
+    /// Gibbs, ML-HMM by Baum-Welch) [config: baseline.model].
+    #[arg(long, value_enum)]
+    pub model: Option<ModelKind>,
+    /// K, the states of the finite baselines (overrides baseline.states).
+    #[arg(long, value_name = "K")]
+    pub states: Option<usize>,
     /// Write the result as JSON (reduction, parameters, per-sweep trace, seconds_per_sweep).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Write DIR/<file stem>.labels: one state label per input frame.
     #[arg(long)]
     pub labels_dir: Option<PathBuf>,
+    /// Write a self-contained HTML report (SVG plots: trace, transition matrix, timelines).
+    #[arg(long, value_name = "REPORT.html")]
+    pub report: Option<PathBuf>,
+    /// A directory of true <stem>.labels: the report draws them beneath the states and the
+    /// summary scores against them.
+    #[arg(long, value_name = "DIR")]
+    pub truth_dir: Option<PathBuf>,
     /// Write one unit-motion event per keyword occurrence (JSON Lines, DESIGN.md event format).
     #[arg(long)]
     pub events_out: Option<PathBuf>,
@@ -54,6 +70,12 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
     }
     if let Some(l) = args.truncation {
         config.model.truncation = l;
+    }
+    if let Some(m) = args.model {
+        config.baseline.model = m;
+    }
+    if let Some(k) = args.states {
+        config.baseline.states = k;
     }
     config.validate()?;
     let recordings = read_all_with(&args.files, &args.input.read_options(&config.input))?;
@@ -89,10 +111,52 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
         std::fs::write(path, result.chunking.events_jsonl())
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
+    let truth = match &args.truth_dir {
+        Some(dir) => recordings
+            .iter()
+            .map(|r| {
+                let path = dir.join(format!("{}.labels", r.name));
+                let t = read_labels(&path)?;
+                if t.len() != r.n_frames() {
+                    anyhow::bail!(
+                        "{} has {} labels but {} has {} frames",
+                        path.display(),
+                        t.len(),
+                        r.path.display(),
+                        r.n_frames()
+                    );
+                }
+                Ok(Some(t))
+            })
+            .collect::<anyhow::Result<Vec<_>>>()?,
+        None => vec![None; recordings.len()],
+    };
+    let names: Vec<&str> = recordings.iter().map(|r| r.name.as_str()).collect();
+    if let Some(path) = &args.report {
+        let input = ReportInput {
+            title: format!("articulate segment: {}", names.join(", ")),
+            segmentation: &result,
+            truth: truth.clone(),
+            frame_rate_hz: Some(result.chunking.frame_rate_hz),
+            chunker: Some(ChunkerReport::from_chunker(
+                &result.chunking.result,
+                &result.chunking.keywords,
+            )),
+        };
+        let file = std::fs::File::create(path)
+            .with_context(|| format!("cannot create {}", path.display()))?;
+        let mut w = std::io::BufWriter::new(file);
+        write_report(&input, &mut w)
+            .and_then(|()| w.flush())
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
     let mut err = std::io::stderr().lock();
     writeln!(
         err,
-        "segmented {} recording(s), {} frames, {} -> {} dims ({:.1}% variance): {} states used (best sweep {}), {:.3} ms/sweep",
+        "{}: segmented {} recording(s), {} frames, {} -> {} dims ({:.1}% variance): {} states used (best sweep {}), {:.3} ms/sweep",
+        serde_json::to_value(result.kind)?
+            .as_str()
+            .unwrap_or("model"),
         recordings.len(),
         recordings.iter().map(|r| r.n_frames()).sum::<usize>(),
         result.reduction.dims_in,
@@ -117,5 +181,19 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
             .map(|k| k.occurrences.len())
             .sum::<usize>()
     )?;
+    if let Some(report) = score_recordings(&names, &truth, &result.labels) {
+        let s = report.pooled;
+        writeln!(
+            err,
+            "against {}: Hamming {:.4}, many-to-one {:.4} ({} true labels, {} states)",
+            args.truth_dir
+                .as_ref()
+                .map_or(String::new(), |d| d.display().to_string()),
+            s.hamming,
+            s.many_to_one,
+            s.true_labels,
+            s.pred_labels
+        )?;
+    }
     Ok(ExitCode::SUCCESS)
 }
