@@ -424,3 +424,42 @@ fn convert_to_a_reader_that_stops_early_exits_0() {
         (Some(0), "")
     );
 }
+
+/// Issue 7: `fit` reads BVH/AMC too, with the same input options as `segment`.
+#[test]
+fn fit_reads_bvh_with_joint_selection_and_features() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("proj.json");
+    let root = first_joint_of(&fixture("zxy.bvh"));
+    let o = Command::new(env!("CARGO_BIN_EXE_articulate"))
+        .args([
+            "fit",
+            fixture("zxy.bvh").to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .args([
+            "--features",
+            "quat",
+            "--joints",
+            &root,
+            "--root-translation",
+            "false",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let p: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    // One joint as a quaternion without its translation: 4 channels in.
+    assert_eq!(p["dims_in"], 4, "{p}");
+}
+
+fn first_joint_of(path: &Path) -> String {
+    let text = std::fs::read_to_string(path).unwrap();
+    let line = text
+        .lines()
+        .find(|l| l.trim_start().starts_with("ROOT"))
+        .unwrap();
+    line.split_whitespace().nth(1).unwrap().to_string()
+}

@@ -10,12 +10,15 @@ use articulate::frame::Recording;
 use articulate::ipc::ports::{self, FramePublisher};
 use articulate::ipc::{Frame, monotonic_ns};
 
+use crate::input_args::InputArgs;
+
 /// Publishes a recording's frames to the daemon as a capture process would.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// The recording (CSV: one frame per row).
+    /// The recording (CSV: one frame per row; BVH; AMC with its ASF).
     pub file: PathBuf,
-    /// The file's frame rate in Hz (capture timestamps advance by 1/rate per frame).
+    /// Frame rate in Hz of a file that states none (CSV); BVH/AMC carry their own (capture
+    /// timestamps advance by 1/rate per frame; `--rate` overrides either).
     #[arg(long, default_value_t = 60.0)]
     pub file_rate: f64,
     /// Publish at this multiple of the file's rate (0 = as fast as the daemon accepts).
@@ -36,6 +39,9 @@ pub struct Args {
     /// Keep the publisher open this long after the last frame so the daemon takes every frame.
     #[arg(long, default_value_t = 0.5)]
     pub linger_s: f64,
+    /// How input files become frames.
+    #[command(flatten)]
+    pub input: InputArgs,
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
@@ -46,7 +52,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         bail!("--speed must be >= 0, got {}", args.speed);
     }
     let config = Config::load_or_default(args.config.as_deref())?;
-    let rec = Recording::read(&args.file)?;
+    let rec = Recording::read_with(&args.file, &args.input.read_options(&config.input))?;
+    let file_rate = rec.frame_rate_hz.unwrap_or(args.file_rate);
     if rec.n_dims > articulate::ipc::MAX_VALUES {
         bail!(
             "{} has {} channels, a frame holds at most {}",
@@ -70,14 +77,14 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             args.wait_s
         );
     }
-    let period_ns = 1e9 / args.file_rate;
+    let period_ns = 1e9 / file_rate;
     let t0_ns = monotonic_ns();
     let start = Instant::now();
     let mut values = vec![0f32; rec.n_dims];
     let mut sent = 0u64;
     for t in 0..rec.n_frames() {
         if args.speed > 0.0 {
-            let due = Duration::from_secs_f64(t as f64 / (args.file_rate * args.speed));
+            let due = Duration::from_secs_f64(t as f64 / (file_rate * args.speed));
             let now = start.elapsed();
             if due > now && node.wait(due - now).is_err() {
                 break; // SIGINT/SIGTERM
