@@ -362,6 +362,10 @@ pub struct DaemonConfig {
     pub shutdown_linger_s: f64,
     /// A projection written by `articulate fit` used for every stream ("" = fit per stream).
     pub projection: String,
+    /// Record ingest and event-emission latency against the frames' capture times and write
+    /// their percentiles with the counters (for `articulate bench`; capture times must be
+    /// CLOCK_MONOTONIC send times).
+    pub latency_stats: bool,
 }
 
 impl Default for DaemonConfig {
@@ -377,6 +381,7 @@ impl Default for DaemonConfig {
             stats_file: String::new(),
             shutdown_linger_s: 0.5,
             projection: String::new(),
+            latency_stats: false,
         }
     }
 }

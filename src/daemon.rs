@@ -30,7 +30,8 @@ use serde::Serialize;
 use crate::config::Config;
 use crate::ipc::ingest::{self, Ingest, Registry, RejectReason, RingFrame, Stream, StreamCounters};
 use crate::ipc::publish::{self, JsonSink, PublishCounters};
-use crate::ipc::{IpcError, Occurrence, UnitMotionEvent, ports};
+use crate::ipc::{IpcError, Occurrence, UnitMotionEvent, monotonic_ns, ports};
+use crate::latency::{Percentiles, SharedLatency};
 
 /// Frames a worker takes from a ring per lock.
 const BATCH_FRAMES: usize = 256;
@@ -126,8 +127,16 @@ impl StreamWork {
         }
     }
 
-    /// Drains the stream's ring through the stage.
-    fn drain(&mut self, stream: &Stream, factory: &StageFactory, events: &Sender<UnitMotionEvent>) {
+    /// Drains the stream's ring through the stage; with `event_latency`, records for each
+    /// occurrence the time from the capture timestamp of the frame that completed it to its
+    /// hand-over to the publisher.
+    fn drain(
+        &mut self,
+        stream: &Stream,
+        factory: &StageFactory,
+        events: &Sender<UnitMotionEvent>,
+        event_latency: Option<&SharedLatency>,
+    ) {
         loop {
             self.batch.clear();
             if stream.pop_into(&mut self.batch, BATCH_FRAMES) == 0 {
@@ -150,6 +159,12 @@ impl StreamWork {
                 if let Err(e) = r {
                     self.model_error(stream, &e);
                 }
+                if let Some(l) = event_latency {
+                    let lag = monotonic_ns().saturating_sub(frame.capture_ns);
+                    for _ in &self.occurrences {
+                        l.record_ns(lag);
+                    }
+                }
                 self.emit(stream, events);
             }
             self.batch = batch;
@@ -163,12 +178,13 @@ fn worker_loop(
     works: Works,
     factory: StageFactory,
     events: Sender<UnitMotionEvent>,
+    event_latency: Option<Arc<SharedLatency>>,
 ) {
     for stream in jobs.iter() {
         let work = work_of(&works, stream.id);
         let mut work = lock(&work);
         loop {
-            work.drain(&stream, &factory, &events);
+            work.drain(&stream, &factory, &events, event_latency.as_deref());
             if !stream.reschedule_after_drain() {
                 break;
             }
@@ -220,6 +236,13 @@ pub struct Stats {
     pub publish_errors: u64,
     /// True in the final record written at shutdown.
     pub final_record: bool,
+    /// With `daemon.latency_stats`: frame capture -> accepted into its ring, µs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ingest_latency_us: Option<Percentiles>,
+    /// With `daemon.latency_stats`: capture of the frame that completed an occurrence -> the
+    /// event handed to the publisher, µs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub event_latency_us: Option<Percentiles>,
 }
 
 fn rejected_map(c: &StreamCounters) -> BTreeMap<String, u64> {
@@ -234,6 +257,7 @@ fn snapshot(
     registry: &Registry,
     orphan: &StreamCounters,
     publish: &PublishCounters,
+    latency: Option<&LatencyHooks>,
     final_record: bool,
 ) -> Stats {
     let streams = lock(registry)
@@ -269,7 +293,15 @@ fn snapshot(
         events_written: publish.written.load(Ordering::Relaxed),
         publish_errors: publish.errors.load(Ordering::Relaxed),
         final_record,
+        ingest_latency_us: latency.and_then(|l| l.ingest.percentiles_us()),
+        event_latency_us: latency.and_then(|l| l.event.percentiles_us()),
     }
+}
+
+/// The latency recorders of `daemon.latency_stats`.
+struct LatencyHooks {
+    ingest: Arc<SharedLatency>,
+    event: Arc<SharedLatency>,
 }
 
 fn log_stats(stats: &Stats) {
@@ -340,6 +372,10 @@ pub fn run(
         publish_counters.clone(),
         Duration::from_secs_f64(d.shutdown_linger_s),
     )?;
+    let latency = d.latency_stats.then(|| LatencyHooks {
+        ingest: Arc::default(),
+        event: Arc::default(),
+    });
     let (job_tx, job_rx) = crossbeam_channel::unbounded::<Arc<Stream>>();
     let works: Works = Arc::default();
     let n_workers = if d.workers == 0 {
@@ -355,15 +391,19 @@ pub fn run(
                 factory.clone(),
                 event_tx.clone(),
             );
+            let event_latency = latency.as_ref().map(|l| l.event.clone());
             std::thread::Builder::new()
                 .name(format!("worker-{i}"))
-                .spawn(move || worker_loop(jobs, works, factory, events))
+                .spawn(move || worker_loop(jobs, works, factory, events, event_latency))
                 .map_err(|e| IpcError::iceoryx("spawn a worker thread", e))
         })
         .collect::<Result<_, _>>()?;
     drop(job_rx);
     let registry = Registry::default();
     let mut ingest = Ingest::new(d.max_streams, d.ring_frames, registry.clone(), job_tx);
+    if let Some(l) = &latency {
+        ingest = ingest.with_latency(l.ingest.clone());
+    }
     let orphan = ingest.orphan.clone();
     let stats_path = (!d.stats_file.is_empty()).then(|| PathBuf::from(&d.stats_file));
     let interval = Duration::from_secs_f64(d.stats_interval_s);
@@ -382,7 +422,14 @@ pub fn run(
             on_ready();
         },
         |ingest| {
-            let stats = snapshot(started, &registry, &orphan, &publish_counters, false);
+            let stats = snapshot(
+                started,
+                &registry,
+                &orphan,
+                &publish_counters,
+                latency.as_ref(),
+                false,
+            );
             log_stats(&stats);
             if let Some(path) = &stats_path
                 && let Err(e) = write_stats_file(path, &stats)
@@ -421,7 +468,14 @@ pub fn run(
         Ok(Err(e)) => tracing::error!("publisher: {e}"),
         Err(_) => tracing::error!("the publisher thread panicked"),
     }
-    let stats = snapshot(started, &registry, &orphan, &publish_counters, true);
+    let stats = snapshot(
+        started,
+        &registry,
+        &orphan,
+        &publish_counters,
+        latency.as_ref(),
+        true,
+    );
     log_stats(&stats);
     if let Some(path) = &stats_path {
         write_stats_file(path, &stats)?;

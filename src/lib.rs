@@ -17,6 +17,7 @@
 //! # }
 //! ```
 
+pub mod bench;
 pub mod chunk;
 pub mod config;
 pub mod daemon;
@@ -24,6 +25,7 @@ pub mod error;
 pub mod formats;
 pub mod frame;
 pub mod ipc;
+pub mod latency;
 pub mod metrics;
 pub mod model;
 pub mod offline;

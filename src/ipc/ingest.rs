@@ -217,6 +217,7 @@ pub struct Ingest {
     /// Rejections of frames that belong to no served stream (too many streams, malformed).
     pub orphan: Arc<StreamCounters>,
     warned: [bool; 5],
+    latency: Option<Arc<crate::latency::SharedLatency>>,
 }
 
 impl Ingest {
@@ -235,7 +236,15 @@ impl Ingest {
             work,
             orphan: Arc::new(StreamCounters::default()),
             warned: [false; 5],
+            latency: None,
         }
+    }
+
+    /// Records, for every accepted frame, the time from its capture timestamp to its push into
+    /// the ring (`daemon.latency_stats`).
+    pub fn with_latency(mut self, latency: Arc<crate::latency::SharedLatency>) -> Self {
+        self.latency = Some(latency);
+        self
     }
 
     /// Allows one more WARN per reason (called every stats interval).
@@ -334,6 +343,9 @@ impl Ingest {
             .is_some()
         {
             stream.counters.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+        if let Some(l) = &self.latency {
+            l.record_ns(super::monotonic_ns().saturating_sub(frame.capture_ns()));
         }
         if !stream.scheduled.swap(true, Ordering::SeqCst) {
             // The pool is gone only during shutdown, after ingest stopped: nothing to do then.
