@@ -308,8 +308,8 @@ impl StreamModel {
     }
 }
 
-/// Per-column variance of a T x D row-major block.
-fn column_variance(data: &[f64], n_dims: usize) -> Vec<f64> {
+/// Per-column variance of a T x D row-major block (also used by `articulate bench`).
+pub fn column_variance(data: &[f64], n_dims: usize) -> Vec<f64> {
     let n = (data.len() / n_dims).max(1) as f64;
     let mut mean = vec![0.0; n_dims];
     for row in data.chunks_exact(n_dims) {

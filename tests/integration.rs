@@ -5,6 +5,9 @@
 //! so tests run in parallel; processes are synchronised on readiness (log lines, exits), never
 //! on sleeps; a watchdog only turns a hang into a failure.
 
+/// `articulate bench --quick --json` end to end (issue 5).
+#[path = "integration/bench_cli.rs"]
+mod bench_cli;
 // `articulate chunk` on small files (issue 3).
 #[path = "integration/chunk_cli.rs"]
 mod chunk_cli;

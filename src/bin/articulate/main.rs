@@ -9,6 +9,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod bench;
 mod chunk;
 mod convert;
 mod daemon;
@@ -45,6 +46,8 @@ enum Command {
     Convert(convert::ConvertArgs),
     /// Chunk documents (one per line) into words (MDL Gibbs sampler).
     Chunk(chunk::ChunkArgs),
+    /// Measures latency and throughput over real iceoryx2 processes (table, or JSON).
+    Bench(bench::Args),
 }
 
 /// Logs go to standard error; `ARTICULATE_LOG` sets the filter (default `info`).
@@ -71,6 +74,7 @@ fn run() -> anyhow::Result<ExitCode> {
         Command::Segment(args) => segment::run(args),
         Command::Convert(args) => convert::run(args),
         Command::Chunk(args) => chunk::run(args),
+        Command::Bench(a) => bench::run(&a),
     }
 }
 

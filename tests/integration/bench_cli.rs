@@ -1,0 +1,55 @@
+//! `articulate bench --quick --json` as a real process (issue 5): every figure is reported and
+//! positive. No timing assertions: the figures depend on the machine and its load.
+
+use std::process::Command;
+
+use serde_json::Value;
+
+fn positive(v: &Value, path: &str) {
+    let mut x = v;
+    for key in path.split('.') {
+        x = &x[key];
+    }
+    let f = x
+        .as_f64()
+        .unwrap_or_else(|| panic!("{path} missing or not a number in {v:#}"));
+    assert!(f > 0.0, "{path} = {f}, expected > 0");
+}
+
+// The model is too slow unoptimized for the quick run's phases (events need the daemon to keep
+// up with 8x real time): run with `cargo test --release` (as .ci/run does).
+#[cfg_attr(
+    debug_assertions,
+    ignore = "needs an optimized build: cargo test --release"
+)]
+#[test]
+fn quick_bench_reports_every_figure() {
+    let out = Command::new(super::common::bin())
+        .args(["bench", "--quick", "--json"])
+        .env("ARTICULATE_LOG", "warn")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "bench failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    for metric in ["ipc_one_way_us", "ingest_us", "event_ms"] {
+        for field in ["n", "p50", "p99", "p999", "max"] {
+            positive(&v, &format!("{metric}.{field}"));
+        }
+    }
+    positive(&v, "streams_sustained");
+    positive(&v, "nproc");
+    positive(&v, "rss.after_first_minute_kib");
+    positive(&v, "rss.after_all_kib");
+    let cells = v["sweep_ms"].as_array().expect("sweep_ms is a list");
+    assert!(!cells.is_empty());
+    for c in cells {
+        for field in ["frames", "truncation", "dims", "ms"] {
+            positive(c, field);
+        }
+    }
+    assert_eq!(v["quick"], Value::Bool(true));
+}
