@@ -133,14 +133,20 @@ pub fn slope(samples: &[(f64, f64)]) -> f64 {
     if stt == 0.0 { 0.0 } else { sty / stt }
 }
 
+/// Least fraction of the nominal frame rate that must actually have been offered.
+pub const MIN_OFFERED: f64 = 0.98;
+
 /// The verdict on one measured interval of a stream count: `backlog` samples are (seconds,
-/// frames waiting in all rings), `dropped` the frames dropped from full rings meanwhile.
+/// frames waiting in all rings), `dropped` the frames dropped from full rings meanwhile,
+/// `offered` the fraction of the nominal rate the publisher achieved.
 ///
-/// Sustained when nothing was dropped and the backlog did not grow by more than `margin_frames`
-/// over the interval (its fitted slope times its length); a tick's worth of frames per stream is
-/// a natural margin, since frames wait while their stream's tick runs.
-pub fn sustained(backlog: &[(f64, f64)], dropped: u64, margin_frames: f64) -> bool {
-    if dropped > 0 {
+/// Sustained when the publisher kept up (>= [`MIN_OFFERED`]; on a saturated machine it falls
+/// behind and the daemon would look faster than it is), nothing was dropped and the backlog did
+/// not grow by more than `margin_frames` over the interval (its fitted slope times its length);
+/// a tick's worth of frames per stream is a natural margin, since frames wait while their
+/// stream's tick runs.
+pub fn sustained(backlog: &[(f64, f64)], dropped: u64, margin_frames: f64, offered: f64) -> bool {
+    if dropped > 0 || offered.is_nan() || offered < MIN_OFFERED {
         return false;
     }
     let span = match (backlog.first(), backlog.last()) {
@@ -320,16 +326,18 @@ mod tests {
     }
 
     #[test]
-    fn sustained_needs_no_drops_and_no_growth_beyond_the_margin() {
+    fn sustained_needs_the_load_offered_no_drops_and_no_growth_beyond_the_margin() {
         let flat: Vec<(f64, f64)> = (0..20)
             .map(|i| (i as f64 * 0.5, (i % 3) as f64 * 10.0))
             .collect();
-        assert!(sustained(&flat, 0, 60.0));
-        assert!(!sustained(&flat, 1, 60.0));
+        assert!(sustained(&flat, 0, 60.0, 1.0));
+        assert!(!sustained(&flat, 0, 60.0, 0.9));
+        assert!(!sustained(&flat, 0, 60.0, f64::NAN));
+        assert!(!sustained(&flat, 1, 60.0, 1.0));
         let growing: Vec<(f64, f64)> = (0..20).map(|i| (i as f64 * 0.5, i as f64 * 20.0)).collect();
-        assert!(!sustained(&growing, 0, 60.0));
-        assert!(sustained(&growing, 0, 1000.0));
-        assert!(!sustained(&[], 0, 60.0));
+        assert!(!sustained(&growing, 0, 60.0, 1.0));
+        assert!(sustained(&growing, 0, 1000.0, 1.0));
+        assert!(!sustained(&[], 0, 60.0, 1.0));
     }
 
     #[test]

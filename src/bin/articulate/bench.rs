@@ -92,11 +92,12 @@ impl Plan {
                 ipc_frames: 1800,
                 ipc_rate_hz: RATE_HZ,
                 event_speed: 1.0,
+                // +25 % per step: an overshoot leaves a backlog the next probe must drain first.
                 step: StepPlan {
-                    start: 4,
-                    factor: 1.5,
+                    start: 8,
+                    factor: 1.25,
                     max: 400,
-                    resolution: 2,
+                    resolution: 4,
                 },
                 measure_s: 6.0,
                 grid_frames: &[300, 1200, 2400],
@@ -439,13 +440,15 @@ impl Streams<'_> {
         (0..n).try_for_each(|s| self.send_next(s, 1))
     }
 
-    /// Runs streams `0..n` at 60 Hz for `seconds`, calling `sample` after each stats write.
+    /// Runs streams `0..n` at 60 Hz for `seconds`, calling `sample` after each stats write;
+    /// returns the fraction of the nominal rate actually published (this process shares the
+    /// cores with the daemon and falls behind when they are saturated).
     fn run_for(
         &mut self,
         n: usize,
         seconds: f64,
         mut sample: impl FnMut(f64, &Stats),
-    ) -> anyhow::Result<()> {
+    ) -> anyhow::Result<f64> {
         let start = Instant::now();
         let mut round = 0u64;
         let mut last_uptime = -1.0;
@@ -464,7 +467,7 @@ impl Streams<'_> {
                 sample(start.elapsed().as_secs_f64(), &st);
             }
         }
-        Ok(())
+        Ok(round as f64 / (start.elapsed().as_secs_f64() * RATE_HZ))
     }
 
     /// Pre-fills streams up to `n` to a full window (streams already active keep their 60 Hz),
@@ -476,6 +479,9 @@ impl Streams<'_> {
             let cold: Vec<usize> = (0..n).filter(|&s| self.next_seq[s] < self.window).collect();
             if cold.is_empty() {
                 break;
+            }
+            if start.elapsed() > limit {
+                return Ok(false); // the daemon cannot even take the pre-fill
             }
             // The active streams at 60 Hz, the cold ones 20 frames per period.
             let due = Duration::from_secs_f64(round as f64 / RATE_HZ);
@@ -506,18 +512,25 @@ impl Streams<'_> {
         }
         let mut samples = Vec::new();
         let mut dropped = (None, 0);
-        self.run_for(n, seconds, |t, st| {
+        let offered = self.run_for(n, seconds, |t, st| {
             let (waiting, d) = backlog(st);
             samples.push((t, waiting as f64));
             dropped.0.get_or_insert(d);
             dropped.1 = d;
         })?;
         let dropped = dropped.1 - dropped.0.unwrap_or(dropped.1);
-        Ok(bench::sustained(
-            &samples,
+        let margin = (n * self.tick) as f64 * 2.0;
+        let ok = bench::sustained(&samples, dropped, margin, offered);
+        tracing::info!(
+            streams = n,
+            offered,
+            growth_frames = bench::slope(&samples) * seconds,
+            margin,
             dropped,
-            (n * self.tick) as f64 * 2.0,
-        ))
+            ok,
+            "streams probe"
+        );
+        Ok(ok)
     }
 }
 
@@ -530,7 +543,6 @@ fn streams_sustained(
     let mut config = Config::default();
     config.daemon.stats_interval_s = 0.25;
     config.daemon.max_streams = plan.step.max + 1;
-    config.daemon.ring_frames = 8192;
     let window = config.window.frames as u64;
     let tick = config.window.tick_frames;
     let (daemon, publisher) = Daemon::start(node, "streams", config)?;
