@@ -19,7 +19,8 @@ const SETTLE: usize = 120;
 fn full(w: usize) -> (Window, u64) {
     let mut win = Window::new(w, DIMS);
     let mut seq = 0u64;
-    while (win.len()) < w + TICK {
+    // Two windows' worth of frames: the window is full and has evicted for a while.
+    while seq < 2 * w as u64 {
         let y = [seq as f64 * 0.01, 1.0, -1.0, 0.5];
         win.push(&y, (seq % 7) as u32, seq, seq * 16_666_667);
         seq += 1;

@@ -61,6 +61,8 @@ pub struct Config {
     pub ipc: IpcConfig,
     /// How input files become frames.
     pub input: InputConfig,
+    /// The model `segment` fits, and the classical baselines.
+    pub baseline: BaselineConfig,
 }
 
 /// `[reduce]`: SVD/PCA reduction (seed study sec. 4.1).
@@ -208,7 +210,7 @@ pub enum ScanOrder {
 /// How a chain's initial separators are drawn.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
-pub enum ChunkInitMode {
+pub enum ChunkInit {
     /// Each separator independently with probability `init_boundary_prob`.
     Random,
     /// Documents read one at a time, each resampled given the ones before (as in streaming).
@@ -240,7 +242,7 @@ pub struct ChunkerConfig {
     /// Independent chains from fresh random initial separators; the lowest L over all is kept.
     pub restarts: usize,
     /// `random` or `incremental` initial separators of a chain.
-    pub init: ChunkInitMode,
+    pub init: ChunkInit,
     /// Probability of a separator at each position in a chain's initial state.
     pub init_boundary_prob: f64,
     /// Streaming: letters of history kept (older words are dropped with their counts).
@@ -254,6 +256,9 @@ pub struct ChunkerConfig {
     pub resample_budget: usize,
     /// Streaming: sweeps over the new letters' separators per step.
     pub stream_sweeps: usize,
+    /// Streaming: every this many steps, re-draw the unsettled separators from scratch, resample
+    /// them and keep the result if L is lower (0 = never).
+    pub stream_restart_every: usize,
     /// Streaming: at most this many keyword ids (further keywords are counted, not reported).
     pub max_keywords: usize,
 }
@@ -270,13 +275,14 @@ impl Default for ChunkerConfig {
             block_every: 10,
             greedy_sweeps: 0,
             restarts: 1,
-            init: ChunkInitMode::Incremental,
+            init: ChunkInit::Incremental,
             init_boundary_prob: 0.5,
             history_letters: 2000,
             settle_letters: 50,
             max_word_letters: 32,
             resample_budget: 64,
             stream_sweeps: 2,
+            stream_restart_every: 1,
             max_keywords: 4096,
         }
     }
@@ -424,6 +430,52 @@ impl Default for InputConfig {
             joints: Vec::new(),
             features: crate::formats::Features::Expmap,
             root_translation: true,
+        }
+    }
+}
+
+/// Which model `segment` fits (the seed study sec. 5.3 compares all three).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum ModelKind {
+    /// The weak-limit sticky HDP-HMM (`[model]`, L = `model.truncation`).
+    #[default]
+    StickyHdp,
+    /// A finite Bayesian HMM with K = `baseline.states` states by blocked Gibbs: symmetric
+    /// Dirichlet rows, the same emission priors.
+    BayesHmm,
+    /// A maximum-likelihood HMM with K states by Baum-Welch (EM), k-means initialisation.
+    MlHmm,
+}
+
+/// `[baseline]`: the model kind and the finite HMM baselines (seed study sec. 5.3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BaselineConfig {
+    /// The model `segment` fits.
+    pub model: ModelKind,
+    /// K, the number of states of the finite HMMs.
+    pub states: usize,
+    /// a, each transition row of the Bayes-HMM is π_j ~ Dir(a, …, a) a priori (π₀ too).
+    pub row_concentration: f64,
+    /// ε, the ML-HMM's covariance regulariser: Σ_k = (weighted scatter)/n_k + ε I.
+    pub epsilon: f64,
+    /// Lloyd iterations of the finite HMMs' k-means initialisation.
+    pub kmeans_iterations: usize,
+    /// k-means runs from fresh k-means++ seeds; the one with the least within-cluster sum of
+    /// squares starts the finite HMMs.
+    pub kmeans_restarts: usize,
+}
+
+impl Default for BaselineConfig {
+    fn default() -> Self {
+        Self {
+            model: ModelKind::StickyHdp,
+            states: 12,
+            row_concentration: 1.0,
+            epsilon: 1e-4,
+            kmeans_iterations: 20,
+            kmeans_restarts: 5,
         }
     }
 }
@@ -665,6 +717,20 @@ impl Config {
             "daemon.shutdown_linger_s",
             d.shutdown_linger_s,
             "must be in [0, 60]",
+        )?;
+        let b = &self.baseline;
+        check(b.states >= 1, "baseline.states", b.states, "must be >= 1")?;
+        check(
+            b.row_concentration > 0.0 && b.row_concentration.is_finite(),
+            "baseline.row_concentration",
+            b.row_concentration,
+            "must be a finite number > 0",
+        )?;
+        check(
+            b.epsilon >= 0.0 && b.epsilon.is_finite(),
+            "baseline.epsilon",
+            b.epsilon,
+            "must be a finite number >= 0",
         )?;
         for j in &self.input.joints {
             check(

@@ -21,14 +21,16 @@ use serde::Serialize;
 use statrs::function::gamma::ln_gamma;
 
 use super::ModelError;
+use super::aligned::AlignedVec;
 use super::emission::{EmissionTable, padded};
 use super::hyper::{
     binomial, crt, dirichlet_ln, override_probability, resample_concentration, resample_gamma,
     transition_params,
 };
-use super::messages::{MessageWorkspace, backward, sample_forward};
+use super::messages::{FlushSubnormals, MessageWorkspace, backward, sample_forward};
 use super::niw::{
-    Gaussian, LN_2PI, Priors, SuffStats, sample_cov_given_mean, sample_mean_given_cov,
+    Gaussian, LN_2PI, Priors, StatsAccumulator, SuffStats, sample_cov_given_mean,
+    sample_mean_given_cov,
 };
 use crate::config::ModelConfig;
 
@@ -67,13 +69,15 @@ pub struct StickyHdpHmm {
     /// κ, self-transition bonus.
     kappa: f64,
     config: ModelConfig,
+    /// β held at uniform (a finite Bayesian HMM, [`StickyHdpHmm::finite`]).
+    fixed_beta: bool,
     priors: Priors,
     ln_beta: Vec<f64>,
     beta: Vec<f64>,
     /// π row-major, n_pad × n_pad (zero padding).
-    pi: Vec<f64>,
+    pi: AlignedVec,
     /// π transposed, n_pad × n_pad.
-    pi_t: Vec<f64>,
+    pi_t: AlignedVec,
     /// ln π, L × L.
     ln_pi: Vec<f64>,
     /// π₀, n_pad.
@@ -84,6 +88,7 @@ pub struct StickyHdpHmm {
     // Sweep buffers.
     msg: MessageWorkspace,
     stats: Vec<SuffStats>,
+    acc: StatsAccumulator,
     n_trans: Vec<u64>,
     n_init: Vec<u64>,
     m_tables: Vec<u64>,
@@ -112,10 +117,11 @@ impl StickyHdpHmm {
             gamma: config.gamma,
             kappa: config.kappa,
             config: config.clone(),
+            fixed_beta: false,
             ln_beta: vec![0.0; n_states],
             beta: vec![0.0; n_states],
-            pi: vec![0.0; n_pad * n_pad],
-            pi_t: vec![0.0; n_pad * n_pad],
+            pi: AlignedVec::zeros(n_pad * n_pad),
+            pi_t: AlignedVec::zeros(n_pad * n_pad),
             ln_pi: vec![0.0; n_states * n_states],
             pi0: vec![0.0; n_pad],
             ln_pi0: vec![0.0; n_states],
@@ -123,6 +129,7 @@ impl StickyHdpHmm {
             table: EmissionTable::new(n_dims, n_states),
             msg: MessageWorkspace::default(),
             stats: vec![SuffStats::new(n_dims); n_states],
+            acc: StatsAccumulator::default(),
             n_trans: vec![0; n_states * n_states],
             n_init: vec![0; n_states],
             m_tables: vec![0; n_states * n_states],
@@ -147,6 +154,29 @@ impl StickyHdpHmm {
         for k in 0..n_states {
             model.table.set_state(k, &model.states[k]);
         }
+        Ok(model)
+    }
+
+    /// The finite Bayesian HMM of the seed study's comparison (sec. 5.3, "Bayes-HMM") with
+    /// K = `n_states` states: π_j ~ Dir(a, …, a) and π₀ ~ Dir(a, …, a) with a =
+    /// `row_concentration`, the same emission priors and start as `config`, and the same blocked
+    /// Gibbs sweep. It is this model with β held at uniform (α = aK, so αβ_k = a), κ = 0 and no
+    /// hyperparameter resampling: steps 3-4 and 6 of the sweep are skipped.
+    pub fn finite(
+        config: &ModelConfig,
+        priors: Priors,
+        n_states: usize,
+        row_concentration: f64,
+    ) -> Result<Self, ModelError> {
+        let finite = ModelConfig {
+            truncation: n_states,
+            alpha: row_concentration * n_states as f64,
+            kappa: 0.0,
+            resample_hyperparameters: false,
+            ..config.clone()
+        };
+        let mut model = Self::new(&finite, priors)?;
+        model.fixed_beta = true;
         Ok(model)
     }
 
@@ -315,25 +345,14 @@ impl StickyHdpHmm {
         let start = Instant::now();
         let (d, l, p) = (self.n_dims, self.n_states, self.n_pad);
         assert_eq!(seqs.len(), labels.len(), "one label buffer per sequence");
-        let mut total = 0usize;
-        for s in seqs {
-            if s.len() % d != 0 {
-                return Err(ModelError::Width {
-                    expected: d,
-                    found: s.len() % d,
-                });
-            }
-            total += s.len() / d;
-        }
-        if total == 0 {
-            return Err(ModelError::NoData);
-        }
+        let total = super::count_frames(seqs, d)?;
 
         // Steps 1-2: messages and states, sequence by sequence; counts and statistics.
         let mut ln_lik = 0.0;
         self.n_trans.fill(0);
         self.n_init.fill(0);
-        self.stats.iter_mut().for_each(SuffStats::clear);
+        self.acc.reset(l, d);
+        let flush = FlushSubnormals::new();
         for (data, z) in seqs.iter().zip(labels.iter_mut()) {
             let n_frames = data.len() / d;
             if n_frames == 0 {
@@ -347,86 +366,20 @@ impl StickyHdpHmm {
             let mut prev = usize::MAX;
             for (y, &zt) in data.chunks_exact(d).zip(z.iter()) {
                 let k = zt as usize;
-                self.stats[k].add(y);
+                self.acc.add(k, y);
                 if prev != usize::MAX {
                     self.n_trans[prev * l + k] += 1;
                 }
                 prev = k;
             }
         }
-        self.stats.iter_mut().for_each(SuffStats::symmetrize);
+        drop(flush);
+        self.acc.write_to(&mut self.stats);
 
-        // Step 3: auxiliary table counts m, overrides w, informative m̄.
-        let mut m_bar = vec![0u64; l];
-        let mut total_tables = 0u64;
-        let mut total_override = 0u64;
-        for j in 0..l {
-            for k in 0..l {
-                let c = self.alpha * self.beta[k] + if j == k { self.kappa } else { 0.0 };
-                let m = crt(self.n_trans[j * l + k], c.max(f64::MIN_POSITIVE), rng);
-                self.m_tables[j * l + k] = m;
-                total_tables += m;
-            }
-            let mjj = self.m_tables[j * l + j];
-            let w = binomial(
-                mjj,
-                override_probability(self.alpha, self.kappa, self.beta[j]),
-                rng,
-            );
-            self.w_override[j] = w;
-            total_override += w;
+        // Steps 3-4 (and the optional hyperparameter step); a finite HMM keeps β fixed.
+        if !self.fixed_beta {
+            self.sample_top_level(rng);
         }
-        for k in 0..l {
-            self.m_init[k] = crt(
-                self.n_init[k],
-                (self.alpha * self.beta[k]).max(f64::MIN_POSITIVE),
-                rng,
-            );
-            let mut s = self.m_init[k];
-            for j in 0..l {
-                s += self.m_tables[j * l + k];
-            }
-            m_bar[k] = s - self.w_override[k];
-        }
-
-        // Optional step 7 (needs this sweep's m and w; done before β, π so they use the new values).
-        if self.config.resample_hyperparameters {
-            let customers: Vec<u64> = (0..l)
-                .map(|j| self.n_trans[j * l..(j + 1) * l].iter().sum())
-                .collect();
-            let ak = resample_concentration(
-                self.alpha + self.kappa,
-                &customers,
-                total_tables,
-                self.config.alpha_kappa_shape,
-                self.config.alpha_kappa_rate,
-                rng,
-            );
-            let rho = super::hyper::beta_draw(
-                self.config.rho_a + total_override as f64,
-                self.config.rho_b + (total_tables - total_override) as f64,
-                rng,
-            );
-            self.alpha = (ak * (1.0 - rho)).max(1e-12);
-            self.kappa = ak * rho;
-            let informative: u64 = m_bar.iter().sum();
-            let dishes = m_bar.iter().filter(|&&m| m > 0).count() as u64;
-            self.gamma = resample_gamma(
-                self.gamma,
-                informative,
-                dishes,
-                self.config.gamma_shape,
-                self.config.gamma_rate,
-                rng,
-            )
-            .max(1e-12);
-        }
-
-        // Step 4: β ~ Dir(γ/L + m̄_·k).
-        for k in 0..l {
-            self.params[k] = self.gamma / l as f64 + m_bar[k] as f64;
-        }
-        dirichlet_ln(&self.params, &mut self.ln_beta, &mut self.beta, rng);
 
         // Step 5: π_j ~ Dir(αβ + κ e_j + n_j·), π₀ ~ Dir(αβ + n₀).
         for j in 0..l {
@@ -501,6 +454,83 @@ impl StickyHdpHmm {
             kappa: self.kappa,
             seconds: start.elapsed().as_secs_f64(),
         })
+    }
+
+    /// Steps 3-4: table counts m, overrides w and m̄, then optionally α + κ, γ, ρ (step 7, which
+    /// needs this sweep's m and w, so it runs before β and π use them), then β ~ Dir(γ/L + m̄_·k).
+    fn sample_top_level<R: Rng + ?Sized>(&mut self, rng: &mut R) {
+        let l = self.n_states;
+        // Step 3: auxiliary table counts m, overrides w, informative m̄.
+        let mut m_bar = vec![0u64; l];
+        let mut total_tables = 0u64;
+        let mut total_override = 0u64;
+        for j in 0..l {
+            for k in 0..l {
+                let c = self.alpha * self.beta[k] + if j == k { self.kappa } else { 0.0 };
+                let m = crt(self.n_trans[j * l + k], c.max(f64::MIN_POSITIVE), rng);
+                self.m_tables[j * l + k] = m;
+                total_tables += m;
+            }
+            let mjj = self.m_tables[j * l + j];
+            let w = binomial(
+                mjj,
+                override_probability(self.alpha, self.kappa, self.beta[j]),
+                rng,
+            );
+            self.w_override[j] = w;
+            total_override += w;
+        }
+        for k in 0..l {
+            self.m_init[k] = crt(
+                self.n_init[k],
+                (self.alpha * self.beta[k]).max(f64::MIN_POSITIVE),
+                rng,
+            );
+            let mut s = self.m_init[k];
+            for j in 0..l {
+                s += self.m_tables[j * l + k];
+            }
+            m_bar[k] = s - self.w_override[k];
+        }
+
+        // Optional step 7 (needs this sweep's m and w; done before β, π so they use the new values).
+        if self.config.resample_hyperparameters {
+            let customers: Vec<u64> = (0..l)
+                .map(|j| self.n_trans[j * l..(j + 1) * l].iter().sum())
+                .collect();
+            let ak = resample_concentration(
+                self.alpha + self.kappa,
+                &customers,
+                total_tables,
+                self.config.alpha_kappa_shape,
+                self.config.alpha_kappa_rate,
+                rng,
+            );
+            let rho = super::hyper::beta_draw(
+                self.config.rho_a + total_override as f64,
+                self.config.rho_b + (total_tables - total_override) as f64,
+                rng,
+            );
+            self.alpha = (ak * (1.0 - rho)).max(1e-12);
+            self.kappa = ak * rho;
+            let informative: u64 = m_bar.iter().sum();
+            let dishes = m_bar.iter().filter(|&&m| m > 0).count() as u64;
+            self.gamma = resample_gamma(
+                self.gamma,
+                informative,
+                dishes,
+                self.config.gamma_shape,
+                self.config.gamma_rate,
+                rng,
+            )
+            .max(1e-12);
+        }
+
+        // Step 4: β ~ Dir(γ/L + m̄_·k).
+        for k in 0..l {
+            self.params[k] = self.gamma / l as f64 + m_bar[k] as f64;
+        }
+        dirichlet_ln(&self.params, &mut self.ln_beta, &mut self.beta, rng);
     }
 
     /// Σ with its Cholesky factor; on failure, the configured jitter (a multiple of the mean

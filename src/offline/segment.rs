@@ -1,16 +1,24 @@
-//! The batch segmentation pipeline: one reduction and one sticky HDP-HMM shared by all
-//! recordings, `sweeps` blocked Gibbs sweeps, and the labels of the best sample.
+//! The batch segmentation pipeline: one reduction and one model shared by all recordings,
+//! `sweeps` iterations, and the labels of the best sample.
 //!
-//! The reported sample is the one with the highest log joint density ln p(y, z, θ, π, β)
-//! over the sweeps (a MAP-style summary of the chain; the trace shows every sweep).
+//! The model is `baseline.model`: the sticky HDP-HMM, or one of the seed study's baselines
+//! (sec. 5.3), the finite Bayes-HMM (the same blocked Gibbs sweep with β fixed) or the ML-HMM
+//! (Baum-Welch). For the samplers the reported sample is the one with the highest log joint
+//! density (see [`SweepTrace::ln_joint`]) over the sweeps (a MAP-style summary of the chain; the
+//! trace shows every sweep); for the ML-HMM it is the last iteration's parameters with their
+//! Viterbi labels. Its labels are then chunked (the second articulation, [`crate::chunk`]) into
+//! words, and the keywords among them are the unit motions.
 
 use serde::Serialize;
 
-use crate::config::Config;
+use crate::chunk::keywords::{self, Keyword};
+use crate::chunk::{ChunkResult, Document, chunk_corpus};
+use crate::config::{Config, InitMode, ModelKind};
 use crate::frame::Recording;
-use crate::model::{Priors, StickyHdpHmm, SweepTrace};
+use crate::model::kmeans::kmeans;
+use crate::model::{Gaussian, MlHmm, Priors, StickyHdpHmm, SweepTrace};
 use crate::reduce::Projection;
-use crate::rng::seeded;
+use crate::rng::{child, seeded};
 
 /// The parameters of one sample, for output.
 #[derive(Debug, Clone, Serialize)]
@@ -39,29 +47,57 @@ pub struct ModelSnapshot {
 
 impl ModelSnapshot {
     fn of(model: &StickyHdpHmm, labels: &[Vec<u32>]) -> Self {
+        let (alpha, gamma, kappa) = model.hyperparameters();
+        Self::from_parts(
+            [alpha, gamma, kappa],
+            model.beta().to_vec(),
+            &model.transition_matrix(),
+            model.initial_distribution().to_vec(),
+            model.states(),
+            labels,
+        )
+    }
+
+    fn of_ml(model: &MlHmm, labels: &[Vec<u32>]) -> Self {
         let l = model.n_states();
+        Self::from_parts(
+            [0.0; 3],
+            vec![1.0 / l as f64; l],
+            model.transition_matrix(),
+            model.initial_distribution().to_vec(),
+            model.states(),
+            labels,
+        )
+    }
+
+    /// From the parameters: (α, γ, κ), β, π (L × L row-major), π₀, θ.
+    fn from_parts(
+        [alpha, gamma, kappa]: [f64; 3],
+        beta: Vec<f64>,
+        pi: &[f64],
+        pi0: Vec<f64>,
+        states: &[Gaussian],
+        labels: &[Vec<u32>],
+    ) -> Self {
+        let l = states.len();
         let mut used = vec![false; l];
         for z in labels.iter().flatten() {
             used[*z as usize] = true;
         }
-        let pi = model.transition_matrix();
-        let (alpha, gamma, kappa) = model.hyperparameters();
         Self {
             truncation: l,
             states_used: (0..l).filter(|&k| used[k]).collect(),
             alpha,
             gamma,
             kappa,
-            beta: model.beta().to_vec(),
+            beta,
             pi: pi.chunks(l).map(<[f64]>::to_vec).collect(),
-            pi0: model.initial_distribution().to_vec(),
-            means: model
-                .states()
+            pi0,
+            means: states
                 .iter()
                 .map(|g| g.mean.iter().copied().collect())
                 .collect(),
-            covs: model
-                .states()
+            covs: states
                 .iter()
                 .map(|g| {
                     g.cov
@@ -87,6 +123,8 @@ pub struct TraceRow {
 /// Everything `segment` produces.
 #[derive(Debug, Clone, Serialize)]
 pub struct Segmentation {
+    /// The model fitted (`baseline.model`).
+    pub kind: ModelKind,
     /// The fitted reduction.
     pub reduction: Projection,
     /// Per recording: name and frame count.
@@ -101,9 +139,83 @@ pub struct Segmentation {
     pub seconds_per_sweep: f64,
     /// The seed used.
     pub seed: u64,
+    /// The second articulation: documents, dictionary, description lengths, keywords.
+    pub chunking: Chunking,
     /// The best sample's state label per frame, per recording.
     #[serde(skip)]
     pub labels: Vec<Vec<u32>>,
+}
+
+/// One line of `--events-out`, keys in the contract's order (DESIGN.md sec. 5).
+#[derive(Serialize)]
+struct OfflineEvent<'a> {
+    stream: usize,
+    keyword: u32,
+    letters: &'a [u32],
+    start_frame: usize,
+    end_frame: usize,
+    start_ns: u64,
+    end_ns: u64,
+}
+
+/// The labels chunked into words and the keywords (unit motions) found among them.
+#[derive(Debug, Clone, Serialize)]
+pub struct Chunking {
+    /// Frame rate the durations use (Hz).
+    pub frame_rate_hz: f64,
+    /// Per recording, its document: the labels with runs collapsed, each letter with its frames.
+    pub documents: Vec<Document>,
+    /// The chunker's best sample: word ends per document, dictionary with counts, the
+    /// description-length trace per sweep and the best L(d) + L(dict).
+    pub result: ChunkResult,
+    /// Keywords with every occurrence (`doc` = recording index; frames end-exclusive).
+    pub keywords: Vec<Keyword>,
+}
+
+impl Chunking {
+    /// Chunks per-recording label sequences and extracts keywords (seed study sec. 3).
+    pub fn of_labels(labels: &[Vec<u32>], config: &Config, frame_rate_hz: f64, seed: u64) -> Self {
+        let documents: Vec<Document> = labels.iter().map(|z| Document::from_labels(z)).collect();
+        let symbols: Vec<Vec<u32>> = documents.iter().map(Document::symbols).collect();
+        // A child stream, so the chunker's draws do not depend on how many the sampler made.
+        let mut rng = child(seed, 1);
+        let result = chunk_corpus(&symbols, &config.chunker, &mut rng);
+        let keywords = keywords::extract(&documents, &result, &config.keywords, frame_rate_hz);
+        Self {
+            frame_rate_hz,
+            documents,
+            result,
+            keywords,
+        }
+    }
+
+    /// One event per keyword occurrence in the DESIGN.md event format (JSON Lines), in time
+    /// order per recording: `stream` is the recording's index, times are ns from its start.
+    pub fn events_jsonl(&self) -> String {
+        let mut rows: Vec<(usize, usize, &Keyword, usize)> = Vec::new();
+        for k in &self.keywords {
+            for o in &k.occurrences {
+                rows.push((o.doc, o.start_frame, k, o.end_frame));
+            }
+        }
+        rows.sort_by_key(|&(doc, start, k, _)| (doc, start, k.id));
+        let ns = |frame: usize| (frame as f64 / self.frame_rate_hz * 1e9).round() as u64;
+        let mut out = String::new();
+        for (doc, start, k, end) in rows {
+            let row = OfflineEvent {
+                stream: doc,
+                keyword: k.id,
+                letters: &k.letters,
+                start_frame: start,
+                end_frame: end,
+                start_ns: ns(start),
+                end_ns: ns(end),
+            };
+            out.push_str(&serde_json::to_string(&row).expect("plain numbers serialise"));
+            out.push('\n');
+        }
+        out
+    }
 }
 
 /// A recording's line in the output.
@@ -131,34 +243,92 @@ pub fn segment(
         .map(|b| reduction.project(b))
         .collect::<Result<_, _>>()?;
     let seqs: Vec<&[f64]> = reduced.iter().map(Vec::as_slice).collect();
-    let priors = Priors::from_config(&config.model, &reduction.variances)?;
-    let mut model = StickyHdpHmm::new(&config.model, priors)?;
     let mut rng = seeded(config.sampler.seed);
-    model.initialize(&seqs, &mut rng)?;
     let mut labels: Vec<Vec<u32>> = vec![Vec::new(); seqs.len()];
     let mut trace = Vec::with_capacity(config.sampler.sweeps);
     let mut best: Option<(f64, usize, Vec<Vec<u32>>, ModelSnapshot)> = None;
-    for i in 0..config.sampler.sweeps.max(1) {
-        let t = model.sweep(&seqs, &mut labels, &mut rng)?;
-        on_sweep(i + 1, &t);
-        if best.as_ref().is_none_or(|b| t.ln_joint > b.0) {
-            best = Some((
-                t.ln_joint,
-                i + 1,
-                labels.clone(),
-                ModelSnapshot::of(&model, &labels),
-            ));
+    let n_sweeps = config.sampler.sweeps.max(1);
+    let kind = config.baseline.model;
+    if let ModelKind::MlHmm = kind {
+        // Baum-Welch: the reported parameters are the last iteration's, labels their Viterbi path.
+        let b = &config.baseline;
+        let mut model = MlHmm::new(reduction.dims_out, b.states, b.epsilon)?;
+        model.init_kmeans(&seqs, b.kmeans_iterations, b.kmeans_restarts, &mut rng)?;
+        for i in 0..n_sweeps {
+            let t = model.iterate(&seqs)?;
+            on_sweep(i + 1, &t);
+            trace.push(TraceRow {
+                sweep: i + 1,
+                trace: t,
+            });
         }
-        trace.push(TraceRow {
-            sweep: i + 1,
-            trace: t,
-        });
+        for (data, z) in seqs.iter().zip(labels.iter_mut()) {
+            model.viterbi(data, z)?;
+        }
+        let snapshot = ModelSnapshot::of_ml(&model, &labels);
+        best = Some((0.0, n_sweeps, labels, snapshot));
+    } else {
+        let priors = Priors::from_config(&config.model, &reduction.variances)?;
+        let mut model = match kind {
+            ModelKind::BayesHmm => StickyHdpHmm::finite(
+                &config.model,
+                priors,
+                config.baseline.states,
+                config.baseline.row_concentration,
+            )?,
+            _ => StickyHdpHmm::new(&config.model, priors)?,
+        };
+        let b = &config.baseline;
+        if kind == ModelKind::BayesHmm && config.model.init == InitMode::Kmeans {
+            // K states and K clusters: a seeding alone often leaves two clusters to one state,
+            // a mode the sampler rarely leaves; start from refined k-means centres instead.
+            let frames: Vec<&[f64]> = seqs
+                .iter()
+                .flat_map(|s| s.chunks_exact(reduction.dims_out))
+                .collect();
+            let (centres, _) = kmeans(
+                &frames,
+                b.states,
+                b.kmeans_iterations,
+                b.kmeans_restarts,
+                &mut rng,
+            );
+            for (k, c) in centres.into_iter().enumerate() {
+                let mut g = model.states()[k].clone();
+                g.mean = nalgebra::DVector::from_vec(c);
+                model.set_state(k, g);
+            }
+        } else {
+            model.initialize(&seqs, &mut rng)?;
+        }
+        for i in 0..n_sweeps {
+            let t = model.sweep(&seqs, &mut labels, &mut rng)?;
+            on_sweep(i + 1, &t);
+            if best.as_ref().is_none_or(|b| t.ln_joint > b.0) {
+                best = Some((
+                    t.ln_joint,
+                    i + 1,
+                    labels.clone(),
+                    ModelSnapshot::of(&model, &labels),
+                ));
+            }
+            trace.push(TraceRow {
+                sweep: i + 1,
+                trace: t,
+            });
+        }
     }
     let (_, best_sweep, labels, snapshot) = best.expect("at least one sweep");
+    let frame_rate_hz = recordings
+        .first()
+        .and_then(|r| r.frame_rate_hz)
+        .unwrap_or(config.keywords.frame_rate_hz);
+    let chunking = Chunking::of_labels(&labels, config, frame_rate_hz, config.sampler.seed);
     let mut secs: Vec<f64> = trace.iter().map(|r| r.trace.seconds).collect();
     secs.sort_by(f64::total_cmp);
     let seconds_per_sweep = secs[secs.len() / 2];
     Ok(Segmentation {
+        kind,
         reduction,
         recordings: recordings
             .iter()
@@ -173,6 +343,106 @@ pub fn segment(
         best_sweep,
         seconds_per_sweep,
         seed: config.sampler.seed,
+        chunking,
         labels,
     })
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::metrics::hamming_error;
+    use crate::model::baum_welch::planted_hmm;
+
+    /// Two recordings of one planted 4-state HMM in 3 dimensions, and the true labels of both.
+    pub(crate) fn recordings() -> (Vec<Recording>, Vec<i64>) {
+        let means = vec![
+            vec![0.0, 0.0, 0.0],
+            vec![4.0, 0.0, 1.0],
+            vec![0.0, 4.0, -1.0],
+            vec![3.0, 3.0, 3.0],
+        ];
+        let mut pi = vec![0.01; 16];
+        for k in 0..4 {
+            pi[k * 4 + k] = 0.97;
+        }
+        let (data, truth) = planted_hmm(11, 1200, &means, 0.7, &pi);
+        let rec = |name: &str, values: &[f64]| Recording {
+            name: name.into(),
+            path: format!("{name}.csv").into(),
+            n_dims: 3,
+            channels: None,
+            frame_rate_hz: None,
+            values: values.to_vec(),
+        };
+        (
+            vec![rec("a", &data[..700 * 3]), rec("b", &data[700 * 3..])],
+            truth,
+        )
+    }
+
+    pub(crate) fn run(kind: ModelKind, states: usize) -> (Segmentation, f64) {
+        let (recs, truth) = recordings();
+        let mut config = Config::default();
+        config.reduce.dims = 3;
+        config.sampler.sweeps = 40;
+        config.sampler.seed = 3;
+        config.model.truncation = 10;
+        config.baseline.model = kind;
+        config.baseline.states = states;
+        let s = segment(&recs, &config, |_, _| {}).unwrap();
+        let pred: Vec<i64> = s.labels.iter().flatten().map(|&z| z as i64).collect();
+        let h = hamming_error(&truth, &pred);
+        (s, h)
+    }
+
+    #[test]
+    fn finite_baselines_recover_planted_states_from_every_seed() {
+        // The k-means start (best of 5 restarts) keeps K = 4 states off the local mode where
+        // two true states share one: checked over five seeds, not one.
+        for seed in 0..5 {
+            for kind in [ModelKind::BayesHmm, ModelKind::MlHmm] {
+                let (recs, truth) = recordings();
+                let mut config = Config::default();
+                config.reduce.dims = 3;
+                config.sampler.sweeps = 20;
+                config.sampler.seed = seed;
+                config.baseline.model = kind;
+                config.baseline.states = 4;
+                let s = segment(&recs, &config, |_, _| {}).unwrap();
+                let pred: Vec<i64> = s.labels.iter().flatten().map(|&z| z as i64).collect();
+                let h = hamming_error(&truth, &pred);
+                assert!(h < 0.02, "seed {seed} {kind:?}: Hamming {h}");
+            }
+        }
+    }
+
+    #[test]
+    fn bayes_hmm_recovers_planted_states() {
+        let (s, h) = run(ModelKind::BayesHmm, 4);
+        assert!(h < 0.02, "Hamming {h}");
+        assert_eq!(s.kind, ModelKind::BayesHmm);
+        assert_eq!(s.model.truncation, 4);
+        // β stays uniform and κ = 0 in the finite model.
+        assert!(s.model.beta.iter().all(|&b| (b - 0.25).abs() < 1e-15));
+        assert_eq!(s.model.kappa, 0.0);
+        // π_j ~ Dir(αβ + n_j) with αβ_k = a = row_concentration (1): α = aK.
+        assert_eq!(s.model.alpha, 4.0);
+        assert_eq!(s.trace.len(), 40);
+    }
+
+    #[test]
+    fn every_model_kind_segments_planted_data() {
+        let (s, h) = run(ModelKind::MlHmm, 4);
+        assert!(h < 0.02, "ML-HMM Hamming {h}");
+        assert_eq!((s.best_sweep, s.model.states_used.len()), (40, 4));
+        let rows: Vec<f64> = s.model.pi.iter().map(|r| r.iter().sum()).collect();
+        assert!(rows.iter().all(|r| (r - 1.0).abs() < 1e-9), "{rows:?}");
+        let (s, h) = run(ModelKind::StickyHdp, 4);
+        assert!(h < 0.02, "sticky Hamming {h}");
+        assert_eq!(s.model.truncation, 10);
+        let json = serde_json::to_value(&s).unwrap();
+        assert_eq!(json["kind"], "sticky-hdp");
+        assert!(json["trace"][0]["ln_lik"].is_f64());
+    }
 }

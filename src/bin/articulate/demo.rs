@@ -10,7 +10,8 @@ use articulate::config::Config;
 use articulate::frame::{Recording, parse_csv};
 use articulate::ipc::ports::{self, EventSubscriber, FramePublisher};
 use articulate::ipc::{Frame, UnitMotionEvent, monotonic_ns};
-use articulate::synth::{Truth, span_scores};
+use articulate::metrics::{Span, unit_motion_scores};
+use articulate::synth::Truth;
 
 /// The bundled recording (see examples/data/README.md for its source and licence).
 const BUNDLED_CSV: &str = include_str!("../../../examples/data/synthetic_units.csv");
@@ -200,22 +201,21 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
     println!("{} events, {} keywords", got.len(), by_kw.len());
     if let Some(truth) = truth {
-        let planted: Vec<(u64, u64)> = truth
-            .planted
+        let detected: Vec<Span> = got
             .iter()
-            .map(|p| (p.start_frame, p.end_frame))
+            .map(|e| Span {
+                start: e.start_frame(),
+                end: e.end_frame(),
+            })
             .collect();
-        let detected: Vec<(u64, u64)> = got
-            .iter()
-            .map(|e| (e.start_frame(), e.end_frame()))
-            .collect();
-        let s = span_scores(&planted, &detected, 0.5);
+        let s = unit_motion_scores(&truth.planted_spans(), &detected, 0.5);
         println!(
-            "against the {} planted unit motions (concordance >= 0.5): precision {:.2}, recall {:.2}, {:.2} events per planted unit",
-            s.n_planted,
+            "against the {} planted unit motions (one-to-one, concordance >= 0.5): precision {:.2}, recall {:.2}, mean r_c {:.2}, {:.2} events per planted unit",
+            s.segments,
             s.precision,
             s.recall,
-            s.n_detected as f64 / s.n_planted.max(1) as f64
+            s.mean_rc,
+            s.events as f64 / s.segments.max(1) as f64
         );
     }
     Ok(ExitCode::SUCCESS)

@@ -14,6 +14,7 @@ mod chunk;
 mod convert;
 mod daemon;
 mod demo;
+mod eval;
 mod fit;
 mod input_args;
 mod listen;
@@ -48,6 +49,8 @@ enum Command {
     Chunk(chunk::ChunkArgs),
     /// Measures latency and throughput over real iceoryx2 processes (table, or JSON).
     Bench(bench::Args),
+    /// Score a segmentation against ground truth (labels, unit-motion events, words).
+    Eval(eval::EvalArgs),
 }
 
 /// Logs go to standard error; `ARTICULATE_LOG` sets the filter (default `info`).
@@ -75,6 +78,7 @@ fn run() -> anyhow::Result<ExitCode> {
         Command::Convert(args) => convert::run(args),
         Command::Chunk(args) => chunk::run(args),
         Command::Bench(a) => bench::run(&a),
+        Command::Eval(args) => eval::run(args),
     }
 }
 

@@ -5,8 +5,10 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
-use articulate::config::Config;
+use articulate::config::{Config, ModelKind};
 use articulate::frame::read_all_with;
+use articulate::offline::evaluate::{read_labels, score_recordings};
+use articulate::offline::report::{ChunkerReport, ReportInput, write_report};
 use articulate::offline::segment::segment;
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -30,12 +32,29 @@ pub struct SegmentArgs {
     /// Weak-limit truncation L (overrides model.truncation).
     #[arg(long)]
     pub truncation: Option<usize>,
+    /// The model: the sticky HDP-HMM, or the seed study's baselines (finite Bayes-HMM by blocked
+    /// Gibbs, ML-HMM by Baum-Welch) [config: baseline.model].
+    #[arg(long, value_enum)]
+    pub model: Option<ModelKind>,
+    /// K, the states of the finite baselines (overrides baseline.states).
+    #[arg(long, value_name = "K")]
+    pub states: Option<usize>,
     /// Write the result as JSON (reduction, parameters, per-sweep trace, seconds_per_sweep).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Write DIR/<file stem>.labels: one state label per input frame.
     #[arg(long)]
     pub labels_dir: Option<PathBuf>,
+    /// Write a self-contained HTML report (SVG plots: trace, transition matrix, timelines).
+    #[arg(long, value_name = "REPORT.html")]
+    pub report: Option<PathBuf>,
+    /// A directory of true <stem>.labels: the report draws them beneath the states and the
+    /// summary scores against them.
+    #[arg(long, value_name = "DIR")]
+    pub truth_dir: Option<PathBuf>,
+    /// Write one unit-motion event per keyword occurrence (JSON Lines, DESIGN.md event format).
+    #[arg(long)]
+    pub events_out: Option<PathBuf>,
     /// How input files become frames.
     #[command(flatten)]
     pub input: InputArgs,
@@ -51,6 +70,12 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
     }
     if let Some(l) = args.truncation {
         config.model.truncation = l;
+    }
+    if let Some(m) = args.model {
+        config.baseline.model = m;
+    }
+    if let Some(k) = args.states {
+        config.baseline.states = k;
     }
     config.validate()?;
     let recordings = read_all_with(&args.files, &args.input.read_options(&config.input))?;
@@ -82,10 +107,56 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
         let json = serde_json::to_string_pretty(&result)?;
         std::fs::write(out, json).with_context(|| format!("cannot write {}", out.display()))?;
     }
+    if let Some(path) = &args.events_out {
+        std::fs::write(path, result.chunking.events_jsonl())
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    let truth = match &args.truth_dir {
+        Some(dir) => recordings
+            .iter()
+            .map(|r| {
+                let path = dir.join(format!("{}.labels", r.name));
+                let t = read_labels(&path)?;
+                if t.len() != r.n_frames() {
+                    anyhow::bail!(
+                        "{} has {} labels but {} has {} frames",
+                        path.display(),
+                        t.len(),
+                        r.path.display(),
+                        r.n_frames()
+                    );
+                }
+                Ok(Some(t))
+            })
+            .collect::<anyhow::Result<Vec<_>>>()?,
+        None => vec![None; recordings.len()],
+    };
+    let names: Vec<&str> = recordings.iter().map(|r| r.name.as_str()).collect();
+    if let Some(path) = &args.report {
+        let input = ReportInput {
+            title: format!("articulate segment: {}", names.join(", ")),
+            segmentation: &result,
+            truth: truth.clone(),
+            frame_rate_hz: Some(result.chunking.frame_rate_hz),
+            chunker: Some(ChunkerReport::from_chunker(
+                &result.chunking.result,
+                &result.chunking.keywords,
+            )),
+        };
+        let file = std::fs::File::create(path)
+            .with_context(|| format!("cannot create {}", path.display()))?;
+        let mut w = std::io::BufWriter::new(file);
+        write_report(&input, &mut w)
+            .and_then(|()| w.flush())
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
     let mut err = std::io::stderr().lock();
     writeln!(
         err,
-        "segmented {} recording(s), {} frames, {} -> {} dims ({:.1}% variance): {} states used (best sweep {}), {:.3} ms/sweep",
+        "{}: segmented {} recording(s), {} frames, {} -> {} dims ({:.1}% variance): {} states used (best sweep {}), {:.3} ms/sweep",
+        serde_json::to_value(result.kind)?
+            .as_str()
+            .unwrap_or("model"),
         recordings.len(),
         recordings.iter().map(|r| r.n_frames()).sum::<usize>(),
         result.reduction.dims_in,
@@ -95,5 +166,34 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
         result.best_sweep,
         1e3 * result.seconds_per_sweep
     )?;
+    let ch = &result.chunking;
+    writeln!(
+        err,
+        "chunked {} letters into {} words ({} distinct), description length {:.1} -> {:.1} nats: {} keyword(s), {} occurrence(s)",
+        ch.documents.iter().map(|d| d.len()).sum::<usize>(),
+        ch.result.word_ends.iter().map(Vec::len).sum::<usize>(),
+        ch.result.dictionary.len(),
+        ch.result.initial_total,
+        ch.result.best_total,
+        ch.keywords.len(),
+        ch.keywords
+            .iter()
+            .map(|k| k.occurrences.len())
+            .sum::<usize>()
+    )?;
+    if let Some(report) = score_recordings(&names, &truth, &result.labels) {
+        let s = report.pooled;
+        writeln!(
+            err,
+            "against {}: Hamming {:.4}, many-to-one {:.4} ({} true labels, {} states)",
+            args.truth_dir
+                .as_ref()
+                .map_or(String::new(), |d| d.display().to_string()),
+            s.hamming,
+            s.many_to_one,
+            s.true_labels,
+            s.pred_labels
+        )?;
+    }
     Ok(ExitCode::SUCCESS)
 }
