@@ -348,9 +348,9 @@ impl Default for WindowConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DaemonConfig {
-    /// Where checkpoints are written ("" = no checkpoint).
+    /// Where checkpoints are to be written ("" = none); reserved: no checkpoint is written yet.
     pub state_dir: String,
-    /// Seconds between checkpoints.
+    /// Seconds between checkpoints (reserved, as `state_dir`).
     pub checkpoint_interval_s: f64,
     /// Streams served at most; frames of further streams are rejected and counted.
     pub max_streams: usize,
