@@ -9,22 +9,8 @@ use articulate::config::ModelConfig;
 use articulate::model::synthetic::sticky_gaussian_hmm;
 use articulate::model::{Priors, StickyHdpHmm};
 use articulate::rng::seeded;
+use articulate::stream::column_variance;
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-
-fn variances(data: &[f64], d: usize) -> Vec<f64> {
-    let n = (data.len() / d) as f64;
-    (0..d)
-        .map(|i| {
-            let m = data.iter().skip(i).step_by(d).sum::<f64>() / n;
-            data.iter()
-                .skip(i)
-                .step_by(d)
-                .map(|x| (x - m).powi(2))
-                .sum::<f64>()
-                / (n - 1.0)
-        })
-        .collect()
-}
 
 fn sweep(c: &mut Criterion) {
     let mut group = c.benchmark_group("sweep");
@@ -40,7 +26,7 @@ fn sweep(c: &mut Criterion) {
                 truncation: l,
                 ..ModelConfig::default()
             };
-            let priors = Priors::from_config(&config, &variances(data, 6)).unwrap();
+            let priors = Priors::from_config(&config, &column_variance(data, 6)).unwrap();
             let mut model = StickyHdpHmm::new(&config, priors).unwrap();
             let mut rng = seeded(0);
             model.initialize(&[data], &mut rng).unwrap();

@@ -671,23 +671,8 @@ mod tests {
         (data, labels)
     }
 
-    fn variances(data: &[f64], d: usize) -> Vec<f64> {
-        let n = (data.len() / d) as f64;
-        (0..d)
-            .map(|i| {
-                let m = data.iter().skip(i).step_by(d).sum::<f64>() / n;
-                data.iter()
-                    .skip(i)
-                    .step_by(d)
-                    .map(|x| (x - m).powi(2))
-                    .sum::<f64>()
-                    / (n - 1.0)
-            })
-            .collect()
-    }
-
     fn run(data: &[f64], config: &ModelConfig, sweeps: usize, seed: u64) -> (Vec<u32>, SweepTrace) {
-        let priors = Priors::from_config(config, &variances(data, 3)).unwrap();
+        let priors = Priors::from_config(config, &crate::stream::column_variance(data, 3)).unwrap();
         let mut model = StickyHdpHmm::new(config, priors).unwrap();
         let mut rng = seeded(seed);
         model.initialize(&[data], &mut rng).unwrap();
@@ -787,7 +772,8 @@ mod tests {
             truncation: 5,
             ..ModelConfig::default()
         };
-        let priors = Priors::from_config(&config, &variances(&data, 3)).unwrap();
+        let priors =
+            Priors::from_config(&config, &crate::stream::column_variance(&data, 3)).unwrap();
         let mut model = StickyHdpHmm::new(&config, priors).unwrap();
         let mut rng = seeded(4);
         model.initialize(&[&data], &mut rng).unwrap();
