@@ -216,6 +216,12 @@ impl EventSubscriber {
         timeout: core::time::Duration,
         f: impl FnMut(&UnitMotionEvent),
     ) -> Result<(usize, usize), IpcError> {
+        // A timeout below the socket's 1 us resolution becomes a zero receive timeout, which
+        // POSIX reads as "block forever": a caller computing `deadline - now` hung there when
+        // the deadline had just passed. Such a wait is a plain drain.
+        if timeout < core::time::Duration::from_micros(1) {
+            return self.drain(f);
+        }
         match self.listener.timed_wait(|_| {}, timeout) {
             // A signal interrupted the wait (SIGCHLD, SIGWINCH, or a termination request the
             // caller sees on its next node.wait): just drain what is there.
@@ -245,5 +251,34 @@ impl EventSubscriber {
             }
         }
         Ok((good, bad))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A wait whose deadline has just passed (zero or sub-microsecond timeout) returns at once
+    /// instead of blocking forever (the socket reads a zero timeout as "no timeout"); the
+    /// `articulate bench` smoke test hung on this. The watchdog only guards the failure.
+    #[test]
+    fn waits_with_an_expired_deadline_return() {
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let service = format!("articulate-test/expired-wait/{}", std::process::id());
+            let node = node("expired-wait-test").unwrap();
+            let sub = EventSubscriber::new(&node, &service).unwrap();
+            let a = sub
+                .wait_and_drain(core::time::Duration::ZERO, |_| {})
+                .unwrap();
+            let b = sub
+                .wait_and_drain(core::time::Duration::from_nanos(500), |_| {})
+                .unwrap();
+            tx.send((a, b)).unwrap();
+        });
+        let got = rx
+            .recv_timeout(std::time::Duration::from_secs(30))
+            .expect("wait_and_drain blocked on an expired deadline");
+        assert_eq!(got, ((0, 0), (0, 0)));
     }
 }
