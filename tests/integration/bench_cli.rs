@@ -24,11 +24,28 @@ fn positive(v: &Value, path: &str) {
 )]
 #[test]
 fn quick_bench_reports_every_figure() {
-    let out = Command::new(super::common::bin())
+    let child = Command::new(super::common::bin())
         .args(["bench", "--quick", "--json"])
         .env("ARTICULATE_LOG", "warn")
-        .output()
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
         .unwrap();
+    let pid = child.id();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = tx.send(child.wait_with_output());
+    });
+    // Watchdog only as a failure guard: the quick run takes ~30-60 s; a hang must fail the
+    // suite instead of stalling it.
+    let out = match rx.recv_timeout(std::time::Duration::from_secs(300)) {
+        Ok(out) => out.unwrap(),
+        Err(_) => {
+            // SAFETY: kill(2) on our own child.
+            unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) };
+            panic!("articulate bench --quick did not finish within 300 s");
+        }
+    };
     assert!(
         out.status.success(),
         "bench failed: {}",
