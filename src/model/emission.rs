@@ -441,39 +441,6 @@ pub(crate) fn fast_exp_impl<const FMA: bool>(x: f64) -> f64 {
     if x < -708.0 { 0.0 } else { e }
 }
 
-/// `xs[i] = exp(xs[i] − shift)` in place.
-#[inline]
-pub fn exp_shifted(xs: &mut [f64], shift: f64, simd: Simd) {
-    match simd {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: Avx512 is only selected when the CPU reports avx512f and fma.
-        Simd::Avx512 => unsafe { exp_shifted_avx512(xs, shift) },
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: Avx2Fma is only selected when the CPU reports avx2 and fma.
-        Simd::Avx2Fma => unsafe { exp_shifted_avx2(xs, shift) },
-        _ => exp_shifted_kernel::<false>(xs, shift),
-    }
-}
-
-#[inline(always)]
-fn exp_shifted_kernel<const FMA: bool>(xs: &mut [f64], shift: f64) {
-    for x in xs.iter_mut() {
-        *x = fast_exp_impl::<FMA>(*x - shift);
-    }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn exp_shifted_avx2(xs: &mut [f64], shift: f64) {
-    exp_shifted_kernel::<true>(xs, shift)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,fma")]
-unsafe fn exp_shifted_avx512(xs: &mut [f64], shift: f64) {
-    exp_shifted_kernel::<true>(xs, shift)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -492,13 +459,9 @@ mod tests {
             };
             let (a, b) = (fast_exp(x), x.exp());
             assert!(((a - b) / b).abs() < 1e-14, "exp({x}) = {a}, std {b}");
-            let mut v = [x];
-            exp_shifted(&mut v, 0.0, Simd::detect());
-            assert!(
-                ((v[0] - b) / b).abs() < 1e-14,
-                "vector exp({x}) = {}, std {b}",
-                v[0]
-            );
+            // The fused-multiply-add form the SIMD backward kernels inline.
+            let f = fast_exp_impl::<true>(x);
+            assert!(((f - b) / b).abs() < 1e-14, "fma exp({x}) = {f}, std {b}");
         }
         assert_eq!(fast_exp(-709.0), 0.0);
         assert_eq!(fast_exp(f64::NEG_INFINITY), 0.0);
