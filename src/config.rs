@@ -247,18 +247,23 @@ pub struct ChunkerConfig {
     pub init_boundary_prob: f64,
     /// Streaming: letters of history kept (older words are dropped with their counts).
     pub history_letters: usize,
-    /// Streaming: separators this many letters or more behind the newest letter are settled
-    /// (never resampled again); a word is final when the separator after it is settled.
+    /// Streaming: a word whose closing separator is this many letters or more behind the newest
+    /// letter is decided: reported if it is a keyword occurrence then.
     pub settle_letters: usize,
-    /// Streaming: a word is closed once it has this many settled letters.
-    pub max_word_letters: usize,
-    /// Streaming: random unsettled positions resampled per step, besides the new letters'.
+    /// Streaming: an occurrence that only appears (or only becomes a keyword's) after its word
+    /// was decided is still reported while its last letter is at most `settle_letters +
+    /// late_letters` letters behind the newest (0 = never late).
+    pub late_letters: usize,
+    /// Streaming: random positions of the whole history resampled per step, besides the new
+    /// letters' and the undecided ones.
     pub resample_budget: usize,
     /// Streaming: sweeps over the new letters' separators per step.
     pub stream_sweeps: usize,
-    /// Streaming: every this many steps, re-draw the unsettled separators from scratch, resample
-    /// them and keep the result if L is lower (0 = never).
+    /// Streaming: every this many steps, a fresh segmentation of the whole history is proposed
+    /// and kept if its L is lower (0 = never).
     pub stream_restart_every: usize,
+    /// Streaming: Gibbs sweeps of each proposed fresh segmentation.
+    pub stream_restart_sweeps: usize,
     /// Streaming: at most this many keyword ids (further keywords are counted, not reported).
     pub max_keywords: usize,
 }
@@ -278,11 +283,12 @@ impl Default for ChunkerConfig {
             init: ChunkInit::Incremental,
             init_boundary_prob: 0.5,
             history_letters: 2000,
-            settle_letters: 50,
-            max_word_letters: 32,
+            settle_letters: 10,
+            late_letters: 200,
             resample_budget: 64,
             stream_sweeps: 2,
-            stream_restart_every: 1,
+            stream_restart_every: 20,
+            stream_restart_sweeps: 40,
             max_keywords: 4096,
         }
     }
@@ -298,6 +304,11 @@ pub struct KeywordsConfig {
     pub r_tau: f64,
     /// τ_min: the shortest occurrence must last longer than this many seconds.
     pub tau_min_s: f64,
+    /// The shortest and the longest `floor(n * duration_trim)` of a word's n occurrences are
+    /// left out of the r_τ and τ_min tests (0 = the study: all; below 0.05 nothing is left out
+    /// before 20 occurrences), so one odd performance in a long stream does not disqualify a
+    /// unit motion seen hundreds of times.
+    pub duration_trim: f64,
     /// Frame rate of the input in Hz, for durations (CSV files carry none).
     pub frame_rate_hz: f64,
 }
@@ -308,6 +319,7 @@ impl Default for KeywordsConfig {
             min_count: 2,
             r_tau: 0.5,
             tau_min_s: 1.0,
+            duration_trim: 0.05,
             frame_rate_hz: 60.0,
         }
     }
@@ -338,7 +350,7 @@ impl Default for WindowConfig {
             tick_frames: 6,
             sweeps_per_tick: 2,
             settle_frames: 120,
-            fit_frames: 300,
+            fit_frames: 1200,
             init_sweeps: 20,
         }
     }
@@ -625,16 +637,10 @@ impl Config {
             "must be >= 1",
         )?;
         check(
-            c.history_letters > 2 * c.settle_letters,
+            c.history_letters > 2 * c.settle_letters + c.late_letters,
             "chunker.history_letters",
             c.history_letters,
-            "must be > 2 * chunker.settle_letters",
-        )?;
-        check(
-            c.max_word_letters >= 1,
-            "chunker.max_word_letters",
-            c.max_word_letters,
-            "must be >= 1",
+            "must be > 2 * chunker.settle_letters + chunker.late_letters",
         )?;
         check(
             c.max_keywords >= 1,
@@ -654,6 +660,12 @@ impl Config {
             "keywords.r_tau",
             k.r_tau,
             "must be in [0, 1]",
+        )?;
+        check(
+            (0.0..0.5).contains(&k.duration_trim),
+            "keywords.duration_trim",
+            k.duration_trim,
+            "must be in [0, 0.5)",
         )?;
         check(
             k.tau_min_s >= 0.0,

@@ -4,7 +4,9 @@
 //! 2. have `t_min / t_max > r_tau` over their occurrences' durations, and
 //! 3. have `t_min > tau_min` seconds,
 //!
-//! with durations from the letters' frame spans and the frame rate.
+//! with durations from the letters' frame spans and the frame rate. t_min and t_max are taken
+//! after leaving out the shortest and the longest `floor(n * duration_trim)` of the n
+//! occurrences (`duration_trim = 0`: the study's criteria exactly).
 
 use std::collections::BTreeMap;
 
@@ -49,15 +51,20 @@ pub fn qualifies(
     config: &KeywordsConfig,
     frame_rate_hz: f64,
 ) -> bool {
-    let (mut n, mut t_min, mut t_max) = (0usize, usize::MAX, 0usize);
-    for d in durations_frames {
-        n += 1;
-        t_min = t_min.min(d);
-        t_max = t_max.max(d);
+    let mut d: Vec<usize> = durations_frames.into_iter().collect();
+    qualifies_durations(&mut d, config, frame_rate_hz)
+}
+
+/// [`qualifies`] over a slice of durations (frames), which it sorts.
+pub fn qualifies_durations(d: &mut [usize], config: &KeywordsConfig, frame_rate_hz: f64) -> bool {
+    let n = d.len();
+    if n == 0 || n < config.min_count {
+        return false;
     }
-    n >= config.min_count
-        && n > 0
-        && t_max > 0
+    d.sort_unstable();
+    let k = (n as f64 * config.duration_trim).floor() as usize;
+    let (t_min, t_max) = (d[k], d[n - 1 - k]);
+    t_max > 0
         && (t_min as f64 / t_max as f64) > config.r_tau
         && (t_min as f64 / frame_rate_hz) > config.tau_min_s
 }
@@ -171,11 +178,40 @@ mod tests {
     }
 
     #[test]
+    fn duration_trim_leaves_out_the_extremes_only_of_many_occurrences() {
+        let config = |duration_trim| KeywordsConfig {
+            duration_trim,
+            ..KeywordsConfig::default()
+        };
+        // 19 occurrences of 90 frames and one of 50 (0.83 s < tau_min; ratio 0.56).
+        let mut d = vec![90; 19];
+        d.push(50);
+        assert!(!qualifies(d.iter().copied(), &config(0.0), 60.0));
+        // floor(20 * 0.05) = 1 left out at each end: the 50 goes.
+        assert!(qualifies(d.iter().copied(), &config(0.05), 60.0));
+        // With 19 occurrences nothing is left out at 0.05.
+        assert!(!qualifies(d[1..].iter().copied(), &config(0.05), 60.0));
+        // Two short ones are too many for 0.05 of 20, not for 0.1.
+        d[0] = 40;
+        assert!(!qualifies(d.iter().copied(), &config(0.05), 60.0));
+        assert!(qualifies(d.iter().copied(), &config(0.1), 60.0));
+        // The count still counts every occurrence.
+        let c = KeywordsConfig {
+            min_count: 3,
+            duration_trim: 0.4,
+            ..KeywordsConfig::default()
+        };
+        assert!(!qualifies([90, 90], &c, 60.0));
+        assert!(qualifies([90, 90, 90], &c, 60.0));
+    }
+
+    #[test]
     fn the_three_criteria_by_hand() {
         let config = KeywordsConfig {
             min_count: 2,
             r_tau: 0.5,
             tau_min_s: 1.0,
+            duration_trim: 0.0,
             frame_rate_hz: 10.0,
         };
         // Words [1 2] (durations 20 and 30 frames = 2 s, 3 s: ratio 0.67 > 0.5, t_min 2 s > 1 s:

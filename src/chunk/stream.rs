@@ -1,34 +1,32 @@
 //! The streaming chunker of the daemon (DESIGN.md sec. 4 "Streaming").
 //!
-//! Settled letters arrive one at a time ([`StreamChunker::push`]) with their frame spans. Each
-//! [`StreamChunker::step`]:
+//! Settled letters arrive one at a time ([`StreamChunker::push`]) with their frame spans and join
+//! a bounded history (`history_letters`), whose segmentation is one sample of the MDL posterior
+//! (eq. 16 at β = `beta`), kept up to date as letters arrive. Each [`StreamChunker::step`]:
 //!
-//! 1. resamples, `stream_sweeps` times, the separators of the letters that arrived since the
-//!    last step, then `resample_budget` random unsettled separators of the history (the same
-//!    Gibbs conditional as the batch sampler, eq. 16, at β = `beta`); the separator after the
-//!    newest letter is held set, so the newest word is counted like the others;
-//!    every `block_every` steps, one sweep of type-based block moves over the unsettled
-//!    separators ([`type_sweep`]; settled ones are left alone); every `stream_restart_every`
-//!    steps, a restart of the unsettled separators from random ones, kept only if it lowers L;
-//! 2. settles every separator `settle_letters` or more letters behind the newest letter: a
-//!    settled separator is never resampled again;
-//! 3. **finalises** each word whose closing separator is settled (its opening one, earlier, is
-//!    settled too, so the word can no longer change), and reports keyword occurrences; a word
-//!    reaching `max_word_letters` settled letters is closed there, so every letter becomes part
-//!    of a final word within `max_word_letters + settle_letters` letters;
-//! 4. drops the oldest final words, with their counts, while the history exceeds
+//! 1. **resamples**: the new letters' separators start random and are swept `stream_sweeps`
+//!    times together with the undecided ones (the last `settle_letters`); then
+//!    `resample_budget` random separators anywhere in the history; every `block_every` steps one
+//!    sweep of type-based block moves over the whole history ([`type_sweep`]); every
+//!    `stream_restart_every` steps a restart of the undecided separators from random ones, kept
+//!    only if it lowers L. The separator after the newest letter is held set, so the newest word
+//!    is counted like the others. Old separators stay free: a lexicon that formed late (early
+//!    on, MDL prefers one long word) re-segments the history it learnt from, instead of being
+//!    outvoted by the words decided before it formed;
+//! 2. **decides** each word whose closing separator is `settle_letters` or more letters behind
+//!    the newest, and **reports** it if it is an occurrence of a keyword: its letter sequence
+//!    meets the keyword criteria (sec. 3.3: count, r_τ, τ_min) over the history's current
+//!    words. A word that is not reported when decided can still be reported later, while it
+//!    ends at most `settle_letters + late_letters` letters behind the newest, when the current
+//!    segmentation makes it a keyword occurrence (its word became a keyword, or the history was
+//!    re-segmented). No letter is ever part of two reported occurrences, so each occurrence is
+//!    reported at most once and never for a word that can still change before it is decided;
+//! 3. drops the oldest letters, with their words' counts, once the history exceeds
 //!    `history_letters`, and compacts the lexicon when dead entries pile up.
 //!
-//! **Reporting.** A final word is an occurrence of a keyword when its letter sequence meets the
-//! keyword criteria (sec. 3.3: count, r_τ, τ_min) over the final occurrences of that sequence
-//! still in the history. Each occurrence is reported exactly once: at the step it becomes final
-//! if its word is a keyword then; otherwise at the first later step its word becomes a keyword,
-//! provided the occurrence is still in the history (so an event can come after the occurrence's
-//! own step, never twice, and never for a word that can still change).
-//!
 //! **Keyword ids.** A [`BTreeMap`] from letter sequence to id, assigned in order of first
-//! qualification and never changed or reused; at most `max_keywords` ids, further keywords are
-//! counted in [`StreamChunker::dropped_keywords`] and not reported.
+//! report and never changed or reused; at most `max_keywords` ids, further keywords are counted
+//! in [`StreamChunker::dropped_keywords`] and not reported.
 
 use std::collections::{BTreeMap, VecDeque};
 
@@ -36,7 +34,7 @@ use rand::seq::SliceRandom;
 use rand::{Rng, RngExt};
 
 use super::gibbs::{Segmenter, type_sweep};
-use super::keywords::qualifies;
+use super::keywords::qualifies_durations;
 use super::{ChunkError, Letter};
 use crate::config::{ChunkerConfig, KeywordsConfig};
 
@@ -53,15 +51,6 @@ pub struct KeywordEvent {
     pub start_frame: usize,
     /// One past its last frame.
     pub end_frame: usize,
-}
-
-#[derive(Debug, Clone)]
-struct FinalWord {
-    start_letter: u64,
-    letters: Vec<u32>,
-    start_frame: usize,
-    end_frame: usize,
-    reported: bool,
 }
 
 /// The incremental chunker of one stream.
@@ -82,11 +71,11 @@ pub struct StreamChunker {
     n_pushed: u64,
     /// Stream index of the first letter not yet resampled as "new".
     new_from: u64,
-    /// Separators after letters with stream index < this are settled.
-    settled: u64,
-    /// Stream index one past the last final word.
-    final_end: u64,
-    final_words: VecDeque<FinalWord>,
+    /// Words whose last letter has a stream index < this are decided.
+    decided: u64,
+    /// Stream letter ranges `[start, end)` of the reported occurrences still (partly) in the
+    /// history, in stream order, disjoint.
+    reported: VecDeque<(u64, u64)>,
     registry: BTreeMap<Vec<u32>, u32>,
     dropped_keywords: u64,
     last_end_frame: Option<usize>,
@@ -96,6 +85,9 @@ pub struct StreamChunker {
     n_steps: u64,
     /// The id the next new keyword gets.
     next_id: u32,
+    /// Scratch of [`StreamChunker::report`]: the history's words `(start, end)` (history
+    /// indices, end exclusive).
+    words: Vec<(usize, usize)>,
 }
 
 impl StreamChunker {
@@ -112,15 +104,15 @@ impl StreamChunker {
             offset: 0,
             n_pushed: 0,
             new_from: 0,
-            settled: 0,
-            final_end: 0,
-            final_words: VecDeque::new(),
+            decided: 0,
+            reported: VecDeque::new(),
             registry: BTreeMap::new(),
             dropped_keywords: 0,
             last_end_frame: None,
             doc_open: false,
             n_steps: 0,
             next_id: 0,
+            words: Vec::new(),
         }
     }
 
@@ -162,67 +154,74 @@ impl StreamChunker {
         Ok(())
     }
 
-    /// Resamples, settles, finalises and reports (see the module docs); returns the keyword
-    /// occurrences reported by this step, in stream order of their words.
+    /// Resamples, decides and reports (see the module docs); returns the keyword occurrences
+    /// reported by this step, in stream order.
     pub fn step(&mut self, rng: &mut impl Rng) -> Vec<KeywordEvent> {
         self.resample(rng);
-        let settled = self
+        let decided = self
             .n_pushed
             .saturating_sub(self.chunker.settle_letters as u64);
-        self.settled = self.settled.max(settled);
+        self.decided = self.decided.max(decided);
         self.finish_step()
     }
 
-    /// Ends the stream's current document: settles every separator (the newest letter ends a
-    /// word), finalises and reports. Later letters start a new document.
+    /// Ends the stream's current document: its newest letter ends a word, every word is decided
+    /// and reported if it is a keyword occurrence. Later letters start a new document.
     pub fn flush(&mut self, rng: &mut impl Rng) -> Vec<KeywordEvent> {
         self.resample(rng);
-        self.settled = self.n_pushed;
+        self.decided = self.n_pushed;
         self.doc_open = false;
         self.finish_step()
     }
 
     fn finish_step(&mut self) -> Vec<KeywordEvent> {
-        let events = self.finalise();
+        let events = self.report();
         self.trim();
         self.seg.compact_if_sparse();
         events
     }
 
-    /// History index of the free (resamplable, unsettled) separators in `[from, to)` stream
-    /// indices.
-    fn free_range(&self, from: u64, to: u64) -> std::ops::Range<usize> {
-        let lo = from.max(self.settled).max(self.offset) - self.offset;
+    /// History indices of the free separators `[from, to)` (stream indices), clamped to the
+    /// history.
+    fn history_range(&self, from: u64, to: u64) -> std::ops::Range<usize> {
+        let lo = from.max(self.offset) - self.offset;
         let hi = to.max(self.offset) - self.offset;
         lo as usize..(hi as usize).max(lo as usize)
     }
 
     fn resample(&mut self, rng: &mut impl Rng) {
+        if self.n_pushed == self.offset {
+            return;
+        }
         let beta = self.chunker.beta;
         // The newest letter's separator stays set (it is the open end of the stream).
-        let last = self.n_pushed.saturating_sub(1);
+        let last = self.n_pushed - 1;
+        let undecided_from = self
+            .n_pushed
+            .saturating_sub(self.chunker.settle_letters as u64)
+            .min(self.new_from.saturating_sub(1));
         let mut sites: Vec<usize> = self
-            .free_range(self.new_from.saturating_sub(1), last)
+            .history_range(undecided_from, last)
             .filter(|&i| !self.seg.is_forced(i))
             .collect();
         // New letters start from random separators, as in the batch incremental init.
         let n_new = (self.n_pushed - self.new_from) as usize;
         self.redraw(&sites[sites.len().saturating_sub(n_new)..], rng);
         self.sweep_sites(&mut sites, rng);
-        let range = self.free_range(0, last);
+        let all = self.history_range(self.offset, last);
         self.n_steps += 1;
         let every = self.chunker.block_every;
-        if every > 0 && self.n_steps.is_multiple_of(every as u64) && !range.is_empty() {
-            let mut open: Vec<usize> = range.clone().filter(|&i| !self.seg.is_forced(i)).collect();
-            type_sweep(&mut self.seg, &mut open, range.start, beta, rng);
+        if every > 0 && self.n_steps.is_multiple_of(every as u64) && !all.is_empty() {
+            let mut open: Vec<usize> = all.clone().filter(|&i| !self.seg.is_forced(i)).collect();
+            type_sweep(&mut self.seg, &mut open, 0, beta, rng);
         }
         let restart = self.chunker.stream_restart_every;
-        if restart > 0 && self.n_steps.is_multiple_of(restart as u64) && !range.is_empty() {
-            self.propose_restart(range.clone(), rng);
+        if restart > 0 && self.n_steps.is_multiple_of(restart as u64) && !all.is_empty() {
+            self.propose_restart(rng);
         }
-        if !range.is_empty() {
+        if !all.is_empty() {
             for _ in 0..self.chunker.resample_budget {
-                let i = rng.random_range(range.clone());
+                let i = rng.random_range(all.clone());
                 if !self.seg.is_forced(i) {
                     self.seg.sample_site(i, beta, rng);
                 }
@@ -250,74 +249,101 @@ impl StreamChunker {
         }
     }
 
-    /// Re-draws the separators of the unsettled history `range` from scratch (probability
-    /// `init_boundary_prob` each), resamples them `stream_sweeps` times, and keeps the result only
-    /// if it lowers L (otherwise the old separators come back). A search move that lets the
-    /// stream leave states single flips cannot: early on, while the history is short, MDL
-    /// prefers one long word, and once it is long no single separator pays for itself.
-    fn propose_restart(&mut self, range: std::ops::Range<usize>, rng: &mut impl Rng) {
-        let before: Vec<bool> = self.seg.bounds()[range.clone()].to_vec();
-        let l_before = self.seg.lexicon().dl_total();
-        let mut sites: Vec<usize> = range.clone().filter(|&i| !self.seg.is_forced(i)).collect();
+    /// A fresh segmentation of the whole history as a proposal: separators drawn at random
+    /// (`init_boundary_prob` each), `stream_restart_sweeps` Gibbs sweeps at β (a type-based
+    /// block sweep every `block_every`), and the lowest-L sample of that chain replaces the
+    /// current segmentation only if it has a lower L. This is the move that lets the stream
+    /// leave states single flips cannot: while the history is short MDL rightly prefers a few
+    /// long words, and once those are long, no single separator pays for itself, although the
+    /// longer history has a far shorter description in recurring words.
+    fn propose_restart(&mut self, rng: &mut impl Rng) {
+        let current: Vec<bool> = self.seg.bounds().to_vec();
+        let l_current = self.seg.lexicon().dl_total();
+        let mut sites = self.seg.free_sites();
         self.redraw(&sites, rng);
-        self.sweep_sites(&mut sites, rng);
-        if self.seg.lexicon().dl_total() > l_before {
-            for (k, &b) in before.iter().enumerate() {
-                let i = range.start + k;
-                if !self.seg.is_forced(i) {
-                    self.seg.set(i, b);
-                }
+        let (mut best, mut l_best) = (Vec::new(), f64::INFINITY);
+        let beta = self.chunker.beta;
+        let every = self.chunker.block_every;
+        for s in 0..self.chunker.stream_restart_sweeps {
+            sites.shuffle(rng);
+            for &i in &sites {
+                self.seg.sample_site(i, beta, rng);
             }
+            if every > 0 && (s + 1).is_multiple_of(every) {
+                type_sweep(&mut self.seg, &mut sites, 0, beta, rng);
+            }
+            let l = self.seg.lexicon().dl_total();
+            if l < l_best {
+                l_best = l;
+                best.clear();
+                best.extend_from_slice(self.seg.bounds());
+            }
+        }
+        if l_best < l_current {
+            self.seg.restore(&best);
+        } else {
+            self.seg.restore(&current);
         }
     }
 
-    fn finalise(&mut self) -> Vec<KeywordEvent> {
-        let mut events = Vec::new();
-        let mut start = self.final_end;
-        let mut fresh = Vec::new();
-        for abs in self.final_end..self.settled {
-            let i = (abs - self.offset) as usize;
-            if !self.seg.bounds()[i] && abs + 1 - start >= self.chunker.max_word_letters as u64 {
-                // A word never outgrows `max_word_letters`: the history stays trimmable.
-                self.seg.set(i, true);
-            }
+    /// Reports the decided words of the reporting horizon that are keyword occurrences under the
+    /// current segmentation and share no letter with a reported occurrence.
+    fn report(&mut self) -> Vec<KeywordEvent> {
+        let n = self.seg.letters().len();
+        // The history's closed words (the newest is open while the document is).
+        self.words.clear();
+        let mut start = 0;
+        for i in 0..n {
             if self.seg.bounds()[i] {
-                let (s, e) = ((start - self.offset) as usize, i + 1);
-                let letters = self.seg.letters()[s..e]
-                    .iter()
-                    .map(|&a| self.symbols[a as usize])
-                    .collect();
-                self.final_words.push_back(FinalWord {
-                    start_letter: start,
-                    letters,
-                    start_frame: self.spans[s].0,
-                    end_frame: self.spans[e - 1].1,
-                    reported: false,
-                });
-                fresh.push(self.final_words.len() - 1);
-                start = abs + 1;
+                self.words.push((start, i + 1));
+                start = i + 1;
             }
         }
-        self.final_end = start;
-        for k in fresh {
-            if self.final_words[k].reported {
+        if self.doc_open {
+            self.words.pop();
+        }
+        // Durations (frames) of each word type's occurrences in the history; whether it is a
+        // keyword is decided once per type, when a word of it is a candidate.
+        let mut durations: BTreeMap<Vec<u32>, (Vec<usize>, Option<bool>)> = BTreeMap::new();
+        for &(s, e) in &self.words {
+            let d = self.spans[e - 1].1 - self.spans[s].0;
+            let key = self.word_symbols(s, e);
+            durations.entry(key).or_default().0.push(d);
+        }
+        let horizon = self
+            .n_pushed
+            .saturating_sub((self.chunker.settle_letters + self.chunker.late_letters) as u64);
+        let mut events = Vec::new();
+        let mut p = 0; // first reported range that may overlap the current word
+        for k in 0..self.words.len() {
+            let (s, e) = self.words[k];
+            let (a, b) = (self.offset + s as u64, self.offset + e as u64);
+            if b > self.decided {
+                break;
+            }
+            // Decided before this step and past the late horizon: reported already or never.
+            if b < horizon {
                 continue;
             }
-            let word = self.final_words[k].letters.clone();
-            let durations = self
-                .final_words
-                .iter()
-                .filter(|w| w.letters == word)
-                .map(|w| w.end_frame - w.start_frame);
-            if !qualifies(durations, &self.keywords, self.frame_rate_hz) {
+            while p < self.reported.len() && self.reported[p].1 <= a {
+                p += 1;
+            }
+            if p < self.reported.len() && self.reported[p].0 < b {
                 continue;
             }
-            let id = match self.registry.get(&word) {
+            let letters = self.word_symbols(s, e);
+            let (d, is_keyword) = durations.get_mut(&letters).expect("every word is counted");
+            let is_keyword = *is_keyword
+                .get_or_insert_with(|| qualifies_durations(d, &self.keywords, self.frame_rate_hz));
+            if !is_keyword {
+                continue;
+            }
+            let id = match self.registry.get(&letters) {
                 Some(&id) => id,
                 None if self.registry.len() < self.chunker.max_keywords => {
                     let id = self.next_id;
                     self.next_id += 1;
-                    self.registry.insert(word.clone(), id);
+                    self.registry.insert(letters.clone(), id);
                     id
                 }
                 None => {
@@ -325,42 +351,59 @@ impl StreamChunker {
                     continue;
                 }
             };
-            for w in self.final_words.iter_mut() {
-                if !w.reported && w.letters == word {
-                    w.reported = true;
-                    events.push(KeywordEvent {
-                        keyword: id,
-                        letters: word.clone(),
-                        start_letter: w.start_letter,
-                        start_frame: w.start_frame,
-                        end_frame: w.end_frame,
-                    });
-                }
-            }
+            self.reported.insert(p, (a, b));
+            p += 1;
+            events.push(KeywordEvent {
+                keyword: id,
+                letters,
+                start_letter: a,
+                start_frame: self.spans[s].0,
+                end_frame: self.spans[e - 1].1,
+            });
         }
-        events.sort_by_key(|e| e.start_letter);
         events
     }
 
+    /// The symbols of the history's letters `s..e`.
+    fn word_symbols(&self, s: usize, e: usize) -> Vec<u32> {
+        self.seg.letters()[s..e]
+            .iter()
+            .map(|&a| self.symbols[a as usize])
+            .collect()
+    }
+
+    /// Drops the oldest letters once the history exceeds `history_letters` (by a slack of an
+    /// eighth, so the front is not moved every step); a word cut by the drop loses its front.
     fn trim(&mut self) {
         let cap = self.chunker.history_letters;
-        let mut drop = 0usize;
-        while self.seg.letters().len() - drop > cap {
-            let Some(w) = self.final_words.pop_front() else {
-                break;
-            };
-            drop += w.letters.len();
+        let n = self.seg.letters().len();
+        if n <= cap + cap / 8 {
+            return;
         }
-        if drop > 0 {
-            self.seg.drain_front(drop);
-            self.spans.drain(..drop);
-            self.offset += drop as u64;
+        let drop = n - cap;
+        if !self.seg.is_forced(drop - 1) {
+            self.seg.set(drop - 1, true);
         }
+        self.seg.drain_front(drop);
+        self.spans.drain(..drop);
+        self.offset += drop as u64;
+        while self.reported.front().is_some_and(|r| r.1 <= self.offset) {
+            self.reported.pop_front();
+        }
+        self.seg.refresh();
     }
 
     /// Letters currently in the history.
     pub fn history_len(&self) -> usize {
         self.seg.letters().len()
+    }
+
+    /// The history's current words (letter sequences in stream order; the newest may be open).
+    pub fn history_words(&self) -> Vec<Vec<u32>> {
+        self.seg
+            .words()
+            .map(|w| w.iter().map(|&a| self.symbols[a as usize]).collect())
+            .collect()
     }
 
     /// Letters pushed so far.
@@ -460,12 +503,9 @@ mod tests {
             if (k + 1) % every == 0 {
                 events.extend(sc.step(&mut rng));
                 assert!(
-                    sc.history_len() <= 400 + every,
-                    "history {} final words {} final_end {} settled {} pushed {} offset {}",
+                    sc.history_len() <= 400 + 400 / 8,
+                    "history {} pushed {} offset {}",
                     sc.history_len(),
-                    sc.final_words.len(),
-                    sc.final_end,
-                    sc.settled,
                     sc.n_pushed,
                     sc.offset
                 );
@@ -557,9 +597,9 @@ mod tests {
         let input = letters(3, 20_000);
         let (events, sc) = run(1, &input, 8);
         assert!(sc.n_pushed() > 40_000);
-        assert!(sc.history_len() <= 400);
+        assert!(sc.history_len() <= 400 + 400 / 8);
         assert!(
-            sc.n_interned_words() < 4 * 400 + 1024 + 400,
+            sc.n_interned_words() < 4 * 450 + 1024 + 450,
             "{} interned words",
             sc.n_interned_words()
         );
@@ -572,17 +612,18 @@ mod tests {
 
     #[test]
     fn history_stays_bounded_without_any_recurring_word() {
-        // Random letters from a large alphabet: nothing recurs, words would grow without the
-        // max_word_letters rule and the history could never be trimmed.
+        // Random letters from a large alphabet: nothing recurs, MDL makes long unique words, and
+        // the history is still trimmed (cutting a word) and nothing is reported.
         let mut rng = seeded(11);
         let config = ChunkerConfig {
             history_letters: 300,
             settle_letters: 20,
-            max_word_letters: 16,
+            late_letters: 40,
             ..ChunkerConfig::default()
         };
         let mut sc = StreamChunker::new(&config, &KeywordsConfig::default(), 60.0);
         let mut prev = u32::MAX;
+        let mut events = 0;
         for t in 0..5000 {
             let mut a = rng.random_range(0..500u32);
             if a == prev {
@@ -591,16 +632,22 @@ mod tests {
             prev = a;
             sc.push(Letter {
                 symbol: a,
-                start_frame: t,
-                end_frame: t + 1,
+                start_frame: 30 * t,
+                end_frame: 30 * t + 30,
             })
             .unwrap();
             if t % 4 == 3 {
-                sc.step(&mut rng);
-                assert!(sc.history_len() <= 300, "history {}", sc.history_len());
-                assert!(sc.final_end + 16 + 20 >= sc.n_pushed());
+                events += sc.step(&mut rng).len();
+                assert!(
+                    sc.history_len() <= 300 + 300 / 8,
+                    "history {}",
+                    sc.history_len()
+                );
             }
         }
+        assert_eq!(events, 0);
+        let (dl_doc, dl_dict) = crate::chunk::mdl::description_length(sc.seg.words(), true);
+        assert!((sc.dl_total() - dl_doc - dl_dict).abs() < 1e-6 * (1.0 + dl_doc));
     }
 
     #[test]

@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 
 use crate::common::{Env, Proc, sent_frames};
 
-/// The demo's configuration: the defaults plus streaming-chunker effort.
+/// The demo's configuration: the defaults with a ring that holds the whole recording.
 const DEMO_CONFIG: &str = include_str!("../../examples/data/demo.toml");
 
 fn listen(env: &Env) -> Proc {
