@@ -282,6 +282,11 @@ impl StreamModel {
         } else {
             self.chunker.step(&mut self.rng)
         };
+        let decided_frame = self
+            .window
+            .as_ref()
+            .and_then(Window::last_sequence)
+            .unwrap_or(0);
         for e in events {
             let (start, end) = (e.start_frame as u64, e.end_frame as u64);
             let start_ns = self
@@ -303,6 +308,7 @@ impl StreamModel {
                 end_frame: end,
                 start_ns,
                 end_ns,
+                decided_frame,
             });
         }
     }

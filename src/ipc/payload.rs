@@ -14,7 +14,7 @@ use iceoryx2::prelude::ZeroCopySend;
 use super::IpcError;
 
 /// Version of both payload layouts; bumped with any layout change (and the type names with it).
-pub const SCHEMA_VERSION: u32 = 1;
+pub const SCHEMA_VERSION: u32 = 2;
 /// Capacity of [`Frame`] values (joint channels per frame).
 pub const MAX_VALUES: usize = 128;
 /// Capacity of [`UnitMotionEvent`] letters (elemental motions per unit motion).
@@ -49,7 +49,7 @@ fn check_count(
 /// Layout (size 544, alignment 8): see the README.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("articulate.Frame.v1")]
+#[type_name("articulate.Frame.v2")]
 pub struct Frame {
     schema_version: u32,
     stream_id: u32,
@@ -130,10 +130,10 @@ impl Frame {
 
 /// One occurrence of a unit motion (keyword) in a stream, published when its last letter settles.
 ///
-/// Layout (size 192, alignment 8): see the README.
+/// Layout (size 200, alignment 8): see the README.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("articulate.UnitMotionEvent.v1")]
+#[type_name("articulate.UnitMotionEvent.v2")]
 pub struct UnitMotionEvent {
     schema_version: u32,
     stream_id: u32,
@@ -145,6 +145,7 @@ pub struct UnitMotionEvent {
     start_ns: u64,
     end_ns: u64,
     publish_ns: u64,
+    decided_frame: u64,
     letters: [u32; MAX_LETTERS],
 }
 
@@ -166,6 +167,9 @@ pub struct Occurrence {
     pub start_ns: u64,
     /// Capture time of the frame at `end_frame` (or the last frame's plus one period), ns.
     pub end_ns: u64,
+    /// Sequence number of the frame whose processing decided the occurrence (the settle
+    /// delays after `end_frame`; at shutdown, the stream's last frame).
+    pub decided_frame: u64,
 }
 
 impl UnitMotionEvent {
@@ -196,6 +200,7 @@ impl UnitMotionEvent {
             start_ns: occ.start_ns,
             end_ns: occ.end_ns,
             publish_ns,
+            decided_frame: occ.decided_frame,
             letters,
         })
     }
@@ -258,6 +263,13 @@ impl UnitMotionEvent {
         self.publish_ns
     }
 
+    /// Sequence number of the frame whose processing decided the event: `decided_frame -
+    /// end_frame` frames is the settle delay, and a capture process that remembers when it sent
+    /// that frame measures the daemon's own latency.
+    pub fn decided_frame(&self) -> u64 {
+        self.decided_frame
+    }
+
     /// Stamps the publish time (the publisher does, just before sending).
     pub fn set_publish_ns(&mut self, ns: u64) {
         self.publish_ns = ns;
@@ -291,6 +303,8 @@ pub struct EventRecord {
     pub event: u64,
     /// When the daemon published it, ns.
     pub publish_ns: u64,
+    /// Sequence number of the frame whose processing decided it.
+    pub decided_frame: u64,
 }
 
 impl From<&UnitMotionEvent> for EventRecord {
@@ -305,6 +319,7 @@ impl From<&UnitMotionEvent> for EventRecord {
             end_ns: e.end_ns,
             event: e.event_sequence,
             publish_ns: e.publish_ns,
+            decided_frame: e.decided_frame,
         }
     }
 }
@@ -340,9 +355,10 @@ mod tests {
         assert_eq!(offset_of!(UnitMotionEvent, start_ns), 40);
         assert_eq!(offset_of!(UnitMotionEvent, end_ns), 48);
         assert_eq!(offset_of!(UnitMotionEvent, publish_ns), 56);
-        assert_eq!(offset_of!(UnitMotionEvent, letters), 64);
-        assert_eq!(size_of::<UnitMotionEvent>(), 64 + 4 * MAX_LETTERS);
-        assert_eq!(size_of::<UnitMotionEvent>(), 192);
+        assert_eq!(offset_of!(UnitMotionEvent, decided_frame), 64);
+        assert_eq!(offset_of!(UnitMotionEvent, letters), 72);
+        assert_eq!(size_of::<UnitMotionEvent>(), 72 + 4 * MAX_LETTERS);
+        assert_eq!(size_of::<UnitMotionEvent>(), 200);
         assert_eq!(align_of::<UnitMotionEvent>(), 8);
     }
 
@@ -380,7 +396,7 @@ mod tests {
         assert_eq!(f.values().len(), MAX_VALUES);
         let mut g = Frame::new(0, 0, 0, &[1.0]).unwrap();
         g.schema_version = 99;
-        insta::assert_snapshot!(g.check().unwrap_err(), @"payload schema version 99, expected 1");
+        insta::assert_snapshot!(g.check().unwrap_err(), @"payload schema version 99, expected 2");
     }
 
     fn occurrence(letters: Vec<u32>, start: u64, end: u64) -> Occurrence {
@@ -392,6 +408,7 @@ mod tests {
             end_frame: end,
             start_ns: 100,
             end_ns: 200,
+            decided_frame: end + 150,
         }
     }
 
@@ -400,9 +417,10 @@ mod tests {
         let e = UnitMotionEvent::new(&occurrence(vec![10, 7, 14], 1200, 1337), 4, 999).unwrap();
         e.check().unwrap();
         assert_eq!(e.letters(), &[10, 7, 14]);
+        assert_eq!(e.decided_frame(), 1487);
         assert_eq!(
             e.to_json(),
-            r#"{"stream":2,"keyword":5,"letters":[10,7,14],"start_frame":1200,"end_frame":1337,"start_ns":100,"end_ns":200,"event":4,"publish_ns":999}"#
+            r#"{"stream":2,"keyword":5,"letters":[10,7,14],"start_frame":1200,"end_frame":1337,"start_ns":100,"end_ns":200,"event":4,"publish_ns":999,"decided_frame":1487}"#
         );
         insta::assert_snapshot!(
             UnitMotionEvent::new(&occurrence(vec![1; MAX_LETTERS + 1], 0, 1), 0, 0).unwrap_err(),

@@ -200,6 +200,7 @@ mod tests {
             end_frame: 10 * i + 7,
             start_ns: i,
             end_ns: i + 1,
+            decided_frame: 10 * i + 20,
         };
         UnitMotionEvent::new(&occ, i, 0).unwrap()
     }

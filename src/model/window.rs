@@ -114,6 +114,11 @@ impl Window {
         self.labels.last().copied()
     }
 
+    /// Sequence number of the newest frame.
+    pub fn last_sequence(&self) -> Option<u64> {
+        self.sequences.last().copied()
+    }
+
     /// Capture time of the newest frame.
     pub fn last_capture_ns(&self) -> Option<u64> {
         self.capture_ns.last().copied()
