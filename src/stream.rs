@@ -132,6 +132,11 @@ impl StreamModel {
         self.projection.as_ref()
     }
 
+    /// The stream's chunker (its history of settled letters and its keyword registry).
+    pub fn chunker(&self) -> &StreamChunker {
+        &self.chunker
+    }
+
     /// The window, once the projection exists.
     pub fn window(&self) -> Option<&Window> {
         self.window.as_ref()

@@ -16,7 +16,7 @@ pub mod stream;
 pub use document::{Document, Letter, TextCorpus, TextFormat};
 pub use gibbs::{ChunkResult, DictEntry, TracePoint, chunk_corpus};
 pub use keywords::{Keyword, Occurrence};
-pub use stream::{KeywordEvent, StreamChunker};
+pub use stream::{KeywordEvent, StreamChunker, StreamChunkerState};
 
 /// Errors of the chunker.
 #[derive(Debug, thiserror::Error)]
@@ -42,6 +42,12 @@ pub enum ChunkError {
     /// A keyword registry handed to the streaming chunker is inconsistent.
     #[error("invalid keyword registry: {message}")]
     Registry {
+        /// What is wrong.
+        message: String,
+    },
+    /// A saved streaming-chunker state is inconsistent.
+    #[error("invalid saved chunker state: {message}")]
+    State {
         /// What is wrong.
         message: String,
     },

@@ -53,6 +53,32 @@ pub struct KeywordEvent {
     pub end_frame: usize,
 }
 
+/// Everything a [`StreamChunker`] needs to continue after a restart (a daemon checkpoint):
+/// the history with its separators, the reporting state and the keyword registry.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StreamChunkerState {
+    /// The history's letters, oldest first.
+    pub letters: Vec<Letter>,
+    /// `bounds[i]`: a separator after letter i.
+    pub bounds: Vec<bool>,
+    /// `doc_ends[i]`: letter i ends a document (a stream's end, its separator fixed).
+    pub doc_ends: Vec<bool>,
+    /// Stream index of the history's first letter.
+    pub offset: u64,
+    /// Letters pushed over the stream's life.
+    pub n_pushed: u64,
+    /// Words ending before this stream index are decided.
+    pub decided: u64,
+    /// Letter ranges `[start, end)` of reported occurrences still in the history.
+    pub reported: Vec<(u64, u64)>,
+    /// Keyword letter sequences and their ids.
+    pub registry: Vec<(Vec<u32>, u32)>,
+    /// Keywords not reported because the registry was full.
+    pub dropped_keywords: u64,
+    /// Steps taken.
+    pub n_steps: u64,
+}
+
 /// The incremental chunker of one stream.
 #[derive(Debug, Clone)]
 pub struct StreamChunker {
@@ -406,6 +432,112 @@ impl StreamChunker {
             .collect()
     }
 
+    /// The state to continue from after a restart ([`StreamChunker::restore`]).
+    pub fn state(&self) -> StreamChunkerState {
+        let n = self.seg.letters().len();
+        StreamChunkerState {
+            letters: self.history_letters(),
+            bounds: self.seg.bounds().to_vec(),
+            doc_ends: (0..n).map(|i| self.seg.is_forced(i)).collect(),
+            offset: self.offset,
+            n_pushed: self.n_pushed,
+            decided: self.decided,
+            reported: self.reported.iter().copied().collect(),
+            registry: self.registry.iter().map(|(k, &v)| (k.clone(), v)).collect(),
+            dropped_keywords: self.dropped_keywords,
+            n_steps: self.n_steps,
+        }
+    }
+
+    /// A chunker that continues from `state` (written by [`StreamChunker::state`], possibly by
+    /// an earlier process). The stream's current document ends with the restored history: the
+    /// next letter starts a new one, and may start at any frame (a restarted publisher may
+    /// number its frames from 0 again). Errors name what is inconsistent.
+    pub fn restore(
+        chunker: &ChunkerConfig,
+        keywords: &KeywordsConfig,
+        frame_rate_hz: f64,
+        state: StreamChunkerState,
+    ) -> Result<Self, ChunkError> {
+        let bad = |message: String| Err(ChunkError::State { message });
+        let n = state.letters.len();
+        if state.bounds.len() != n || state.doc_ends.len() != n {
+            return bad(format!(
+                "{n} letters but {} separators and {} document ends",
+                state.bounds.len(),
+                state.doc_ends.len()
+            ));
+        }
+        if state.offset + n as u64 != state.n_pushed || state.decided > state.n_pushed {
+            return bad(format!(
+                "history of {n} letters from {} does not end at letter {} (decided {})",
+                state.offset, state.n_pushed, state.decided
+            ));
+        }
+        for (i, l) in state.letters.iter().enumerate() {
+            if l.end_frame <= l.start_frame {
+                return bad(format!("letter {i} has an empty frame span"));
+            }
+            if i > 0 && !state.doc_ends[i - 1] {
+                let p = &state.letters[i - 1];
+                if p.symbol == l.symbol || l.start_frame < p.end_frame {
+                    return bad(format!(
+                        "letter {i} repeats or overlaps the letter before it"
+                    ));
+                }
+            }
+        }
+        let mut sc = StreamChunker::new(chunker, keywords, frame_rate_hz);
+        let mut docs: Vec<Vec<u32>> = vec![Vec::new()];
+        for (i, l) in state.letters.iter().enumerate() {
+            let next = sc.symbols.len() as u32;
+            let a = *sc.dense.entry(l.symbol).or_insert(next);
+            if a == next {
+                sc.symbols.push(l.symbol);
+            }
+            docs.last_mut().expect("one document at least").push(a);
+            if state.doc_ends[i] && i + 1 < n {
+                docs.push(Vec::new());
+            }
+        }
+        docs.retain(|d| !d.is_empty());
+        sc.seg = Segmenter::new(&docs, chunker.dict_end_marker, |i| state.bounds[i]);
+        sc.spans = state
+            .letters
+            .iter()
+            .map(|l| (l.start_frame, l.end_frame))
+            .collect();
+        sc.offset = state.offset;
+        sc.n_pushed = state.n_pushed;
+        sc.new_from = state.n_pushed;
+        sc.decided = state.decided;
+        let mut reported = state.reported;
+        reported.sort_unstable();
+        if reported.windows(2).any(|w| w[1].0 < w[0].1) || reported.iter().any(|r| r.1 <= r.0) {
+            return bad("reported occurrences overlap or are empty".into());
+        }
+        sc.reported = reported.into();
+        sc.dropped_keywords = state.dropped_keywords;
+        sc.n_steps = state.n_steps;
+        let registry: BTreeMap<Vec<u32>, u32> = state.registry.into_iter().collect();
+        sc.restore_registry(registry)?;
+        Ok(sc)
+    }
+
+    /// The history's letters (symbols and frame spans), oldest first.
+    pub fn history_letters(&self) -> Vec<Letter> {
+        self.seg
+            .letters()
+            .iter()
+            .zip(&self.spans)
+            .map(|(&a, &(start_frame, end_frame))| Letter {
+                symbol: self.symbols[a as usize],
+                start_frame,
+                end_frame,
+            })
+            .collect()
+    }
+
     /// Letters pushed so far.
     pub fn n_pushed(&self) -> u64 {
         self.n_pushed
@@ -685,6 +817,66 @@ mod tests {
         dup.insert(vec![2], 3);
         let err = sc.restore_registry(dup).unwrap_err();
         insta::assert_snapshot!(err.to_string(), @"invalid keyword registry: keyword id 3 is used twice");
+    }
+
+    #[test]
+    fn a_restored_state_continues_the_history_registry_and_reports() {
+        let input = letters(2, 400);
+        let (half, rest) = input.split_at(input.len() / 2);
+        let config = ChunkerConfig {
+            history_letters: 400,
+            settle_letters: 30,
+            ..ChunkerConfig::default()
+        };
+        let kw = KeywordsConfig::default();
+        let mut sc = StreamChunker::new(&config, &kw, 60.0);
+        let mut rng = seeded(5);
+        for &l in half {
+            sc.push(l).unwrap();
+            sc.step(&mut rng);
+        }
+        assert!(!sc.registry().is_empty());
+        let json = serde_json::to_string(&sc.state()).unwrap();
+        let state: StreamChunkerState = serde_json::from_str(&json).unwrap();
+        let mut back = StreamChunker::restore(&config, &kw, 60.0, state.clone()).unwrap();
+        assert_eq!(back.registry(), sc.registry());
+        assert_eq!(back.n_pushed(), sc.n_pushed());
+        assert_eq!(back.history_words().len(), sc.history_words().len());
+        assert!((back.dl_total() - sc.dl_total()).abs() < 1e-9);
+        // The restored chunker ended its document: the next letter may repeat the last symbol
+        // and start at frame 0 (a publisher that restarted).
+        let shift = rest[0].start_frame;
+        let mut events = Vec::new();
+        for &l in rest {
+            back.push(Letter {
+                start_frame: l.start_frame - shift,
+                end_frame: l.end_frame - shift,
+                ..l
+            })
+            .unwrap();
+            events.extend(back.step(&mut rng));
+        }
+        events.extend(back.flush(&mut rng));
+        assert!(events.len() > 20, "{} events", events.len());
+        for e in &events {
+            assert!(e.start_letter >= state.decided.min(state.offset));
+            if let Some(&id) = sc.registry().get(&e.letters) {
+                assert_eq!(e.keyword, id, "a restored keyword keeps its id");
+            }
+        }
+        // Inconsistent states are errors naming the problem.
+        let mut broken = state.clone();
+        broken.bounds.pop();
+        insta::assert_snapshot!(
+            StreamChunker::restore(&config, &kw, 60.0, broken).unwrap_err(),
+            @"invalid saved chunker state: 408 letters but 407 separators and 408 document ends"
+        );
+        let mut broken = state.clone();
+        broken.n_pushed += 1;
+        assert!(StreamChunker::restore(&config, &kw, 60.0, broken).is_err());
+        let mut broken = state;
+        broken.reported.push((0, 0));
+        assert!(StreamChunker::restore(&config, &kw, 60.0, broken).is_err());
     }
 
     #[test]

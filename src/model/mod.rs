@@ -9,6 +9,7 @@
 //!   finite Bayesian HMM baseline.
 //! - [`baum_welch`]: the maximum-likelihood HMM baseline (Baum-Welch from k-means).
 //! - [`kmeans`]: k-means++ and Lloyd, the finite baselines' start.
+//! - [`snapshot`]: a sample's parameters (output, checkpoints) and the model rebuilt from them.
 //! - [`synthetic`]: seeded sticky Gaussian HMM data for tests and benchmarks.
 
 pub mod aligned;
@@ -18,11 +19,13 @@ pub mod hyper;
 pub mod kmeans;
 pub mod messages;
 pub mod niw;
+pub mod snapshot;
 pub mod sticky_hdp;
 pub mod synthetic;
 
 pub use baum_welch::MlHmm;
 pub use niw::{Gaussian, Priors};
+pub use snapshot::ModelSnapshot;
 pub use sticky_hdp::{StickyHdpHmm, SweepTrace};
 
 /// Σ T_i over sequences of T_i × D values; an error if one is not a whole number of frames
@@ -70,6 +73,12 @@ pub enum ModelError {
     /// No data to sample on.
     #[error("no frames to sample on")]
     NoData,
+    /// Saved parameters that do not make a model.
+    #[error("invalid model snapshot: {message}")]
+    Snapshot {
+        /// What is wrong.
+        message: String,
+    },
 }
 
 pub mod window;

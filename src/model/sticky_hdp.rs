@@ -240,6 +240,13 @@ impl StickyHdpHmm {
         }
     }
 
+    /// Sets α, γ and κ (a checkpoint of a chain that resamples them).
+    pub fn set_hyperparameters(&mut self, alpha: f64, gamma: f64, kappa: f64) {
+        self.alpha = alpha;
+        self.gamma = gamma;
+        self.kappa = kappa;
+    }
+
     /// Sets θ_k and refreshes its cached factors.
     pub fn set_state(&mut self, k: usize, g: Gaussian) {
         self.table.set_state(k, &g);

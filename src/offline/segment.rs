@@ -15,100 +15,11 @@ use crate::chunk::keywords::{self, Keyword};
 use crate::chunk::{ChunkResult, Document, chunk_corpus};
 use crate::config::{Config, InitMode, ModelKind};
 use crate::frame::Recording;
+pub use crate::model::ModelSnapshot;
 use crate::model::kmeans::kmeans;
-use crate::model::{Gaussian, MlHmm, Priors, StickyHdpHmm, SweepTrace};
+use crate::model::{MlHmm, Priors, StickyHdpHmm, SweepTrace};
 use crate::reduce::Projection;
 use crate::rng::{child, seeded};
-
-/// The parameters of one sample, for output.
-#[derive(Debug, Clone, Serialize)]
-pub struct ModelSnapshot {
-    /// L.
-    pub truncation: usize,
-    /// States with at least one frame in this sample, ascending.
-    pub states_used: Vec<usize>,
-    /// α, γ, κ of the sample.
-    pub alpha: f64,
-    /// γ.
-    pub gamma: f64,
-    /// κ.
-    pub kappa: f64,
-    /// β.
-    pub beta: Vec<f64>,
-    /// π, L rows of L.
-    pub pi: Vec<Vec<f64>>,
-    /// π₀.
-    pub pi0: Vec<f64>,
-    /// μ_k for every state.
-    pub means: Vec<Vec<f64>>,
-    /// Σ_k for every state (row-major D × D).
-    pub covs: Vec<Vec<Vec<f64>>>,
-}
-
-impl ModelSnapshot {
-    fn of(model: &StickyHdpHmm, labels: &[Vec<u32>]) -> Self {
-        let (alpha, gamma, kappa) = model.hyperparameters();
-        Self::from_parts(
-            [alpha, gamma, kappa],
-            model.beta().to_vec(),
-            &model.transition_matrix(),
-            model.initial_distribution().to_vec(),
-            model.states(),
-            labels,
-        )
-    }
-
-    fn of_ml(model: &MlHmm, labels: &[Vec<u32>]) -> Self {
-        let l = model.n_states();
-        Self::from_parts(
-            [0.0; 3],
-            vec![1.0 / l as f64; l],
-            model.transition_matrix(),
-            model.initial_distribution().to_vec(),
-            model.states(),
-            labels,
-        )
-    }
-
-    /// From the parameters: (α, γ, κ), β, π (L × L row-major), π₀, θ.
-    fn from_parts(
-        [alpha, gamma, kappa]: [f64; 3],
-        beta: Vec<f64>,
-        pi: &[f64],
-        pi0: Vec<f64>,
-        states: &[Gaussian],
-        labels: &[Vec<u32>],
-    ) -> Self {
-        let l = states.len();
-        let mut used = vec![false; l];
-        for z in labels.iter().flatten() {
-            used[*z as usize] = true;
-        }
-        Self {
-            truncation: l,
-            states_used: (0..l).filter(|&k| used[k]).collect(),
-            alpha,
-            gamma,
-            kappa,
-            beta,
-            pi: pi.chunks(l).map(<[f64]>::to_vec).collect(),
-            pi0,
-            means: states
-                .iter()
-                .map(|g| g.mean.iter().copied().collect())
-                .collect(),
-            covs: states
-                .iter()
-                .map(|g| {
-                    g.cov
-                        .row_iter()
-                        .map(|r| r.iter().copied().collect())
-                        .collect()
-                })
-                .collect(),
-        }
-    }
-}
 
 /// One sweep of the trace.
 #[derive(Debug, Clone, Serialize)]
