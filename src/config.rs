@@ -360,9 +360,10 @@ impl Default for WindowConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DaemonConfig {
-    /// Where checkpoints are to be written ("" = none); reserved: no checkpoint is written yet.
+    /// Directory of the streams' checkpoints, `stream-<id>.json` ("" = none): written every
+    /// `checkpoint_interval_s` and at shutdown, continued from by the next daemon.
     pub state_dir: String,
-    /// Seconds between checkpoints (reserved, as `state_dir`).
+    /// Seconds between a stream's checkpoints while it receives frames.
     pub checkpoint_interval_s: f64,
     /// Streams served at most; frames of further streams are rejected and counted.
     pub max_streams: usize,

@@ -45,6 +45,11 @@ pub trait Stage: Send {
     fn finish(&mut self, out: &mut Vec<Occurrence>) -> crate::Result<()>;
     /// Running totals for the counters.
     fn stats(&self) -> StageStats;
+    /// The state to continue from after a restart, for the daemon's checkpoint (`None`: nothing
+    /// worth saving yet, or a stage without state).
+    fn checkpoint(&self) -> Option<serde_json::Value> {
+        None
+    }
 }
 
 /// Running totals a [`Stage`] reports.
@@ -58,13 +63,112 @@ pub struct StageStats {
     pub letters_settled: u64,
 }
 
-/// Makes the stage of a new stream from its id and its frames' value count.
-pub type StageFactory = Arc<dyn Fn(u32, usize) -> crate::Result<Box<dyn Stage>> + Send + Sync>;
+/// Makes the stage of a new stream from its id, its frames' value count and, when the stream
+/// has a checkpoint, the state its stage saved ([`Stage::checkpoint`]).
+pub type StageFactory = Arc<
+    dyn Fn(u32, usize, Option<serde_json::Value>) -> crate::Result<Box<dyn Stage>> + Send + Sync,
+>;
+
+/// Version of the checkpoint file layout.
+const CHECKPOINT_SCHEMA: u32 = 1;
+
+/// One stream's checkpoint file, `<state_dir>/stream-<id>.json`.
+#[derive(Debug, Serialize, serde::Deserialize)]
+struct Checkpoint {
+    schema: u32,
+    stream: u32,
+    /// The next event's sequence number.
+    next_event: u64,
+    /// Unix time of writing, ms.
+    written_unix_ms: u64,
+    /// What the stage saved.
+    stage: serde_json::Value,
+}
+
+/// Where and how often streams are checkpointed (`daemon.state_dir`, `checkpoint_interval_s`).
+#[derive(Debug, Clone)]
+struct Checkpoints {
+    dir: Option<PathBuf>,
+    interval: Duration,
+}
+
+impl Checkpoints {
+    fn path(&self, id: u32) -> Option<PathBuf> {
+        self.dir
+            .as_ref()
+            .map(|d| d.join(format!("stream-{id}.json")))
+    }
+
+    /// The stream's checkpoint, if there is one that parses. One that does not is renamed
+    /// `*.rejected` (kept for inspection, never overwritten by the new life) with a warning.
+    fn load(&self, id: u32) -> Option<Checkpoint> {
+        let path = self.path(id)?;
+        let text = match std::fs::read_to_string(&path) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return None,
+            Err(e) => {
+                tracing::warn!(
+                    stream = id,
+                    "cannot read {}: {e}; starting afresh",
+                    path.display()
+                );
+                return None;
+            }
+        };
+        match serde_json::from_str::<Checkpoint>(&text) {
+            Ok(cp) if cp.schema == CHECKPOINT_SCHEMA && cp.stream == id => Some(cp),
+            Ok(cp) => {
+                self.reject(id, &format!("schema {} of stream {}", cp.schema, cp.stream));
+                None
+            }
+            Err(e) => {
+                self.reject(id, &e.to_string());
+                None
+            }
+        }
+    }
+
+    fn reject(&self, id: u32, why: &str) {
+        let Some(path) = self.path(id) else { return };
+        let to = path.with_extension("json.rejected");
+        tracing::warn!(
+            stream = id,
+            "checkpoint {} unusable ({why}); starting the stream afresh, the file is kept as {}",
+            path.display(),
+            to.display()
+        );
+        if let Err(e) = std::fs::rename(&path, &to) {
+            tracing::error!(stream = id, "cannot rename {}: {e}", path.display());
+        }
+    }
+
+    /// Writes the stream's checkpoint atomically (a temporary file renamed over the old one).
+    fn write(&self, id: u32, next_event: u64, stage: serde_json::Value) -> std::io::Result<()> {
+        let Some(path) = self.path(id) else {
+            return Ok(());
+        };
+        let cp = Checkpoint {
+            schema: CHECKPOINT_SCHEMA,
+            stream: id,
+            next_event,
+            written_unix_ms: std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_millis() as u64),
+            stage,
+        };
+        let tmp = path.with_extension("json.tmp");
+        let bytes = serde_json::to_vec(&cp).map_err(std::io::Error::other)?;
+        std::fs::write(&tmp, bytes)?;
+        std::fs::rename(&tmp, &path)
+    }
+}
 
 /// One stream's worker-side state.
 struct StreamWork {
     stage: Option<Box<dyn Stage>>,
     next_event: u64,
+    /// When the stream's checkpoint was last written (or the stream created).
+    checkpointed: Instant,
     batch: Vec<RingFrame>,
     occurrences: Vec<Occurrence>,
     errors_logged: u64,
@@ -83,6 +187,7 @@ fn work_of(works: &Works, id: u32) -> Arc<Mutex<StreamWork>> {
             Arc::new(Mutex::new(StreamWork {
                 stage: None,
                 next_event: 0,
+                checkpointed: Instant::now(),
                 batch: Vec::with_capacity(BATCH_FRAMES),
                 occurrences: Vec::new(),
                 errors_logged: 0,
@@ -134,6 +239,7 @@ impl StreamWork {
         &mut self,
         stream: &Stream,
         factory: &StageFactory,
+        checkpoints: &Checkpoints,
         events: &Sender<UnitMotionEvent>,
         event_latency: Option<&SharedLatency>,
     ) {
@@ -145,7 +251,7 @@ impl StreamWork {
             let batch = std::mem::take(&mut self.batch);
             for frame in &batch {
                 if self.stage.is_none() {
-                    match factory(stream.id, frame.values().len()) {
+                    match self.create_stage(stream, frame.values().len(), factory, checkpoints) {
                         Ok(s) => self.stage = Some(s),
                         Err(e) => {
                             self.model_error(stream, &e);
@@ -170,6 +276,47 @@ impl StreamWork {
             self.batch = batch;
             self.record_stats(&stream.counters);
         }
+        if checkpoints.dir.is_some() && self.checkpointed.elapsed() >= checkpoints.interval {
+            self.checkpoint(stream.id, checkpoints);
+        }
+    }
+
+    /// The stream's stage: continued from its checkpoint if it has a usable one (the event
+    /// numbering continues too), otherwise new.
+    fn create_stage(
+        &mut self,
+        stream: &Stream,
+        n_values: usize,
+        factory: &StageFactory,
+        checkpoints: &Checkpoints,
+    ) -> crate::Result<Box<dyn Stage>> {
+        if let Some(cp) = checkpoints.load(stream.id) {
+            match factory(stream.id, n_values, Some(cp.stage)) {
+                Ok(stage) => {
+                    self.next_event = cp.next_event;
+                    tracing::info!(
+                        stream = stream.id,
+                        next_event = cp.next_event,
+                        "stream continues from its checkpoint"
+                    );
+                    return Ok(stage);
+                }
+                Err(e) => checkpoints.reject(stream.id, &e.to_string()),
+            }
+        }
+        factory(stream.id, n_values, None)
+    }
+
+    /// Writes the stream's checkpoint now (errors are logged: the stream keeps running).
+    fn checkpoint(&mut self, id: u32, checkpoints: &Checkpoints) {
+        self.checkpointed = Instant::now();
+        let Some(state) = self.stage.as_ref().and_then(|s| s.checkpoint()) else {
+            return;
+        };
+        match checkpoints.write(id, self.next_event, state) {
+            Ok(()) => tracing::debug!(stream = id, "checkpoint written"),
+            Err(e) => tracing::error!(stream = id, "checkpoint not written: {e}"),
+        }
     }
 }
 
@@ -177,6 +324,7 @@ fn worker_loop(
     jobs: Receiver<Arc<Stream>>,
     works: Works,
     factory: StageFactory,
+    checkpoints: Checkpoints,
     events: Sender<UnitMotionEvent>,
     event_latency: Option<Arc<SharedLatency>>,
 ) {
@@ -184,7 +332,13 @@ fn worker_loop(
         let work = work_of(&works, stream.id);
         let mut work = lock(&work);
         loop {
-            work.drain(&stream, &factory, &events, event_latency.as_deref());
+            work.drain(
+                &stream,
+                &factory,
+                &checkpoints,
+                &events,
+                event_latency.as_deref(),
+            );
             if !stream.reschedule_after_drain() {
                 break;
             }
@@ -383,18 +537,31 @@ pub fn run(
     } else {
         d.workers
     };
+    let checkpoints = Checkpoints {
+        dir: (!d.state_dir.is_empty()).then(|| PathBuf::from(&d.state_dir)),
+        interval: Duration::from_secs_f64(d.checkpoint_interval_s),
+    };
+    if let Some(dir) = &checkpoints.dir {
+        std::fs::create_dir_all(dir).map_err(|source| crate::Error::Write {
+            path: dir.clone(),
+            source,
+        })?;
+    }
     let workers: Vec<_> = (0..n_workers)
         .map(|i| {
-            let (jobs, works, factory, events) = (
+            let (jobs, works, factory, events, checkpoints) = (
                 job_rx.clone(),
                 works.clone(),
                 factory.clone(),
                 event_tx.clone(),
+                checkpoints.clone(),
             );
             let event_latency = latency.as_ref().map(|l| l.event.clone());
             std::thread::Builder::new()
                 .name(format!("worker-{i}"))
-                .spawn(move || worker_loop(jobs, works, factory, events, event_latency))
+                .spawn(move || {
+                    worker_loop(jobs, works, factory, checkpoints, events, event_latency)
+                })
                 .map_err(|e| IpcError::iceoryx("spawn a worker thread", e))
         })
         .collect::<Result<_, _>>()?;
@@ -460,6 +627,9 @@ pub fn run(
             }
             work.emit(&stream, &event_tx);
             work.record_stats(&stream.counters);
+            if checkpoints.dir.is_some() {
+                work.checkpoint(id, &checkpoints);
+            }
         }
     }
     drop(event_tx);

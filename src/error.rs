@@ -32,6 +32,12 @@ pub enum Error {
     /// Evaluation inputs.
     #[error(transparent)]
     Eval(#[from] EvalError),
+    /// A daemon checkpoint that cannot be used.
+    #[error("checkpoint: {message}")]
+    Checkpoint {
+        /// What is wrong.
+        message: String,
+    },
     /// Writing output.
     #[error("cannot write {path}: {source}")]
     Write {

@@ -17,13 +17,15 @@
 use std::collections::VecDeque;
 use std::sync::Arc;
 
-use crate::chunk::{Letter, StreamChunker};
+use serde::{Deserialize, Serialize};
+
+use crate::chunk::{Letter, StreamChunker, StreamChunkerState};
 use crate::config::Config;
 use crate::daemon::{Stage, StageFactory, StageStats};
 use crate::ipc::Occurrence;
 use crate::ipc::ingest::RingFrame;
 use crate::model::window::{Settled, Window};
-use crate::model::{Priors, StickyHdpHmm};
+use crate::model::{ModelSnapshot, Priors, StickyHdpHmm};
 use crate::reduce::{Projection, ReduceError};
 use crate::rng::SeedRng;
 
@@ -46,6 +48,23 @@ struct LetterTimes {
     end_ns: u64,
 }
 
+/// What a stream continues from after a daemon restart (its checkpoint): the projection, the
+/// model's parameters and the chunker's state. Frames in the window are not saved: a
+/// checkpoint written at shutdown comes after they were all settled.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StreamModelState {
+    /// Values per frame of the stream.
+    pub n_values: usize,
+    /// The reduction in use.
+    pub projection: Projection,
+    /// Per-dimension variance of the window the model started on (its priors' scale).
+    pub prior_variance: Option<Vec<f64>>,
+    /// The model's current parameters, once it started.
+    pub model: Option<ModelSnapshot>,
+    /// The streaming chunker's state.
+    pub chunker: StreamChunkerState,
+}
+
 /// One stream's model state.
 pub struct StreamModel {
     config: Arc<Config>,
@@ -58,6 +77,10 @@ pub struct StreamModel {
     window: Option<Window>,
     y: Vec<f64>,
     model: Option<StickyHdpHmm>,
+    /// A restored model, waiting for a window's worth of frames before its first sweep.
+    restored: Option<StickyHdpHmm>,
+    /// The per-dimension variance the priors were made from.
+    prior_variance: Option<Vec<f64>>,
     labels: Vec<Vec<u32>>,
     since_tick: usize,
     open: Option<OpenLetter>,
@@ -100,6 +123,8 @@ impl StreamModel {
             window: None,
             y: Vec::new(),
             model: None,
+            restored: None,
+            prior_variance: None,
             labels: vec![Vec::new()],
             since_tick: 0,
             open: None,
@@ -111,6 +136,61 @@ impl StreamModel {
             model.start(p);
         }
         Ok(model)
+    }
+
+    /// A stream that continues from `state` (a checkpoint): its projection, its model (which
+    /// waits for `min(fit_frames, W)` frames in the window, then sweeps on without a new start)
+    /// and its chunker. Errors name what does not fit the stream or the config.
+    pub fn restore(
+        config: Arc<Config>,
+        stream_id: u32,
+        n_values: usize,
+        state: StreamModelState,
+    ) -> crate::Result<Self> {
+        if state.n_values != n_values {
+            return Err(ReduceError::Width {
+                expected: state.n_values,
+                found: n_values,
+            }
+            .into());
+        }
+        let rate = config.keywords.frame_rate_hz;
+        let chunker =
+            StreamChunker::restore(&config.chunker, &config.keywords, rate, state.chunker)?;
+        let restored = match (&state.model, &state.prior_variance) {
+            (Some(snapshot), Some(var)) => {
+                let priors = Priors::from_config(&config.model, var)?;
+                Some(snapshot.restore(&config.model, priors)?)
+            }
+            _ => None,
+        };
+        let mut model = Self::new(config, stream_id, n_values, Some(state.projection))?;
+        model.chunker = chunker;
+        if let Some(m) = &restored
+            && m.n_dims() != model.y.len()
+        {
+            return Err(ReduceError::Width {
+                expected: model.y.len(),
+                found: m.n_dims(),
+            }
+            .into());
+        }
+        model.restored = restored;
+        model.prior_variance = state.prior_variance;
+        Ok(model)
+    }
+
+    /// The state to continue from after a restart (`None` before the projection exists).
+    pub fn state(&self) -> Option<StreamModelState> {
+        let projection = self.projection.clone()?;
+        let model = self.model.as_ref().or(self.restored.as_ref());
+        Some(StreamModelState {
+            n_values: self.n_values,
+            projection,
+            prior_variance: self.prior_variance.clone(),
+            model: model.map(|m| ModelSnapshot::of(m, &self.labels)),
+            chunker: self.chunker.state(),
+        })
     }
 
     fn start(&mut self, p: Projection) {
@@ -194,19 +274,26 @@ impl StreamModel {
             if w.len() < self.config.window.fit_frames.min(self.config.window.frames) {
                 return Ok(());
             }
-            let var = column_variance(w.data(), w.n_dims());
-            let priors = Priors::from_config(&self.config.model, &var)?;
-            let mut model = StickyHdpHmm::new(&self.config.model, priors)?;
-            model.init_from_data(&[w.data()], &mut self.rng)?;
-            let frames = w.len();
-            self.model = Some(model);
-            self.sweep(self.config.window.init_sweeps)?;
-            tracing::info!(
-                stream = self.stream_id,
-                frames,
-                states = self.config.model.truncation,
-                "model started"
-            );
+            if let Some(model) = self.restored.take() {
+                // Its parameters label the window's frames at the first sweep: no new start.
+                self.model = Some(model);
+                tracing::info!(stream = self.stream_id, frames = w.len(), "model restored");
+            } else {
+                let var = column_variance(w.data(), w.n_dims());
+                let priors = Priors::from_config(&self.config.model, &var)?;
+                let mut model = StickyHdpHmm::new(&self.config.model, priors)?;
+                model.init_from_data(&[w.data()], &mut self.rng)?;
+                let frames = w.len();
+                self.model = Some(model);
+                self.prior_variance = Some(var);
+                self.sweep(self.config.window.init_sweeps)?;
+                tracing::info!(
+                    stream = self.stream_id,
+                    frames,
+                    states = self.config.model.truncation,
+                    "model started"
+                );
+            }
         }
         self.sweep(self.config.window.sweeps_per_tick)?;
         self.settle(self.config.window.settle_frames)?;
@@ -392,16 +479,33 @@ impl Stage for StreamModel {
     fn stats(&self) -> StageStats {
         self.stats
     }
+
+    fn checkpoint(&self) -> Option<serde_json::Value> {
+        let state = self.state()?;
+        match serde_json::to_value(state) {
+            Ok(v) => Some(v),
+            Err(e) => {
+                tracing::error!(stream = self.stream_id, "checkpoint not serialised: {e}");
+                None
+            }
+        }
+    }
 }
 
-/// The daemon's stage factory: a [`StreamModel`] per stream, sharing a loaded projection if any.
+/// The daemon's stage factory: a [`StreamModel`] per stream, sharing a loaded projection if any,
+/// or continuing from a checkpoint's [`StreamModelState`].
 pub fn factory(config: Arc<Config>, projection: Option<Projection>) -> StageFactory {
-    Arc::new(move |id, n_values| {
-        Ok(Box::new(StreamModel::new(
-            config.clone(),
-            id,
-            n_values,
-            projection.clone(),
-        )?) as Box<dyn Stage>)
+    Arc::new(move |id, n_values, saved| {
+        let model = match saved {
+            Some(value) => {
+                let state: StreamModelState =
+                    serde_json::from_value(value).map_err(|e| crate::Error::Checkpoint {
+                        message: format!("stream {id}: not a stream state: {e}"),
+                    })?;
+                StreamModel::restore(config.clone(), id, n_values, state)?
+            }
+            None => StreamModel::new(config.clone(), id, n_values, projection.clone())?,
+        };
+        Ok(Box::new(model) as Box<dyn Stage>)
     })
 }

@@ -8,6 +8,9 @@
 /// `articulate bench --quick --json` end to end (issue 5).
 #[path = "integration/bench_cli.rs"]
 mod bench_cli;
+// `daemon.state_dir`: checkpoints written and continued from (issue 4).
+#[path = "integration/checkpoint.rs"]
+mod checkpoint;
 // `articulate chunk` on small files (issue 3).
 #[path = "integration/chunk_cli.rs"]
 mod chunk_cli;

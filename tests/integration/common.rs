@@ -124,6 +124,16 @@ impl Proc {
         p
     }
 
+    /// `articulate listen --json` with stdout captured, once it is subscribed.
+    pub fn listen(env: &Env) -> Self {
+        let mut p = Self::spawn(
+            &["listen", "--json", "--config", env.config.to_str().unwrap()],
+            true,
+        );
+        p.wait_stderr("listening on");
+        p
+    }
+
     /// `articulate replay CSV --config <env> ARGS...` with stdout captured.
     pub fn replay(env: &Env, csv: &std::path::Path, args: &[&str]) -> Self {
         let mut all = vec![
@@ -160,6 +170,26 @@ impl Proc {
         // SAFETY: kill(2) on our own child.
         let rc = unsafe { libc::kill(self.child.id() as libc::pid_t, sig) };
         assert_eq!(rc, 0, "kill({}, {sig})", self.child.id());
+    }
+
+    /// SIGTERM, then asserts a clean exit (stderr shown if not).
+    pub fn terminate(&mut self) {
+        self.signal(libc::SIGTERM);
+        let status = self.wait_exit();
+        assert!(
+            status.success(),
+            "{status}: {}",
+            self.stderr_seen.join("\n")
+        );
+    }
+
+    /// Terminates a `listen --json` and parses every event it printed.
+    pub fn listened_events(&mut self) -> Vec<articulate::ipc::EventRecord> {
+        self.terminate();
+        self.stdout_lines()
+            .iter()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect()
     }
 
     /// Waits for exit under the watchdog, collecting the rest of stderr.

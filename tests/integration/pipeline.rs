@@ -1,4 +1,3 @@
-use articulate::ipc::EventRecord;
 use articulate::metrics::{Span, unit_motion_scores};
 use articulate::synth::{SynthSpec, Synthetic};
 use std::collections::BTreeMap;
@@ -7,15 +6,6 @@ use crate::common::{Env, Proc, sent_frames};
 
 /// The demo's configuration: the defaults with a ring that holds the whole recording.
 const DEMO_CONFIG: &str = include_str!("../../examples/data/demo.toml");
-
-fn listen(env: &Env) -> Proc {
-    let mut p = Proc::spawn(
-        &["listen", "--json", "--config", env.config.to_str().unwrap()],
-        true,
-    );
-    p.wait_stderr("listening on");
-    p
-}
 
 /// Issue 4's acceptance test: daemon, replay at 10x real time and `listen --json` as three
 /// processes on a seeded synthetic recording with planted unit motions. Alongside, a second
@@ -34,9 +24,9 @@ fn three_processes_find_the_planted_unit_motions_while_other_subscribers_die_or_
         ))
         .unwrap();
     let mut daemon = Proc::daemon(&env);
-    let mut listener = listen(&env);
-    let mut doomed = listen(&env);
-    let stalled = listen(&env);
+    let mut listener = Proc::listen(&env);
+    let mut doomed = Proc::listen(&env);
+    let stalled = Proc::listen(&env);
     stalled.signal(libc::SIGSTOP);
     let mut replay = Proc::replay(&env, &csv, &["--speed", "10"]);
     // The doomed listener dies once events flow.
@@ -50,14 +40,8 @@ fn three_processes_find_the_planted_unit_motions_while_other_subscribers_die_or_
     assert!(!doomed.wait_exit().success());
     assert!(replay.wait_exit().success());
     let sent = sent_frames(&replay.stdout_lines());
-    daemon.signal(libc::SIGTERM);
-    assert!(
-        daemon.wait_exit().success(),
-        "{}",
-        daemon.stderr_seen.join("\n")
-    );
-    listener.signal(libc::SIGTERM);
-    assert!(listener.wait_exit().success());
+    daemon.terminate();
+    let events = listener.listened_events();
     stalled.signal(libc::SIGCONT);
     stalled.signal(libc::SIGTERM);
 
@@ -70,11 +54,6 @@ fn three_processes_find_the_planted_unit_motions_while_other_subscribers_die_or_
         (sent, sent, sent, 0)
     );
     // Every event the daemon published reached the healthy listener, in order.
-    let events: Vec<EventRecord> = listener
-        .stdout_lines()
-        .iter()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
     assert_eq!(events.len() as u64, stats.events_published);
     assert_eq!(events.len() as u64, s.events);
     assert!(events.iter().enumerate().all(|(i, e)| e.event == i as u64));
