@@ -1,19 +1,17 @@
 //! Scores the daemon's per-stream pipeline in process on seeded synthetic recordings.
 //!
 //! `cargo run --release --example stream_quality -- [CONFIG.toml] [SEEDS] [N_FRAMES]`
-//! (default: built-in config, seeds 7..12, 4800 frames). For each seed it feeds the frames of
-//! `Synthetic::generate` through `articulate::stream::StreamModel` exactly as a daemon worker
-//! does (f32 payload values, sequence numbers = rows), finishes the stream as a shutdown does,
+//! (default: built-in config, seeds 0..29, 4800 frames). For each seed it feeds the frames of
+//! `Synthetic::generate` through `articulate::stream::run_recording` (the per-stream pipeline
+//! exactly as a daemon worker runs it; the stream finished as a shutdown does),
 //! and prints precision/recall of the events' spans against the planted unit motions
 //! (one-to-one, concordance >= 0.5, `metrics::unit_motion_scores`), events per planted unit and the mean sweep time.
 
 use std::sync::Arc;
 
 use articulate::config::Config;
-use articulate::daemon::Stage;
-use articulate::ipc::{Frame, ingest::RingFrame};
 use articulate::metrics::{Span, unit_motion_scores};
-use articulate::stream::StreamModel;
+use articulate::stream::run_recording;
 use articulate::synth::{SynthSpec, Synthetic};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -32,7 +30,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let seeds: Vec<u64> = match args.next() {
         Some(s) => s.split(',').map(str::parse).collect::<Result<_, _>>()?,
-        None => (7..13).collect(),
+        None => (0..30).collect(),
     };
     let n_frames: usize = args.next().map_or(Ok(4800), |s| s.parse())?;
     let config = Arc::new(config);
@@ -43,19 +41,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             n_frames,
             ..SynthSpec::default()
         });
-        let d = s.recording.n_dims;
-        let mut model = StreamModel::new(config.clone(), 0, d, None)?;
-        let (mut out, mut values) = (Vec::new(), vec![0f32; d]);
-        let period_ns = 1e9 / s.spec.frame_rate_hz;
-        for t in 0..s.recording.n_frames() {
-            for (v, x) in values.iter_mut().zip(s.recording.frame(t)) {
-                *v = *x as f32;
-            }
-            let frame = Frame::new(0, t as u64, (t as f64 * period_ns) as u64, &values)?;
-            model.push(&RingFrame::from_frame(&frame), &mut out)?;
-        }
-        let live = out.len();
-        model.finish(&mut out)?;
+        let run = run_recording(config.clone(), 0, &s.recording)?;
+        let (out, live, st) = (run.occurrences, run.live, run.stats);
         let detected: Vec<Span> = out
             .iter()
             .map(|o| Span {
@@ -64,7 +51,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             })
             .collect();
         let sc = unit_motion_scores(&s.planted_spans(), &detected, 0.5);
-        let st = model.stats();
         eprintln!(
             "{seed:>4}  {:>7}  {:>6}  {:>9.2}  {:>6.2}  {:>14.2}  {live:>4}  {:>8.3}",
             sc.segments,

@@ -406,6 +406,46 @@ impl StreamModel {
     }
 }
 
+/// The result of [`run_recording`].
+#[derive(Debug, Clone)]
+pub struct RecordingRun {
+    /// Every occurrence, in the order the stream reported them.
+    pub occurrences: Vec<Occurrence>,
+    /// How many of them came while frames arrived (the rest at the stream's end).
+    pub live: usize,
+    /// The stage's totals.
+    pub stats: StageStats,
+}
+
+/// Feeds a recording through the per-stream pipeline in this process exactly as a daemon worker
+/// does (values as the f32 of the payload, sequence numbers = rows, capture times at
+/// `keywords.frame_rate_hz`), then ends the stream as a shutdown does. For tests, tuning and
+/// offline comparison with the daemon.
+pub fn run_recording(
+    config: Arc<Config>,
+    stream_id: u32,
+    rec: &crate::frame::Recording,
+) -> crate::Result<RecordingRun> {
+    let period_ns = 1e9 / config.keywords.frame_rate_hz;
+    let mut model = StreamModel::new(config, stream_id, rec.n_dims, None)?;
+    let (mut out, mut values) = (Vec::new(), vec![0f32; rec.n_dims]);
+    for t in 0..rec.n_frames() {
+        for (v, x) in values.iter_mut().zip(rec.frame(t)) {
+            *v = *x as f32;
+        }
+        let frame =
+            crate::ipc::Frame::new(stream_id, t as u64, (t as f64 * period_ns) as u64, &values)?;
+        model.push(&RingFrame::from_frame(&frame), &mut out)?;
+    }
+    let live = out.len();
+    model.finish(&mut out)?;
+    Ok(RecordingRun {
+        occurrences: out,
+        live,
+        stats: model.stats(),
+    })
+}
+
 /// Per-column variance of a T x D row-major block (also used by `articulate bench`).
 pub fn column_variance(data: &[f64], n_dims: usize) -> Vec<f64> {
     let n = (data.len() / n_dims).max(1) as f64;

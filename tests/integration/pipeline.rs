@@ -78,3 +78,95 @@ fn three_processes_find_the_planted_unit_motions_while_other_subscribers_die_or_
     eprintln!("{score:?}, {} keywords", ids.len());
     assert!(score.precision >= 0.8 && score.recall >= 0.8, "{score:?}");
 }
+
+/// The events of stream `id` when its recording is fed to the per-stream pipeline alone, in
+/// this process, as a daemon worker does (same config, same f32 values).
+fn alone(
+    config: &articulate::config::Config,
+    id: u32,
+    csv: &std::path::Path,
+) -> Vec<(u32, Vec<u32>, u64, u64)> {
+    let rec = articulate::frame::Recording::read(csv).unwrap();
+    let run =
+        articulate::stream::run_recording(std::sync::Arc::new(config.clone()), id, &rec).unwrap();
+    run.occurrences
+        .into_iter()
+        .map(|o| (o.keyword_id, o.letters, o.start_frame, o.end_frame))
+        .collect()
+}
+
+/// Several capture processes at once: three replays (streams 0, 1, 2, each its own seeded
+/// recording) into one daemon whose two workers share the streams. Every frame of every stream
+/// is received and processed, each stream numbers its events from 0, and each stream's events
+/// are exactly those of its recording run alone through the same pipeline (no state leaks
+/// between streams sharing workers), matching its planted units.
+#[test]
+fn three_streams_share_the_worker_pool_and_each_finds_its_own_units() {
+    let extra = format!("{DEMO_CONFIG}\nworkers = 2\n");
+    let env = Env::new("streams", "", &extra);
+    let config = articulate::config::Config::load(&env.config).unwrap();
+    let recordings: Vec<(Synthetic, std::path::PathBuf)> = (0..3u64)
+        .map(|k| {
+            let synth = Synthetic::generate(&SynthSpec {
+                seed: 20 + k,
+                ..SynthSpec::default()
+            });
+            let csv = env.path(&format!("rec{k}.csv"));
+            synth
+                .write_csv(&mut std::io::BufWriter::new(
+                    std::fs::File::create(&csv).unwrap(),
+                ))
+                .unwrap();
+            (synth, csv)
+        })
+        .collect();
+    let mut daemon = Proc::daemon(&env);
+    let mut listener = Proc::listen(&env);
+    let mut replays: Vec<Proc> = recordings
+        .iter()
+        .enumerate()
+        .map(|(k, (_, csv))| Proc::replay(&env, csv, &["--speed", "0", "--stream", &k.to_string()]))
+        .collect();
+    let sent: Vec<u64> = replays
+        .iter_mut()
+        .map(|r| {
+            assert!(r.wait_exit().success());
+            sent_frames(&r.stdout_lines())
+        })
+        .collect();
+    daemon.terminate();
+    let events = listener.listened_events();
+    let stats = env.final_stats();
+    assert_eq!(stats.streams.len(), 3);
+    assert_eq!(events.len() as u64, stats.events_published);
+    let mut recall = 0.0;
+    for (k, (synth, csv)) in recordings.iter().enumerate() {
+        let s = stats.streams.iter().find(|s| s.stream == k as u32).unwrap();
+        let n = synth.recording.n_frames() as u64;
+        assert_eq!(sent[k], n);
+        assert_eq!(
+            (s.received, s.accepted, s.processed, s.dropped),
+            (n, n, n, 0)
+        );
+        let mine: Vec<_> = events.iter().filter(|e| e.stream == k as u32).collect();
+        assert_eq!(mine.len() as u64, s.events);
+        assert!(mine.iter().enumerate().all(|(i, e)| e.event == i as u64));
+        let got: Vec<(u32, Vec<u32>, u64, u64)> = mine
+            .iter()
+            .map(|e| (e.keyword, e.letters.clone(), e.start_frame, e.end_frame))
+            .collect();
+        assert_eq!(got, alone(&config, k as u32, csv), "stream {k}");
+        let detected: Vec<Span> = mine
+            .iter()
+            .map(|e| Span {
+                start: e.start_frame,
+                end: e.end_frame,
+            })
+            .collect();
+        let score = unit_motion_scores(&synth.planted_spans(), &detected, 0.5);
+        eprintln!("stream {k}: P {:.2} R {:.2}", score.precision, score.recall);
+        assert!(score.precision >= 0.8, "stream {k}: {score:?}");
+        recall += score.recall / 3.0;
+    }
+    assert!(recall >= 0.8, "mean recall {recall:.2}");
+}
