@@ -1,8 +1,9 @@
 //! A capture process publishing frames to the daemon with the library API.
 //!
-//! `cargo run --example live_capture -- [SECONDS]`: publishes 20 joint channels at 60 Hz on
+//! `cargo run --example live_capture -- [SECONDS]` (default 60): publishes 20 joint channels at 60 Hz on
 //! stream 0 (a slow sine sweep standing in for a mocap driver) until SECONDS pass or Ctrl-C.
-//! Start `articulate daemon` first.
+//! Start `articulate daemon` first; its model starts on a stream once `[window] fit_frames`
+//! frames (20 s at 60 Hz by default) have arrived.
 
 use std::time::{Duration, Instant};
 
@@ -11,7 +12,7 @@ use articulate::ipc::ports::{self, FramePublisher};
 use articulate::ipc::{Frame, monotonic_ns};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let seconds: f64 = std::env::args().nth(1).map_or(Ok(10.0), |s| s.parse())?;
+    let seconds: f64 = std::env::args().nth(1).map_or(Ok(60.0), |s| s.parse())?;
     let node = ports::node("live-capture")?;
     let publisher = FramePublisher::new(&node, &IpcConfig::default().frames_service)?;
     let period = Duration::from_secs_f64(1.0 / 60.0);
