@@ -16,13 +16,7 @@ use articulate::synth::{SynthSpec, Synthetic};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     // ARTICULATE_LOG=articulate::stream=trace prints every settled letter.
-    if let Ok(filter) = std::env::var("ARTICULATE_LOG") {
-        tracing_subscriber::fmt()
-            .with_env_filter(filter)
-            .with_ansi(false)
-            .with_writer(std::io::stderr)
-            .init();
-    }
+    articulate::init_logging("warn");
     let mut args = std::env::args().skip(1);
     let config = match args.next().filter(|a| !a.is_empty()) {
         Some(path) => Config::load(path.as_ref())?,

@@ -35,3 +35,18 @@ pub mod stream;
 pub mod synth;
 
 pub use error::{Error, Result};
+
+/// Sends `tracing` logs to standard error, filtered by the `ARTICULATE_LOG` environment variable
+/// (`EnvFilter` syntax, e.g. `articulate::stream=debug`), else by `default_filter`; colours only
+/// on a terminal. The binary uses `info`; programs embedding the library may call it once at
+/// start (a second call panics, as `tracing` allows one global subscriber).
+pub fn init_logging(default_filter: &str) {
+    use std::io::IsTerminal;
+    let filter = tracing_subscriber::EnvFilter::try_from_env("ARTICULATE_LOG")
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_filter));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .init();
+}

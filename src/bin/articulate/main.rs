@@ -53,21 +53,9 @@ enum Command {
     Eval(eval::EvalArgs),
 }
 
-/// Logs go to standard error; `ARTICULATE_LOG` sets the filter (default `info`).
-fn init_logging() {
-    use std::io::IsTerminal;
-    let filter = tracing_subscriber::EnvFilter::try_from_env("ARTICULATE_LOG")
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::stderr().is_terminal())
-        .init();
-}
-
 fn run() -> anyhow::Result<ExitCode> {
     let cli = Cli::parse();
-    init_logging();
+    articulate::init_logging("info");
     match cli.command {
         Command::Demo(a) => demo::run(&a),
         Command::Daemon(a) => daemon::run(&a),

@@ -1,0 +1,73 @@
+//! Scores the daemon's per-stream pipeline in process on a labelled recording.
+//!
+//! `cargo run --release --example stream_eval -- CONFIG CSV LABELS [BACKGROUND_LABEL]`: feeds the
+//! CSV through `articulate::stream::run_recording` (as a daemon worker would, then ends the
+//! stream), and scores the events against the runs of LABELS (one integer per frame) other
+//! than BACKGROUND_LABEL (default 1, e.g. actrectut_gesture's NULL): one-to-one matching with
+//! concordance >= 0.5 (`metrics::unit_motion_scores`).
+
+use std::sync::Arc;
+
+use articulate::config::Config;
+use articulate::frame::Recording;
+use articulate::metrics::{Span, unit_motion_scores};
+use articulate::stream::run_recording;
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    // ARTICULATE_LOG=articulate::stream=debug prints every sweep, =trace every settled letter.
+    articulate::init_logging("warn");
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let [config, csv, labels, rest @ ..] = args.as_slice() else {
+        return Err("usage: stream_eval CONFIG CSV LABELS [BACKGROUND_LABEL]".into());
+    };
+    let background: i64 = rest.first().map_or(Ok(1), |s| s.parse())?;
+    let config = if config.is_empty() {
+        Config::default()
+    } else {
+        Config::load(config.as_ref())?
+    };
+    let rec = Recording::read(csv.as_ref())?;
+    let labels: Vec<i64> = std::fs::read_to_string(labels)?
+        .lines()
+        .map(|l| l.trim().parse())
+        .collect::<Result<_, _>>()?;
+    let mut truth = Vec::new();
+    let mut start = 0;
+    for t in 1..=labels.len() {
+        if t == labels.len() || labels[t] != labels[start] {
+            if labels[start] != background {
+                truth.push(Span {
+                    start: start as u64,
+                    end: t as u64,
+                });
+            }
+            start = t;
+        }
+    }
+    let run = run_recording(Arc::new(config), 0, &rec)?;
+    let events: Vec<Span> = run
+        .occurrences
+        .iter()
+        .map(|o| Span {
+            start: o.start_frame,
+            end: o.end_frame,
+        })
+        .collect();
+    let sc = unit_motion_scores(&truth, &events, 0.5);
+    let keywords: std::collections::BTreeSet<u32> =
+        run.occurrences.iter().map(|o| o.keyword_id).collect();
+    eprintln!(
+        "{} frames, {} letters, {} events of {} keywords, {} true segments: precision {:.3} recall {:.3} F {:.3} mean r_c {:.2}; {:.2} ms/sweep",
+        rec.n_frames(),
+        run.stats.letters_settled,
+        sc.events,
+        keywords.len(),
+        sc.segments,
+        sc.precision,
+        sc.recall,
+        sc.f,
+        sc.mean_rc,
+        run.stats.sweep_ns as f64 / run.stats.sweeps.max(1) as f64 / 1e6
+    );
+    Ok(())
+}
