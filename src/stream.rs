@@ -3,12 +3,15 @@
 //! reduce (PCA fitted on the stream's first `fit_frames` frames, or loaded) -> sliding window of
 //! W frames ([`Window`]) -> every `tick_frames` new frames, `sweeps_per_tick` warm-started blocked
 //! Gibbs sweeps of the sticky HDP-HMM over the window (the model's parameters persist between
-//! ticks, so state identities persist) -> labels `settle_frames` behind the newest frame settled
+//! ticks, so the identities of the states with frames in the window persist) -> labels `settle_frames` behind the newest frame settled
 //! once -> runs collapsed into letters -> the streaming MDL chunker with its keyword registry
-//! ([`StreamChunker`]) -> one occurrence per keyword occurrence, reported when its word is final.
+//! ([`StreamChunker`]) -> one occurrence per keyword occurrence, reported when its word is decided
+//! (`chunker.settle_letters` letters after it; see [`StreamChunker`]).
 //!
 //! The model is created at the first tick with `min(fit_frames, W)` frames in the window (nothing
 //! settles before): priors from the window's per-dimension variance, k-means++ start on the window, `init_sweeps` sweeps of burn-in.
+//! A stream continued from a checkpoint ([`StreamModel::restore`]) keeps its projection and
+//! starts its saved model on the same number of frames, without a new start or burn-in.
 //! Frame indices handed to the chunker are the publisher's sequence numbers, so event spans are in
 //! the publisher's numbering (input rows for `replay`). Memory is bounded: the window (W plus a
 //! tick), the chunker's history (`chunker.history_letters`) and registry (`max_keywords`), and the
