@@ -277,32 +277,55 @@ impl StreamModel {
             if w.len() < self.config.window.fit_frames.min(self.config.window.frames) {
                 return Ok(());
             }
-            if let Some(model) = self.restored.take() {
-                // Its parameters label the window's frames at the first sweep: no new start.
-                self.model = Some(model);
-                tracing::info!(stream = self.stream_id, frames = w.len(), "model restored");
-            } else {
-                let var = column_variance(w.data(), w.n_dims());
-                let priors = Priors::from_config(&self.config.model, &var)?;
-                let mut model = StickyHdpHmm::new(&self.config.model, priors)?;
-                model.init_from_data(&[w.data()], &mut self.rng)?;
-                let frames = w.len();
-                self.model = Some(model);
-                self.prior_variance = Some(var);
-                self.sweep(self.config.window.init_sweeps)?;
-                tracing::info!(
-                    stream = self.stream_id,
-                    frames,
-                    states = self.config.model.truncation,
-                    "model started"
-                );
-            }
+            self.start_model()?;
         }
         self.sweep(self.config.window.sweeps_per_tick)?;
         self.settle(self.config.window.settle_frames)?;
         self.step_chunker(false, out);
         if let Some(w) = &mut self.window {
             w.evict();
+        }
+        Ok(())
+    }
+
+    /// Starts the model on the window: the restored one if the stream continues from a
+    /// checkpoint (its parameters label the window at the first sweep), else a new one (priors
+    /// from the window's variance, k-means++ start, `init_sweeps` of burn-in).
+    fn start_model(&mut self) -> crate::Result<()> {
+        let w = self
+            .window
+            .as_ref()
+            .expect("the model starts after the projection");
+        if let Some(model) = self.restored.take() {
+            self.model = Some(model);
+            tracing::info!(stream = self.stream_id, frames = w.len(), "model restored");
+            return Ok(());
+        }
+        let var = column_variance(w.data(), w.n_dims());
+        let priors = Priors::from_config(&self.config.model, &var)?;
+        let mut model = StickyHdpHmm::new(&self.config.model, priors)?;
+        model.init_from_data(&[w.data()], &mut self.rng)?;
+        let frames = w.len();
+        self.model = Some(model);
+        self.prior_variance = Some(var);
+        self.sweep(self.config.window.init_sweeps)?;
+        tracing::info!(
+            stream = self.stream_id,
+            frames,
+            states = self.config.model.truncation,
+            "model started"
+        );
+        Ok(())
+    }
+
+    /// Fits the projection on the buffered frames and feeds them to the window.
+    fn fit_projection(&mut self, out: &mut Vec<Occurrence>) -> crate::Result<()> {
+        let p = Projection::fit(&[&self.fit_buf], self.n_values, &self.config.reduce)?;
+        self.start(p);
+        let buf = std::mem::take(&mut self.fit_buf);
+        let meta = std::mem::take(&mut self.fit_meta);
+        for (row, (seq, ts)) in buf.chunks_exact(self.n_values).zip(meta) {
+            self.add(row, seq, ts, out)?;
         }
         Ok(())
     }
@@ -483,28 +506,27 @@ impl Stage for StreamModel {
             if self.fit_meta.len() < self.config.window.fit_frames {
                 return Ok(());
             }
-            let p = Projection::fit(&[&self.fit_buf], self.n_values, &self.config.reduce)?;
-            self.start(p);
-            let buf = std::mem::take(&mut self.fit_buf);
-            let meta = std::mem::take(&mut self.fit_meta);
-            for (row, (seq, ts)) in buf.chunks_exact(self.n_values).zip(meta) {
-                self.add(row, seq, ts, out)?;
-            }
-            return Ok(());
+            return self.fit_projection(out);
         }
         self.add(values, frame.sequence, frame.capture_ns, out)
     }
 
     fn finish(&mut self, out: &mut Vec<Occurrence>) -> crate::Result<()> {
+        // A stream that ends before `fit_frames` is fitted and modelled on what it has, as
+        // one batch (a PCA needs 2 frames).
+        if self.projection.is_none() && self.fit_meta.len() >= 2 {
+            self.fit_projection(out)?;
+        }
         if self.window.as_ref().is_none_or(|w| w.is_empty()) {
             return Ok(());
         }
-        // The frames since the last tick get their sweeps, then everything settles.
-        if self.since_tick > 0 && self.model.is_some() {
-            self.sweep(self.config.window.sweeps_per_tick)?;
-        }
         if self.model.is_none() {
-            return Ok(()); // too few frames to have started the model
+            self.start_model()?;
+            self.since_tick = 1;
+        }
+        // The frames since the last tick get their sweeps, then everything settles.
+        if self.since_tick > 0 {
+            self.sweep(self.config.window.sweeps_per_tick)?;
         }
         self.settle(0)?;
         self.close_letter()?;
@@ -551,4 +573,36 @@ pub fn factory(config: Arc<Config>, projection: Option<Projection>) -> StageFact
         };
         Ok(Box::new(model) as Box<dyn Stage>)
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::{SynthSpec, Synthetic};
+
+    #[test]
+    fn a_stream_shorter_than_fit_frames_is_modelled_when_it_ends() {
+        // 900 frames < fit_frames = 1200: nothing while it plays, then one batch at its end.
+        let s = Synthetic::generate(&SynthSpec {
+            seed: 3,
+            n_frames: 900,
+            ..SynthSpec::default()
+        });
+        let config = Arc::new(Config::default());
+        assert!(config.window.fit_frames > 900);
+        let run = run_recording(config, 0, &s.recording).unwrap();
+        assert_eq!(run.live, 0);
+        assert!(run.stats.letters_settled > 20, "{:?}", run.stats);
+        assert!(!run.occurrences.is_empty());
+        let events: Vec<crate::metrics::Span> = run
+            .occurrences
+            .iter()
+            .map(|o| crate::metrics::Span {
+                start: o.start_frame,
+                end: o.end_frame,
+            })
+            .collect();
+        let score = crate::metrics::unit_motion_scores(&s.planted_spans(), &events, 0.5);
+        assert_eq!(score.precision, 1.0, "{score:?}");
+    }
 }
