@@ -17,6 +17,12 @@
 //! everything queued and lingers briefly for subscribers to connect, final counters are logged
 //! (and written to `daemon.stats_file`), and the iceoryx2 node is dropped, releasing its
 //! resources.
+//!
+//! Checkpoints (`daemon.state_dir`): a stream's worker writes `stream-<id>.json` (what its
+//! stage saves, [`Stage::checkpoint`], plus the next event number) every
+//! `checkpoint_interval_s` after a drain, and for every stream at shutdown after its stage
+//! finished; a new stream whose file exists continues from it (the factory gets the saved
+//! state), and an unusable file is renamed `*.rejected`.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
