@@ -52,11 +52,23 @@ fn quick_bench_reports_every_figure() {
         String::from_utf8_lossy(&out.stderr)
     );
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
-    for metric in ["ipc_one_way_us", "ingest_us", "event_ms"] {
+    for metric in [
+        "ipc_one_way_us",
+        "ingest_us",
+        "event_ms",
+        "event_total_ms",
+        "event_daemon_ms",
+    ] {
         for field in ["n", "p50", "p99", "p999", "max"] {
             positive(&v, &format!("{metric}.{field}"));
         }
     }
+    // The quick run's event phase: 2 streams of 4800 frames at 4x real time.
+    assert_eq!(v["event_streams"], 2, "{v:#}");
+    positive(&v, "event_stream_s");
+    positive(&v, "event_rate_hz");
+    // Every event received before the stop names a deciding frame this process sent.
+    assert_eq!(v["event_unattributed"], 0, "{v:#}");
     positive(&v, "streams_sustained");
     positive(&v, "nproc");
     positive(&v, "rss.after_first_minute_kib");

@@ -5,10 +5,13 @@
 //!    stamped with CLOCK_MONOTONIC at send; this process sleeps in a WaitSet and records
 //!    receive - stamp. The reference for 2.
 //! 2. `ingest_us` and `event_ms`: a daemon child with `daemon.latency_stats`; this process
-//!    publishes a synthetic recording with planted unit motions (stamps = send time) and
-//!    subscribes to events. The daemon records accept - stamp (ingest) and, per event, the time
-//!    from the stamp of the frame that completed it to its hand-over to the publisher (so the
-//!    settle delay is excluded); this process records event receive - the event's publish time.
+//!    publishes several concurrent streams (synthetic recordings with planted unit motions, one
+//!    seed each, at 60 Hz; stamps = send time), remembers the send time of every frame
+//!    ([`articulate::bench::SendLog`]) and subscribes to events in a WaitSet. The daemon records
+//!    accept - stamp (ingest); this process records, per event received before the daemon is
+//!    stopped, receive time - send time of the event's `decided_frame` (`event_ms`, the daemon's
+//!    own cost) and of its last frame (`event_total_ms`, with the settle delay). The daemon's
+//!    own event hook (deciding frame's stamp -> hand-over to its publisher) is the breakdown.
 //! 3. `streams_sustained`: one daemon with the default model config; streams are added (each
 //!    pre-filled to a full window at high rate), then all active streams run at 60 Hz while the
 //!    backlog (accepted - processed - dropped) is sampled from the stats file; the count steps up
@@ -22,7 +25,7 @@ use std::process::{Child, Command, ExitCode, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
-use articulate::bench::{self, Report, RssReport, StepPlan, SweepCell};
+use articulate::bench::{self, Report, RssReport, SendLog, StepPlan, SweepCell};
 use articulate::config::Config;
 use articulate::daemon::Stats;
 use articulate::frame::Recording;
@@ -57,6 +60,9 @@ pub struct Args {
 struct Plan {
     ipc_frames: u64,
     ipc_rate_hz: f64,
+    /// Concurrent streams of the event phase, frames each, and their speed (1 = real time).
+    event_streams: usize,
+    event_frames: usize,
     event_speed: f64,
     step: StepPlan,
     measure_s: f64,
@@ -74,7 +80,9 @@ impl Plan {
             Self {
                 ipc_frames: 300,
                 ipc_rate_hz: RATE_HZ,
-                event_speed: 8.0,
+                event_streams: 2,
+                event_frames: 4800,
+                event_speed: 4.0,
                 step: StepPlan {
                     start: 1,
                     factor: 2.0,
@@ -91,6 +99,9 @@ impl Plan {
             Self {
                 ipc_frames: 1800,
                 ipc_rate_hz: RATE_HZ,
+                // 4 x 120 s at real time: ~60 events per stream after the 20 s model fit.
+                event_streams: 4,
+                event_frames: 7200,
                 event_speed: 1.0,
                 // +25 % per step: an overshoot leaves a backlog the next probe must drain first.
                 step: StepPlan {
@@ -318,6 +329,22 @@ fn fill_frame(rec: &Recording, stream: u32, t: u64, values: &mut [f32]) {
     }
 }
 
+/// Sends one frame stamped with the send time; returns the stamp.
+fn send_values(
+    node: &Node<Svc>,
+    publisher: &FramePublisher,
+    stream: u32,
+    seq: u64,
+    values: &[f32],
+) -> anyhow::Result<u64> {
+    let stamp = monotonic_ns();
+    let frame = Frame::new(stream, seq, stamp, values)?;
+    if !publisher.send_delivered(node, &frame, Duration::from_secs(30))? {
+        bail!("interrupted");
+    }
+    Ok(stamp)
+}
+
 fn send(
     node: &Node<Svc>,
     publisher: &FramePublisher,
@@ -327,71 +354,128 @@ fn send(
     values: &mut [f32],
 ) -> anyhow::Result<()> {
     fill_frame(rec, stream, seq, values);
-    let frame = Frame::new(stream, seq, monotonic_ns(), values)?;
-    if !publisher.send_delivered(node, &frame, Duration::from_secs(30))? {
-        bail!("interrupted");
-    }
-    Ok(())
+    send_values(node, publisher, stream, seq, values).map(|_| ())
 }
 
-/// Phase 2: ingest and event latency through a daemon with `daemon.latency_stats`.
-fn ingest_and_events(
-    node: &Node<Svc>,
-    plan: &Plan,
-    rec: &Recording,
-) -> anyhow::Result<(Percentiles, Percentiles)> {
+/// What phase 2 measured.
+struct EventPhase {
+    ingest: Percentiles,
+    log: SendLog,
+    daemon_event: Percentiles,
+}
+
+/// Phase 2: ingest and end-to-end event latency through a daemon with `daemon.latency_stats`,
+/// `plan.event_streams` concurrent streams (one synthetic recording each).
+fn ingest_and_events(node: &Node<Svc>, plan: &Plan) -> anyhow::Result<EventPhase> {
+    let recs: Vec<Recording> = (0..plan.event_streams)
+        .map(|s| {
+            Synthetic::generate(&SynthSpec {
+                seed: 7 + s as u64,
+                n_frames: plan.event_frames,
+                ..SynthSpec::default()
+            })
+            .recording
+        })
+        .collect();
     let mut config = Config::default();
     config.daemon.latency_stats = true;
     config.daemon.stats_interval_s = 0.1;
     let (daemon, publisher) = Daemon::start(node, "ingest", config)?;
     let events = EventSubscriber::new(node, &daemon.events)?;
-    let mut delivery = Latency::new();
-    let mut record = |e: &articulate::ipc::UnitMotionEvent| {
-        delivery.record_ns(monotonic_ns().saturating_sub(e.publish_ns()));
+    let waitset = WaitSetBuilder::new()
+        .create::<Svc>()
+        .map_err(|e| anyhow::anyhow!("create waitset: {e:?}"))?;
+    let on_events = waitset
+        .attach_notification(events.listener())
+        .map_err(|e| anyhow::anyhow!("attach events listener: {e:?}"))?;
+    let mut log = SendLog::new(plan.event_streams, plan.event_frames);
+    // Sleeps in the WaitSet until `deadline` (or an event), recording every event received.
+    let wait_until = |log: &mut SendLog, deadline: Instant| -> anyhow::Result<()> {
+        let mut failure = None;
+        let mut record = |e: &articulate::ipc::UnitMotionEvent| {
+            log.received(e, monotonic_ns());
+        };
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            // Below the 1 us resolution a timeout may read as "forever" (see ports.rs).
+            if left < Duration::from_micros(1) {
+                events.drain(&mut record)?;
+                return Ok(());
+            }
+            let r = waitset
+                .wait_and_process_once_with_timeout(
+                    |id| {
+                        if id.has_event_from(&on_events)
+                            && let Err(e) = events.drain(&mut record)
+                        {
+                            failure = Some(e);
+                            return CallbackProgression::Stop;
+                        }
+                        CallbackProgression::Continue
+                    },
+                    left,
+                )
+                .map_err(|e| anyhow::anyhow!("wait for events: {e:?}"))?;
+            if let Some(e) = failure.take() {
+                return Err(e.into());
+            }
+            if r == iceoryx2::waitset::WaitSetRunResult::TerminationRequest {
+                bail!("interrupted");
+            }
+        }
     };
-    let mut values = vec![0f32; rec.n_dims];
+    let mut values = vec![0f32; recs[0].n_dims];
     let rate = RATE_HZ * plan.event_speed;
     let start = Instant::now();
-    for t in 0..rec.n_frames() as u64 {
-        let due = Duration::from_secs_f64(t as f64 / rate);
-        while start.elapsed() < due {
-            events.wait_and_drain(due.saturating_sub(start.elapsed()), &mut record)?;
+    for t in 0..plan.event_frames {
+        wait_until(&mut log, start + Duration::from_secs_f64(t as f64 / rate))?;
+        for (s, rec) in recs.iter().enumerate() {
+            for (v, x) in values.iter_mut().zip(rec.frame(t)) {
+                *v = *x as f32;
+            }
+            let seq = log.n_sent(s);
+            let stamp = send_values(node, &publisher, s as u32, seq, &values)?;
+            log.sent(s, stamp);
         }
-        send(node, &publisher, rec, 0, t, &mut values)?;
     }
-    // Let the daemon process every frame, then stop (flush events at shutdown are not counted:
-    // their trigger is the shutdown, not a frame).
-    let n_frames = rec.n_frames() as u64;
+    // Let the daemon process every frame, then stop. Only events received before the stop
+    // count: the ones flushed at shutdown are triggered by the shutdown, not by a frame.
+    let n_frames = plan.event_frames as u64;
     let until = Instant::now() + Duration::from_secs(60);
     while Instant::now() < until {
-        events.wait_and_drain(Duration::from_millis(50), &mut record)?;
-        let done = daemon.stats().and_then(|s| {
-            s.streams
-                .first()
-                .map(|s| s.processed + s.dropped >= n_frames)
+        wait_until(&mut log, Instant::now() + Duration::from_millis(50))?;
+        let done = daemon.stats().is_some_and(|st| {
+            st.streams.len() == plan.event_streams
+                && st
+                    .streams
+                    .iter()
+                    .all(|s| s.processed + s.dropped >= n_frames)
         });
-        if done == Some(true) {
+        if done {
             break;
         }
     }
-    events.wait_and_drain(Duration::from_millis(100), &mut record)?;
+    // Events decided by the last frames are in flight for a moment longer.
+    wait_until(&mut log, Instant::now() + Duration::from_millis(200))?;
     let stats = daemon.stop()?;
     let ingest = stats
         .ingest_latency_us
         .context("the daemon recorded no ingest latency")?;
     let daemon_event = stats
         .event_latency_us
-        .context("the daemon emitted no event (no unit motion found in the recording)")?;
-    let delivery = delivery.percentiles(1e3).context("no event was received")?;
-    // Percentile of the sum <= sum of the percentiles: an upper bound, in ms.
-    let event = Percentiles {
-        n: daemon_event.n.min(delivery.n),
-        p50: (daemon_event.p50 + delivery.p50) / 1e3,
-        p99: (daemon_event.p99 + delivery.p99) / 1e3,
-        p999: (daemon_event.p999 + delivery.p999) / 1e3,
-        max: (daemon_event.max + delivery.max) / 1e3,
+        .context("the daemon emitted no event (no unit motion found in the recordings)")?;
+    let us_to_ms = |p: Percentiles| Percentiles {
+        p50: p.p50 / 1e3,
+        p99: p.p99 / 1e3,
+        p999: p.p999 / 1e3,
+        max: p.max / 1e3,
+        ..p
     };
-    Ok((ingest, event))
+    Ok(EventPhase {
+        ingest,
+        log,
+        daemon_event: us_to_ms(daemon_event),
+    })
 }
 
 /// Frames waiting in the rings of streams `0..n` and dropped in all, from a stats record.
@@ -683,6 +767,12 @@ fn print_table(r: &Report) {
     println!("{}", row("ipc_one_way_us", &r.ipc_one_way_us));
     println!("{}", row("ingest_us", &r.ingest_us));
     println!("{}", row("event_ms", &r.event_ms));
+    println!("{}", row("event_total_ms", &r.event_total_ms));
+    println!("{}", row(" daemon part", &r.event_daemon_ms));
+    println!(
+        "events: {} streams x {:.0} s at {:.0} Hz, {} unattributed",
+        r.event_streams, r.event_stream_s, r.event_rate_hz, r.event_unattributed
+    );
     let probes: Vec<String> = r
         .streams_probes
         .iter()
@@ -719,7 +809,17 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     phase("ipc_one_way");
     let ipc = ipc_one_way(&node, &plan)?;
     phase("ingest and events");
-    let (ingest, event) = ingest_and_events(&node, &plan, &rec)?;
+    let events = ingest_and_events(&node, &plan)?;
+    let event_ms = events
+        .log
+        .event()
+        .percentiles(1e6)
+        .context("no event was received before the daemon was stopped")?;
+    let event_total_ms = events
+        .log
+        .total()
+        .percentiles(1e6)
+        .context("no event was received before the daemon was stopped")?;
     phase("streams_sustained");
     let streams = streams_sustained(&node, &plan, &rec)?;
     phase("sweep grid");
@@ -732,8 +832,14 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         cpu: bench::cpu_model(),
         load_avg_start: load,
         ipc_one_way_us: ipc,
-        ingest_us: ingest,
-        event_ms: event,
+        ingest_us: events.ingest,
+        event_ms,
+        event_total_ms,
+        event_daemon_ms: events.daemon_event,
+        event_streams: plan.event_streams,
+        event_stream_s: plan.event_frames as f64 / RATE_HZ,
+        event_rate_hz: RATE_HZ * plan.event_speed,
+        event_unattributed: events.log.unattributed(),
         streams_sustained: streams.sustained,
         streams_probes: streams.probes,
         sweep_ms: sweep,
