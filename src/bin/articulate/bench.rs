@@ -54,6 +54,19 @@ pub struct Args {
     /// Internal: the helper's rate, Hz.
     #[arg(long, hide = true, default_value_t = 60.0)]
     pub helper_rate: f64,
+    /// Experiments: run only the latency phases (ipc_one_way, ingest and events) and print
+    /// their figures as JSON.
+    #[arg(long, hide = true)]
+    pub latency_only: bool,
+    /// Experiments: concurrent streams of the event phase.
+    #[arg(long, hide = true)]
+    pub event_streams: Option<usize>,
+    /// Experiments: length of each event-phase stream, s, published at real time.
+    #[arg(long, hide = true)]
+    pub event_seconds: Option<f64>,
+    /// Experiments: `daemon.workers` of the event phase's daemon (default: the config's).
+    #[arg(long, hide = true)]
+    pub daemon_workers: Option<usize>,
 }
 
 /// Durations and sizes of one run.
@@ -70,6 +83,8 @@ struct Plan {
     grid_truncation: &'static [usize],
     grid_dims: &'static [usize],
     rss_simulated_s: f64,
+    /// `daemon.workers` for the event phase (None: the default config's).
+    event_workers: Option<usize>,
 }
 
 const RATE_HZ: f64 = 60.0;
@@ -94,6 +109,7 @@ impl Plan {
                 grid_truncation: &[30],
                 grid_dims: &[4],
                 rss_simulated_s: 180.0,
+                event_workers: None,
             }
         } else {
             Self {
@@ -115,8 +131,29 @@ impl Plan {
                 grid_truncation: &[10, 30, 60],
                 grid_dims: &[3, 8],
                 rss_simulated_s: 3600.0,
+                event_workers: None,
             }
         }
+    }
+
+    /// The plan with the experiment overrides of `args`.
+    fn from_args(args: &Args) -> anyhow::Result<Self> {
+        let mut plan = Self::new(args.quick);
+        if let Some(n) = args.event_streams {
+            if n == 0 {
+                bail!("--event-streams must be at least 1");
+            }
+            plan.event_streams = n;
+        }
+        if let Some(s) = args.event_seconds {
+            if !(s.is_finite() && s >= 1.0) {
+                bail!("--event-seconds must be at least 1, got {s}");
+            }
+            plan.event_frames = (s * RATE_HZ) as usize;
+            plan.event_speed = 1.0;
+        }
+        plan.event_workers = args.daemon_workers;
+        Ok(plan)
     }
 }
 
@@ -380,6 +417,9 @@ fn ingest_and_events(node: &Node<Svc>, plan: &Plan) -> anyhow::Result<EventPhase
     let mut config = Config::default();
     config.daemon.latency_stats = true;
     config.daemon.stats_interval_s = 0.1;
+    if let Some(w) = plan.event_workers {
+        config.daemon.workers = w;
+    }
     let (daemon, publisher) = Daemon::start(node, "ingest", config)?;
     let events = EventSubscriber::new(node, &daemon.events)?;
     let waitset = WaitSetBuilder::new()
@@ -801,7 +841,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         return helper_publish(service, args.helper_count, args.helper_rate);
     }
     let started = Instant::now();
-    let plan = Plan::new(args.quick);
+    let plan = Plan::from_args(args)?;
     let load = bench::load_avg();
     let node = ports::node(&format!("articulate-bench-{}", std::process::id()))?;
     let rec = Synthetic::generate(&SynthSpec::default()).recording;
@@ -820,6 +860,21 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         .total()
         .percentiles(1e6)
         .context("no event was received before the daemon was stopped")?;
+    if args.latency_only {
+        let v = serde_json::json!({
+            "load_avg_start": load,
+            "load_avg_end": bench::load_avg(),
+            "event_streams": plan.event_streams,
+            "event_frames": plan.event_frames,
+            "daemon_workers": plan.event_workers,
+            "ipc_one_way_us": ipc,
+            "ingest_us": events.ingest,
+            "event_ms": event_ms,
+            "event_daemon_ms": events.daemon_event,
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(ExitCode::SUCCESS);
+    }
     phase("streams_sustained");
     let streams = streams_sustained(&node, &plan, &rec)?;
     phase("sweep grid");
