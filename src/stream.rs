@@ -79,6 +79,8 @@ pub struct StreamModel {
     fit_meta: Vec<(u64, u64)>,
     window: Option<Window>,
     y: Vec<f64>,
+    /// The newest frame's values as f64.
+    x: Vec<f64>,
     model: Option<StickyHdpHmm>,
     /// A restored model, waiting for a window's worth of frames before its first sweep.
     restored: Option<StickyHdpHmm>,
@@ -125,6 +127,7 @@ impl StreamModel {
             fit_meta: Vec::with_capacity(fit_frames),
             window: None,
             y: Vec::new(),
+            x: Vec::with_capacity(n_values),
             model: None,
             restored: None,
             prior_variance: None,
@@ -501,14 +504,20 @@ impl Stage for StreamModel {
             .into());
         }
         if self.projection.is_none() {
-            self.fit_buf.extend_from_slice(values);
+            self.fit_buf.extend(values.iter().map(|&v| f64::from(v)));
             self.fit_meta.push((frame.sequence, frame.capture_ns));
             if self.fit_meta.len() < self.config.window.fit_frames {
                 return Ok(());
             }
             return self.fit_projection(out);
         }
-        self.add(values, frame.sequence, frame.capture_ns, out)
+        // The one f32 -> f64 conversion of the pipeline, into a buffer reused frame to frame.
+        let mut x = std::mem::take(&mut self.x);
+        x.clear();
+        x.extend(values.iter().map(|&v| f64::from(v)));
+        let r = self.add(&x, frame.sequence, frame.capture_ns, out);
+        self.x = x;
+        r
     }
 
     fn finish(&mut self, out: &mut Vec<Occurrence>) -> crate::Result<()> {

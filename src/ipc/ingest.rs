@@ -63,7 +63,8 @@ impl RejectReason {
     }
 }
 
-/// A validated frame in a stream's ring (values converted to f64).
+/// A validated frame in a stream's ring: the payload's values as sent (f32, so a ring slot is
+/// half the size an f64 copy would be; the stream model converts to f64 as it reads them).
 #[derive(Debug, Clone)]
 pub struct RingFrame {
     /// The publisher's sequence number.
@@ -71,17 +72,15 @@ pub struct RingFrame {
     /// Capture time, ns.
     pub capture_ns: u64,
     n_values: usize,
-    values: [f64; MAX_VALUES],
+    values: [f32; MAX_VALUES],
 }
 
 impl RingFrame {
-    /// Converts a frame's values to f64 (the one f32 -> f64 conversion of the pipeline).
+    /// Copies a frame's header and values.
     pub fn from_frame(frame: &Frame) -> Self {
         let src = frame.values();
         let mut values = [0.0; MAX_VALUES];
-        for (d, s) in values.iter_mut().zip(src) {
-            *d = f64::from(*s);
-        }
+        values[..src.len()].copy_from_slice(src);
         Self {
             sequence: frame.sequence(),
             capture_ns: frame.capture_ns(),
@@ -91,7 +90,7 @@ impl RingFrame {
     }
 
     /// The values.
-    pub fn values(&self) -> &[f64] {
+    pub fn values(&self) -> &[f32] {
         &self.values[..self.n_values]
     }
 }
