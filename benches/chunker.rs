@@ -79,9 +79,7 @@ fn bench_sweeps(c: &mut Criterion) {
                     let sites = seg.free_sites();
                     (seg, sites)
                 },
-                |(mut seg, mut sites)| {
-                    black_box(type_sweep(&mut seg, &mut sites, 0, 1.0, &mut rng))
-                },
+                |(mut seg, mut sites)| black_box(type_sweep(&mut seg, &mut sites, 1.0, &mut rng)),
                 BatchSize::LargeInput,
             );
         });

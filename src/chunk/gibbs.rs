@@ -423,12 +423,9 @@ const NONE: WordId = WordId::MAX;
 /// that became eligible during the sweep: the move is a search move for the lowest L (the
 /// sampler keeps the best sample) rather than an exact Gibbs step. Returns the number of
 /// separators that changed.
-///
-/// Separators before `frozen_below` are never changed (the streaming chunker's settled part).
 pub fn type_sweep(
     seg: &mut Segmenter,
     sites: &mut [usize],
-    frozen_below: usize,
     beta: f64,
     rng: &mut impl Rng,
 ) -> usize {
@@ -491,7 +488,7 @@ pub fn type_sweep(
         for &(p, split) in &cands[..] {
             // Keep non-overlapping places: the site's own span first, then left to right.
             let clear_of_site = p + len <= s || p >= s + len;
-            if p >= free_from && clear_of_site && p + len1 > frozen_below {
+            if p >= free_from && clear_of_site {
                 block.push((p, split));
                 free_from = p + len;
             }
@@ -644,7 +641,7 @@ pub fn chunk_corpus(docs: &[Vec<u32>], config: &ChunkerConfig, rng: &mut impl Rn
             };
             let mut flips = sweep(&mut seg, &mut sites, config.scan, beta, rng);
             if config.block_every > 0 && (s + 1).is_multiple_of(config.block_every) {
-                flips += type_sweep(&mut seg, &mut sites, 0, beta, rng);
+                flips += type_sweep(&mut seg, &mut sites, beta, rng);
             }
             let lex = seg.lexicon();
             let total = lex.dl_total();
@@ -825,7 +822,7 @@ mod tests {
                         seg.sample_site(sites[k % sites.len()], 0.7, &mut rng);
                     }
                     Op::Block => {
-                        type_sweep(&mut seg, &mut sites, 0, 1.0, &mut rng);
+                        type_sweep(&mut seg, &mut sites, 1.0, &mut rng);
                     }
                 }
             }
@@ -962,7 +959,7 @@ mod tests {
         let mut rng = seeded(2);
         let mut seg = Segmenter::new(&docs, true, |_| rng.random_bool(0.5));
         let mut sites = seg.free_sites();
-        type_sweep(&mut seg, &mut sites, 0, 1.0, &mut rng);
+        type_sweep(&mut seg, &mut sites, 1.0, &mut rng);
         assert!(!sites.is_sorted());
         sweep(&mut seg, &mut sites, ScanOrder::Sequential, 1.0, &mut rng);
         assert!(sites.is_sorted());

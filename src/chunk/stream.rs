@@ -239,7 +239,7 @@ impl StreamChunker {
         let every = self.chunker.block_every;
         if every > 0 && self.n_steps.is_multiple_of(every as u64) && !all.is_empty() {
             let mut open: Vec<usize> = all.clone().filter(|&i| !self.seg.is_forced(i)).collect();
-            type_sweep(&mut self.seg, &mut open, 0, beta, rng);
+            type_sweep(&mut self.seg, &mut open, beta, rng);
         }
         let restart = self.chunker.stream_restart_every;
         if restart > 0 && self.n_steps.is_multiple_of(restart as u64) && !all.is_empty() {
@@ -296,7 +296,7 @@ impl StreamChunker {
                 self.seg.sample_site(i, beta, rng);
             }
             if every > 0 && (s + 1).is_multiple_of(every) {
-                type_sweep(&mut self.seg, &mut sites, 0, beta, rng);
+                type_sweep(&mut self.seg, &mut sites, beta, rng);
             }
             let l = self.seg.lexicon().dl_total();
             if l < l_best {
