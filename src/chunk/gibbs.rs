@@ -376,15 +376,31 @@ pub(crate) fn densify(docs: &[Vec<u32>]) -> (Vec<Vec<u32>>, Vec<u32>) {
     (dense, symbols)
 }
 
-/// One sweep over `sites` at inverse temperature `beta`; returns the number of flips.
+/// One sweep over `sites` at inverse temperature `beta`, then the lexicon's upkeep (compaction
+/// when sparse, sums recomputed); returns the number of flips.
 pub fn sweep(
     seg: &mut Segmenter,
     sites: &mut [usize],
-    scan: ScanOrder,
+    order: ScanOrder,
     beta: f64,
     rng: &mut impl Rng,
 ) -> usize {
-    match scan {
+    let flips = scan(seg, sites, order, beta, rng);
+    seg.compact_if_sparse();
+    seg.refresh();
+    flips
+}
+
+/// Each of `sites` resampled once, in `order`, at inverse temperature `beta` (the single-site
+/// Gibbs pass of [`sweep`], without its upkeep); returns the number of flips.
+pub(crate) fn scan(
+    seg: &mut Segmenter,
+    sites: &mut [usize],
+    order: ScanOrder,
+    beta: f64,
+    rng: &mut impl Rng,
+) -> usize {
+    match order {
         ScanOrder::Random => sites.shuffle(rng),
         // Block sweeps shuffle `sites`; restore left-to-right order (cheap when sorted).
         ScanOrder::Sequential => sites.sort_unstable(),
@@ -393,8 +409,6 @@ pub fn sweep(
     for &i in sites.iter() {
         flips += usize::from(seg.sample_site(i, beta, rng));
     }
-    seg.compact_if_sparse();
-    seg.refresh();
     flips
 }
 
@@ -590,10 +604,13 @@ pub fn incremental_init(
         new_sites.clear();
         new_sites.extend((first..seg.letters.len()).filter(|&i| !seg.forced[i]));
         for _ in 0..config.stream_sweeps {
-            new_sites.shuffle(rng);
-            for &i in &new_sites {
-                seg.sample_site(i, config.beta, rng);
-            }
+            scan(
+                &mut seg,
+                &mut new_sites,
+                ScanOrder::Random,
+                config.beta,
+                rng,
+            );
         }
         if first > 0 {
             for _ in 0..config.resample_budget {

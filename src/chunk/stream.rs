@@ -30,13 +30,12 @@
 
 use std::collections::{BTreeMap, VecDeque};
 
-use rand::seq::SliceRandom;
 use rand::{Rng, RngExt};
 
-use super::gibbs::{Segmenter, type_sweep};
+use super::gibbs::{Segmenter, scan, type_sweep};
 use super::keywords::qualifies_durations;
 use super::{ChunkError, Letter};
-use crate::config::{ChunkerConfig, KeywordsConfig};
+use crate::config::{ChunkerConfig, KeywordsConfig, ScanOrder};
 
 /// One reported occurrence of a keyword.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -161,11 +160,7 @@ impl StreamChunker {
                 letter.start_frame
             ));
         }
-        let next = self.symbols.len() as u32;
-        let a = *self.dense.entry(letter.symbol).or_insert(next);
-        if a == next {
-            self.symbols.push(letter.symbol);
-        }
+        let a = self.intern(letter.symbol);
         if self.doc_open {
             if self.seg.letters().last() == Some(&a) {
                 return bad(format!("repeats the previous letter {}", letter.symbol));
@@ -268,10 +263,13 @@ impl StreamChunker {
     /// `stream_sweeps` Gibbs sweeps over `sites` in random order.
     fn sweep_sites(&mut self, sites: &mut [usize], rng: &mut impl Rng) {
         for _ in 0..self.chunker.stream_sweeps {
-            sites.shuffle(rng);
-            for &i in sites.iter() {
-                self.seg.sample_site(i, self.chunker.beta, rng);
-            }
+            scan(
+                &mut self.seg,
+                sites,
+                ScanOrder::Random,
+                self.chunker.beta,
+                rng,
+            );
         }
     }
 
@@ -291,10 +289,7 @@ impl StreamChunker {
         let beta = self.chunker.beta;
         let every = self.chunker.block_every;
         for s in 0..self.chunker.stream_restart_sweeps {
-            sites.shuffle(rng);
-            for &i in &sites {
-                self.seg.sample_site(i, beta, rng);
-            }
+            scan(&mut self.seg, &mut sites, ScanOrder::Random, beta, rng);
             if every > 0 && (s + 1).is_multiple_of(every) {
                 type_sweep(&mut self.seg, &mut sites, beta, rng);
             }
@@ -328,13 +323,14 @@ impl StreamChunker {
         if self.doc_open {
             self.words.pop();
         }
-        // Durations (frames) of each word type's occurrences in the history; whether it is a
-        // keyword is decided once per type, when a word of it is a candidate.
-        let mut durations: BTreeMap<Vec<u32>, (Vec<usize>, Option<bool>)> = BTreeMap::new();
+        // Durations (frames) of each word type's occurrences in the history, by its dense
+        // letters; whether it is a keyword is decided once per type, when a word of it is a
+        // candidate.
+        let dense = self.seg.letters();
+        let mut durations: BTreeMap<&[u32], (Vec<usize>, Option<bool>)> = BTreeMap::new();
         for &(s, e) in &self.words {
             let d = self.spans[e - 1].1 - self.spans[s].0;
-            let key = self.word_symbols(s, e);
-            durations.entry(key).or_default().0.push(d);
+            durations.entry(&dense[s..e]).or_default().0.push(d);
         }
         let horizon = self
             .n_pushed
@@ -357,13 +353,15 @@ impl StreamChunker {
             if p < self.reported.len() && self.reported[p].0 < b {
                 continue;
             }
-            let letters = self.word_symbols(s, e);
-            let (d, is_keyword) = durations.get_mut(&letters).expect("every word is counted");
+            let (d, is_keyword) = durations
+                .get_mut(&dense[s..e])
+                .expect("every word is counted");
             let is_keyword = *is_keyword
                 .get_or_insert_with(|| qualifies_durations(d, &self.keywords, self.frame_rate_hz));
             if !is_keyword {
                 continue;
             }
+            let letters = self.word_symbols(s, e);
             let id = match self.registry.get(&letters) {
                 Some(&id) => id,
                 None if self.registry.len() < self.chunker.max_keywords => {
@@ -388,6 +386,16 @@ impl StreamChunker {
             });
         }
         events
+    }
+
+    /// The dense letter of `symbol`, a new one if it was never seen.
+    fn intern(&mut self, symbol: u32) -> u32 {
+        let next = self.symbols.len() as u32;
+        let a = *self.dense.entry(symbol).or_insert(next);
+        if a == next {
+            self.symbols.push(symbol);
+        }
+        a
     }
 
     /// The symbols of the history's letters `s..e`.
@@ -490,11 +498,7 @@ impl StreamChunker {
         let mut sc = StreamChunker::new(chunker, keywords, frame_rate_hz);
         let mut docs: Vec<Vec<u32>> = vec![Vec::new()];
         for (i, l) in state.letters.iter().enumerate() {
-            let next = sc.symbols.len() as u32;
-            let a = *sc.dense.entry(l.symbol).or_insert(next);
-            if a == next {
-                sc.symbols.push(l.symbol);
-            }
+            let a = sc.intern(l.symbol);
             docs.last_mut().expect("one document at least").push(a);
             if state.doc_ends[i] && i + 1 < n {
                 docs.push(Vec::new());
