@@ -45,14 +45,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     let run = run_recording(Arc::new(config), 0, &rec)?;
-    let events: Vec<Span> = run
-        .occurrences
-        .iter()
-        .map(|o| Span {
-            start: o.start_frame,
-            end: o.end_frame,
-        })
-        .collect();
+    let events: Vec<Span> = run.occurrences.iter().map(|o| o.span()).collect();
     let sc = unit_motion_scores(&truth, &events, 0.5);
     let keywords: std::collections::BTreeSet<u32> =
         run.occurrences.iter().map(|o| o.keyword_id).collect();

@@ -37,13 +37,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         });
         let run = run_recording(config.clone(), 0, &s.recording)?;
         let (out, live, st) = (run.occurrences, run.live, run.stats);
-        let detected: Vec<Span> = out
-            .iter()
-            .map(|o| Span {
-                start: o.start_frame,
-                end: o.end_frame,
-            })
-            .collect();
+        let detected: Vec<Span> = out.iter().map(|e| e.span()).collect();
         let sc = unit_motion_scores(&s.planted_spans(), &detected, 0.5);
         eprintln!(
             "{seed:>4}  {:>7}  {:>6}  {:>9.2}  {:>6.2}  {:>14.2}  {live:>4}  {:>8.3}",

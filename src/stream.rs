@@ -603,14 +603,8 @@ mod tests {
         assert_eq!(run.live, 0);
         assert!(run.stats.letters_settled > 20, "{:?}", run.stats);
         assert!(!run.occurrences.is_empty());
-        let events: Vec<crate::metrics::Span> = run
-            .occurrences
-            .iter()
-            .map(|o| crate::metrics::Span {
-                start: o.start_frame,
-                end: o.end_frame,
-            })
-            .collect();
+        let events: Vec<crate::metrics::Span> =
+            run.occurrences.iter().map(Occurrence::span).collect();
         let score = crate::metrics::unit_motion_scores(&s.planted_spans(), &events, 0.5);
         assert_eq!(score.precision, 1.0, "{score:?}");
     }

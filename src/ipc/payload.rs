@@ -12,6 +12,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 use super::IpcError;
+use crate::metrics::Span;
 
 /// Version of both payload layouts; bumped with any layout change (and the type names with it).
 pub const SCHEMA_VERSION: u32 = 2;
@@ -172,6 +173,16 @@ pub struct Occurrence {
     pub decided_frame: u64,
 }
 
+impl Occurrence {
+    /// The frames it spans (for [`unit_motion_scores`](crate::metrics::unit_motion_scores)).
+    pub fn span(&self) -> Span {
+        Span {
+            start: self.start_frame,
+            end: self.end_frame,
+        }
+    }
+}
+
 impl UnitMotionEvent {
     /// An event for `occ`, number `event_sequence` of its stream, published at `publish_ns`.
     ///
@@ -248,6 +259,14 @@ impl UnitMotionEvent {
         self.end_frame
     }
 
+    /// The frames it spans.
+    pub fn span(&self) -> Span {
+        Span {
+            start: self.start_frame,
+            end: self.end_frame,
+        }
+    }
+
     /// Capture time of the first frame, ns.
     pub fn start_ns(&self) -> u64 {
         self.start_ns
@@ -305,6 +324,16 @@ pub struct EventRecord {
     pub publish_ns: u64,
     /// Sequence number of the frame whose processing decided it.
     pub decided_frame: u64,
+}
+
+impl EventRecord {
+    /// The frames it spans.
+    pub fn span(&self) -> Span {
+        Span {
+            start: self.start_frame,
+            end: self.end_frame,
+        }
+    }
 }
 
 impl From<&UnitMotionEvent> for EventRecord {

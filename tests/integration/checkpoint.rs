@@ -122,13 +122,7 @@ fn a_restarted_daemon_continues_its_stream_from_the_checkpoint() {
             end: p.end_frame - half as u64,
         })
         .collect();
-    let detected: Vec<Span> = events2
-        .iter()
-        .map(|e| Span {
-            start: e.start_frame,
-            end: e.end_frame,
-        })
-        .collect();
+    let detected: Vec<Span> = events2.iter().map(|e| e.span()).collect();
     let score = unit_motion_scores(&planted, &detected, 0.5);
     eprintln!("second life: {score:?}");
     assert!(score.precision >= 0.8 && score.recall >= 0.8, "{score:?}");

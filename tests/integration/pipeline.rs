@@ -67,13 +67,7 @@ fn three_processes_find_the_planted_unit_motions_while_other_subscribers_die_or_
         assert!(e.end_frame > e.start_frame && e.end_ns > e.start_ns);
     }
     // The events' spans match the planted occurrences one to one (seed study: r_c >= 0.5).
-    let detected: Vec<Span> = events
-        .iter()
-        .map(|o| Span {
-            start: o.start_frame,
-            end: o.end_frame,
-        })
-        .collect();
+    let detected: Vec<Span> = events.iter().map(|e| e.span()).collect();
     let score = unit_motion_scores(&synth.planted_spans(), &detected, 0.5);
     eprintln!("{score:?}, {} keywords", ids.len());
     assert!(score.precision >= 0.8 && score.recall >= 0.8, "{score:?}");
@@ -156,13 +150,7 @@ fn three_streams_share_the_worker_pool_and_each_finds_its_own_units() {
             .map(|e| (e.keyword, e.letters.clone(), e.start_frame, e.end_frame))
             .collect();
         assert_eq!(got, alone(&config, k as u32, csv), "stream {k}");
-        let detected: Vec<Span> = mine
-            .iter()
-            .map(|e| Span {
-                start: e.start_frame,
-                end: e.end_frame,
-            })
-            .collect();
+        let detected: Vec<Span> = mine.iter().map(|e| e.span()).collect();
         let score = unit_motion_scores(&synth.planted_spans(), &detected, 0.5);
         eprintln!("stream {k}: P {:.2} R {:.2}", score.precision, score.recall);
         assert!(score.precision >= 0.8, "stream {k}: {score:?}");

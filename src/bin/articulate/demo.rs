@@ -201,13 +201,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
     println!("{} events, {} keywords", got.len(), by_kw.len());
     if let Some(truth) = truth {
-        let detected: Vec<Span> = got
-            .iter()
-            .map(|e| Span {
-                start: e.start_frame(),
-                end: e.end_frame(),
-            })
-            .collect();
+        let detected: Vec<Span> = got.iter().map(UnitMotionEvent::span).collect();
         let s = unit_motion_scores(&truth.planted_spans(), &detected, 0.5);
         println!(
             "against the {} planted unit motions (one-to-one, concordance >= 0.5): precision {:.2}, recall {:.2}, mean r_c {:.2}, {:.2} events per planted unit",
