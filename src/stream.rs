@@ -170,17 +170,17 @@ impl StreamModel {
             }
             _ => None,
         };
-        let mut model = Self::new(config, stream_id, n_values, Some(state.projection))?;
-        model.chunker = chunker;
         if let Some(m) = &restored
-            && m.n_dims() != model.y.len()
+            && m.n_dims() != state.projection.dims_out
         {
             return Err(ReduceError::Width {
-                expected: model.y.len(),
+                expected: state.projection.dims_out,
                 found: m.n_dims(),
             }
             .into());
         }
+        let mut model = Self::new(config, stream_id, n_values, Some(state.projection))?;
+        model.chunker = chunker;
         model.restored = restored;
         model.prior_variance = state.prior_variance;
         Ok(model)
@@ -216,11 +216,6 @@ impl StreamModel {
     /// The projection in use, once fitted or loaded.
     pub fn projection(&self) -> Option<&Projection> {
         self.projection.as_ref()
-    }
-
-    /// The stream's chunker (its history of settled letters and its keyword registry).
-    pub fn chunker(&self) -> &StreamChunker {
-        &self.chunker
     }
 
     /// The window, once the projection exists.
