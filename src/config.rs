@@ -341,6 +341,12 @@ pub struct WindowConfig {
     pub fit_frames: usize,
     /// Burn-in sweeps when a stream's model starts (its first tick).
     pub init_sweeps: usize,
+    /// Half-life, in seconds of the stream's frames, of the rolling posterior's memory of the
+    /// frames that left the window (0 = no memory, `inf` = never forget).
+    pub memory_half_life_s: f64,
+    /// Whether a stream's model keeps learning (false: a model loaded with `daemon --model`
+    /// labels with its parameters as loaded).
+    pub adapt: bool,
 }
 
 impl Default for WindowConfig {
@@ -352,6 +358,8 @@ impl Default for WindowConfig {
             settle_frames: 120,
             fit_frames: 1200,
             init_sweeps: 20,
+            memory_half_life_s: 1800.0,
+            adapt: true,
         }
     }
 }
@@ -699,6 +707,12 @@ impl Config {
             "window.fit_frames",
             w.fit_frames,
             "must be >= 2",
+        )?;
+        check(
+            w.memory_half_life_s >= 0.0 && !w.memory_half_life_s.is_nan(),
+            "window.memory_half_life_s",
+            w.memory_half_life_s,
+            "must be >= 0 (inf = never forget)",
         )?;
         let d = &self.daemon;
         check(

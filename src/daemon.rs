@@ -67,6 +67,8 @@ pub struct StageStats {
     pub sweep_ns: u64,
     /// Letters settled into the stream's document.
     pub letters_settled: u64,
+    /// States whose memory was forgotten to make room for a new motion.
+    pub states_recycled: u64,
 }
 
 /// Makes the stage of a new stream from its id, its frames' value count and, when the stream
@@ -235,6 +237,8 @@ impl StreamWork {
             c.sweep_ns.store(s.sweep_ns, Ordering::Relaxed);
             c.letters_settled
                 .store(s.letters_settled, Ordering::Relaxed);
+            c.states_recycled
+                .store(s.states_recycled, Ordering::Relaxed);
         }
     }
 
@@ -373,6 +377,8 @@ pub struct StreamStats {
     pub mean_sweep_ms: f64,
     /// Letters settled.
     pub letters_settled: u64,
+    /// States whose memory was recycled for a new motion.
+    pub states_recycled: u64,
     /// Events handed to the publisher.
     pub events: u64,
     /// Model errors.
@@ -440,6 +446,7 @@ fn snapshot(
                     sweep_ns as f64 / sweeps as f64 / 1e6
                 },
                 letters_settled: c.letters_settled.load(Ordering::Relaxed),
+                states_recycled: c.states_recycled.load(Ordering::Relaxed),
                 events: c.events.load(Ordering::Relaxed),
                 model_errors: c.model_errors.load(Ordering::Relaxed),
             }
@@ -481,6 +488,7 @@ fn log_stats(stats: &Stats) {
             sweeps = s.sweeps,
             mean_sweep_ms = s.mean_sweep_ms,
             letters_settled = s.letters_settled,
+            states_recycled = s.states_recycled,
             events = s.events,
             "stream counters"
         );

@@ -93,9 +93,15 @@ pub struct StreamModel {
     letters_pushed: usize,
     times: VecDeque<LetterTimes>,
     period_ns: f64,
+    /// Frames pushed when memory was last decayed.
+    decayed_to: u64,
     rng: SeedRng,
     stats: StageStats,
 }
+
+/// Memory of a state decayed below this many frames is forgotten (when the state has no frames
+/// in the window): its posterior is then its prior in all but name.
+const MIN_MEMORY_FRAMES: f64 = 1.0;
 
 impl StreamModel {
     /// A stream of `n_values` channels; with `projection`, no PCA is fitted.
@@ -136,6 +142,7 @@ impl StreamModel {
             open: None,
             letters_pushed: 0,
             times: VecDeque::new(),
+            decayed_to: 0,
             stats: StageStats::default(),
         };
         if let Some(p) = projection {
@@ -186,15 +193,32 @@ impl StreamModel {
         Ok(model)
     }
 
-    /// The state to continue from after a restart (`None` before the projection exists).
+    /// The state to continue from after a restart (`None` before the projection exists). With
+    /// memory, the window's frames go into the saved memory with their current labels, so the
+    /// next life's posterior has every frame this one had.
     pub fn state(&self) -> Option<StreamModelState> {
         let projection = self.projection.clone()?;
-        let model = self.model.as_ref().or(self.restored.as_ref());
+        let model = match (&self.model, &self.window) {
+            (Some(m), Some(w)) if m.memory().is_some() => {
+                let mut m = m.clone();
+                // A seating stream of its own, so writing a checkpoint changes nothing live.
+                let mut rng = crate::rng::child(self.config.sampler.seed ^ w.n_pushed(), 1 << 40);
+                for (y, &z) in w.data().chunks_exact(w.n_dims()).zip(w.labels()) {
+                    m.absorb(y, z, &mut rng);
+                }
+                Some(ModelSnapshot::of(&m, &self.labels))
+            }
+            (Some(m), _) => Some(ModelSnapshot::of(m, &self.labels)),
+            (None, _) => self
+                .restored
+                .as_ref()
+                .map(|m| ModelSnapshot::of(m, &self.labels)),
+        };
         Some(StreamModelState {
             n_values: self.n_values,
             projection,
             prior_variance: self.prior_variance.clone(),
-            model: model.map(|m| ModelSnapshot::of(m, &self.labels)),
+            model,
             chunker: self.chunker.state(),
         })
     }
@@ -271,19 +295,55 @@ impl StreamModel {
     fn tick(&mut self, out: &mut Vec<Occurrence>) -> crate::Result<()> {
         if self.model.is_none() {
             let w = self.window.as_ref().expect("ticks run after start");
-            // Nothing settles before the model has labelled a window's worth of frames.
-            if w.len() < self.config.window.fit_frames.min(self.config.window.frames) {
+            // Nothing settles before the model has labelled a window's worth of frames, unless
+            // a restored model remembers the frames it learnt from.
+            let remembers = self.restored.as_ref().is_some_and(|m| m.memory().is_some());
+            if !remembers && w.len() < self.config.window.fit_frames.min(self.config.window.frames)
+            {
                 return Ok(());
             }
             self.start_model()?;
         }
         self.sweep(self.config.window.sweeps_per_tick)?;
+        self.tidy_memory();
         self.settle(self.config.window.settle_frames)?;
         self.step_chunker(false, out);
-        if let Some(w) = &mut self.window {
-            w.evict();
-        }
+        self.evict();
         Ok(())
+    }
+
+    /// Evicts the window's settled frames beyond W into the model's memory (with their labels
+    /// fixed), after decaying memory by the frames since the last tick.
+    fn evict(&mut self) {
+        let (Some(w), Some(model)) = (&mut self.window, &mut self.model) else {
+            return;
+        };
+        let frames = (w.n_pushed() - self.decayed_to) as usize;
+        self.decayed_to = w.n_pushed();
+        let wc = &self.config.window;
+        model.decay_memory(crate::model::memory::decay_factor(
+            frames,
+            self.config.keywords.frame_rate_hz,
+            wc.memory_half_life_s,
+        ));
+        let rng = &mut self.rng;
+        w.evict_with(|y, z| model.absorb(y, z, rng));
+    }
+
+    /// Keeps a state free for new motions (see [`StickyHdpHmm::tidy_memory`]).
+    fn tidy_memory(&mut self) {
+        let Some(model) = &mut self.model else {
+            return;
+        };
+        if let Some((state, mass)) = model.tidy_memory(MIN_MEMORY_FRAMES) {
+            self.stats.states_recycled += 1;
+            tracing::info!(
+                stream = self.stream_id,
+                state,
+                mass,
+                "every state holds memory: recycled the one with the least"
+            );
+        }
     }
 
     /// Starts the model on the window: the restored one if the stream continues from a
@@ -294,7 +354,14 @@ impl StreamModel {
             .window
             .as_ref()
             .expect("the model starts after the projection");
-        if let Some(model) = self.restored.take() {
+        let wc = &self.config.window;
+        if let Some(mut model) = self.restored.take() {
+            match (wc.memory_half_life_s > 0.0, model.memory().is_some()) {
+                (true, false) => model.enable_memory(),
+                (false, true) => model.set_memory(None),
+                _ => {}
+            }
+            model.set_adapt(wc.adapt);
             self.model = Some(model);
             tracing::info!(stream = self.stream_id, frames = w.len(), "model restored");
             return Ok(());
@@ -302,6 +369,10 @@ impl StreamModel {
         let var = column_variance(w.data(), w.n_dims());
         let priors = Priors::from_config(&self.config.model, &var)?;
         let mut model = StickyHdpHmm::new(&self.config.model, priors)?;
+        if wc.memory_half_life_s > 0.0 {
+            model.enable_memory();
+        }
+        model.set_adapt(wc.adapt);
         model.init_from_data(&[w.data()], &mut self.rng)?;
         let frames = w.len();
         self.model = Some(model);

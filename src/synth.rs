@@ -51,6 +51,20 @@ pub struct SynthSpec {
     pub mean_scale: f64,
     /// Standard deviation of the per-frame noise (per channel).
     pub noise_sd: f64,
+    /// Phases in time order, each with the units it performs (empty = a rest: the first filler
+    /// state held for the whole phase); their frames add up to the recording's length, which
+    /// replaces `n_frames`. Empty: one phase of every unit over `n_frames`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub schedule: Vec<Phase>,
+}
+
+/// One phase of a [`SynthSpec::schedule`].
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Phase {
+    /// Length, frames.
+    pub frames: usize,
+    /// The units performed in it (indices below `n_units`); empty = a rest.
+    pub units: Vec<usize>,
 }
 
 impl Default for SynthSpec {
@@ -70,6 +84,7 @@ impl Default for SynthSpec {
             max_filler_letters: 1,
             mean_scale: 1.0,
             noise_sd: 0.08,
+            schedule: Vec::new(),
         }
     }
 }
@@ -176,51 +191,70 @@ impl Synthetic {
                     .collect()
             })
             .collect();
-        let mut labels = Vec::with_capacity(spec.n_frames);
+        let phases = if spec.schedule.is_empty() {
+            vec![Phase {
+                frames: spec.n_frames,
+                units: (0..spec.n_units).collect(),
+            }]
+        } else {
+            spec.schedule.clone()
+        };
+        let n_frames: usize = phases.iter().map(|p| p.frames).sum();
+        let mut labels = Vec::with_capacity(n_frames);
         let mut planted = Vec::new();
         let letter_len =
             |rng: &mut SeedRng| rng.random_range(spec.min_letter_frames..=spec.max_letter_frames);
         let mut last_state = u32::MAX;
         let max_unit_len = spec.letters_per_unit * spec.max_letter_frames;
-        loop {
-            let n_fill = rng.random_range(spec.min_filler_letters..=spec.max_filler_letters);
-            for _ in 0..n_fill {
-                if spec.n_filler_states == 0 {
-                    break;
-                }
-                let mut s;
-                loop {
-                    s = (n_unit_states + rng.random_range(0..spec.n_filler_states)) as u32;
-                    if s != last_state || spec.n_filler_states == 1 {
+        let mut phase_end = 0;
+        for phase in &phases {
+            phase_end += phase.frames;
+            if phase.units.is_empty() {
+                let rest = n_unit_states.min(n_states - 1) as u32;
+                labels.extend(std::iter::repeat_n(rest, phase_end - labels.len()));
+                last_state = rest;
+                continue;
+            }
+            loop {
+                let n_fill = rng.random_range(spec.min_filler_letters..=spec.max_filler_letters);
+                for _ in 0..n_fill {
+                    if spec.n_filler_states == 0 {
                         break;
                     }
+                    let mut s;
+                    loop {
+                        s = (n_unit_states + rng.random_range(0..spec.n_filler_states)) as u32;
+                        if s != last_state || spec.n_filler_states == 1 {
+                            break;
+                        }
+                    }
+                    let len = letter_len(&mut rng);
+                    labels.extend(std::iter::repeat_n(s, len));
+                    last_state = s;
                 }
-                let len = letter_len(&mut rng);
-                labels.extend(std::iter::repeat_n(s, len));
-                last_state = s;
+                if labels.len() + max_unit_len > phase_end {
+                    break;
+                }
+                let unit = phase.units[rng.random_range(0..phase.units.len())];
+                let start = labels.len();
+                for &s in &units[unit] {
+                    let len = letter_len(&mut rng);
+                    labels.extend(std::iter::repeat_n(s, len));
+                    last_state = s;
+                }
+                planted.push(Planted {
+                    unit,
+                    start_frame: start as u64,
+                    end_frame: labels.len() as u64,
+                });
             }
-            if labels.len() + max_unit_len > spec.n_frames {
-                break;
+            // Fill up to the phase's end with the last state.
+            labels.truncate(phase_end);
+            while labels.len() < phase_end {
+                labels.push(last_state);
             }
-            let unit = rng.random_range(0..spec.n_units);
-            let start = labels.len();
-            for &s in &units[unit] {
-                let len = letter_len(&mut rng);
-                labels.extend(std::iter::repeat_n(s, len));
-                last_state = s;
-            }
-            planted.push(Planted {
-                unit,
-                start_frame: start as u64,
-                end_frame: labels.len() as u64,
-            });
         }
-        labels.truncate(spec.n_frames);
-        // Fill up to n_frames with the last state.
-        while labels.len() < spec.n_frames {
-            labels.push(last_state);
-        }
-        let mut values = Vec::with_capacity(spec.n_frames * spec.n_channels);
+        let mut values = Vec::with_capacity(n_frames * spec.n_channels);
         for &s in &labels {
             for m in &means[s as usize] {
                 values.push(m + spec.noise_sd * normal(&mut rng));

@@ -114,6 +114,8 @@ pub struct StreamCounters {
     pub sweep_ns: AtomicU64,
     /// Letters settled into the document.
     pub letters_settled: AtomicU64,
+    /// States whose memory was recycled for a new motion.
+    pub states_recycled: AtomicU64,
     /// Events handed to the publisher.
     pub events: AtomicU64,
     /// Model errors (the stream's worker logs each and keeps going).

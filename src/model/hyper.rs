@@ -69,12 +69,17 @@ pub fn override_probability(alpha: f64, kappa: f64, beta_j: f64) -> f64 {
 /// The number of tables m ~ CRT(n, c): customers i = 1..n sit at a new table with
 /// probability c / (i − 1 + c) (the Antoniak distribution).
 pub fn crt<R: Rng + ?Sized>(n: u64, c: f64, rng: &mut R) -> u64 {
-    if n == 0 {
-        return 0;
-    }
+    crt_after(0.0, n, c, rng)
+}
+
+/// The new tables of n customers who join `n_before` customers already seated (a rolling
+/// posterior's memory, whose seating is fixed): customer i = 1..n sits at a new table with
+/// probability c / (n_before + i − 1 + c). `n_before = 0` is [`crt`]; `n_before` may be
+/// fractional (decayed counts).
+pub fn crt_after<R: Rng + ?Sized>(n_before: f64, n: u64, c: f64, rng: &mut R) -> u64 {
     let mut m = 0;
     for i in 0..n {
-        if rng.random::<f64>() * (i as f64 + c) < c {
+        if rng.random::<f64>() * ((n_before + i as f64) + c) < c {
             m += 1;
         }
     }

@@ -9,6 +9,7 @@
 //!   finite Bayesian HMM baseline.
 //! - [`baum_welch`]: the maximum-likelihood HMM baseline (Baum-Welch from k-means).
 //! - [`kmeans`]: k-means++ and Lloyd, the finite baselines' start.
+//! - [`memory`]: the rolling posterior's memory of frames evicted from a stream's window.
 //! - [`snapshot`]: a sample's parameters (output, checkpoints) and the model rebuilt from them.
 //! - [`synthetic`]: seeded sticky Gaussian HMM data for tests and benchmarks.
 
@@ -17,6 +18,7 @@ pub mod baum_welch;
 pub mod emission;
 pub mod hyper;
 pub mod kmeans;
+pub mod memory;
 pub mod messages;
 pub mod niw;
 pub mod snapshot;
@@ -24,6 +26,7 @@ pub mod sticky_hdp;
 pub mod synthetic;
 
 pub use baum_welch::MlHmm;
+pub use memory::{Memory, MemorySnapshot};
 pub use niw::{Gaussian, Priors};
 pub use snapshot::ModelSnapshot;
 pub use sticky_hdp::{StickyHdpHmm, SweepTrace};

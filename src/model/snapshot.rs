@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{Gaussian, MlHmm, ModelError, Priors, StickyHdpHmm};
+use super::{Gaussian, MemorySnapshot, MlHmm, ModelError, Priors, StickyHdpHmm};
 use crate::config::ModelConfig;
 
 /// The parameters of one sample: `segment --out`'s model, and a daemon checkpoint's.
@@ -29,20 +29,26 @@ pub struct ModelSnapshot {
     pub means: Vec<Vec<f64>>,
     /// Σ_k for every state (row-major D × D).
     pub covs: Vec<Vec<Vec<f64>>>,
+    /// The rolling posterior's memory of evicted frames (a stream's model, or a batch fit saved
+    /// for streams), if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub memory: Option<MemorySnapshot>,
 }
 
 impl ModelSnapshot {
     /// The parameters of `model`; `labels` marks the states used.
     pub fn of(model: &StickyHdpHmm, labels: &[Vec<u32>]) -> Self {
         let (alpha, gamma, kappa) = model.hyperparameters();
-        Self::from_parts(
+        let mut s = Self::from_parts(
             [alpha, gamma, kappa],
             model.beta().to_vec(),
             &model.transition_matrix(),
             model.initial_distribution().to_vec(),
             model.states(),
             labels,
-        )
+        );
+        s.memory = model.memory().map(super::Memory::snapshot);
+        s
     }
 
     /// The parameters of a maximum-likelihood HMM (β uniform, hyperparameters 0).
@@ -94,6 +100,7 @@ impl ModelSnapshot {
                         .collect()
                 })
                 .collect(),
+            memory: None,
         }
     }
 }
@@ -158,6 +165,46 @@ impl ModelSnapshot {
             let cov = nalgebra::DMatrix::from_fn(d, d, |i, j| self.covs[k][i][j]);
             model.set_state(k, Gaussian::new(mean, cov, k)?);
         }
+        if let Some(m) = &self.memory {
+            model.set_memory(Some(m.restore(l, d)?));
+        }
         Ok(model)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::seeded;
+
+    #[test]
+    fn a_snapshot_with_memory_round_trips_bit_for_bit() {
+        let config = ModelConfig {
+            truncation: 6,
+            ..ModelConfig::default()
+        };
+        let data: Vec<f64> = (0..900)
+            .map(|i| ((i * 7919) % 1000) as f64 / 250.0 + (i % 3) as f64)
+            .collect();
+        let var = crate::stream::column_variance(&data, 3);
+        let priors = Priors::from_config(&config, &var).unwrap();
+        let mut model = StickyHdpHmm::new(&config, priors.clone()).unwrap();
+        let mut rng = seeded(1);
+        model.initialize(&[&data], &mut rng).unwrap();
+        let mut labels = vec![Vec::new()];
+        model.sweep(&[&data], &mut labels, &mut rng).unwrap();
+        model.enable_memory();
+        for (y, &z) in data.chunks_exact(3).zip(&labels[0]) {
+            model.absorb(y, z, &mut rng);
+        }
+        model.decay_memory(0.987_654_321);
+        let snap = ModelSnapshot::of(&model, &labels);
+        assert!(snap.memory.is_some());
+        let json = serde_json::to_string(&snap).unwrap();
+        let back: ModelSnapshot = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, snap);
+        let restored = back.restore(&config, priors).unwrap();
+        assert_eq!(restored.memory(), model.memory());
+        assert_eq!(ModelSnapshot::of(&restored, &labels), snap);
     }
 }

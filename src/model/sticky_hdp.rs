@@ -12,6 +12,13 @@
 //! ρ = κ/(α + κ), m̄_jk = m_jk − δ_jk w_j; (4) β ~ Dir(γ/L + m̄_·k); (5) π_j ~
 //! Dir(αβ + κ e_j + n_j·), π₀ ~ Dir(αβ + n₀), θ_k from its two conditionals; (6) optionally
 //! α + κ, γ and ρ from their Gamma/Beta hyperpriors.
+//!
+//! **Rolling posterior.** A model with a [`Memory`] (a stream's, see [`super::memory`]) adds the
+//! evicted frames' statistics to every conditional: the window's first frame follows the newest
+//! evicted frame (z_1 ~ π_{z_last}, counted as a transition, not an initial state), the window's
+//! customers are seated after memory's in the table counts, β's m̄ adds memory's informative
+//! tables, π_j's counts add memory's n_jk, and θ_k is drawn given window + memory statistics, so a
+//! state with memory is never redrawn from its prior.
 
 use std::time::Instant;
 
@@ -24,9 +31,10 @@ use super::ModelError;
 use super::aligned::AlignedVec;
 use super::emission::{EmissionTable, padded};
 use super::hyper::{
-    binomial, crt, dirichlet_ln, override_probability, resample_concentration, resample_gamma,
-    transition_params,
+    binomial, crt_after, dirichlet_ln, override_probability, resample_concentration,
+    resample_gamma, transition_params,
 };
+use super::memory::Memory;
 use super::messages::{FlushSubnormals, MessageWorkspace, backward, sample_forward};
 use super::niw::{
     Gaussian, LN_2PI, Priors, StatsAccumulator, SuffStats, sample_cov_given_mean,
@@ -85,9 +93,15 @@ pub struct StickyHdpHmm {
     ln_pi0: Vec<f64>,
     states: Vec<Gaussian>,
     table: EmissionTable,
+    /// The rolling posterior's memory of evicted frames (streams only).
+    memory: Option<Memory>,
+    /// Whether a sweep resamples the parameters (else only the labels, given fixed parameters).
+    adapt: bool,
     // Sweep buffers.
     msg: MessageWorkspace,
     stats: Vec<SuffStats>,
+    /// Window + memory statistics (θ's conditional when there is memory).
+    post: Vec<SuffStats>,
     acc: StatsAccumulator,
     n_trans: Vec<u64>,
     n_init: Vec<u64>,
@@ -127,8 +141,11 @@ impl StickyHdpHmm {
             ln_pi0: vec![0.0; n_states],
             states: vec![g0; n_states],
             table: EmissionTable::new(n_dims, n_states),
+            memory: None,
+            adapt: true,
             msg: MessageWorkspace::default(),
             stats: vec![SuffStats::new(n_dims); n_states],
+            post: Vec::new(),
             acc: StatsAccumulator::default(),
             n_trans: vec![0; n_states * n_states],
             n_init: vec![0; n_states],
@@ -253,6 +270,96 @@ impl StickyHdpHmm {
         self.states[k] = g;
     }
 
+    /// The memory of evicted frames, if the model has one.
+    pub fn memory(&self) -> Option<&Memory> {
+        self.memory.as_ref()
+    }
+
+    /// Gives the model a memory (or takes it away with `None`): from now on the sweeps condition
+    /// on it.
+    pub fn set_memory(&mut self, memory: Option<Memory>) {
+        if memory.is_some() && self.post.is_empty() {
+            self.post = vec![SuffStats::new(self.n_dims); self.n_states];
+        }
+        self.memory = memory;
+    }
+
+    /// Starts an empty memory if the model has none.
+    pub fn enable_memory(&mut self) {
+        if self.memory.is_none() {
+            self.set_memory(Some(Memory::new(self.n_states, self.n_dims)));
+        }
+    }
+
+    /// Whether sweeps resample the parameters.
+    pub fn adapts(&self) -> bool {
+        self.adapt
+    }
+
+    /// With `false`, sweeps only resample the labels given the current parameters (a frozen
+    /// model); with `true` (the default), the whole blocked Gibbs sweep.
+    pub fn set_adapt(&mut self, adapt: bool) {
+        self.adapt = adapt;
+    }
+
+    /// Moves an evicted frame with its (now fixed) label into memory, seated under the current
+    /// α, β, κ. No-op without memory.
+    pub fn absorb<R: Rng + ?Sized>(&mut self, y: &[f64], z: u32, rng: &mut R) {
+        if let Some(m) = &mut self.memory {
+            m.absorb(y, z, (self.alpha, &self.beta, self.kappa), rng);
+        }
+    }
+
+    /// Multiplies memory by `factor` (its decay over the frames since the last call).
+    pub fn decay_memory(&mut self, factor: f64) {
+        if let Some(m) = &mut self.memory {
+            m.decay(factor);
+        }
+    }
+
+    /// Frames of state k in the window at the last sweep.
+    pub fn window_count(&self, k: usize) -> f64 {
+        self.stats[k].n
+    }
+
+    /// Keeps a state free for a motion never seen, after a sweep: states without frames in the
+    /// window whose memory decayed below `min_mass` frames are forgotten; then, if every state
+    /// still holds memory or window frames, the one without window frames with the least memory
+    /// mass (never the window's predecessor) is forgotten too and returned with its mass (the
+    /// caller logs it). A forgotten state is drawn from its prior at the next sweep.
+    pub fn tidy_memory(&mut self, min_mass: f64) -> Option<(usize, f64)> {
+        let mem = self.memory.as_mut()?;
+        let l = self.n_states;
+        let last = mem.last().map(|z| z as usize);
+        let stats = &self.stats;
+        let idle = |k: usize| stats[k].n == 0.0 && Some(k) != last;
+        for k in 0..l {
+            if idle(k) && mem.mass(k) > 0.0 && mem.mass(k) < min_mass {
+                mem.forget(k);
+            }
+        }
+        let free = (0..l).any(|k| stats[k].n == 0.0 && mem.mass(k) == 0.0);
+        if free {
+            return None;
+        }
+        let pick = (0..l)
+            .filter(|&k| idle(k))
+            .min_by(|&a, &b| mem.mass(a).total_cmp(&mem.mass(b)))?;
+        let mass = mem.mass(pick);
+        mem.forget(pick);
+        Some((pick, mass))
+    }
+
+    /// The statistics θ_k was last drawn from: the window's frames of k at the last sweep plus
+    /// memory's (the window's alone without memory).
+    pub fn conditional_stats(&self, k: usize) -> &SuffStats {
+        if self.memory.is_some() {
+            &self.post[k]
+        } else {
+            &self.stats[k]
+        }
+    }
+
     /// The configured start ([`InitMode`](crate::config::InitMode)).
     pub fn initialize<R: Rng + ?Sized>(
         &mut self,
@@ -359,8 +466,14 @@ impl StickyHdpHmm {
         self.n_trans.fill(0);
         self.n_init.fill(0);
         self.acc.reset(l, d);
+        // With memory, the first sequence (the window) continues from the newest evicted frame.
+        let continues = self
+            .memory
+            .as_ref()
+            .and_then(Memory::last)
+            .map(|j| j as usize);
         let flush = FlushSubnormals::new();
-        for (data, z) in seqs.iter().zip(labels.iter_mut()) {
+        for (i, (data, z)) in seqs.iter().zip(labels.iter_mut()).enumerate() {
             let n_frames = data.len() / d;
             if n_frames == 0 {
                 z.clear();
@@ -368,9 +481,19 @@ impl StickyHdpHmm {
             }
             z.resize(n_frames, 0);
             let ln_scale = backward(&self.table, &self.pi_t, data, d, &mut self.msg);
-            ln_lik += sample_forward(&self.pi, &self.pi0, ln_scale, l, p, &self.msg, z, rng);
-            self.n_init[z[0] as usize] += 1;
-            let mut prev = usize::MAX;
+            let pred = if i == 0 { continues } else { None };
+            let init = match pred {
+                Some(j) => &self.pi[j * p..(j + 1) * p],
+                None => &self.pi0[..],
+            };
+            ln_lik += sample_forward(&self.pi, init, ln_scale, l, p, &self.msg, z, rng);
+            let mut prev = match pred {
+                Some(j) => j,
+                None => {
+                    self.n_init[z[0] as usize] += 1;
+                    usize::MAX
+                }
+            };
             for (y, &zt) in data.chunks_exact(d).zip(z.iter()) {
                 let k = zt as usize;
                 self.acc.add(k, y);
@@ -382,66 +505,8 @@ impl StickyHdpHmm {
         }
         drop(flush);
         self.acc.write_to(&mut self.stats);
-
-        // Steps 3-4 (and the optional hyperparameter step); a finite HMM keeps β fixed.
-        if !self.fixed_beta {
-            self.sample_top_level(rng);
-        }
-
-        // Step 5: π_j ~ Dir(αβ + κ e_j + n_j·), π₀ ~ Dir(αβ + n₀).
-        for j in 0..l {
-            transition_params(
-                self.alpha,
-                &self.beta,
-                self.kappa,
-                &self.n_trans[j * l..(j + 1) * l],
-                Some(j),
-                &mut self.params,
-            );
-            dirichlet_ln(&self.params, &mut self.ln_row, &mut self.row, rng);
-            for k in 0..l {
-                self.ln_pi[j * l + k] = self.ln_row[k];
-                self.pi[j * p + k] = self.row[k];
-                self.pi_t[k * p + j] = self.row[k];
-            }
-        }
-        transition_params(
-            self.alpha,
-            &self.beta,
-            self.kappa,
-            &self.n_init,
-            None,
-            &mut self.params,
-        );
-        dirichlet_ln(&self.params, &mut self.ln_pi0, &mut self.row, rng);
-        self.pi0[..l].copy_from_slice(&self.row);
-
-        // Step 5: θ_k from Σ | μ (eq. 4) then μ | Σ (eq. 5, corrected eq. 9); unused states
-        // from the prior.
-        for k in 0..l {
-            let g = if self.stats[k].n > 0.0 {
-                let cov = sample_cov_given_mean(
-                    &self.priors,
-                    &self.stats[k],
-                    &self.states[k].mean,
-                    k,
-                    rng,
-                )?;
-                let cov = self.factorable(cov, k)?;
-                let mean = sample_mean_given_cov(&self.priors, &self.stats[k], &cov.chol, k, rng)?;
-                Gaussian {
-                    mean,
-                    cov: cov.cov,
-                    chol: cov.chol,
-                    ln_det: cov.ln_det,
-                }
-            } else {
-                let (mean, cov) = self.priors.sample_prior(rng);
-                let mut g = self.factorable(cov, k)?;
-                g.mean = mean;
-                g
-            };
-            self.set_state(k, g);
+        if self.adapt {
+            self.sample_parameters(rng)?;
         }
 
         let ln_joint = self.ln_joint();
@@ -463,18 +528,107 @@ impl StickyHdpHmm {
         })
     }
 
+    /// Steps 3-6 of the sweep, given this sweep's labels' counts and statistics (and memory's).
+    fn sample_parameters<R: Rng + ?Sized>(&mut self, rng: &mut R) -> Result<(), ModelError> {
+        let (l, p) = (self.n_states, self.n_pad);
+        // Steps 3-4 (and the optional hyperparameter step); a finite HMM keeps β fixed.
+        if !self.fixed_beta {
+            self.sample_top_level(rng);
+        }
+
+        // Step 5: π_j ~ Dir(αβ + κ e_j + n_j·), π₀ ~ Dir(αβ + n₀).
+        for j in 0..l {
+            transition_params(
+                self.alpha,
+                &self.beta,
+                self.kappa,
+                &self.n_trans[j * l..(j + 1) * l],
+                Some(j),
+                &mut self.params,
+            );
+            if let Some(m) = &self.memory {
+                m.add_transition_counts(Some(j), &mut self.params);
+            }
+            dirichlet_ln(&self.params, &mut self.ln_row, &mut self.row, rng);
+            for k in 0..l {
+                self.ln_pi[j * l + k] = self.ln_row[k];
+                self.pi[j * p + k] = self.row[k];
+                self.pi_t[k * p + j] = self.row[k];
+            }
+        }
+        transition_params(
+            self.alpha,
+            &self.beta,
+            self.kappa,
+            &self.n_init,
+            None,
+            &mut self.params,
+        );
+        if let Some(m) = &self.memory {
+            m.add_transition_counts(None, &mut self.params);
+        }
+        dirichlet_ln(&self.params, &mut self.ln_pi0, &mut self.row, rng);
+        self.pi0[..l].copy_from_slice(&self.row);
+
+        // Step 5: θ_k from Σ | μ (eq. 4) then μ | Σ (eq. 5, corrected eq. 9), given the window's
+        // frames and memory's; states with neither from the prior.
+        if let Some(m) = &self.memory {
+            for (k, post) in self.post.iter_mut().enumerate() {
+                let (w, r) = (&self.stats[k], m.stats(k));
+                post.n = w.n + r.n;
+                post.sum.copy_from(&w.sum);
+                post.sum += &r.sum;
+                post.outer.copy_from(&w.outer);
+                post.outer += &r.outer;
+            }
+        }
+        for k in 0..l {
+            let stats = if self.memory.is_some() {
+                &self.post[k]
+            } else {
+                &self.stats[k]
+            };
+            let g = if stats.n > 0.0 {
+                let cov = sample_cov_given_mean(&self.priors, stats, &self.states[k].mean, k, rng)?;
+                let cov = self.factorable(cov, k)?;
+                let mean = sample_mean_given_cov(&self.priors, stats, &cov.chol, k, rng)?;
+                Gaussian {
+                    mean,
+                    cov: cov.cov,
+                    chol: cov.chol,
+                    ln_det: cov.ln_det,
+                }
+            } else {
+                let (mean, cov) = self.priors.sample_prior(rng);
+                let mut g = self.factorable(cov, k)?;
+                g.mean = mean;
+                g
+            };
+            self.set_state(k, g);
+        }
+        Ok(())
+    }
+
     /// Steps 3-4: table counts m, overrides w and m̄, then optionally α + κ, γ, ρ (step 7, which
     /// needs this sweep's m and w, so it runs before β and π use them), then β ~ Dir(γ/L + m̄_·k).
     fn sample_top_level<R: Rng + ?Sized>(&mut self, rng: &mut R) {
         let l = self.n_states;
-        // Step 3: auxiliary table counts m, overrides w, informative m̄.
-        let mut m_bar = vec![0u64; l];
+        let mem = self.memory.as_ref();
+        // Step 3: auxiliary table counts m, overrides w, informative m̄; with memory, the
+        // window's customers are seated after memory's (whose tables stay as seated).
+        let mut m_bar = vec![0.0f64; l];
         let mut total_tables = 0u64;
         let mut total_override = 0u64;
         for j in 0..l {
             for k in 0..l {
                 let c = self.alpha * self.beta[k] + if j == k { self.kappa } else { 0.0 };
-                let m = crt(self.n_trans[j * l + k], c.max(f64::MIN_POSITIVE), rng);
+                let before = mem.map_or(0.0, |m| m.transitions()[j * l + k]);
+                let m = crt_after(
+                    before,
+                    self.n_trans[j * l + k],
+                    c.max(f64::MIN_POSITIVE),
+                    rng,
+                );
                 self.m_tables[j * l + k] = m;
                 total_tables += m;
             }
@@ -488,7 +642,8 @@ impl StickyHdpHmm {
             total_override += w;
         }
         for k in 0..l {
-            self.m_init[k] = crt(
+            self.m_init[k] = crt_after(
+                mem.map_or(0.0, |m| m.initial()[k]),
                 self.n_init[k],
                 (self.alpha * self.beta[k]).max(f64::MIN_POSITIVE),
                 rng,
@@ -497,13 +652,23 @@ impl StickyHdpHmm {
             for j in 0..l {
                 s += self.m_tables[j * l + k];
             }
-            m_bar[k] = s - self.w_override[k];
+            m_bar[k] =
+                (s - self.w_override[k]) as f64 + mem.map_or(0.0, |m| m.informative_tables(k));
+        }
+        if let Some(m) = mem {
+            // Memory's (decayed, so fractional) tables enter the hyperparameter step rounded.
+            let (tables, overrides) = m.total_tables();
+            total_tables += tables.round() as u64;
+            total_override += (overrides.round() as u64).min(total_tables);
         }
 
         // Optional step 7 (needs this sweep's m and w; done before β, π so they use the new values).
         if self.config.resample_hyperparameters {
             let customers: Vec<u64> = (0..l)
-                .map(|j| self.n_trans[j * l..(j + 1) * l].iter().sum())
+                .map(|j| {
+                    self.n_trans[j * l..(j + 1) * l].iter().sum::<u64>()
+                        + mem.map_or(0, |m| m.customers(j).round() as u64)
+                })
                 .collect();
             let ak = resample_concentration(
                 self.alpha + self.kappa,
@@ -520,8 +685,8 @@ impl StickyHdpHmm {
             );
             self.alpha = (ak * (1.0 - rho)).max(1e-12);
             self.kappa = ak * rho;
-            let informative: u64 = m_bar.iter().sum();
-            let dishes = m_bar.iter().filter(|&&m| m > 0).count() as u64;
+            let informative = m_bar.iter().sum::<f64>().round() as u64;
+            let dishes = m_bar.iter().filter(|&&m| m > 0.0).count() as u64;
             self.gamma = resample_gamma(
                 self.gamma,
                 informative,
@@ -535,7 +700,7 @@ impl StickyHdpHmm {
 
         // Step 4: β ~ Dir(γ/L + m̄_·k).
         for k in 0..l {
-            self.params[k] = self.gamma / l as f64 + m_bar[k] as f64;
+            self.params[k] = self.gamma / l as f64 + m_bar[k];
         }
         dirichlet_ln(&self.params, &mut self.ln_beta, &mut self.beta, rng);
     }
@@ -797,6 +962,70 @@ mod tests {
                 g.ln_pdf(y)
             );
         }
+    }
+
+    #[test]
+    fn with_memory_theta_is_conditioned_on_window_plus_evicted_frames() {
+        // A batch fit labels 900 frames; the first 600 are then evicted into memory with those
+        // labels fixed and a fresh sweep runs on the last 300 (the window). The statistics θ_k is
+        // drawn from must be those of the evicted frames (their labels) plus the window's frames
+        // (the sweep's new labels), for every state; a state only the evicted frames use keeps a
+        // mean near theirs instead of a draw from the prior.
+        let means = [[0.0, 0.0, 0.0], [4.0, 0.0, 1.0], [0.0, 4.0, -1.0]];
+        let (mut data, _) = sticky_hmm(11, 600, &means, 0.5, 0.97);
+        let (window, _) = sticky_hmm(12, 300, &means[..2], 0.5, 0.97);
+        data.extend_from_slice(&window);
+        let config = ModelConfig {
+            truncation: 8,
+            ..ModelConfig::default()
+        };
+        let priors =
+            Priors::from_config(&config, &crate::stream::column_variance(&data, 3)).unwrap();
+        let mut model = StickyHdpHmm::new(&config, priors).unwrap();
+        let mut rng = seeded(5);
+        model.initialize(&[&data], &mut rng).unwrap();
+        let mut labels = vec![Vec::new()];
+        for _ in 0..30 {
+            model.sweep(&[&data], &mut labels, &mut rng).unwrap();
+        }
+        let fixed = labels[0][..600].to_vec();
+        model.enable_memory();
+        for (y, &z) in data[..1800].chunks_exact(3).zip(&fixed) {
+            model.absorb(y, z, &mut rng);
+        }
+        let mut wl = vec![Vec::new()];
+        model.sweep(&[&data[1800..]], &mut wl, &mut rng).unwrap();
+        let mut expected = vec![SuffStats::new(3); 8];
+        for (y, &z) in data.chunks_exact(3).zip(fixed.iter().chain(&wl[0])) {
+            expected[z as usize].add(y);
+        }
+        for (k, e) in expected.iter_mut().enumerate() {
+            e.symmetrize();
+            let got = model.conditional_stats(k);
+            assert_eq!(got.n, e.n, "state {k}");
+            let scale = e.outer.abs().max().max(1.0);
+            assert!((&got.sum - &e.sum).abs().max() <= 1e-9 * scale, "state {k}");
+            assert!(
+                (&got.outer - &e.outer).abs().max() <= 1e-9 * scale,
+                "state {k}"
+            );
+        }
+        // The third true state appears only among the evicted frames.
+        let only_evicted = (0..8)
+            .find(|&k| model.window_count(k) == 0.0 && expected[k].n > 100.0)
+            .expect("a state used only by the evicted frames");
+        let e = &expected[only_evicted];
+        let mean = &e.sum / e.n;
+        let drift = (&model.states()[only_evicted].mean - &mean).norm();
+        assert!(
+            drift < 0.3,
+            "remembered state's mean moved {drift} from its frames' mean"
+        );
+        // Without memory the same state is redrawn from its prior: far from its frames.
+        model.set_memory(None);
+        model.sweep(&[&data[1800..]], &mut wl, &mut rng).unwrap();
+        let drift = (&model.states()[only_evicted].mean - &mean).norm();
+        assert!(drift > 0.3, "a forgotten state stayed at {drift}");
     }
 
     #[test]

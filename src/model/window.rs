@@ -82,10 +82,24 @@ impl Window {
 
     /// Drops the oldest frames beyond W, but never an unsettled one.
     pub fn evict(&mut self) {
+        self.evict_with(|_, _| {});
+    }
+
+    /// [`evict`](Self::evict), handing each dropped frame and its label to `f` first, oldest
+    /// first (the rolling posterior's memory takes them).
+    pub fn evict_with(&mut self, mut f: impl FnMut(&[f64], u32)) {
         let over = self.len().saturating_sub(self.capacity);
         let settled_in_window = (self.settled_to - self.first) as usize;
         let n = over.min(settled_in_window);
         if n > 0 {
+            for (y, &z) in self
+                .data
+                .chunks_exact(self.n_dims)
+                .zip(&self.labels)
+                .take(n)
+            {
+                f(y, z);
+            }
             self.data.drain(..n * self.n_dims);
             self.labels.drain(..n);
             self.sequences.drain(..n);
