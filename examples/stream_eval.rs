@@ -1,6 +1,7 @@
 //! Scores the daemon's per-stream pipeline in process on a labelled recording.
 //!
-//! `cargo run --release --example stream_eval -- CONFIG CSV LABELS [BACKGROUND_LABEL]`: feeds the
+//! `cargo run --release --example stream_eval -- CONFIG CSV LABELS [BACKGROUND_LABEL] [MODEL]`:
+//! (MODEL: a file of `segment --save-model` the stream starts from, as `daemon --model`) feeds the
 //! CSV through `articulate::stream::run_recording` (as a daemon worker would, then ends the
 //! stream), and scores the events against the runs of LABELS (one integer per frame) other
 //! than BACKGROUND_LABEL (default 1, e.g. actrectut_gesture's NULL): one-to-one matching with
@@ -11,7 +12,7 @@ use std::sync::Arc;
 use articulate::config::Config;
 use articulate::frame::Recording;
 use articulate::metrics::{Span, unit_motion_scores};
-use articulate::stream::run_recording;
+use articulate::stream::run_recording_from;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     // ARTICULATE_LOG=articulate::stream=debug prints every sweep, =trace every settled letter.
@@ -21,6 +22,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         return Err("usage: stream_eval CONFIG CSV LABELS [BACKGROUND_LABEL]".into());
     };
     let background: i64 = rest.first().map_or(Ok(1), |s| s.parse())?;
+    let from_model = match rest.get(1) {
+        Some(path) => Some(articulate::offline::live_model::LiveModel::load(path.as_ref())?.stream),
+        None => None,
+    };
     let config = if config.is_empty() {
         Config::default()
     } else {
@@ -44,7 +49,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             start = t;
         }
     }
-    let run = run_recording(Arc::new(config), 0, &rec)?;
+    let run = run_recording_from(Arc::new(config), 0, &rec, from_model)?;
     let events: Vec<Span> = run.occurrences.iter().map(|o| o.span()).collect();
     let sc = unit_motion_scores(&truth, &events, 0.5);
     let keywords: std::collections::BTreeSet<u32> =

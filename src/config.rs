@@ -389,6 +389,9 @@ pub struct DaemonConfig {
     pub shutdown_linger_s: f64,
     /// A projection written by `articulate fit` used for every stream ("" = fit per stream).
     pub projection: String,
+    /// A model file written by `segment --save-model` every new stream starts from ("" = each
+    /// stream fits its own).
+    pub model: String,
     /// Record ingest and event-emission latency against the frames' capture times and write
     /// their percentiles with the counters (for `articulate bench`; capture times must be
     /// CLOCK_MONOTONIC send times).
@@ -408,6 +411,7 @@ impl Default for DaemonConfig {
             stats_file: String::new(),
             shutdown_linger_s: 0.5,
             projection: String::new(),
+            model: String::new(),
             latency_stats: false,
         }
     }

@@ -2,7 +2,8 @@
 
 use crate::{
     chunk::ChunkError, config::ConfigError, formats::FormatError, frame::FrameError, ipc::IpcError,
-    model::ModelError, offline::evaluate::EvalError, reduce::ReduceError,
+    model::ModelError, offline::evaluate::EvalError, offline::live_model::LiveModelError,
+    reduce::ReduceError,
 };
 
 /// Any error of the library.
@@ -32,6 +33,9 @@ pub enum Error {
     /// Evaluation inputs.
     #[error(transparent)]
     Eval(#[from] EvalError),
+    /// A live model file (`segment --save-model`).
+    #[error(transparent)]
+    LiveModel(#[from] LiveModelError),
     /// A daemon checkpoint that cannot be used.
     #[error("checkpoint: {message}")]
     Checkpoint {

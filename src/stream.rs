@@ -521,8 +521,22 @@ pub fn run_recording(
     stream_id: u32,
     rec: &crate::frame::Recording,
 ) -> crate::Result<RecordingRun> {
+    run_recording_from(config, stream_id, rec, None)
+}
+
+/// [`run_recording`] for a stream that starts from `start` (a model file's state, as `daemon
+/// --model` starts its streams), or new with `None`.
+pub fn run_recording_from(
+    config: Arc<Config>,
+    stream_id: u32,
+    rec: &crate::frame::Recording,
+    start: Option<StreamModelState>,
+) -> crate::Result<RecordingRun> {
     let period_ns = 1e9 / config.keywords.frame_rate_hz;
-    let mut model = StreamModel::new(config, stream_id, rec.n_dims, None)?;
+    let mut model = match start {
+        Some(state) => StreamModel::restore(config, stream_id, rec.n_dims, state)?,
+        None => StreamModel::new(config, stream_id, rec.n_dims, None)?,
+    };
     let (mut out, mut values) = (Vec::new(), vec![0f32; rec.n_dims]);
     for t in 0..rec.n_frames() {
         for (v, x) in values.iter_mut().zip(rec.frame(t)) {
@@ -632,19 +646,27 @@ impl Stage for StreamModel {
     }
 }
 
-/// The daemon's stage factory: a [`StreamModel`] per stream, sharing a loaded projection if any,
-/// or continuing from a checkpoint's [`StreamModelState`].
-pub fn factory(config: Arc<Config>, projection: Option<Projection>) -> StageFactory {
+/// The daemon's stage factory: a [`StreamModel`] per stream, continuing from a checkpoint's
+/// [`StreamModelState`], else starting from `start` (a model file, `daemon --model`) if given,
+/// else new with the loaded projection if any.
+pub fn factory(
+    config: Arc<Config>,
+    projection: Option<Projection>,
+    start: Option<StreamModelState>,
+) -> StageFactory {
     Arc::new(move |id, n_values, saved| {
-        let model = match saved {
-            Some(value) => {
+        let model = match (saved, &start) {
+            (Some(value), _) => {
                 let state: StreamModelState =
                     serde_json::from_value(value).map_err(|e| crate::Error::Checkpoint {
                         message: format!("stream {id}: not a stream state: {e}"),
                     })?;
                 StreamModel::restore(config.clone(), id, n_values, state)?
             }
-            None => StreamModel::new(config.clone(), id, n_values, projection.clone())?,
+            (None, Some(state)) => {
+                StreamModel::restore(config.clone(), id, n_values, state.clone())?
+            }
+            (None, None) => StreamModel::new(config.clone(), id, n_values, projection.clone())?,
         };
         Ok(Box::new(model) as Box<dyn Stage>)
     })

@@ -149,6 +149,12 @@ impl Memory {
         self.counts.last = Some(z);
     }
 
+    /// Ends a sequence: the next absorbed frame starts a new one (an initial state, not a
+    /// transition from this sequence's last frame).
+    pub fn end_sequence(&mut self) {
+        self.counts.last = None;
+    }
+
     /// Multiplies every count and statistic by `factor` (in (0, 1]).
     pub fn decay(&mut self, factor: f64) {
         if factor == 1.0 {

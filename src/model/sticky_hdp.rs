@@ -310,6 +310,13 @@ impl StickyHdpHmm {
         }
     }
 
+    /// Ends the sequence memory absorbs (see [`Memory::end_sequence`]).
+    pub fn end_memory_sequence(&mut self) {
+        if let Some(m) = &mut self.memory {
+            m.end_sequence();
+        }
+    }
+
     /// Multiplies memory by `factor` (its decay over the frames since the last call).
     pub fn decay_memory(&mut self, factor: f64) {
         if let Some(m) = &mut self.memory {

@@ -17,6 +17,7 @@ mod demo;
 mod eval;
 mod fit;
 mod input_args;
+mod keywords;
 mod listen;
 mod replay;
 mod segment;
@@ -51,6 +52,8 @@ enum Command {
     Bench(bench::Args),
     /// Score a segmentation against ground truth (labels, unit-motion events, words).
     Eval(eval::EvalArgs),
+    /// Lists the keywords (unit motions) of a model file written by `segment --save-model`.
+    Keywords(keywords::Args),
 }
 
 fn run() -> anyhow::Result<ExitCode> {
@@ -67,6 +70,7 @@ fn run() -> anyhow::Result<ExitCode> {
         Command::Chunk(args) => chunk::run(args),
         Command::Bench(a) => bench::run(&a),
         Command::Eval(args) => eval::run(args),
+        Command::Keywords(a) => keywords::run(&a),
     }
 }
 

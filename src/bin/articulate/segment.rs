@@ -8,6 +8,7 @@ use anyhow::Context;
 use articulate::config::{Config, ModelKind};
 use articulate::frame::read_all_with;
 use articulate::offline::evaluate::{read_labels, score_recordings};
+use articulate::offline::live_model::LiveModel;
 use articulate::offline::report::{ChunkerReport, ReportInput, write_report};
 use articulate::offline::segment::segment;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -55,6 +56,10 @@ pub struct SegmentArgs {
     /// Write one unit-motion event per keyword occurrence (JSON Lines, DESIGN.md event format).
     #[arg(long)]
     pub events_out: Option<PathBuf>,
+    /// Write a live model for `daemon --model` (sticky-hdp only): the reduction, the fitted
+    /// states with every frame in their memory, the lexicon and the keywords with their ids.
+    #[arg(long, value_name = "M.json")]
+    pub save_model: Option<PathBuf>,
     /// How input files become frames.
     #[command(flatten)]
     pub input: InputArgs,
@@ -110,6 +115,10 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
     if let Some(path) = &args.events_out {
         std::fs::write(path, result.chunking.events_jsonl())
             .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    if let Some(path) = &args.save_model {
+        let mut rng = articulate::rng::child(config.sampler.seed, 2);
+        LiveModel::of_fit(&recordings, &result, &config, &mut rng)?.save(path)?;
     }
     let truth = match &args.truth_dir {
         Some(dir) => recordings
