@@ -353,6 +353,25 @@ impl StreamChunker {
             if p < self.reported.len() && self.reported[p].0 < b {
                 continue;
             }
+            let letters = self.word_symbols(s, e);
+            let known = self.registry.get(&letters).copied();
+            if known.is_none() {
+                let parts = registered_parts(&self.registry, &letters);
+                if !parts.is_empty() {
+                    for (i0, i1, id) in parts {
+                        self.reported.insert(p, (a + i0 as u64, a + i1 as u64));
+                        p += 1;
+                        events.push(KeywordEvent {
+                            keyword: id,
+                            letters: letters[i0..i1].to_vec(),
+                            start_letter: a + i0 as u64,
+                            start_frame: self.spans[s + i0].0,
+                            end_frame: self.spans[s + i1 - 1].1,
+                        });
+                    }
+                    continue;
+                }
+            }
             let (d, is_keyword) = durations
                 .get_mut(&dense[s..e])
                 .expect("every word is counted");
@@ -361,9 +380,8 @@ impl StreamChunker {
             if !is_keyword {
                 continue;
             }
-            let letters = self.word_symbols(s, e);
-            let id = match self.registry.get(&letters) {
-                Some(&id) => id,
+            let id = match known {
+                Some(id) => id,
                 None if self.registry.len() < self.chunker.max_keywords => {
                     let id = self.next_id;
                     self.next_id += 1;
@@ -585,6 +603,37 @@ impl StreamChunker {
     pub fn dl_total(&self) -> f64 {
         self.seg.lexicon().dl_total()
     }
+}
+
+/// A word that is not a keyword but holds keywords of the registry, each with at most one
+/// letter of context: `(start, end, id)` of those keywords (word-relative letter indices,
+/// disjoint, in order), longest first when they compete; empty when more letters than keywords
+/// are left over. A known unit motion performed with a neighbouring letter (a filler run the
+/// chunker joined to it) is reported under the id it has, not as a new keyword.
+fn registered_parts(
+    registry: &BTreeMap<Vec<u32>, u32>,
+    letters: &[u32],
+) -> Vec<(usize, usize, u32)> {
+    let n = letters.len();
+    let mut covered = vec![false; n];
+    let mut parts = Vec::new();
+    for len in (1..n).rev() {
+        for i in 0..=n - len {
+            if covered[i..i + len].iter().any(|&c| c) {
+                continue;
+            }
+            if let Some(&id) = registry.get(&letters[i..i + len]) {
+                covered[i..i + len].iter_mut().for_each(|c| *c = true);
+                parts.push((i, i + len, id));
+            }
+        }
+    }
+    let uncovered = covered.iter().filter(|&&c| !c).count();
+    if uncovered > parts.len() {
+        parts.clear();
+    }
+    parts.sort_unstable();
+    parts
 }
 
 #[cfg(test)]
