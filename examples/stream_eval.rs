@@ -10,7 +10,8 @@ use std::sync::Arc;
 
 use articulate::config::Config;
 use articulate::frame::Recording;
-use articulate::metrics::{Span, unit_motion_scores};
+use articulate::metrics::{Span, unit_motion_runs, unit_motion_scores};
+use articulate::offline::evaluate::read_labels;
 use articulate::stream::run_recording;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -27,23 +28,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         Config::load(config.as_ref())?
     };
     let rec = Recording::read(csv.as_ref())?;
-    let labels: Vec<i64> = std::fs::read_to_string(labels)?
-        .lines()
-        .map(|l| l.trim().parse())
-        .collect::<Result<_, _>>()?;
-    let mut truth = Vec::new();
-    let mut start = 0;
-    for t in 1..=labels.len() {
-        if t == labels.len() || labels[t] != labels[start] {
-            if labels[start] != background {
-                truth.push(Span {
-                    start: start as u64,
-                    end: t as u64,
-                });
-            }
-            start = t;
-        }
-    }
+    let truth: Vec<Span> = unit_motion_runs(&read_labels(labels.as_ref())?, Some(background))
+        .into_iter()
+        .map(|(span, _)| span)
+        .collect();
     let run = run_recording(Arc::new(config), 0, &rec)?;
     let events: Vec<Span> = run.occurrences.iter().map(|o| o.span()).collect();
     let sc = unit_motion_scores(&truth, &events, 0.5);

@@ -419,6 +419,35 @@ pub fn concordance_rate(a: Span, b: Span) -> f64 {
     2.0 * overlap as f64 / total as f64
 }
 
+/// Runs of equal labels: (start, end exclusive, label), in order.
+pub fn label_runs<T: Copy + PartialEq>(z: &[T]) -> Vec<(usize, usize, T)> {
+    let mut out = Vec::new();
+    let mut start = 0;
+    for t in 1..=z.len() {
+        if t == z.len() || z[t] != z[start] {
+            out.push((start, t, z[start]));
+            start = t;
+        }
+    }
+    out
+}
+
+/// The true unit motions of a per-frame labelling: each maximal run of equal labels other than
+/// `background` (every run when `None`), as its frames and its class (the label).
+pub fn unit_motion_runs(labels: &[i64], background: Option<i64>) -> Vec<(Span, i64)> {
+    label_runs(labels)
+        .into_iter()
+        .filter(|&(_, _, label)| Some(label) != background)
+        .map(|(start, end, label)| {
+            let span = Span {
+                start: start as u64,
+                end: end as u64,
+            };
+            (span, label)
+        })
+        .collect()
+}
+
 /// One event matched to one true segment.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct SpanMatch {
@@ -554,5 +583,22 @@ mod unit_motion_tests {
         assert_eq!(unit_motion_scores(&truth, &events, 0.99).matched, 1);
         let none = unit_motion_scores(&truth, &[], 0.5);
         assert_eq!((none.precision, none.recall, none.f), (0.0, 0.0, 0.0));
+    }
+
+    #[test]
+    fn runs_other_than_background_with_their_class() {
+        let z = [1, 1, 2, 2, 3, 1, 1, 2];
+        assert_eq!(
+            unit_motion_runs(&z, Some(1)),
+            [(sp(2, 4), 2), (sp(4, 5), 3), (sp(7, 8), 2)]
+        );
+        assert_eq!(unit_motion_runs(&z, None).len(), 5);
+        assert_eq!(unit_motion_runs(&z, Some(9)).len(), 5);
+        assert!(unit_motion_runs(&[], None).is_empty());
+        assert_eq!(
+            label_runs(&[1, 1, 2, 2, 2, 1]),
+            [(0, 2, 1), (2, 5, 2), (5, 6, 1)]
+        );
+        assert!(label_runs::<u32>(&[]).is_empty());
     }
 }

@@ -14,7 +14,7 @@ use std::fmt::Write as _;
 use std::io::Write;
 
 use crate::chunk::{ChunkResult, Keyword};
-use crate::metrics::{Confusion, max_weight_matching};
+use crate::metrics::{Confusion, label_runs, max_weight_matching};
 use crate::offline::evaluate::score_recordings;
 use crate::offline::segment::Segmentation;
 
@@ -355,19 +355,6 @@ fn heat_map(pi: &[Vec<f64>], states: &[usize]) -> String {
     s
 }
 
-/// Runs of equal labels: (start, end exclusive, label).
-fn runs<T: Copy + PartialEq>(z: &[T]) -> Vec<(usize, usize, T)> {
-    let mut out = Vec::new();
-    let mut start = 0;
-    for t in 1..=z.len() {
-        if t == z.len() || z[t] != z[start] {
-            out.push((start, t, z[start]));
-            start = t;
-        }
-    }
-    out
-}
-
 /// Colours: each state in use gets a palette entry in order; each true label the colour of its
 /// matched state (or `None`, drawn hatched).
 struct Colours {
@@ -455,7 +442,7 @@ fn timeline(
             tx = x + ww / 2.0
         );
     }
-    for (a, b, k) in runs(z) {
+    for (a, b, k) in label_runs(z) {
         let fill = colours.of_state(k as usize);
         let _ = write!(
             s,
@@ -465,7 +452,7 @@ fn timeline(
         );
     }
     if let Some(t) = truth {
-        for (a, b, label) in runs(t) {
+        for (a, b, label) in label_runs(t) {
             let fill = colours
                 .of_truth(label)
                 .map_or_else(|| "url(#hatch)".to_string(), str::to_string);
@@ -864,9 +851,7 @@ mod tests {
     }
 
     #[test]
-    fn runs_and_escaping() {
-        assert_eq!(runs(&[1, 1, 2, 2, 2, 1]), [(0, 2, 1), (2, 5, 2), (5, 6, 1)]);
-        assert!(runs::<u32>(&[]).is_empty());
+    fn escaping() {
         assert_eq!(esc("a<b & \"c\">"), "a&lt;b &amp; &quot;c&quot;&gt;");
     }
 }
