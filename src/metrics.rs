@@ -536,6 +536,130 @@ pub fn unit_motion_scores(truth: &[Span], events: &[Span], min_rc: f64) -> UnitM
     }
 }
 
+// ---- Identity-aware unit-motion score: does a keyword name one kind of motion? ----
+//
+// The score above counts an event whenever it matches a true unit motion, whatever its keyword.
+// With classes on the true unit motions (e.g. the gesture of each repetition), each keyword is
+// mapped to the class most of its matched events' runs have, and a match counts as labelled
+// correct only when its run has its keyword's class. A method that gives every repetition a
+// fresh keyword, or one keyword to everything, scores well above and badly here.
+
+/// The keywords mapped to one true class, and how many of its runs they found.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ClassKeywords {
+    /// The class (a true label).
+    pub class: i64,
+    /// True runs of the class.
+    pub n_runs: usize,
+    /// Its runs matched by an event whose keyword maps to this class.
+    pub n_correct: usize,
+    /// Keyword ids mapped to this class, ascending (empty when none is).
+    pub keywords: Vec<u32>,
+}
+
+/// Identity-aware unit-motion scores of keyword events against classed true runs.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct LabelledUnitMotionScore {
+    /// The any-keyword score: an event counts when it matches a true run, whatever its keyword
+    /// ([`unit_motion_scores`]); its matches are the pairs the labelled score judges.
+    pub any_keyword: UnitMotionScore,
+    /// Labelled P/R/F: `correct` = matches whose run has the class of the event's keyword,
+    /// `predicted` = events, `gold` = true runs.
+    pub labelled: Prf,
+    /// Labelled correct / matched (0 without a match): how often a matched event's keyword names
+    /// its run's class.
+    pub purity: f64,
+    /// Classes with at least one labelled-correct match.
+    pub n_classes_covered: usize,
+    /// Distinct classes of the true runs.
+    pub n_classes: usize,
+    /// Mean number of keywords mapped to a covered class (0 when none is covered); 1 when each
+    /// kind of motion has one keyword.
+    pub keywords_per_class: f64,
+    /// Distinct keyword ids of the events (matched or not).
+    pub n_keywords: usize,
+    /// Keywords with at least one matched event, i.e. mapped to a class.
+    pub n_keywords_mapped: usize,
+    /// Every class of the true runs, ascending.
+    pub classes: Vec<ClassKeywords>,
+}
+
+/// Scores keyword events against true runs with classes, at concordance `min_rc`.
+///
+/// The matching is [`unit_motion_scores`]'. Each keyword with a matched event maps to the class
+/// that most of its matched events' runs have (ties: the smaller class); a match is labelled
+/// correct when its run's class is its keyword's. Keywords without a match map to no class.
+pub fn labelled_unit_motion_scores(
+    truth: &[(Span, i64)],
+    events: &[(Span, u32)],
+    min_rc: f64,
+) -> LabelledUnitMotionScore {
+    let truth_spans: Vec<Span> = truth.iter().map(|&(s, _)| s).collect();
+    let event_spans: Vec<Span> = events.iter().map(|&(s, _)| s).collect();
+    let any_keyword = unit_motion_scores(&truth_spans, &event_spans, min_rc);
+    // votes[keyword][class]: the keyword's matched events on runs of the class.
+    let mut votes: BTreeMap<u32, BTreeMap<i64, usize>> = BTreeMap::new();
+    for m in &any_keyword.matches {
+        *votes
+            .entry(events[m.event].1)
+            .or_default()
+            .entry(truth[m.segment].1)
+            .or_default() += 1;
+    }
+    let class_of: BTreeMap<u32, i64> = votes
+        .iter()
+        .filter_map(|(&k, by_class)| {
+            by_class
+                .iter()
+                .max_by_key(|&(&c, &n)| (n, std::cmp::Reverse(c)))
+                .map(|(&c, _)| (k, c))
+        })
+        .collect();
+    let mut classes: BTreeMap<i64, ClassKeywords> = BTreeMap::new();
+    for &(_, class) in truth {
+        classes
+            .entry(class)
+            .or_insert(ClassKeywords {
+                class,
+                n_runs: 0,
+                n_correct: 0,
+                keywords: Vec::new(),
+            })
+            .n_runs += 1;
+    }
+    let mut correct = 0;
+    for m in &any_keyword.matches {
+        let class = truth[m.segment].1;
+        if class_of[&events[m.event].1] == class {
+            correct += 1;
+            classes.get_mut(&class).expect("a run's class").n_correct += 1;
+        }
+    }
+    for (&k, c) in &class_of {
+        classes.get_mut(c).expect("a run's class").keywords.push(k);
+    }
+    let n_classes_covered = classes.values().filter(|c| c.n_correct > 0).count();
+    let ratio = |a: usize, b: usize| if b == 0 { 0.0 } else { a as f64 / b as f64 };
+    let n_keywords = events
+        .iter()
+        .map(|&(_, k)| k)
+        .collect::<std::collections::BTreeSet<u32>>()
+        .len();
+    LabelledUnitMotionScore {
+        labelled: Prf::from_counts(correct, events.len(), truth.len()),
+        purity: ratio(correct, any_keyword.matched),
+        n_classes_covered,
+        n_classes: classes.len(),
+        // A keyword's class holds at least one of its matches, which is labelled correct, so
+        // every mapped keyword sits on a covered class.
+        keywords_per_class: ratio(class_of.len(), n_classes_covered),
+        n_keywords,
+        n_keywords_mapped: class_of.len(),
+        classes: classes.into_values().collect(),
+        any_keyword,
+    }
+}
+
 #[cfg(test)]
 mod unit_motion_tests {
     use super::*;
@@ -585,6 +709,14 @@ mod unit_motion_tests {
         assert_eq!((none.precision, none.recall, none.f), (0.0, 0.0, 0.0));
     }
 
+    fn runs(classes: &[(u64, u64, i64)]) -> Vec<(Span, i64)> {
+        classes.iter().map(|&(a, b, c)| (sp(a, b), c)).collect()
+    }
+
+    fn events(keywords: &[(u64, u64, u32)]) -> Vec<(Span, u32)> {
+        keywords.iter().map(|&(a, b, k)| (sp(a, b), k)).collect()
+    }
+
     #[test]
     fn runs_other_than_background_with_their_class() {
         let z = [1, 1, 2, 2, 3, 1, 1, 2];
@@ -600,5 +732,123 @@ mod unit_motion_tests {
             [(0, 2, 1), (2, 5, 2), (5, 6, 1)]
         );
         assert!(label_runs::<u32>(&[]).is_empty());
+    }
+
+    #[test]
+    fn keywords_map_to_their_majority_class() {
+        // Classes 2 (runs A, C, E), 3 (B, D) and 5 (F, never found).
+        let truth = runs(&[
+            (0, 10, 2),   // A
+            (10, 20, 3),  // B
+            (20, 30, 2),  // C
+            (30, 40, 3),  // D
+            (50, 60, 2),  // E
+            (90, 100, 5), // F
+        ]);
+        // Keyword 7 matches A, C (class 2) and D (class 3): it maps to 2, so D is matched but not
+        // labelled correct. Keyword 8 matches B (3), keyword 9 matches E (2): class 2 has two
+        // keywords. Keyword 4's event overlaps no run.
+        let ev = events(&[
+            (30, 40, 7),
+            (0, 10, 7),
+            (10, 19, 8),
+            (20, 30, 7),
+            (51, 60, 9),
+            (70, 80, 4),
+        ]);
+        let s = labelled_unit_motion_scores(&truth, &ev, 0.5);
+        assert_eq!(s.any_keyword.matched, 5);
+        assert!((s.any_keyword.precision - 5.0 / 6.0).abs() < 1e-15);
+        assert!((s.any_keyword.recall - 5.0 / 6.0).abs() < 1e-15);
+        assert_eq!(
+            (s.labelled.correct, s.labelled.predicted, s.labelled.gold),
+            (4, 6, 6)
+        );
+        assert!((s.labelled.precision - 4.0 / 6.0).abs() < 1e-15);
+        assert!((s.labelled.recall - 4.0 / 6.0).abs() < 1e-15);
+        assert!((s.labelled.f - 4.0 / 6.0).abs() < 1e-15);
+        assert!((s.purity - 0.8).abs() < 1e-15);
+        assert_eq!((s.n_classes_covered, s.n_classes), (2, 3));
+        assert_eq!((s.n_keywords, s.n_keywords_mapped), (4, 3));
+        assert!((s.keywords_per_class - 1.5).abs() < 1e-15);
+        let per_class: Vec<(i64, usize, usize, &[u32])> = s
+            .classes
+            .iter()
+            .map(|c| (c.class, c.n_runs, c.n_correct, c.keywords.as_slice()))
+            .collect();
+        assert_eq!(
+            per_class,
+            [
+                (2, 3, 3, &[7, 9][..]),
+                (3, 2, 1, &[8][..]),
+                (5, 1, 0, &[][..])
+            ]
+        );
+        // The same events without their keywords' identity: all one keyword maps everything
+        // to class 2 (3 matches against 2), so only the class-2 matches count.
+        let one: Vec<(Span, u32)> = ev.iter().map(|&(s, _)| (s, 0)).collect();
+        let s = labelled_unit_motion_scores(&truth, &one, 0.5);
+        assert_eq!((s.labelled.correct, s.n_classes_covered), (3, 1));
+        assert!((s.purity - 0.6).abs() < 1e-15);
+        assert_eq!(s.keywords_per_class, 1.0);
+    }
+
+    #[test]
+    fn ties_go_to_the_smaller_class() {
+        // Keyword 1 matches one run of class 3 (first in time) and one of class -2: it maps to
+        // -2. Keyword 6 ties between 4 and 3 and maps to 3.
+        let truth = runs(&[(0, 10, 3), (10, 20, -2), (20, 30, 4), (30, 40, 3)]);
+        let ev = events(&[(0, 10, 1), (10, 20, 1), (20, 30, 6), (30, 40, 6)]);
+        let s = labelled_unit_motion_scores(&truth, &ev, 0.5);
+        assert_eq!(s.any_keyword.matched, 4);
+        assert_eq!(s.labelled.correct, 2);
+        let keywords: Vec<(i64, Vec<u32>)> = s
+            .classes
+            .iter()
+            .map(|c| (c.class, c.keywords.clone()))
+            .collect();
+        assert_eq!(keywords, [(-2, vec![1]), (3, vec![6]), (4, vec![])]);
+        assert!((s.purity - 0.5).abs() < 1e-15);
+        // Nothing to score: zeros, not NaN.
+        let none = labelled_unit_motion_scores(&truth, &[], 0.5);
+        assert_eq!(
+            (none.purity, none.keywords_per_class, none.labelled.f),
+            (0.0, 0.0, 0.0)
+        );
+        assert_eq!((none.n_classes, none.n_keywords), (3, 0));
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn labelled_counts_are_bounded_and_keyword_names_do_not_matter(
+            truth in proptest::collection::vec((0u64..6, 1u64..12, 0i64..4), 0..12),
+            ev in proptest::collection::vec((0u64..80, 1u64..12, 0u32..5), 0..12),
+        ) {
+            // Runs laid end to end; events anywhere.
+            let mut t = 0;
+            let truth: Vec<(Span, i64)> = truth.iter().map(|&(gap, len, c)| {
+                t += gap;
+                let s = sp(t, t + len);
+                t += len;
+                (s, c)
+            }).collect();
+            let ev: Vec<(Span, u32)> = ev.iter().map(|&(a, len, k)| (sp(a, a + len), k)).collect();
+            let s = labelled_unit_motion_scores(&truth, &ev, 0.5);
+            proptest::prop_assert!(s.labelled.correct <= s.any_keyword.matched);
+            // Each mapped keyword has a labelled-correct match of its own.
+            proptest::prop_assert!(s.labelled.correct >= s.n_keywords_mapped);
+            proptest::prop_assert_eq!(s.classes.iter().map(|c| c.n_correct).sum::<usize>(), s.labelled.correct);
+            proptest::prop_assert!(s.n_classes_covered <= s.n_keywords_mapped);
+            proptest::prop_assert_eq!(s.any_keyword.clone(), unit_motion_scores(
+                &truth.iter().map(|&(s, _)| s).collect::<Vec<_>>(),
+                &ev.iter().map(|&(s, _)| s).collect::<Vec<_>>(),
+                0.5,
+            ));
+            // An injective renaming of the keywords changes no count.
+            let renamed: Vec<(Span, u32)> = ev.iter().map(|&(s, k)| (s, 100 - 3 * k)).collect();
+            let r = labelled_unit_motion_scores(&truth, &renamed, 0.5);
+            proptest::prop_assert_eq!(r.labelled, s.labelled);
+            proptest::prop_assert_eq!((r.n_classes_covered, r.n_keywords), (s.n_classes_covered, s.n_keywords));
+        }
     }
 }
