@@ -7,7 +7,10 @@
 //!   protocol of Fox et al.) and per file (each file matched on its own).
 //! - Unit motions: events (JSON Lines with `start_frame`/`end_frame`) against true segments
 //!   (`{"segments":[{"start":..,"end":..}]}`) by the seed study's concordance rate
-//!   ([`unit_motion_scores`]).
+//!   ([`unit_motion_scores`]); or keyword events (with `keyword`) against the runs of a labels
+//!   file other than a background label, each run classed by its label: the same score and the
+//!   identity-aware one, where a match counts only when the event's keyword maps to its run's
+//!   class ([`labelled_unit_motion_scores`]).
 //! - Words: a predicted word segmentation against gold words, boundary and token
 //!   precision/recall/F ([`boundary_prf`], [`token_prf`]), documents one per line.
 
@@ -18,7 +21,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::chunk::TextFormat;
 use crate::metrics::{
-    Confusion, Prf, Span, UnitMotionScore, boundary_prf, token_prf, unit_motion_scores,
+    Confusion, LabelledUnitMotionScore, Prf, Span, UnitMotionScore, boundary_prf,
+    labelled_unit_motion_scores, token_prf, unit_motion_runs, unit_motion_scores,
     word_ends_of_spaced,
 };
 
@@ -316,15 +320,17 @@ pub fn read_segments(path: &Path) -> Result<Vec<Span>, EvalError> {
         .collect()
 }
 
+/// The fields of an event line that scoring reads (`segment --events-out` and the daemon's
+/// `events_jsonl` both write `keyword`).
 #[derive(Deserialize)]
 struct EventLine {
     start_frame: u64,
     end_frame: u64,
+    keyword: Option<u32>,
 }
 
-/// Reads unit-motion events from JSON Lines (`segment --events-out`, `listen --json`): each
-/// non-blank line an object with at least `start_frame` and `end_frame` (end exclusive).
-pub fn read_events(path: &Path) -> Result<Vec<Span>, EvalError> {
+/// Each event of a JSON Lines file with its 1-based line, its frames and its keyword if given.
+fn read_event_lines(path: &Path) -> Result<Vec<(usize, Span, Option<u32>)>, EvalError> {
     let text = read_text(path)?;
     let mut out = Vec::new();
     for (i, line) in text.lines().enumerate() {
@@ -336,9 +342,19 @@ pub fn read_events(path: &Path) -> Result<Vec<Span>, EvalError> {
             line: i + 1,
             message: format!("expected an event object with start_frame and end_frame: {e}"),
         })?;
-        out.push(checked_span(path, i + 1, e.start_frame, e.end_frame)?);
+        let span = checked_span(path, i + 1, e.start_frame, e.end_frame)?;
+        out.push((i + 1, span, e.keyword));
     }
     Ok(out)
+}
+
+/// Reads unit-motion events from JSON Lines (`segment --events-out`, `listen --json`): each
+/// non-blank line an object with at least `start_frame` and `end_frame` (end exclusive).
+pub fn read_events(path: &Path) -> Result<Vec<Span>, EvalError> {
+    Ok(read_event_lines(path)?
+        .into_iter()
+        .map(|(_, span, _)| span)
+        .collect())
 }
 
 /// Reads both files and scores the events against the segments.
@@ -350,6 +366,47 @@ pub fn evaluate_events(
     let truth = read_segments(segments)?;
     let found = read_events(events)?;
     Ok(unit_motion_scores(&truth, &found, min_rc))
+}
+
+/// Reads per-frame labels and keyword events and scores the events against the runs of labels
+/// other than `background` ([`unit_motion_runs`]), with and without the keywords' identity
+/// ([`labelled_unit_motion_scores`]). Every event needs a `keyword` and must end within the
+/// labelled frames.
+pub fn evaluate_labelled_events(
+    labels: &Path,
+    background: Option<i64>,
+    events: &Path,
+    min_rc: f64,
+) -> Result<LabelledUnitMotionScore, EvalError> {
+    let frames = read_labels(labels)?;
+    let truth = unit_motion_runs(&frames, background);
+    let found = read_event_lines(events)?
+        .into_iter()
+        .map(|(line, span, keyword)| {
+            let parse_error = |message: String| EvalError::Parse {
+                path: events.to_path_buf(),
+                line,
+                message,
+            };
+            let keyword = keyword.ok_or_else(|| {
+                parse_error(
+                    "the event has no keyword id (\"keyword\"): scoring against labels needs one"
+                        .into(),
+                )
+            })?;
+            if span.end > frames.len() as u64 {
+                return Err(parse_error(format!(
+                    "event [{}, {}) ends after the {} frames of {}",
+                    span.start,
+                    span.end,
+                    frames.len(),
+                    labels.display()
+                )));
+            }
+            Ok((span, keyword))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(labelled_unit_motion_scores(&truth, &found, min_rc))
 }
 
 /// One document of a word-segmented file (the output formats of `articulate chunk`: chars with

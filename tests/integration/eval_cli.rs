@@ -134,6 +134,208 @@ fn unit_motion_events_by_concordance_rate() {
     assert_eq!(out.status.code(), Some(2));
 }
 
+/// One event line as `segment --events-out` writes it.
+fn event(keyword: u32, start: u64, end: u64) -> String {
+    format!(
+        "{{\"stream\":0,\"keyword\":{keyword},\"letters\":[3],\"start_frame\":{start},\"end_frame\":{end},\"start_ns\":0,\"end_ns\":0}}\n"
+    )
+}
+
+/// Labels from (label, frames) runs, one per line.
+fn labels_of(runs: &[(i64, usize)]) -> String {
+    runs.iter()
+        .flat_map(|&(label, n)| std::iter::repeat_n(format!("{label}\n"), n))
+        .collect()
+}
+
+#[test]
+fn unit_motion_events_against_labels_by_identity() {
+    let dir = tempfile::tempdir().unwrap();
+    // Background 0 between runs: A [2,8) class 5, B [10,16) class 6, C [18,24) class 5,
+    // D [26,32) class 6, E [34,40) class 7.
+    let l = write(
+        dir.path(),
+        "l.labels",
+        &labels_of(&[
+            (0, 2),
+            (5, 6),
+            (0, 2),
+            (6, 6),
+            (0, 2),
+            (5, 6),
+            (0, 2),
+            (6, 6),
+            (0, 2),
+            (7, 6),
+            (0, 2),
+        ]),
+    );
+    // Keyword 1 on A, C and D: it maps to class 5 (2 votes against 1), D is no labelled match.
+    // Keyword 2 on B (class 6), keyword 3 on E (class 7) in the daemon's format (more
+    // fields), keyword 4 on background only (unmatched).
+    let daemon_line = "{\"stream\":0,\"keyword\":3,\"letters\":[1,2],\"start_frame\":34,\"end_frame\":40,\"start_ns\":1,\"end_ns\":2,\"event\":4,\"publish_ns\":3,\"decided_frame\":41}\n";
+    let events = [
+        event(1, 2, 8),
+        event(2, 10, 16),
+        event(1, 18, 23),
+        event(1, 26, 32),
+        daemon_line.to_string(),
+        event(4, 40, 42),
+    ]
+    .concat();
+    let e = write(dir.path(), "ev.jsonl", &events);
+    let json = stdout_json(&articulate(&[
+        "eval",
+        "--events",
+        &e,
+        "--truth",
+        &l,
+        "--background",
+        "0",
+        "--json",
+    ]));
+    let any = &json["any_keyword"];
+    assert_eq!(
+        (any["events"].as_u64(), any["segments"].as_u64()),
+        (Some(6), Some(5))
+    );
+    assert_eq!(any["matched"], 5);
+    assert!((any["precision"].as_f64().unwrap() - 5.0 / 6.0).abs() < 1e-12);
+    assert_eq!(any["recall"], 1.0);
+    let lab = &json["labelled"];
+    assert_eq!(lab["correct"], 4);
+    assert!((lab["precision"].as_f64().unwrap() - 4.0 / 6.0).abs() < 1e-12);
+    assert!((lab["recall"].as_f64().unwrap() - 4.0 / 5.0).abs() < 1e-12);
+    let f = 2.0 * (4.0 / 6.0) * (4.0 / 5.0) / (4.0 / 6.0 + 4.0 / 5.0);
+    assert!((lab["f"].as_f64().unwrap() - f).abs() < 1e-12);
+    assert!((json["purity"].as_f64().unwrap() - 0.8).abs() < 1e-12);
+    assert_eq!(
+        (
+            json["n_classes_covered"].as_u64(),
+            json["n_classes"].as_u64()
+        ),
+        (Some(3), Some(3))
+    );
+    assert_eq!(
+        (
+            json["n_keywords"].as_u64(),
+            json["n_keywords_mapped"].as_u64()
+        ),
+        (Some(4), Some(3))
+    );
+    assert_eq!(json["keywords_per_class"], 1.0);
+    assert_eq!(json["classes"][0]["class"], 5);
+    assert_eq!(json["classes"][0]["keywords"], serde_json::json!([1]));
+    assert_eq!(json["classes"][1]["n_correct"], 1);
+    assert_eq!(json["classes"][1]["n_runs"], 2);
+    // Without a background its four runs are unit motions too (class 0), and keyword 4's
+    // event [40, 42) now matches the last one exactly: class 0 is covered.
+    let json = stdout_json(&articulate(&[
+        "eval", "--events", &e, "--truth", &l, "--json",
+    ]));
+    assert_eq!(json["any_keyword"]["segments"], 11);
+    assert_eq!(
+        (
+            json["n_classes"].as_u64(),
+            json["n_classes_covered"].as_u64()
+        ),
+        (Some(4), Some(4))
+    );
+    // The table names both scores.
+    let out = articulate(&["eval", "--events", &e, "--truth", &l, "--background", "0"]);
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        text.contains("any keyword") && text.contains("0.8333"),
+        "{text}"
+    );
+    assert!(
+        text.contains("labelled") && text.contains("purity 0.8000"),
+        "{text}"
+    );
+    assert!(text.contains("classes covered 3 of 3"), "{text}");
+}
+
+#[test]
+fn labelled_events_bad_input_is_one_line_naming_file_and_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let l = write(
+        dir.path(),
+        "l.labels",
+        &labels_of(&[(0, 2), (5, 6), (0, 2)]),
+    );
+    let fails = |events: &str, extra: &[&str]| -> String {
+        let e = write(dir.path(), "ev.jsonl", events);
+        let mut args = vec!["eval", "--events", &e, "--truth", &l];
+        args.extend_from_slice(extra);
+        let out = articulate(&args);
+        assert_eq!(out.status.code(), Some(2), "{events}");
+        let err = String::from_utf8(out.stderr).unwrap();
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(err.starts_with("error: "), "{err}");
+        err
+    };
+    let no_keyword = [
+        event(1, 2, 8),
+        "{\"start_frame\":2,\"end_frame\":8}\n".into(),
+    ]
+    .concat();
+    let err = fails(&no_keyword, &[]);
+    assert!(
+        err.contains("ev.jsonl:2: the event has no keyword id"),
+        "{err}"
+    );
+    // The labels cover frames 0..10.
+    let err = fails(&event(1, 8, 11), &[]);
+    assert!(
+        err.contains("ev.jsonl:1: event [8, 11) ends after the 10 frames of"),
+        "{err}"
+    );
+    assert!(err.contains("l.labels"), "{err}");
+    let err = fails(
+        &[event(1, 2, 8), "\n{\"start_frame\":2,".into()].concat(),
+        &[],
+    );
+    assert!(
+        err.contains("ev.jsonl:3: expected an event object"),
+        "{err}"
+    );
+    let err = fails(&event(1, 2, 8), &["--truth", "missing.labels"]);
+    assert!(
+        err.contains("--events takes one --truth labels file, not 2"),
+        "{err}"
+    );
+    let bad_labels = write(dir.path(), "bad.labels", "0\n5\nfive\n");
+    let e = write(dir.path(), "ev.jsonl", &event(1, 2, 8));
+    for (truth, needle) in [
+        (
+            bad_labels.as_str(),
+            "bad.labels:3: expected one integer label per line",
+        ),
+        ("/nonexistent/x.labels", "cannot read /nonexistent/x.labels"),
+    ] {
+        let out = articulate(&["eval", "--events", &e, "--truth", truth]);
+        assert_eq!(out.status.code(), Some(2));
+        let err = String::from_utf8(out.stderr).unwrap();
+        assert!(err.contains(needle) && err.lines().count() == 1, "{err}");
+    }
+    // --background belongs to the labels file, and --truth-segments takes no --truth.
+    let s = write(
+        dir.path(),
+        "s.json",
+        r#"{"segments":[{"start":2,"end":8}]}"#,
+    );
+    for extra in [["--background", "0"], ["--truth", l.as_str()]] {
+        let out = articulate(
+            &[
+                &["eval", "--events", &e, "--truth-segments", &s][..],
+                &extra[..],
+            ]
+            .concat(),
+        );
+        assert_eq!(out.status.code(), Some(2));
+    }
+}
+
 #[test]
 fn words_boundary_and_token_scores() {
     let dir = tempfile::tempdir().unwrap();

@@ -50,6 +50,14 @@ enum Command {
     /// Measures latency and throughput over real iceoryx2 processes (table, or JSON).
     Bench(bench::Args),
     /// Score a segmentation against ground truth (labels, unit-motion events, words).
+    ///
+    /// Exactly one kind per call. Events against --truth-segments: one-to-one matching by
+    /// concordance rate, an event counts whatever its keyword. Events against a --truth labels
+    /// file (the true unit motions are its runs of labels other than --background, classed by
+    /// label): that score, and the labelled one, where each keyword maps to the class most of its
+    /// matched events' runs have (ties: the smaller class) and a match counts only when its run
+    /// has its keyword's class: labelled P/R/F, purity (labelled correct / matched), classes
+    /// covered, keywords per covered class.
     Eval(eval::EvalArgs),
 }
 
