@@ -4,13 +4,14 @@
 //! CSV through `articulate::stream::run_recording` (as a daemon worker would, then ends the
 //! stream), and scores the events against the runs of LABELS (one integer per frame) other
 //! than BACKGROUND_LABEL (default 1, e.g. actrectut_gesture's NULL): one-to-one matching with
-//! concordance >= 0.5 (`metrics::unit_motion_scores`).
+//! concordance >= 0.5, with any keyword and by identity (`metrics::labelled_unit_motion_scores`,
+//! as `articulate eval --events --truth`).
 
 use std::sync::Arc;
 
 use articulate::config::Config;
 use articulate::frame::Recording;
-use articulate::metrics::{Span, unit_motion_runs, unit_motion_scores};
+use articulate::metrics::{Span, labelled_unit_motion_scores, unit_motion_runs};
 use articulate::offline::evaluate::read_labels;
 use articulate::stream::run_recording;
 
@@ -28,21 +29,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         Config::load(config.as_ref())?
     };
     let rec = Recording::read(csv.as_ref())?;
-    let truth: Vec<Span> = unit_motion_runs(&read_labels(labels.as_ref())?, Some(background))
-        .into_iter()
-        .map(|(span, _)| span)
-        .collect();
+    let truth = unit_motion_runs(&read_labels(labels.as_ref())?, Some(background));
     let run = run_recording(Arc::new(config), 0, &rec)?;
-    let events: Vec<Span> = run.occurrences.iter().map(|o| o.span()).collect();
-    let sc = unit_motion_scores(&truth, &events, 0.5);
-    let keywords: std::collections::BTreeSet<u32> =
-        run.occurrences.iter().map(|o| o.keyword_id).collect();
+    let events: Vec<(Span, u32)> = run
+        .occurrences
+        .iter()
+        .map(|o| (o.span(), o.keyword_id))
+        .collect();
+    let labelled = labelled_unit_motion_scores(&truth, &events, 0.5);
+    let sc = &labelled.any_keyword;
     eprintln!(
         "{} frames, {} letters, {} events of {} keywords, {} true segments: precision {:.3} recall {:.3} F {:.3} mean r_c {:.2}; {:.2} ms/sweep",
         rec.n_frames(),
         run.stats.letters_settled,
         sc.events,
-        keywords.len(),
+        labelled.n_keywords,
         sc.segments,
         sc.precision,
         sc.recall,
@@ -50,5 +51,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         sc.mean_rc,
         run.stats.sweep_ns as f64 / run.stats.sweeps.max(1) as f64 / 1e6
     );
+    let l = &labelled.labelled;
+    eprintln!(
+        "labelled (each keyword names its majority class): precision {:.3} recall {:.3} F {:.3}; purity {:.3}; classes covered {} of {}; {:.2} keywords per covered class",
+        l.precision,
+        l.recall,
+        l.f,
+        labelled.purity,
+        labelled.n_classes_covered,
+        labelled.n_classes,
+        labelled.keywords_per_class
+    );
+    for c in &labelled.classes {
+        eprintln!(
+            "  class {:>3}: {:>2} of {:>2} runs, keywords {:?}",
+            c.class, c.n_correct, c.n_runs, c.keywords
+        );
+    }
     Ok(())
 }
