@@ -677,6 +677,118 @@ mod tests {
     use super::*;
     use crate::synth::{SynthSpec, Synthetic};
 
+    /// Feeds rows `rows` of `rec` to `model` as a daemon worker would.
+    fn feed(model: &mut StreamModel, rec: &crate::frame::Recording, rows: std::ops::Range<usize>) {
+        let mut out = Vec::new();
+        let mut values = vec![0f32; rec.n_dims];
+        for t in rows {
+            for (v, x) in values.iter_mut().zip(rec.frame(t)) {
+                *v = *x as f32;
+            }
+            let frame =
+                crate::ipc::Frame::new(0, t as u64, t as u64 * 16_666_667, &values).unwrap();
+            model
+                .push(&RingFrame::from_frame(&frame), &mut out)
+                .unwrap();
+        }
+    }
+
+    #[test]
+    fn a_checkpoint_keeps_the_memory_bit_for_bit() {
+        let s = Synthetic::generate(&SynthSpec {
+            seed: 4,
+            ..SynthSpec::default()
+        });
+        let config = Arc::new(Config::default());
+        let mut model = StreamModel::new(config.clone(), 0, s.recording.n_dims, None).unwrap();
+        feed(&mut model, &s.recording, 0..3000);
+        let state = model.state().unwrap();
+        let memory = state.model.as_ref().unwrap().memory.as_ref().unwrap();
+        // Every frame so far is in the saved memory, the evicted ones decayed by at most 50 s of
+        // the 1800 s half-life, the window's at full weight.
+        let mass: f64 = memory.n.iter().sum();
+        let oldest = (-50.0f64 / 1800.0).exp2();
+        assert!(mass <= 3000.0 && mass >= 3000.0 * oldest, "{mass}");
+        let json = serde_json::to_string(&state).unwrap();
+        let back: StreamModelState = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, state);
+        let restored = StreamModel::restore(config, 0, s.recording.n_dims, back).unwrap();
+        let again = restored.state().unwrap();
+        let (a, b) = (again.model.unwrap(), state.model.clone().unwrap());
+        assert_eq!(a.memory, b.memory);
+        assert_eq!((a.beta, a.pi, a.means, a.covs), (b.beta, b.pi, b.means, b.covs));
+        assert_eq!(again.chunker, state.chunker);
+        assert_eq!(again.projection, state.projection);
+    }
+
+    #[test]
+    fn a_stream_started_from_a_batch_fit_reports_the_batch_keywords_from_its_first_seconds() {
+        // The batch pipeline fits the first half of a recording; a stream started from its model
+        // file gets the second half and reports from its first seconds (no fit_frames wait),
+        // almost only under the batch keyword ids, and finds the planted units.
+        let s = Synthetic::generate(&SynthSpec {
+            seed: 5,
+            n_frames: 9600,
+            ..SynthSpec::default()
+        });
+        let config = Config::default();
+        let half = crate::frame::Recording {
+            values: s.recording.values[..4800 * s.recording.n_dims].to_vec(),
+            ..s.recording.clone()
+        };
+        let seg = crate::offline::segment::segment(std::slice::from_ref(&half), &config, |_, _| {})
+            .unwrap();
+        let mut rng = crate::rng::seeded(1);
+        let live = crate::offline::live_model::LiveModel::of_fit(
+            std::slice::from_ref(&half),
+            &seg,
+            &config,
+            &mut rng,
+        )
+        .unwrap();
+        let batch_ids: std::collections::BTreeSet<u32> =
+            live.keywords.iter().map(|k| k.id).collect();
+        assert!(!batch_ids.is_empty());
+        let mut model =
+            StreamModel::restore(Arc::new(config), 0, s.recording.n_dims, live.stream).unwrap();
+        let mut out = Vec::new();
+        let mut values = vec![0f32; s.recording.n_dims];
+        let mut first_event_at = None;
+        for t in 4800..9600 {
+            for (v, x) in values.iter_mut().zip(s.recording.frame(t)) {
+                *v = *x as f32;
+            }
+            let frame =
+                crate::ipc::Frame::new(0, t as u64, t as u64 * 16_666_667, &values).unwrap();
+            model
+                .push(&RingFrame::from_frame(&frame), &mut out)
+                .unwrap();
+            if first_event_at.is_none() && !out.is_empty() {
+                first_event_at = Some(t - 4800);
+            }
+        }
+        model.finish(&mut out).unwrap();
+        let first = first_event_at.expect("events while frames arrive");
+        assert!(first < 600, "first event after {first} frames");
+        let batch = out
+            .iter()
+            .filter(|o| batch_ids.contains(&o.keyword_id))
+            .count();
+        assert!(
+            batch as f64 >= 0.9 * out.len() as f64,
+            "{batch} of {}",
+            out.len()
+        );
+        let planted: Vec<crate::metrics::Span> = s
+            .planted_spans()
+            .into_iter()
+            .filter(|p| p.start >= 4800)
+            .collect();
+        let events: Vec<crate::metrics::Span> = out.iter().map(Occurrence::span).collect();
+        let score = crate::metrics::unit_motion_scores(&planted, &events, 0.5);
+        assert!(score.precision >= 0.8 && score.recall >= 0.8, "{score:?}");
+    }
+
     #[test]
     fn a_stream_shorter_than_fit_frames_is_modelled_when_it_ends() {
         // 900 frames < fit_frames = 1200: nothing while it plays, then one batch at its end.

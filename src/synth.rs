@@ -89,6 +89,53 @@ impl Default for SynthSpec {
     }
 }
 
+/// Units that come back: how a run's events identify them ([`Synthetic::phase_identity`]).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PhaseIdentity {
+    /// Matched / planted occurrences, per phase of the schedule.
+    pub recall: Vec<f64>,
+    /// Planted occurrences in the last phase of units matched in the first.
+    pub returning: usize,
+    /// Of those, the share matched by an event with a keyword id its unit had in the first phase.
+    pub returning_with_first_id: f64,
+    /// Distinct keyword ids of matched events per planted unit.
+    pub keywords_per_unit: f64,
+}
+
+impl SynthSpec {
+    /// Units 0 and 1 for 60 s, unit 2 alone for 60 s, a rest of `pause_s` seconds (none at 0),
+    /// then units 0 and 1 again for 60 s: units return after a phase away longer than the window.
+    pub fn returning(seed: u64, pause_s: f64) -> Self {
+        let base = SynthSpec::default();
+        let s = |sec: f64| (sec * base.frame_rate_hz) as usize;
+        let mut schedule = vec![
+            Phase {
+                frames: s(60.0),
+                units: vec![0, 1],
+            },
+            Phase {
+                frames: s(60.0),
+                units: vec![2],
+            },
+        ];
+        if pause_s > 0.0 {
+            schedule.push(Phase {
+                frames: s(pause_s),
+                units: Vec::new(),
+            });
+        }
+        schedule.push(Phase {
+            frames: s(60.0),
+            units: vec![0, 1],
+        });
+        SynthSpec {
+            seed,
+            schedule,
+            ..base
+        }
+    }
+}
+
 /// One planted occurrence of a unit motion.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Planted {
@@ -274,6 +321,71 @@ impl Synthetic {
             labels,
             units,
             planted,
+        }
+    }
+
+    /// How events (span, keyword id) identify the planted units phase by phase (one-to-one
+    /// matching, r_c >= `min_rc`): see [`PhaseIdentity`].
+    pub fn phase_identity(
+        &self,
+        events: &[(crate::metrics::Span, u32)],
+        min_rc: f64,
+    ) -> PhaseIdentity {
+        use std::collections::{BTreeMap, BTreeSet};
+        let spans: Vec<crate::metrics::Span> = events.iter().map(|e| e.0).collect();
+        let sc = crate::metrics::unit_motion_scores(&self.planted_spans(), &spans, min_rc);
+        let ends: Vec<u64> = self
+            .spec
+            .schedule
+            .iter()
+            .scan(0u64, |end, p| {
+                *end += p.frames as u64;
+                Some(*end)
+            })
+            .collect();
+        let n_phases = ends.len().max(1);
+        let phase_of = |frame: u64| ends.iter().position(|&e| frame < e).unwrap_or(n_phases - 1);
+        let mut first_ids: BTreeMap<usize, BTreeSet<u32>> = BTreeMap::new();
+        let mut all_ids: BTreeMap<usize, BTreeSet<u32>> = BTreeMap::new();
+        let (mut matched, mut planted) = (vec![0usize; n_phases], vec![0usize; n_phases]);
+        for p in &self.planted {
+            planted[phase_of(p.start_frame)] += 1;
+        }
+        let mut id_of_segment = BTreeMap::new();
+        for m in &sc.matches {
+            let p = self.planted[m.segment];
+            let id = events[m.event].1;
+            let phase = phase_of(p.start_frame);
+            matched[phase] += 1;
+            if phase == 0 {
+                first_ids.entry(p.unit).or_default().insert(id);
+            }
+            all_ids.entry(p.unit).or_default().insert(id);
+            id_of_segment.insert(m.segment, id);
+        }
+        let (mut returning, mut kept) = (0usize, 0usize);
+        for (i, p) in self.planted.iter().enumerate() {
+            if phase_of(p.start_frame) != n_phases - 1 || !first_ids.contains_key(&p.unit) {
+                continue;
+            }
+            returning += 1;
+            if id_of_segment
+                .get(&i)
+                .is_some_and(|id| first_ids[&p.unit].contains(id))
+            {
+                kept += 1;
+            }
+        }
+        PhaseIdentity {
+            recall: matched
+                .iter()
+                .zip(&planted)
+                .map(|(&m, &n)| m as f64 / n.max(1) as f64)
+                .collect(),
+            returning,
+            returning_with_first_id: kept as f64 / returning.max(1) as f64,
+            keywords_per_unit: all_ids.values().map(BTreeSet::len).sum::<usize>() as f64
+                / self.spec.n_units.max(1) as f64,
         }
     }
 

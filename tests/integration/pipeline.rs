@@ -158,3 +158,47 @@ fn three_streams_share_the_worker_pool_and_each_finds_its_own_units() {
     }
     assert!(recall >= 0.8, "mean recall {recall:.2}");
 }
+
+/// Units that return after a phase away longer than the window (and after a 10-minute rest in
+/// stream time) through daemon, `replay --speed 0` and `listen` as real processes: the rolling
+/// posterior remembers their states, so each returning unit is reported under the keyword id it
+/// had before, in at least 95% of its occurrences, with at most 1.5 keyword ids per unit; and
+/// the daemon's events are exactly those of the same recording through the pipeline in process.
+#[test]
+fn returning_units_keep_their_keyword_ids_after_a_long_absence() {
+    for (pause_s, name) in [(0.0, "returning"), (600.0, "paused")] {
+        // A ring that holds the whole recording (46 800 frames with the pause).
+        let env = Env::new(name, "", "[daemon]\nring_frames = 65536\n");
+        let config = articulate::config::Config::load(&env.config).unwrap();
+        let synth = Synthetic::generate(&SynthSpec::returning(0, pause_s));
+        let csv = env.path("rec.csv");
+        synth
+            .write_csv(&mut std::io::BufWriter::new(
+                std::fs::File::create(&csv).unwrap(),
+            ))
+            .unwrap();
+        let mut daemon = Proc::daemon(&env);
+        let mut listener = Proc::listen(&env);
+        let mut replay = Proc::replay(&env, &csv, &["--speed", "0"]);
+        assert!(replay.wait_exit().success());
+        assert_eq!(
+            sent_frames(&replay.stdout_lines()),
+            synth.recording.n_frames() as u64
+        );
+        daemon.terminate();
+        let events = listener.listened_events();
+        let got: Vec<(u32, Vec<u32>, u64, u64)> = events
+            .iter()
+            .map(|e| (e.keyword, e.letters.clone(), e.start_frame, e.end_frame))
+            .collect();
+        assert_eq!(got, alone(&config, 0, &csv), "{name}");
+        let spans: Vec<(Span, u32)> = events.iter().map(|e| (e.span(), e.keyword)).collect();
+        let id = synth.phase_identity(&spans, 0.5);
+        eprintln!("{name}: {id:?}");
+        assert!(id.returning >= 20, "{name}: {id:?}");
+        assert!(id.returning_with_first_id >= 0.95, "{name}: {id:?}");
+        assert!(id.keywords_per_unit <= 1.5, "{name}: {id:?}");
+        let (first, last) = (id.recall[0], id.recall[id.recall.len() - 1]);
+        assert!(first >= 0.8 && last >= 0.8, "{name}: {id:?}");
+    }
+}
