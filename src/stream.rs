@@ -716,7 +716,10 @@ mod tests {
         let again = restored.state().unwrap();
         let (a, b) = (again.model.unwrap(), state.model.clone().unwrap());
         assert_eq!(a.memory, b.memory);
-        assert_eq!((a.beta, a.pi, a.means, a.covs), (b.beta, b.pi, b.means, b.covs));
+        assert_eq!(
+            (a.beta, a.pi, a.means, a.covs),
+            (b.beta, b.pi, b.means, b.covs)
+        );
         assert_eq!(again.chunker, state.chunker);
         assert_eq!(again.projection, state.projection);
     }
