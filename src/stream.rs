@@ -298,8 +298,7 @@ impl StreamModel {
             // Nothing settles before the model has labelled a window's worth of frames, unless
             // a restored model remembers the frames it learnt from.
             let remembers = self.restored.as_ref().is_some_and(|m| m.memory().is_some());
-            if !remembers && w.len() < self.config.window.fit_frames.min(self.config.window.frames)
-            {
+            if !remembers && w.len() < self.config.window.fit_frames {
                 return Ok(());
             }
             self.start_model()?;
