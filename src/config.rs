@@ -82,7 +82,7 @@ impl Default for ReduceConfig {
         Self {
             variance_kept: 0.8,
             dims: 0,
-            standardize: false,
+            standardize: true,
         }
     }
 }
@@ -325,20 +325,22 @@ impl Default for KeywordsConfig {
     }
 }
 
-/// `[window]`: the daemon's sliding window over a stream.
+/// `[window]`: the daemon's sliding window over a stream. Lengths are in seconds of the stream
+/// (at `keywords.frame_rate_hz`), so streams of different rates get the same time spans; the
+/// frame counts a stream uses are [`Config::window_frames`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct WindowConfig {
-    /// W, frames kept in the window.
-    pub frames: usize,
-    /// A tick every this many new frames.
-    pub tick_frames: usize,
+    /// W, the window's length, seconds.
+    pub seconds: f64,
+    /// A tick (warm-started sweeps over the window) every this many seconds of new frames.
+    pub tick_s: f64,
     /// Warm-started blocked Gibbs sweeps per tick.
     pub sweeps_per_tick: usize,
-    /// Labels this many frames behind the newest are settled.
-    pub settle_frames: usize,
-    /// The PCA is fitted on a stream's first this many frames (unless loaded from a file).
-    pub fit_frames: usize,
+    /// Labels this many seconds behind the newest frame are settled.
+    pub settle_s: f64,
+    /// The PCA and the model start on a stream's first this many seconds (unless loaded).
+    pub fit_s: f64,
     /// Burn-in sweeps when a stream's model starts (its first tick).
     pub init_sweeps: usize,
     /// Half-life, in seconds of the stream's frames, of the rolling posterior's memory of the
@@ -352,17 +354,33 @@ pub struct WindowConfig {
 impl Default for WindowConfig {
     fn default() -> Self {
         Self {
-            frames: 1200,
-            tick_frames: 6,
+            seconds: 20.0,
+            tick_s: 0.1,
             sweeps_per_tick: 2,
-            settle_frames: 120,
-            fit_frames: 1200,
+            settle_s: 2.0,
+            fit_s: 20.0,
             init_sweeps: 20,
             memory_half_life_s: 1800.0,
             adapt: true,
         }
     }
 }
+
+/// The window's lengths in frames at the stream's rate ([`Config::window_frames`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WindowFrames {
+    /// W.
+    pub frames: usize,
+    /// Frames between ticks.
+    pub tick: usize,
+    /// Settle delay.
+    pub settle: usize,
+    /// Frames the PCA and the model start on.
+    pub fit: usize,
+}
+
+/// The longest window, fit or settle delay in frames a config may ask for.
+const MAX_WINDOW_FRAMES: f64 = 10_000_000.0;
 
 /// `[daemon]`: the streaming daemon.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -547,6 +565,20 @@ impl Config {
         path.map_or_else(|| Ok(Self::default()), Self::load)
     }
 
+    /// The window's lengths in frames at `keywords.frame_rate_hz` (rounded; a tick at least one
+    /// frame).
+    pub fn window_frames(&self) -> WindowFrames {
+        let rate = self.keywords.frame_rate_hz;
+        let w = &self.window;
+        let n = |s: f64| (s * rate).round().max(0.0) as usize;
+        WindowFrames {
+            frames: n(w.seconds),
+            tick: n(w.tick_s).max(1),
+            settle: n(w.settle_s),
+            fit: n(w.fit_s),
+        }
+    }
+
     /// Checks every range once.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let r = &self.reduce;
@@ -693,25 +725,35 @@ impl Config {
             "must be > 0",
         )?;
         let w = &self.window;
-        check(w.frames >= 2, "window.frames", w.frames, "must be >= 2")?;
+        let rate = k.frame_rate_hz;
+        for (key, v) in [
+            ("window.seconds", w.seconds),
+            ("window.tick_s", w.tick_s),
+            ("window.settle_s", w.settle_s),
+            ("window.fit_s", w.fit_s),
+        ] {
+            check(
+                v.is_finite() && v >= 0.0 && v * rate <= MAX_WINDOW_FRAMES,
+                key,
+                v,
+                "must be >= 0 and at most 10^7 frames at keywords.frame_rate_hz",
+            )?;
+        }
+        let f = self.window_frames();
         check(
-            w.tick_frames >= 1,
-            "window.tick_frames",
-            w.tick_frames,
-            "must be >= 1",
+            f.frames >= 2,
+            "window.seconds",
+            w.seconds,
+            "must be >= 2 frames",
         )?;
+        check(f.tick >= 1, "window.tick_s", w.tick_s, "must be >= 1 frame")?;
         check(
-            w.settle_frames < w.frames,
-            "window.settle_frames",
-            w.settle_frames,
-            "must be < window.frames",
+            f.settle < f.frames,
+            "window.settle_s",
+            w.settle_s,
+            "must be < window.seconds",
         )?;
-        check(
-            w.fit_frames >= 2,
-            "window.fit_frames",
-            w.fit_frames,
-            "must be >= 2",
-        )?;
+        check(f.fit >= 2, "window.fit_s", w.fit_s, "must be >= 2 frames")?;
         check(
             w.memory_half_life_s >= 0.0 && !w.memory_half_life_s.is_nan(),
             "window.memory_half_life_s",

@@ -236,7 +236,12 @@ mod tests {
                 data.push(1e4 + (0..3).map(|k| z[k] * mix[k * d + c]).sum::<f64>() + 1e-3 * noise);
             }
         }
-        let p = Projection::fit(&[&data], d, &ReduceConfig::default()).unwrap();
+        // On the raw scale (standardising would change the variance shares).
+        let raw = ReduceConfig {
+            standardize: false,
+            ..ReduceConfig::default()
+        };
+        let p = Projection::fit(&[&data], d, &raw).unwrap();
         assert_eq!(
             p.dims_out, 1,
             "the first component alone explains ~80%: {:?}",
@@ -247,7 +252,7 @@ mod tests {
             d,
             &ReduceConfig {
                 variance_kept: 0.999_99,
-                ..Default::default()
+                ..raw.clone()
             },
         )
         .unwrap();

@@ -95,6 +95,8 @@ pub struct StreamModel {
     period_ns: f64,
     /// Frames pushed when memory was last decayed.
     decayed_to: u64,
+    /// The window's lengths in frames.
+    frames: crate::config::WindowFrames,
     rng: SeedRng,
     stats: StageStats,
 }
@@ -119,7 +121,8 @@ impl StreamModel {
                 found: n_values,
             });
         }
-        let fit_frames = config.window.fit_frames;
+        let frames = config.window_frames();
+        let fit_frames = frames.fit;
         let rate = config.keywords.frame_rate_hz;
         let mut model = Self {
             chunker: StreamChunker::new(&config.chunker, &config.keywords, rate),
@@ -143,6 +146,7 @@ impl StreamModel {
             letters_pushed: 0,
             times: VecDeque::new(),
             decayed_to: 0,
+            frames,
             stats: StageStats::default(),
         };
         if let Some(p) = projection {
@@ -232,8 +236,10 @@ impl StreamModel {
             "projection ready"
         );
         self.y = vec![0.0; p.dims_out];
-        self.window = Some(Window::new(self.config.window.frames, p.dims_out));
-        self.labels = vec![Vec::with_capacity(self.config.window.frames * 2)];
+        self.window = Some(Window::new(self.frames.frames, p.dims_out));
+        self.labels = vec![Vec::with_capacity(
+            self.frames.frames.max(self.frames.fit) * 2,
+        )];
         self.projection = Some(p);
     }
 
@@ -261,7 +267,7 @@ impl StreamModel {
         let label = w.last_label().unwrap_or(0);
         w.push(&self.y, label, sequence, capture_ns);
         self.since_tick += 1;
-        if self.since_tick >= self.config.window.tick_frames {
+        if self.since_tick >= self.frames.tick {
             self.since_tick = 0;
             self.tick(out)?;
         }
@@ -298,14 +304,14 @@ impl StreamModel {
             // Nothing settles before the model has labelled a window's worth of frames, unless
             // a restored model remembers the frames it learnt from.
             let remembers = self.restored.as_ref().is_some_and(|m| m.memory().is_some());
-            if !remembers && w.len() < self.config.window.fit_frames {
+            if !remembers && w.len() < self.frames.fit {
                 return Ok(());
             }
             self.start_model()?;
         }
         self.sweep(self.config.window.sweeps_per_tick)?;
         self.tidy_memory();
-        self.settle(self.config.window.settle_frames)?;
+        self.settle(self.frames.settle)?;
         self.step_chunker(false, out);
         self.evict();
         Ok(())
@@ -585,7 +591,7 @@ impl Stage for StreamModel {
         if self.projection.is_none() {
             self.fit_buf.extend(values.iter().map(|&v| f64::from(v)));
             self.fit_meta.push((frame.sequence, frame.capture_ns));
-            if self.fit_meta.len() < self.config.window.fit_frames {
+            if self.fit_meta.len() < self.frames.fit {
                 return Ok(());
             }
             return self.fit_projection(out);
@@ -800,7 +806,7 @@ mod tests {
             ..SynthSpec::default()
         });
         let config = Arc::new(Config::default());
-        assert!(config.window.fit_frames > 900);
+        assert!(config.window_frames().fit > 900);
         let run = run_recording(config, 0, &s.recording).unwrap();
         assert_eq!(run.live, 0);
         assert!(run.stats.letters_settled > 20, "{:?}", run.stats);
