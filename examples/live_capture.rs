@@ -2,8 +2,8 @@
 //!
 //! `cargo run --example live_capture -- [SECONDS]` (default 60): publishes 20 joint channels at 60 Hz on
 //! stream 0 (a slow sine sweep standing in for a mocap driver) until SECONDS pass or Ctrl-C.
-//! Start `articulate daemon` first; its model starts on a stream once `[window] fit_frames`
-//! frames (20 s at 60 Hz by default) have arrived.
+//! Start `articulate daemon` first; its model starts on a stream once `[window] fit_s` seconds
+//! of frames (20 s by default) have arrived.
 
 use std::time::{Duration, Instant};
 

@@ -305,7 +305,7 @@ pub struct Report {
     /// [`SendLog`]).
     pub event_ms: Percentiles,
     /// End to end, ms: the unit motion's last frame sent -> its event received (includes the
-    /// settle delay: `window.settle_frames` frames plus `chunker.settle_letters` letters).
+    /// settle delay: `window.settle_s` seconds plus `chunker.settle_letters` letters).
     pub event_total_ms: Percentiles,
     /// Breakdown, ms: the daemon's own hook (`daemon.latency_stats`), deciding frame's send
     /// stamp -> the event handed to its publisher thread.

@@ -1,21 +1,26 @@
 //! The per-stream streaming pipeline a daemon worker runs (DESIGN.md sec. 2-4).
 //!
-//! reduce (PCA fitted on the stream's first `fit_frames` frames, or loaded) -> sliding window of
-//! W frames ([`Window`]) -> every `tick_frames` new frames, `sweeps_per_tick` warm-started blocked
-//! Gibbs sweeps of the sticky HDP-HMM over the window (the model's parameters persist between
-//! ticks, so the identities of the states with frames in the window persist) -> labels `settle_frames` behind the newest frame settled
-//! once -> runs collapsed into letters -> the streaming MDL chunker with its keyword registry
-//! ([`StreamChunker`]) -> one occurrence per keyword occurrence, reported when its word is decided
-//! (`chunker.settle_letters` letters after it; see [`StreamChunker`]).
+//! reduce (PCA fitted on the stream's first `window.fit_s` seconds, or loaded) -> sliding window
+//! of `window.seconds` ([`Window`]) -> every `window.tick_s`, `sweeps_per_tick` warm-started blocked
+//! Gibbs sweeps of the sticky HDP-HMM over the window, conditioned on the rolling posterior's memory
+//! of the frames that left it (`src/model/memory.rs`, docs/model.md), so states keep their
+//! identities after their motions leave the window -> labels `window.settle_s` behind the newest
+//! frame settled once -> runs collapsed into letters -> the streaming MDL chunker with its keyword
+//! registry ([`StreamChunker`]) -> one occurrence per keyword occurrence, reported when its word is
+//! decided (`chunker.settle_letters` letters after it; see [`StreamChunker`]). Lengths in seconds
+//! become frames at `keywords.frame_rate_hz` ([`Config::window_frames`]).
 //!
-//! The model is created at the first tick with `min(fit_frames, W)` frames in the window (nothing
-//! settles before): priors from the window's per-dimension variance, k-means++ start on the window, `init_sweeps` sweeps of burn-in.
-//! A stream continued from a checkpoint ([`StreamModel::restore`]) keeps its projection and
-//! starts its saved model on the same number of frames, without a new start or burn-in.
+//! The model is created at the first tick with the stream's first `fit_s` seconds in the window
+//! (nothing settles before; the window holds them all until then): priors from their per-dimension
+//! variance, k-means++ start on them, `init_sweeps` sweeps of burn-in; once settled, frames beyond
+//! the window go to memory. A stream continued from a checkpoint or started from a model file
+//! ([`StreamModel::restore`]) keeps its projection and starts its saved model, with its memory, at
+//! the first tick.
 //! Frame indices handed to the chunker are the publisher's sequence numbers, so event spans are in
 //! the publisher's numbering (input rows for `replay`). Memory is bounded: the window (W plus a
-//! tick), the chunker's history (`chunker.history_letters`) and registry (`max_keywords`), and the
-//! capture-time lookup of the letters the chunker can still report.
+//! tick), the model's memory (per-state statistics), the chunker's history
+//! (`chunker.history_letters`) and registry (`max_keywords`), and the capture-time lookup of the
+//! letters the chunker can still report.
 
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -124,8 +129,10 @@ impl StreamModel {
         let frames = config.window_frames();
         let fit_frames = frames.fit;
         let rate = config.keywords.frame_rate_hz;
+        let mut chunker = StreamChunker::new(&config.chunker, &config.keywords, rate);
+        chunker.set_memory_half_life(config.window.memory_half_life_s);
         let mut model = Self {
-            chunker: StreamChunker::new(&config.chunker, &config.keywords, rate),
+            chunker,
             rng: crate::rng::child(config.sampler.seed, u64::from(stream_id)),
             period_ns: 1e9 / rate,
             config,
@@ -155,9 +162,9 @@ impl StreamModel {
         Ok(model)
     }
 
-    /// A stream that continues from `state` (a checkpoint): its projection, its model (which
-    /// waits for `min(fit_frames, W)` frames in the window, then sweeps on without a new start)
-    /// and its chunker. Errors name what does not fit the stream or the config.
+    /// A stream that continues from `state` (a checkpoint or a model file): its projection, its
+    /// model (with memory: from the first tick; without: once `fit_s` seconds are in the window,
+    /// then it sweeps on without a new start) and its chunker. Errors name what does not fit the stream or the config.
     pub fn restore(
         config: Arc<Config>,
         stream_id: u32,
@@ -172,8 +179,9 @@ impl StreamModel {
             .into());
         }
         let rate = config.keywords.frame_rate_hz;
-        let chunker =
+        let mut chunker =
             StreamChunker::restore(&config.chunker, &config.keywords, rate, state.chunker)?;
+        chunker.set_memory_half_life(config.window.memory_half_life_s);
         let restored = match (&state.model, &state.prior_variance) {
             (Some(snapshot), Some(var)) => {
                 let priors = Priors::from_config(&config.model, var)?;

@@ -76,7 +76,28 @@ pub struct StreamChunkerState {
     pub dropped_keywords: u64,
     /// Steps taken.
     pub n_steps: u64,
+    /// Reported occurrences still in the history: first letter, keyword id, frames.
+    #[serde(default)]
+    pub reported_keywords: Vec<(u64, u32, usize)>,
+    /// The keywords' memory of their occurrences that left the history.
+    #[serde(default)]
+    pub keyword_memory: Vec<(u32, KeywordMemory)>,
 }
+
+/// What a keyword remembers of its reported occurrences that left the history: their decayed
+/// count and the durations of the newest few. A registered keyword whose word comes back after
+/// its occurrences left the history qualifies with them (count and durations), so it is reported
+/// under its id from its first return.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct KeywordMemory {
+    /// Occurrences that left the history, decayed like the model's memory.
+    pub count: f64,
+    /// Durations (frames) of the newest of them, oldest first.
+    pub durations: Vec<usize>,
+}
+
+/// Durations a [`KeywordMemory`] keeps.
+const REMEMBERED_DURATIONS: usize = 16;
 
 /// The incremental chunker of one stream.
 #[derive(Debug, Clone)]
@@ -113,6 +134,14 @@ pub struct StreamChunker {
     /// Scratch of [`StreamChunker::report`]: the history's words `(start, end)` (history
     /// indices, end exclusive).
     words: Vec<(usize, usize)>,
+    /// Reported occurrences still in the history: first letter -> (keyword id, frames).
+    reported_keywords: BTreeMap<u64, (u32, usize)>,
+    /// Per keyword id, its memory of occurrences that left the history.
+    keyword_memory: BTreeMap<u32, KeywordMemory>,
+    /// Half-life of that memory, seconds of frames (`window.memory_half_life_s`; 0 = none).
+    memory_half_life_s: f64,
+    /// Frames of the letters pushed since the memory last decayed.
+    frames_since_decay: usize,
 }
 
 impl StreamChunker {
@@ -138,7 +167,17 @@ impl StreamChunker {
             n_steps: 0,
             next_id: 0,
             words: Vec::new(),
+            reported_keywords: BTreeMap::new(),
+            keyword_memory: BTreeMap::new(),
+            memory_half_life_s: 0.0,
+            frames_since_decay: 0,
         }
+    }
+
+    /// Keywords remember their occurrences that leave the history, decayed with this half-life
+    /// (seconds of frames at the chunker's rate; 0 = no memory, the default).
+    pub fn set_memory_half_life(&mut self, half_life_s: f64) {
+        self.memory_half_life_s = half_life_s;
     }
 
     /// Appends a settled letter. Its frames must follow the previous letter's and it must
@@ -170,6 +209,7 @@ impl StreamChunker {
         self.seg.extend(&[a], |_| false);
         self.doc_open = true;
         self.spans.push_back((letter.start_frame, letter.end_frame));
+        self.frames_since_decay += letter.end_frame - letter.start_frame;
         self.last_end_frame = Some(letter.end_frame);
         self.n_pushed += 1;
         Ok(())
@@ -196,6 +236,14 @@ impl StreamChunker {
     }
 
     fn finish_step(&mut self) -> Vec<KeywordEvent> {
+        let factor = crate::model::memory::decay_factor(
+            std::mem::take(&mut self.frames_since_decay),
+            self.frame_rate_hz,
+            self.memory_half_life_s,
+        );
+        for m in self.keyword_memory.values_mut() {
+            m.count *= factor;
+        }
         let events = self.report();
         self.trim();
         self.seg.compact_if_sparse();
@@ -361,6 +409,8 @@ impl StreamChunker {
                     for (i0, i1, id) in parts {
                         self.reported.insert(p, (a + i0 as u64, a + i1 as u64));
                         p += 1;
+                        let frames = self.spans[s + i1 - 1].1 - self.spans[s + i0].0;
+                        self.reported_keywords.insert(a + i0 as u64, (id, frames));
                         events.push(KeywordEvent {
                             keyword: id,
                             letters: letters[i0..i1].to_vec(),
@@ -375,8 +425,14 @@ impl StreamChunker {
             let (d, is_keyword) = durations
                 .get_mut(&dense[s..e])
                 .expect("every word is counted");
-            let is_keyword = *is_keyword
-                .get_or_insert_with(|| qualifies_durations(d, &self.keywords, self.frame_rate_hz));
+            let memory = known.and_then(|id| self.keyword_memory.get(&id));
+            let is_keyword = *is_keyword.get_or_insert_with(|| {
+                // A known keyword also counts its occurrences that left the history.
+                if let Some(m) = memory.filter(|m| m.count >= 1.0) {
+                    d.extend_from_slice(&m.durations);
+                }
+                qualifies_durations(d, &self.keywords, self.frame_rate_hz)
+            });
             if !is_keyword {
                 continue;
             }
@@ -395,6 +451,8 @@ impl StreamChunker {
             };
             self.reported.insert(p, (a, b));
             p += 1;
+            self.reported_keywords
+                .insert(a, (id, self.spans[e - 1].1 - self.spans[s].0));
             events.push(KeywordEvent {
                 keyword: id,
                 letters,
@@ -439,6 +497,19 @@ impl StreamChunker {
         self.seg.drain_front(drop);
         self.spans.drain(..drop);
         self.offset += drop as u64;
+        if self.memory_half_life_s > 0.0 {
+            let kept = self.reported_keywords.split_off(&self.offset);
+            for (_, (id, frames)) in std::mem::replace(&mut self.reported_keywords, kept) {
+                let m = self.keyword_memory.entry(id).or_default();
+                m.count += 1.0;
+                m.durations.push(frames);
+                if m.durations.len() > REMEMBERED_DURATIONS {
+                    m.durations.remove(0);
+                }
+            }
+        } else {
+            self.reported_keywords = self.reported_keywords.split_off(&self.offset);
+        }
         while self.reported.front().is_some_and(|r| r.1 <= self.offset) {
             self.reported.pop_front();
         }
@@ -472,6 +543,16 @@ impl StreamChunker {
             registry: self.registry.iter().map(|(k, &v)| (k.clone(), v)).collect(),
             dropped_keywords: self.dropped_keywords,
             n_steps: self.n_steps,
+            reported_keywords: self
+                .reported_keywords
+                .iter()
+                .map(|(&a, &(id, f))| (a, id, f))
+                .collect(),
+            keyword_memory: self
+                .keyword_memory
+                .iter()
+                .map(|(&id, m)| (id, m.clone()))
+                .collect(),
         }
     }
 
@@ -541,6 +622,19 @@ impl StreamChunker {
         sc.reported = reported.into();
         sc.dropped_keywords = state.dropped_keywords;
         sc.n_steps = state.n_steps;
+        sc.reported_keywords = state
+            .reported_keywords
+            .iter()
+            .map(|&(a, id, f)| (a, (id, f)))
+            .collect();
+        if let Some((_, m)) = state
+            .keyword_memory
+            .iter()
+            .find(|(_, m)| !(m.count.is_finite() && m.count >= 0.0))
+        {
+            return bad(format!("a keyword memory count of {}", m.count));
+        }
+        sc.keyword_memory = state.keyword_memory.into_iter().collect();
         let registry: BTreeMap<Vec<u32>, u32> = state.registry.into_iter().collect();
         sc.restore_registry(registry)?;
         Ok(sc)
@@ -698,6 +792,110 @@ mod tests {
         }
         events.extend(sc.flush(&mut rng));
         (events, sc)
+    }
+
+    /// Words of `lexicon` (letters of 20-27 frames) with a filler letter from `fillers` after
+    /// about a third, starting at frame `t0`.
+    fn words_of(
+        lexicon: &[&[u32]],
+        fillers: [u32; 2],
+        n_words: usize,
+        seed: u64,
+        t0: usize,
+    ) -> Vec<Letter> {
+        let mut rng = seeded(seed);
+        let (mut out, mut t) = (Vec::<Letter>::new(), t0);
+        let mut push = |out: &mut Vec<Letter>, symbol: u32, n: usize| {
+            if out.last().map(|l| l.symbol) != Some(symbol) {
+                out.push(Letter {
+                    symbol,
+                    start_frame: t,
+                    end_frame: t + n,
+                });
+                t += n;
+            }
+        };
+        for _ in 0..n_words {
+            for &a in lexicon[rng.random_range(0..lexicon.len())] {
+                let n = rng.random_range(20..28);
+                push(&mut out, a, n);
+            }
+            if rng.random_bool(0.3) {
+                push(&mut out, fillers[rng.random_range(0..2)], 15);
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn a_keyword_whose_occurrences_left_the_history_is_reported_under_its_id_when_it_returns() {
+        // [1 2 3] recurs, then 700 letters of other words push it out of a 400-letter history,
+        // then it comes back once: it is reported at once under its first id, its keyword
+        // remembering the occurrences that left (decayed); without memory nothing is remembered.
+        let a = words_of(&[&[1, 2, 3], &[4, 5, 6, 7]], [10, 11], 120, 1, 0);
+        let b = words_of(
+            &[&[20, 21, 22], &[23, 24, 25, 26]],
+            [30, 31],
+            220,
+            2,
+            a.last().unwrap().end_frame,
+        );
+        let mut input = a;
+        input.extend(b);
+        let t = input.last().unwrap().end_frame;
+        for (k, &sym) in [1u32, 2, 3, 30].iter().enumerate() {
+            input.push(Letter {
+                symbol: sym,
+                start_frame: t + 24 * k,
+                end_frame: t + 24 * (k + 1),
+            });
+        }
+        input.extend(words_of(&[&[20, 21, 22]], [30, 31], 20, 3, t + 96));
+        let config = ChunkerConfig {
+            history_letters: 400,
+            settle_letters: 30,
+            ..ChunkerConfig::default()
+        };
+        let returned = |half_life_s: f64| {
+            let mut sc = StreamChunker::new(&config, &KeywordsConfig::default(), 60.0);
+            sc.set_memory_half_life(half_life_s);
+            let mut rng = seeded(4);
+            let mut events = Vec::new();
+            for (k, &l) in input.iter().enumerate() {
+                sc.push(l).unwrap();
+                if (k + 1) % 3 == 0 {
+                    events.extend(sc.step(&mut rng));
+                }
+            }
+            events.extend(sc.flush(&mut rng));
+            let first = events
+                .iter()
+                .find(|e| e.letters == [1, 2, 3])
+                .map(|e| e.keyword);
+            let back = events
+                .iter()
+                .find(|e| e.start_frame == t && e.letters == [1, 2, 3])
+                .map(|e| e.keyword);
+            let n_first = events.iter().filter(|e| e.letters == [1, 2, 3]).count();
+            (first, back, n_first, sc.state().keyword_memory)
+        };
+        let (first, back, n, memory) = returned(1800.0);
+        let first = first.expect("[1 2 3] is a keyword");
+        assert_eq!(back, Some(first), "the returning occurrence keeps its id");
+        let m = &memory
+            .iter()
+            .find(|(id, _)| *id == first)
+            .expect("remembered")
+            .1;
+        // Every earlier occurrence left the history; 300 letters of ~24 frames (~2 min at 60 Hz)
+        // of an 1800 s half-life decayed them by a few percent at most.
+        assert!(
+            m.count < (n - 1) as f64 && m.count > 0.9 * (n - 1) as f64,
+            "{m:?} of {n}"
+        );
+        assert!(!m.durations.is_empty() && m.durations.len() <= REMEMBERED_DURATIONS);
+        let (_, _, _, memory) = returned(0.0);
+        assert!(memory.is_empty(), "without memory nothing is remembered");
     }
 
     #[test]

@@ -13,7 +13,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::segment::Segmentation;
-use crate::chunk::StreamChunkerState;
+use crate::chunk::{KeywordMemory, StreamChunkerState};
 use crate::config::Config;
 use crate::frame::Recording;
 use crate::model::{Priors, StickyHdpHmm};
@@ -24,6 +24,9 @@ pub const MODEL_FILE_SCHEMA: u32 = 1;
 
 /// Occurrences of each keyword listed in the file.
 const LISTED_OCCURRENCES: usize = 5;
+
+/// Durations of each keyword's newest batch occurrences its memory keeps.
+const REMEMBERED: usize = 16;
 
 /// A saved live model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -216,5 +219,26 @@ fn chunker_state(seg: &Segmentation, history_letters: usize) -> StreamChunkerSta
             .collect(),
         dropped_keywords: 0,
         n_steps: 0,
+        reported_keywords: Vec::new(),
+        // Every batch occurrence is remembered, so the batch keywords stay keywords once the
+        // stream's own letters have replaced the batch history.
+        keyword_memory: c
+            .keywords
+            .iter()
+            .map(|k| {
+                let n = k.occurrences.len();
+                let durations = k.occurrences[n.saturating_sub(REMEMBERED)..]
+                    .iter()
+                    .map(|o| o.end_frame - o.start_frame)
+                    .collect();
+                (
+                    k.id,
+                    KeywordMemory {
+                        count: n as f64,
+                        durations,
+                    },
+                )
+            })
+            .collect(),
     }
 }
