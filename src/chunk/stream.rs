@@ -794,6 +794,24 @@ mod tests {
         (events, sc)
     }
 
+    /// Pushes `input`, a step every `every` letters, then flushes; the events reported.
+    fn feed(
+        sc: &mut StreamChunker,
+        input: &[Letter],
+        every: usize,
+        rng: &mut crate::rng::SeedRng,
+    ) -> Vec<KeywordEvent> {
+        let mut events = Vec::new();
+        for (k, &l) in input.iter().enumerate() {
+            sc.push(l).unwrap();
+            if (k + 1) % every == 0 {
+                events.extend(sc.step(rng));
+            }
+        }
+        events.extend(sc.flush(rng));
+        events
+    }
+
     /// Words of `lexicon` (letters of 20-27 frames) with a filler letter from `fillers` after
     /// about a third, starting at frame `t0`.
     fn words_of(
@@ -859,15 +877,7 @@ mod tests {
         let returned = |half_life_s: f64| {
             let mut sc = StreamChunker::new(&config, &KeywordsConfig::default(), 60.0);
             sc.set_memory_half_life(half_life_s);
-            let mut rng = seeded(4);
-            let mut events = Vec::new();
-            for (k, &l) in input.iter().enumerate() {
-                sc.push(l).unwrap();
-                if (k + 1) % 3 == 0 {
-                    events.extend(sc.step(&mut rng));
-                }
-            }
-            events.extend(sc.flush(&mut rng));
+            let events = feed(&mut sc, &input, 3, &mut seeded(4));
             let first = events
                 .iter()
                 .find(|e| e.letters == [1, 2, 3])
@@ -952,15 +962,7 @@ mod tests {
             + symbols.windows(4).filter(|w| *w == [4, 5, 6, 7]).count();
         let mut sc =
             StreamChunker::new(&ChunkerConfig::default(), &KeywordsConfig::default(), 60.0);
-        let mut rng = seeded(11);
-        let mut events = Vec::new();
-        for (k, &l) in input.iter().enumerate() {
-            sc.push(l).unwrap();
-            if (k + 1) % 3 == 0 {
-                events.extend(sc.step(&mut rng));
-            }
-        }
-        events.extend(sc.flush(&mut rng));
+        let events = feed(&mut sc, &input, 3, &mut seeded(11));
         let hits = events
             .iter()
             .filter(|e| e.letters == [1, 2, 3] || e.letters == [4, 5, 6, 7])
