@@ -203,3 +203,121 @@ fn returning_units_keep_their_keyword_ids_after_a_long_absence() {
         assert!(first >= 0.8 && last >= 0.8, "{name}: {id:?}");
     }
 }
+
+/// A live model from a batch fit through real processes: `segment --save-model` on the first
+/// half of a recording, `keywords --json` lists its keywords, and `daemon --model` starts the
+/// stream of the second half (replayed with its own sequence numbers) from it: the first event is
+/// decided within 10 s of the stream's start (no fit wait), nearly every event carries a batch
+/// keyword id, and the events find the second half's planted units.
+#[test]
+fn a_daemon_started_from_a_batch_model_reports_batch_keywords_from_the_start() {
+    let synth = Synthetic::generate(&SynthSpec {
+        seed: 5,
+        n_frames: 9600,
+        ..SynthSpec::default()
+    });
+    let dir = tempfile::tempdir().unwrap();
+    let mut csv = Vec::new();
+    synth.write_csv(&mut csv).unwrap();
+    let text = String::from_utf8(csv).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    let write = |name: &str, rows: &[&str]| {
+        let path = dir.path().join(name);
+        std::fs::write(&path, format!("{}\n{}\n", lines[0], rows.join("\n"))).unwrap();
+        path
+    };
+    let (first, second) = (
+        write("h1.csv", &lines[1..4801]),
+        write("h2.csv", &lines[4801..]),
+    );
+    let model = dir.path().join("m.json");
+    let mut fit = Proc::spawn(
+        &[
+            "segment",
+            first.to_str().unwrap(),
+            "--save-model",
+            model.to_str().unwrap(),
+        ],
+        false,
+    );
+    assert!(fit.wait_exit().success());
+    let mut list = Proc::spawn(&["keywords", model.to_str().unwrap(), "--json"], true);
+    assert!(list.wait_exit().success());
+    let batch: std::collections::BTreeSet<u32> = list
+        .stdout_lines()
+        .iter()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["id"]
+                .as_u64()
+                .unwrap() as u32
+        })
+        .collect();
+    assert!(batch.len() >= 2, "{batch:?}");
+    let extra = format!(
+        "[daemon]\nmodel = \"{}\"\nring_frames = 16384\n",
+        model.display()
+    );
+    let env = Env::new("model", "", &extra);
+    let mut daemon = Proc::daemon(&env);
+    let mut listener = Proc::listen(&env);
+    let mut replay = Proc::replay(&env, &second, &["--speed", "0", "--first-sequence", "4800"]);
+    assert!(replay.wait_exit().success());
+    daemon.terminate();
+    let events = listener.listened_events();
+    assert!(!events.is_empty());
+    let first_decided = events.iter().map(|e| e.decided_frame).min().unwrap();
+    assert!(
+        first_decided < 4800 + 600,
+        "first event decided at frame {first_decided}"
+    );
+    let known = events.iter().filter(|e| batch.contains(&e.keyword)).count();
+    assert!(
+        known as f64 >= 0.9 * events.len() as f64,
+        "{known} of {}",
+        events.len()
+    );
+    let planted: Vec<Span> = synth
+        .planted_spans()
+        .into_iter()
+        .filter(|p| p.start >= 4800)
+        .collect();
+    let detected: Vec<Span> = events.iter().map(|e| e.span()).collect();
+    let score = unit_motion_scores(&planted, &detected, 0.5);
+    eprintln!("{score:?}; first event decided at {first_decided}; {known} batch ids");
+    assert!(score.precision >= 0.8 && score.recall >= 0.8, "{score:?}");
+}
+
+/// A model file that is missing or not a model: `keywords` and `daemon --model` say so in one
+/// `error:` line and exit 2.
+#[test]
+fn a_bad_model_file_is_a_one_line_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let junk = dir.path().join("junk.json");
+    std::fs::write(&junk, "{\"schema\": 1}").unwrap();
+    let missing = dir.path().join("missing.json");
+    let env = Env::new("badmodel", "", "");
+    for args in [
+        vec!["keywords", missing.to_str().unwrap()],
+        vec!["keywords", junk.to_str().unwrap()],
+        vec![
+            "daemon",
+            "--config",
+            env.config.to_str().unwrap(),
+            "--model",
+            junk.to_str().unwrap(),
+        ],
+    ] {
+        let out = std::process::Command::new(crate::common::bin())
+            .args(&args)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        let errors: Vec<&str> = stderr.lines().filter(|l| l.starts_with("error:")).collect();
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert_eq!(errors.len(), 1, "{args:?}: {stderr}");
+        assert!(
+            errors[0].contains("missing.json") || errors[0].contains("not a model file"),
+            "{args:?}: {stderr}"
+        );
+    }
+}
