@@ -699,8 +699,8 @@ impl StreamChunker {
     }
 }
 
-/// A word that is not a keyword but holds keywords of the registry, each with at most one
-/// letter of context: `(start, end, id)` of those keywords (word-relative letter indices,
+/// A word that is not a keyword but holds keywords of the registry (of two letters or more),
+/// each with at most one letter of context: `(start, end, id)` of those keywords (word-relative letter indices,
 /// disjoint, in order), longest first when they compete; empty when more letters than keywords
 /// are left over. A known unit motion performed with a neighbouring letter (a filler run the
 /// chunker joined to it) is reported under the id it has, not as a new keyword.
@@ -711,7 +711,8 @@ fn registered_parts(
     let n = letters.len();
     let mut covered = vec![false; n];
     let mut parts = Vec::new();
-    for len in (1..n).rev() {
+    // Keywords of one letter (a pose held over a second) are left out: every word holds letters.
+    for len in (2..n).rev() {
         for i in 0..=n - len {
             if covered[i..i + len].iter().any(|&c| c) {
                 continue;
@@ -906,6 +907,28 @@ mod tests {
         assert!(!m.durations.is_empty() && m.durations.len() <= REMEMBERED_DURATIONS);
         let (_, _, _, memory) = returned(0.0);
         assert!(memory.is_empty(), "without memory nothing is remembered");
+    }
+
+    #[test]
+    fn a_word_holding_registered_keywords_is_reported_as_them() {
+        let registry: BTreeMap<Vec<u32>, u32> = [(vec![1, 2, 3], 7), (vec![4, 5], 8), (vec![9], 9)]
+            .into_iter()
+            .collect();
+        // A keyword with one letter of context on either side, and two keywords with one.
+        assert_eq!(registered_parts(&registry, &[6, 1, 2, 3]), vec![(1, 4, 7)]);
+        assert_eq!(registered_parts(&registry, &[1, 2, 3, 6]), vec![(0, 3, 7)]);
+        assert_eq!(
+            registered_parts(&registry, &[1, 2, 3, 6, 4, 5]),
+            vec![(0, 3, 7), (4, 6, 8)]
+        );
+        // Two letters of context for one keyword: a word of its own.
+        assert!(registered_parts(&registry, &[6, 6, 1, 2, 3]).is_empty());
+        // One-letter keywords never make a part (every word holds letters).
+        assert!(registered_parts(&registry, &[9, 6]).is_empty());
+        assert!(
+            registered_parts(&registry, &[1, 2, 3]).is_empty(),
+            "not a proper part"
+        );
     }
 
     #[test]
