@@ -439,8 +439,10 @@ impl StreamChunker {
             let id = match known {
                 Some(id) => id,
                 None if self.registry.len() < self.chunker.max_keywords => {
-                    let id = self.next_id;
-                    self.next_id += 1;
+                    let id = context_of(&self.registry, &letters).unwrap_or_else(|| {
+                        self.next_id += 1;
+                        self.next_id - 1
+                    });
                     self.registry.insert(letters.clone(), id);
                     id
                 }
@@ -666,19 +668,29 @@ impl StreamChunker {
 
     /// Restores a registry saved from [`StreamChunker::registry`] (a daemon checkpoint), so the
     /// same letter sequences keep their ids across restarts; new keywords get ids above the
-    /// largest restored one. Ids must be distinct.
+    /// largest restored one. An id names one keyword: the letter sequences sharing it are its
+    /// shortest and that one with a letter of context (see `context_of`).
     pub fn restore_registry(
         &mut self,
         registry: BTreeMap<Vec<u32>, u32>,
     ) -> Result<(), ChunkError> {
-        let mut ids: Vec<u32> = registry.values().copied().collect();
-        ids.sort_unstable();
-        if let Some(w) = ids.windows(2).find(|w| w[0] == w[1]) {
-            return Err(ChunkError::Registry {
-                message: format!("keyword id {} is used twice", w[0]),
-            });
+        let mut by_id: BTreeMap<u32, Vec<&[u32]>> = BTreeMap::new();
+        for (letters, &id) in &registry {
+            by_id.entry(id).or_default().push(letters);
         }
-        self.next_id = ids.last().map_or(0, |&m| m + 1);
+        for (id, group) in &by_id {
+            let short = group.iter().min_by_key(|l| l.len()).expect("non-empty");
+            let n = short.len();
+            let related = |l: &&[u32]| {
+                l == short || (l.len() == n + 1 && (l[1..] == **short || l[..n] == **short))
+            };
+            if group.len() > 1 && (n < 2 || !group.iter().all(related)) {
+                return Err(ChunkError::Registry {
+                    message: format!("keyword id {id} names unrelated letter sequences"),
+                });
+            }
+        }
+        self.next_id = by_id.keys().next_back().map_or(0, |&m| m + 1);
         self.registry = registry;
         Ok(())
     }
@@ -697,6 +709,21 @@ impl StreamChunker {
     pub fn dl_total(&self) -> f64 {
         self.seg.lexicon().dl_total()
     }
+}
+
+/// The id of a registered keyword that is `letters` (two or more) with one letter of context
+/// before or after: a keyword the chunker first registered with a neighbouring letter joined to
+/// it. The new keyword is the same unit motion and shares its id (lowest id if several).
+fn context_of(registry: &BTreeMap<Vec<u32>, u32>, letters: &[u32]) -> Option<u32> {
+    let n = letters.len();
+    if n < 2 {
+        return None;
+    }
+    registry
+        .iter()
+        .filter(|(k, _)| k.len() == n + 1 && (k[1..] == *letters || k[..n] == *letters))
+        .map(|(_, &id)| id)
+        .min()
 }
 
 /// A word that is not a keyword but holds keywords of the registry (of two letters or more),
@@ -929,6 +956,14 @@ mod tests {
             registered_parts(&registry, &[1, 2, 3]).is_empty(),
             "not a proper part"
         );
+        // A new keyword that a registered one holds with one letter of context shares its id.
+        let registry: BTreeMap<Vec<u32>, u32> = [(vec![6, 1, 2, 3], 7), (vec![4, 5, 6], 8)]
+            .into_iter()
+            .collect();
+        assert_eq!(context_of(&registry, &[1, 2, 3]), Some(7));
+        assert_eq!(context_of(&registry, &[4, 5]), Some(8));
+        assert_eq!(context_of(&registry, &[1, 2]), None, "two letters short");
+        assert_eq!(context_of(&registry, &[5]), None, "one letter");
     }
 
     #[test]
@@ -1092,7 +1127,14 @@ mod tests {
         dup.insert(vec![1], 3);
         dup.insert(vec![2], 3);
         let err = sc.restore_registry(dup).unwrap_err();
-        insta::assert_snapshot!(err.to_string(), @"invalid keyword registry: keyword id 3 is used twice");
+        insta::assert_snapshot!(err.to_string(), @"invalid keyword registry: keyword id 3 names unrelated letter sequences");
+        // A keyword and its form with one letter of context share an id.
+        let mut alias = BTreeMap::new();
+        alias.insert(vec![1, 2, 3], 4);
+        alias.insert(vec![9, 1, 2, 3], 4);
+        alias.insert(vec![5, 6], 2);
+        sc.restore_registry(alias).unwrap();
+        assert_eq!(sc.next_id, 5);
     }
 
     #[test]
