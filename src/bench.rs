@@ -3,7 +3,7 @@
 //! bookkeeping ([`SendLog`]), the report it writes and the daemon's resident set size.
 //!
 //! The processes themselves (daemon, publishers, subscribers over iceoryx2) are driven by the
-//! binary (`src/bin/articulate/bench.rs`); see the README's "Performance" section.
+//! binary (`src/bin/articulate/bench.rs`); see docs/performance.md.
 
 use serde::{Deserialize, Serialize};
 

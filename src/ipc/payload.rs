@@ -6,7 +6,7 @@
 //! Fields are private: constructors validate, and accessors of a received payload never read
 //! past the bounded arrays even when a foreign peer wrote an inconsistent count.
 //!
-//! The byte layout for C/C++ peers is documented in the README ("IPC payload layout") and
+//! The byte layout for C/C++ peers is documented in docs/ipc.md ("IPC payload layout") and
 //! pinned by tests with [`std::mem::offset_of!`].
 
 use iceoryx2::prelude::ZeroCopySend;
@@ -47,7 +47,7 @@ fn check_count(
 
 /// One frame of a capture stream: `n_values` joint-channel values at one instant.
 ///
-/// Layout (size 544, alignment 8): see the README.
+/// Layout (size 544, alignment 8): see docs/ipc.md.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("articulate.Frame.v2")]
@@ -131,7 +131,7 @@ impl Frame {
 
 /// One occurrence of a unit motion (keyword) in a stream, published when its last letter settles.
 ///
-/// Layout (size 200, alignment 8): see the README.
+/// Layout (size 200, alignment 8): see docs/ipc.md.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("articulate.UnitMotionEvent.v2")]
