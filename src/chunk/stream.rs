@@ -142,6 +142,8 @@ pub struct StreamChunker {
     memory_half_life_s: f64,
     /// Frames of the letters pushed since the memory last decayed.
     frames_since_decay: usize,
+    /// Scratch of [`StreamChunker::report`]: a word's symbols.
+    letters_scratch: Vec<u32>,
 }
 
 impl StreamChunker {
@@ -171,6 +173,7 @@ impl StreamChunker {
             keyword_memory: BTreeMap::new(),
             memory_half_life_s: 0.0,
             frames_since_decay: 0,
+            letters_scratch: Vec::new(),
         }
     }
 
@@ -384,6 +387,7 @@ impl StreamChunker {
             .n_pushed
             .saturating_sub((self.chunker.settle_letters + self.chunker.late_letters) as u64);
         let mut events = Vec::new();
+        let mut letters = std::mem::take(&mut self.letters_scratch);
         let mut p = 0; // first reported range that may overlap the current word
         for k in 0..self.words.len() {
             let (s, e) = self.words[k];
@@ -401,23 +405,22 @@ impl StreamChunker {
             if p < self.reported.len() && self.reported[p].0 < b {
                 continue;
             }
-            let letters = self.word_symbols(s, e);
+            letters.clear();
+            letters.extend(dense[s..e].iter().map(|&a| self.symbols[a as usize]));
             let known = self.registry.get(&letters).copied();
+            let mut reported = Reported {
+                ranges: &mut self.reported,
+                keywords: &mut self.reported_keywords,
+                spans: &self.spans,
+                offset: self.offset,
+                p: &mut p,
+                events: &mut events,
+            };
             if known.is_none() {
                 let parts = registered_parts(&self.registry, &letters);
                 if !parts.is_empty() {
                     for (i0, i1, id) in parts {
-                        self.reported.insert(p, (a + i0 as u64, a + i1 as u64));
-                        p += 1;
-                        let frames = self.spans[s + i1 - 1].1 - self.spans[s + i0].0;
-                        self.reported_keywords.insert(a + i0 as u64, (id, frames));
-                        events.push(KeywordEvent {
-                            keyword: id,
-                            letters: letters[i0..i1].to_vec(),
-                            start_letter: a + i0 as u64,
-                            start_frame: self.spans[s + i0].0,
-                            end_frame: self.spans[s + i1 - 1].1,
-                        });
+                        reported.add(s + i0, s + i1, id, &letters[i0..i1]);
                     }
                     continue;
                 }
@@ -451,18 +454,9 @@ impl StreamChunker {
                     continue;
                 }
             };
-            self.reported.insert(p, (a, b));
-            p += 1;
-            self.reported_keywords
-                .insert(a, (id, self.spans[e - 1].1 - self.spans[s].0));
-            events.push(KeywordEvent {
-                keyword: id,
-                letters,
-                start_letter: a,
-                start_frame: self.spans[s].0,
-                end_frame: self.spans[e - 1].1,
-            });
+            reported.add(s, e, id, &letters);
         }
+        self.letters_scratch = letters;
         events
     }
 
@@ -474,14 +468,6 @@ impl StreamChunker {
             self.symbols.push(symbol);
         }
         a
-    }
-
-    /// The symbols of the history's letters `s..e`.
-    fn word_symbols(&self, s: usize, e: usize) -> Vec<u32> {
-        self.seg.letters()[s..e]
-            .iter()
-            .map(|&a| self.symbols[a as usize])
-            .collect()
     }
 
     /// Drops the oldest letters once the history exceeds `history_letters` (by a slack of an
@@ -708,6 +694,35 @@ impl StreamChunker {
     /// L(d) + L(dict) of the history's current words, nats.
     pub fn dl_total(&self) -> f64 {
         self.seg.lexicon().dl_total()
+    }
+}
+
+/// What [`StreamChunker::report`] records of a reported occurrence: its letter range among the
+/// reported ones (at `p`, which moves past it), its keyword and frames, and the event.
+struct Reported<'a> {
+    ranges: &'a mut VecDeque<(u64, u64)>,
+    keywords: &'a mut BTreeMap<u64, (u32, usize)>,
+    spans: &'a VecDeque<(usize, usize)>,
+    offset: u64,
+    p: &'a mut usize,
+    events: &'a mut Vec<KeywordEvent>,
+}
+
+impl Reported<'_> {
+    /// Reports the history's letters `s..e` as keyword `id` (`letters` their symbols).
+    fn add(&mut self, s: usize, e: usize, id: u32, letters: &[u32]) {
+        let (a, b) = (self.offset + s as u64, self.offset + e as u64);
+        let (start_frame, end_frame) = (self.spans[s].0, self.spans[e - 1].1);
+        self.ranges.insert(*self.p, (a, b));
+        *self.p += 1;
+        self.keywords.insert(a, (id, end_frame - start_frame));
+        self.events.push(KeywordEvent {
+            keyword: id,
+            letters: letters.to_vec(),
+            start_letter: a,
+            start_frame,
+            end_frame,
+        });
     }
 }
 
