@@ -690,8 +690,12 @@ mod tests {
     use super::*;
     use crate::synth::{SynthSpec, Synthetic};
 
-    /// Feeds rows `rows` of `rec` to `model` as a daemon worker would.
-    fn feed(model: &mut StreamModel, rec: &crate::frame::Recording, rows: std::ops::Range<usize>) {
+    /// Feeds rows `rows` of `rec` to `model` as a daemon worker would; the occurrences reported.
+    fn feed(
+        model: &mut StreamModel,
+        rec: &crate::frame::Recording,
+        rows: std::ops::Range<usize>,
+    ) -> Vec<Occurrence> {
         let mut out = Vec::new();
         let mut values = vec![0f32; rec.n_dims];
         for t in rows {
@@ -704,6 +708,7 @@ mod tests {
                 .push(&RingFrame::from_frame(&frame), &mut out)
                 .unwrap();
         }
+        out
     }
 
     #[test]
@@ -768,17 +773,9 @@ mod tests {
         let mut model =
             StreamModel::restore(Arc::new(config), 0, s.recording.n_dims, live.stream).unwrap();
         let mut out = Vec::new();
-        let mut values = vec![0f32; s.recording.n_dims];
         let mut first_event_at = None;
         for t in 4800..9600 {
-            for (v, x) in values.iter_mut().zip(s.recording.frame(t)) {
-                *v = *x as f32;
-            }
-            let frame =
-                crate::ipc::Frame::new(0, t as u64, t as u64 * 16_666_667, &values).unwrap();
-            model
-                .push(&RingFrame::from_frame(&frame), &mut out)
-                .unwrap();
+            out.extend(feed(&mut model, &s.recording, t..t + 1));
             if first_event_at.is_none() && !out.is_empty() {
                 first_event_at = Some(t - 4800);
             }

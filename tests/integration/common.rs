@@ -249,10 +249,15 @@ impl Drop for Proc {
 /// Writes a seeded synthetic recording as CSV; returns its path and frame count.
 pub fn synthetic_csv(env: &Env, spec: &articulate::synth::SynthSpec) -> (PathBuf, usize) {
     let s = articulate::synth::Synthetic::generate(spec);
-    let path = env.path("rec.csv");
+    (write_csv(env, "rec.csv", &s), s.recording.n_frames())
+}
+
+/// Writes a generated recording as CSV `name` in the test's directory; returns its path.
+pub fn write_csv(env: &Env, name: &str, s: &articulate::synth::Synthetic) -> PathBuf {
+    let path = env.path(name);
     let mut f = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
     s.write_csv(&mut f).unwrap();
-    (path, s.recording.n_frames())
+    path
 }
 
 /// Parses `sent N frames` from a replay's stdout.

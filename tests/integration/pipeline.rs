@@ -2,7 +2,7 @@ use articulate::metrics::{Span, unit_motion_scores};
 use articulate::synth::{SynthSpec, Synthetic};
 use std::collections::BTreeMap;
 
-use crate::common::{Env, Proc, sent_frames};
+use crate::common::{Env, Proc, sent_frames, write_csv};
 
 /// The demo's configuration: the defaults with a ring that holds the whole recording.
 const DEMO_CONFIG: &str = include_str!("../../examples/data/demo.toml");
@@ -17,12 +17,7 @@ fn three_processes_find_the_planted_unit_motions_while_other_subscribers_die_or_
     // build, and a dropped frame would make the result depend on timing.
     let env = Env::new("pipeline", "", DEMO_CONFIG);
     let synth = Synthetic::generate(&SynthSpec::default());
-    let csv = env.path("rec.csv");
-    synth
-        .write_csv(&mut std::io::BufWriter::new(
-            std::fs::File::create(&csv).unwrap(),
-        ))
-        .unwrap();
+    let csv = write_csv(&env, "rec.csv", &synth);
     let mut daemon = Proc::daemon(&env);
     let mut listener = Proc::listen(&env);
     let mut doomed = Proc::listen(&env);
@@ -105,12 +100,7 @@ fn three_streams_share_the_worker_pool_and_each_finds_its_own_units() {
                 seed: 20 + k,
                 ..SynthSpec::default()
             });
-            let csv = env.path(&format!("rec{k}.csv"));
-            synth
-                .write_csv(&mut std::io::BufWriter::new(
-                    std::fs::File::create(&csv).unwrap(),
-                ))
-                .unwrap();
+            let csv = write_csv(&env, &format!("rec{k}.csv"), &synth);
             (synth, csv)
         })
         .collect();
@@ -171,12 +161,7 @@ fn returning_units_keep_their_keyword_ids_after_a_long_absence() {
         let env = Env::new(name, "", "[daemon]\nring_frames = 65536\n");
         let config = articulate::config::Config::load(&env.config).unwrap();
         let synth = Synthetic::generate(&SynthSpec::returning(0, pause_s));
-        let csv = env.path("rec.csv");
-        synth
-            .write_csv(&mut std::io::BufWriter::new(
-                std::fs::File::create(&csv).unwrap(),
-            ))
-            .unwrap();
+        let csv = write_csv(&env, "rec.csv", &synth);
         let mut daemon = Proc::daemon(&env);
         let mut listener = Proc::listen(&env);
         let mut replay = Proc::replay(&env, &csv, &["--speed", "0"]);
