@@ -667,8 +667,8 @@ fn streams_sustained(
     let mut config = Config::default();
     config.daemon.stats_interval_s = 0.25;
     config.daemon.max_streams = plan.step.max + 1;
-    let window = config.window_frames().frames as u64;
-    let tick = config.window_frames().tick;
+    let frames = config.window_frames();
+    let (window, tick) = (frames.frames as u64, frames.tick);
     let (daemon, publisher) = Daemon::start(node, "streams", config)?;
     let mut st = Streams {
         node,
