@@ -368,13 +368,17 @@ impl StreamModel {
             .as_ref()
             .expect("the model starts after the projection");
         let wc = &self.config.window;
-        if let Some(mut model) = self.restored.take() {
-            match (wc.memory_half_life_s > 0.0, model.memory().is_some()) {
-                (true, false) => model.enable_memory(),
-                (false, true) => model.set_memory(None),
-                _ => {}
+        // Memory and adaptation as configured, for a restored model and a new one alike.
+        let configure = |model: &mut StickyHdpHmm| {
+            if wc.memory_half_life_s > 0.0 {
+                model.enable_memory();
+            } else {
+                model.set_memory(None);
             }
             model.set_adapt(wc.adapt);
+        };
+        if let Some(mut model) = self.restored.take() {
+            configure(&mut model);
             self.model = Some(model);
             tracing::info!(stream = self.stream_id, frames = w.len(), "model restored");
             return Ok(());
@@ -382,10 +386,7 @@ impl StreamModel {
         let var = column_variance(w.data(), w.n_dims());
         let priors = Priors::from_config(&self.config.model, &var)?;
         let mut model = StickyHdpHmm::new(&self.config.model, priors)?;
-        if wc.memory_half_life_s > 0.0 {
-            model.enable_memory();
-        }
-        model.set_adapt(wc.adapt);
+        configure(&mut model);
         model.init_from_data(&[w.data()], &mut self.rng)?;
         let frames = w.len();
         self.model = Some(model);
