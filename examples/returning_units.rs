@@ -49,6 +49,25 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             id.keywords_per_unit,
             run.stats.states_recycled
         );
+        if std::env::var_os("RETURNING_IDS").is_some() {
+            // Per unit: keyword id: matched events (phase of the first).
+            for (unit, ids) in &id.ids {
+                let list: Vec<String> = ids
+                    .iter()
+                    .map(|(k, (n, ph))| format!("{k}:{n}(p{ph})"))
+                    .collect();
+                eprintln!("        unit {unit}: {}", list.join(" "));
+            }
+            let mut spell = std::collections::BTreeMap::new();
+            for o in &run.occurrences {
+                spell
+                    .entry(o.keyword_id)
+                    .or_insert_with(|| (o.letters.clone(), o.start_frame));
+            }
+            for (k, (letters, first)) in spell {
+                eprintln!("        keyword {k}: {letters:?} first at frame {first}");
+            }
+        }
     }
     let n = seeds.len() as f64;
     eprintln!(

@@ -44,7 +44,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let labelled = labelled_unit_motion_scores(&truth, &events, 0.5);
     let sc = &labelled.any_keyword;
     eprintln!(
-        "{} frames, {} letters, {} events of {} keywords, {} true segments: precision {:.3} recall {:.3} F {:.3} mean r_c {:.2}; {:.2} ms/sweep",
+        "{} frames, {} letters, {} events of {} keywords, {} true segments: precision {:.3} recall {:.3} F {:.3} mean r_c {:.2}; {:.2} ms/sweep; {} states born, {} recycled",
         rec.n_frames(),
         run.stats.letters_settled,
         sc.events,
@@ -54,7 +54,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         sc.recall,
         sc.f,
         sc.mean_rc,
-        run.stats.sweep_ns as f64 / run.stats.sweeps.max(1) as f64 / 1e6
+        run.stats.sweep_ns as f64 / run.stats.sweeps.max(1) as f64 / 1e6,
+        run.stats.states_born,
+        run.stats.states_recycled
     );
     let l = &labelled.labelled;
     eprintln!(

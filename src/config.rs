@@ -349,6 +349,9 @@ pub struct WindowConfig {
     /// Whether a stream's model keeps learning (false: a model loaded with `daemon --model`
     /// labels with its parameters as loaded).
     pub adapt: bool,
+    /// Seconds of frames between birth proposals, which open a free state for frames no state
+    /// explains when that raises the collapsed posterior (0 = never).
+    pub birth_s: f64,
 }
 
 impl Default for WindowConfig {
@@ -362,6 +365,7 @@ impl Default for WindowConfig {
             init_sweeps: 20,
             memory_half_life_s: 1800.0,
             adapt: true,
+            birth_s: 1.0,
         }
     }
 }
@@ -377,6 +381,10 @@ pub struct WindowFrames {
     pub settle: usize,
     /// Frames the PCA and the model start on.
     pub fit: usize,
+    /// Frames between birth proposals (0 = never).
+    pub birth: usize,
+    /// Frames a birth's new state is fitted to (a quarter second, at least one frame).
+    pub birth_span: usize,
 }
 
 /// The longest window, fit or settle delay in frames a config may ask for.
@@ -576,6 +584,12 @@ impl Config {
             tick: n(w.tick_s).max(1),
             settle: n(w.settle_s),
             fit: n(w.fit_s),
+            birth: if w.birth_s > 0.0 {
+                n(w.birth_s).max(1)
+            } else {
+                0
+            },
+            birth_span: n(0.25).max(1),
         }
     }
 
@@ -731,6 +745,7 @@ impl Config {
             ("window.tick_s", w.tick_s),
             ("window.settle_s", w.settle_s),
             ("window.fit_s", w.fit_s),
+            ("window.birth_s", w.birth_s),
         ] {
             check(
                 v.is_finite() && v >= 0.0 && v * rate <= MAX_WINDOW_FRAMES,

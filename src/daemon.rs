@@ -69,6 +69,8 @@ pub struct StageStats {
     pub letters_settled: u64,
     /// States whose memory was forgotten to make room for a new motion.
     pub states_recycled: u64,
+    /// States opened for a motion the model had no state for (accepted births).
+    pub states_born: u64,
 }
 
 /// Makes the stage of a new stream from its id, its frames' value count and, when the stream
@@ -239,6 +241,7 @@ impl StreamWork {
                 .store(s.letters_settled, Ordering::Relaxed);
             c.states_recycled
                 .store(s.states_recycled, Ordering::Relaxed);
+            c.states_born.store(s.states_born, Ordering::Relaxed);
         }
     }
 
@@ -379,6 +382,8 @@ pub struct StreamStats {
     pub letters_settled: u64,
     /// States whose memory was recycled for a new motion.
     pub states_recycled: u64,
+    /// States opened for a motion the model had no state for.
+    pub states_born: u64,
     /// Events handed to the publisher.
     pub events: u64,
     /// Model errors.
@@ -447,6 +452,7 @@ fn snapshot(
                 },
                 letters_settled: c.letters_settled.load(Ordering::Relaxed),
                 states_recycled: c.states_recycled.load(Ordering::Relaxed),
+                states_born: c.states_born.load(Ordering::Relaxed),
                 events: c.events.load(Ordering::Relaxed),
                 model_errors: c.model_errors.load(Ordering::Relaxed),
             }
@@ -489,6 +495,7 @@ fn log_stats(stats: &Stats) {
             mean_sweep_ms = s.mean_sweep_ms,
             letters_settled = s.letters_settled,
             states_recycled = s.states_recycled,
+            states_born = s.states_born,
             events = s.events,
             "stream counters"
         );

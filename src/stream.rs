@@ -93,6 +93,8 @@ pub struct StreamModel {
     prior_variance: Option<Vec<f64>>,
     labels: Vec<Vec<u32>>,
     since_tick: usize,
+    /// Frames pushed when the next birth is proposed.
+    next_birth: u64,
     open: Option<OpenLetter>,
     chunker: StreamChunker,
     letters_pushed: usize,
@@ -149,6 +151,7 @@ impl StreamModel {
             prior_variance: None,
             labels: vec![Vec::new()],
             since_tick: 0,
+            next_birth: 0,
             open: None,
             letters_pushed: 0,
             times: VecDeque::new(),
@@ -319,6 +322,7 @@ impl StreamModel {
         }
         self.sweep(self.config.window.sweeps_per_tick)?;
         self.tidy_memory();
+        self.propose_birth()?;
         self.settle(self.frames.settle)?;
         self.step_chunker(false, out);
         self.evict();
@@ -357,6 +361,31 @@ impl StreamModel {
                 "every state holds memory: recycled the one with the least"
             );
         }
+    }
+
+    /// Every `birth_s` seconds of frames, proposes a state for what the window's states explain
+    /// worst (see [`StickyHdpHmm::propose_birth`]).
+    fn propose_birth(&mut self) -> crate::Result<()> {
+        let (Some(model), Some(w)) = (&mut self.model, &mut self.window) else {
+            return Ok(());
+        };
+        if self.frames.birth == 0 || w.n_pushed() < self.next_birth || w.is_empty() {
+            return Ok(());
+        }
+        self.next_birth = w.n_pushed() + self.frames.birth as u64;
+        let span = self.frames.birth_span;
+        if let Some(b) = model.propose_birth(w.data(), &mut self.labels[0], span, &mut self.rng)? {
+            w.labels_mut().copy_from_slice(&self.labels[0]);
+            self.stats.states_born += 1;
+            tracing::info!(
+                stream = self.stream_id,
+                state = b.state,
+                frames = b.frames,
+                gain = b.gain,
+                "a state was born for frames no state explained"
+            );
+        }
+        Ok(())
     }
 
     /// Starts the model on the window: the restored one if the stream continues from a
@@ -821,5 +850,39 @@ mod tests {
             run.occurrences.iter().map(Occurrence::span).collect();
         let score = crate::metrics::unit_motion_scores(&s.planted_spans(), &events, 0.5);
         assert_eq!(score.precision, 1.0, "{score:?}");
+    }
+
+    #[test]
+    fn a_motion_first_seen_long_after_the_model_started_gets_a_state_of_its_own() {
+        // Unit 2 first appears at 60 s, 40 s after the model started on units 0 and 1. On these
+        // seeds the sampler alone leaves it inside the states of units 0 and 1 (recall of its
+        // phase 0.28-0.52 without births); with births it is found. Seeds 0-29: mean recall of
+        // the phase 0.97 with births, 0.88 without.
+        let with = Arc::new(Config::default());
+        let mut without = Config::default();
+        without.window.birth_s = 0.0;
+        let without = Arc::new(without);
+        let (mut sum_with, mut sum_without) = (0.0, 0.0);
+        for seed in [3, 22, 27] {
+            let s = Synthetic::generate(&SynthSpec::returning(seed, 0.0));
+            let recall = |config: &Arc<Config>| {
+                let run = run_recording(config.clone(), 0, &s.recording).unwrap();
+                let events: Vec<_> = run
+                    .occurrences
+                    .iter()
+                    .map(|o| (o.span(), o.keyword_id))
+                    .collect();
+                (s.phase_identity(&events, 0.5).recall[1], run.stats)
+            };
+            let (r, stats) = recall(&with);
+            assert!(r >= 0.9, "seed {seed}: recall {r} of the new unit's phase");
+            assert!(stats.states_born >= 1, "seed {seed}: {stats:?}");
+            sum_with += r;
+            sum_without += recall(&without).0;
+        }
+        assert!(
+            sum_without < sum_with - 1.0,
+            "without births {sum_without} vs {sum_with}"
+        );
     }
 }

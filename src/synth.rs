@@ -100,6 +100,8 @@ pub struct PhaseIdentity {
     pub returning_with_first_id: f64,
     /// Distinct keyword ids of matched events per planted unit.
     pub keywords_per_unit: f64,
+    /// Per unit, its matched events per keyword id, each with the phase of its first match.
+    pub ids: std::collections::BTreeMap<usize, std::collections::BTreeMap<u32, (usize, usize)>>,
 }
 
 impl SynthSpec {
@@ -352,6 +354,7 @@ impl Synthetic {
             planted[phase_of(p.start_frame)] += 1;
         }
         let mut id_of_segment = BTreeMap::new();
+        let mut ids: BTreeMap<usize, BTreeMap<u32, (usize, usize)>> = BTreeMap::new();
         for m in &sc.matches {
             let p = self.planted[m.segment];
             let id = events[m.event].1;
@@ -362,6 +365,13 @@ impl Synthetic {
             }
             all_ids.entry(p.unit).or_default().insert(id);
             id_of_segment.insert(m.segment, id);
+            let e = ids
+                .entry(p.unit)
+                .or_default()
+                .entry(id)
+                .or_insert((0, phase));
+            e.0 += 1;
+            e.1 = e.1.min(phase);
         }
         let (mut returning, mut kept) = (0usize, 0usize);
         for (i, p) in self.planted.iter().enumerate() {
@@ -386,6 +396,7 @@ impl Synthetic {
             returning_with_first_id: kept as f64 / returning.max(1) as f64,
             keywords_per_unit: all_ids.values().map(BTreeSet::len).sum::<usize>() as f64
                 / self.spec.n_units.max(1) as f64,
+            ids,
         }
     }
 

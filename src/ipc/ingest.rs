@@ -116,6 +116,8 @@ pub struct StreamCounters {
     pub letters_settled: AtomicU64,
     /// States whose memory was recycled for a new motion.
     pub states_recycled: AtomicU64,
+    /// States opened for a motion the model had no state for.
+    pub states_born: AtomicU64,
     /// Events handed to the publisher.
     pub events: AtomicU64,
     /// Model errors (the stream's worker logs each and keeps going).

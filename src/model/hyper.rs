@@ -6,6 +6,7 @@
 use rand::Rng;
 use rand::RngExt;
 use rand_distr::{Beta, Binomial, Distribution, Gamma};
+use statrs::function::gamma::ln_gamma;
 
 /// ln G for G ~ Gamma(shape, 1), valid for any shape > 0 (tiny shapes included): for shape < 1,
 /// G = G' U^{1/shape} with G' ~ Gamma(shape + 1), so ln G = ln G' + ln U / shape.
@@ -58,6 +59,34 @@ pub fn transition_params(
     for (k, (o, (&b, &n))) in out.iter_mut().zip(beta.iter().zip(counts)).enumerate() {
         *o = alpha * b + n as f64 + if sticky == Some(k) { kappa } else { 0.0 };
     }
+}
+
+/// ln p(counts | a) of one restaurant's customers with its dish probabilities integrated out (the
+/// Dirichlet-multinomial of π_j or π₀): ln Γ(Σ_k a_k) − ln Γ(Σ_k a_k + n) + Σ_k (ln Γ(a_k + n_k) −
+/// ln Γ(a_k)), a_k = αβ_k + κ δ_jk (`sticky = Some(j)`) + `prior[k]` (earlier customers, e.g. a
+/// stream's memory).
+pub fn ln_restaurant(
+    (alpha, beta, kappa): (f64, &[f64], f64),
+    counts: &[u64],
+    sticky: Option<usize>,
+    prior: Option<&[f64]>,
+) -> f64 {
+    let (mut sum_a, mut n_tot, mut acc) = (0.0, 0u64, 0.0);
+    for (k, &n) in counts.iter().enumerate() {
+        let a = (alpha * beta[k]
+            + if sticky == Some(k) { kappa } else { 0.0 }
+            + prior.map_or(0.0, |r| r[k]))
+        .max(f64::MIN_POSITIVE);
+        sum_a += a;
+        n_tot += n;
+        if n > 0 {
+            acc += ln_gamma(a + n as f64) - ln_gamma(a);
+        }
+    }
+    if n_tot > 0 {
+        acc += ln_gamma(sum_a) - ln_gamma(sum_a + n_tot as f64);
+    }
+    acc
 }
 
 /// The override probability of restaurant j's table counts: ρ / (ρ + β_j (1 − ρ)), ρ = κ/(α+κ).

@@ -31,11 +31,14 @@ use super::ModelError;
 use super::aligned::AlignedVec;
 use super::emission::{EmissionTable, padded};
 use super::hyper::{
-    binomial, crt_after, dirichlet_ln, override_probability, resample_concentration,
+    binomial, crt_after, dirichlet_ln, ln_restaurant, override_probability, resample_concentration,
     resample_gamma, transition_params,
 };
 use super::memory::Memory;
 use super::messages::{FlushSubnormals, MessageWorkspace, backward, sample_forward};
+mod birth;
+pub use birth::Birth;
+
 use super::niw::{
     Gaussian, LN_2PI, Priors, StatsAccumulator, SuffStats, sample_cov_given_mean,
     sample_mean_given_cov,
@@ -494,21 +497,7 @@ impl StickyHdpHmm {
                 None => &self.pi0[..],
             };
             ln_lik += sample_forward(&self.pi, init, ln_scale, l, p, &self.msg, z, rng);
-            let mut prev = match pred {
-                Some(j) => j,
-                None => {
-                    self.n_init[z[0] as usize] += 1;
-                    usize::MAX
-                }
-            };
-            for (y, &zt) in data.chunks_exact(d).zip(z.iter()) {
-                let k = zt as usize;
-                self.acc.add(k, y);
-                if prev != usize::MAX {
-                    self.n_trans[prev * l + k] += 1;
-                }
-                prev = k;
-            }
+            self.tally(data, z, pred);
         }
         drop(flush);
         self.acc.write_to(&mut self.stats);
@@ -533,6 +522,27 @@ impl StickyHdpHmm {
             kappa: self.kappa,
             seconds: start.elapsed().as_secs_f64(),
         })
+    }
+
+    /// Adds one labelled sequence to the sweep's counts (n_jk, or the initial count when the
+    /// sequence has no predecessor `pred`) and statistics.
+    fn tally(&mut self, data: &[f64], z: &[u32], pred: Option<usize>) {
+        let l = self.n_states;
+        let mut prev = match pred {
+            Some(j) => j,
+            None => {
+                self.n_init[z[0] as usize] += 1;
+                usize::MAX
+            }
+        };
+        for (y, &zt) in data.chunks_exact(self.n_dims).zip(z) {
+            let k = zt as usize;
+            self.acc.add(k, y);
+            if prev != usize::MAX {
+                self.n_trans[prev * l + k] += 1;
+            }
+            prev = k;
+        }
     }
 
     /// Steps 3-6 of the sweep, given this sweep's labels' counts and statistics (and memory's).
@@ -749,29 +759,11 @@ impl StickyHdpHmm {
             }
         }
         // ln p(z | β) with π_j and π₀ collapsed.
-        let mut restaurant = |counts: &[u64], sticky: Option<usize>| {
-            let mut sum_a = 0.0;
-            let mut n_tot = 0u64;
-            let mut acc = 0.0;
-            for (k, &n) in counts.iter().enumerate() {
-                let a = (self.alpha * self.beta[k]
-                    + if sticky == Some(k) { self.kappa } else { 0.0 })
-                .max(f64::MIN_POSITIVE);
-                sum_a += a;
-                n_tot += n;
-                if n > 0 {
-                    acc += ln_gamma(a + n as f64) - ln_gamma(a);
-                }
-            }
-            if n_tot > 0 {
-                acc += ln_gamma(sum_a) - ln_gamma(sum_a + n_tot as f64);
-            }
-            lp += acc;
-        };
+        let params = (self.alpha, &self.beta[..], self.kappa);
         for j in 0..l {
-            restaurant(&self.n_trans[j * l..(j + 1) * l], Some(j));
+            lp += ln_restaurant(params, &self.n_trans[j * l..(j + 1) * l], Some(j), None);
         }
-        restaurant(&self.n_init, None);
+        lp += ln_restaurant(params, &self.n_init, None, None);
         // ln p(θ_k) for the states in use.
         let pr = &self.priors;
         let s0_chol = pr.sigma0_chol();

@@ -182,7 +182,7 @@ fn returning_units_keep_their_keyword_ids_after_a_long_absence() {
         eprintln!("{name}: {id:?}");
         assert!(id.returning >= 20, "{name}: {id:?}");
         assert!(id.returning_with_first_id >= 0.95, "{name}: {id:?}");
-        // Without memory: 3-5 ids per unit; with it 1.77 on average over seeds 0-9.
+        // Without memory: 3-5 ids per unit; with it 1.60 on average over seeds 0-9 (1.55 over 0-59).
         assert!(id.keywords_per_unit <= 2.0, "{name}: {id:?}");
         let (first, last) = (id.recall[0], id.recall[id.recall.len() - 1]);
         assert!(first >= 0.8 && last >= 0.8, "{name}: {id:?}");
