@@ -266,6 +266,9 @@ pub struct ChunkerConfig {
     pub stream_restart_sweeps: usize,
     /// Streaming: at most this many keyword ids (further keywords are counted, not reported).
     pub max_keywords: usize,
+    /// Streaming, with `window.memory_half_life_s` > 0: words leaving the history stay counted
+    /// in the lexicon's code lengths, thinned with that half-life (false: they leave with it).
+    pub lexicon_memory: bool,
 }
 
 impl Default for ChunkerConfig {
@@ -290,6 +293,7 @@ impl Default for ChunkerConfig {
             stream_restart_every: 20,
             stream_restart_sweeps: 40,
             max_keywords: 4096,
+            lexicon_memory: false,
         }
     }
 }

@@ -88,8 +88,10 @@ impl Segmenter {
         }
     }
 
-    /// Removes the first `n` letters, which must end at a separator, with their words.
-    pub(crate) fn drain_front(&mut self, n: usize) {
+    /// Removes the first `n` letters, which must end at a separator, with their words; a word
+    /// for which `keep` returns true stays counted in the lexicon (a streaming chunker's memory
+    /// of the words that left its history).
+    pub(crate) fn drain_front(&mut self, n: usize, mut keep: impl FnMut(&[u32]) -> bool) {
         debug_assert!(
             n == 0 || self.bound[n - 1],
             "drain_front({n}) splits a word"
@@ -97,8 +99,11 @@ impl Segmenter {
         let mut start = 0;
         for i in 0..n {
             if self.bound[i] {
-                let id = self.lex.intern(&self.letters[start..=i]);
-                self.lex.remove(id);
+                let word = &self.letters[start..=i];
+                if !keep(word) {
+                    let id = self.lex.intern(word);
+                    self.lex.remove(id);
+                }
                 start = i + 1;
             }
         }
@@ -275,6 +280,24 @@ impl Segmenter {
         (0..self.letters.len())
             .filter(|&i| !self.forced[i])
             .collect()
+    }
+
+    /// Adds `n` occurrences of a word that is not in the letters (remembered from a history
+    /// that was dropped) to the lexicon.
+    pub(crate) fn remember(&mut self, word: &[u32], n: u64) {
+        let id = self.lex.intern(word);
+        for _ in 0..n {
+            self.lex.add(id);
+        }
+    }
+
+    /// Removes `n` remembered occurrences of `word` (added by [`Segmenter::remember`] or kept by
+    /// [`Segmenter::drain_front`]) from the lexicon.
+    pub(crate) fn forget(&mut self, word: &[u32], n: u64) {
+        let id = self.lex.intern(word);
+        for _ in 0..n {
+            self.lex.remove(id);
+        }
     }
 
     /// Recomputes the lexicon's sums (removes floating-point drift).

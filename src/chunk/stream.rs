@@ -82,6 +82,10 @@ pub struct StreamChunkerState {
     /// The keywords' memory of their occurrences that left the history.
     #[serde(default)]
     pub keyword_memory: Vec<(u32, KeywordMemory)>,
+    /// The lexicon's memory: word occurrences that left the history and still count in the
+    /// description length (letters, remaining count).
+    #[serde(default)]
+    pub remembered_words: Vec<(Vec<u32>, u64)>,
 }
 
 /// What a keyword remembers of its reported occurrences that left the history: their decayed
@@ -95,6 +99,10 @@ pub struct KeywordMemory {
     /// Durations (frames) of the newest of them, oldest first.
     pub durations: Vec<usize>,
 }
+
+/// The remembered words' decay is applied once it has reached this factor (every 26 s of
+/// frames at the default 30-minute half-life).
+const LEXICON_DECAY_STEP: f64 = 0.99;
 
 /// Durations a [`KeywordMemory`] keeps.
 const REMEMBERED_DURATIONS: usize = 16;
@@ -142,6 +150,12 @@ pub struct StreamChunker {
     memory_half_life_s: f64,
     /// Frames of the letters pushed since the memory last decayed.
     frames_since_decay: usize,
+    /// Word occurrences that left the history but stay counted in the lexicon, by dense
+    /// letters: the lexicon's memory, thinned with the same half-life.
+    remembered: BTreeMap<Vec<u32>, u64>,
+    /// The decay the remembered words still owe (applied once it drops below
+    /// [`LEXICON_DECAY_STEP`]).
+    remembered_decay: f64,
     /// Scratch of [`StreamChunker::report`]: a word's symbols.
     letters_scratch: Vec<u32>,
 }
@@ -171,6 +185,8 @@ impl StreamChunker {
             words: Vec::new(),
             reported_keywords: BTreeMap::new(),
             keyword_memory: BTreeMap::new(),
+            remembered: BTreeMap::new(),
+            remembered_decay: 1.0,
             memory_half_life_s: 0.0,
             frames_since_decay: 0,
             letters_scratch: Vec::new(),
@@ -226,7 +242,7 @@ impl StreamChunker {
             .n_pushed
             .saturating_sub(self.chunker.settle_letters as u64);
         self.decided = self.decided.max(decided);
-        self.finish_step()
+        self.finish_step(rng)
     }
 
     /// Ends the stream's current document: its newest letter ends a word, every word is decided
@@ -235,10 +251,10 @@ impl StreamChunker {
         self.resample(rng);
         self.decided = self.n_pushed;
         self.doc_open = false;
-        self.finish_step()
+        self.finish_step(rng)
     }
 
-    fn finish_step(&mut self) -> Vec<KeywordEvent> {
+    fn finish_step(&mut self, rng: &mut impl Rng) -> Vec<KeywordEvent> {
         let factor = crate::model::memory::decay_factor(
             std::mem::take(&mut self.frames_since_decay),
             self.frame_rate_hz,
@@ -247,10 +263,28 @@ impl StreamChunker {
         for m in self.keyword_memory.values_mut() {
             m.count *= factor;
         }
+        self.decay_remembered(factor, rng);
         let events = self.report();
         self.trim();
         self.seg.compact_if_sparse();
         events
+    }
+
+    /// Thins the remembered word occurrences by `factor` (each survives with that probability,
+    /// so counts stay whole and decay as the model's memory does in expectation), in steps of
+    /// at least [`LEXICON_DECAY_STEP`] so a step does not draw for every remembered word.
+    fn decay_remembered(&mut self, factor: f64, rng: &mut impl Rng) {
+        self.remembered_decay *= factor;
+        if self.remembered_decay > LEXICON_DECAY_STEP || self.remembered.is_empty() {
+            return;
+        }
+        let keep = std::mem::replace(&mut self.remembered_decay, 1.0);
+        self.remembered.retain(|word, n| {
+            let survivors = crate::model::hyper::binomial(*n, keep, rng);
+            self.seg.forget(word, *n - survivors);
+            *n = survivors;
+            survivors > 0
+        });
     }
 
     /// History indices of the free separators `[from, to)` (stream indices), clamped to the
@@ -460,6 +494,12 @@ impl StreamChunker {
         events
     }
 
+    /// The symbols of dense letters.
+    #[cfg(test)]
+    fn symbols_of(&self, dense: &[u32]) -> Vec<u32> {
+        dense.iter().map(|&a| self.symbols[a as usize]).collect()
+    }
+
     /// The dense letter of `symbol`, a new one if it was never seen.
     fn intern(&mut self, symbol: u32) -> u32 {
         let next = self.symbols.len() as u32;
@@ -482,7 +522,14 @@ impl StreamChunker {
         if !self.seg.is_forced(drop - 1) {
             self.seg.set(drop - 1, true);
         }
-        self.seg.drain_front(drop);
+        let remember = self.memory_half_life_s > 0.0 && self.chunker.lexicon_memory;
+        let remembered = &mut self.remembered;
+        self.seg.drain_front(drop, |w| {
+            if remember {
+                *remembered.entry(w.to_vec()).or_default() += 1;
+            }
+            remember
+        });
         self.spans.drain(..drop);
         self.offset += drop as u64;
         if self.memory_half_life_s > 0.0 {
@@ -540,6 +587,11 @@ impl StreamChunker {
                 .keyword_memory
                 .iter()
                 .map(|(&id, m)| (id, m.clone()))
+                .collect(),
+            remembered_words: self
+                .remembered
+                .iter()
+                .map(|(w, &n)| (w.iter().map(|&a| self.symbols[a as usize]).collect(), n))
                 .collect(),
         }
     }
@@ -623,6 +675,21 @@ impl StreamChunker {
             return bad(format!("a keyword memory count of {}", m.count));
         }
         sc.keyword_memory = state.keyword_memory.into_iter().collect();
+        for (word, n) in state.remembered_words {
+            if word.is_empty() || word.windows(2).any(|p| p[0] == p[1]) {
+                return bad(format!(
+                    "a remembered word {word:?} is empty or repeats a letter"
+                ));
+            }
+            if !chunker.lexicon_memory {
+                continue;
+            }
+            let dense: Vec<u32> = word.iter().map(|&s| sc.intern(s)).collect();
+            sc.seg.remember(&dense, n);
+            *sc.remembered.entry(dense).or_default() += n;
+        }
+        sc.remembered.retain(|_, n| *n > 0);
+        sc.seg.refresh();
         let registry: BTreeMap<Vec<u32>, u32> = state.registry.into_iter().collect();
         sc.restore_registry(registry)?;
         Ok(sc)
@@ -949,6 +1016,86 @@ mod tests {
         assert!(!m.durations.is_empty() && m.durations.len() <= REMEMBERED_DURATIONS);
         let (_, _, _, memory) = returned(0.0);
         assert!(memory.is_empty(), "without memory nothing is remembered");
+    }
+
+    #[test]
+    fn the_lexicon_remembers_the_words_that_left_the_history_and_forgets_them_with_the_half_life() {
+        // 340 words through a 400-letter history: the words that left stay counted in the
+        // lexicon (N = the history's words + the remembered ones), then 60 minutes of frames of
+        // other words (two half-lives of 30 minutes) thin them to about a quarter.
+        let config = ChunkerConfig {
+            history_letters: 400,
+            settle_letters: 30,
+            lexicon_memory: true,
+            ..ChunkerConfig::default()
+        };
+        let a = words_of(&[&[1, 2, 3], &[4, 5, 6, 7]], [10, 11], 340, 1, 0);
+        let t = a.last().unwrap().end_frame;
+        let mut sc = StreamChunker::new(&config, &KeywordsConfig::default(), 60.0);
+        sc.set_memory_half_life(1800.0);
+        let mut rng = seeded(5);
+        feed(&mut sc, &a, 3, &mut rng);
+        let remembered = |sc: &StreamChunker| sc.remembered.values().sum::<u64>();
+        let history_words = |sc: &StreamChunker| sc.seg.words().count() as u64;
+        let r0 = remembered(&sc);
+        assert!(r0 > 200, "{r0} remembered");
+        let n_a = sc.seg.lexicon().n_tokens();
+        assert_eq!(n_a, history_words(&sc) + r0);
+        // The remembered words are the letter sequences the history had.
+        assert!(sc.remembered.keys().any(|w| sc.symbols_of(w) == [1, 2, 3]));
+        // A checkpoint keeps them: the restored lexicon has the same code length.
+        let restored =
+            StreamChunker::restore(&config, &KeywordsConfig::default(), 60.0, sc.state()).unwrap();
+        assert_eq!(remembered(&restored), r0);
+        let (l0, l1) = (
+            sc.seg.lexicon().dl_total(),
+            restored.seg.lexicon().dl_total(),
+        );
+        assert!((l0 - l1).abs() < 1e-6 * l0, "{l0} vs {l1}");
+        // Two half-lives of other words: ~r0/4 left of the first words (binomial thinning).
+        let mut b = Vec::new();
+        let mut t0 = t;
+        while t0 < t + 60 * 60 * 60 {
+            let part = words_of(
+                &[&[20, 21, 22], &[23, 24, 25, 26]],
+                [30, 31],
+                50,
+                t0 as u64,
+                t0,
+            );
+            t0 = part.last().unwrap().end_frame;
+            b.extend(part);
+        }
+        feed(&mut sc, &b, 3, &mut rng);
+        let old: u64 = sc
+            .remembered
+            .iter()
+            .filter(|(w, _)| sc.symbols_of(w).iter().all(|&s| s < 20))
+            .map(|(_, &n)| n)
+            .sum();
+        // Every first word has left by now (the last within 3 minutes of the second phase's
+        // start), so about a quarter of all n_a of them is left.
+        let expected = n_a as f64 / 4.0;
+        assert!(
+            (old as f64 - expected).abs() < 0.2 * expected + 10.0,
+            "{old} of {n_a} left after two half-lives"
+        );
+        assert_eq!(
+            sc.seg.lexicon().n_tokens(),
+            history_words(&sc) + remembered(&sc)
+        );
+        // Without memory (or with the lexicon's off), words leave the lexicon with the history.
+        let off = ChunkerConfig {
+            lexicon_memory: false,
+            ..config.clone()
+        };
+        for (chunker, half_life_s) in [(&config, 0.0), (&off, 1800.0)] {
+            let mut plain = StreamChunker::new(chunker, &KeywordsConfig::default(), 60.0);
+            plain.set_memory_half_life(half_life_s);
+            feed(&mut plain, &a, 3, &mut seeded(5));
+            assert_eq!(remembered(&plain), 0);
+            assert_eq!(plain.seg.lexicon().n_tokens(), history_words(&plain));
+        }
     }
 
     #[test]

@@ -338,7 +338,7 @@ impl MemorySnapshot {
 /// The decay factor for `n_frames` frames at `rate_hz` under a half-life of `half_life_s`
 /// seconds: `2^(−n / (h · rate))` (1 for an infinite half-life).
 pub fn decay_factor(n_frames: usize, rate_hz: f64, half_life_s: f64) -> f64 {
-    if half_life_s.is_infinite() {
+    if n_frames == 0 || half_life_s.is_infinite() {
         return 1.0;
     }
     (-(n_frames as f64) / (half_life_s * rate_hz)).exp2()

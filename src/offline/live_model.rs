@@ -181,7 +181,8 @@ impl LiveModel {
 
 /// The streaming chunker's state after the batch documents: the newest `history_letters`
 /// letters with the batch segmentation, each recording a document of its own, all decided and
-/// marked reported (a stream reports only what it sees), the registry = the batch keywords.
+/// marked reported (a stream reports only what it sees), the words before it remembered by the
+/// lexicon, the registry = the batch keywords.
 fn chunker_state(seg: &Segmentation, history_letters: usize) -> StreamChunkerState {
     let c = &seg.chunking;
     let (mut letters, mut bounds, mut doc_ends) = (Vec::new(), Vec::new(), Vec::new());
@@ -200,6 +201,16 @@ fn chunker_state(seg: &Segmentation, history_letters: usize) -> StreamChunkerSta
     let drop = (drop..n).find(|&i| i == 0 || bounds[i - 1]).unwrap_or(n);
     let n_pushed = n as u64;
     let offset = drop as u64;
+    // The batch words before the kept history are the lexicon's memory.
+    let mut remembered = std::collections::BTreeMap::<Vec<u32>, u64>::new();
+    let mut start = 0;
+    for i in 0..drop {
+        if bounds[i] {
+            let word = letters[start..=i].iter().map(|l| l.symbol).collect();
+            *remembered.entry(word).or_default() += 1;
+            start = i + 1;
+        }
+    }
     StreamChunkerState {
         letters: letters.split_off(drop),
         bounds: bounds.split_off(drop),
@@ -240,5 +251,6 @@ fn chunker_state(seg: &Segmentation, history_letters: usize) -> StreamChunkerSta
                 )
             })
             .collect(),
+        remembered_words: remembered.into_iter().collect(),
     }
 }
