@@ -152,7 +152,7 @@ fn three_streams_share_the_worker_pool_and_each_finds_its_own_units() {
 /// Units that return after a phase away longer than the window (and after a 10-minute rest in
 /// stream time) through daemon, `replay --speed 0` and `listen` as real processes: the rolling
 /// posterior remembers their states, so each returning unit is reported under the keyword id it
-/// had before, in at least 95% of its occurrences, with at most 2 keyword ids per unit; and
+/// had before, in at least 95% of its occurrences, with at most 1.5 keyword ids per unit; and
 /// the daemon's events are exactly those of the same recording through the pipeline in process.
 #[test]
 fn returning_units_keep_their_keyword_ids_after_a_long_absence() {
@@ -182,8 +182,9 @@ fn returning_units_keep_their_keyword_ids_after_a_long_absence() {
         eprintln!("{name}: {id:?}");
         assert!(id.returning >= 20, "{name}: {id:?}");
         assert!(id.returning_with_first_id >= 0.95, "{name}: {id:?}");
-        // Without memory: 3-5 ids per unit; with it 1.60 on average over seeds 0-9 (1.55 over 0-59).
-        assert!(id.keywords_per_unit <= 2.0, "{name}: {id:?}");
+        // Without memory: 3-5 ids per unit; with it 1.00 here, 1.60 on average over seeds 0-9
+        // in process (1.55 over 0-59: the first minute's lexicon variants).
+        assert!(id.keywords_per_unit <= 1.5, "{name}: {id:?}");
         let (first, last) = (id.recall[0], id.recall[id.recall.len() - 1]);
         assert!(first >= 0.8 && last >= 0.8, "{name}: {id:?}");
     }
