@@ -8,7 +8,7 @@
 use std::hint::black_box;
 use std::time::Duration;
 
-use articulate::model::window::Window;
+use articulate::online::window::Window;
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 
 const DIMS: usize = 4;

@@ -4,7 +4,7 @@
 //! (default: built-in config, seeds 0..9, no pause). Each seed generates
 //! `SynthSpec::returning(seed, PAUSE_S)`: units 0 and 1 for 60 s, unit 2 alone for 60 s (longer
 //! than the window), optionally a rest of PAUSE_S seconds, then units 0 and 1 again for 60 s. It
-//! runs the per-stream pipeline in process (`articulate::stream::run_recording`, as a daemon
+//! runs the per-stream pipeline in process (`articulate::online::run_recording`, as a daemon
 //! worker) and prints per seed `Synthetic::phase_identity`: recall per phase (one-to-one,
 //! r_c >= 0.5), the share of the last phase's occurrences reported with a keyword id their unit
 //! had in the first phase, and keyword ids per unit.
@@ -12,7 +12,7 @@
 use std::sync::Arc;
 
 use articulate::config::Config;
-use articulate::stream::run_recording;
+use articulate::online::run_recording;
 use articulate::synth::{SynthSpec, Synthetic};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {

@@ -2,7 +2,7 @@
 //!
 //! `cargo run --release --example stream_eval -- CONFIG CSV LABELS [BACKGROUND_LABEL] [MODEL]`:
 //! (MODEL: a file of `segment --save-model` the stream starts from, as `daemon --model`) feeds the
-//! CSV through `articulate::stream::run_recording` (as a daemon worker would, then ends the
+//! CSV through `articulate::online::run_recording` (as a daemon worker would, then ends the
 //! stream), and scores the events against the runs of LABELS (one integer per frame) other
 //! than BACKGROUND_LABEL (default 1, e.g. actrectut_gesture's NULL): one-to-one matching with
 //! concordance >= 0.5, with any keyword and by identity (`metrics::labelled_unit_motion_scores`,
@@ -14,10 +14,10 @@ use articulate::config::Config;
 use articulate::frame::Recording;
 use articulate::metrics::{Span, labelled_unit_motion_scores, unit_motion_runs};
 use articulate::offline::evaluate::read_labels;
-use articulate::stream::run_recording_from;
+use articulate::online::run_recording_from;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    // ARTICULATE_LOG=articulate::stream=debug prints every sweep, =trace every settled letter.
+    // ARTICULATE_LOG=articulate::online=debug prints every sweep, =trace every settled letter.
     articulate::init_logging("warn");
     let args: Vec<String> = std::env::args().skip(1).collect();
     let [config, csv, labels, rest @ ..] = args.as_slice() else {

@@ -2,7 +2,7 @@
 //!
 //! `cargo run --release --example stream_quality -- [CONFIG.toml] [SEEDS] [N_FRAMES]`
 //! (default: built-in config, seeds 0..29, 4800 frames). For each seed it feeds the frames of
-//! `Synthetic::generate` through `articulate::stream::run_recording` (the per-stream pipeline
+//! `Synthetic::generate` through `articulate::online::run_recording` (the per-stream pipeline
 //! exactly as a daemon worker runs it; the stream finished as a shutdown does),
 //! and prints precision/recall of the events' spans against the planted unit motions
 //! (one-to-one, concordance >= 0.5, `metrics::unit_motion_scores`), events per planted unit and the mean sweep time.
@@ -11,11 +11,11 @@ use std::sync::Arc;
 
 use articulate::config::Config;
 use articulate::metrics::{Span, unit_motion_scores};
-use articulate::stream::run_recording;
+use articulate::online::run_recording;
 use articulate::synth::{SynthSpec, Synthetic};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    // ARTICULATE_LOG=articulate::stream=trace prints every settled letter.
+    // ARTICULATE_LOG=articulate::online=trace prints every settled letter.
     articulate::init_logging("warn");
     let mut args = std::env::args().skip(1);
     let config = match args.next().filter(|a| !a.is_empty()) {

@@ -446,7 +446,7 @@ mod tests {
     }
 
     fn event(stream: u32, end_frame: u64, decided_frame: u64) -> UnitMotionEvent {
-        let occ = crate::ipc::Occurrence {
+        let occ = crate::online::Occurrence {
             stream_id: stream,
             keyword_id: 0,
             letters: vec![1, 2],

@@ -1,4 +1,4 @@
-//! The streaming daemon (DESIGN.md sec. 2): threads, per-stream workers, counters, shutdown.
+//! The streaming daemon (docs/architecture.md, docs/ipc.md): threads, per-stream workers, counters, shutdown.
 //!
 //! ```text
 //! main thread: ingest (WaitSet on the frames listener + a stats interval)
@@ -36,48 +36,12 @@ use serde::Serialize;
 use crate::config::Config;
 use crate::ipc::ingest::{self, Ingest, Registry, RejectReason, RingFrame, Stream, StreamCounters};
 use crate::ipc::publish::{self, JsonSink, PublishCounters};
-use crate::ipc::{IpcError, Occurrence, UnitMotionEvent, monotonic_ns, ports};
+use crate::ipc::{IpcError, UnitMotionEvent, monotonic_ns, ports};
 use crate::latency::{Percentiles, SharedLatency};
+use crate::online::{Occurrence, Stage, StageFactory};
 
 /// Frames a worker takes from a ring per lock.
 const BATCH_FRAMES: usize = 256;
-
-/// What a model worker does with one stream's validated frames.
-pub trait Stage: Send {
-    /// Consumes one frame (in sequence order); pushes the keyword occurrences whose last letter
-    /// settled with it.
-    fn push(&mut self, frame: &RingFrame, out: &mut Vec<Occurrence>) -> crate::Result<()>;
-    /// End of the stream (daemon shutdown): pushes the occurrences that can still be settled.
-    fn finish(&mut self, out: &mut Vec<Occurrence>) -> crate::Result<()>;
-    /// Running totals for the counters.
-    fn stats(&self) -> StageStats;
-    /// The state to continue from after a restart, for the daemon's checkpoint (`None`: nothing
-    /// worth saving yet, or a stage without state).
-    fn checkpoint(&self) -> Option<serde_json::Value> {
-        None
-    }
-}
-
-/// Running totals a [`Stage`] reports.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct StageStats {
-    /// Blocked Gibbs sweeps run.
-    pub sweeps: u64,
-    /// Total time in sweeps, ns.
-    pub sweep_ns: u64,
-    /// Letters settled into the stream's document.
-    pub letters_settled: u64,
-    /// States whose memory was forgotten to make room for a new motion.
-    pub states_recycled: u64,
-    /// States opened for a motion the model had no state for (accepted births).
-    pub states_born: u64,
-}
-
-/// Makes the stage of a new stream from its id, its frames' value count and, when the stream
-/// has a checkpoint, the state its stage saved ([`Stage::checkpoint`]).
-pub type StageFactory = Arc<
-    dyn Fn(u32, usize, Option<serde_json::Value>) -> crate::Result<Box<dyn Stage>> + Send + Sync,
->;
 
 /// Version of the checkpoint file layout.
 const CHECKPOINT_SCHEMA: u32 = 1;
@@ -273,7 +237,7 @@ impl StreamWork {
                     }
                 }
                 let stage = self.stage.as_mut().expect("created above");
-                let r = stage.push(frame, &mut self.occurrences);
+                let r = stage.push(frame.view(), &mut self.occurrences);
                 stream.counters.processed.fetch_add(1, Ordering::Relaxed);
                 if let Err(e) = r {
                     self.model_error(stream, &e);

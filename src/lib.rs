@@ -29,15 +29,15 @@ pub mod latency;
 pub mod metrics;
 pub mod model;
 pub mod offline;
+pub mod online;
 pub mod reduce;
 pub mod rng;
-pub mod stream;
 pub mod synth;
 
 pub use error::{Error, Result};
 
 /// Sends `tracing` logs to standard error, filtered by the `ARTICULATE_LOG` environment variable
-/// (`EnvFilter` syntax, e.g. `articulate::stream=debug`), else by `default_filter`; colours only
+/// (`EnvFilter` syntax, e.g. `articulate::online=debug`), else by `default_filter`; colours only
 /// on a terminal. The binary uses `info`; programs embedding the library may call it once at
 /// start (a second call panics, as `tracing` allows one global subscriber).
 pub fn init_logging(default_filter: &str) {

@@ -210,6 +210,24 @@ impl Projection {
     }
 }
 
+/// Per-column variance of a T x D row-major block (the auto priors' scale).
+pub fn column_variance(data: &[f64], n_dims: usize) -> Vec<f64> {
+    let n = (data.len() / n_dims).max(1) as f64;
+    let mut mean = vec![0.0; n_dims];
+    for row in data.chunks_exact(n_dims) {
+        for (m, x) in mean.iter_mut().zip(row) {
+            *m += x / n;
+        }
+    }
+    let mut var = vec![0.0; n_dims];
+    for row in data.chunks_exact(n_dims) {
+        for ((v, x), m) in var.iter_mut().zip(row).zip(&mean) {
+            *v += (x - m) * (x - m) / n;
+        }
+    }
+    var
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

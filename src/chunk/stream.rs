@@ -1,4 +1,4 @@
-//! The streaming chunker of the daemon (DESIGN.md sec. 4 "Streaming").
+//! The streaming chunker of the daemon (docs/chunking.md, "Streaming").
 //!
 //! Settled letters arrive one at a time ([`StreamChunker::push`]) with their frame spans and join
 //! a bounded history (`history_letters`), whose segmentation is one sample of the MDL posterior

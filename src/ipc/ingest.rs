@@ -93,6 +93,15 @@ impl RingFrame {
     pub fn values(&self) -> &[f32] {
         &self.values[..self.n_values]
     }
+
+    /// The frame as a stage reads it.
+    pub fn view(&self) -> crate::online::FrameView<'_> {
+        crate::online::FrameView {
+            sequence: self.sequence,
+            capture_ns: self.capture_ns,
+            values: self.values(),
+        }
+    }
 }
 
 /// Counters of one stream, shared by the ingest thread, its worker and the stats logger.

@@ -1,4 +1,4 @@
-//! The iceoryx2 side of the daemon (DESIGN.md sec. 2 and 6).
+//! The iceoryx2 side of the daemon (docs/architecture.md, docs/ipc.md).
 //!
 //! - [`payload`]: the shared-memory types [`Frame`] and [`UnitMotionEvent`] (public, so other
 //!   programs publish frames and subscribe to events with a few lines; see `examples/`).
@@ -12,9 +12,7 @@ pub mod payload;
 pub mod ports;
 pub mod publish;
 
-pub use payload::{
-    EventRecord, Frame, MAX_LETTERS, MAX_VALUES, Occurrence, SCHEMA_VERSION, UnitMotionEvent,
-};
+pub use payload::{EventRecord, Frame, MAX_LETTERS, MAX_VALUES, SCHEMA_VERSION, UnitMotionEvent};
 
 /// Errors of the IPC layer.
 #[derive(Debug, thiserror::Error)]

@@ -1,4 +1,4 @@
-//! The shared-memory payloads of the IPC contract (DESIGN.md sec. 6).
+//! The shared-memory payloads of the IPC contract (docs/ipc.md, "IPC payload layout").
 //!
 //! Both types are `#[repr(C)]`, contain only fixed-size fields (no pointers, no heap), derive
 //! [`ZeroCopySend`] and carry an explicit iceoryx2 type name that includes the schema version,
@@ -13,6 +13,7 @@ use iceoryx2::prelude::ZeroCopySend;
 
 use super::IpcError;
 use crate::metrics::Span;
+use crate::online::Occurrence;
 
 /// Version of both payload layouts; bumped with any layout change (and the type names with it).
 pub const SCHEMA_VERSION: u32 = 2;
@@ -150,39 +151,6 @@ pub struct UnitMotionEvent {
     letters: [u32; MAX_LETTERS],
 }
 
-/// The fields of a [`UnitMotionEvent`] before it is stamped with its sequence number and
-/// publish time.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Occurrence {
-    /// The stream.
-    pub stream_id: u32,
-    /// The keyword's id, stable for the same letter sequence within a daemon's life.
-    pub keyword_id: u32,
-    /// The keyword's letters (elemental-motion state labels).
-    pub letters: Vec<u32>,
-    /// Sequence number of the first frame.
-    pub start_frame: u64,
-    /// Sequence number one past the last frame (end exclusive).
-    pub end_frame: u64,
-    /// Capture time of the first frame, ns.
-    pub start_ns: u64,
-    /// Capture time of the frame at `end_frame` (or the last frame's plus one period), ns.
-    pub end_ns: u64,
-    /// Sequence number of the frame whose processing decided the occurrence (the settle
-    /// delays after `end_frame`; at shutdown, the stream's last frame).
-    pub decided_frame: u64,
-}
-
-impl Occurrence {
-    /// The frames it spans (for [`unit_motion_scores`](crate::metrics::unit_motion_scores)).
-    pub fn span(&self) -> Span {
-        Span {
-            start: self.start_frame,
-            end: self.end_frame,
-        }
-    }
-}
-
 impl UnitMotionEvent {
     /// An event for `occ`, number `event_sequence` of its stream, published at `publish_ns`.
     ///
@@ -294,13 +262,13 @@ impl UnitMotionEvent {
         self.publish_ns = ns;
     }
 
-    /// The event as one JSON Lines record in the DESIGN.md sec. 5 event format (no newline).
+    /// The event as one JSON Lines record of the event format (docs/ipc.md; no newline).
     pub fn to_json(&self) -> String {
         serde_json::to_string(&EventRecord::from(self)).expect("an EventRecord always serializes")
     }
 }
 
-/// A [`UnitMotionEvent`] as one JSON Lines object (DESIGN.md sec. 5), keys in the contract's
+/// A [`UnitMotionEvent`] as one JSON Lines object (docs/ipc.md), keys in the contract's
 /// order, plus the event's sequence number and publish time.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct EventRecord {

@@ -174,8 +174,9 @@ pub fn spawn(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ipc::EventRecord;
     use crate::ipc::ports::EventSubscriber;
-    use crate::ipc::{EventRecord, Occurrence};
+    use crate::online::Occurrence;
     use std::sync::Mutex;
     use std::time::Duration;
 

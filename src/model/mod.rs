@@ -83,5 +83,3 @@ pub enum ModelError {
         message: String,
     },
 }
-
-pub mod window;

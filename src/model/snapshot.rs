@@ -186,7 +186,7 @@ mod tests {
         let data: Vec<f64> = (0..900)
             .map(|i| ((i * 7919) % 1000) as f64 / 250.0 + (i % 3) as f64)
             .collect();
-        let var = crate::stream::column_variance(&data, 3);
+        let var = crate::reduce::column_variance(&data, 3);
         let priors = Priors::from_config(&config, &var).unwrap();
         let mut model = StickyHdpHmm::new(&config, priors.clone()).unwrap();
         let mut rng = seeded(1);

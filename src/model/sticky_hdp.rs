@@ -843,7 +843,7 @@ mod tests {
     }
 
     fn run(data: &[f64], config: &ModelConfig, sweeps: usize, seed: u64) -> (Vec<u32>, SweepTrace) {
-        let priors = Priors::from_config(config, &crate::stream::column_variance(data, 3)).unwrap();
+        let priors = Priors::from_config(config, &crate::reduce::column_variance(data, 3)).unwrap();
         let mut model = StickyHdpHmm::new(config, priors).unwrap();
         let mut rng = seeded(seed);
         model.initialize(&[data], &mut rng).unwrap();
@@ -944,7 +944,7 @@ mod tests {
             ..ModelConfig::default()
         };
         let priors =
-            Priors::from_config(&config, &crate::stream::column_variance(&data, 3)).unwrap();
+            Priors::from_config(&config, &crate::reduce::column_variance(&data, 3)).unwrap();
         let mut model = StickyHdpHmm::new(&config, priors).unwrap();
         let mut rng = seeded(4);
         model.initialize(&[&data], &mut rng).unwrap();
@@ -979,7 +979,7 @@ mod tests {
             ..ModelConfig::default()
         };
         let priors =
-            Priors::from_config(&config, &crate::stream::column_variance(&data, 3)).unwrap();
+            Priors::from_config(&config, &crate::reduce::column_variance(&data, 3)).unwrap();
         let mut model = StickyHdpHmm::new(&config, priors).unwrap();
         let mut rng = seeded(5);
         model.initialize(&[&data], &mut rng).unwrap();

@@ -17,7 +17,7 @@ use crate::chunk::{KeywordMemory, StreamChunkerState};
 use crate::config::Config;
 use crate::frame::Recording;
 use crate::model::{Priors, StickyHdpHmm};
-use crate::stream::StreamModelState;
+use crate::online::StreamModelState;
 
 /// Version of the model file layout.
 pub const MODEL_FILE_SCHEMA: u32 = 1;

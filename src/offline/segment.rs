@@ -57,7 +57,7 @@ pub struct Segmentation {
     pub labels: Vec<Vec<u32>>,
 }
 
-/// One line of `--events-out`, keys in the contract's order (DESIGN.md sec. 5).
+/// One line of `--events-out`, keys in the contract's order (docs/ipc.md).
 #[derive(Serialize)]
 struct OfflineEvent<'a> {
     stream: usize,
@@ -100,7 +100,7 @@ impl Chunking {
         }
     }
 
-    /// One event per keyword occurrence in the DESIGN.md event format (JSON Lines), in time
+    /// One event per keyword occurrence in the event format (docs/ipc.md; JSON Lines), in time
     /// order per recording: `stream` is the recording's index, times are ns from its start.
     pub fn events_jsonl(&self) -> String {
         let mut rows: Vec<(usize, usize, &Keyword, usize)> = Vec::new();

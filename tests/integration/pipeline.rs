@@ -77,7 +77,7 @@ fn alone(
 ) -> Vec<(u32, Vec<u32>, u64, u64)> {
     let rec = articulate::frame::Recording::read(csv).unwrap();
     let run =
-        articulate::stream::run_recording(std::sync::Arc::new(config.clone()), id, &rec).unwrap();
+        articulate::online::run_recording(std::sync::Arc::new(config.clone()), id, &rec).unwrap();
     run.occurrences
         .into_iter()
         .map(|o| (o.keyword_id, o.letters, o.start_frame, o.end_frame))

@@ -699,7 +699,7 @@ fn sweep_grid(plan: &Plan) -> anyhow::Result<Vec<SweepCell>> {
         .recording;
         for &frames in plan.grid_frames {
             let data = &rec.values[..frames * dims];
-            let var = articulate::stream::column_variance(data, dims);
+            let var = articulate::reduce::column_variance(data, dims);
             for &truncation in plan.grid_truncation {
                 let mut config = Config::default().model;
                 config.truncation = truncation;

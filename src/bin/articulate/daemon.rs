@@ -49,7 +49,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         }
     };
     let config = Arc::new(config);
-    let factory = articulate::stream::factory(config.clone(), projection, start);
+    let factory = articulate::online::factory(config.clone(), projection, start);
     articulate::daemon::run(&config, factory, || {})?;
     Ok(ExitCode::SUCCESS)
 }

@@ -13,7 +13,7 @@ use iceoryx2::prelude::*;
 /// Subscribes to unit-motion events and prints them until SIGINT/SIGTERM.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Print JSON Lines (DESIGN.md event format) instead of text.
+    /// Print JSON Lines (the event format of docs/ipc.md) instead of text.
     #[arg(long)]
     pub json: bool,
     /// Exit after this many events (0 = run until a signal).

@@ -53,7 +53,7 @@ pub struct SegmentArgs {
     /// summary scores against them.
     #[arg(long, value_name = "DIR")]
     pub truth_dir: Option<PathBuf>,
-    /// Write one unit-motion event per keyword occurrence (JSON Lines, DESIGN.md event format).
+    /// Write one unit-motion event per keyword occurrence (JSON Lines, the event format of docs/ipc.md).
     #[arg(long)]
     pub events_out: Option<PathBuf>,
     /// Write a live model for `daemon --model` (sticky-hdp only): the reduction, the fitted

@@ -1,4 +1,4 @@
-//! The daemon's sliding window over one stream's reduced frames (DESIGN.md sec. 3, streaming).
+//! The sliding window over one stream's reduced frames (docs/architecture.md, "The pipeline").
 //!
 //! Holds at most W frames (T x k row-major, contiguous so a sweep sees one `&[f64]`), their
 //! labels, sequence numbers and capture times. Frames are numbered by arrival (`index`, from 0);

@@ -1,4 +1,4 @@
-//! The per-stream streaming pipeline a daemon worker runs (DESIGN.md sec. 2-4).
+//! The per-stream streaming pipeline a daemon worker runs (docs/architecture.md).
 //!
 //! reduce (PCA fitted on the stream's first `window.fit_s` seconds, or loaded) -> sliding window
 //! of `window.seconds` ([`Window`]) -> every `window.tick_s`, `sweeps_per_tick` warm-started blocked
@@ -27,14 +27,12 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
+use super::window::{Settled, Window};
+use super::{FrameView, Occurrence, Stage, StageFactory, StageStats};
 use crate::chunk::{Letter, StreamChunker, StreamChunkerState};
 use crate::config::Config;
-use crate::daemon::{Stage, StageFactory, StageStats};
-use crate::ipc::Occurrence;
-use crate::ipc::ingest::RingFrame;
-use crate::model::window::{Settled, Window};
 use crate::model::{ModelSnapshot, Priors, StickyHdpHmm};
-use crate::reduce::{Projection, ReduceError};
+use crate::reduce::{Projection, ReduceError, column_variance};
 use crate::rng::SeedRng;
 
 /// The letter being settled (its run may still grow).
@@ -585,9 +583,12 @@ pub fn run_recording_from(
         for (v, x) in values.iter_mut().zip(rec.frame(t)) {
             *v = *x as f32;
         }
-        let frame =
-            crate::ipc::Frame::new(stream_id, t as u64, (t as f64 * period_ns) as u64, &values)?;
-        model.push(&RingFrame::from_frame(&frame), &mut out)?;
+        let frame = FrameView {
+            sequence: t as u64,
+            capture_ns: (t as f64 * period_ns) as u64,
+            values: &values,
+        };
+        model.push(frame, &mut out)?;
     }
     let live = out.len();
     model.finish(&mut out)?;
@@ -598,27 +599,9 @@ pub fn run_recording_from(
     })
 }
 
-/// Per-column variance of a T x D row-major block (also used by `articulate bench`).
-pub fn column_variance(data: &[f64], n_dims: usize) -> Vec<f64> {
-    let n = (data.len() / n_dims).max(1) as f64;
-    let mut mean = vec![0.0; n_dims];
-    for row in data.chunks_exact(n_dims) {
-        for (m, x) in mean.iter_mut().zip(row) {
-            *m += x / n;
-        }
-    }
-    let mut var = vec![0.0; n_dims];
-    for row in data.chunks_exact(n_dims) {
-        for ((v, x), m) in var.iter_mut().zip(row).zip(&mean) {
-            *v += (x - m) * (x - m) / n;
-        }
-    }
-    var
-}
-
 impl Stage for StreamModel {
-    fn push(&mut self, frame: &RingFrame, out: &mut Vec<Occurrence>) -> crate::Result<()> {
-        let values = frame.values();
+    fn push(&mut self, frame: FrameView<'_>, out: &mut Vec<Occurrence>) -> crate::Result<()> {
+        let values = frame.values;
         if values.len() != self.n_values {
             return Err(ReduceError::Width {
                 expected: self.n_values,
@@ -732,11 +715,12 @@ mod tests {
             for (v, x) in values.iter_mut().zip(rec.frame(t)) {
                 *v = *x as f32;
             }
-            let frame =
-                crate::ipc::Frame::new(0, t as u64, t as u64 * 16_666_667, &values).unwrap();
-            model
-                .push(&RingFrame::from_frame(&frame), &mut out)
-                .unwrap();
+            let frame = FrameView {
+                sequence: t as u64,
+                capture_ns: t as u64 * 16_666_667,
+                values: &values,
+            };
+            model.push(frame, &mut out).unwrap();
         }
         out
     }

@@ -1,0 +1,15 @@
+//! The live side: the per-stream pipeline a daemon worker runs (reduce -> window -> sweeps ->
+//! settle -> chunk -> keywords), beside the batch pipeline of [`crate::offline`]. It knows no
+//! transport: the daemon and `ipc/` convert frames into a [`FrameView`] and [`Occurrence`]s into
+//! payloads at the edge (docs/architecture.md).
+
+pub mod occurrence;
+pub mod pipeline;
+pub mod stage;
+pub mod window;
+
+pub use occurrence::Occurrence;
+pub use pipeline::{
+    RecordingRun, StreamModel, StreamModelState, factory, run_recording, run_recording_from,
+};
+pub use stage::{FrameView, Stage, StageFactory, StageStats};
