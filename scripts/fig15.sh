@@ -4,9 +4,9 @@
 # (ln p(y) after 10 iterations against the number of states: finite models at each K averaged
 # over 3 seeds, the sticky model over 30 seeds at the number of states it chose).
 #
-# Usage: scripts/fig15.sh [CONFIG] [DATA_DIR] > results.md
+# Usage: scripts/fig15.sh CONFIG DATA_DIR > results.md
 #   CONFIG   a config file for every run (default: config/mocap6.toml; "-" = built-in defaults)
-#   DATA_DIR the mocap6 folder (default: ../shared/data/mocap6 beside the repository)
+#   DATA_DIR the mocap6 folder (required: its <stem>.csv and <stem>.labels files)
 # Environment: SWEEPS (iterations of the Hamming runs, default 100), SEEDS (sticky seeds of the
 # Hamming table, default 10), KS (the K of Figure 15, default "2 4 6 8 10 12 14 16 20 25 30"),
 # STUDY_EPS (an extra ML-HMM column with this epsilon, default 1.0: on standardised data that is
@@ -15,8 +15,8 @@
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 config=${1:-$root/config/mocap6.toml}
-data=${2:-$root/../shared/data/mocap6}
-[[ -d $data ]] || data=/work/shared/data/mocap6
+data=${2:?usage: scripts/fig15.sh CONFIG DATA_DIR (the mocap6 folder)}
+[[ -d $data ]] || { echo "error: $data is not a directory" >&2; exit 2; }
 sweeps=${SWEEPS:-100}
 seeds=${SEEDS:-10}
 ks=${KS:-2 4 6 8 10 12 14 16 20 25 30}

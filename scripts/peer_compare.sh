@@ -3,12 +3,13 @@
 # the same data, one core each: seconds per sweep (median of 100) and Hamming error after optimal
 # matching. Prints a markdown table with the speed ratio.
 #
-# usage: scripts/peer_compare.sh [OUT_DIR]     (PEER_VENV: an existing venv from install.sh)
+# usage: scripts/peer_compare.sh PEER_DIR [OUT_DIR]
+#   PEER_DIR the peer package (its install.sh; PEER_VENV: an existing venv made by it)
 # Installs the peer into $PEER_VENV (default /tmp/articulate-peer-venv) when missing (2-3 min).
 set -euo pipefail
 here="$(cd "$(dirname "$0")/.." && pwd)"
-peer="$here/../shared/peer"
-out="${1:-$(mktemp -d)}"
+peer="${1:?usage: scripts/peer_compare.sh PEER_DIR [OUT_DIR]}"
+out="${2:-$(mktemp -d)}"
 venv="${PEER_VENV:-/tmp/articulate-peer-venv}"
 mkdir -p "$out"
 [ -x "$venv/bin/python" ] && "$venv/bin/python" -c "import pyhsmm" 2>/dev/null || "$peer/install.sh" "$venv" >&2

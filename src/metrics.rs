@@ -233,7 +233,7 @@ mod tests {
     }
 }
 
-// ---- Word segmentation scores (issue 3): boundary and token precision / recall / F. ----
+// ---- Word segmentation scores: boundary and token precision / recall / F. ----
 //
 // A segmentation of a corpus is given per document as the exclusive end of each word in letters
 // (the last equals the document's length), as in `chunk::ChunkResult::word_ends`. Scoring
@@ -378,7 +378,7 @@ mod word_tests {
     }
 }
 
-// ---- Unit-motion scores (issue 6): the concordance rate r_c and event precision / recall / F. ----
+// ---- Unit-motion scores: the concordance rate r_c and event precision / recall / F. ----
 //
 // A true unit motion and a detected one (an event) are frame intervals [start, end), end exclusive.
 // Their concordance rate is the seed study's r_c (sec. 4.3),

@@ -5,20 +5,19 @@
 //! so tests run in parallel; processes are synchronised on readiness (log lines, exits), never
 //! on sleeps; a watchdog only turns a hang into a failure.
 
-/// `articulate bench --quick --json` end to end (issue 5).
+/// `articulate bench --quick --json` end to end.
 #[path = "integration/bench_cli.rs"]
 mod bench_cli;
-// `daemon.state_dir`: checkpoints written and continued from (issue 4).
+/// `daemon.state_dir`: checkpoints written and continued from.
 #[path = "integration/checkpoint.rs"]
 mod checkpoint;
-// `articulate chunk` on small files (issue 3).
+/// `articulate chunk` on small files.
 #[path = "integration/chunk_cli.rs"]
 mod chunk_cli;
-
-// `articulate eval`, and `segment --model/--report` feeding it (issue 6).
 /// Process harness: spawning, readiness, signals, stats.
 #[path = "integration/common.rs"]
 mod common;
+/// `articulate eval`, and `segment --model/--report` feeding it.
 #[path = "integration/eval_cli.rs"]
 mod eval_cli;
 /// Frames in: validation, counters, every frame received, publisher faults, shutdown.
@@ -27,3 +26,9 @@ mod ingest;
 /// Three processes end to end: planted unit motions found; subscriber faults.
 #[path = "integration/pipeline.rs"]
 mod pipeline;
+/// Motion-capture readers (BVH, ASF/AMC, CSV selection), rotation features and `convert`.
+#[path = "integration/readers.rs"]
+mod readers;
+/// The batch sampler end to end: reference chains against the peer's settings and `segment`.
+#[path = "integration/sampler.rs"]
+mod sampler;

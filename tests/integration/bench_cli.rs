@@ -1,4 +1,4 @@
-//! `articulate bench --quick --json` as a real process (issue 5): every figure is reported and
+//! `articulate bench --quick --json` as a real process: every figure is reported and
 //! positive. No timing assertions: the figures depend on the machine and its load.
 
 use std::process::Command;

@@ -291,3 +291,8 @@ pub fn node_of_pid_exists(pid: u32) -> bool {
     .unwrap();
     found
 }
+
+/// Runs `articulate ARGS` to its end and returns what it printed and its exit status.
+pub fn articulate(args: &[&str]) -> std::process::Output {
+    Command::new(bin()).args(args).output().unwrap()
+}

@@ -1,4 +1,4 @@
-//! `articulate eval` and `segment --model/--report` as a user runs them: the real binary on small files (issue 6).
+//! `articulate eval` and `segment --model/--report` as a user runs them: the real binary on small files.
 
 use std::path::Path;
 use std::process::{Command, Output};

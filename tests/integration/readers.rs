@@ -1,9 +1,11 @@
 //! Motion-capture readers end to end: hand-written BVH and CMU ASF/AMC fixtures
-//! (tests/fixtures/), the rotation features, and the `convert` command (issue 7).
+//! (tests/fixtures/), the rotation features, and the `convert` command.
 
 use std::f64::consts::{PI, TAU};
 use std::path::{Path, PathBuf};
 use std::process::Command;
+
+use super::common::articulate;
 
 use articulate::formats::Features;
 use articulate::frame::{ReadOptions, Recording};
@@ -227,13 +229,6 @@ fn wrap_through_180_degrees_is_continuous_in_quat_and_expmap_but_not_euler() {
         q.channels.as_deref().unwrap(),
         &strings(&["Spin.qw", "Spin.qx", "Spin.qy", "Spin.qz"])[..]
     );
-}
-
-fn articulate(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_articulate"))
-        .args(args)
-        .output()
-        .unwrap()
 }
 
 #[test]

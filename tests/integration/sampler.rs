@@ -1,7 +1,7 @@
 //! The sampler on the reference peer's data, and the `segment` command as a user runs it.
 
+use super::common::articulate;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use articulate::config::Config;
 use articulate::frame::{Recording, read_all};
@@ -32,7 +32,7 @@ fn hamming_of(config: &Config) -> (f64, usize) {
 /// Issue 2: on the peer's T = 6000 chain, Hamming error <= 0.01 after 100 sweeps with L = 20,
 /// with the peer's hyperparameters (pyhsmm reached 0.0003-0.0005 on it).
 #[test]
-fn issue_2_reference_chain_with_the_peer_settings() {
+fn reference_chain_with_the_peer_settings() {
     let config = Config::load(&data("peer.toml")).unwrap();
     for seed in [0, 1] {
         let mut c = config.clone();
@@ -44,19 +44,12 @@ fn issue_2_reference_chain_with_the_peer_settings() {
 
 /// The study's own hyperparameters (alpha = gamma = 0.1, kappa = 1, auto priors) on the same chain.
 #[test]
-fn issue_2_reference_chain_with_the_study_settings() {
+fn reference_chain_with_the_study_settings() {
     let mut config = Config::default();
     config.reduce.variance_kept = 1.0;
     config.model.truncation = 20;
     let (h, used) = hamming_of(&config);
     assert!(h <= 0.01, "Hamming {h} with {used} states");
-}
-
-fn articulate(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_articulate"))
-        .args(args)
-        .output()
-        .unwrap()
 }
 
 #[test]
@@ -132,7 +125,7 @@ fn segment_rejects_bad_input_with_one_line_errors() {
 /// in a fixed order, 10 times between random fillers) comes out as a keyword with its
 /// occurrences, in the JSON and as events in `--events-out`.
 #[test]
-fn issue_3_segment_finds_a_planted_unit_motion() {
+fn segment_finds_a_planted_unit_motion() {
     use rand::RngExt;
     use rand_distr::{Distribution, StandardNormal};
     let mut rng = articulate::rng::seeded(4);
