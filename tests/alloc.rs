@@ -127,3 +127,66 @@ fn messages_and_forward_sampling_allocate_nothing_once_sized() {
         assert!(ln_lik.is_finite());
     }
 }
+
+/// Allocations of each `Stage::push` of frames `from..to` of a synthetic stream with a window of
+/// `seconds`, after pushing the frames before `from`: (pushes that ran no tick and allocated,
+/// allocations per tick).
+fn live_allocations(seconds: f64, from: usize, to: usize) -> (usize, f64) {
+    use articulate::config::Config;
+    use articulate::online::{FrameView, Stage, StreamModel};
+    use articulate::synth::{SynthSpec, Synthetic};
+    let s = Synthetic::generate(&SynthSpec::default());
+    let mut config = Config::default();
+    config.window.seconds = seconds;
+    let rec = &s.recording;
+    let mut model = StreamModel::new(std::sync::Arc::new(config), 0, rec.n_dims, None).unwrap();
+    let mut values = vec![0f32; rec.n_dims];
+    let mut out = Vec::with_capacity(64);
+    let (mut allocating_pushes, mut tick_allocations, mut ticks) = (0, 0, 0);
+    for t in 0..to {
+        for (v, x) in values.iter_mut().zip(rec.frame(t)) {
+            *v = *x as f32;
+        }
+        let frame = FrameView {
+            sequence: t as u64,
+            capture_ns: t as u64 * 16_666_667,
+            values: &values,
+        };
+        let sweeps = model.stats().sweeps;
+        let before = allocations();
+        model.push(frame, &mut out).unwrap();
+        let n = allocations() - before;
+        out.clear();
+        if t < from {
+            continue;
+        }
+        if model.stats().sweeps == sweeps {
+            allocating_pushes += usize::from(n > 0);
+        } else {
+            ticks += 1;
+            tick_allocations += n;
+        }
+    }
+    (
+        allocating_pushes,
+        tick_allocations as f64 / ticks.max(1) as f64,
+    )
+}
+
+#[test]
+fn a_live_frame_allocates_nothing_between_ticks_and_a_tick_what_its_state_count_needs() {
+    // After the model started (20 s = 1200 frames) and the window filled, a frame that runs no
+    // tick only joins the window: no allocation. A tick (2 sweeps, settling, a chunker step,
+    // once a second a birth proposal) allocates about 2000 times at L = 30, nearly all in the
+    // sweeps' θ draws (nalgebra's D x D temporaries, some 30 per state and sweep), the rest per
+    // settled letter and chunker step, and a birth its per-window scratch (a few vectors sized
+    // by the window): a count that does not grow with the window's length.
+    let (pushes_20, per_tick_20) = live_allocations(20.0, 3000, 4200);
+    let (pushes_40, per_tick_40) = live_allocations(40.0, 3600, 4800);
+    eprintln!("allocations per tick: {per_tick_20:.0} (W = 20 s), {per_tick_40:.0} (W = 40 s)");
+    assert_eq!(pushes_20 + pushes_40, 0, "pushes without a tick allocated");
+    assert!(
+        per_tick_40 < 1.5 * per_tick_20 + 50.0,
+        "per tick: {per_tick_20} at W = 20 s, {per_tick_40} at W = 40 s"
+    );
+}
