@@ -489,6 +489,19 @@ impl Default for InputConfig {
     }
 }
 
+impl InputConfig {
+    /// The read options this section sets (no ASF override, the file's rate).
+    pub fn read_options(&self) -> crate::formats::ReadOptions {
+        crate::formats::ReadOptions {
+            asf: None,
+            joints: self.joints.clone(),
+            features: self.features,
+            root_translation: self.root_translation,
+            rate_hz: None,
+        }
+    }
+}
+
 /// Which model `segment` fits (the seed study sec. 5.3 compares all three).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
@@ -839,6 +852,14 @@ impl Config {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_input_defaults_are_the_read_defaults() {
+        assert_eq!(
+            InputConfig::default().read_options(),
+            crate::formats::ReadOptions::default()
+        );
+    }
 
     fn default_file() -> String {
         std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/config/default.toml"))

@@ -1,8 +1,13 @@
 //! The crate's error type: each module has its own thiserror enum; [`Error`] wraps them.
 
 use crate::{
-    chunk::ChunkError, config::ConfigError, formats::FormatError, frame::FrameError, ipc::IpcError,
-    model::ModelError, offline::evaluate::EvalError, offline::live_model::LiveModelError,
+    chunk::ChunkError,
+    config::ConfigError,
+    formats::{FormatError, FrameError},
+    ipc::IpcError,
+    model::ModelError,
+    offline::evaluate::EvalError,
+    offline::live_model::LiveModelError,
     reduce::ReduceError,
 };
 

@@ -482,8 +482,8 @@ mod tests {
         let s = Synthetic::generate(&spec);
         let mut buf = Vec::new();
         s.write_csv(&mut buf).unwrap();
-        let r =
-            crate::frame::parse_csv(std::str::from_utf8(&buf).unwrap(), "x.csv".as_ref()).unwrap();
+        let r = crate::formats::parse_csv(std::str::from_utf8(&buf).unwrap(), "x.csv".as_ref())
+            .unwrap();
         assert_eq!(r.n_frames(), 300);
         assert_eq!(r.n_dims, spec.n_channels);
         for (x, y) in r.values.iter().zip(&s.recording.values) {

@@ -7,18 +7,20 @@
 //! quaternions (`quat`) or unwrapped exponential maps (`expmap`, the default). Errors name the
 //! file, the line and what was expected there.
 //!
-//! Most callers go through [`crate::frame::Recording::read`] / [`crate::frame::Recording::read_with`],
-//! which pick the reader by extension.
+//! Most callers go through [`Recording::read`] / [`Recording::read_with`] ([`read`]), which pick
+//! the reader by extension.
 
 pub mod amc;
 pub mod asf;
 pub mod bvh;
 pub mod features;
+pub mod read;
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
 pub use features::{Features, Motion};
+pub use read::{FrameError, ReadOptions, parse_csv, read_all, read_all_with, read_csv};
 
 use crate::frame::Recording;
 
@@ -222,7 +224,7 @@ mod tests {
         write_csv(&rec, &mut out).unwrap();
         let text = String::from_utf8(out).unwrap();
         assert!(text.starts_with("a.rx,a.ry\n"), "{text}");
-        let back = crate::frame::parse_csv(&text, Path::new("y.csv")).unwrap();
+        let back = crate::formats::parse_csv(&text, Path::new("y.csv")).unwrap();
         assert_eq!(back.channels, rec.channels);
         assert_eq!(&back.values[..3], &rec.values[..3]);
         assert_eq!(back.values[3], 0.0);

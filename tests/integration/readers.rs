@@ -8,7 +8,8 @@ use std::process::Command;
 use super::common::articulate;
 
 use articulate::formats::Features;
-use articulate::frame::{ReadOptions, Recording};
+use articulate::formats::ReadOptions;
+use articulate::frame::Recording;
 use glam::{DQuat, DVec3};
 
 fn fixture(name: &str) -> PathBuf {
@@ -377,7 +378,7 @@ fn csv_selection_uses_the_header_and_the_rate_override() {
 #[test]
 fn read_all_with_rejects_recordings_of_different_widths() {
     let paths = [fixture("zxy.bvh"), fixture("cmu/99_01.amc")];
-    let e = articulate::frame::read_all_with(&paths, &ReadOptions::default()).unwrap_err();
+    let e = articulate::formats::read_all_with(&paths, &ReadOptions::default()).unwrap_err();
     assert_eq!(
         e.to_string(),
         format!(
@@ -387,7 +388,7 @@ fn read_all_with_rejects_recordings_of_different_widths() {
         )
     );
     let same = [fixture("zxy.bvh"), fixture("zxy.bvh")];
-    let rs = articulate::frame::read_all_with(&same, &ReadOptions::default()).unwrap();
+    let rs = articulate::formats::read_all_with(&same, &ReadOptions::default()).unwrap();
     assert_eq!(rs.len(), 2);
 }
 

@@ -4,7 +4,8 @@ use super::common::articulate;
 use std::path::{Path, PathBuf};
 
 use articulate::config::Config;
-use articulate::frame::{Recording, read_all};
+use articulate::formats::read_all;
+use articulate::frame::Recording;
 use articulate::metrics::hamming_error;
 use articulate::offline::segment::segment;
 

@@ -7,7 +7,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use articulate::config::Config;
-use articulate::frame::{Recording, parse_csv};
+use articulate::formats::parse_csv;
+use articulate::frame::Recording;
 use articulate::ipc::ports::{self, EventSubscriber, FramePublisher};
 use articulate::ipc::{Frame, UnitMotionEvent, monotonic_ns};
 use articulate::metrics::{Span, unit_motion_scores};

@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use articulate::config::Config;
-use articulate::frame::read_all_with;
+use articulate::formats::read_all_with;
 use articulate::reduce::Projection;
 
 use crate::input_args::InputArgs;

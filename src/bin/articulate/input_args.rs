@@ -3,8 +3,8 @@
 use std::path::PathBuf;
 
 use articulate::config::InputConfig;
-use articulate::formats::Features;
-use articulate::frame::ReadOptions;
+use articulate::formats::{Features, ReadOptions};
+
 use clap::Args;
 
 /// How input files (CSV, BVH, ASF/AMC) become frames; unset options come from the config's
@@ -34,7 +34,7 @@ pub struct InputArgs {
 impl InputArgs {
     /// The read options: these arguments where given, else the config's `[input]` section.
     pub fn read_options(&self, config: &InputConfig) -> ReadOptions {
-        let mut options = ReadOptions::from_config(config);
+        let mut options = config.read_options();
         options.asf.clone_from(&self.asf);
         if let Some(joints) = &self.joints {
             options.joints = joints

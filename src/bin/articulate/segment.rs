@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use articulate::config::{Config, ModelKind};
-use articulate::frame::read_all_with;
+use articulate::formats::read_all_with;
 use articulate::offline::evaluate::{read_labels, score_recordings};
 use articulate::offline::live_model::LiveModel;
 use articulate::offline::report::{ChunkerReport, ReportInput, write_report};
