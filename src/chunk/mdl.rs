@@ -14,9 +14,6 @@
 //! the dictionary (its letters change the letter counts). Letters here are dense indices
 //! `0..n_letters` (the callers map symbols to them).
 
-use std::collections::HashMap;
-use std::hash::{BuildHasherDefault, Hasher};
-
 /// Size of the `n ln n` table (counts below it are looked up, not computed).
 const XLNX_TABLE: usize = 1 << 16;
 
@@ -41,58 +38,9 @@ pub fn xlnx(n: u64) -> f64 {
     }
 }
 
-/// FxHash (rustc's hasher): fast and deterministic. Only used for lookups; nothing that affects
-/// results iterates the map.
-#[derive(Default, Clone, Copy)]
-pub struct FxHasher {
-    hash: u64,
-}
-
-const FX_SEED: u64 = 0x51_7c_c1_b7_27_22_0a_95;
-
-impl FxHasher {
-    #[inline]
-    fn add(&mut self, word: u64) {
-        self.hash = (self.hash.rotate_left(5) ^ word).wrapping_mul(FX_SEED);
-    }
-}
-
-impl Hasher for FxHasher {
-    #[inline]
-    fn write(&mut self, bytes: &[u8]) {
-        let mut chunks = bytes.chunks_exact(8);
-        for c in &mut chunks {
-            let mut b = [0u8; 8];
-            b.copy_from_slice(c);
-            self.add(u64::from_le_bytes(b));
-        }
-        let rest = chunks.remainder();
-        if !rest.is_empty() {
-            let mut b = [0u8; 8];
-            b[..rest.len()].copy_from_slice(rest);
-            self.add(u64::from_le_bytes(b));
-        }
-    }
-    #[inline]
-    fn write_u32(&mut self, i: u32) {
-        self.add(u64::from(i));
-    }
-    #[inline]
-    fn write_u64(&mut self, i: u64) {
-        self.add(i);
-    }
-    #[inline]
-    fn write_usize(&mut self, i: usize) {
-        self.add(i as u64);
-    }
-    #[inline]
-    fn finish(&self) -> u64 {
-        self.hash
-    }
-}
-
-/// A `HashMap` with [`FxHasher`].
-pub type FxHashMap<K, V> = HashMap<K, V, BuildHasherDefault<FxHasher>>;
+/// The lexicon's map (rustc's Fx hash: fast and deterministic). Only used for lookups; nothing
+/// that affects results iterates the map.
+pub use rustc_hash::FxHashMap;
 
 /// Index of a word type in a [`Lexicon`].
 pub type WordId = u32;
