@@ -38,7 +38,7 @@ use crate::ipc::ingest::{self, Ingest, Registry, RejectReason, RingFrame, Stream
 use crate::ipc::publish::{self, JsonSink, PublishCounters};
 use crate::ipc::{IpcError, UnitMotionEvent, monotonic_ns, ports};
 use crate::latency::{Percentiles, SharedLatency};
-use crate::online::{Occurrence, Stage, StageFactory};
+use crate::online::{Occurrence, Stage, StageFactory, StageStats};
 
 /// Frames a worker takes from a ring per lock.
 const BATCH_FRAMES: usize = 256;
@@ -198,14 +198,7 @@ impl StreamWork {
 
     fn record_stats(&self, c: &StreamCounters) {
         if let Some(stage) = &self.stage {
-            let s = stage.stats();
-            c.sweeps.store(s.sweeps, Ordering::Relaxed);
-            c.sweep_ns.store(s.sweep_ns, Ordering::Relaxed);
-            c.letters_settled
-                .store(s.letters_settled, Ordering::Relaxed);
-            c.states_recycled
-                .store(s.states_recycled, Ordering::Relaxed);
-            c.states_born.store(s.states_born, Ordering::Relaxed);
+            *c.stage.lock().unwrap_or_else(|e| e.into_inner()) = stage.stats();
         }
     }
 
@@ -338,16 +331,11 @@ pub struct StreamStats {
     pub dropped: u64,
     /// Frames the model processed.
     pub processed: u64,
-    /// Blocked Gibbs sweeps.
-    pub sweeps: u64,
+    /// The model's totals (sweeps, sweep time, letters settled, states recycled and born).
+    #[serde(flatten)]
+    pub stage: StageStats,
     /// Mean time per sweep, ms.
     pub mean_sweep_ms: f64,
-    /// Letters settled.
-    pub letters_settled: u64,
-    /// States whose memory was recycled for a new motion.
-    pub states_recycled: u64,
-    /// States opened for a motion the model had no state for.
-    pub states_born: u64,
     /// Events handed to the publisher.
     pub events: u64,
     /// Model errors.
@@ -399,8 +387,7 @@ fn snapshot(
         .values()
         .map(|s| {
             let c = &s.counters;
-            let sweeps = c.sweeps.load(Ordering::Relaxed);
-            let sweep_ns = c.sweep_ns.load(Ordering::Relaxed);
+            let stage = *c.stage.lock().unwrap_or_else(|e| e.into_inner());
             StreamStats {
                 stream: s.id,
                 received: c.received.load(Ordering::Relaxed),
@@ -408,15 +395,12 @@ fn snapshot(
                 rejected: rejected_map(c),
                 dropped: c.dropped.load(Ordering::Relaxed),
                 processed: c.processed.load(Ordering::Relaxed),
-                sweeps,
-                mean_sweep_ms: if sweeps == 0 {
+                mean_sweep_ms: if stage.sweeps == 0 {
                     0.0
                 } else {
-                    sweep_ns as f64 / sweeps as f64 / 1e6
+                    stage.sweep_ns as f64 / stage.sweeps as f64 / 1e6
                 },
-                letters_settled: c.letters_settled.load(Ordering::Relaxed),
-                states_recycled: c.states_recycled.load(Ordering::Relaxed),
-                states_born: c.states_born.load(Ordering::Relaxed),
+                stage,
                 events: c.events.load(Ordering::Relaxed),
                 model_errors: c.model_errors.load(Ordering::Relaxed),
             }
@@ -455,11 +439,11 @@ fn log_stats(stats: &Stats) {
             rejected_malformed = s.rejected["malformed"],
             dropped = s.dropped,
             processed = s.processed,
-            sweeps = s.sweeps,
+            sweeps = s.stage.sweeps,
             mean_sweep_ms = s.mean_sweep_ms,
-            letters_settled = s.letters_settled,
-            states_recycled = s.states_recycled,
-            states_born = s.states_born,
+            letters_settled = s.stage.letters_settled,
+            states_recycled = s.stage.states_recycled,
+            states_born = s.stage.states_born,
             events = s.events,
             "stream counters"
         );

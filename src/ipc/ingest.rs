@@ -117,16 +117,8 @@ pub struct StreamCounters {
     pub dropped: AtomicU64,
     /// Frames the model worker has processed.
     pub processed: AtomicU64,
-    /// Blocked Gibbs sweeps run.
-    pub sweeps: AtomicU64,
-    /// Total sweep time, ns.
-    pub sweep_ns: AtomicU64,
-    /// Letters settled into the document.
-    pub letters_settled: AtomicU64,
-    /// States whose memory was recycled for a new motion.
-    pub states_recycled: AtomicU64,
-    /// States opened for a motion the model had no state for.
-    pub states_born: AtomicU64,
+    /// The stage's totals as its worker last recorded them.
+    pub stage: std::sync::Mutex<crate::online::StageStats>,
     /// Events handed to the publisher.
     pub events: AtomicU64,
     /// Model errors (the stream's worker logs each and keeps going).

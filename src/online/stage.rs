@@ -34,8 +34,8 @@ pub trait Stage: Send {
     }
 }
 
-/// Running totals a [`Stage`] reports.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+/// Running totals a [`Stage`] reports (the model's part of a stream's counters).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct StageStats {
     /// Blocked Gibbs sweeps run.
     pub sweeps: u64,
