@@ -1,5 +1,5 @@
 //! What a daemon worker runs per stream: the [`Stage`] interface, the frame it is given and the
-//! totals it reports. The daemon (`src/daemon.rs`) is generic over it; the per-stream pipeline
+//! totals it reports. The daemon (`src/daemon/`) is generic over it; the per-stream pipeline
 //! ([`super::StreamModel`]) implements it.
 
 use std::sync::Arc;

@@ -1,0 +1,170 @@
+//! The daemon's counters at an instant: per stream and in total, logged every
+//! `daemon.stats_interval_s` and written to `daemon.stats_file`.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::Instant;
+
+use serde::Serialize;
+
+use super::worker::lock;
+use crate::ipc::IpcError;
+use crate::ipc::ingest::{Registry, RejectReason, StreamCounters};
+use crate::ipc::publish::PublishCounters;
+use crate::latency::{Percentiles, SharedLatency};
+use crate::online::StageStats;
+
+/// Counters of one stream as logged and written to the stats file.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct StreamStats {
+    /// Stream id.
+    pub stream: u32,
+    /// Frames received.
+    pub received: u64,
+    /// Frames accepted into the ring.
+    pub accepted: u64,
+    /// Rejections by reason.
+    pub rejected: BTreeMap<String, u64>,
+    /// Frames dropped from a full ring.
+    pub dropped: u64,
+    /// Frames the model processed.
+    pub processed: u64,
+    /// The model's totals (sweeps, sweep time, letters settled, states recycled and born).
+    #[serde(flatten)]
+    pub stage: StageStats,
+    /// Mean time per sweep, ms.
+    pub mean_sweep_ms: f64,
+    /// Events handed to the publisher.
+    pub events: u64,
+    /// Model errors.
+    pub model_errors: u64,
+}
+
+/// All counters at one instant.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct Stats {
+    /// Seconds since the daemon started.
+    pub uptime_s: f64,
+    /// Per stream, by id.
+    pub streams: Vec<StreamStats>,
+    /// Rejections of frames of no served stream, by reason.
+    pub orphan_rejected: BTreeMap<String, u64>,
+    /// Events sent over iceoryx2.
+    pub events_published: u64,
+    /// Events written to the JSON Lines sink.
+    pub events_written: u64,
+    /// Failed event sends or sink writes.
+    pub publish_errors: u64,
+    /// True in the final record written at shutdown.
+    pub final_record: bool,
+    /// With `daemon.latency_stats`: frame capture -> accepted into its ring, µs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ingest_latency_us: Option<Percentiles>,
+    /// With `daemon.latency_stats`: capture of the frame that completed an occurrence -> the
+    /// event handed to the publisher, µs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub event_latency_us: Option<Percentiles>,
+}
+
+fn rejected_map(c: &StreamCounters) -> BTreeMap<String, u64> {
+    RejectReason::ALL
+        .iter()
+        .map(|r| (r.name().to_string(), c.rejected(*r)))
+        .collect()
+}
+
+pub(super) fn snapshot(
+    started: Instant,
+    registry: &Registry,
+    orphan: &StreamCounters,
+    publish: &PublishCounters,
+    latency: Option<&LatencyHooks>,
+    final_record: bool,
+) -> Stats {
+    let streams = lock(registry)
+        .values()
+        .map(|s| {
+            let c = &s.counters;
+            let stage = *c.stage.lock().unwrap_or_else(|e| e.into_inner());
+            StreamStats {
+                stream: s.id,
+                received: c.received.load(Ordering::Relaxed),
+                accepted: c.accepted.load(Ordering::Relaxed),
+                rejected: rejected_map(c),
+                dropped: c.dropped.load(Ordering::Relaxed),
+                processed: c.processed.load(Ordering::Relaxed),
+                mean_sweep_ms: if stage.sweeps == 0 {
+                    0.0
+                } else {
+                    stage.sweep_ns as f64 / stage.sweeps as f64 / 1e6
+                },
+                stage,
+                events: c.events.load(Ordering::Relaxed),
+                model_errors: c.model_errors.load(Ordering::Relaxed),
+            }
+        })
+        .collect();
+    Stats {
+        uptime_s: started.elapsed().as_secs_f64(),
+        streams,
+        orphan_rejected: rejected_map(orphan),
+        events_published: publish.published.load(Ordering::Relaxed),
+        events_written: publish.written.load(Ordering::Relaxed),
+        publish_errors: publish.errors.load(Ordering::Relaxed),
+        final_record,
+        ingest_latency_us: latency.and_then(|l| l.ingest.percentiles_us()),
+        event_latency_us: latency.and_then(|l| l.event.percentiles_us()),
+    }
+}
+
+/// The latency recorders of `daemon.latency_stats`.
+pub(super) struct LatencyHooks {
+    pub(super) ingest: Arc<SharedLatency>,
+    pub(super) event: Arc<SharedLatency>,
+}
+
+pub(super) fn log_stats(stats: &Stats) {
+    for s in &stats.streams {
+        let rejected: u64 = s.rejected.values().sum();
+        tracing::info!(
+            stream = s.stream,
+            received = s.received,
+            accepted = s.accepted,
+            rejected,
+            rejected_non_finite = s.rejected["non_finite"],
+            rejected_width = s.rejected["width"],
+            rejected_backwards = s.rejected["backwards"],
+            rejected_malformed = s.rejected["malformed"],
+            dropped = s.dropped,
+            processed = s.processed,
+            sweeps = s.stage.sweeps,
+            mean_sweep_ms = s.mean_sweep_ms,
+            letters_settled = s.stage.letters_settled,
+            states_recycled = s.stage.states_recycled,
+            states_born = s.stage.states_born,
+            events = s.events,
+            "stream counters"
+        );
+    }
+    tracing::info!(
+        events_published = stats.events_published,
+        events_written = stats.events_written,
+        publish_errors = stats.publish_errors,
+        orphan_too_many_streams = stats.orphan_rejected["too_many_streams"],
+        orphan_malformed = stats.orphan_rejected["malformed"],
+        final_record = stats.final_record,
+        "daemon counters"
+    );
+}
+
+pub(super) fn write_stats_file(path: &std::path::Path, stats: &Stats) -> Result<(), IpcError> {
+    let tmp = path.with_extension("tmp");
+    let text = serde_json::to_string_pretty(stats).expect("stats always serialize");
+    std::fs::write(&tmp, text + "\n")
+        .and_then(|()| std::fs::rename(&tmp, path))
+        .map_err(|source| IpcError::Sink {
+            path: path.display().to_string(),
+            source,
+        })
+}
