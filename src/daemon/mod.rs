@@ -117,6 +117,19 @@ pub fn run(
     let orphan = ingest.orphan.clone();
     let stats_path = (!d.stats_file.is_empty()).then(|| PathBuf::from(&d.stats_file));
     let interval = Duration::from_secs_f64(d.stats_interval_s);
+    // The counters now, logged (`final_record`: the last record, at shutdown).
+    let counters = |final_record: bool| {
+        let stats = snapshot(
+            started,
+            &registry,
+            &orphan,
+            &publish_counters,
+            latency.as_ref(),
+            final_record,
+        );
+        log_stats(&stats);
+        stats
+    };
     let stop = ingest::run(
         &node,
         &config.ipc.frames_service,
@@ -132,15 +145,7 @@ pub fn run(
             on_ready();
         },
         |ingest| {
-            let stats = snapshot(
-                started,
-                &registry,
-                &orphan,
-                &publish_counters,
-                latency.as_ref(),
-                false,
-            );
-            log_stats(&stats);
+            let stats = counters(false);
             if let Some(path) = &stats_path
                 && let Err(e) = write_stats_file(path, &stats)
             {
@@ -163,15 +168,7 @@ pub fn run(
         Ok(Err(e)) => tracing::error!("publisher: {e}"),
         Err(_) => tracing::error!("the publisher thread panicked"),
     }
-    let stats = snapshot(
-        started,
-        &registry,
-        &orphan,
-        &publish_counters,
-        latency.as_ref(),
-        true,
-    );
-    log_stats(&stats);
+    let stats = counters(true);
     if let Some(path) = &stats_path {
         write_stats_file(path, &stats)?;
     }
