@@ -18,6 +18,9 @@ use crate::metrics::{Confusion, label_runs, max_weight_matching};
 use crate::offline::evaluate::score_recordings;
 use crate::offline::segment::Segmentation;
 
+mod svg;
+use svg::{colour, esc, heat_map, line_chart, tick_labels, ticks};
+
 /// The chunker's part of the report (filled in by the pipeline that runs the chunker).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ChunkerReport {
@@ -79,280 +82,6 @@ pub struct ReportInput<'a> {
     pub frame_rate_hz: Option<f64>,
     /// The chunker's sweeps and keywords, when it ran.
     pub chunker: Option<ChunkerReport>,
-}
-
-/// 20 distinguishable colours (Tableau 20 reordered so neighbours in the list differ).
-const PALETTE: [&str; 20] = [
-    "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f",
-    "#bcbd22", "#17becf", "#aec7e8", "#ffbb78", "#98df8a", "#ff9896", "#c5b0d5", "#c49c94",
-    "#f7b6d2", "#c7c7c7", "#dbdb8d", "#9edae5",
-];
-
-/// The i-th categorical colour: the palette, then golden-angle hues (so more than 20 states
-/// still get distinct colours).
-fn colour(i: usize) -> String {
-    match PALETTE.get(i) {
-        Some(c) => (*c).to_string(),
-        None => format!(
-            "hsl({:.0},{}%,{}%)",
-            (i as f64 * 137.508) % 360.0,
-            if i.is_multiple_of(2) { 60 } else { 45 },
-            if (i / 2).is_multiple_of(2) { 40 } else { 62 }
-        ),
-    }
-}
-
-/// Escapes text for HTML and SVG.
-fn esc(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
-}
-
-/// About `n` round tick values covering [lo, hi].
-fn ticks(lo: f64, hi: f64, n: usize) -> Vec<f64> {
-    if !lo.is_finite() || !hi.is_finite() || hi <= lo {
-        return vec![lo];
-    }
-    let raw = (hi - lo) / n.max(1) as f64;
-    let mag = 10f64.powf(raw.log10().floor());
-    let step = [1.0, 2.0, 5.0, 10.0]
-        .iter()
-        .map(|m| m * mag)
-        .find(|s| *s >= raw)
-        .unwrap_or(10.0 * mag);
-    let first = (lo / step).ceil() * step;
-    let mut out = Vec::new();
-    let mut v = first;
-    while v <= hi + step * 1e-9 {
-        out.push(if v.abs() < step * 1e-9 { 0.0 } else { v });
-        v += step;
-    }
-    out
-}
-
-fn fmt_tick(v: f64) -> String {
-    let a = v.abs();
-    if a >= 1e5 {
-        format!("{v:.3e}")
-    } else if a >= 10.0 || v == v.round() {
-        format!("{v:.0}")
-    } else {
-        format!("{v:.2}")
-    }
-}
-
-/// Tick labels with as many decimals as their spacing needs (so 11.5, 12, 12.5 stay distinct).
-fn tick_labels(ts: &[f64]) -> Vec<String> {
-    let step = ts
-        .windows(2)
-        .map(|w| w[1] - w[0])
-        .fold(f64::INFINITY, f64::min);
-    let decimals = if step.is_finite() && step > 0.0 {
-        (-step.log10().floor()).clamp(0.0, 6.0) as usize
-    } else {
-        0
-    };
-    ts.iter()
-        .map(|&v| {
-            if v.abs() >= 1e5 {
-                format!("{v:.3e}")
-            } else {
-                format!("{v:.decimals$}")
-            }
-        })
-        .collect()
-}
-
-/// A line chart of y against x (points joined), with axes, ticks and a title.
-fn line_chart(title: &str, x_label: &str, series: &[(f64, f64)], colour: &str) -> String {
-    let (w, h) = (460.0, 240.0);
-    let (left, right, top, bottom) = (70.0, 15.0, 28.0, 40.0);
-    let mut s = String::new();
-    let _ = write!(
-        s,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" role="img"><title>{t}</title><text x="{cx}" y="18" class="ct">{t}</text>"#,
-        t = esc(title),
-        cx = w / 2.0
-    );
-    let finite: Vec<(f64, f64)> = series
-        .iter()
-        .copied()
-        .filter(|(x, y)| x.is_finite() && y.is_finite())
-        .collect();
-    if finite.is_empty() {
-        s.push_str("</svg>");
-        return s;
-    }
-    let (mut x0, mut x1) = (f64::INFINITY, f64::NEG_INFINITY);
-    let (mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY);
-    for &(x, y) in &finite {
-        x0 = x0.min(x);
-        x1 = x1.max(x);
-        y0 = y0.min(y);
-        y1 = y1.max(y);
-    }
-    if x1 <= x0 {
-        x1 = x0 + 1.0;
-    }
-    if y1 <= y0 {
-        let pad = (y0.abs() * 0.05).max(1.0);
-        y0 -= pad;
-        y1 += pad;
-    } else {
-        let pad = (y1 - y0) * 0.05;
-        y0 -= pad;
-        y1 += pad;
-    }
-    let px = |x: f64| left + (x - x0) / (x1 - x0) * (w - left - right);
-    let py = |y: f64| h - bottom - (y - y0) / (y1 - y0) * (h - top - bottom);
-    let _ = write!(
-        s,
-        r#"<rect x="{left}" y="{top}" width="{pw}" height="{ph}" class="frame"/>"#,
-        pw = w - left - right,
-        ph = h - top - bottom
-    );
-    let yt = ticks(y0, y1, 5);
-    for (&t, label) in yt.iter().zip(tick_labels(&yt)) {
-        let y = py(t);
-        let _ = write!(
-            s,
-            r#"<line x1="{left}" x2="{x2}" y1="{y:.1}" y2="{y:.1}" class="grid"/><text x="{tx}" y="{ty:.1}" class="yt">{v}</text>"#,
-            x2 = w - right,
-            tx = left - 5.0,
-            ty = y + 4.0,
-            v = label
-        );
-    }
-    let xt = ticks(x0, x1, 6);
-    for (&t, label) in xt.iter().zip(tick_labels(&xt)) {
-        let x = px(t);
-        let _ = write!(
-            s,
-            r#"<line x1="{x:.1}" x2="{x:.1}" y1="{yb}" y2="{yt}" class="tick"/><text x="{x:.1}" y="{ty}" class="xt">{v}</text>"#,
-            yb = h - bottom,
-            yt = h - bottom + 4.0,
-            ty = h - bottom + 16.0,
-            v = label
-        );
-    }
-    let _ = write!(
-        s,
-        r#"<text x="{cx}" y="{y}" class="xl">{l}</text>"#,
-        cx = left + (w - left - right) / 2.0,
-        y = h - 6.0,
-        l = esc(x_label)
-    );
-    let pts: Vec<String> = finite
-        .iter()
-        .map(|&(x, y)| format!("{:.1},{:.1}", px(x), py(y)))
-        .collect();
-    let _ = write!(
-        s,
-        r#"<polyline points="{}" fill="none" stroke="{colour}" stroke-width="1.8"/>"#,
-        pts.join(" ")
-    );
-    if finite.len() <= 60 {
-        for &(x, y) in &finite {
-            let _ = write!(
-                s,
-                r#"<circle cx="{:.1}" cy="{:.1}" r="2.2" fill="{colour}"><title>{}: {}</title></circle>"#,
-                px(x),
-                py(y),
-                fmt_tick(x),
-                y
-            );
-        }
-    }
-    s.push_str("</svg>");
-    s
-}
-
-/// White to dark blue.
-fn heat_colour(v: f64) -> String {
-    let v = v.clamp(0.0, 1.0).sqrt();
-    let lerp = |a: f64, b: f64| (a + (b - a) * v).round() as u8;
-    format!(
-        "#{:02x}{:02x}{:02x}",
-        lerp(247.0, 8.0),
-        lerp(251.0, 48.0),
-        lerp(255.0, 107.0)
-    )
-}
-
-/// The transition matrix over the given states as a heat map (colour ∝ √π so small
-/// off-diagonal mass stays visible).
-fn heat_map(pi: &[Vec<f64>], states: &[usize]) -> String {
-    let n = states.len();
-    let cell = if n <= 15 {
-        28.0
-    } else {
-        (560.0 / n as f64).max(10.0)
-    };
-    let (left, top) = (44.0, 44.0);
-    let (w, h) = (left + cell * n as f64 + 90.0, top + cell * n as f64 + 20.0);
-    let mut s = String::new();
-    let _ = write!(
-        s,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" role="img"><title>transition matrix</title><text x="{left}" y="14" class="lt">to state →</text><text x="12" y="{ly}" class="lt" transform="rotate(-90 12 {ly})">from state →</text>"#,
-        ly = top + cell * n as f64 / 2.0
-    );
-    for (i, &k) in states.iter().enumerate() {
-        let c = left + cell * (i as f64 + 0.5);
-        let _ = write!(
-            s,
-            r#"<text x="{c:.1}" y="{y}" class="xt">{k}</text><text x="{x}" y="{cy:.1}" class="yt">{k}</text>"#,
-            y = top - 6.0,
-            x = left - 5.0,
-            cy = top + cell * (i as f64 + 0.5) + 4.0
-        );
-    }
-    for (i, &j) in states.iter().enumerate() {
-        for (col, &k) in states.iter().enumerate() {
-            let v = pi.get(j).and_then(|r| r.get(k)).copied().unwrap_or(0.0);
-            let _ = write!(
-                s,
-                r#"<rect x="{x:.1}" y="{y:.1}" width="{cell:.1}" height="{cell:.1}" fill="{f}"><title>π[{j}→{k}] = {v:.4}</title></rect>"#,
-                x = left + cell * col as f64,
-                y = top + cell * i as f64,
-                f = heat_colour(v)
-            );
-            if cell >= 26.0 && v >= 0.005 {
-                let _ = write!(
-                    s,
-                    r#"<text x="{x:.1}" y="{y:.1}" class="cell" fill="{tc}">{v:.2}</text>"#,
-                    x = left + cell * (col as f64 + 0.5),
-                    y = top + cell * (i as f64 + 0.5) + 3.5,
-                    tc = if v > 0.3 { "#fff" } else { "#222" }
-                );
-            }
-        }
-    }
-    // Colour bar.
-    let bx = left + cell * n as f64 + 20.0;
-    let bh = (cell * n as f64).max(60.0);
-    for step in 0..50 {
-        let v = 1.0 - step as f64 / 50.0;
-        let _ = write!(
-            s,
-            r#"<rect x="{bx}" y="{y:.1}" width="14" height="{hh:.2}" fill="{f}"/>"#,
-            y = top + bh * step as f64 / 50.0,
-            hh = bh / 50.0 + 0.5,
-            f = heat_colour(v)
-        );
-    }
-    for v in [1.0f64, 0.5, 0.1, 0.0] {
-        let y = top + bh * (1.0 - v.sqrt());
-        let _ = write!(
-            s,
-            r#"<text x="{x}" y="{y:.1}" class="lt">{v}</text>"#,
-            x = bx + 18.0,
-            y = y + 4.0
-        );
-    }
-    s.push_str("</svg>");
-    s
 }
 
 /// Colours: each state in use gets a palette entry in order; each true label the colour of its
@@ -528,7 +257,19 @@ pub fn write_report(input: &ReportInput<'_>, w: &mut impl Write) -> std::io::Res
         t = esc(&input.title)
     );
 
-    // Summary.
+    summary(&mut h, input);
+    sampler_trace(&mut h, input);
+    chunker_trace(&mut h, input);
+    transition_matrix(&mut h, input);
+    timelines(&mut h, input, &colours);
+    keyword_table(&mut h, input, &colours);
+    h.push_str("</body></html>\n");
+    w.write_all(h.as_bytes())
+}
+
+/// The summary line and, with true labels, the Hamming table.
+fn summary(h: &mut String, input: &ReportInput<'_>) {
+    let seg = input.segmentation;
     let frames: usize = seg.recordings.iter().map(|r| r.frames).sum();
     let kind = serde_json::to_value(seg.kind)
         .ok()
@@ -571,8 +312,11 @@ pub fn write_report(input: &ReportInput<'_>, w: &mut impl Write) -> std::io::Res
         }
         h.push_str("</table>");
     }
+}
 
-    // Trace.
+/// States used and ln p(y) per sweep (per iteration for Baum-Welch).
+fn sampler_trace(h: &mut String, input: &ReportInput<'_>) {
+    let seg = input.segmentation;
     let (trace_title, step_name) = match seg.kind {
         crate::config::ModelKind::MlHmm => ("Baum-Welch trace", "iteration"),
         _ => ("Sampler trace", "sweep"),
@@ -596,8 +340,10 @@ pub fn write_report(input: &ReportInput<'_>, w: &mut impl Write) -> std::io::Res
         "#1f77b4",
     ));
     h.push_str("</div>");
+}
 
-    // Chunker trace.
+/// The chunker's description length per sweep, when the run chunked.
+fn chunker_trace(h: &mut String, input: &ReportInput<'_>) {
     if let Some(ch) = input
         .chunker
         .as_ref()
@@ -639,16 +385,22 @@ pub fn write_report(input: &ReportInput<'_>, w: &mut impl Write) -> std::io::Res
         ));
         h.push_str("</div>");
     }
+}
 
-    // Transition matrix.
+/// The reported sample's π over the states in use.
+fn transition_matrix(h: &mut String, input: &ReportInput<'_>) {
+    let seg = input.segmentation;
     let _ = write!(
         h,
         "<h2>Transition matrix π of the reported sample</h2><p class=\"muted\">Rows and columns: the {} states in use; colour ∝ √π.</p>",
         seg.model.states_used.len()
     );
     h.push_str(&heat_map(&seg.model.pi, &seg.model.states_used));
+}
 
-    // Timelines.
+/// One timeline per recording, with the legend of the states.
+fn timelines(h: &mut String, input: &ReportInput<'_>, colours: &Colours) {
+    let seg = input.segmentation;
     h.push_str("<h2>Timelines</h2><p class=\"muted\">");
     h.push_str(if input.truth.iter().any(Option::is_some) {
         "Top: inferred states; beneath: true labels, each in the colour of the state matched to it (hatched: no state matched)."
@@ -695,13 +447,15 @@ pub fn write_report(input: &ReportInput<'_>, w: &mut impl Write) -> std::io::Res
             z,
             input.truth.get(i).and_then(|t| t.as_deref()),
             &occ,
-            &colours,
+            colours,
             input.frame_rate_hz,
             max_frames,
         ));
     }
+}
 
-    // Keywords.
+/// The keywords with their occurrence durations.
+fn keyword_table(h: &mut String, input: &ReportInput<'_>, colours: &Colours) {
     if let Some(ch) = input.chunker.as_ref().filter(|c| !c.keywords.is_empty()) {
         h.push_str("<h2>Keywords (unit motions)</h2><table><tr><th>id</th><th class=\"l\">letters</th><th>occurrences</th><th>shortest</th><th>mean</th><th>longest</th><th>shortest/longest</th></tr>");
         let unit = |frames: f64| match input.frame_rate_hz {
@@ -738,8 +492,6 @@ pub fn write_report(input: &ReportInput<'_>, w: &mut impl Write) -> std::io::Res
         }
         h.push_str("</table>");
     }
-    h.push_str("</body></html>\n");
-    w.write_all(h.as_bytes())
 }
 
 #[cfg(test)]
