@@ -134,10 +134,16 @@ fn the_brent_config_loads_and_chunks() {
             .arg(dir.path().join("o.txt")),
     );
     let err = String::from_utf8(out.stderr).unwrap();
-    assert!(
-        err.contains("token    P") && err.contains("boundary P"),
-        "{err}"
-    );
+    // The planted 4-word lexicon is recovered (measured: token F 0.987, boundary F 0.991).
+    let f_of = |row: &str| -> f64 {
+        let line = err
+            .lines()
+            .find(|l| l.starts_with(row))
+            .unwrap_or_else(|| panic!("no {row:?} row in {err}"));
+        line.rsplit(' ').next().unwrap().parse().unwrap()
+    };
+    assert!(f_of("token    P") >= 0.95, "{err}");
+    assert!(f_of("boundary P") >= 0.95, "{err}");
 }
 
 #[test]
