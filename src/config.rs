@@ -612,6 +612,17 @@ impl Config {
 
     /// Checks every range once.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        self.validate_reduce()?;
+        self.validate_model()?;
+        self.validate_chunker()?;
+        self.validate_keywords()?;
+        self.validate_window()?;
+        self.validate_daemon()?;
+        self.validate_baseline()
+    }
+
+    /// The ranges of `[reduce]`.
+    fn validate_reduce(&self) -> Result<(), ConfigError> {
         let r = &self.reduce;
         check(
             r.variance_kept > 0.0 && r.variance_kept <= 1.0,
@@ -619,6 +630,11 @@ impl Config {
             r.variance_kept,
             "must be in (0, 1]",
         )?;
+        Ok(())
+    }
+
+    /// The ranges of `[model]` and `[sampler]`.
+    fn validate_model(&self) -> Result<(), ConfigError> {
         let m = &self.model;
         check(
             m.truncation >= 1,
@@ -675,6 +691,11 @@ impl Config {
             m.cov_jitter,
             "must be >= 0",
         )?;
+        Ok(())
+    }
+
+    /// The ranges of `[chunker]`.
+    fn validate_chunker(&self) -> Result<(), ConfigError> {
         let c = &self.chunker;
         check(
             c.beta > 0.0 && c.beta.is_finite(),
@@ -724,6 +745,11 @@ impl Config {
             c.max_keywords,
             "must be >= 1",
         )?;
+        Ok(())
+    }
+
+    /// The ranges of `[keywords]`.
+    fn validate_keywords(&self) -> Result<(), ConfigError> {
         let k = &self.keywords;
         check(
             k.min_count >= 1,
@@ -755,8 +781,13 @@ impl Config {
             k.frame_rate_hz,
             "must be > 0",
         )?;
+        Ok(())
+    }
+
+    /// The ranges of `[window]`, whose lengths are frames at `keywords.frame_rate_hz`.
+    fn validate_window(&self) -> Result<(), ConfigError> {
         let w = &self.window;
-        let rate = k.frame_rate_hz;
+        let rate = self.keywords.frame_rate_hz;
         for (key, v) in [
             ("window.seconds", w.seconds),
             ("window.tick_s", w.tick_s),
@@ -792,6 +823,11 @@ impl Config {
             w.memory_half_life_s,
             "must be >= 0 (inf = never forget)",
         )?;
+        Ok(())
+    }
+
+    /// The ranges of `[daemon]`.
+    fn validate_daemon(&self) -> Result<(), ConfigError> {
         let d = &self.daemon;
         check(
             d.max_streams >= 1,
@@ -823,6 +859,11 @@ impl Config {
             d.shutdown_linger_s,
             "must be in [0, 60]",
         )?;
+        Ok(())
+    }
+
+    /// The ranges of `[baseline]` and `[input]`.
+    fn validate_baseline(&self) -> Result<(), ConfigError> {
         let b = &self.baseline;
         check(b.states >= 1, "baseline.states", b.states, "must be >= 1")?;
         check(
