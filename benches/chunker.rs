@@ -6,7 +6,8 @@
 use std::hint::black_box;
 use std::time::Duration;
 
-use articulate::chunk::gibbs::{Segmenter, sweep, type_sweep};
+use articulate::chunk::gibbs::{sweep, type_sweep};
+use articulate::chunk::segmenter::Segmenter;
 use articulate::config::ScanOrder;
 use articulate::rng::seeded;
 use criterion::{BatchSize, BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};

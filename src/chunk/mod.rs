@@ -11,6 +11,7 @@ pub mod document;
 pub mod gibbs;
 pub mod keywords;
 pub mod mdl;
+pub mod segmenter;
 pub mod stream;
 
 pub use document::{Document, Letter, TextCorpus, TextFormat};

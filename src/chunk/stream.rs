@@ -32,8 +32,9 @@ use std::collections::{BTreeMap, VecDeque};
 
 use rand::{Rng, RngExt};
 
-use super::gibbs::{Segmenter, scan, type_sweep};
+use super::gibbs::{scan, type_sweep};
 use super::keywords::qualifies_durations;
+use super::segmenter::Segmenter;
 use super::{ChunkError, Letter};
 use crate::config::{ChunkerConfig, KeywordsConfig, ScanOrder};
 
