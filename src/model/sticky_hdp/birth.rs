@@ -131,23 +131,81 @@ impl StickyHdpHmm {
         span: usize,
         rng: &mut R,
     ) -> Result<Option<Birth>, ModelError> {
-        let (d, l, p) = (self.n_dims, self.n_states, self.n_pad);
+        let (d, l) = (self.n_dims, self.n_states);
         let n_frames = data.len() / d;
         let span = span.max(d + 2);
         if !self.adapt || self.fixed_beta || n_frames < 2 * span || labels.len() != n_frames {
             return Ok(None);
         }
-        let mem = self.memory.as_ref();
-        let pred = mem.and_then(Memory::last).map(|z| z as usize);
-        let mem_mass = |k: usize| mem.map_or(0.0, |m| m.mass(k));
-        let Some(kb) = (0..l)
-            .filter(|&k| self.stats[k].n == 0.0 && mem_mass(k) == 0.0 && Some(k) != pred)
-            .max_by(|&a, &b| self.beta[a].total_cmp(&self.beta[b]))
-        else {
+        let pred = self
+            .memory
+            .as_ref()
+            .and_then(Memory::last)
+            .map(|z| z as usize);
+        // 1.
+        let Some(kb) = self.birth_candidate(pred) else {
             return Ok(None);
         };
+        // 2.-3.
+        let theta = self.birth_theta(data, labels, span, kb, rng)?;
+        let mut z_prop = self.birth_draw(data, kb, &theta, pred, rng);
+        // The proposal: the frames k* took move to it, every other label stays.
+        let mut moved = vec![SuffStats::new(d); l];
+        let mut born = 0usize;
+        for (t, (zp, z)) in z_prop.iter_mut().zip(labels.iter()).enumerate() {
+            if *zp as usize == kb {
+                moved[*z as usize].add(&data[t * d..(t + 1) * d]);
+                born += 1;
+            } else {
+                *zp = *z;
+            }
+        }
+        if born == 0 {
+            return Ok(None);
+        }
+        // 4.
+        let (old_trans, old_init) = (self.n_trans.clone(), self.n_init.clone());
+        let gain = self.emission_gain(&mut moved, kb)?
+            + self.transition_gain(data, &z_prop, pred, &old_trans, &old_init);
+        if gain > 0.0 {
+            // 5. Accepted: the parameters given the new labels.
+            labels.copy_from_slice(&z_prop);
+            self.acc.write_to(&mut self.stats);
+            self.sample_parameters(rng)?;
+            Ok(Some(Birth {
+                state: kb,
+                frames: born,
+                gain,
+            }))
+        } else {
+            self.n_trans = old_trans;
+            self.n_init = old_init;
+            Ok(None)
+        }
+    }
 
-        // 2. The stretch of `span` frames its states explain worst, and θ* fitted to it.
+    /// Step 1: the free state (no window frames, no memory, not the window's predecessor) with
+    /// the largest β.
+    fn birth_candidate(&self, pred: Option<usize>) -> Option<usize> {
+        let mem = self.memory.as_ref();
+        let mem_mass = |k: usize| mem.map_or(0.0, |m| m.mass(k));
+        (0..self.n_states)
+            .filter(|&k| self.stats[k].n == 0.0 && mem_mass(k) == 0.0 && Some(k) != pred)
+            .max_by(|&a, &b| self.beta[a].total_cmp(&self.beta[b]))
+    }
+
+    /// Step 2: θ* fitted to a stretch of `span` window frames drawn from the tenth its states
+    /// explain worst.
+    fn birth_theta<R: Rng + ?Sized>(
+        &self,
+        data: &[f64],
+        labels: &[u32],
+        span: usize,
+        kb: usize,
+        rng: &mut R,
+    ) -> Result<Gaussian, ModelError> {
+        let d = self.n_dims;
+        let n_frames = data.len() / d;
         let mut r = DVector::zeros(d);
         let mut ln_fit = Vec::with_capacity(n_frames);
         for (y, &z) in data.chunks_exact(d).zip(labels.iter()) {
@@ -182,9 +240,22 @@ impl StickyHdpHmm {
         let pr = &self.priors;
         let cov = (fit.scatter_about(&mean) + &pr.delta * pr.nu) / (fit.n + pr.nu + d as f64 + 1.0);
         let cov = (&cov + cov.transpose()) * 0.5;
-        let theta = Gaussian::new(mean, cov, kb)?;
+        Gaussian::new(mean, cov, kb)
+    }
 
-        // 3. Where k* would take frames: θ* in the emission table, the entries into k* opened.
+    /// Step 3: one backward pass and forward draw over the window with θ* in k* and the entries
+    /// into k* opened to their conditional mean after one observed entry; the parameters are
+    /// restored afterwards. Returns the drawn labels.
+    fn birth_draw<R: Rng + ?Sized>(
+        &mut self,
+        data: &[f64],
+        kb: usize,
+        theta: &Gaussian,
+        pred: Option<usize>,
+        rng: &mut R,
+    ) -> Vec<u32> {
+        let (d, l, p) = (self.n_dims, self.n_states, self.n_pad);
+        let mem = self.memory.as_ref();
         let saved = (self.pi.clone(), self.pi_t.clone(), self.pi0.clone());
         let (alpha, kappa) = (self.alpha, self.kappa);
         for j in 0..l {
@@ -220,8 +291,8 @@ impl StickyHdpHmm {
                 self.pi0[k] * (1.0 - open0)
             };
         }
-        self.table.set_state(kb, &theta);
-        let mut z_prop = vec![0u32; n_frames];
+        self.table.set_state(kb, theta);
+        let mut z_prop = vec![0u32; data.len() / d];
         {
             let _flush = FlushSubnormals::new();
             let ln_scale = backward(&self.table, &self.pi_t, data, d, &mut self.msg);
@@ -233,26 +304,16 @@ impl StickyHdpHmm {
         }
         (self.pi, self.pi_t, self.pi0) = saved;
         self.table.set_state(kb, &self.states[kb]);
+        z_prop
+    }
 
-        // The proposal: the frames k* took move to it, every other label stays.
-        let mut moved = vec![SuffStats::new(d); l];
-        let mut born = 0usize;
-        for (t, (zp, z)) in z_prop.iter_mut().zip(labels.iter()).enumerate() {
-            if *zp as usize == kb {
-                moved[*z as usize].add(&data[t * d..(t + 1) * d]);
-                born += 1;
-            } else {
-                *zp = *z;
-            }
-        }
-        if born == 0 {
-            return Ok(None);
-        }
-
-        // 4. The gain in ln p(y | z) (θ collapsed) and ln p(z | β) (π collapsed).
+    /// Step 4, emissions: Δ ln p(y | z) with θ collapsed, for k* taking the `moved` frames
+    /// (per state they came from) over window + memory statistics.
+    fn emission_gain(&self, moved: &mut [SuffStats], kb: usize) -> Result<f64, ModelError> {
+        let mem = self.memory.as_ref();
         let conj = Conjugate::new(&self.priors);
         let mut gain = 0.0;
-        let mut taken = SuffStats::new(d);
+        let mut taken = SuffStats::new(self.n_dims);
         for (k, mv) in moved.iter_mut().enumerate() {
             if mv.n == 0.0 {
                 continue;
@@ -274,30 +335,25 @@ impl StickyHdpHmm {
             taken.sum += &mv.sum;
             taken.outer += &mv.outer;
         }
-        gain += conj.ln_marginal(&taken, kb)?;
-        let (old_trans, old_init) = (self.n_trans.clone(), self.n_init.clone());
-        let ln_pz_old = self.ln_p_labels(&old_trans, &old_init);
+        Ok(gain + conj.ln_marginal(&taken, kb)?)
+    }
+
+    /// Step 4, transitions: Δ ln p(z | β) with π collapsed between the sweep's counts (`old_*`)
+    /// and those of `z_prop`, which it leaves in the sweep's counts and statistics.
+    fn transition_gain(
+        &mut self,
+        data: &[f64],
+        z_prop: &[u32],
+        pred: Option<usize>,
+        old_trans: &[u64],
+        old_init: &[u64],
+    ) -> f64 {
+        let ln_pz_old = self.ln_p_labels(old_trans, old_init);
         self.n_trans.fill(0);
         self.n_init.fill(0);
-        self.acc.reset(l, d);
-        self.tally(data, &z_prop, pred);
-        gain += self.ln_p_labels(&self.n_trans, &self.n_init) - ln_pz_old;
-
-        if gain > 0.0 {
-            // 5. Accepted: the parameters given the new labels.
-            labels.copy_from_slice(&z_prop);
-            self.acc.write_to(&mut self.stats);
-            self.sample_parameters(rng)?;
-            Ok(Some(Birth {
-                state: kb,
-                frames: born,
-                gain,
-            }))
-        } else {
-            self.n_trans = old_trans;
-            self.n_init = old_init;
-            Ok(None)
-        }
+        self.acc.reset(self.n_states, self.n_dims);
+        self.tally(data, z_prop, pred);
+        self.ln_p_labels(&self.n_trans, &self.n_init) - ln_pz_old
     }
 
     /// ln p(z | β) of the window's transition counts with π collapsed, memory's counts part of
