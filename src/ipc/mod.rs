@@ -12,7 +12,7 @@ pub mod payload;
 pub mod ports;
 pub mod publish;
 
-pub use payload::{EventRecord, Frame, MAX_LETTERS, MAX_VALUES, SCHEMA_VERSION, UnitMotionEvent};
+pub use payload::{Frame, MAX_LETTERS, MAX_VALUES, SCHEMA_VERSION, UnitMotionEvent};
 
 /// Errors of the IPC layer.
 #[derive(Debug, thiserror::Error)]

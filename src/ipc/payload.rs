@@ -13,7 +13,7 @@ use iceoryx2::prelude::ZeroCopySend;
 
 use super::IpcError;
 use crate::metrics::Span;
-use crate::online::Occurrence;
+use crate::online::{EventRecord, Occurrence};
 
 /// Version of both payload layouts; bumped with any layout change (and the type names with it).
 pub const SCHEMA_VERSION: u32 = 2;
@@ -268,42 +268,6 @@ impl UnitMotionEvent {
     }
 }
 
-/// A [`UnitMotionEvent`] as one JSON Lines object (docs/ipc.md), keys in the contract's
-/// order, plus the event's sequence number and publish time.
-#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct EventRecord {
-    /// Stream id.
-    pub stream: u32,
-    /// Keyword id.
-    pub keyword: u32,
-    /// The keyword's letters.
-    pub letters: Vec<u32>,
-    /// First frame's sequence number.
-    pub start_frame: u64,
-    /// One past the last frame's sequence number.
-    pub end_frame: u64,
-    /// Capture time of the first frame, ns.
-    pub start_ns: u64,
-    /// Capture time at the end, ns.
-    pub end_ns: u64,
-    /// The event's number within its stream.
-    pub event: u64,
-    /// When the daemon published it, ns.
-    pub publish_ns: u64,
-    /// Sequence number of the frame whose processing decided it.
-    pub decided_frame: u64,
-}
-
-impl EventRecord {
-    /// The frames it spans.
-    pub fn span(&self) -> Span {
-        Span {
-            start: self.start_frame,
-            end: self.end_frame,
-        }
-    }
-}
-
 impl From<&UnitMotionEvent> for EventRecord {
     fn from(e: &UnitMotionEvent) -> Self {
         Self {
@@ -314,9 +278,9 @@ impl From<&UnitMotionEvent> for EventRecord {
             end_frame: e.end_frame,
             start_ns: e.start_ns,
             end_ns: e.end_ns,
-            event: e.event_sequence,
-            publish_ns: e.publish_ns,
-            decided_frame: e.decided_frame,
+            event: Some(e.event_sequence),
+            publish_ns: Some(e.publish_ns),
+            decided_frame: Some(e.decided_frame),
         }
     }
 }

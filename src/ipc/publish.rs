@@ -174,8 +174,8 @@ pub fn spawn(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ipc::EventRecord;
     use crate::ipc::ports::EventSubscriber;
+    use crate::online::EventRecord;
     use crate::online::Occurrence;
     use std::sync::Mutex;
     use std::time::Duration;

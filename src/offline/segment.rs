@@ -57,18 +57,6 @@ pub struct Segmentation {
     pub labels: Vec<Vec<u32>>,
 }
 
-/// One line of `--events-out`, keys in the contract's order (docs/ipc.md).
-#[derive(Serialize)]
-struct OfflineEvent<'a> {
-    stream: usize,
-    keyword: u32,
-    letters: &'a [u32],
-    start_frame: usize,
-    end_frame: usize,
-    start_ns: u64,
-    end_ns: u64,
-}
-
 /// The labels chunked into words and the keywords (unit motions) found among them.
 #[derive(Debug, Clone, Serialize)]
 pub struct Chunking {
@@ -113,14 +101,17 @@ impl Chunking {
         let ns = |frame: usize| (frame as f64 / self.frame_rate_hz * 1e9).round() as u64;
         let mut out = String::new();
         for (doc, start, k, end) in rows {
-            let row = OfflineEvent {
-                stream: doc,
+            let row = crate::online::EventRecord {
+                stream: doc as u32,
                 keyword: k.id,
-                letters: &k.letters,
-                start_frame: start,
-                end_frame: end,
+                letters: k.letters.clone(),
+                start_frame: start as u64,
+                end_frame: end as u64,
                 start_ns: ns(start),
                 end_ns: ns(end),
+                event: None,
+                publish_ns: None,
+                decided_frame: None,
             };
             out.push_str(&serde_json::to_string(&row).expect("plain numbers serialise"));
             out.push('\n');

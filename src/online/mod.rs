@@ -8,7 +8,7 @@ pub mod pipeline;
 pub mod stage;
 pub mod window;
 
-pub use occurrence::Occurrence;
+pub use occurrence::{EventRecord, Occurrence};
 pub use pipeline::{
     RecordingRun, StreamModel, StreamModelState, factory, run_recording, run_recording_from,
 };

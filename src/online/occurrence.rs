@@ -1,6 +1,6 @@
 //! A keyword occurrence as the live pipeline reports it (the domain event; the shared-memory
-//! payload [`UnitMotionEvent`](crate::ipc::UnitMotionEvent) and the JSON Lines record are made
-//! from it).
+//! payload [`UnitMotionEvent`](crate::ipc::UnitMotionEvent) is made from it) and the JSON Lines
+//! record of an event ([`EventRecord`]), live or batch.
 
 use crate::metrics::Span;
 
@@ -29,6 +29,47 @@ pub struct Occurrence {
 
 impl Occurrence {
     /// The frames it spans (for [`unit_motion_scores`](crate::metrics::unit_motion_scores)).
+    pub fn span(&self) -> Span {
+        Span {
+            start: self.start_frame,
+            end: self.end_frame,
+        }
+    }
+}
+
+/// One line of the JSON Lines event format (docs/ipc.md), keys in the contract's order: what
+/// `segment --events-out`, `listen --json` and the daemon's `events_jsonl` write. The daemon's
+/// events also carry their number, publish time and deciding frame (a batch run has none of
+/// them, and leaves them out).
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct EventRecord {
+    /// Stream id.
+    pub stream: u32,
+    /// Keyword id.
+    pub keyword: u32,
+    /// The keyword's letters.
+    pub letters: Vec<u32>,
+    /// First frame's sequence number.
+    pub start_frame: u64,
+    /// One past the last frame's sequence number.
+    pub end_frame: u64,
+    /// Capture time of the first frame, ns.
+    pub start_ns: u64,
+    /// Capture time at the end, ns.
+    pub end_ns: u64,
+    /// The event's number within its stream (live events).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub event: Option<u64>,
+    /// When the daemon published it, ns (live events).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub publish_ns: Option<u64>,
+    /// Sequence number of the frame whose processing decided it (live events).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub decided_frame: Option<u64>,
+}
+
+impl EventRecord {
+    /// The frames it spans.
     pub fn span(&self) -> Span {
         Span {
             start: self.start_frame,

@@ -1,7 +1,7 @@
 use std::collections::BTreeMap;
 
-use articulate::ipc::EventRecord;
 use articulate::metrics::{Span, unit_motion_scores};
+use articulate::online::EventRecord;
 use articulate::synth::{SynthSpec, Synthetic};
 
 use crate::common::{Env, Proc, sent_frames};
@@ -90,7 +90,7 @@ fn a_restarted_daemon_continues_its_stream_from_the_checkpoint() {
     // Event numbers continue.
     assert!(!events2.is_empty());
     for (i, e) in events2.iter().enumerate() {
-        assert_eq!(e.event, (events1.len() + i) as u64);
+        assert_eq!(e.event, Some((events1.len() + i) as u64));
     }
     // The keyword registry survived: a letter sequence has one id over both lives, and the
     // restored model's states keep their letters, so the second life reports keywords of the

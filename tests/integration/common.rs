@@ -184,7 +184,7 @@ impl Proc {
     }
 
     /// Terminates a `listen --json` and parses every event it printed.
-    pub fn listened_events(&mut self) -> Vec<articulate::ipc::EventRecord> {
+    pub fn listened_events(&mut self) -> Vec<articulate::online::EventRecord> {
         self.terminate();
         self.stdout_lines()
             .iter()

@@ -51,7 +51,12 @@ fn three_processes_find_the_planted_unit_motions_while_other_subscribers_die_or_
     // Every event the daemon published reached the healthy listener, in order.
     assert_eq!(events.len() as u64, stats.events_published);
     assert_eq!(events.len() as u64, s.events);
-    assert!(events.iter().enumerate().all(|(i, e)| e.event == i as u64));
+    assert!(
+        events
+            .iter()
+            .enumerate()
+            .all(|(i, e)| e.event == Some(i as u64))
+    );
     // Keyword ids are stable for the same letters.
     let mut ids: BTreeMap<Vec<u32>, u32> = BTreeMap::new();
     for e in &events {
@@ -134,7 +139,11 @@ fn three_streams_share_the_worker_pool_and_each_finds_its_own_units() {
         );
         let mine: Vec<_> = events.iter().filter(|e| e.stream == k as u32).collect();
         assert_eq!(mine.len() as u64, s.events);
-        assert!(mine.iter().enumerate().all(|(i, e)| e.event == i as u64));
+        assert!(
+            mine.iter()
+                .enumerate()
+                .all(|(i, e)| e.event == Some(i as u64))
+        );
         let got: Vec<(u32, Vec<u32>, u64, u64)> = mine
             .iter()
             .map(|e| (e.keyword, e.letters.clone(), e.start_frame, e.end_frame))
@@ -251,7 +260,7 @@ fn a_daemon_started_from_a_batch_model_reports_batch_keywords_from_the_start() {
     daemon.terminate();
     let events = listener.listened_events();
     assert!(!events.is_empty());
-    let first_decided = events.iter().map(|e| e.decided_frame).min().unwrap();
+    let first_decided = events.iter().filter_map(|e| e.decided_frame).min().unwrap();
     assert!(
         first_decided < 4800 + 600,
         "first event decided at frame {first_decided}"
