@@ -129,44 +129,73 @@ struct Partial {
 
 /// Parses ASF text (`path` names the source in errors).
 pub fn parse(text: &str, path: &Path) -> Result<Skeleton, FormatError> {
-    let mut section = String::new();
-    let mut angle_to_rad = PI / 180.0;
-    let mut root_dofs: Vec<Dof> = [
-        Dof::Translation(Axis::X),
-        Dof::Translation(Axis::Y),
-        Dof::Translation(Axis::Z),
-        Dof::Rotation(Axis::X),
-        Dof::Rotation(Axis::Y),
-        Dof::Rotation(Axis::Z),
-    ]
-    .into();
-    let mut root_order = [Axis::X, Axis::Y, Axis::Z];
-    let mut root_orientation = [0.0; 3];
-    let mut raw_bones: Vec<Partial> = Vec::new();
-    let mut current: Option<Partial> = None;
-    let mut seen_bonedata = false;
+    let mut p = AsfParser::new(path);
     for (i, raw) in text.lines().enumerate() {
-        let line = i + 1;
         let l = raw.trim();
         if l.is_empty() || l.starts_with('#') {
             continue;
         }
+        p.line(l, i + 1)?;
+    }
+    p.finish(text.lines().count())
+}
+
+/// The ASF parser's state between lines: the section, the units, the root's and the bones' data.
+struct AsfParser<'a> {
+    path: &'a Path,
+    section: String,
+    angle_to_rad: f64,
+    root_dofs: Vec<Dof>,
+    root_order: [Axis; 3],
+    root_orientation: [f64; 3],
+    raw_bones: Vec<Partial>,
+    /// The bone between `begin` and `end`.
+    current: Option<Partial>,
+    seen_bonedata: bool,
+}
+
+impl<'a> AsfParser<'a> {
+    fn new(path: &'a Path) -> Self {
+        Self {
+            path,
+            section: String::new(),
+            angle_to_rad: PI / 180.0,
+            root_dofs: [
+                Dof::Translation(Axis::X),
+                Dof::Translation(Axis::Y),
+                Dof::Translation(Axis::Z),
+                Dof::Rotation(Axis::X),
+                Dof::Rotation(Axis::Y),
+                Dof::Rotation(Axis::Z),
+            ]
+            .into(),
+            root_order: [Axis::X, Axis::Y, Axis::Z],
+            root_orientation: [0.0; 3],
+            raw_bones: Vec::new(),
+            current: None,
+            seen_bonedata: false,
+        }
+    }
+
+    /// One non-empty, non-comment line `l` (1-based number `line`).
+    fn line(&mut self, l: &str, line: usize) -> Result<(), FormatError> {
+        let path = self.path;
         let cells: Vec<&str> = l.split_whitespace().collect();
         if let Some(name) = cells[0].strip_prefix(':') {
-            if let Some(b) = &current {
+            if let Some(b) = &self.current {
                 return Err(
                     syntax(path, line, "\"end\" of the bone begun", quoted(l)).with_begin(b.line)
                 );
             }
-            section = name.to_ascii_lowercase();
-            seen_bonedata |= section == "bonedata";
+            self.section = name.to_ascii_lowercase();
+            self.seen_bonedata |= self.section == "bonedata";
             // `:units` and friends may carry a value on the same line (`:version 1.10`).
-            continue;
+            return Ok(());
         }
         let key = cells[0].to_ascii_lowercase();
-        match section.as_str() {
+        match self.section.as_str() {
             "units" if key == "angle" => {
-                angle_to_rad = match cells.get(1).map(|s| s.to_ascii_lowercase()).as_deref() {
+                self.angle_to_rad = match cells.get(1).map(|s| s.to_ascii_lowercase()).as_deref() {
                     Some("deg") | Some("degree") | Some("degrees") => PI / 180.0,
                     Some("rad") | Some("radian") | Some("radians") => 1.0,
                     _ => {
@@ -179,118 +208,145 @@ pub fn parse(text: &str, path: &Path) -> Result<Skeleton, FormatError> {
                     }
                 }
             }
-            "root" => match key.as_str() {
-                "order" => {
-                    root_dofs = cells[1..]
-                        .iter()
-                        .map(|c| dof(c, path, line))
-                        .collect::<Result<_, _>>()?;
-                }
-                "axis" => {
-                    let token = cells.get(1).copied().unwrap_or("");
-                    root_order = axis_order(token, path, line)?;
-                }
-                "orientation" => {
-                    root_orientation = numbers(&cells[1..], path, line, "an orientation angle")?;
-                }
-                _ => {}
-            },
-            "bonedata" => match key.as_str() {
-                "begin" => {
-                    if let Some(b) = &current {
-                        return Err(syntax(path, line, "\"end\" of the bone begun", quoted(l))
-                            .with_begin(b.line));
-                    }
-                    current = Some(Partial {
-                        line,
-                        name: None,
-                        dofs: Vec::new(),
-                        axis: ([0.0; 3], [Axis::X, Axis::Y, Axis::Z]),
-                    });
-                }
-                "end" => {
-                    let b = current
-                        .take()
-                        .ok_or_else(|| syntax(path, line, "\"begin\"", quoted(l)))?;
-                    if b.name.is_none() {
-                        return Err(syntax(path, line, "a \"name\" line in the bone", quoted(l))
-                            .with_begin(b.line));
-                    }
-                    raw_bones.push(b);
-                }
-                _ => {
-                    let Some(b) = current.as_mut() else {
-                        return Err(syntax(path, line, "\"begin\"", quoted(l)));
-                    };
-                    match key.as_str() {
-                        "name" => {
-                            let name = cells.get(1).ok_or_else(|| {
-                                syntax(path, line, "a bone name", "end of line".into())
-                            })?;
-                            b.name = Some(name.to_string());
-                        }
-                        "axis" => {
-                            let angles = numbers(&cells[1..], path, line, "an axis angle")?;
-                            let token = cells.get(4).copied().unwrap_or("");
-                            b.axis = (angles, axis_order(token, path, line)?);
-                        }
-                        "dof" => {
-                            b.dofs = cells[1..]
-                                .iter()
-                                .map(|c| dof(c, path, line))
-                                .collect::<Result<_, _>>()?;
-                        }
-                        // id, direction, length, limits (and their continuation lines), ...
-                        _ => {}
-                    }
-                }
-            },
+            "root" => self.root_line(&key, &cells, line)?,
+            "bonedata" => self.bone_line(&key, &cells, l, line)?,
             _ => {}
         }
+        Ok(())
     }
-    if let Some(b) = current {
-        let last = text.lines().count();
-        return Err(syntax(
-            path,
-            last,
-            "\"end\" of the bone begun",
-            "end of file".into(),
-        )
-        .with_begin(b.line));
+
+    /// A line of `:root`.
+    fn root_line(&mut self, key: &str, cells: &[&str], line: usize) -> Result<(), FormatError> {
+        let path = self.path;
+        match key {
+            "order" => {
+                self.root_dofs = cells[1..]
+                    .iter()
+                    .map(|c| dof(c, path, line))
+                    .collect::<Result<_, _>>()?;
+            }
+            "axis" => {
+                let token = cells.get(1).copied().unwrap_or("");
+                self.root_order = axis_order(token, path, line)?;
+            }
+            "orientation" => {
+                self.root_orientation = numbers(&cells[1..], path, line, "an orientation angle")?;
+            }
+            _ => {}
+        }
+        Ok(())
     }
-    if !seen_bonedata {
-        return Err(syntax(
-            path,
-            text.lines().count().max(1),
-            "a \":bonedata\" section",
-            "end of file".into(),
-        ));
+
+    /// A line of `:bonedata`: `begin`, `end` or a line of the bone between them.
+    fn bone_line(
+        &mut self,
+        key: &str,
+        cells: &[&str],
+        l: &str,
+        line: usize,
+    ) -> Result<(), FormatError> {
+        let path = self.path;
+        match key {
+            "begin" => {
+                if let Some(b) = &self.current {
+                    return Err(syntax(path, line, "\"end\" of the bone begun", quoted(l))
+                        .with_begin(b.line));
+                }
+                self.current = Some(Partial {
+                    line,
+                    name: None,
+                    dofs: Vec::new(),
+                    axis: ([0.0; 3], [Axis::X, Axis::Y, Axis::Z]),
+                });
+            }
+            "end" => {
+                let b = self
+                    .current
+                    .take()
+                    .ok_or_else(|| syntax(path, line, "\"begin\"", quoted(l)))?;
+                if b.name.is_none() {
+                    return Err(syntax(path, line, "a \"name\" line in the bone", quoted(l))
+                        .with_begin(b.line));
+                }
+                self.raw_bones.push(b);
+            }
+            _ => {
+                let Some(b) = self.current.as_mut() else {
+                    return Err(syntax(path, line, "\"begin\"", quoted(l)));
+                };
+                match key {
+                    "name" => {
+                        let name = cells.get(1).ok_or_else(|| {
+                            syntax(path, line, "a bone name", "end of line".into())
+                        })?;
+                        b.name = Some(name.to_string());
+                    }
+                    "axis" => {
+                        let angles = numbers(&cells[1..], path, line, "an axis angle")?;
+                        let token = cells.get(4).copied().unwrap_or("");
+                        b.axis = (angles, axis_order(token, path, line)?);
+                    }
+                    "dof" => {
+                        b.dofs = cells[1..]
+                            .iter()
+                            .map(|c| dof(c, path, line))
+                            .collect::<Result<_, _>>()?;
+                    }
+                    // id, direction, length, limits (and their continuation lines), ...
+                    _ => {}
+                }
+            }
+        }
+        Ok(())
     }
-    let mut bones = vec![Bone {
-        name: "root".into(),
-        dofs: root_dofs,
-        axis: orientation(root_orientation, root_order, angle_to_rad),
-    }];
-    for b in raw_bones {
-        let name = b.name.expect("checked at the bone's end");
-        if bones.iter().any(|o| o.name == name) {
-            return Err(FormatError::Bone {
-                path: path.to_path_buf(),
-                line: b.line,
-                bone: name,
-                problem: "is defined twice".into(),
+
+    /// The skeleton, once the file's `last_line` lines are read.
+    fn finish(self, last_line: usize) -> Result<Skeleton, FormatError> {
+        let path = self.path;
+        if let Some(b) = self.current {
+            return Err(syntax(
+                path,
+                last_line,
+                "\"end\" of the bone begun",
+                "end of file".into(),
+            )
+            .with_begin(b.line));
+        }
+        if !self.seen_bonedata {
+            return Err(syntax(
+                path,
+                last_line.max(1),
+                "a \":bonedata\" section",
+                "end of file".into(),
+            ));
+        }
+        let angle_to_rad = self.angle_to_rad;
+        let mut bones = vec![Bone {
+            name: "root".into(),
+            dofs: self.root_dofs,
+            axis: orientation(self.root_orientation, self.root_order, angle_to_rad),
+        }];
+        for b in self.raw_bones {
+            let name = b.name.expect("checked at the bone's end");
+            if bones.iter().any(|o| o.name == name) {
+                return Err(FormatError::Bone {
+                    path: path.to_path_buf(),
+                    line: b.line,
+                    bone: name,
+                    problem: "is defined twice".into(),
+                });
+            }
+            bones.push(Bone {
+                name,
+                dofs: b.dofs,
+                axis: orientation(b.axis.0, b.axis.1, angle_to_rad),
             });
         }
-        bones.push(Bone {
-            name,
-            dofs: b.dofs,
-            axis: orientation(b.axis.0, b.axis.1, angle_to_rad),
-        });
+        Ok(Skeleton {
+            bones,
+            angle_to_rad,
+        })
     }
-    Ok(Skeleton {
-        bones,
-        angle_to_rad,
-    })
 }
 
 impl FormatError {
