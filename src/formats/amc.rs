@@ -152,64 +152,18 @@ pub fn parse(text: &str, path: &Path, skeleton: &Skeleton) -> Result<Motion, For
                 found: quoted(l),
             });
         };
-        let name = cells[0];
-        let Some(b) = skeleton.bones.iter().position(|b| b.name == name) else {
-            return Err(FormatError::Bone {
-                path: path.to_path_buf(),
+        bone_line(
+            &cells,
+            BoneAt {
+                skeleton,
+                path,
                 line,
-                bone: name.into(),
-                problem: "is not in the ASF skeleton".into(),
-            });
-        };
-        let bone = &skeleton.bones[b];
-        let n_values = cells.len() - 1;
-        if n_values != bone.dofs.len() {
-            return Err(FormatError::ValueCount {
-                path: path.to_path_buf(),
-                line,
-                what: format!("the dofs of bone {name} in the ASF"),
-                expected: bone.dofs.len(),
-                found: n_values,
-            });
-        }
-        let v = cells[1..]
-            .iter()
-            .enumerate()
-            .map(|(j, c)| {
-                number(
-                    c,
-                    path,
-                    line,
-                    &format!("a number (value {} of {name})", j + 1),
-                )
-            })
-            .collect::<Result<Vec<f64>, _>>()?;
-        let duplicate = || FormatError::Bone {
-            path: path.to_path_buf(),
-            line,
-            bone: name.into(),
-            problem: format!("appears twice in frame {frame_no}"),
-        };
-        if first_frame_done {
-            let Some(slot) = order.iter().position(|&o| o == b) else {
-                return Err(FormatError::Bone {
-                    path: path.to_path_buf(),
-                    line,
-                    bone: name.into(),
-                    problem: "is not in the first frame".into(),
-                });
-            };
-            if row[slot].is_some() {
-                return Err(duplicate());
-            }
-            row[slot] = Some(v);
-        } else {
-            if order.contains(&b) {
-                return Err(duplicate());
-            }
-            order.push(b);
-            row.push(Some(v));
-        }
+                frame: frame_no,
+            },
+            first_frame_done,
+            &mut order,
+            &mut row,
+        )?;
     }
     if frame.is_some() {
         finish(frame, &mut row, &order, &mut values, last_line)?;
@@ -239,6 +193,91 @@ pub fn parse(text: &str, path: &Path, skeleton: &Skeleton) -> Result<Motion, For
         angle_to_rad,
         frame_rate_hz: DEFAULT_RATE_HZ,
     })
+}
+
+/// Where a bone line of an AMC frame is read: the skeleton, the file, its line and the frame.
+struct BoneAt<'a> {
+    skeleton: &'a Skeleton,
+    path: &'a Path,
+    line: usize,
+    frame: i64,
+}
+
+/// One bone line (`cells`: the bone's name and its values) of a frame: its values checked
+/// against the skeleton and placed in the frame's `row` (the first frame also fixes the bones'
+/// `order`).
+fn bone_line(
+    cells: &[&str],
+    at: BoneAt<'_>,
+    first_frame_done: bool,
+    order: &mut Vec<usize>,
+    row: &mut Vec<Option<Vec<f64>>>,
+) -> Result<(), FormatError> {
+    let BoneAt {
+        skeleton,
+        path,
+        line,
+        frame: frame_no,
+    } = at;
+    let name = cells[0];
+    let Some(b) = skeleton.bones.iter().position(|b| b.name == name) else {
+        return Err(FormatError::Bone {
+            path: path.to_path_buf(),
+            line,
+            bone: name.into(),
+            problem: "is not in the ASF skeleton".into(),
+        });
+    };
+    let bone = &skeleton.bones[b];
+    let n_values = cells.len() - 1;
+    if n_values != bone.dofs.len() {
+        return Err(FormatError::ValueCount {
+            path: path.to_path_buf(),
+            line,
+            what: format!("the dofs of bone {name} in the ASF"),
+            expected: bone.dofs.len(),
+            found: n_values,
+        });
+    }
+    let v = cells[1..]
+        .iter()
+        .enumerate()
+        .map(|(j, c)| {
+            number(
+                c,
+                path,
+                line,
+                &format!("a number (value {} of {name})", j + 1),
+            )
+        })
+        .collect::<Result<Vec<f64>, _>>()?;
+    let duplicate = || FormatError::Bone {
+        path: path.to_path_buf(),
+        line,
+        bone: name.into(),
+        problem: format!("appears twice in frame {frame_no}"),
+    };
+    if first_frame_done {
+        let Some(slot) = order.iter().position(|&o| o == b) else {
+            return Err(FormatError::Bone {
+                path: path.to_path_buf(),
+                line,
+                bone: name.into(),
+                problem: "is not in the first frame".into(),
+            });
+        };
+        if row[slot].is_some() {
+            return Err(duplicate());
+        }
+        row[slot] = Some(v);
+    } else {
+        if order.contains(&b) {
+            return Err(duplicate());
+        }
+        order.push(b);
+        row.push(Some(v));
+    }
+    Ok(())
 }
 
 #[cfg(test)]
