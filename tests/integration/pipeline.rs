@@ -316,3 +316,30 @@ fn a_bad_model_file_is_a_one_line_error() {
         );
     }
 }
+
+/// The README's first command, `articulate demo` (here at `--speed 0`): a daemon and a replay of
+/// the bundled recording as child processes, events printed, and its summary scoring them
+/// against the planted unit motions (measured: precision 1.00, recall 1.00).
+#[test]
+fn the_demo_finds_the_unit_motions_of_the_bundled_recording() {
+    let out = super::common::articulate(&["demo", "--speed", "0"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    let summary = stdout
+        .lines()
+        .find(|l| l.starts_with("against the"))
+        .unwrap_or_else(|| panic!("no summary in {stdout}"));
+    let figure = |name: &str| -> f64 {
+        let rest =
+            &summary[summary.find(name).unwrap_or_else(|| panic!("{summary}")) + name.len()..];
+        rest.trim_start()
+            .split(|c: char| c == ',' || c.is_whitespace())
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    assert!(figure("precision") >= 0.9, "{summary}");
+    assert!(figure("recall") >= 0.9, "{summary}");
+}
