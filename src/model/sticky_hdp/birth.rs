@@ -310,7 +310,6 @@ impl StickyHdpHmm {
     /// Step 4, emissions: Δ ln p(y | z) with θ collapsed, for k* taking the `moved` frames
     /// (per state they came from) over window + memory statistics.
     fn emission_gain(&self, moved: &mut [SuffStats], kb: usize) -> Result<f64, ModelError> {
-        let mem = self.memory.as_ref();
         let conj = Conjugate::new(&self.priors);
         let mut gain = 0.0;
         let mut taken = SuffStats::new(self.n_dims);
@@ -319,18 +318,13 @@ impl StickyHdpHmm {
                 continue;
             }
             mv.symmetrize();
-            let mut before = self.stats[k].clone();
-            if let Some(m) = mem {
-                let r = m.stats(k);
-                before.n += r.n;
-                before.sum += &r.sum;
-                before.outer += &r.outer;
-            }
+            // The statistics θ_k was drawn from at the sweep: window + memory.
+            let before = self.conditional_stats(k);
             let mut after = before.clone();
             after.n -= mv.n;
             after.sum -= &mv.sum;
             after.outer -= &mv.outer;
-            gain += conj.ln_marginal(&after, k)? - conj.ln_marginal(&before, k)?;
+            gain += conj.ln_marginal(&after, k)? - conj.ln_marginal(before, k)?;
             taken.n += mv.n;
             taken.sum += &mv.sum;
             taken.outer += &mv.outer;
