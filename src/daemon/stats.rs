@@ -86,7 +86,7 @@ pub(super) fn snapshot(
         .values()
         .map(|s| {
             let c = &s.counters;
-            let stage = *c.stage.lock().unwrap_or_else(|e| e.into_inner());
+            let stage = *lock(&c.stage);
             StreamStats {
                 stream: s.id,
                 received: c.received.load(Ordering::Relaxed),

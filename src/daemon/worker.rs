@@ -78,7 +78,7 @@ impl StreamWork {
 
     fn record_stats(&self, c: &StreamCounters) {
         if let Some(stage) = &self.stage {
-            *c.stage.lock().unwrap_or_else(|e| e.into_inner()) = stage.stats();
+            *lock(&c.stage) = stage.stats();
         }
     }
 
