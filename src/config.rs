@@ -1,10 +1,15 @@
 //! Configuration: `config/default.toml` mirrors [`Config::default`] key for key.
 //!
 //! A file given with `--config` overrides only the keys it names; an unknown key is an error
-//! naming the key (every section is `deny_unknown_fields`). [`Config::validate`] checks ranges
-//! once, so nothing downstream re-checks. Priors are written as multiples of the data scale.
+//! naming the key (every section is `deny_unknown_fields`). Two stages: the TOML is parsed into
+//! typed fields (an unset path or count is `None`, spelt `""` or `0` in the file; intervals are
+//! [`Duration`]s, spelt in seconds), then [`Config::validate`] checks the ranges. Both happen in
+//! [`Config::load_with`] (with a binary's command-line overrides applied in between), so nothing
+//! downstream re-checks. Priors are written as multiples of the data scale.
 
+use std::num::NonZeroUsize;
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
@@ -71,8 +76,9 @@ pub struct Config {
 pub struct ReduceConfig {
     /// Keep the smallest k whose cumulative explained variance is >= this (0 < v <= 1).
     pub variance_kept: f64,
-    /// A fixed number of dimensions instead of `variance_kept` (0 = unset).
-    pub dims: usize,
+    /// A fixed number of dimensions instead of `variance_kept` (`None`, spelt 0: unset).
+    #[serde(with = "spelt::count")]
+    pub dims: Option<NonZeroUsize>,
     /// Divide each channel by its standard deviation before the SVD.
     pub standardize: bool,
 }
@@ -81,7 +87,7 @@ impl Default for ReduceConfig {
     fn default() -> Self {
         Self {
             variance_kept: 0.8,
-            dims: 0,
+            dims: None,
             standardize: true,
         }
     }
@@ -398,30 +404,42 @@ const MAX_WINDOW_FRAMES: f64 = 10_000_000.0;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DaemonConfig {
-    /// Directory of the streams' checkpoints, `stream-<id>.json` ("" = none): written every
-    /// `checkpoint_interval_s` and at shutdown, continued from by the next daemon.
-    pub state_dir: String,
-    /// Seconds between a stream's checkpoints while it receives frames.
-    pub checkpoint_interval_s: f64,
+    /// Directory of the streams' checkpoints, `stream-<id>.json` (`None`, spelt "": none):
+    /// written every `checkpoint_interval_s` and at shutdown, continued from by the next daemon.
+    #[serde(with = "spelt::path")]
+    pub state_dir: Option<PathBuf>,
+    /// Time between a stream's checkpoints while it receives frames (`checkpoint_interval_s`).
+    #[serde(rename = "checkpoint_interval_s", with = "spelt::seconds")]
+    pub checkpoint_interval: Duration,
     /// Streams served at most; frames of further streams are rejected and counted.
     pub max_streams: usize,
     /// Capacity of each stream's frame ring.
     pub ring_frames: usize,
-    /// Seconds between counter logs.
-    pub stats_interval_s: f64,
-    /// Also write events as JSON Lines here ("" = off, "-" = stdout).
-    pub events_jsonl: String,
-    /// Model worker threads shared by all streams (0 = one per core).
-    pub workers: usize,
-    /// Write the counters as JSON here at every stats interval and at shutdown ("" = off).
-    pub stats_file: String,
-    /// At shutdown, keep the events publisher open this long so subscribers take the last events.
-    pub shutdown_linger_s: f64,
-    /// A projection written by `articulate fit` used for every stream ("" = fit per stream).
-    pub projection: String,
-    /// A model file written by `segment --save-model` every new stream starts from ("" = each
-    /// stream fits its own).
-    pub model: String,
+    /// Time between counter logs (`stats_interval_s`).
+    #[serde(rename = "stats_interval_s", with = "spelt::seconds")]
+    pub stats_interval: Duration,
+    /// Also write events as JSON Lines here (`None`, spelt "": off; "-" = stdout).
+    #[serde(with = "spelt::path")]
+    pub events_jsonl: Option<PathBuf>,
+    /// Model worker threads shared by all streams (`None`, spelt 0: one per core).
+    #[serde(with = "spelt::count")]
+    pub workers: Option<NonZeroUsize>,
+    /// Write the counters as JSON here at every stats interval and at shutdown (`None`, spelt
+    /// "": off).
+    #[serde(with = "spelt::path")]
+    pub stats_file: Option<PathBuf>,
+    /// At shutdown, keep the events publisher open this long so subscribers take the last events
+    /// (`shutdown_linger_s`).
+    #[serde(rename = "shutdown_linger_s", with = "spelt::seconds")]
+    pub shutdown_linger: Duration,
+    /// A projection written by `articulate fit` used for every stream (`None`, spelt "": fit
+    /// per stream).
+    #[serde(with = "spelt::path")]
+    pub projection: Option<PathBuf>,
+    /// A model file written by `segment --save-model` every new stream starts from (`None`,
+    /// spelt "": each stream fits its own).
+    #[serde(with = "spelt::path")]
+    pub model: Option<PathBuf>,
     /// Record ingest and event-emission latency against the frames' capture times and write
     /// their percentiles with the counters (for `articulate bench`; capture times must be
     /// CLOCK_MONOTONIC send times).
@@ -431,17 +449,17 @@ pub struct DaemonConfig {
 impl Default for DaemonConfig {
     fn default() -> Self {
         Self {
-            state_dir: String::new(),
-            checkpoint_interval_s: 60.0,
+            state_dir: None,
+            checkpoint_interval: Duration::from_secs(60),
             max_streams: 256,
             ring_frames: 4096,
-            stats_interval_s: 10.0,
-            events_jsonl: String::new(),
-            workers: 0,
-            stats_file: String::new(),
-            shutdown_linger_s: 0.5,
-            projection: String::new(),
-            model: String::new(),
+            stats_interval: Duration::from_secs(10),
+            events_jsonl: None,
+            workers: None,
+            stats_file: None,
+            shutdown_linger: Duration::from_millis(500),
+            projection: None,
+            model: None,
             latency_stats: false,
         }
     }
@@ -568,26 +586,65 @@ fn check(
 impl Config {
     /// Parses TOML text (keys not named keep their defaults) and validates it.
     pub fn from_toml_str(text: &str, path: &Path) -> Result<Self, ConfigError> {
-        let config: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            path: path.to_path_buf(),
-            message: e.message().to_string(),
-        })?;
+        Self::from_toml_str_with(text, path, |_| {})
+    }
+
+    /// [`Config::from_toml_str`] with `overrides` applied before the one validation.
+    pub fn from_toml_str_with(
+        text: &str,
+        path: &Path,
+        overrides: impl FnOnce(&mut Self),
+    ) -> Result<Self, ConfigError> {
+        let mut config = Self::parse(text, path)?;
+        overrides(&mut config);
         config.validate()?;
         Ok(config)
     }
 
     /// Reads and validates a config file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::from_toml_str(&text, path)
+        Self::load_with(Some(path), |_| {})
     }
 
     /// The file's config, or the defaults without one.
     pub fn load_or_default(path: Option<&Path>) -> Result<Self, ConfigError> {
-        path.map_or_else(|| Ok(Self::default()), Self::load)
+        Self::load_with(path, |_| {})
+    }
+
+    /// The file's config (or the defaults without one) with `overrides` applied (a binary's
+    /// command-line options), then validated: the one place a binary's config is checked.
+    pub fn load_with(
+        path: Option<&Path>,
+        overrides: impl FnOnce(&mut Self),
+    ) -> Result<Self, ConfigError> {
+        let Some(path) = path else {
+            let mut config = Self::default();
+            overrides(&mut config);
+            config.validate()?;
+            return Ok(config);
+        };
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml_str_with(&text, path, overrides)
+    }
+
+    /// The first stage: TOML into typed fields, unknown keys and mistyped values rejected.
+    fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        toml::from_str(text).map_err(|e| {
+            // toml's own rendering spans several lines; one line, with the offending one quoted.
+            let at = e.span().map(|span| {
+                let start = text[..span.start].rfind('\n').map_or(0, |i| i + 1);
+                let line = text[start..].lines().next().unwrap_or("").trim();
+                let number = text[..span.start].matches('\n').count() + 1;
+                format!(" (line {number}: `{line}`)")
+            });
+            ConfigError::Parse {
+                path: path.to_path_buf(),
+                message: format!("{}{}", e.message(), at.unwrap_or_default()),
+            }
+        })
     }
 
     /// The window's lengths in frames at `keywords.frame_rate_hz` (rounded; a tick at least one
@@ -842,21 +899,21 @@ impl Config {
             "must be >= 1",
         )?;
         check(
-            d.stats_interval_s > 0.0,
+            !d.stats_interval.is_zero(),
             "daemon.stats_interval_s",
-            d.stats_interval_s,
+            d.stats_interval.as_secs_f64(),
             "must be > 0",
         )?;
         check(
-            d.checkpoint_interval_s > 0.0,
+            !d.checkpoint_interval.is_zero(),
             "daemon.checkpoint_interval_s",
-            d.checkpoint_interval_s,
+            d.checkpoint_interval.as_secs_f64(),
             "must be > 0",
         )?;
         check(
-            d.shutdown_linger_s >= 0.0 && d.shutdown_linger_s <= 60.0,
+            d.shutdown_linger <= Duration::from_secs(60),
             "daemon.shutdown_linger_s",
-            d.shutdown_linger_s,
+            d.shutdown_linger.as_secs_f64(),
             "must be in [0, 60]",
         )?;
         Ok(())
@@ -887,6 +944,70 @@ impl Config {
             )?;
         }
         Ok(())
+    }
+}
+
+/// How typed fields are spelt in TOML, which has no null: an unset path is `""`, an unset count
+/// `0`, a duration a number of seconds. Old files keep parsing; serializing writes the same
+/// spelling, so `config/default.toml` still names every key.
+mod spelt {
+    /// `Option<PathBuf>` as a string, `""` = `None`.
+    pub mod path {
+        use std::path::PathBuf;
+
+        use serde::{Deserialize, Deserializer, Serializer};
+
+        pub fn serialize<S: Serializer>(v: &Option<PathBuf>, s: S) -> Result<S::Ok, S::Error> {
+            match v {
+                Some(p) => match p.to_str() {
+                    Some(text) => s.serialize_str(text),
+                    None => Err(serde::ser::Error::custom("path is not UTF-8")),
+                },
+                None => s.serialize_str(""),
+            }
+        }
+
+        pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<PathBuf>, D::Error> {
+            let text = String::deserialize(d)?;
+            Ok((!text.is_empty()).then(|| PathBuf::from(text)))
+        }
+    }
+
+    /// `Option<NonZeroUsize>` as an integer, `0` = `None`.
+    pub mod count {
+        use std::num::NonZeroUsize;
+
+        use serde::{Deserialize, Deserializer, Serializer};
+
+        pub fn serialize<S: Serializer>(v: &Option<NonZeroUsize>, s: S) -> Result<S::Ok, S::Error> {
+            s.serialize_u64(v.map_or(0, |n| n.get() as u64))
+        }
+
+        pub fn deserialize<'de, D: Deserializer<'de>>(
+            d: D,
+        ) -> Result<Option<NonZeroUsize>, D::Error> {
+            Ok(NonZeroUsize::new(usize::deserialize(d)?))
+        }
+    }
+
+    /// `Duration` as seconds (a float), which must be finite and not negative.
+    pub mod seconds {
+        use std::time::Duration;
+
+        use serde::{Deserialize, Deserializer, Serializer};
+
+        pub fn serialize<S: Serializer>(v: &Duration, s: S) -> Result<S::Ok, S::Error> {
+            s.serialize_f64(v.as_secs_f64())
+        }
+
+        pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Duration, D::Error> {
+            let secs = f64::deserialize(d)?;
+            Duration::try_from_secs_f64(secs).map_err(|_| {
+                serde::de::Error::custom(format!(
+                    "{secs} is not a duration: seconds must be finite and >= 0"
+                ))
+            })
+        }
     }
 }
 
@@ -987,5 +1108,63 @@ mod tests {
             err.to_string(),
             "invalid config value reduce.variance_kept = 1.5: must be in (0, 1]"
         );
+    }
+
+    #[test]
+    fn unset_paths_and_counts_are_none_and_spelt_as_the_file_spells_them() {
+        let c = Config::from_toml_str(
+            "[reduce]\ndims = 0\n[daemon]\nstate_dir = \"\"\nworkers = 0\nmodel = \"m.json\"\n",
+            Path::new("x.toml"),
+        )
+        .unwrap();
+        assert_eq!(c.reduce.dims, None);
+        assert_eq!(c.daemon.state_dir, None);
+        assert_eq!(c.daemon.workers, None);
+        assert_eq!(c.daemon.model, Some(PathBuf::from("m.json")));
+        let c = Config::from_toml_str(
+            "[reduce]\ndims = 3\n[daemon]\nworkers = 2\nstats_interval_s = 0.25\n",
+            Path::new("x.toml"),
+        )
+        .unwrap();
+        assert_eq!(c.reduce.dims, NonZeroUsize::new(3));
+        assert_eq!(c.daemon.workers, NonZeroUsize::new(2));
+        assert_eq!(c.daemon.stats_interval, Duration::from_millis(250));
+        // What a binary writes for its daemon child reads back as the same config.
+        let text = toml::to_string(&c).unwrap();
+        assert_eq!(
+            Config::from_toml_str(&text, Path::new("y.toml")).unwrap(),
+            c
+        );
+    }
+
+    #[test]
+    fn a_mistyped_value_is_one_line_naming_its_line() {
+        for (text, says) in [
+            (
+                "[daemon]\nstats_interval_s = -1.0\n",
+                "-1 is not a duration: seconds must be finite and >= 0 (line 2: `stats_interval_s = -1.0`)",
+            ),
+            ("[daemon]\nworkers = -1\n", "(line 2: `workers = -1`)"),
+            ("[daemon]\nstate_dir = 3\n", "(line 2: `state_dir = 3`)"),
+        ] {
+            let err = Config::from_toml_str(text, Path::new("x.toml")).unwrap_err();
+            let msg = err.to_string();
+            assert!(msg.ends_with(says), "{msg}");
+            assert!(!msg.contains('\n'), "{msg}");
+        }
+        let err = Config::from_toml_str("[daemon]\nstats_interval_s = 0.0\n", Path::new("x.toml"))
+            .unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "invalid config value daemon.stats_interval_s = 0: must be > 0"
+        );
+    }
+
+    #[test]
+    fn overrides_are_validated_with_the_file_once() {
+        let c = Config::load_with(None, |c| c.sampler.seed = 9).unwrap();
+        assert_eq!(c.sampler.seed, 9);
+        let err = Config::load_with(None, |c| c.model.truncation = 0).unwrap_err();
+        assert!(err.to_string().contains("model.truncation"), "{err}");
     }
 }

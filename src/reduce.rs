@@ -74,9 +74,11 @@ impl Projection {
         if n_frames < 2 {
             return Err(ReduceError::TooFewFrames { n_frames });
         }
-        if config.dims > n_dims {
+        if let Some(dims) = config.dims
+            && dims.get() > n_dims
+        {
             return Err(ReduceError::TooManyDims {
-                dims: config.dims,
+                dims: dims.get(),
                 n_dims,
             });
         }
@@ -138,8 +140,8 @@ impl Projection {
             return Err(ReduceError::NoVariance);
         }
         let explained_ratio: Vec<f64> = lambdas.iter().map(|l| l / total).collect();
-        let dims_out = if config.dims > 0 {
-            config.dims
+        let dims_out = if let Some(dims) = config.dims {
+            dims.get()
         } else {
             let mut acc = 0.0;
             let mut k = n_dims;
@@ -306,7 +308,7 @@ mod tests {
             &[&data],
             3,
             &ReduceConfig {
-                dims: 2,
+                dims: std::num::NonZeroUsize::new(2),
                 ..Default::default()
             },
         )
@@ -317,7 +319,7 @@ mod tests {
                 &[&data],
                 3,
                 &ReduceConfig {
-                    dims: 4,
+                    dims: std::num::NonZeroUsize::new(4),
                     ..Default::default()
                 }
             ),

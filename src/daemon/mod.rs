@@ -29,9 +29,7 @@ mod stats;
 mod worker;
 
 use std::sync::Arc;
-use std::time::{Duration, Instant};
-
-use std::path::PathBuf;
+use std::time::Instant;
 
 use crate::config::Config;
 use crate::ipc::ingest::{self, Ingest, Registry, Stream};
@@ -55,9 +53,9 @@ pub fn run(
     let d = &config.daemon;
     let pid = std::process::id();
     let node = ports::node(&format!("articulate-daemon-{pid}"))?;
-    let sink = match d.events_jsonl.as_str() {
-        "" => None,
-        path => Some(JsonSink::open(path)?),
+    let sink = match &d.events_jsonl {
+        None => None,
+        Some(path) => Some(JsonSink::open(path)?),
     };
     let (event_tx, event_rx) = crossbeam_channel::unbounded::<UnitMotionEvent>();
     let publish_counters = Arc::new(PublishCounters::default());
@@ -67,7 +65,7 @@ pub fn run(
         event_rx,
         sink,
         publish_counters.clone(),
-        Duration::from_secs_f64(d.shutdown_linger_s),
+        d.shutdown_linger,
     )?;
     let latency = d.latency_stats.then(|| LatencyHooks {
         ingest: Arc::default(),
@@ -75,14 +73,13 @@ pub fn run(
     });
     let (job_tx, job_rx) = crossbeam_channel::unbounded::<Arc<Stream>>();
     let works: Works = Arc::default();
-    let n_workers = if d.workers == 0 {
-        std::thread::available_parallelism().map_or(1, |n| n.get())
-    } else {
-        d.workers
-    };
+    let n_workers = d.workers.map_or_else(
+        || std::thread::available_parallelism().map_or(1, |n| n.get()),
+        |n| n.get(),
+    );
     let checkpoints = Checkpoints {
-        dir: (!d.state_dir.is_empty()).then(|| PathBuf::from(&d.state_dir)),
-        interval: Duration::from_secs_f64(d.checkpoint_interval_s),
+        dir: d.state_dir.clone(),
+        interval: d.checkpoint_interval,
     };
     if let Some(dir) = &checkpoints.dir {
         std::fs::create_dir_all(dir).map_err(|source| crate::Error::Write {
@@ -115,8 +112,8 @@ pub fn run(
         ingest = ingest.with_latency(l.ingest.clone());
     }
     let orphan = ingest.orphan.clone();
-    let stats_path = (!d.stats_file.is_empty()).then(|| PathBuf::from(&d.stats_file));
-    let interval = Duration::from_secs_f64(d.stats_interval_s);
+    let stats_path = d.stats_file.clone();
+    let interval = d.stats_interval;
     // The counters now, logged (`final_record`: the last record, at shutdown).
     let counters = |final_record: bool| {
         let stats = snapshot(

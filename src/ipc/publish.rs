@@ -39,19 +39,19 @@ pub struct JsonSink {
 
 impl JsonSink {
     /// `"-"` = standard output, otherwise a file created (truncated) at `path`.
-    pub fn open(path: &str) -> Result<Self, IpcError> {
-        let out: Box<dyn Write + Send> = if path == "-" {
+    pub fn open(path: &std::path::Path) -> Result<Self, IpcError> {
+        let out: Box<dyn Write + Send> = if path.as_os_str() == "-" {
             Box::new(std::io::stdout())
         } else {
             Box::new(
                 std::fs::File::create(path).map_err(|source| IpcError::Sink {
-                    path: path.into(),
+                    path: path.display().to_string(),
                     source,
                 })?,
             )
         };
         Ok(Self {
-            name: path.into(),
+            name: path.display().to_string(),
             out,
         })
     }

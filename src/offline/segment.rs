@@ -286,7 +286,7 @@ pub(crate) mod tests {
     pub(crate) fn run(kind: ModelKind, states: usize) -> (Segmentation, f64) {
         let (recs, truth) = recordings();
         let mut config = Config::default();
-        config.reduce.dims = 3;
+        config.reduce.dims = std::num::NonZeroUsize::new(3);
         config.sampler.sweeps = 40;
         config.sampler.seed = 3;
         config.model.truncation = 10;
@@ -306,7 +306,7 @@ pub(crate) mod tests {
             for kind in [ModelKind::BayesHmm, ModelKind::MlHmm] {
                 let (recs, truth) = recordings();
                 let mut config = Config::default();
-                config.reduce.dims = 3;
+                config.reduce.dims = std::num::NonZeroUsize::new(3);
                 config.sampler.sweeps = 20;
                 config.sampler.seed = seed;
                 config.baseline.model = kind;

@@ -55,12 +55,12 @@ pub struct ChunkArgs {
 
 /// Runs the command.
 pub fn run(args: ChunkArgs) -> anyhow::Result<ExitCode> {
-    let mut config = Config::load_or_default(args.config.as_deref())?;
-    if let Some(s) = args.sweeps {
-        config.chunker.sweeps = s;
-        config.chunker.anneal_sweeps = config.chunker.anneal_sweeps.min(s);
-    }
-    config.validate()?;
+    let config = Config::load_with(args.config.as_deref(), |c| {
+        if let Some(s) = args.sweeps {
+            c.chunker.sweeps = s;
+            c.chunker.anneal_sweeps = c.chunker.anneal_sweeps.min(s);
+        }
+    })?;
     let text = std::fs::read_to_string(&args.file)
         .with_context(|| format!("cannot read {}", args.file.display()))?;
     let format = match args.format {

@@ -1,6 +1,6 @@
 //! `articulate daemon [--config F]`.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
 
@@ -22,26 +22,28 @@ pub struct Args {
 }
 
 /// Reads a projection written by `articulate fit`.
-pub fn load_projection(path: &str) -> anyhow::Result<Projection> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {path}"))?;
-    serde_json::from_str(&text).with_context(|| format!("{path} is not a projection file"))
+pub fn load_projection(path: &Path) -> anyhow::Result<Projection> {
+    let shown = path.display();
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {shown}"))?;
+    serde_json::from_str(&text).with_context(|| format!("{shown} is not a projection file"))
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
-    let mut config = Config::load_or_default(args.config.as_deref())?;
-    if let Some(m) = &args.model {
-        config.daemon.model = m.display().to_string();
-    }
-    let projection = match config.daemon.projection.as_str() {
-        "" => None,
-        path => Some(load_projection(path)?),
+    let config = Config::load_with(args.config.as_deref(), |c| {
+        if let Some(m) = &args.model {
+            c.daemon.model = Some(m.clone());
+        }
+    })?;
+    let projection = match &config.daemon.projection {
+        None => None,
+        Some(path) => Some(load_projection(path)?),
     };
-    let start = match config.daemon.model.as_str() {
-        "" => None,
-        path => {
-            let m = LiveModel::load(path.as_ref())?;
+    let start = match &config.daemon.model {
+        None => None,
+        Some(path) => {
+            let m = LiveModel::load(path)?;
             tracing::info!(
-                model = path,
+                model = %path.display(),
                 keywords = m.keywords.len(),
                 "new streams start from the model"
             );

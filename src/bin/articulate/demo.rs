@@ -40,7 +40,10 @@ pub struct Args {
 }
 
 /// examples/data/demo.toml, with the keys of `user` (if any) over it.
-fn demo_config(user: Option<&std::path::Path>) -> anyhow::Result<Config> {
+fn demo_config(
+    user: Option<&std::path::Path>,
+    overrides: impl FnOnce(&mut Config),
+) -> anyhow::Result<Config> {
     let mut table: toml::Table = toml::from_str(DEMO_CONFIG).context("bundled demo.toml")?;
     if let Some(path) = user {
         let text = std::fs::read_to_string(path)
@@ -56,9 +59,10 @@ fn demo_config(user: Option<&std::path::Path>) -> anyhow::Result<Config> {
             }
         }
     }
-    Ok(Config::from_toml_str(
+    Ok(Config::from_toml_str_with(
         &toml::to_string(&table)?,
         user.unwrap_or("examples/data/demo.toml".as_ref()),
+        overrides,
     )?)
 }
 
@@ -81,10 +85,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         ),
     };
     let pid = std::process::id();
-    let mut config = demo_config(args.config.as_deref())?;
-    config.ipc.frames_service = format!("articulate-demo-{pid}/frames");
-    config.ipc.events_service = format!("articulate-demo-{pid}/events");
-    config.keywords.frame_rate_hz = args.file_rate;
+    let config = demo_config(args.config.as_deref(), |c| {
+        c.ipc.frames_service = format!("articulate-demo-{pid}/frames");
+        c.ipc.events_service = format!("articulate-demo-{pid}/events");
+        c.keywords.frame_rate_hz = args.file_rate;
+    })?;
     let config_path = std::env::temp_dir().join(format!("articulate-demo-{pid}.toml"));
     std::fs::write(&config_path, toml::to_string(&config)?)
         .with_context(|| format!("cannot write {}", config_path.display()))?;

@@ -66,23 +66,23 @@ pub struct SegmentArgs {
 }
 
 pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
-    let mut config = Config::load_or_default(args.config.as_deref())?;
-    if let Some(s) = args.seed {
-        config.sampler.seed = s;
-    }
-    if let Some(s) = args.sweeps {
-        config.sampler.sweeps = s;
-    }
-    if let Some(l) = args.truncation {
-        config.model.truncation = l;
-    }
-    if let Some(m) = args.model {
-        config.baseline.model = m;
-    }
-    if let Some(k) = args.states {
-        config.baseline.states = k;
-    }
-    config.validate()?;
+    let config = Config::load_with(args.config.as_deref(), |c| {
+        if let Some(s) = args.seed {
+            c.sampler.seed = s;
+        }
+        if let Some(s) = args.sweeps {
+            c.sampler.sweeps = s;
+        }
+        if let Some(l) = args.truncation {
+            c.model.truncation = l;
+        }
+        if let Some(m) = args.model {
+            c.baseline.model = m;
+        }
+        if let Some(k) = args.states {
+            c.baseline.states = k;
+        }
+    })?;
     let recordings = read_all_with(&args.files, &args.input.read_options(&config.input))?;
     let bar = ProgressBar::new(config.sampler.sweeps as u64);
     bar.set_style(

@@ -134,9 +134,9 @@ pub(super) fn ingest_and_events(node: &Node<Svc>, plan: &Plan) -> anyhow::Result
         .collect();
     let mut config = Config::default();
     config.daemon.latency_stats = true;
-    config.daemon.stats_interval_s = 0.1;
+    config.daemon.stats_interval = Duration::from_millis(100);
     if let Some(w) = plan.event_workers {
-        config.daemon.workers = w;
+        config.daemon.workers = std::num::NonZeroUsize::new(w);
     }
     let (daemon, publisher) = Daemon::start(node, "ingest", config)?;
     let events = EventSubscriber::new(node, &daemon.events)?;
@@ -383,7 +383,7 @@ pub(super) fn streams_sustained(
     rec: &Recording,
 ) -> anyhow::Result<bench::StepOutcome> {
     let mut config = Config::default();
-    config.daemon.stats_interval_s = 0.25;
+    config.daemon.stats_interval = Duration::from_millis(250);
     config.daemon.max_streams = plan.step.max + 1;
     let frames = config.window_frames();
     let (window, tick) = (frames.frames as u64, frames.tick);
@@ -449,7 +449,7 @@ pub(super) fn sweep_grid(plan: &Plan) -> anyhow::Result<Vec<SweepCell>> {
 /// Phase 5: RSS after the first simulated minute against after the whole replay.
 pub(super) fn rss(node: &Node<Svc>, plan: &Plan, rec: &Recording) -> anyhow::Result<RssReport> {
     let mut config = Config::default();
-    config.daemon.stats_interval_s = 0.1;
+    config.daemon.stats_interval = Duration::from_millis(100);
     let (daemon, publisher) = Daemon::start(node, "rss", config)?;
     let total = (plan.rss_simulated_s * RATE_HZ) as u64;
     let minute = (60.0 * RATE_HZ) as u64;

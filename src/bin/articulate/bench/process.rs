@@ -34,7 +34,7 @@ impl Daemon {
         let stats = dir.join("stats.json");
         config.ipc.frames_service = format!("{base}/frames");
         config.ipc.events_service = format!("{base}/events");
-        config.daemon.stats_file = stats.display().to_string();
+        config.daemon.stats_file = Some(stats.clone());
         let path = dir.join("config.toml");
         std::fs::write(&path, toml::to_string(&config)?)
             .with_context(|| format!("cannot write {}", path.display()))?;
