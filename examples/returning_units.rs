@@ -4,15 +4,15 @@
 //! (default: built-in config, seeds 0..9, no pause). Each seed generates
 //! `SynthSpec::returning(seed, PAUSE_S)`: units 0 and 1 for 60 s, unit 2 alone for 60 s (longer
 //! than the window), optionally a rest of PAUSE_S seconds, then units 0 and 1 again for 60 s. It
-//! runs the per-stream pipeline in process (`articulate::online::run_recording`, as a daemon
-//! worker) and prints per seed `Synthetic::phase_identity`: recall per phase (one-to-one,
+//! runs the per-stream pipeline in process as a daemon worker does, refits included
+//! (`LiveModel::run_as_daemon`), and prints per seed `Synthetic::phase_identity`: recall per phase (one-to-one,
 //! r_c >= 0.5), the share of the last phase's occurrences reported with a keyword id their unit
 //! had in the first phase, and keyword ids per unit.
 
 use std::sync::Arc;
 
 use articulate::config::Config;
-use articulate::online::run_recording;
+use articulate::offline::live_model::LiveModel;
 use articulate::synth::{SynthSpec, Synthetic};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -32,12 +32,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (mut sum_ret, mut sum_kpu) = (0.0, 0.0);
     for &seed in &seeds {
         let s = Synthetic::generate(&SynthSpec::returning(seed, pause_s));
-        let run = run_recording(config.clone(), 0, &s.recording)?;
-        let events: Vec<_> = run
-            .occurrences
-            .iter()
-            .map(|o| (o.span(), o.keyword_id))
-            .collect();
+        let run = LiveModel::run_as_daemon(config.clone(), 0, &s.recording, None)?;
+        let events = run.identified();
         let id = s.phase_identity(&events, 0.5);
         sum_ret += id.returning_with_first_id;
         sum_kpu += id.keywords_per_unit;

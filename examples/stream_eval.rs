@@ -2,7 +2,7 @@
 //!
 //! `cargo run --release --example stream_eval -- CONFIG CSV LABELS [BACKGROUND_LABEL] [MODEL]`:
 //! (MODEL: a file of `segment --save-model` the stream starts from, as `daemon --model`) feeds the
-//! CSV through `articulate::online::run_recording` (as a daemon worker would, then ends the
+//! CSV through `LiveModel::run_as_daemon` (as a daemon worker would, refits included, then ends the
 //! stream), and scores the events against the runs of LABELS (one integer per frame) other
 //! than BACKGROUND_LABEL (default 1, e.g. actrectut_gesture's NULL): one-to-one matching with
 //! concordance >= 0.5, with any keyword and by identity (`metrics::labelled_unit_motion_scores`,
@@ -12,9 +12,9 @@ use std::sync::Arc;
 
 use articulate::config::Config;
 use articulate::frame::Recording;
-use articulate::metrics::{Span, labelled_unit_motion_scores, unit_motion_runs};
+use articulate::metrics::{labelled_unit_motion_scores, unit_motion_runs};
 use articulate::offline::evaluate::read_labels;
-use articulate::online::run_recording_from;
+use articulate::offline::live_model::LiveModel;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     // ARTICULATE_LOG=articulate::online=debug prints every sweep, =trace every settled letter.
@@ -25,7 +25,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let background: i64 = rest.first().map_or(Ok(1), |s| s.parse())?;
     let from_model = match rest.get(1) {
-        Some(path) => Some(articulate::offline::live_model::LiveModel::load(path.as_ref())?.stream),
+        Some(path) => Some(LiveModel::load(path.as_ref())?.stream),
         None => None,
     };
     let config = if config.is_empty() {
@@ -35,12 +35,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let rec = Recording::read(csv.as_ref())?;
     let truth = unit_motion_runs(&read_labels(labels.as_ref())?, Some(background));
-    let run = run_recording_from(Arc::new(config), 0, &rec, from_model)?;
-    let events: Vec<(Span, u32)> = run
-        .occurrences
-        .iter()
-        .map(|o| (o.span(), o.keyword_id))
-        .collect();
+    let run = LiveModel::run_as_daemon(Arc::new(config), 0, &rec, from_model)?;
+    let events = run.identified();
     let labelled = labelled_unit_motion_scores(&truth, &events, 0.5);
     let sc = &labelled.any_keyword;
     eprintln!(

@@ -2,8 +2,8 @@
 //!
 //! `cargo run --release --example stream_quality -- [CONFIG.toml] [SEEDS] [N_FRAMES]`
 //! (default: built-in config, seeds 0..29, 4800 frames). For each seed it feeds the frames of
-//! `Synthetic::generate` through `articulate::online::run_recording` (the per-stream pipeline
-//! exactly as a daemon worker runs it; the stream finished as a shutdown does),
+//! `Synthetic::generate` through `LiveModel::run_as_daemon` (the per-stream pipeline exactly as a
+//! daemon worker runs it, refits included; the stream finished as a shutdown does),
 //! and prints precision/recall of the events' spans against the planted unit motions
 //! (one-to-one, concordance >= 0.5, `metrics::unit_motion_scores`), events per planted unit and the mean sweep time.
 
@@ -11,7 +11,7 @@ use std::sync::Arc;
 
 use articulate::config::Config;
 use articulate::metrics::{Span, unit_motion_scores};
-use articulate::online::run_recording;
+use articulate::offline::live_model::LiveModel;
 use articulate::synth::{SynthSpec, Synthetic};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -35,7 +35,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             n_frames,
             ..SynthSpec::default()
         });
-        let run = run_recording(config.clone(), 0, &s.recording)?;
+        let run = LiveModel::run_as_daemon(config.clone(), 0, &s.recording, None)?;
         let (out, live, st) = (run.occurrences, run.live, run.stats);
         let detected: Vec<Span> = out.iter().map(|e| e.span()).collect();
         let sc = unit_motion_scores(&s.planted_spans(), &detected, 0.5);

@@ -362,6 +362,11 @@ pub struct WindowConfig {
     /// Seconds of frames between birth proposals, which open a free state for frames no state
     /// explains when that raises the collapsed posterior (0 = never).
     pub birth_s: f64,
+    /// Ages (seconds of a new stream's frames, ascending) at which the stream refits itself:
+    /// the batch pipeline over every frame it has had, whose model the stream then continues
+    /// from, its keywords keeping the ids of the stream's events they overlap ([] = never). A
+    /// stream keeps its raw frames until the last of them.
+    pub refit_at_s: Vec<f64>,
 }
 
 impl Default for WindowConfig {
@@ -376,6 +381,7 @@ impl Default for WindowConfig {
             memory_half_life_s: 1800.0,
             adapt: true,
             birth_s: 1.0,
+            refit_at_s: vec![60.0, 120.0, 240.0, 480.0, 960.0],
         }
     }
 }
@@ -874,6 +880,20 @@ impl Config {
             "must be < window.seconds",
         )?;
         check(f.fit >= 2, "window.fit_s", w.fit_s, "must be >= 2 frames")?;
+        for (i, &at) in w.refit_at_s.iter().enumerate() {
+            check(
+                at.is_finite() && at >= w.fit_s && at * rate <= MAX_WINDOW_FRAMES,
+                "window.refit_at_s",
+                at,
+                "must be >= window.fit_s and at most 10^7 frames",
+            )?;
+            check(
+                i == 0 || at > w.refit_at_s[i - 1],
+                "window.refit_at_s",
+                at,
+                "must be ascending",
+            )?;
+        }
         check(
             w.memory_half_life_s >= 0.0 && !w.memory_half_life_s.is_nan(),
             "window.memory_half_life_s",

@@ -87,6 +87,9 @@ pub struct StreamChunkerState {
     /// description length (letters, remaining count).
     #[serde(default)]
     pub remembered_words: Vec<(Vec<u32>, u64)>,
+    /// No new keyword gets an id below this (ids retired by a refit stay retired).
+    #[serde(default)]
+    pub next_id: u32,
 }
 
 /// What a keyword remembers of its reported occurrences that left the history: their decayed
@@ -594,6 +597,7 @@ impl StreamChunker {
                 .iter()
                 .map(|(w, &n)| (w.iter().map(|&a| self.symbols[a as usize]).collect(), n))
                 .collect(),
+            next_id: self.next_id,
         }
     }
 
@@ -693,6 +697,7 @@ impl StreamChunker {
         sc.seg.refresh();
         let registry: BTreeMap<Vec<u32>, u32> = state.registry.into_iter().collect();
         sc.restore_registry(registry)?;
+        sc.next_id = sc.next_id.max(state.next_id);
         Ok(sc)
     }
 
@@ -747,6 +752,11 @@ impl StreamChunker {
         self.next_id = by_id.keys().next_back().map_or(0, |&m| m + 1);
         self.registry = registry;
         Ok(())
+    }
+
+    /// The id the next new keyword gets.
+    pub fn next_id(&self) -> u32 {
+        self.next_id
     }
 
     /// Keywords that qualified after the registry was full (not reported).

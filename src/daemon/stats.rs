@@ -143,6 +143,7 @@ pub(super) fn log_stats(stats: &Stats) {
             letters_settled = s.stage.letters_settled,
             states_recycled = s.stage.states_recycled,
             states_born = s.stage.states_born,
+            refits = s.stage.refits,
             events = s.events,
             "stream counters"
         );

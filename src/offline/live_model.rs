@@ -17,7 +17,7 @@ use crate::chunk::{KeywordMemory, StreamChunkerState};
 use crate::config::Config;
 use crate::frame::Recording;
 use crate::model::{Priors, StickyHdpHmm};
-use crate::online::StreamModelState;
+use crate::online::{Refitted, StreamModelState};
 
 /// Version of the model file layout.
 pub const MODEL_FILE_SCHEMA: u32 = 1;
@@ -150,6 +150,42 @@ impl LiveModel {
         })
     }
 
+    /// A stream's refit (`window.refit_at_s`, the daemon's [`crate::online::BatchFit`]): the
+    /// batch pipeline over its frames `rec`, the live model of that fit, and every keyword
+    /// occurrence in rows of `rec`.
+    pub fn refit(rec: &Recording, config: &Config) -> crate::Result<Refitted> {
+        let recordings = std::slice::from_ref(rec);
+        let seg = crate::offline::segment::segment(recordings, config, |_, _| {})?;
+        let mut rng = crate::rng::child(config.sampler.seed, 2);
+        let live = Self::of_fit(recordings, &seg, config, &mut rng)?;
+        let occurrences = seg
+            .chunking
+            .keywords
+            .iter()
+            .flat_map(|k| {
+                k.occurrences
+                    .iter()
+                    .map(move |o| (k.id, o.start_frame, o.end_frame))
+            })
+            .collect();
+        Ok(Refitted {
+            state: live.stream,
+            occurrences,
+        })
+    }
+
+    /// A recording through the per-stream pipeline as the daemon runs it
+    /// ([`crate::online::run_recording_from`] with the daemon's refits, [`LiveModel::refit`]):
+    /// new with `None`, else from `start` (a model file's state, as `daemon --model`).
+    pub fn run_as_daemon(
+        config: std::sync::Arc<Config>,
+        stream_id: u32,
+        rec: &Recording,
+        start: Option<StreamModelState>,
+    ) -> crate::Result<crate::online::RecordingRun> {
+        crate::online::run_recording_from(config, stream_id, rec, start, Some(Self::refit))
+    }
+
     /// Reads a model file; errors name the file and what is wrong with it.
     pub fn load(path: &std::path::Path) -> Result<Self, LiveModelError> {
         let text = std::fs::read_to_string(path).map_err(|source| LiveModelError::Read {
@@ -252,5 +288,6 @@ fn chunker_state(seg: &Segmentation, history_letters: usize) -> StreamChunkerSta
             })
             .collect(),
         remembered_words: remembered.into_iter().collect(),
+        next_id: 0,
     }
 }

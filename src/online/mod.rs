@@ -5,6 +5,7 @@
 
 pub mod occurrence;
 pub mod pipeline;
+pub mod refit;
 pub mod stage;
 pub mod window;
 
@@ -12,4 +13,5 @@ pub use occurrence::{EventRecord, Occurrence};
 pub use pipeline::{
     RecordingRun, StreamModel, StreamModelState, factory, run_recording, run_recording_from,
 };
+pub use refit::{BatchFit, Refitted};
 pub use stage::{FrameView, Stage, StageFactory, StageStats};

@@ -27,6 +27,7 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
+use super::refit::{BatchFit, Refit};
 use super::window::{Settled, Window};
 use super::{FrameView, Occurrence, Stage, StageFactory, StageStats};
 use crate::chunk::{Letter, StreamChunker, StreamChunkerState};
@@ -104,6 +105,8 @@ pub struct StreamModel {
     frames: crate::config::WindowFrames,
     rng: SeedRng,
     stats: StageStats,
+    /// A new stream's refits (`window.refit_at_s`), until the last.
+    refit: Option<Refit>,
 }
 
 /// Memory of a state decayed below this many frames is forgotten (when the state has no frames
@@ -156,11 +159,64 @@ impl StreamModel {
             decayed_to: 0,
             frames,
             stats: StageStats::default(),
+            refit: None,
         };
         if let Some(p) = projection {
             model.start(p);
         }
         Ok(model)
+    }
+
+    /// Refits the stream with `fit` at the ages of `window.refit_at_s` (a new stream only: a
+    /// stream restored from a model file or a checkpoint has no frames to refit on).
+    pub fn with_refit(mut self, fit: BatchFit) -> Self {
+        if self.restored.is_none() && self.model.is_none() {
+            self.refit = Refit::new(fit, &self.config, self.n_values);
+        }
+        self
+    }
+
+    /// Continues from a refit of every frame so far (see [`Refit::run`]): the refitted model is
+    /// fed again the frames the old one had not reported, and reports them. A refit that fails
+    /// is logged and the stream goes on with the model it has.
+    fn refit_now(&mut self, out: &mut Vec<Occurrence>) -> crate::Result<()> {
+        let Some(mut refit) = self.refit.take() else {
+            return Ok(());
+        };
+        let name = format!("stream-{}", self.stream_id);
+        let next_id = self.chunker.next_id();
+        let started = std::time::Instant::now();
+        let (state, from) = match refit.run(&self.config, name, next_id, self.frames.frames) {
+            Ok(fit) => fit,
+            Err(e) => {
+                tracing::warn!(
+                    stream = self.stream_id,
+                    "refit failed, the stream goes on: {e}"
+                );
+                self.refit = (!refit.is_done()).then_some(refit);
+                return Ok(());
+            }
+        };
+        let mut next = Self::restore(self.config.clone(), self.stream_id, self.n_values, state)?;
+        next.stats = self.stats;
+        next.stats.refits += 1;
+        tracing::info!(
+            stream = self.stream_id,
+            frames = refit.n_frames(),
+            seconds = started.elapsed().as_secs_f64(),
+            keywords = next.chunker.registry().len(),
+            "refitted on the stream's frames"
+        );
+        let held = out.len();
+        for frame in refit.frames_from(from) {
+            next.push(frame, out)?;
+        }
+        for o in &out[held..] {
+            refit.reported(o.start_frame, o.end_frame, o.keyword_id);
+        }
+        next.refit = (!refit.is_done()).then_some(refit);
+        *self = next;
+        Ok(())
     }
 
     /// A stream that continues from `state` (a checkpoint or a model file): its projection, its
@@ -528,6 +584,9 @@ impl StreamModel {
                 .rev()
                 .find(|t| t.end_frame == end)
                 .map_or(0, |t| t.end_ns);
+            if let Some(r) = &mut self.refit {
+                r.reported(start, end, e.keyword);
+            }
             out.push(Occurrence {
                 stream_id: self.stream_id,
                 keyword_id: e.keyword,
@@ -553,31 +612,46 @@ pub struct RecordingRun {
     pub stats: StageStats,
 }
 
-/// Feeds a recording through the per-stream pipeline in this process exactly as a daemon worker
-/// does (values as the f32 of the payload, sequence numbers = rows, capture times at
-/// `keywords.frame_rate_hz`), then ends the stream as a shutdown does. For tests, tuning and
-/// offline comparison with the daemon.
+impl RecordingRun {
+    /// Each occurrence's frames and keyword id, in order (what the identity scores take).
+    pub fn identified(&self) -> Vec<(crate::metrics::Span, u32)> {
+        self.occurrences
+            .iter()
+            .map(|o| (o.span(), o.keyword_id))
+            .collect()
+    }
+}
+
+/// Feeds a recording through the per-stream pipeline in this process as a daemon worker does
+/// (values as the f32 of the payload, sequence numbers = rows, capture times at
+/// `keywords.frame_rate_hz`), then ends the stream as a shutdown does, but without refits: the
+/// daemon's run, refits included, is `offline::live_model::LiveModel::run_as_daemon`. For tests.
 pub fn run_recording(
     config: Arc<Config>,
     stream_id: u32,
     rec: &crate::frame::Recording,
 ) -> crate::Result<RecordingRun> {
-    run_recording_from(config, stream_id, rec, None)
+    run_recording_from(config, stream_id, rec, None, None)
 }
 
 /// [`run_recording`] for a stream that starts from `start` (a model file's state, as `daemon
-/// --model` starts its streams), or new with `None`.
+/// --model` starts its streams), or new with `None`; a new stream refits with `refit` (the
+/// daemon's `offline::live_model::refit`) at the ages of `window.refit_at_s`.
 pub fn run_recording_from(
     config: Arc<Config>,
     stream_id: u32,
     rec: &crate::frame::Recording,
     start: Option<StreamModelState>,
+    refit: Option<BatchFit>,
 ) -> crate::Result<RecordingRun> {
     let period_ns = 1e9 / config.keywords.frame_rate_hz;
     let mut model = match start {
         Some(state) => StreamModel::restore(config, stream_id, rec.n_dims, state)?,
         None => StreamModel::new(config, stream_id, rec.n_dims, None)?,
     };
+    if let Some(fit) = refit {
+        model = model.with_refit(fit);
+    }
     let (mut out, mut values) = (Vec::new(), vec![0f32; rec.n_dims]);
     for t in 0..rec.n_frames() {
         for (v, x) in values.iter_mut().zip(rec.frame(t)) {
@@ -609,6 +683,9 @@ impl Stage for StreamModel {
             }
             .into());
         }
+        if let Some(r) = &mut self.refit {
+            r.record(&frame);
+        }
         if self.projection.is_none() {
             self.fit_buf.extend(values.iter().map(|&v| f64::from(v)));
             self.fit_meta.push((frame.sequence, frame.capture_ns));
@@ -623,7 +700,11 @@ impl Stage for StreamModel {
         x.extend(values.iter().map(|&v| f64::from(v)));
         let r = self.add(&x, frame.sequence, frame.capture_ns, out);
         self.x = x;
-        r
+        r?;
+        if self.refit.as_ref().is_some_and(Refit::is_due) {
+            self.refit_now(out)?;
+        }
+        Ok(())
     }
 
     fn finish(&mut self, out: &mut Vec<Occurrence>) -> crate::Result<()> {
@@ -674,11 +755,13 @@ impl Stage for StreamModel {
 
 /// The daemon's stage factory: a [`StreamModel`] per stream, continuing from a checkpoint's
 /// [`StreamModelState`], else starting from `start` (a model file, `daemon --model`) if given,
-/// else new with the loaded projection if any.
+/// else new with the loaded projection if any, refitting with `refit` at the ages of
+/// `window.refit_at_s`.
 pub fn factory(
     config: Arc<Config>,
     projection: Option<Projection>,
     start: Option<StreamModelState>,
+    refit: Option<BatchFit>,
 ) -> StageFactory {
     Arc::new(move |id, n_values, saved| {
         let model = match (saved, &start) {
@@ -692,7 +775,13 @@ pub fn factory(
             (None, Some(state)) => {
                 StreamModel::restore(config.clone(), id, n_values, state.clone())?
             }
-            (None, None) => StreamModel::new(config.clone(), id, n_values, projection.clone())?,
+            (None, None) => {
+                let model = StreamModel::new(config.clone(), id, n_values, projection.clone())?;
+                match refit {
+                    Some(fit) => model.with_refit(fit),
+                    None => model,
+                }
+            }
         };
         Ok(Box::new(model) as Box<dyn Stage>)
     })
@@ -851,11 +940,7 @@ mod tests {
             let s = Synthetic::generate(&SynthSpec::returning(seed, 0.0));
             let recall = |config: &Arc<Config>| {
                 let run = run_recording(config.clone(), 0, &s.recording).unwrap();
-                let events: Vec<_> = run
-                    .occurrences
-                    .iter()
-                    .map(|o| (o.span(), o.keyword_id))
-                    .collect();
+                let events = run.identified();
                 (s.phase_identity(&events, 0.5).recall[1], run.stats)
             };
             let (r, stats) = recall(&with);
@@ -868,5 +953,27 @@ mod tests {
             sum_without < sum_with - 1.0,
             "without births {sum_without} vs {sum_with}"
         );
+    }
+
+    #[test]
+    fn a_refit_keeps_the_ids_its_units_had_before_it() {
+        // Units 0 and 1 for 60 s, unit 2 for 60 s, 0 and 1 again: the stream refits at 90 s on
+        // all it has had, and the units coming back are still reported under their first ids.
+        let mut config = Config::default();
+        config.window.refit_at_s = vec![90.0];
+        let config = Arc::new(config);
+        for seed in [0, 1] {
+            let s = Synthetic::generate(&SynthSpec::returning(seed, 0.0));
+            let refit = crate::offline::live_model::LiveModel::refit;
+            let run =
+                run_recording_from(config.clone(), 0, &s.recording, None, Some(refit)).unwrap();
+            assert_eq!(run.stats.refits, 1, "seed {seed}");
+            let events = run.identified();
+            let id = s.phase_identity(&events, 0.5);
+            assert!(id.returning > 0, "seed {seed}: {id:?}");
+            assert!(id.returning_with_first_id >= 0.9, "seed {seed}: {id:?}");
+            assert!(id.keywords_per_unit <= 1.5, "seed {seed}: {id:?}");
+            assert!(id.recall.iter().all(|&r| r >= 0.8), "seed {seed}: {id:?}");
+        }
     }
 }

@@ -47,6 +47,8 @@ pub struct StageStats {
     pub states_recycled: u64,
     /// States opened for a motion the model had no state for (accepted births).
     pub states_born: u64,
+    /// Batch refits of the stream's frames it continued from (`window.refit_at_s`).
+    pub refits: u64,
 }
 
 /// Makes the stage of a new stream from its id, its frames' value count and, when the stream

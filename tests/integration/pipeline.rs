@@ -74,15 +74,16 @@ fn three_processes_find_the_planted_unit_motions_while_other_subscribers_die_or_
 }
 
 /// The events of stream `id` when its recording is fed to the per-stream pipeline alone, in
-/// this process, as a daemon worker does (same config, same f32 values).
+/// this process, as a daemon worker does (same config, same f32 values, the same refits).
 fn alone(
     config: &articulate::config::Config,
     id: u32,
     csv: &std::path::Path,
 ) -> Vec<(u32, Vec<u32>, u64, u64)> {
     let rec = articulate::frame::Recording::read(csv).unwrap();
+    let config = std::sync::Arc::new(config.clone());
     let run =
-        articulate::online::run_recording(std::sync::Arc::new(config.clone()), id, &rec).unwrap();
+        articulate::offline::live_model::LiveModel::run_as_daemon(config, id, &rec, None).unwrap();
     run.occurrences
         .into_iter()
         .map(|o| (o.keyword_id, o.letters, o.start_frame, o.end_frame))

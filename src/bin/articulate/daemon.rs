@@ -51,7 +51,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         }
     };
     let config = Arc::new(config);
-    let factory = articulate::online::factory(config.clone(), projection, start);
+    let refit = Some(LiveModel::refit as articulate::online::BatchFit);
+    let factory = articulate::online::factory(config.clone(), projection, start, refit);
     articulate::daemon::run(&config, factory, || {})?;
     Ok(ExitCode::SUCCESS)
 }
