@@ -17,7 +17,6 @@
 //! # }
 //! ```
 
-pub mod bench;
 pub mod chunk;
 pub mod config;
 pub mod daemon;

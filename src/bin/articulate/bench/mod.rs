@@ -7,7 +7,7 @@
 //! 2. `ingest_us` and `event_ms`: a daemon child with `daemon.latency_stats`; this process
 //!    publishes several concurrent streams (synthetic recordings with planted unit motions, one
 //!    seed each, at 60 Hz; stamps = send time), remembers the send time of every frame
-//!    ([`articulate::bench::SendLog`]) and subscribes to events in a WaitSet. The daemon records
+//!    ([`SendLog`], `send_log.rs`) and subscribes to events in a WaitSet. The daemon records
 //!    accept - stamp (ingest); this process records, per event received before the daemon is
 //!    stopped, receive time - send time of the event's `decided_frame` (`event_ms`, the daemon's
 //!    own cost) and of its last frame (`event_total_ms`, with the settle delay). The daemon's
@@ -15,20 +15,21 @@
 //! 3. `streams_sustained`: one daemon with the default model config; streams are added (each
 //!    pre-filled to a full window at high rate), then all active streams run at 60 Hz while the
 //!    backlog (accepted - processed - dropped) is sampled from the stats file; the count steps up
-//!    while the backlog does not grow and nothing is dropped ([`articulate::bench::step_up`]).
+//!    while the backlog does not grow and nothing is dropped ([`search::step_up`]).
 //! 4. `sweep_ms`: blocked Gibbs sweeps in this process over a grid of T, L, D.
 //! 5. RSS: a daemon fed one stream as fast as it processes, for a simulated hour (quick: 3
 //!    minutes); VmRSS after the first simulated minute and at the end.
 //!
-//! This file holds the command (its flags, the plan, the table); `phases.rs` the phases and
-//! `process.rs` the child processes they drive.
+//! This file holds the command (its flags, the plan, the table); `phases.rs` the phases,
+//! `process.rs` the child processes they drive, `search.rs` the step-up search and its
+//! ring-growth test, `send_log.rs` the event latency bookkeeping and `report.rs` the report
+//! with what it reads from /proc.
 
 use std::path::PathBuf;
 use std::process::{Child, Command, ExitCode, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
-use articulate::bench::{self, Report, RssReport, SendLog, StepPlan, SweepCell};
 use articulate::config::Config;
 use articulate::daemon::Stats;
 use articulate::frame::Recording;
@@ -41,8 +42,14 @@ use iceoryx2::prelude::*;
 
 mod phases;
 mod process;
+mod report;
+mod search;
+mod send_log;
 use phases::*;
 use process::*;
+use report::{Report, RssReport, SweepCell};
+use search::StepPlan;
+use send_log::SendLog;
 
 /// Measures latency and throughput of the daemon over real iceoryx2 processes.
 #[derive(clap::Args, Debug)]
@@ -223,7 +230,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
     let started = Instant::now();
     let plan = Plan::from_args(args)?;
-    let load = bench::load_avg();
+    let load = report::load_avg();
     let node = ports::node(&format!("articulate-bench-{}", std::process::id()))?;
     let rec = Synthetic::generate(&SynthSpec::default()).recording;
     let phase = |name: &str| tracing::info!("bench phase: {name}");
@@ -244,7 +251,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if args.latency_only {
         let v = serde_json::json!({
             "load_avg_start": load,
-            "load_avg_end": bench::load_avg(),
+            "load_avg_end": report::load_avg(),
             "event_streams": plan.event_streams,
             "event_frames": plan.event_frames,
             "daemon_workers": plan.event_workers,
@@ -265,7 +272,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let report = Report {
         quick: args.quick,
         nproc: std::thread::available_parallelism().map_or(1, |n| n.get()),
-        cpu: bench::cpu_model(),
+        cpu: report::cpu_model(),
         load_avg_start: load,
         ipc_one_way_us: ipc,
         ingest_us: events.ingest,

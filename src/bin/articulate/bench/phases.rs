@@ -362,11 +362,11 @@ impl Streams<'_> {
         })?;
         let dropped = dropped.1 - dropped.0.unwrap_or(dropped.1);
         let margin = (n * self.tick) as f64 * 2.0;
-        let ok = bench::sustained(&samples, dropped, margin, offered);
+        let ok = search::sustained(&samples, dropped, margin, offered);
         tracing::info!(
             streams = n,
             offered,
-            growth_frames = bench::slope(&samples) * seconds,
+            growth_frames = search::slope(&samples) * seconds,
             margin,
             dropped,
             ok,
@@ -381,7 +381,7 @@ pub(super) fn streams_sustained(
     node: &Node<Svc>,
     plan: &Plan,
     rec: &Recording,
-) -> anyhow::Result<bench::StepOutcome> {
+) -> anyhow::Result<search::StepOutcome> {
     let mut config = Config::default();
     config.daemon.stats_interval = Duration::from_millis(250);
     config.daemon.max_streams = plan.step.max + 1;
@@ -399,7 +399,7 @@ pub(super) fn streams_sustained(
         tick,
     };
     let seconds = plan.measure_s;
-    let out = bench::step_up(plan.step, |n| st.probe(n, seconds))??;
+    let out = search::step_up(plan.step, |n| st.probe(n, seconds))??;
     st.daemon.stop()?;
     Ok(out)
 }
@@ -475,7 +475,7 @@ pub(super) fn rss(node: &Node<Svc>, plan: &Plan, rec: &Recording) -> anyhow::Res
                 bail!("the RSS replay overran the daemon's ring ({dropped} frames dropped)");
             }
             if first_minute.is_none() && p >= minute {
-                first_minute = Some(bench::rss_kib(daemon.pid())?);
+                first_minute = Some(report::rss_kib(daemon.pid())?);
             }
             if p + 2 * chunk >= sent || node.wait(Duration::from_millis(20)).is_err() {
                 break;
@@ -485,13 +485,13 @@ pub(super) fn rss(node: &Node<Svc>, plan: &Plan, rec: &Recording) -> anyhow::Res
     loop {
         let (p, _) = processed(&daemon);
         if first_minute.is_none() && p >= minute {
-            first_minute = Some(bench::rss_kib(daemon.pid())?);
+            first_minute = Some(report::rss_kib(daemon.pid())?);
         }
         if p >= total || node.wait(Duration::from_millis(20)).is_err() {
             break;
         }
     }
-    let after_all = bench::rss_kib(daemon.pid())?;
+    let after_all = report::rss_kib(daemon.pid())?;
     daemon.stop()?;
     let first = first_minute.context("the daemon never processed a minute of frames")?;
     Ok(RssReport {

@@ -1,0 +1,144 @@
+//! The report of one `articulate bench` run (its `--json` output) and what it reads of the
+//! machine from /proc: load average, CPU model and the daemon's resident set size.
+
+use articulate::latency::Percentiles;
+use serde::{Deserialize, Serialize};
+
+/// Reading a process's resident set size from /proc failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RssError {
+    /// Reading /proc failed.
+    #[error("cannot read {path}: {source}")]
+    Read {
+        /// The file.
+        path: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// /proc/PID/status without a VmRSS line.
+    #[error("{path} has no VmRSS line")]
+    NoRss {
+        /// The file.
+        path: String,
+    },
+}
+
+/// One cell of the sweep grid.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SweepCell {
+    /// Window length, frames (T).
+    pub frames: usize,
+    /// Weak-limit truncation L.
+    pub truncation: usize,
+    /// Reduced dimensions D.
+    pub dims: usize,
+    /// Mean time of one blocked Gibbs sweep, ms.
+    pub ms: f64,
+}
+
+/// Resident set size of the daemon during the long replay.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RssReport {
+    /// Simulated seconds of capture replayed in all.
+    pub simulated_s: f64,
+    /// RSS after the first simulated minute, KiB.
+    pub after_first_minute_kib: u64,
+    /// RSS at the end, KiB.
+    pub after_all_kib: u64,
+    /// `after_all / after_first_minute - 1`, percent.
+    pub growth_pct: f64,
+}
+
+/// The report of one `articulate bench` run (the `--json` output).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Report {
+    /// `--quick` run.
+    pub quick: bool,
+    /// Cores available.
+    pub nproc: usize,
+    /// CPU model (first "model name" of /proc/cpuinfo).
+    pub cpu: String,
+    /// 1-minute load average at the start.
+    pub load_avg_start: f64,
+    /// Raw iceoryx2 frame one-way latency with a WaitSet wake-up, µs.
+    pub ipc_one_way_us: Percentiles,
+    /// Frame published -> accepted into the daemon's stream ring, µs.
+    pub ingest_us: Percentiles,
+    /// End to end, ms: the frame whose processing decided a unit motion's event sent -> the
+    /// event received by a subscriber (the daemon's own cost, settle delay excluded; see
+    /// [`SendLog`](super::send_log::SendLog)).
+    pub event_ms: Percentiles,
+    /// End to end, ms: the unit motion's last frame sent -> its event received (includes the
+    /// settle delay: `window.settle_s` seconds plus `chunker.settle_letters` letters).
+    pub event_total_ms: Percentiles,
+    /// Breakdown, ms: the daemon's own hook (`daemon.latency_stats`), deciding frame's send
+    /// stamp -> the event handed to its publisher thread.
+    pub event_daemon_ms: Percentiles,
+    /// Concurrent streams in the event phase.
+    pub event_streams: usize,
+    /// Length of each of those streams, s of capture.
+    pub event_stream_s: f64,
+    /// Their rate, frames per second per stream (60 = real time).
+    pub event_rate_hz: f64,
+    /// Events received that no sent frame explains (expected 0).
+    pub event_unattributed: u64,
+    /// Concurrent 60 Hz streams carried with the default model config.
+    pub streams_sustained: usize,
+    /// The step-up's probes.
+    pub streams_probes: Vec<(usize, bool)>,
+    /// Sweep time over the grid of window length, L and D.
+    pub sweep_ms: Vec<SweepCell>,
+    /// Daemon RSS, long replay against its first minute.
+    pub rss: RssReport,
+    /// Wall time of the run, s.
+    pub wall_s: f64,
+}
+
+/// The 1-minute load average (/proc/loadavg), 0 when unreadable.
+pub fn load_avg() -> f64 {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().and_then(|x| x.parse().ok()))
+        .unwrap_or(0.0)
+}
+
+/// The CPU model from /proc/cpuinfo ("unknown" when unreadable).
+pub fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find_map(|l| l.strip_prefix("model name"))
+                .map(|v| v.trim_start_matches([' ', '\t', ':']).trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown".into())
+}
+
+/// The resident set size of process `pid`, KiB (VmRSS of /proc/PID/status).
+pub fn rss_kib(pid: u32) -> Result<u64, RssError> {
+    let path = format!("/proc/{pid}/status");
+    let text = std::fs::read_to_string(&path).map_err(|source| RssError::Read {
+        path: path.clone(),
+        source,
+    })?;
+    text.lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .ok_or(RssError::NoRss { path })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rss_of_this_process_is_positive_and_a_missing_process_is_an_error() {
+        assert!(rss_kib(std::process::id()).unwrap() > 0);
+        let e = rss_kib(u32::MAX).unwrap_err();
+        assert!(
+            e.to_string()
+                .starts_with("cannot read /proc/4294967295/status"),
+            "{e}"
+        );
+    }
+}
