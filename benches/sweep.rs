@@ -6,10 +6,10 @@
 use std::time::Duration;
 
 use articulate::config::ModelConfig;
-use articulate::model::synthetic::sticky_gaussian_hmm;
 use articulate::model::{Priors, StickyHdpHmm};
 use articulate::reduce::column_variance;
 use articulate::rng::seeded;
+use articulate::synth::sticky_gaussian_hmm;
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 
 fn sweep(c: &mut Criterion) {

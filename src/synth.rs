@@ -1,4 +1,6 @@
-//! Seeded synthetic double-articulation recordings with planted unit motions, and span scores.
+//! Seeded synthetic data: double-articulation recordings with planted unit motions and span
+//! scores ([`Synthetic`]), and plain sticky Gaussian HMM chains ([`sticky_gaussian_hmm`]); both
+//! draw from the same helpers (standard normals, random orthonormal matrices).
 //!
 //! The generative story mirrors the seed study's assumption (sec. 2.1): an *elemental motion*
 //! is a Gaussian in joint space (frames drawn i.i.d. around its mean), a *unit motion* is a fixed
@@ -19,6 +21,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::frame::Recording;
 use crate::rng::SeedRng;
+
+mod hmm;
+pub use hmm::{SyntheticHmm, sticky_gaussian_hmm};
 
 /// What to generate.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -188,8 +193,17 @@ impl Truth {
     }
 }
 
+/// One standard normal draw.
 fn normal(rng: &mut SeedRng) -> f64 {
     Distribution::<f64>::sample(&StandardNormal, rng)
+}
+
+/// A `rows` × min(`rows`, `cols`) matrix with orthonormal columns: the Q of the QR factorization
+/// of a `rows` × `cols` matrix of standard normal draws, filled column by column.
+fn random_orthonormal(rng: &mut SeedRng, rows: usize, cols: usize) -> nalgebra::DMatrix<f64> {
+    nalgebra::DMatrix::<f64>::from_fn(rows, cols, |_, _| normal(rng))
+        .qr()
+        .q()
 }
 
 impl Synthetic {
@@ -201,11 +215,7 @@ impl Synthetic {
         // An orthonormal map latent -> channels, and state means whitened in the latent space
         // (their sample covariance is mean_scale² I), so every latent direction carries the same
         // share of the variance and PCA has a clear subspace to find.
-        let map = nalgebra::DMatrix::<f64>::from_fn(spec.n_channels, spec.n_latent, |_, _| {
-            normal(&mut rng)
-        })
-        .qr()
-        .q();
+        let map = random_orthonormal(&mut rng, spec.n_channels, spec.n_latent);
         let mut z =
             nalgebra::DMatrix::<f64>::from_fn(n_states, spec.n_latent, |_, _| normal(&mut rng));
         let centre = z.row_mean();

@@ -6,9 +6,9 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
 use articulate::config::ModelConfig;
-use articulate::model::synthetic::sticky_gaussian_hmm;
 use articulate::model::{Priors, StickyHdpHmm};
 use articulate::rng::seeded;
+use articulate::synth::sticky_gaussian_hmm;
 
 struct Counting;
 

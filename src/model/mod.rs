@@ -11,7 +11,6 @@
 //! - [`kmeans`]: k-means++ and Lloyd, the finite baselines' start.
 //! - [`memory`]: the rolling posterior's memory of frames evicted from a stream's window.
 //! - [`snapshot`]: a sample's parameters (output, checkpoints) and the model rebuilt from them.
-//! - [`synthetic`]: seeded sticky Gaussian HMM data for tests and benchmarks.
 
 pub mod aligned;
 pub mod baum_welch;
@@ -23,7 +22,6 @@ pub mod messages;
 pub mod niw;
 pub mod snapshot;
 pub mod sticky_hdp;
-pub mod synthetic;
 
 pub use baum_welch::MlHmm;
 pub use memory::{Memory, MemorySnapshot};

@@ -1,0 +1,88 @@
+//! A plain seeded sticky Gaussian HMM, for tests, benchmarks and examples.
+//!
+//! Like pyhsmm's benchmark generator in kind: K states with means drawn uniformly in a box and
+//! kept at least `min_separation` apart, random covariances with eigenvalues in [0.5, 1.5],
+//! self-transition probability `p_self` and uniform switches otherwise.
+
+use nalgebra::{DMatrix, DVector};
+use rand::RngExt;
+
+use super::{normal, random_orthonormal};
+use crate::rng::{SeedRng, seeded};
+
+/// A generated chain: T × D data (row-major) and its true state labels.
+#[derive(Debug, Clone)]
+pub struct SyntheticHmm {
+    /// T × D values.
+    pub data: Vec<f64>,
+    /// True state per frame.
+    pub labels: Vec<u32>,
+    /// D.
+    pub n_dims: usize,
+}
+
+/// Generates `n_frames` frames of a K-state, D-dimensional sticky Gaussian HMM.
+pub fn sticky_gaussian_hmm(
+    seed: u64,
+    n_frames: usize,
+    n_states: usize,
+    n_dims: usize,
+    p_self: f64,
+    min_separation: f64,
+) -> SyntheticHmm {
+    let mut rng = seeded(seed);
+    let means = separated_means(&mut rng, n_states, n_dims, min_separation);
+    let chols: Vec<DMatrix<f64>> = (0..n_states)
+        .map(|_| random_covariance_factor(&mut rng, n_dims))
+        .collect();
+    let mut z = rng.random_range(0..n_states);
+    let mut data = Vec::with_capacity(n_frames * n_dims);
+    let mut labels = Vec::with_capacity(n_frames);
+    for _ in 0..n_frames {
+        if n_states > 1 && rng.random::<f64>() > p_self {
+            z = (z + 1 + rng.random_range(0..n_states - 1)) % n_states;
+        }
+        labels.push(z as u32);
+        let e = DVector::from_fn(n_dims, |_, _| normal(&mut rng));
+        let y = &means[z] + &chols[z] * e;
+        data.extend(y.iter());
+    }
+    SyntheticHmm {
+        data,
+        labels,
+        n_dims,
+    }
+}
+
+/// `n_states` means uniform in [-4, 4)^D, each drawn again until it is at least
+/// `min_separation` from those before it (the separation is given up after 10 000 draws in
+/// all: tiny boxes, many states).
+fn separated_means(
+    rng: &mut SeedRng,
+    n_states: usize,
+    n_dims: usize,
+    min_separation: f64,
+) -> Vec<DVector<f64>> {
+    let mut means: Vec<DVector<f64>> = Vec::with_capacity(n_states);
+    let mut tries = 0;
+    while means.len() < n_states {
+        let m = DVector::from_fn(n_dims, |_, _| rng.random_range(-4.0..4.0));
+        tries += 1;
+        if tries > 10_000 || means.iter().all(|o| (&m - o).norm() >= min_separation) {
+            means.push(m);
+        }
+    }
+    means
+}
+
+/// The lower Cholesky factor of a random D × D covariance Q diag(λ) Qᵀ: Q a random orthonormal
+/// matrix, λ uniform in [0.5, 1.5).
+fn random_covariance_factor(rng: &mut SeedRng, n_dims: usize) -> DMatrix<f64> {
+    let q = random_orthonormal(rng, n_dims, n_dims);
+    let ev = DVector::from_fn(n_dims, |_, _| rng.random_range(0.5..1.5));
+    let cov = &q * DMatrix::from_diagonal(&ev) * q.transpose();
+    let cov = (&cov + cov.transpose()) * 0.5;
+    nalgebra::Cholesky::new(cov)
+        .expect("positive definite by construction")
+        .l()
+}
