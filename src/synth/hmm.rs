@@ -86,3 +86,44 @@ fn random_covariance_factor(rng: &mut SeedRng, n_dims: usize) -> DMatrix<f64> {
         .expect("positive definite by construction")
         .l()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn same_seed_same_chain_with_its_states_sticky_and_apart() {
+        let (k, d, p_self) = (5, 3, 0.95);
+        let a = sticky_gaussian_hmm(3, 4000, k, d, p_self, 4.0);
+        let b = sticky_gaussian_hmm(3, 4000, k, d, p_self, 4.0);
+        assert_eq!(
+            (a.data.len(), a.labels.len(), a.n_dims),
+            (4000 * d, 4000, d)
+        );
+        assert!(a.data == b.data && a.labels == b.labels);
+        assert_ne!(a.data, sticky_gaussian_hmm(4, 4000, k, d, p_self, 4.0).data);
+        assert!(a.labels.iter().all(|&z| (z as usize) < k));
+        // Switches happen at rate 1 - p_self (0.05: 200 expected of 3999 steps).
+        let switches = a.labels.windows(2).filter(|w| w[0] != w[1]).count();
+        assert!((150..250).contains(&switches), "{switches}");
+        // Per-state sample means stay at least the separation apart, less the noise.
+        let mean = |s: u32| {
+            let rows: Vec<&[f64]> = a
+                .data
+                .chunks(d)
+                .zip(&a.labels)
+                .filter(|&(_, &z)| z == s)
+                .map(|(r, _)| r)
+                .collect();
+            DVector::from_fn(d, |j, _| {
+                rows.iter().map(|r| r[j]).sum::<f64>() / rows.len() as f64
+            })
+        };
+        let means: Vec<DVector<f64>> = (0..k as u32).map(mean).collect();
+        for i in 0..k {
+            for j in 0..i {
+                assert!((&means[i] - &means[j]).norm() > 3.0);
+            }
+        }
+    }
+}
