@@ -1,7 +1,8 @@
 //! A full blocked Gibbs sweep of the sticky HDP-HMM over T ∈ {600, 6000, 60000}, L ∈ {20, 50},
 //! D = 6, on an 8-state synthetic chain like the reference peer's.
 //!
-//! `cargo bench --bench sweep` (compare with ../shared/peer/run_bench.sh in the same run).
+//! `cargo bench --bench sweep` (compare with pyhsmm's benchmark of the same chain, run at the
+//! same time).
 
 use std::time::Duration;
 

@@ -18,8 +18,8 @@ fn fixture(name: &str) -> PathBuf {
         .join(name)
 }
 
-/// The 12 channels of the shared mocap6 CSVs, in their column order
-/// (../shared/data/mocap6/SOURCE.md, "Dimensions").
+/// The 12 channels of the shared mocap6 CSVs, in their column order (as the data set's own
+/// notes list them under "Dimensions").
 const MOCAP6: [&str; 12] = [
     "root.ty",
     "lowerback.rx",
