@@ -99,6 +99,20 @@ fn channel(name: &str) -> Option<Dof> {
 /// Parses BVH text (`path` names the source in errors).
 pub fn parse(text: &str, path: &Path) -> Result<Motion, FormatError> {
     let lines: Vec<&str> = text.lines().collect();
+    let (joints, motion_line) = hierarchy_section(&lines, path)?;
+    let n_raw: usize = joints.iter().map(|j: &Joint| j.dofs.len()).sum();
+    let (values, frame_time) = motion_section(&lines, motion_line, n_raw, path)?;
+    Ok(Motion {
+        joints,
+        values,
+        angle_to_rad: std::f64::consts::PI / 180.0,
+        frame_rate_hz: 1.0 / frame_time,
+    })
+}
+
+/// The `HIERARCHY` section of `lines`: its joints in hierarchy order, and the index of the
+/// `MOTION` line that must follow the root joint.
+fn hierarchy_section(lines: &[&str], path: &Path) -> Result<(Vec<Joint>, usize), FormatError> {
     // The hierarchy is tokenised up to the MOTION line; the motion block is read line by line.
     let motion_line = lines
         .iter()
@@ -128,8 +142,18 @@ pub fn parse(text: &str, path: &Path) -> Result<Motion, FormatError> {
     let Some(motion_line) = motion_line else {
         return Err(tk.syntax(lines.len().max(1), "\"MOTION\"", "end of file".into()));
     };
+    Ok((joints, motion_line))
+}
 
-    let n_raw: usize = joints.iter().map(|j: &Joint| j.dofs.len()).sum();
+/// The `MOTION` section after the line at index `motion_line`: the `Frames:` and `Frame Time:`
+/// headers, then the frames of `n_raw` values each. Returns the values, frame after frame, and
+/// the frame time in seconds.
+fn motion_section(
+    lines: &[&str],
+    motion_line: usize,
+    n_raw: usize,
+    path: &Path,
+) -> Result<(Vec<f64>, f64), FormatError> {
     let mut rest = lines
         .iter()
         .enumerate()
@@ -137,31 +161,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Motion, FormatError> {
         .map(|(i, l)| (i + 1, l.trim()))
         .filter(|(_, l)| !l.is_empty());
     let last_line = lines.len();
-    let header = |rest: &mut dyn Iterator<Item = (usize, &str)>,
-                  key: &str,
-                  what: &str|
-     -> Result<(usize, f64), FormatError> {
-        let Some((line, l)) = rest.next() else {
-            return Err(FormatError::Syntax {
-                path: path.to_path_buf(),
-                line: last_line,
-                expected: format!("\"{key} <{what}>\""),
-                found: "end of file".into(),
-            });
-        };
-        let value = l
-            .get(..key.len())
-            .filter(|k| k.eq_ignore_ascii_case(key))
-            .map(|_| l[key.len()..].trim())
-            .ok_or_else(|| FormatError::Syntax {
-                path: path.to_path_buf(),
-                line,
-                expected: format!("\"{key} <{what}>\""),
-                found: quoted(l),
-            })?;
-        Ok((line, number(value, path, line, what)?))
-    };
-    let (line, frames) = header(&mut rest, "Frames:", "number of frames")?;
+    let (line, frames) = motion_header(&mut rest, "Frames:", "number of frames", path, last_line)?;
     if frames < 0.0 || frames.fract() != 0.0 {
         return Err(FormatError::Syntax {
             path: path.to_path_buf(),
@@ -171,7 +171,13 @@ pub fn parse(text: &str, path: &Path) -> Result<Motion, FormatError> {
         });
     }
     let frames = frames as usize;
-    let (line, frame_time) = header(&mut rest, "Frame Time:", "seconds per frame")?;
+    let (line, frame_time) = motion_header(
+        &mut rest,
+        "Frame Time:",
+        "seconds per frame",
+        path,
+        last_line,
+    )?;
     if frame_time <= 0.0 {
         return Err(FormatError::Syntax {
             path: path.to_path_buf(),
@@ -180,6 +186,51 @@ pub fn parse(text: &str, path: &Path) -> Result<Motion, FormatError> {
             found: frame_time.to_string(),
         });
     }
+    let values = frame_values(rest, frames, n_raw, path, last_line)?;
+    Ok((values, frame_time))
+}
+
+/// The next non-empty line of `rest`, which must be `key` followed by a number (`what`, in
+/// errors): its 1-based line and the number. `last_line` is the file's last line, named when
+/// the file ends first.
+fn motion_header(
+    rest: &mut dyn Iterator<Item = (usize, &str)>,
+    key: &str,
+    what: &str,
+    path: &Path,
+    last_line: usize,
+) -> Result<(usize, f64), FormatError> {
+    let Some((line, l)) = rest.next() else {
+        return Err(FormatError::Syntax {
+            path: path.to_path_buf(),
+            line: last_line,
+            expected: format!("\"{key} <{what}>\""),
+            found: "end of file".into(),
+        });
+    };
+    let value = l
+        .get(..key.len())
+        .filter(|k| k.eq_ignore_ascii_case(key))
+        .map(|_| l[key.len()..].trim())
+        .ok_or_else(|| FormatError::Syntax {
+            path: path.to_path_buf(),
+            line,
+            expected: format!("\"{key} <{what}>\""),
+            found: quoted(l),
+        })?;
+    Ok((line, number(value, path, line, what)?))
+}
+
+/// The frame lines (`rest`: 1-based line and trimmed text, empty lines left out): exactly
+/// `frames` of them, each with `n_raw` values, which are returned frame after frame.
+/// `last_line` is the file's last line, named when frames are missing.
+fn frame_values<'a>(
+    rest: impl Iterator<Item = (usize, &'a str)>,
+    frames: usize,
+    n_raw: usize,
+    path: &Path,
+    last_line: usize,
+) -> Result<Vec<f64>, FormatError> {
     let mut values = Vec::with_capacity(frames * n_raw);
     let mut found = 0;
     for (line, l) in rest {
@@ -224,12 +275,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Motion, FormatError> {
             path: path.to_path_buf(),
         });
     }
-    Ok(Motion {
-        joints,
-        values,
-        angle_to_rad: std::f64::consts::PI / 180.0,
-        frame_rate_hz: 1.0 / frame_time,
-    })
+    Ok(values)
 }
 
 /// Parses a joint after its `ROOT`/`JOINT` keyword on `line`: name, `{`, `OFFSET`,
