@@ -82,30 +82,12 @@ pub fn parse(text: &str, path: &Path, skeleton: &Skeleton) -> Result<Motion, For
     let mut values = Vec::new();
     let mut n_frames = 0usize;
     let mut last_line = 0;
-
-    let finish = |frame: Option<i64>,
-                  row: &mut Vec<Option<Vec<f64>>>,
-                  order: &[usize],
-                  values: &mut Vec<f64>,
-                  line: usize|
-     -> Result<(), FormatError> {
-        let Some(number) = frame else {
-            return Ok(());
-        };
-        for (slot, &b) in row.iter_mut().zip(order) {
-            match slot.take() {
-                Some(v) => values.extend(v),
-                None => {
-                    return Err(FormatError::MissingBone {
-                        path: path.to_path_buf(),
-                        line,
-                        frame: number,
-                        bone: skeleton.bones[b].name.clone(),
-                    });
-                }
-            }
-        }
-        Ok(())
+    // Where a line of frame `frame` is read.
+    let at = |line: usize, frame: i64| BoneAt {
+        skeleton,
+        path,
+        line,
+        frame,
     };
 
     for (i, raw) in text.lines().enumerate() {
@@ -137,7 +119,7 @@ pub fn parse(text: &str, path: &Path, skeleton: &Skeleton) -> Result<Motion, For
                         found: quoted(l),
                     });
                 }
-                finish(frame, &mut row, &order, &mut values, previous)?;
+                finish_frame(at(previous, prev), &order, &mut row, &mut values)?;
                 first_frame_done = true;
                 n_frames += 1;
             }
@@ -154,19 +136,14 @@ pub fn parse(text: &str, path: &Path, skeleton: &Skeleton) -> Result<Motion, For
         };
         bone_line(
             &cells,
-            BoneAt {
-                skeleton,
-                path,
-                line,
-                frame: frame_no,
-            },
+            at(line, frame_no),
             first_frame_done,
             &mut order,
             &mut row,
         )?;
     }
-    if frame.is_some() {
-        finish(frame, &mut row, &order, &mut values, last_line)?;
+    if let Some(number) = frame {
+        finish_frame(at(last_line, number), &order, &mut row, &mut values)?;
         n_frames += 1;
     }
     if n_frames == 0 || order.is_empty() {
@@ -174,7 +151,19 @@ pub fn parse(text: &str, path: &Path, skeleton: &Skeleton) -> Result<Motion, For
             path: path.to_path_buf(),
         });
     }
-    let joints = order
+    let joints = motion_joints(&order, skeleton);
+    Ok(Motion {
+        joints,
+        values,
+        angle_to_rad,
+        frame_rate_hz: DEFAULT_RATE_HZ,
+    })
+}
+
+/// The joints of an AMC motion: the skeleton's bones at `order` (indices into
+/// `skeleton.bones`, in the first frame's order); bone 0 is the root.
+fn motion_joints(order: &[usize], skeleton: &Skeleton) -> Vec<Joint> {
+    order
         .iter()
         .map(|&b| {
             let bone = &skeleton.bones[b];
@@ -186,16 +175,41 @@ pub fn parse(text: &str, path: &Path, skeleton: &Skeleton) -> Result<Motion, For
                 axis: bone.axis,
             }
         })
-        .collect();
-    Ok(Motion {
-        joints,
-        values,
-        angle_to_rad,
-        frame_rate_hz: DEFAULT_RATE_HZ,
-    })
+        .collect()
 }
 
-/// Where a bone line of an AMC frame is read: the skeleton, the file, its line and the frame.
+/// Ends frame `at.frame`, whose last line is `at.line`: the values of every bone in `row` (by
+/// position in `order`) are appended to `values`, each slot taken, ready for the next frame.
+/// A bone of the first frame that this frame did not give is an error.
+fn finish_frame(
+    at: BoneAt<'_>,
+    order: &[usize],
+    row: &mut [Option<Vec<f64>>],
+    values: &mut Vec<f64>,
+) -> Result<(), FormatError> {
+    let BoneAt {
+        skeleton,
+        path,
+        line,
+        frame: number,
+    } = at;
+    for (slot, &b) in row.iter_mut().zip(order) {
+        match slot.take() {
+            Some(v) => values.extend(v),
+            None => {
+                return Err(FormatError::MissingBone {
+                    path: path.to_path_buf(),
+                    line,
+                    frame: number,
+                    bone: skeleton.bones[b].name.clone(),
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Where a line of an AMC frame is read: the skeleton, the file, its line and the frame.
 struct BoneAt<'a> {
     skeleton: &'a Skeleton,
     path: &'a Path,
