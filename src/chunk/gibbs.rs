@@ -173,10 +173,44 @@ pub fn type_sweep(
     rng: &mut impl Rng,
 ) -> usize {
     let n_letters = seg.letters.len();
+    let mut occ = occurrence_index(seg);
+    sites.shuffle(rng);
+    let mut visited = vec![false; n_letters];
+    let mut flips = 0;
+    let mut cands: Vec<(usize, bool)> = Vec::new();
+    let mut block: Vec<(usize, bool)> = Vec::new();
+    let mut ln_p: Vec<f64> = Vec::new();
+    for &i in sites.iter() {
+        if visited[i] {
+            continue;
+        }
+        let site = BlockSite::at(seg, i);
+        block_places(seg, &occ, &site, &mut cands, &mut block);
+        let n = block.len();
+        for &(p, _) in &block {
+            visited[p + site.len1 - 1] = true;
+        }
+        ln_split_counts(seg, &site, &block, beta, &mut ln_p);
+        let m = sample_index(&ln_p, beta.is_infinite(), rng);
+        for _ in m..n {
+            seg.lex.remove(site.w1);
+            seg.lex.remove(site.w2);
+            seg.lex.add(site.w);
+        }
+        block.shuffle(rng);
+        flips += set_block(seg, &mut occ, &site, &block, m);
+    }
+    seg.refresh();
+    flips
+}
+
+/// Where each word and each pair of adjacent words (not across a forced separator) currently
+/// starts: `(w, NONE)` lists the starts of word `w`, `(w1, w2)` those of `w1` followed by `w2`.
+fn occurrence_index(seg: &mut Segmenter) -> FxHashMap<(WordId, WordId), Vec<u32>> {
     let mut occ: FxHashMap<(WordId, WordId), Vec<u32>> = FxHashMap::default();
     let mut prev: Option<(WordId, usize)> = None;
     let mut start = 0;
-    for i in 0..n_letters {
+    for i in 0..seg.letters.len() {
         if seg.bound[i] {
             let id = seg.lex.intern(&seg.letters[start..=i]);
             occ.entry((id, NONE)).or_default().push(start as u32);
@@ -191,109 +225,170 @@ pub fn type_sweep(
             start = i + 1;
         }
     }
-    sites.shuffle(rng);
-    let mut visited = vec![false; n_letters];
-    let mut flips = 0;
-    let mut cands: Vec<(usize, bool)> = Vec::new();
-    let mut block: Vec<(usize, bool)> = Vec::new();
-    let mut ln_p: Vec<f64> = Vec::new();
-    for &i in sites.iter() {
-        if visited[i] {
-            continue;
-        }
+    occ
+}
+
+/// The site of a type-block move: the merged word `w` starting at `start`, `len` letters long,
+/// and its halves `w1` (the first `len1` letters, up to the site) and `w2`.
+struct BlockSite {
+    /// The merged word's first letter.
+    start: usize,
+    /// The merged word's length in letters.
+    len: usize,
+    /// The first half's length in letters: the site is letter `start + len1 - 1`.
+    len1: usize,
+    /// The merged word.
+    w: WordId,
+    /// The first half.
+    w1: WordId,
+    /// The second half.
+    w2: WordId,
+}
+
+impl BlockSite {
+    /// The words around site `i` (a separator after letter `i` or not).
+    fn at(seg: &mut Segmenter, i: usize) -> Self {
         let (s, e) = (seg.word_start(i), seg.word_end(i + 1));
         let [w, w1, w2] = seg.site_words(i);
-        let (len, len1) = (e - s, i + 1 - s);
-        cands.clear();
-        if let Some(ps) = occ.get(&(w, NONE)) {
-            for &p in ps {
-                let p = p as usize;
-                if p != s && is_word_at(&seg.bound, p, len) {
-                    cands.push((p, false));
-                }
-            }
+        BlockSite {
+            start: s,
+            len: e - s,
+            len1: i + 1 - s,
+            w,
+            w1,
+            w2,
         }
-        if let Some(ps) = occ.get(&(w1, w2)) {
-            for &p in ps {
-                let p = p as usize;
-                if p != s
-                    && is_word_at(&seg.bound, p, len1)
-                    && is_word_at(&seg.bound, p + len1, len - len1)
-                {
-                    cands.push((p, true));
-                }
-            }
-        }
-        cands.sort_unstable();
-        block.clear();
-        block.push((s, seg.bound[i]));
-        let mut free_from = 0;
-        for &(p, split) in &cands[..] {
-            // Keep non-overlapping places: the site's own span first, then left to right.
-            let clear_of_site = p + len <= s || p >= s + len;
-            if p >= free_from && clear_of_site {
-                block.push((p, split));
-                free_from = p + len;
-            }
-        }
-        let n = block.len();
-        for &(p, split) in &block {
-            visited[p + len1 - 1] = true;
-            if split {
-                seg.lex.remove(w1);
-                seg.lex.remove(w2);
-            } else {
-                seg.lex.remove(w);
-            }
-        }
-        for _ in 0..n {
-            seg.lex.add(w);
-        }
-        ln_p.clear();
-        let mut ln_choose = 0.0;
-        for m in 0..=n {
-            if m > 0 {
-                seg.lex.remove(w);
-                seg.lex.add(w1);
-                seg.lex.add(w2);
-                ln_choose += ((n - m + 1) as f64 / m as f64).ln();
-            }
-            let l = seg.lex.dl_total();
-            ln_p.push(if beta.is_infinite() {
-                -l
-            } else {
-                ln_choose - beta * l
-            });
-        }
-        let m = sample_index(&ln_p, beta.is_infinite(), rng);
-        for _ in m..n {
-            seg.lex.remove(w1);
-            seg.lex.remove(w2);
-            seg.lex.add(w);
-        }
-        block.shuffle(rng);
-        for (k, &(p, was_split)) in block.iter().enumerate() {
-            let split = k < m;
-            seg.bound[p + len1 - 1] = split;
-            if split {
-                seg.start_id[p] = w1;
-                seg.start_id[p + len1] = w2;
-            } else {
-                seg.start_id[p] = w;
-            }
-            if split != was_split {
-                flips += 1;
-                if split {
-                    occ.entry((w1, w2)).or_default().push(p as u32);
-                    occ.entry((w1, NONE)).or_default().push(p as u32);
-                    occ.entry((w2, NONE)).or_default().push((p + len1) as u32);
-                } else {
-                    occ.entry((w, NONE)).or_default().push(p as u32);
-                }
+    }
+}
+
+/// Fills `block` with the places moved together with `site`: the site's own span first
+/// (with whether it is split now), then, left to right, every place in `occ` where the same
+/// letters read `w` or `w1 | w2` and that overlaps neither the site nor a place taken before.
+/// `cands` is scratch space.
+fn block_places(
+    seg: &Segmenter,
+    occ: &FxHashMap<(WordId, WordId), Vec<u32>>,
+    site: &BlockSite,
+    cands: &mut Vec<(usize, bool)>,
+    block: &mut Vec<(usize, bool)>,
+) {
+    let BlockSite {
+        start: s,
+        len,
+        len1,
+        w,
+        w1,
+        w2,
+    } = *site;
+    cands.clear();
+    if let Some(ps) = occ.get(&(w, NONE)) {
+        for &p in ps {
+            let p = p as usize;
+            if p != s && is_word_at(&seg.bound, p, len) {
+                cands.push((p, false));
             }
         }
     }
-    seg.refresh();
+    if let Some(ps) = occ.get(&(w1, w2)) {
+        for &p in ps {
+            let p = p as usize;
+            if p != s
+                && is_word_at(&seg.bound, p, len1)
+                && is_word_at(&seg.bound, p + len1, len - len1)
+            {
+                cands.push((p, true));
+            }
+        }
+    }
+    cands.sort_unstable();
+    block.clear();
+    block.push((s, seg.bound[s + len1 - 1]));
+    let mut free_from = 0;
+    for &(p, split) in &cands[..] {
+        // Keep non-overlapping places: the site's own span first, then left to right.
+        let clear_of_site = p + len <= s || p >= s + len;
+        if p >= free_from && clear_of_site {
+            block.push((p, split));
+            free_from = p + len;
+        }
+    }
+}
+
+/// Takes the `block`'s words out of the lexicon and fills `ln_p[m]`, for `m` = 0 ..= n of
+/// the n places split, with ln C(n, m) - β L(m) (-L(m) when β is infinite). The lexicon is
+/// left with all n places split.
+fn ln_split_counts(
+    seg: &mut Segmenter,
+    site: &BlockSite,
+    block: &[(usize, bool)],
+    beta: f64,
+    ln_p: &mut Vec<f64>,
+) {
+    let BlockSite { w, w1, w2, .. } = *site;
+    let n = block.len();
+    for &(_, split) in block {
+        if split {
+            seg.lex.remove(w1);
+            seg.lex.remove(w2);
+        } else {
+            seg.lex.remove(w);
+        }
+    }
+    for _ in 0..n {
+        seg.lex.add(w);
+    }
+    ln_p.clear();
+    let mut ln_choose = 0.0;
+    for m in 0..=n {
+        if m > 0 {
+            seg.lex.remove(w);
+            seg.lex.add(w1);
+            seg.lex.add(w2);
+            ln_choose += ((n - m + 1) as f64 / m as f64).ln();
+        }
+        let l = seg.lex.dl_total();
+        ln_p.push(if beta.is_infinite() {
+            -l
+        } else {
+            ln_choose - beta * l
+        });
+    }
+}
+
+/// Splits the first `m` places of `block` (shuffled) and merges the rest: their separators and
+/// word ids, and in `occ` the words a changed place creates. Returns the number of separators
+/// that changed.
+fn set_block(
+    seg: &mut Segmenter,
+    occ: &mut FxHashMap<(WordId, WordId), Vec<u32>>,
+    site: &BlockSite,
+    block: &[(usize, bool)],
+    m: usize,
+) -> usize {
+    let BlockSite {
+        len1, w, w1, w2, ..
+    } = *site;
+    let mut flips = 0;
+    for (k, &(p, was_split)) in block.iter().enumerate() {
+        let split = k < m;
+        seg.bound[p + len1 - 1] = split;
+        if split {
+            seg.start_id[p] = w1;
+            seg.start_id[p + len1] = w2;
+        } else {
+            seg.start_id[p] = w;
+        }
+        if split != was_split {
+            flips += 1;
+            if split {
+                occ.entry((w1, w2)).or_default().push(p as u32);
+                occ.entry((w1, NONE)).or_default().push(p as u32);
+                occ.entry((w2, NONE)).or_default().push((p + len1) as u32);
+            } else {
+                occ.entry((w, NONE)).or_default().push(p as u32);
+            }
+        }
+    }
     flips
 }
 
