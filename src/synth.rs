@@ -206,50 +206,144 @@ fn random_orthonormal(rng: &mut SeedRng, rows: usize, cols: usize) -> nalgebra::
         .q()
 }
 
+/// The mean of every elemental-motion state (units' states first, then fillers'), in joint
+/// channels: whitened latent means scaled by `mean_scale` and mapped to the channels.
+fn state_means(spec: &SynthSpec, rng: &mut SeedRng) -> Vec<Vec<f64>> {
+    let n_states = spec.n_units * spec.letters_per_unit + spec.n_filler_states;
+    // An orthonormal map latent -> channels, and state means whitened in the latent space
+    // (their sample covariance is mean_scale² I), so every latent direction carries the same
+    // share of the variance and PCA has a clear subspace to find.
+    let map = random_orthonormal(rng, spec.n_channels, spec.n_latent);
+    let mut z = nalgebra::DMatrix::<f64>::from_fn(n_states, spec.n_latent, |_, _| normal(rng));
+    let centre = z.row_mean();
+    for mut row in z.row_iter_mut() {
+        row -= &centre;
+    }
+    let cov = z.transpose() * &z / n_states as f64;
+    if let Some(chol) = cov.cholesky() {
+        // z L^-T has identity sample covariance.
+        let l_inv_t = chol.inverse().cholesky().map_or_else(
+            || nalgebra::DMatrix::identity(spec.n_latent, spec.n_latent),
+            |c| c.l(),
+        );
+        z = &z * l_inv_t;
+    }
+    (0..n_states)
+        .map(|k| {
+            (0..spec.n_channels)
+                .map(|c| {
+                    (0..spec.n_latent)
+                        .map(|l| map[(c, l)] * spec.mean_scale * z[(k, l)])
+                        .sum()
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// Each unit motion's letters: units use disjoint states 0..n_units·letters_per_unit in
+/// order; fillers use the rest.
+fn unit_letters(spec: &SynthSpec) -> Vec<Vec<u32>> {
+    (0..spec.n_units)
+        .map(|u| {
+            (0..spec.letters_per_unit)
+                .map(|l| (u * spec.letters_per_unit + l) as u32)
+                .collect()
+        })
+        .collect()
+}
+
+/// A letter's duration, frames: uniform from `min_letter_frames` to `max_letter_frames`.
+fn letter_len(spec: &SynthSpec, rng: &mut SeedRng) -> usize {
+    rng.random_range(spec.min_letter_frames..=spec.max_letter_frames)
+}
+
+/// The state of every frame over the `phases`, and the unit occurrences planted in them: in
+/// each phase, fillers and its `units` alternate until the next unit would pass its end (a
+/// rest holds the first filler state instead).
+fn plant_labels(
+    spec: &SynthSpec,
+    phases: &[Phase],
+    units: &[Vec<u32>],
+    rng: &mut SeedRng,
+) -> (Vec<u32>, Vec<Planted>) {
+    let n_unit_states = spec.n_units * spec.letters_per_unit;
+    let n_states = n_unit_states + spec.n_filler_states;
+    let n_frames: usize = phases.iter().map(|p| p.frames).sum();
+    let mut labels = Vec::with_capacity(n_frames);
+    let mut planted = Vec::new();
+    let mut last_state = u32::MAX;
+    let max_unit_len = spec.letters_per_unit * spec.max_letter_frames;
+    let mut phase_end = 0;
+    for phase in phases {
+        phase_end += phase.frames;
+        if phase.units.is_empty() {
+            let rest = n_unit_states.min(n_states - 1) as u32;
+            labels.extend(std::iter::repeat_n(rest, phase_end - labels.len()));
+            last_state = rest;
+            continue;
+        }
+        loop {
+            filler_letters(spec, &mut labels, &mut last_state, rng);
+            if labels.len() + max_unit_len > phase_end {
+                break;
+            }
+            let unit = phase.units[rng.random_range(0..phase.units.len())];
+            let start = labels.len();
+            for &s in &units[unit] {
+                let len = letter_len(spec, rng);
+                labels.extend(std::iter::repeat_n(s, len));
+                last_state = s;
+            }
+            planted.push(Planted {
+                unit,
+                start_frame: start as u64,
+                end_frame: labels.len() as u64,
+            });
+        }
+        // Fill up to the phase's end with the last state.
+        labels.truncate(phase_end);
+        while labels.len() < phase_end {
+            labels.push(last_state);
+        }
+    }
+    (labels, planted)
+}
+
+/// Appends a filler to `labels`: `min_filler_letters` to `max_filler_letters` letters of
+/// filler states, none repeating the one before it (`last_state`, updated) unless there is
+/// only one filler state.
+fn filler_letters(
+    spec: &SynthSpec,
+    labels: &mut Vec<u32>,
+    last_state: &mut u32,
+    rng: &mut SeedRng,
+) {
+    let n_unit_states = spec.n_units * spec.letters_per_unit;
+    let n_fill = rng.random_range(spec.min_filler_letters..=spec.max_filler_letters);
+    for _ in 0..n_fill {
+        if spec.n_filler_states == 0 {
+            break;
+        }
+        let mut s;
+        loop {
+            s = (n_unit_states + rng.random_range(0..spec.n_filler_states)) as u32;
+            if s != *last_state || spec.n_filler_states == 1 {
+                break;
+            }
+        }
+        let len = letter_len(spec, rng);
+        labels.extend(std::iter::repeat_n(s, len));
+        *last_state = s;
+    }
+}
+
 impl Synthetic {
     /// Generates a recording from `spec` (the same spec gives the same recording).
     pub fn generate(spec: &SynthSpec) -> Self {
         let mut rng = crate::rng::seeded(spec.seed);
-        let n_unit_states = spec.n_units * spec.letters_per_unit;
-        let n_states = n_unit_states + spec.n_filler_states;
-        // An orthonormal map latent -> channels, and state means whitened in the latent space
-        // (their sample covariance is mean_scale² I), so every latent direction carries the same
-        // share of the variance and PCA has a clear subspace to find.
-        let map = random_orthonormal(&mut rng, spec.n_channels, spec.n_latent);
-        let mut z =
-            nalgebra::DMatrix::<f64>::from_fn(n_states, spec.n_latent, |_, _| normal(&mut rng));
-        let centre = z.row_mean();
-        for mut row in z.row_iter_mut() {
-            row -= &centre;
-        }
-        let cov = z.transpose() * &z / n_states as f64;
-        if let Some(chol) = cov.cholesky() {
-            // z L^-T has identity sample covariance.
-            let l_inv_t = chol.inverse().cholesky().map_or_else(
-                || nalgebra::DMatrix::identity(spec.n_latent, spec.n_latent),
-                |c| c.l(),
-            );
-            z = &z * l_inv_t;
-        }
-        let means: Vec<Vec<f64>> = (0..n_states)
-            .map(|k| {
-                (0..spec.n_channels)
-                    .map(|c| {
-                        (0..spec.n_latent)
-                            .map(|l| map[(c, l)] * spec.mean_scale * z[(k, l)])
-                            .sum()
-                    })
-                    .collect()
-            })
-            .collect();
-        // Units use disjoint states 0..n_unit_states in order; fillers use the rest.
-        let units: Vec<Vec<u32>> = (0..spec.n_units)
-            .map(|u| {
-                (0..spec.letters_per_unit)
-                    .map(|l| (u * spec.letters_per_unit + l) as u32)
-                    .collect()
-            })
-            .collect();
+        let means = state_means(spec, &mut rng);
+        let units = unit_letters(spec);
         let phases = if spec.schedule.is_empty() {
             vec![Phase {
                 frames: spec.n_frames,
@@ -258,62 +352,8 @@ impl Synthetic {
         } else {
             spec.schedule.clone()
         };
-        let n_frames: usize = phases.iter().map(|p| p.frames).sum();
-        let mut labels = Vec::with_capacity(n_frames);
-        let mut planted = Vec::new();
-        let letter_len =
-            |rng: &mut SeedRng| rng.random_range(spec.min_letter_frames..=spec.max_letter_frames);
-        let mut last_state = u32::MAX;
-        let max_unit_len = spec.letters_per_unit * spec.max_letter_frames;
-        let mut phase_end = 0;
-        for phase in &phases {
-            phase_end += phase.frames;
-            if phase.units.is_empty() {
-                let rest = n_unit_states.min(n_states - 1) as u32;
-                labels.extend(std::iter::repeat_n(rest, phase_end - labels.len()));
-                last_state = rest;
-                continue;
-            }
-            loop {
-                let n_fill = rng.random_range(spec.min_filler_letters..=spec.max_filler_letters);
-                for _ in 0..n_fill {
-                    if spec.n_filler_states == 0 {
-                        break;
-                    }
-                    let mut s;
-                    loop {
-                        s = (n_unit_states + rng.random_range(0..spec.n_filler_states)) as u32;
-                        if s != last_state || spec.n_filler_states == 1 {
-                            break;
-                        }
-                    }
-                    let len = letter_len(&mut rng);
-                    labels.extend(std::iter::repeat_n(s, len));
-                    last_state = s;
-                }
-                if labels.len() + max_unit_len > phase_end {
-                    break;
-                }
-                let unit = phase.units[rng.random_range(0..phase.units.len())];
-                let start = labels.len();
-                for &s in &units[unit] {
-                    let len = letter_len(&mut rng);
-                    labels.extend(std::iter::repeat_n(s, len));
-                    last_state = s;
-                }
-                planted.push(Planted {
-                    unit,
-                    start_frame: start as u64,
-                    end_frame: labels.len() as u64,
-                });
-            }
-            // Fill up to the phase's end with the last state.
-            labels.truncate(phase_end);
-            while labels.len() < phase_end {
-                labels.push(last_state);
-            }
-        }
-        let mut values = Vec::with_capacity(n_frames * spec.n_channels);
+        let (labels, planted) = plant_labels(spec, &phases, &units, &mut rng);
+        let mut values = Vec::with_capacity(labels.len() * spec.n_channels);
         for &s in &labels {
             for m in &means[s as usize] {
                 values.push(m + spec.noise_sd * normal(&mut rng));
