@@ -1,18 +1,19 @@
 //! `articulate demo`: daemon + replay of the bundled recording + live events + a summary.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
-use std::process::{Command, ExitCode, Stdio};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use articulate::config::Config;
 use articulate::formats::parse_csv;
 use articulate::frame::Recording;
-use articulate::ipc::ports::{self, EventSubscriber, FramePublisher};
+use articulate::ipc::ports::{self, EventSubscriber, FramePublisher, Svc};
 use articulate::ipc::{Frame, UnitMotionEvent, monotonic_ns};
 use articulate::metrics::{Span, unit_motion_scores};
 use articulate::synth::Truth;
+use iceoryx2::node::Node;
 
 /// The bundled recording (see examples/data/README.md for its source and licence).
 const BUNDLED_CSV: &str = include_str!("../../../examples/data/synthetic_units.csv");
@@ -85,14 +86,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         ),
     };
     let pid = std::process::id();
-    let config = demo_config(args.config.as_deref(), |c| {
-        c.ipc.frames_service = format!("articulate-demo-{pid}/frames");
-        c.ipc.events_service = format!("articulate-demo-{pid}/events");
-        c.keywords.frame_rate_hz = args.file_rate;
-    })?;
-    let config_path = std::env::temp_dir().join(format!("articulate-demo-{pid}.toml"));
-    std::fs::write(&config_path, toml::to_string(&config)?)
-        .with_context(|| format!("cannot write {}", config_path.display()))?;
+    let (config, config_path) = write_daemon_config(args, pid)?;
 
     let node = ports::node(&format!("articulate-demo-{pid}"))?;
     let events = EventSubscriber::new(&node, &config.ipc.events_service)?;
@@ -108,17 +102,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         .stdin(Stdio::null())
         .spawn()
         .context("cannot start the daemon")?;
-    let waited = Instant::now();
-    while publisher.n_subscribers() == 0 {
-        if daemon.try_wait()?.is_some() || waited.elapsed() > Duration::from_secs(30) {
-            let _ = std::fs::remove_file(&config_path);
-            bail!("the daemon did not come up");
-        }
-        if node.wait(Duration::from_millis(5)).is_err() {
-            sigterm(daemon.id());
-            let _ = daemon.wait();
-            return Ok(ExitCode::SUCCESS);
-        }
+    if !await_daemon(&node, &publisher, &mut daemon, &config_path)? {
+        return Ok(ExitCode::SUCCESS);
     }
     println!(
         "articulate demo: {} frames x {} channels at {} Hz, {}x real time ({:.0} s)",
@@ -134,14 +119,83 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     );
     let rate = args.file_rate;
     let mut got: Vec<UnitMotionEvent> = Vec::new();
-    let show = |e: &UnitMotionEvent, got: &mut Vec<UnitMotionEvent>| {
-        println!(
-            "  event {:>3}: {}",
-            got.len(),
-            crate::listen::describe(e, rate)
-        );
-        got.push(*e);
-    };
+    replay(args, &rec, &node, &events, &publisher, &mut got)?;
+    // Let the daemon take the last frames, then stop it: it settles and flushes what it can.
+    let _ = events.wait_and_drain(Duration::from_millis(300), |e| show(e, &mut got, rate));
+    sigterm(daemon.id());
+    while daemon.try_wait()?.is_none() {
+        events.wait_and_drain(Duration::from_millis(20), |e| show(e, &mut got, rate))?;
+    }
+    events.drain(|e| show(e, &mut got, rate))?;
+    let _ = std::fs::remove_file(&config_path);
+
+    print_keywords(&got, rate);
+    if let Some(truth) = truth {
+        print_scores(&truth, &got);
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The daemon's configuration (see [`demo_config`]) on services of this process (`pid`) and
+/// the recording's frame rate, written to a temporary file: the configuration and the file.
+fn write_daemon_config(args: &Args, pid: u32) -> anyhow::Result<(Config, PathBuf)> {
+    let config = demo_config(args.config.as_deref(), |c| {
+        c.ipc.frames_service = format!("articulate-demo-{pid}/frames");
+        c.ipc.events_service = format!("articulate-demo-{pid}/events");
+        c.keywords.frame_rate_hz = args.file_rate;
+    })?;
+    let config_path = std::env::temp_dir().join(format!("articulate-demo-{pid}.toml"));
+    std::fs::write(&config_path, toml::to_string(&config)?)
+        .with_context(|| format!("cannot write {}", config_path.display()))?;
+    Ok((config, config_path))
+}
+
+/// Waits for the `daemon` to subscribe to the frames: true when it has, false when this
+/// process was interrupted (the daemon is then stopped). An error, with `config_path`
+/// removed, when the daemon exits or has not subscribed within 30 s.
+fn await_daemon(
+    node: &Node<Svc>,
+    publisher: &FramePublisher,
+    daemon: &mut Child,
+    config_path: &Path,
+) -> anyhow::Result<bool> {
+    let waited = Instant::now();
+    while publisher.n_subscribers() == 0 {
+        if daemon.try_wait()?.is_some() || waited.elapsed() > Duration::from_secs(30) {
+            let _ = std::fs::remove_file(config_path);
+            bail!("the daemon did not come up");
+        }
+        if node.wait(Duration::from_millis(5)).is_err() {
+            sigterm(daemon.id());
+            let _ = daemon.wait();
+            return Ok(false);
+        }
+    }
+    Ok(true)
+}
+
+/// Prints event `e` live (with `rate`, the frame rate in Hz) and keeps it in `got`.
+fn show(e: &UnitMotionEvent, got: &mut Vec<UnitMotionEvent>, rate: f64) {
+    println!(
+        "  event {:>3}: {}",
+        got.len(),
+        crate::listen::describe(e, rate)
+    );
+    got.push(*e);
+}
+
+/// Sends the frames of `rec` to the daemon, at `args.speed` times real time (0: as fast as
+/// it takes them), showing the events that come meanwhile ([`show`]); stops early when this
+/// process is interrupted.
+fn replay(
+    args: &Args,
+    rec: &Recording,
+    node: &Node<Svc>,
+    events: &EventSubscriber,
+    publisher: &FramePublisher,
+    got: &mut Vec<UnitMotionEvent>,
+) -> anyhow::Result<()> {
+    let rate = args.file_rate;
     let period_ns = 1e9 / args.file_rate;
     let t0 = monotonic_ns();
     let start = Instant::now();
@@ -153,14 +207,14 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             while start.elapsed() < due {
                 // Sleep on the events listener until the frame is due, printing events live.
                 let left = due.saturating_sub(start.elapsed());
-                events.wait_and_drain(left, |e| show(e, &mut got))?;
+                events.wait_and_drain(left, |e| show(e, got, rate))?;
                 if node.wait(Duration::ZERO).is_err() {
                     interrupted = true;
                     break;
                 }
             }
         } else if t % 64 == 0 {
-            events.drain(|e| show(e, &mut got))?;
+            events.drain(|e| show(e, got, rate))?;
             interrupted |= node.wait(Duration::ZERO).is_err();
         }
         if interrupted {
@@ -170,23 +224,20 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             *v = *x as f32;
         }
         let frame = Frame::new(0, t as u64, t0 + (t as f64 * period_ns) as u64, &values)?;
-        if !publisher.send_delivered(&node, &frame, Duration::from_secs(30))? {
+        if !publisher.send_delivered(node, &frame, Duration::from_secs(30))? {
             break;
         }
     }
-    // Let the daemon take the last frames, then stop it: it settles and flushes what it can.
-    let _ = events.wait_and_drain(Duration::from_millis(300), |e| show(e, &mut got));
-    sigterm(daemon.id());
-    while daemon.try_wait()?.is_none() {
-        events.wait_and_drain(Duration::from_millis(20), |e| show(e, &mut got))?;
-    }
-    events.drain(|e| show(e, &mut got))?;
-    let _ = std::fs::remove_file(&config_path);
+    Ok(())
+}
 
+/// Prints a line per keyword of the events `got` (its letters, count and durations in seconds
+/// at `rate` Hz), then the numbers of events and keywords.
+fn print_keywords(got: &[UnitMotionEvent], rate: f64) {
     println!();
     println!("keyword  letters              count  mean s  min s  max s");
     let mut by_kw: BTreeMap<u32, (Vec<u32>, Vec<f64>)> = BTreeMap::new();
-    for e in &got {
+    for e in got {
         let d = (e.end_frame() - e.start_frame()) as f64 / rate;
         by_kw
             .entry(e.keyword_id())
@@ -206,17 +257,18 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         );
     }
     println!("{} events, {} keywords", got.len(), by_kw.len());
-    if let Some(truth) = truth {
-        let detected: Vec<Span> = got.iter().map(UnitMotionEvent::span).collect();
-        let s = unit_motion_scores(&truth.planted_spans(), &detected, 0.5);
-        println!(
-            "against the {} planted unit motions (one-to-one, concordance >= 0.5): precision {:.2}, recall {:.2}, mean r_c {:.2}, {:.2} events per planted unit",
-            s.segments,
-            s.precision,
-            s.recall,
-            s.mean_rc,
-            s.events as f64 / s.segments.max(1) as f64
-        );
-    }
-    Ok(ExitCode::SUCCESS)
+}
+
+/// Prints how the events `got` score against the planted unit motions of `truth`.
+fn print_scores(truth: &Truth, got: &[UnitMotionEvent]) {
+    let detected: Vec<Span> = got.iter().map(UnitMotionEvent::span).collect();
+    let s = unit_motion_scores(&truth.planted_spans(), &detected, 0.5);
+    println!(
+        "against the {} planted unit motions (one-to-one, concordance >= 0.5): precision {:.2}, recall {:.2}, mean r_c {:.2}, {:.2} events per planted unit",
+        s.segments,
+        s.precision,
+        s.recall,
+        s.mean_rc,
+        s.events as f64 / s.segments.max(1) as f64
+    );
 }
