@@ -1,16 +1,17 @@
 //! `articulate segment`: the batch pipeline over recordings sharing one model.
 
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::Context;
 use articulate::config::{Config, ModelKind};
 use articulate::formats::read_all_with;
+use articulate::frame::Recording;
 use articulate::offline::evaluate::{read_labels, score_recordings};
 use articulate::offline::live_model::LiveModel;
 use articulate::offline::report::{ChunkerReport, ReportInput, write_report};
-use articulate::offline::segment::segment;
+use articulate::offline::segment::{Segmentation, segment};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::input_args::InputArgs;
@@ -84,17 +85,43 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
         }
     })?;
     let recordings = read_all_with(&args.files, &args.input.read_options(&config.input))?;
+    let result = segment_with_progress(&recordings, &config)?;
+    write_outputs(&args, &recordings, &result, &config)?;
+    let truth = read_truth(args.truth_dir.as_deref(), &recordings)?;
+    let names: Vec<&str> = recordings.iter().map(|r| r.name.as_str()).collect();
+    if let Some(path) = &args.report {
+        write_html_report(path, &names, &result, &truth)?;
+    }
+    print_summary(&args, &recordings, &result, &names, &truth)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Segments the `recordings` with a progress bar of the sweeps on stderr.
+fn segment_with_progress(
+    recordings: &[Recording],
+    config: &Config,
+) -> anyhow::Result<Segmentation> {
     let bar = ProgressBar::new(config.sampler.sweeps as u64);
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:30}] sweep {pos}/{len} {msg}")
             .expect("static template")
             .progress_chars("=> "),
     );
-    let result = segment(&recordings, &config, |_, t| {
+    let result = segment(recordings, config, |_, t| {
         bar.set_message(format!("states {} ln_lik {:.1}", t.states_used, t.ln_lik));
         bar.inc(1);
     })?;
     bar.finish_and_clear();
+    Ok(result)
+}
+
+/// Writes the files asked for: `--labels-dir`, `--out`, `--events-out` and `--save-model`.
+fn write_outputs(
+    args: &SegmentArgs,
+    recordings: &[Recording],
+    result: &Segmentation,
+    config: &Config,
+) -> anyhow::Result<()> {
     if let Some(dir) = &args.labels_dir {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         for (rec, z) in recordings.iter().zip(&result.labels) {
@@ -109,7 +136,7 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
         }
     }
     if let Some(out) = &args.out {
-        let json = serde_json::to_string_pretty(&result)?;
+        let json = serde_json::to_string_pretty(result)?;
         std::fs::write(out, json).with_context(|| format!("cannot write {}", out.display()))?;
     }
     if let Some(path) = &args.events_out {
@@ -118,9 +145,18 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
     }
     if let Some(path) = &args.save_model {
         let mut rng = articulate::rng::child(config.sampler.seed, 2);
-        LiveModel::of_fit(&recordings, &result, &config, &mut rng)?.save(path)?;
+        LiveModel::of_fit(recordings, result, config, &mut rng)?.save(path)?;
     }
-    let truth = match &args.truth_dir {
+    Ok(())
+}
+
+/// Each recording's true labels, `<name>.labels` in `truth_dir` (one per frame), or none
+/// without a directory.
+fn read_truth(
+    truth_dir: Option<&Path>,
+    recordings: &[Recording],
+) -> anyhow::Result<Vec<Option<Vec<i64>>>> {
+    Ok(match truth_dir {
         Some(dir) => recordings
             .iter()
             .map(|r| {
@@ -139,26 +175,44 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
             })
             .collect::<anyhow::Result<Vec<_>>>()?,
         None => vec![None; recordings.len()],
+    })
+}
+
+/// Writes the HTML report of `result` (recordings `names`, with their `truth`) to `path`.
+fn write_html_report(
+    path: &Path,
+    names: &[&str],
+    result: &Segmentation,
+    truth: &[Option<Vec<i64>>],
+) -> anyhow::Result<()> {
+    let input = ReportInput {
+        title: format!("articulate segment: {}", names.join(", ")),
+        segmentation: result,
+        truth: truth.to_vec(),
+        frame_rate_hz: Some(result.chunking.frame_rate_hz),
+        chunker: Some(ChunkerReport::from_chunker(
+            &result.chunking.result,
+            &result.chunking.keywords,
+        )),
     };
-    let names: Vec<&str> = recordings.iter().map(|r| r.name.as_str()).collect();
-    if let Some(path) = &args.report {
-        let input = ReportInput {
-            title: format!("articulate segment: {}", names.join(", ")),
-            segmentation: &result,
-            truth: truth.clone(),
-            frame_rate_hz: Some(result.chunking.frame_rate_hz),
-            chunker: Some(ChunkerReport::from_chunker(
-                &result.chunking.result,
-                &result.chunking.keywords,
-            )),
-        };
-        let file = std::fs::File::create(path)
-            .with_context(|| format!("cannot create {}", path.display()))?;
-        let mut w = std::io::BufWriter::new(file);
-        write_report(&input, &mut w)
-            .and_then(|()| w.flush())
-            .with_context(|| format!("cannot write {}", path.display()))?;
-    }
+    let file =
+        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+    let mut w = std::io::BufWriter::new(file);
+    write_report(&input, &mut w)
+        .and_then(|()| w.flush())
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}
+
+/// The summary on stderr: the model's fit, the chunking, and the scores against the truth
+/// when there is one.
+fn print_summary(
+    args: &SegmentArgs,
+    recordings: &[Recording],
+    result: &Segmentation,
+    names: &[&str],
+    truth: &[Option<Vec<i64>>],
+) -> anyhow::Result<()> {
     let mut err = std::io::stderr().lock();
     writeln!(
         err,
@@ -190,7 +244,7 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
             .map(|k| k.occurrences.len())
             .sum::<usize>()
     )?;
-    if let Some(report) = score_recordings(&names, &truth, &result.labels) {
+    if let Some(report) = score_recordings(names, truth, &result.labels) {
         let s = report.pooled;
         writeln!(
             err,
@@ -204,5 +258,5 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
             s.pred_labels
         )?;
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(())
 }
