@@ -1,7 +1,7 @@
 //! `articulate eval`: scores a segmentation against ground truth.
 
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::bail;
@@ -80,23 +80,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
         if labels_mode || events_mode {
             bail!("score one kind per call: words (--gold-words/--pred-words) or labels or events");
         }
-        let format = match args.words_format {
-            Format::Chars => TextFormat::Chars,
-            Format::Tokens => TextFormat::Tokens,
-        };
-        let score = evaluate_words(g, p, format)?;
-        if args.json {
-            writeln!(out, "{}", serde_json::to_string(&score)?)?;
-        } else {
-            writeln!(out, "{} documents", score.documents)?;
-            for (name, s) in [("boundary", &score.boundary), ("token", &score.token)] {
-                writeln!(
-                    out,
-                    "{name:<8}  precision {:.4}  recall {:.4}  F {:.4}  ({} correct, {} predicted, {} gold)",
-                    s.precision, s.recall, s.f, s.correct, s.predicted, s.gold
-                )?;
-            }
-        }
+        score_words(&args, g, p, &mut out)?;
         return Ok(ExitCode::SUCCESS);
     }
     match (labels_mode, events_mode) {
@@ -106,99 +90,136 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
         (false, false) => bail!(
             "nothing to score: give --truth/--pred, --truth-dir/--pred-dir, --events with --truth-segments or --truth, or --gold-words/--pred-words"
         ),
-        (true, false) => {
-            if args.truth.len() != args.pred.len() {
-                bail!(
-                    "{} --truth but {} --pred: give them in pairs",
-                    args.truth.len(),
-                    args.pred.len()
-                );
-            }
-            let mut pairs: Vec<LabelPair> = args
-                .truth
-                .iter()
-                .zip(&args.pred)
-                .map(|(t, p)| LabelPair::new(t.clone(), p.clone()))
-                .collect();
-            if let (Some(t), Some(p)) = (&args.truth_dir, &args.pred_dir) {
-                pairs.extend(pair_dirs(t, p)?);
-            }
-            let report = evaluate_labels(&pairs)?;
-            if args.json {
-                writeln!(out, "{}", serde_json::to_string(&report)?)?;
-            } else {
-                let width = report
-                    .per_file
-                    .iter()
-                    .map(|f| f.name.len())
-                    .max()
-                    .unwrap_or(0)
-                    .max(6);
-                writeln!(
-                    out,
-                    "{:<width$}  {:>7}  {:>4}  {:>4}  {:>7}  {:>11}",
-                    "file", "frames", "true", "pred", "hamming", "many_to_one"
-                )?;
-                let rows = report
-                    .per_file
-                    .iter()
-                    .map(|f| (f.name.as_str(), &f.score))
-                    .chain(std::iter::once(("pooled", &report.pooled)));
-                for (name, s) in rows {
-                    writeln!(
-                        out,
-                        "{name:<width$}  {:>7}  {:>4}  {:>4}  {:>7.4}  {:>11.4}",
-                        s.frames, s.true_labels, s.pred_labels, s.hamming, s.many_to_one
-                    )?;
-                }
-            }
-        }
-        (false, true) => {
-            if !(0.0..=1.0).contains(&args.min_rc) {
-                bail!("--min-rc {} must be in [0, 1]", args.min_rc);
-            }
-            let Some(e) = &args.events else {
-                bail!("--truth-segments needs --events");
-            };
-            match (&args.truth_segments, args.truth.as_slice()) {
-                (Some(s), []) => {
-                    if args.background.is_some() {
-                        bail!("--background goes with --truth L.labels, not --truth-segments");
-                    }
-                    let score = evaluate_events(s, e, args.min_rc)?;
-                    if args.json {
-                        writeln!(out, "{}", serde_json::to_string(&score)?)?;
-                    } else {
-                        writeln!(
-                            out,
-                            "unit motions: {} events, {} true segments, {} matched (r_c >= {})",
-                            score.events, score.segments, score.matched, score.min_rc
-                        )?;
-                        writeln!(
-                            out,
-                            "precision {:.4}  recall {:.4}  F {:.4}  mean r_c {:.4}",
-                            score.precision, score.recall, score.f, score.mean_rc
-                        )?;
-                    }
-                }
-                (None, [labels]) => {
-                    let score = evaluate_labelled_events(labels, args.background, e, args.min_rc)?;
-                    if args.json {
-                        writeln!(out, "{}", serde_json::to_string(&score)?)?;
-                    } else {
-                        write_labelled(&mut out, &score)?;
-                    }
-                }
-                (None, []) => bail!("--events needs --truth-segments S.json or --truth L.labels"),
-                (None, _) => bail!(
-                    "--events takes one --truth labels file, not {}",
-                    args.truth.len()
-                ),
-                (Some(_), _) => bail!("--events takes --truth-segments or --truth, not both"),
-            }
-        }
+        (true, false) => score_labels(&args, &mut out)?,
+        (false, true) => score_events(&args, &mut out)?,
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Scores the words of `pred` against the `gold` words: boundary and token P/R/F.
+fn score_words(
+    args: &EvalArgs,
+    gold: &Path,
+    pred: &Path,
+    out: &mut impl Write,
+) -> anyhow::Result<()> {
+    let format = match args.words_format {
+        Format::Chars => TextFormat::Chars,
+        Format::Tokens => TextFormat::Tokens,
+    };
+    let score = evaluate_words(gold, pred, format)?;
+    if args.json {
+        writeln!(out, "{}", serde_json::to_string(&score)?)?;
+    } else {
+        writeln!(out, "{} documents", score.documents)?;
+        for (name, s) in [("boundary", &score.boundary), ("token", &score.token)] {
+            writeln!(
+                out,
+                "{name:<8}  precision {:.4}  recall {:.4}  F {:.4}  ({} correct, {} predicted, {} gold)",
+                s.precision, s.recall, s.f, s.correct, s.predicted, s.gold
+            )?;
+        }
+    }
+    Ok(())
+}
+
+/// Scores the frame labels of the --truth/--pred pairs and the --truth-dir/--pred-dir pairs:
+/// a row per file and the pooled score.
+fn score_labels(args: &EvalArgs, out: &mut impl Write) -> anyhow::Result<()> {
+    if args.truth.len() != args.pred.len() {
+        bail!(
+            "{} --truth but {} --pred: give them in pairs",
+            args.truth.len(),
+            args.pred.len()
+        );
+    }
+    let mut pairs: Vec<LabelPair> = args
+        .truth
+        .iter()
+        .zip(&args.pred)
+        .map(|(t, p)| LabelPair::new(t.clone(), p.clone()))
+        .collect();
+    if let (Some(t), Some(p)) = (&args.truth_dir, &args.pred_dir) {
+        pairs.extend(pair_dirs(t, p)?);
+    }
+    let report = evaluate_labels(&pairs)?;
+    if args.json {
+        writeln!(out, "{}", serde_json::to_string(&report)?)?;
+    } else {
+        let width = report
+            .per_file
+            .iter()
+            .map(|f| f.name.len())
+            .max()
+            .unwrap_or(0)
+            .max(6);
+        writeln!(
+            out,
+            "{:<width$}  {:>7}  {:>4}  {:>4}  {:>7}  {:>11}",
+            "file", "frames", "true", "pred", "hamming", "many_to_one"
+        )?;
+        let rows = report
+            .per_file
+            .iter()
+            .map(|f| (f.name.as_str(), &f.score))
+            .chain(std::iter::once(("pooled", &report.pooled)));
+        for (name, s) in rows {
+            writeln!(
+                out,
+                "{name:<width$}  {:>7}  {:>4}  {:>4}  {:>7.4}  {:>11.4}",
+                s.frames, s.true_labels, s.pred_labels, s.hamming, s.many_to_one
+            )?;
+        }
+    }
+    Ok(())
+}
+
+/// Scores the --events against --truth-segments, or against one --truth labels file (then
+/// also by keyword identity).
+fn score_events(args: &EvalArgs, out: &mut impl Write) -> anyhow::Result<()> {
+    if !(0.0..=1.0).contains(&args.min_rc) {
+        bail!("--min-rc {} must be in [0, 1]", args.min_rc);
+    }
+    let Some(e) = &args.events else {
+        bail!("--truth-segments needs --events");
+    };
+    match (&args.truth_segments, args.truth.as_slice()) {
+        (Some(s), []) => {
+            if args.background.is_some() {
+                bail!("--background goes with --truth L.labels, not --truth-segments");
+            }
+            let score = evaluate_events(s, e, args.min_rc)?;
+            if args.json {
+                writeln!(out, "{}", serde_json::to_string(&score)?)?;
+            } else {
+                writeln!(
+                    out,
+                    "unit motions: {} events, {} true segments, {} matched (r_c >= {})",
+                    score.events, score.segments, score.matched, score.min_rc
+                )?;
+                writeln!(
+                    out,
+                    "precision {:.4}  recall {:.4}  F {:.4}  mean r_c {:.4}",
+                    score.precision, score.recall, score.f, score.mean_rc
+                )?;
+            }
+        }
+        (None, [labels]) => {
+            let score = evaluate_labelled_events(labels, args.background, e, args.min_rc)?;
+            if args.json {
+                writeln!(out, "{}", serde_json::to_string(&score)?)?;
+            } else {
+                write_labelled(out, &score)?;
+            }
+        }
+        (None, []) => bail!("--events needs --truth-segments S.json or --truth L.labels"),
+        (None, _) => bail!(
+            "--events takes one --truth labels file, not {}",
+            args.truth.len()
+        ),
+        (Some(_), _) => bail!("--events takes --truth-segments or --truth, not both"),
+    }
+    Ok(())
 }
 
 /// The table of a labelled score: both scores' P/R/F, then identity and per class.
