@@ -53,58 +53,26 @@ pub fn run(
     let d = &config.daemon;
     let pid = std::process::id();
     let node = ports::node(&format!("articulate-daemon-{pid}"))?;
-    let sink = match &d.events_jsonl {
-        None => None,
-        Some(path) => Some(JsonSink::open(path)?),
-    };
     let (event_tx, event_rx) = crossbeam_channel::unbounded::<UnitMotionEvent>();
     let publish_counters = Arc::new(PublishCounters::default());
-    let publisher = publish::spawn(
-        format!("articulate-daemon-{pid}-publish"),
-        config.ipc.events_service.clone(),
-        event_rx,
-        sink,
-        publish_counters.clone(),
-        d.shutdown_linger,
-    )?;
+    let publisher = start_publisher(config, pid, event_rx, publish_counters.clone())?;
     let latency = d.latency_stats.then(|| LatencyHooks {
         ingest: Arc::default(),
         event: Arc::default(),
     });
     let (job_tx, job_rx) = crossbeam_channel::unbounded::<Arc<Stream>>();
     let works: Works = Arc::default();
-    let n_workers = d.workers.map_or_else(
-        || std::thread::available_parallelism().map_or(1, |n| n.get()),
-        |n| n.get(),
-    );
-    let checkpoints = Checkpoints {
-        dir: d.state_dir.clone(),
-        interval: d.checkpoint_interval,
-    };
-    if let Some(dir) = &checkpoints.dir {
-        std::fs::create_dir_all(dir).map_err(|source| crate::Error::Write {
-            path: dir.clone(),
-            source,
-        })?;
-    }
-    let workers: Vec<_> = (0..n_workers)
-        .map(|i| {
-            let (jobs, works, factory, events, checkpoints) = (
-                job_rx.clone(),
-                works.clone(),
-                factory.clone(),
-                event_tx.clone(),
-                checkpoints.clone(),
-            );
-            let event_latency = latency.as_ref().map(|l| l.event.clone());
-            std::thread::Builder::new()
-                .name(format!("worker-{i}"))
-                .spawn(move || {
-                    worker_loop(jobs, works, factory, checkpoints, events, event_latency)
-                })
-                .map_err(|e| IpcError::iceoryx("spawn a worker thread", e))
-        })
-        .collect::<Result<_, _>>()?;
+    let n_workers = worker_count(d.workers);
+    let checkpoints = open_checkpoints(config)?;
+    let workers = spawn_workers(
+        n_workers,
+        &job_rx,
+        &works,
+        &factory,
+        &event_tx,
+        &checkpoints,
+        latency.as_ref(),
+    )?;
     drop(job_rx);
     let registry = Registry::default();
     let mut ingest = Ingest::new(d.max_streams, d.ring_frames, registry.clone(), job_tx);
@@ -153,18 +121,14 @@ pub fn run(
     );
     // Whatever ended ingest, shut the rest down in order so queued work is not lost.
     drop(ingest);
-    for w in workers {
-        if w.join().is_err() {
-            tracing::error!("a worker thread panicked");
-        }
-    }
-    worker::finish_streams(&works, &registry, &event_tx, &checkpoints);
-    drop(event_tx);
-    match publisher.join() {
-        Ok(Ok(())) => {}
-        Ok(Err(e)) => tracing::error!("publisher: {e}"),
-        Err(_) => tracing::error!("the publisher thread panicked"),
-    }
+    shut_down(
+        workers,
+        &works,
+        &registry,
+        event_tx,
+        &checkpoints,
+        publisher,
+    );
     let stats = counters(true);
     if let Some(path) = &stats_path {
         write_stats_file(path, &stats)?;
@@ -173,4 +137,109 @@ pub fn run(
     drop(node);
     tracing::info!("daemon stopped cleanly");
     Ok(stats)
+}
+
+/// The number of worker threads: `workers` (`daemon.workers`), or one per available core.
+fn worker_count(workers: Option<std::num::NonZeroUsize>) -> usize {
+    workers.map_or_else(
+        || std::thread::available_parallelism().map_or(1, |n| n.get()),
+        |n| n.get(),
+    )
+}
+
+/// Opens the events' JSON Lines sink (`daemon.events_jsonl`, if any) and starts the publisher
+/// thread, which sends the events of `event_rx` on `ipc.events_service` until the channel
+/// closes.
+fn start_publisher(
+    config: &Config,
+    pid: u32,
+    event_rx: crossbeam_channel::Receiver<UnitMotionEvent>,
+    publish_counters: Arc<PublishCounters>,
+) -> crate::Result<std::thread::JoinHandle<Result<(), IpcError>>> {
+    let d = &config.daemon;
+    let sink = match &d.events_jsonl {
+        None => None,
+        Some(path) => Some(JsonSink::open(path)?),
+    };
+    Ok(publish::spawn(
+        format!("articulate-daemon-{pid}-publish"),
+        config.ipc.events_service.clone(),
+        event_rx,
+        sink,
+        publish_counters,
+        d.shutdown_linger,
+    )?)
+}
+
+/// Where and how often streams are checkpointed (`daemon.state_dir`, created if need be,
+/// and `daemon.checkpoint_interval_s`).
+fn open_checkpoints(config: &Config) -> crate::Result<Checkpoints> {
+    let d = &config.daemon;
+    let checkpoints = Checkpoints {
+        dir: d.state_dir.clone(),
+        interval: d.checkpoint_interval,
+    };
+    if let Some(dir) = &checkpoints.dir {
+        std::fs::create_dir_all(dir).map_err(|source| crate::Error::Write {
+            path: dir.clone(),
+            source,
+        })?;
+    }
+    Ok(checkpoints)
+}
+
+/// Starts `n_workers` worker threads (`worker-<i>`), each taking streams from `job_rx` and
+/// sending their events to `event_tx` ([`worker_loop`]).
+fn spawn_workers(
+    n_workers: usize,
+    job_rx: &crossbeam_channel::Receiver<Arc<Stream>>,
+    works: &Works,
+    factory: &StageFactory,
+    event_tx: &crossbeam_channel::Sender<UnitMotionEvent>,
+    checkpoints: &Checkpoints,
+    latency: Option<&LatencyHooks>,
+) -> crate::Result<Vec<std::thread::JoinHandle<()>>> {
+    Ok((0..n_workers)
+        .map(|i| {
+            let (jobs, works, factory, events, checkpoints) = (
+                job_rx.clone(),
+                works.clone(),
+                factory.clone(),
+                event_tx.clone(),
+                checkpoints.clone(),
+            );
+            let event_latency = latency.map(|l| l.event.clone());
+            std::thread::Builder::new()
+                .name(format!("worker-{i}"))
+                .spawn(move || {
+                    worker_loop(jobs, works, factory, checkpoints, events, event_latency)
+                })
+                .map_err(|e| IpcError::iceoryx("spawn a worker thread", e))
+        })
+        .collect::<Result<_, _>>()?)
+}
+
+/// Shuts the threads down in order once ingest has ended (and with it the job channel): the
+/// `workers` finish their queued frames, each stream's stage is finished (and checkpointed),
+/// the event channel closes and the `publisher` sends what is queued. Failures are logged.
+fn shut_down(
+    workers: Vec<std::thread::JoinHandle<()>>,
+    works: &Works,
+    registry: &Registry,
+    event_tx: crossbeam_channel::Sender<UnitMotionEvent>,
+    checkpoints: &Checkpoints,
+    publisher: std::thread::JoinHandle<Result<(), IpcError>>,
+) {
+    for w in workers {
+        if w.join().is_err() {
+            tracing::error!("a worker thread panicked");
+        }
+    }
+    worker::finish_streams(works, registry, &event_tx, checkpoints);
+    drop(event_tx);
+    match publisher.join() {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => tracing::error!("publisher: {e}"),
+        Err(_) => tracing::error!("the publisher thread panicked"),
+    }
 }
