@@ -19,7 +19,7 @@ pub use crate::model::ModelSnapshot;
 use crate::model::kmeans::kmeans;
 use crate::model::{MlHmm, Priors, StickyHdpHmm, SweepTrace};
 use crate::reduce::Projection;
-use crate::rng::{child, seeded};
+use crate::rng::{SeedRng, child, seeded};
 
 /// One sweep of the trace.
 #[derive(Debug, Clone, Serialize)]
@@ -146,81 +146,17 @@ pub fn segment(
         .collect::<Result<_, _>>()?;
     let seqs: Vec<&[f64]> = reduced.iter().map(Vec::as_slice).collect();
     let mut rng = seeded(config.sampler.seed);
-    let mut labels: Vec<Vec<u32>> = vec![Vec::new(); seqs.len()];
-    let mut trace = Vec::with_capacity(config.sampler.sweeps);
-    let mut best: Option<(f64, usize, Vec<Vec<u32>>, ModelSnapshot)> = None;
-    let n_sweeps = config.sampler.sweeps.max(1);
     let kind = config.baseline.model;
-    if let ModelKind::MlHmm = kind {
-        // Baum-Welch: the reported parameters are the last iteration's, labels their Viterbi path.
-        let b = &config.baseline;
-        let mut model = MlHmm::new(reduction.dims_out, b.states, b.epsilon)?;
-        model.init_kmeans(&seqs, b.kmeans_iterations, b.kmeans_restarts, &mut rng)?;
-        for i in 0..n_sweeps {
-            let t = model.iterate(&seqs)?;
-            on_sweep(i + 1, &t);
-            trace.push(TraceRow {
-                sweep: i + 1,
-                trace: t,
-            });
-        }
-        for (data, z) in seqs.iter().zip(labels.iter_mut()) {
-            model.viterbi(data, z)?;
-        }
-        let snapshot = ModelSnapshot::of_ml(&model, &labels);
-        best = Some((0.0, n_sweeps, labels, snapshot));
+    let Fit {
+        trace,
+        best_sweep,
+        labels,
+        snapshot,
+    } = if let ModelKind::MlHmm = kind {
+        fit_ml_hmm(config, &reduction, &seqs, &mut rng, &mut on_sweep)?
     } else {
-        let priors = Priors::from_config(&config.model, &reduction.variances)?;
-        let mut model = match kind {
-            ModelKind::BayesHmm => StickyHdpHmm::finite(
-                &config.model,
-                priors,
-                config.baseline.states,
-                config.baseline.row_concentration,
-            )?,
-            _ => StickyHdpHmm::new(&config.model, priors)?,
-        };
-        let b = &config.baseline;
-        if kind == ModelKind::BayesHmm && config.model.init == InitMode::Kmeans {
-            // K states and K clusters: a seeding alone often leaves two clusters to one state,
-            // a mode the sampler rarely leaves; start from refined k-means centres instead.
-            let frames: Vec<&[f64]> = seqs
-                .iter()
-                .flat_map(|s| s.chunks_exact(reduction.dims_out))
-                .collect();
-            let (centres, _) = kmeans(
-                &frames,
-                b.states,
-                b.kmeans_iterations,
-                b.kmeans_restarts,
-                &mut rng,
-            );
-            for (k, c) in centres.into_iter().enumerate() {
-                let mut g = model.states()[k].clone();
-                g.mean = nalgebra::DVector::from_vec(c);
-                model.set_state(k, g);
-            }
-        } else {
-            model.initialize(&seqs, &mut rng)?;
-        }
-        for i in 0..n_sweeps {
-            let t = model.sweep(&seqs, &mut labels, &mut rng)?;
-            on_sweep(i + 1, &t);
-            if best.as_ref().is_none_or(|b| t.ln_joint > b.0) {
-                best = Some((
-                    t.ln_joint,
-                    i + 1,
-                    labels.clone(),
-                    ModelSnapshot::of(&model, &labels),
-                ));
-            }
-            trace.push(TraceRow {
-                sweep: i + 1,
-                trace: t,
-            });
-        }
-    }
-    let (_, best_sweep, labels, snapshot) = best.expect("at least one sweep");
+        fit_sampler(config, &reduction, &seqs, &mut rng, &mut on_sweep)?
+    };
     let frame_rate_hz = recordings
         .first()
         .and_then(|r| r.frame_rate_hz)
@@ -247,6 +183,126 @@ pub fn segment(
         seed: config.sampler.seed,
         chunking,
         labels,
+    })
+}
+
+/// What fitting a model to the reduced recordings leaves: the trace of every sweep, and the
+/// reported sample (its sweep, labels and model).
+struct Fit {
+    /// Every sweep's report.
+    trace: Vec<TraceRow>,
+    /// The 1-based sweep of the reported sample.
+    best_sweep: usize,
+    /// The reported labels, per recording.
+    labels: Vec<Vec<u32>>,
+    /// The reported model.
+    snapshot: ModelSnapshot,
+}
+
+/// Fits the ML-HMM by Baum-Welch from k-means (`sampler.sweeps` iterations, at least one):
+/// the reported parameters are the last iteration's, labels their Viterbi path.
+fn fit_ml_hmm(
+    config: &Config,
+    reduction: &Projection,
+    seqs: &[&[f64]],
+    rng: &mut SeedRng,
+    on_sweep: &mut impl FnMut(usize, &SweepTrace),
+) -> crate::Result<Fit> {
+    let mut labels: Vec<Vec<u32>> = vec![Vec::new(); seqs.len()];
+    let mut trace = Vec::with_capacity(config.sampler.sweeps);
+    let n_sweeps = config.sampler.sweeps.max(1);
+    let b = &config.baseline;
+    let mut model = MlHmm::new(reduction.dims_out, b.states, b.epsilon)?;
+    model.init_kmeans(seqs, b.kmeans_iterations, b.kmeans_restarts, rng)?;
+    for i in 0..n_sweeps {
+        let t = model.iterate(seqs)?;
+        on_sweep(i + 1, &t);
+        trace.push(TraceRow {
+            sweep: i + 1,
+            trace: t,
+        });
+    }
+    for (data, z) in seqs.iter().zip(labels.iter_mut()) {
+        model.viterbi(data, z)?;
+    }
+    let snapshot = ModelSnapshot::of_ml(&model, &labels);
+    Ok(Fit {
+        trace,
+        best_sweep: n_sweeps,
+        labels,
+        snapshot,
+    })
+}
+
+/// Fits the sticky HDP-HMM, or the finite Bayes-HMM, by blocked Gibbs (`sampler.sweeps`
+/// sweeps, at least one): the reported sample is the sweep with the highest log joint density.
+fn fit_sampler(
+    config: &Config,
+    reduction: &Projection,
+    seqs: &[&[f64]],
+    rng: &mut SeedRng,
+    on_sweep: &mut impl FnMut(usize, &SweepTrace),
+) -> crate::Result<Fit> {
+    let mut labels: Vec<Vec<u32>> = vec![Vec::new(); seqs.len()];
+    let mut trace = Vec::with_capacity(config.sampler.sweeps);
+    let mut best: Option<(f64, usize, Vec<Vec<u32>>, ModelSnapshot)> = None;
+    let n_sweeps = config.sampler.sweeps.max(1);
+    let kind = config.baseline.model;
+    let priors = Priors::from_config(&config.model, &reduction.variances)?;
+    let mut model = match kind {
+        ModelKind::BayesHmm => StickyHdpHmm::finite(
+            &config.model,
+            priors,
+            config.baseline.states,
+            config.baseline.row_concentration,
+        )?,
+        _ => StickyHdpHmm::new(&config.model, priors)?,
+    };
+    let b = &config.baseline;
+    if kind == ModelKind::BayesHmm && config.model.init == InitMode::Kmeans {
+        // K states and K clusters: a seeding alone often leaves two clusters to one state,
+        // a mode the sampler rarely leaves; start from refined k-means centres instead.
+        let frames: Vec<&[f64]> = seqs
+            .iter()
+            .flat_map(|s| s.chunks_exact(reduction.dims_out))
+            .collect();
+        let (centres, _) = kmeans(
+            &frames,
+            b.states,
+            b.kmeans_iterations,
+            b.kmeans_restarts,
+            rng,
+        );
+        for (k, c) in centres.into_iter().enumerate() {
+            let mut g = model.states()[k].clone();
+            g.mean = nalgebra::DVector::from_vec(c);
+            model.set_state(k, g);
+        }
+    } else {
+        model.initialize(seqs, rng)?;
+    }
+    for i in 0..n_sweeps {
+        let t = model.sweep(seqs, &mut labels, rng)?;
+        on_sweep(i + 1, &t);
+        if best.as_ref().is_none_or(|b| t.ln_joint > b.0) {
+            best = Some((
+                t.ln_joint,
+                i + 1,
+                labels.clone(),
+                ModelSnapshot::of(&model, &labels),
+            ));
+        }
+        trace.push(TraceRow {
+            sweep: i + 1,
+            trace: t,
+        });
+    }
+    let (_, best_sweep, labels, snapshot) = best.expect("at least one sweep");
+    Ok(Fit {
+        trace,
+        best_sweep,
+        labels,
+        snapshot,
     })
 }
 
