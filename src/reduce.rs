@@ -63,6 +63,61 @@ pub struct Projection {
     pub explained_total: f64,
 }
 
+/// The mean frame of `blocks` (row-major, width `n_dims`, `n_frames` frames in all).
+fn frame_mean(blocks: &[&[f64]], n_dims: usize, n_frames: usize) -> Vec<f64> {
+    let mut mean = vec![0.0; n_dims];
+    for b in blocks {
+        for row in b.chunks_exact(n_dims) {
+            for (m, v) in mean.iter_mut().zip(row) {
+                *m += v;
+            }
+        }
+    }
+    mean.iter_mut().for_each(|m| *m /= n_frames as f64);
+    mean
+}
+
+/// The scatter matrix Σ (x − mean)(x − mean)ᵀ of the frames of `blocks` (row-major, width
+/// `n_dims`), summed over the lower triangle and mirrored.
+fn centred_scatter(blocks: &[&[f64]], n_dims: usize, mean: &[f64]) -> DMatrix<f64> {
+    let mut scatter = DMatrix::<f64>::zeros(n_dims, n_dims);
+    let mut centred = vec![0.0; n_dims];
+    for b in blocks {
+        for row in b.chunks_exact(n_dims) {
+            for ((c, v), m) in centred.iter_mut().zip(row).zip(mean) {
+                *c = v - m;
+            }
+            for i in 0..n_dims {
+                for j in 0..=i {
+                    scatter[(i, j)] += centred[i] * centred[j];
+                }
+            }
+        }
+    }
+    for i in 0..n_dims {
+        for j in 0..i {
+            scatter[(j, i)] = scatter[(i, j)];
+        }
+    }
+    scatter
+}
+
+/// The fewest leading components whose `explained_ratio` adds up to `variance_kept` (all of
+/// them if it never does).
+fn dims_for_variance(explained_ratio: &[f64], variance_kept: f64) -> usize {
+    let mut acc = 0.0;
+    let mut k = explained_ratio.len();
+    for (i, r) in explained_ratio.iter().enumerate() {
+        acc += r;
+        // A small tolerance so 0.8 of exactly representable data is reached at the exact k.
+        if acc >= variance_kept - 1e-12 {
+            k = i + 1;
+            break;
+        }
+    }
+    k
+}
+
 impl Projection {
     /// Fits on frames given as row-major blocks of width `n_dims` (several recordings share one fit).
     pub fn fit(
@@ -83,35 +138,8 @@ impl Projection {
             });
         }
         // Two passes (mean, then centred scatter) for accuracy far from the origin.
-        let mut mean = vec![0.0; n_dims];
-        for b in blocks {
-            for row in b.chunks_exact(n_dims) {
-                for (m, v) in mean.iter_mut().zip(row) {
-                    *m += v;
-                }
-            }
-        }
-        mean.iter_mut().for_each(|m| *m /= n_frames as f64);
-        let mut scatter = DMatrix::<f64>::zeros(n_dims, n_dims);
-        let mut centred = vec![0.0; n_dims];
-        for b in blocks {
-            for row in b.chunks_exact(n_dims) {
-                for ((c, v), m) in centred.iter_mut().zip(row).zip(&mean) {
-                    *c = v - m;
-                }
-                for i in 0..n_dims {
-                    for j in 0..=i {
-                        scatter[(i, j)] += centred[i] * centred[j];
-                    }
-                }
-            }
-        }
-        for i in 0..n_dims {
-            for j in 0..i {
-                scatter[(j, i)] = scatter[(i, j)];
-            }
-        }
-        let mut cov = scatter / (n_frames as f64 - 1.0);
+        let mean = frame_mean(blocks, n_dims, n_frames);
+        let mut cov = centred_scatter(blocks, n_dims, &mean) / (n_frames as f64 - 1.0);
         let mut scale = vec![1.0; n_dims];
         if config.standardize {
             for (i, s) in scale.iter_mut().enumerate() {
@@ -143,17 +171,7 @@ impl Projection {
         let dims_out = if let Some(dims) = config.dims {
             dims.get()
         } else {
-            let mut acc = 0.0;
-            let mut k = n_dims;
-            for (i, r) in explained_ratio.iter().enumerate() {
-                acc += r;
-                // A small tolerance so 0.8 of exactly representable data is reached at the exact k.
-                if acc >= config.variance_kept - 1e-12 {
-                    k = i + 1;
-                    break;
-                }
-            }
-            k
+            dims_for_variance(&explained_ratio, config.variance_kept)
         };
         let mut components = Vec::with_capacity(dims_out * n_dims);
         for &i in &order[..dims_out] {
