@@ -112,9 +112,32 @@ pub(super) fn line_chart(
         s.push_str("</svg>");
         return s;
     }
+    let (x0, x1, y0, y1) = padded_range(&finite);
+    let plot = PlotArea {
+        w,
+        h,
+        left,
+        right,
+        top,
+        bottom,
+        x0,
+        x1,
+        y0,
+        y1,
+    };
+    chart_axes(&mut s, &plot, x_label);
+    chart_line(&mut s, &plot, &finite, colour);
+    s.push_str("</svg>");
+    s
+}
+
+/// The x and y ranges a line chart of the (finite, non-empty) `points` draws, as
+/// `(x0, x1, y0, y1)`: x from its least to its greatest (at least 1 wide), y padded by 5%
+/// each way (or by 5% of |y| and at least 1 when every y is the same).
+fn padded_range(points: &[(f64, f64)]) -> (f64, f64, f64, f64) {
     let (mut x0, mut x1) = (f64::INFINITY, f64::NEG_INFINITY);
     let (mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY);
-    for &(x, y) in &finite {
+    for &(x, y) in points {
         x0 = x0.min(x);
         x1 = x1.max(x);
         y0 = y0.min(y);
@@ -132,8 +155,77 @@ pub(super) fn line_chart(
         y0 -= pad;
         y1 += pad;
     }
-    let px = |x: f64| left + (x - x0) / (x1 - x0) * (w - left - right);
-    let py = |y: f64| h - bottom - (y - y0) / (y1 - y0) * (h - top - bottom);
+    (x0, x1, y0, y1)
+}
+
+/// Where a line chart draws: its size and margins in pixels and the data ranges it maps to
+/// the plot between the margins.
+#[derive(Clone, Copy)]
+struct PlotArea {
+    /// The chart's width.
+    w: f64,
+    /// The chart's height.
+    h: f64,
+    /// The left margin.
+    left: f64,
+    /// The right margin.
+    right: f64,
+    /// The top margin.
+    top: f64,
+    /// The bottom margin.
+    bottom: f64,
+    /// The x at the left edge of the plot.
+    x0: f64,
+    /// The x at its right edge.
+    x1: f64,
+    /// The y at its bottom edge.
+    y0: f64,
+    /// The y at its top edge.
+    y1: f64,
+}
+
+impl PlotArea {
+    /// The pixel column of `x`.
+    fn px(&self, x: f64) -> f64 {
+        let Self {
+            w,
+            left,
+            right,
+            x0,
+            x1,
+            ..
+        } = *self;
+        left + (x - x0) / (x1 - x0) * (w - left - right)
+    }
+
+    /// The pixel row of `y`.
+    fn py(&self, y: f64) -> f64 {
+        let Self {
+            h,
+            top,
+            bottom,
+            y0,
+            y1,
+            ..
+        } = *self;
+        h - bottom - (y - y0) / (y1 - y0) * (h - top - bottom)
+    }
+}
+
+/// Writes a line chart's frame, grid lines and ticks of both axes, and the x axis' label.
+fn chart_axes(s: &mut String, plot: &PlotArea, x_label: &str) {
+    let PlotArea {
+        w,
+        h,
+        left,
+        right,
+        top,
+        bottom,
+        x0,
+        x1,
+        y0,
+        y1,
+    } = *plot;
     let _ = write!(
         s,
         r#"<rect x="{left}" y="{top}" width="{pw}" height="{ph}" class="frame"/>"#,
@@ -142,7 +234,7 @@ pub(super) fn line_chart(
     );
     let yt = ticks(y0, y1, 5);
     for (&t, label) in yt.iter().zip(tick_labels(&yt)) {
-        let y = py(t);
+        let y = plot.py(t);
         let _ = write!(
             s,
             r#"<line x1="{left}" x2="{x2}" y1="{y:.1}" y2="{y:.1}" class="grid"/><text x="{tx}" y="{ty:.1}" class="yt">{v}</text>"#,
@@ -154,7 +246,7 @@ pub(super) fn line_chart(
     }
     let xt = ticks(x0, x1, 6);
     for (&t, label) in xt.iter().zip(tick_labels(&xt)) {
-        let x = px(t);
+        let x = plot.px(t);
         let _ = write!(
             s,
             r#"<line x1="{x:.1}" x2="{x:.1}" y1="{yb}" y2="{yt}" class="tick"/><text x="{x:.1}" y="{ty}" class="xt">{v}</text>"#,
@@ -171,29 +263,32 @@ pub(super) fn line_chart(
         y = h - 6.0,
         l = esc(x_label)
     );
-    let pts: Vec<String> = finite
+}
+
+/// Writes the line through the `points` in `colour`, and a dot with its values on each point
+/// when there are at most 60.
+fn chart_line(s: &mut String, plot: &PlotArea, points: &[(f64, f64)], colour: &str) {
+    let pts: Vec<String> = points
         .iter()
-        .map(|&(x, y)| format!("{:.1},{:.1}", px(x), py(y)))
+        .map(|&(x, y)| format!("{:.1},{:.1}", plot.px(x), plot.py(y)))
         .collect();
     let _ = write!(
         s,
         r#"<polyline points="{}" fill="none" stroke="{colour}" stroke-width="1.8"/>"#,
         pts.join(" ")
     );
-    if finite.len() <= 60 {
-        for &(x, y) in &finite {
+    if points.len() <= 60 {
+        for &(x, y) in points {
             let _ = write!(
                 s,
                 r#"<circle cx="{:.1}" cy="{:.1}" r="2.2" fill="{colour}"><title>{}: {}</title></circle>"#,
-                px(x),
-                py(y),
+                plot.px(x),
+                plot.py(y),
                 fmt_tick(x),
                 y
             );
         }
     }
-    s.push_str("</svg>");
-    s
 }
 
 /// White to dark blue.
