@@ -119,10 +119,10 @@ pub(super) struct EventPhase {
     pub(super) daemon_event: Percentiles,
 }
 
-/// Phase 2: ingest and end-to-end event latency through a daemon with `daemon.latency_stats`,
-/// `plan.event_streams` concurrent streams (one synthetic recording each).
-pub(super) fn ingest_and_events(node: &Node<Svc>, plan: &Plan) -> anyhow::Result<EventPhase> {
-    let recs: Vec<Recording> = (0..plan.event_streams)
+/// Phase 2's recordings: one synthetic recording of `plan.event_frames` frames per stream
+/// (seeds 7, 8, ...).
+fn event_recordings(plan: &Plan) -> Vec<Recording> {
+    (0..plan.event_streams)
         .map(|s| {
             Synthetic::generate(&SynthSpec {
                 seed: 7 + s as u64,
@@ -131,14 +131,37 @@ pub(super) fn ingest_and_events(node: &Node<Svc>, plan: &Plan) -> anyhow::Result
             })
             .recording
         })
-        .collect();
+        .collect()
+}
+
+/// Phase 2's daemon configuration: the defaults with latency recording, a stats record every
+/// 0.1 s and `plan.event_workers` workers if set.
+fn event_config(plan: &Plan) -> Config {
     let mut config = Config::default();
     config.daemon.latency_stats = true;
     config.daemon.stats_interval = Duration::from_millis(100);
     if let Some(w) = plan.event_workers {
         config.daemon.workers = std::num::NonZeroUsize::new(w);
     }
-    let (daemon, publisher) = Daemon::start(node, "ingest", config)?;
+    config
+}
+
+/// Percentiles in microseconds as milliseconds (the count unchanged).
+fn us_to_ms(p: Percentiles) -> Percentiles {
+    Percentiles {
+        p50: p.p50 / 1e3,
+        p99: p.p99 / 1e3,
+        p999: p.p999 / 1e3,
+        max: p.max / 1e3,
+        ..p
+    }
+}
+
+/// Phase 2: ingest and end-to-end event latency through a daemon with `daemon.latency_stats`,
+/// `plan.event_streams` concurrent streams (one synthetic recording each).
+pub(super) fn ingest_and_events(node: &Node<Svc>, plan: &Plan) -> anyhow::Result<EventPhase> {
+    let recs = event_recordings(plan);
+    let (daemon, publisher) = Daemon::start(node, "ingest", event_config(plan))?;
     let events = EventSubscriber::new(node, &daemon.events)?;
     let waitset = WaitSetBuilder::new()
         .create::<Svc>()
@@ -222,13 +245,6 @@ pub(super) fn ingest_and_events(node: &Node<Svc>, plan: &Plan) -> anyhow::Result
     let daemon_event = stats
         .event_latency_us
         .context("the daemon emitted no event (no unit motion found in the recordings)")?;
-    let us_to_ms = |p: Percentiles| Percentiles {
-        p50: p.p50 / 1e3,
-        p99: p.p99 / 1e3,
-        p999: p.p999 / 1e3,
-        max: p.max / 1e3,
-        ..p
-    };
     Ok(EventPhase {
         ingest,
         log,
