@@ -158,6 +158,10 @@ fn lane_max(xs: &[f64]) -> f64 {
 /// with their maximum near 1 (not normalised to sum 1: every use is scale-free per frame);
 /// the log of every dropped scale factor goes into the returned ln C_1, with the logs of the
 /// message maxima multiplied up and taken only when the product leaves [1e-150, 1].
+// Long on purpose (113 lines): the hot loop of every sweep (emission rows, exp, the message
+// recursion, rescaling) is one #[inline(always)] body, so each (FMA, AVX512) instance compiles
+// to one loop nest. Splitting it is a performance change, to be measured with the messages
+// bench, not part of a behaviour-preserving split.
 #[inline(always)]
 fn backward_kernel<const FMA: bool, const AVX512: bool>(
     table: &EmissionTable,
@@ -334,6 +338,9 @@ fn message_step_kernel<const FMA: bool>(
 
 /// The AVX-512 message step with explicit intrinsics: pairs of 8-lane blocks with the sum over
 /// j split four ways (eight zmm accumulators), then single blocks.
+// Long on purpose (113 lines): one #[target_feature] body of intrinsics, the pair-block loop
+// and the single-block tail sharing the asserted bounds of its one SAFETY argument. Split, each
+// part would be an unsafe function of its own to be checked against the messages bench.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
 #[inline]
