@@ -1,7 +1,29 @@
 //! A recording: a T x D matrix of frames (row-major f64) with its source. Files become
-//! recordings in [`crate::formats`] (CSV, BVH, CMU ASF/AMC; `Recording::read`).
+//! recordings in [`crate::formats`] (CSV, BVH, CMU ASF/AMC; `Recording::read`). Also the type
+//! of a frame's index, [`FrameIndex`], which every module above this one uses.
 
 use std::path::PathBuf;
+
+/// The index of a frame, and the one type of every frame index and sequence number in the
+/// crate: a row of a recording (from 0) in the batch pipeline, the publisher's sequence number
+/// in a live stream and on the wire (`Frame`, `UnitMotionEvent`). A span's end is one past its
+/// last frame, so `end - start` is its length in frames, of the same type.
+pub type FrameIndex = u64;
+
+/// Frame `t` as the index of its row in a slice that starts at frame 0 (a recording's labels,
+/// a window's buffers counted from its first frame). The one place a frame index becomes a
+/// slice index: such a slice is in memory, so its rows fit in `usize`.
+pub fn row(t: FrameIndex) -> usize {
+    debug_assert!(usize::try_from(t).is_ok(), "frame {t} beyond usize");
+    t as usize
+}
+
+/// Row `i` of a frame slice (or a count of frames, such as a slice's length) as a
+/// [`FrameIndex`].
+pub fn frame_index(i: usize) -> FrameIndex {
+    // usize is at most 64 bits on every target Rust supports.
+    i as FrameIndex
+}
 
 /// One recording: frames x channels, row-major.
 #[derive(Debug, Clone, PartialEq)]

@@ -6,6 +6,8 @@
 
 use std::collections::BTreeMap;
 
+use crate::frame::{FrameIndex, frame_index};
+
 /// The confusion matrix of two label sequences: rows = true labels (sorted), columns = predicted.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Confusion {
@@ -392,14 +394,14 @@ mod word_tests {
 )]
 pub struct Span {
     /// First frame.
-    pub start: u64,
+    pub start: FrameIndex,
     /// One past the last frame.
-    pub end: u64,
+    pub end: FrameIndex,
 }
 
 impl Span {
     /// Frames in the interval (0 when `end <= start`).
-    pub fn len(&self) -> u64 {
+    pub fn len(&self) -> FrameIndex {
         self.end.saturating_sub(self.start)
     }
 
@@ -420,12 +422,12 @@ pub fn concordance_rate(a: Span, b: Span) -> f64 {
 }
 
 /// Runs of equal labels: (start, end exclusive, label), in order.
-pub fn label_runs<T: Copy + PartialEq>(z: &[T]) -> Vec<(usize, usize, T)> {
+pub fn label_runs<T: Copy + PartialEq>(z: &[T]) -> Vec<(FrameIndex, FrameIndex, T)> {
     let mut out = Vec::new();
     let mut start = 0;
     for t in 1..=z.len() {
         if t == z.len() || z[t] != z[start] {
-            out.push((start, t, z[start]));
+            out.push((frame_index(start), frame_index(t), z[start]));
             start = t;
         }
     }
@@ -438,13 +440,7 @@ pub fn unit_motion_runs(labels: &[i64], background: Option<i64>) -> Vec<(Span, i
     label_runs(labels)
         .into_iter()
         .filter(|&(_, _, label)| Some(label) != background)
-        .map(|(start, end, label)| {
-            let span = Span {
-                start: start as u64,
-                end: end as u64,
-            };
-            (span, label)
-        })
+        .map(|(start, end, label)| (Span { start, end }, label))
         .collect()
 }
 

@@ -6,6 +6,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
 use articulate::config::ModelConfig;
+use articulate::frame::frame_index;
 use articulate::model::{Priors, StickyHdpHmm};
 use articulate::rng::seeded;
 use articulate::synth::sticky_gaussian_hmm;
@@ -148,7 +149,7 @@ fn live_allocations(seconds: f64, from: usize, to: usize) -> (usize, f64) {
             *v = *x as f32;
         }
         let frame = FrameView {
-            sequence: t as u64,
+            sequence: frame_index(t),
             capture_ns: t as u64 * 16_666_667,
             values: &values,
         };

@@ -5,6 +5,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use super::ChunkError;
+use crate::frame::FrameIndex;
 
 /// One letter of a document: a state label held over a run of frames.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -12,9 +13,9 @@ pub struct Letter {
     /// The state label (the letter).
     pub symbol: u32,
     /// First frame of the run.
-    pub start_frame: usize,
+    pub start_frame: FrameIndex,
     /// One past the last frame of the run.
-    pub end_frame: usize,
+    pub end_frame: FrameIndex,
 }
 
 /// A document: the letters of one recording or stream, in order.
@@ -28,7 +29,7 @@ impl Document {
     /// Collapses runs of equal labels (one label per frame) into letters with their spans.
     pub fn from_labels(labels: &[u32]) -> Document {
         let mut letters: Vec<Letter> = Vec::new();
-        for (t, &symbol) in labels.iter().enumerate() {
+        for (t, &symbol) in (0..).zip(labels) {
             match letters.last_mut() {
                 Some(last) if last.symbol == symbol => last.end_frame = t + 1,
                 _ => letters.push(Letter {

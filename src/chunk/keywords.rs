@@ -12,6 +12,7 @@ use std::collections::BTreeMap;
 
 use super::{ChunkResult, Document};
 use crate::config::KeywordsConfig;
+use crate::frame::FrameIndex;
 
 /// One occurrence of a keyword.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -21,9 +22,9 @@ pub struct Occurrence {
     /// Index of the word's first letter in the document.
     pub start_letter: usize,
     /// First frame of the word.
-    pub start_frame: usize,
+    pub start_frame: FrameIndex,
     /// One past its last frame.
-    pub end_frame: usize,
+    pub end_frame: FrameIndex,
     /// `start_frame` in seconds.
     pub start_s: f64,
     /// `end_frame` in seconds.
@@ -47,16 +48,20 @@ pub struct Keyword {
 
 /// Whether occurrences with these durations (frames) make a keyword (the three criteria).
 pub fn qualifies(
-    durations_frames: impl IntoIterator<Item = usize>,
+    durations_frames: impl IntoIterator<Item = FrameIndex>,
     config: &KeywordsConfig,
     frame_rate_hz: f64,
 ) -> bool {
-    let mut d: Vec<usize> = durations_frames.into_iter().collect();
+    let mut d: Vec<FrameIndex> = durations_frames.into_iter().collect();
     qualifies_durations(&mut d, config, frame_rate_hz)
 }
 
 /// [`qualifies`] over a slice of durations (frames), which it sorts.
-pub fn qualifies_durations(d: &mut [usize], config: &KeywordsConfig, frame_rate_hz: f64) -> bool {
+pub fn qualifies_durations(
+    d: &mut [FrameIndex],
+    config: &KeywordsConfig,
+    frame_rate_hz: f64,
+) -> bool {
     let n = d.len();
     if n == 0 || n < config.min_count {
         return false;
@@ -148,7 +153,7 @@ mod tests {
     use crate::config::ChunkerConfig;
     use crate::rng::seeded;
 
-    fn doc(spans: &[(u32, usize)]) -> Document {
+    fn doc(spans: &[(u32, FrameIndex)]) -> Document {
         // (symbol, duration in frames), laid end to end from frame 0.
         let mut t = 0;
         let letters = spans

@@ -37,6 +37,7 @@ use super::keywords::qualifies_durations;
 use super::segmenter::Segmenter;
 use super::{ChunkError, Letter};
 use crate::config::{ChunkerConfig, KeywordsConfig, ScanOrder};
+use crate::frame::FrameIndex;
 
 /// One reported occurrence of a keyword.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -48,9 +49,9 @@ pub struct KeywordEvent {
     /// Index of the occurrence's first letter in the stream (from 0).
     pub start_letter: u64,
     /// First frame of the occurrence.
-    pub start_frame: usize,
+    pub start_frame: FrameIndex,
     /// One past its last frame.
-    pub end_frame: usize,
+    pub end_frame: FrameIndex,
 }
 
 /// Everything a [`StreamChunker`] needs to continue after a restart (a daemon checkpoint):
@@ -79,7 +80,7 @@ pub struct StreamChunkerState {
     pub n_steps: u64,
     /// Reported occurrences still in the history: first letter, keyword id, frames.
     #[serde(default)]
-    pub reported_keywords: Vec<(u64, u32, usize)>,
+    pub reported_keywords: Vec<(u64, u32, FrameIndex)>,
     /// The keywords' memory of their occurrences that left the history.
     #[serde(default)]
     pub keyword_memory: Vec<(u32, KeywordMemory)>,
@@ -101,7 +102,7 @@ pub struct KeywordMemory {
     /// Occurrences that left the history, decayed like the model's memory.
     pub count: f64,
     /// Durations (frames) of the newest of them, oldest first.
-    pub durations: Vec<usize>,
+    pub durations: Vec<FrameIndex>,
 }
 
 /// The remembered words' decay is applied once it has reached this factor (every 26 s of
@@ -119,7 +120,7 @@ pub struct StreamChunker {
     frame_rate_hz: f64,
     seg: Segmenter,
     /// Frame spans of the history's letters, aligned with `seg`'s letters.
-    spans: VecDeque<(usize, usize)>,
+    spans: VecDeque<(FrameIndex, FrameIndex)>,
     /// Dense letter index -> symbol, and back.
     symbols: Vec<u32>,
     dense: BTreeMap<u32, u32>,
@@ -136,7 +137,7 @@ pub struct StreamChunker {
     reported: VecDeque<(u64, u64)>,
     registry: BTreeMap<Vec<u32>, u32>,
     dropped_keywords: u64,
-    last_end_frame: Option<usize>,
+    last_end_frame: Option<FrameIndex>,
     /// Whether the newest letter's document is open (not ended by [`StreamChunker::flush`]).
     doc_open: bool,
     /// Steps taken (a block sweep every `block_every` steps).
@@ -147,13 +148,13 @@ pub struct StreamChunker {
     /// indices, end exclusive).
     words: Vec<(usize, usize)>,
     /// Reported occurrences still in the history: first letter -> (keyword id, frames).
-    reported_keywords: BTreeMap<u64, (u32, usize)>,
+    reported_keywords: BTreeMap<u64, (u32, FrameIndex)>,
     /// Per keyword id, its memory of occurrences that left the history.
     keyword_memory: BTreeMap<u32, KeywordMemory>,
     /// Half-life of that memory, seconds of frames (`window.memory_half_life_s`; 0 = none).
     memory_half_life_s: f64,
     /// Frames of the letters pushed since the memory last decayed.
-    frames_since_decay: usize,
+    frames_since_decay: FrameIndex,
     /// Word occurrences that left the history but stay counted in the lexicon, by dense
     /// letters: the lexicon's memory, thinned with the same half-life.
     remembered: BTreeMap<Vec<u32>, u64>,
@@ -416,7 +417,7 @@ impl StreamChunker {
         // letters; whether it is a keyword is decided once per type, when a word of it is a
         // candidate.
         let dense = self.seg.letters();
-        let mut durations: BTreeMap<&[u32], (Vec<usize>, Option<bool>)> = BTreeMap::new();
+        let mut durations: BTreeMap<&[u32], (Vec<FrameIndex>, Option<bool>)> = BTreeMap::new();
         for &(s, e) in &self.words {
             let d = self.spans[e - 1].1 - self.spans[s].0;
             durations.entry(&dense[s..e]).or_default().0.push(d);
@@ -779,8 +780,8 @@ impl StreamChunker {
 /// reported ones (at `p`, which moves past it), its keyword and frames, and the event.
 struct Reported<'a> {
     ranges: &'a mut VecDeque<(u64, u64)>,
-    keywords: &'a mut BTreeMap<u64, (u32, usize)>,
-    spans: &'a VecDeque<(usize, usize)>,
+    keywords: &'a mut BTreeMap<u64, (u32, FrameIndex)>,
+    spans: &'a VecDeque<(FrameIndex, FrameIndex)>,
     offset: u64,
     p: &'a mut usize,
     events: &'a mut Vec<KeywordEvent>,
@@ -854,6 +855,7 @@ fn registered_parts(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::frame::frame_index;
     use crate::rng::seeded;
     use std::collections::BTreeSet;
 
@@ -864,10 +866,12 @@ mod tests {
         let lexicon: [&[u32]; 3] = [&[1, 2, 3], &[4, 5, 6, 7], &[8, 9]];
         let mut out: Vec<Letter> = Vec::new();
         let mut t = 0;
+        // `n` is drawn as a usize (its draws are the pinned input).
         let mut push = |out: &mut Vec<Letter>, symbol: u32, n: usize| {
             if out.last().map(|l| l.symbol) == Some(symbol) {
                 return;
             }
+            let n = frame_index(n);
             out.push(Letter {
                 symbol,
                 start_frame: t,
@@ -940,12 +944,13 @@ mod tests {
         fillers: [u32; 2],
         n_words: usize,
         seed: u64,
-        t0: usize,
+        t0: FrameIndex,
     ) -> Vec<Letter> {
         let mut rng = seeded(seed);
         let (mut out, mut t) = (Vec::<Letter>::new(), t0);
         let mut push = |out: &mut Vec<Letter>, symbol: u32, n: usize| {
             if out.last().map(|l| l.symbol) != Some(symbol) {
+                let n = frame_index(n);
                 out.push(Letter {
                     symbol,
                     start_frame: t,
@@ -982,7 +987,7 @@ mod tests {
         let mut input = a;
         input.extend(b);
         let t = input.last().unwrap().end_frame;
-        for (k, &sym) in [1u32, 2, 3, 30].iter().enumerate() {
+        for (k, sym) in (0..).zip([1u32, 2, 3, 30]) {
             input.push(Letter {
                 symbol: sym,
                 start_frame: t + 24 * k,
@@ -1067,13 +1072,7 @@ mod tests {
         let mut b = Vec::new();
         let mut t0 = t;
         while t0 < t + 60 * 60 * 60 {
-            let part = words_of(
-                &[&[20, 21, 22], &[23, 24, 25, 26]],
-                [30, 31],
-                50,
-                t0 as u64,
-                t0,
-            );
+            let part = words_of(&[&[20, 21, 22], &[23, 24, 25, 26]], [30, 31], 50, t0, t0);
             t0 = part.last().unwrap().end_frame;
             b.extend(part);
         }

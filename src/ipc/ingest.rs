@@ -21,6 +21,7 @@ use ringbuf::traits::Observer;
 
 use super::ports::{self, Svc};
 use super::{Frame, IpcError, MAX_VALUES};
+use crate::frame::FrameIndex;
 
 /// Why a frame was rejected.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
@@ -68,7 +69,7 @@ impl RejectReason {
 #[derive(Debug, Clone)]
 pub struct RingFrame {
     /// The publisher's sequence number.
-    pub sequence: u64,
+    pub sequence: FrameIndex,
     /// Capture time, ns.
     pub capture_ns: u64,
     n_values: usize,
@@ -207,7 +208,7 @@ pub type Registry = Arc<Mutex<BTreeMap<u32, Arc<Stream>>>>;
 #[derive(Debug)]
 struct Expect {
     n_values: usize,
-    last_sequence: Option<u64>,
+    last_sequence: Option<FrameIndex>,
     stream: Arc<Stream>,
 }
 
@@ -256,7 +257,7 @@ impl Ingest {
         self.warned = [false; 5];
     }
 
-    fn warn(&mut self, reason: RejectReason, stream: u32, sequence: u64, detail: &str) {
+    fn warn(&mut self, reason: RejectReason, stream: u32, sequence: FrameIndex, detail: &str) {
         if !std::mem::replace(&mut self.warned[reason.index()], true) {
             tracing::warn!(
                 stream,
@@ -452,7 +453,7 @@ mod tests {
         (Ingest::new(max_streams, ring, Registry::default(), tx), rx)
     }
 
-    fn frame(stream: u32, seq: u64, values: &[f32]) -> Frame {
+    fn frame(stream: u32, seq: FrameIndex, values: &[f32]) -> Frame {
         Frame::new(stream, seq, seq * 1000, values).unwrap()
     }
 
@@ -492,7 +493,7 @@ mod tests {
         assert_eq!(c.rejected(RejectReason::Backwards), 2);
         let mut out = Vec::new();
         assert_eq!(s.pop_into(&mut out, 100), 3);
-        let seqs: Vec<u64> = out.iter().map(|f| f.sequence).collect();
+        let seqs: Vec<FrameIndex> = out.iter().map(|f| f.sequence).collect();
         assert_eq!(seqs, [0, 5, 6]);
         assert_eq!(out[2].values(), &[3.0, 4.0]);
     }
@@ -507,7 +508,7 @@ mod tests {
         assert_eq!(s.counters.dropped.load(Ordering::Relaxed), 2);
         let mut out = Vec::new();
         s.pop_into(&mut out, 10);
-        let seqs: Vec<u64> = out.iter().map(|f| f.sequence).collect();
+        let seqs: Vec<FrameIndex> = out.iter().map(|f| f.sequence).collect();
         assert_eq!(seqs, [2, 3, 4]);
     }
 

@@ -12,6 +12,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 use super::IpcError;
+use crate::frame::FrameIndex;
 use crate::metrics::Span;
 use crate::online::{EventRecord, Occurrence};
 
@@ -55,7 +56,7 @@ fn check_count(
 pub struct Frame {
     schema_version: u32,
     stream_id: u32,
-    sequence: u64,
+    sequence: FrameIndex,
     capture_ns: u64,
     n_values: u32,
     reserved: u32,
@@ -70,7 +71,7 @@ impl Frame {
     /// finiteness here: the daemon rejects and counts non-finite frames at ingest.
     pub fn new(
         stream_id: u32,
-        sequence: u64,
+        sequence: FrameIndex,
         capture_ns: u64,
         values: &[f32],
     ) -> Result<Self, IpcError> {
@@ -109,7 +110,7 @@ impl Frame {
     }
 
     /// The publisher's frame sequence number (input row for `replay`).
-    pub fn sequence(&self) -> u64 {
+    pub fn sequence(&self) -> FrameIndex {
         self.sequence
     }
 
@@ -142,12 +143,12 @@ pub struct UnitMotionEvent {
     event_sequence: u64,
     keyword_id: u32,
     n_letters: u32,
-    start_frame: u64,
-    end_frame: u64,
+    start_frame: FrameIndex,
+    end_frame: FrameIndex,
     start_ns: u64,
     end_ns: u64,
     publish_ns: u64,
-    decided_frame: u64,
+    decided_frame: FrameIndex,
     letters: [u32; MAX_LETTERS],
 }
 
@@ -218,12 +219,12 @@ impl UnitMotionEvent {
     }
 
     /// Sequence number of the first frame.
-    pub fn start_frame(&self) -> u64 {
+    pub fn start_frame(&self) -> FrameIndex {
         self.start_frame
     }
 
     /// Sequence number one past the last frame.
-    pub fn end_frame(&self) -> u64 {
+    pub fn end_frame(&self) -> FrameIndex {
         self.end_frame
     }
 
@@ -253,7 +254,7 @@ impl UnitMotionEvent {
     /// Sequence number of the frame whose processing decided the event: `decided_frame -
     /// end_frame` frames is the settle delay, and a capture process that remembers when it sent
     /// that frame measures the daemon's own latency.
-    pub fn decided_frame(&self) -> u64 {
+    pub fn decided_frame(&self) -> FrameIndex {
         self.decided_frame
     }
 
@@ -360,7 +361,7 @@ mod tests {
         insta::assert_snapshot!(g.check().unwrap_err(), @"payload schema version 99, expected 2");
     }
 
-    fn occurrence(letters: Vec<u32>, start: u64, end: u64) -> Occurrence {
+    fn occurrence(letters: Vec<u32>, start: FrameIndex, end: FrameIndex) -> Occurrence {
         Occurrence {
             stream_id: 2,
             keyword_id: 5,

@@ -31,6 +31,7 @@ use serde::{Deserialize, Serialize};
 use super::ModelError;
 use super::hyper::override_probability;
 use super::niw::SuffStats;
+use crate::frame::FrameIndex;
 
 /// The memory of one stream's model (see the module docs).
 #[derive(Debug, Clone, PartialEq)]
@@ -337,7 +338,7 @@ impl MemorySnapshot {
 
 /// The decay factor for `n_frames` frames at `rate_hz` under a half-life of `half_life_s`
 /// seconds: `2^(−n / (h · rate))` (1 for an infinite half-life).
-pub fn decay_factor(n_frames: usize, rate_hz: f64, half_life_s: f64) -> f64 {
+pub fn decay_factor(n_frames: FrameIndex, rate_hz: f64, half_life_s: f64) -> f64 {
     if n_frames == 0 || half_life_s.is_infinite() {
         return 1.0;
     }

@@ -20,6 +20,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::chunk::TextFormat;
+use crate::frame::{FrameIndex, frame_index};
 use crate::metrics::{
     Confusion, LabelledUnitMotionScore, Prf, Span, UnitMotionScore, boundary_prf,
     labelled_unit_motion_scores, token_prf, unit_motion_runs, unit_motion_scores,
@@ -291,11 +292,16 @@ struct SegmentsFile {
 
 #[derive(Deserialize)]
 struct SegmentEntry {
-    start: u64,
-    end: u64,
+    start: FrameIndex,
+    end: FrameIndex,
 }
 
-fn checked_span(path: &Path, line: usize, start: u64, end: u64) -> Result<Span, EvalError> {
+fn checked_span(
+    path: &Path,
+    line: usize,
+    start: FrameIndex,
+    end: FrameIndex,
+) -> Result<Span, EvalError> {
     if end <= start {
         return Err(EvalError::Parse {
             path: path.to_path_buf(),
@@ -324,8 +330,8 @@ pub fn read_segments(path: &Path) -> Result<Vec<Span>, EvalError> {
 /// `events_jsonl` both write `keyword`).
 #[derive(Deserialize)]
 struct EventLine {
-    start_frame: u64,
-    end_frame: u64,
+    start_frame: FrameIndex,
+    end_frame: FrameIndex,
     keyword: Option<u32>,
 }
 
@@ -394,7 +400,7 @@ pub fn evaluate_labelled_events(
                         .into(),
                 )
             })?;
-            if span.end > frames.len() as u64 {
+            if span.end > frame_index(frames.len()) {
                 return Err(parse_error(format!(
                     "event [{}, {}) ends after the {} frames of {}",
                     span.start,

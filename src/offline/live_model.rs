@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 use super::segment::Segmentation;
 use crate::chunk::{KeywordMemory, StreamChunkerState};
 use crate::config::Config;
-use crate::frame::Recording;
+use crate::frame::{FrameIndex, Recording};
 use crate::model::{Priors, StickyHdpHmm};
 use crate::online::{Refitted, StreamModelState};
 
@@ -55,7 +55,7 @@ pub struct KeywordSummary {
     /// Shortest and longest occurrence, seconds.
     pub duration_s: (f64, f64),
     /// A few occurrences: recording index, first frame, one past the last frame.
-    pub examples: Vec<(usize, usize, usize)>,
+    pub examples: Vec<(usize, FrameIndex, FrameIndex)>,
 }
 
 /// Errors of a model file.

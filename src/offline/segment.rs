@@ -14,7 +14,7 @@ use serde::Serialize;
 use crate::chunk::keywords::{self, Keyword};
 use crate::chunk::{ChunkResult, Document, chunk_corpus};
 use crate::config::{Config, InitMode, ModelKind};
-use crate::frame::Recording;
+use crate::frame::{FrameIndex, Recording};
 pub use crate::model::ModelSnapshot;
 use crate::model::kmeans::kmeans;
 use crate::model::{MlHmm, Priors, StickyHdpHmm, SweepTrace};
@@ -91,22 +91,22 @@ impl Chunking {
     /// One event per keyword occurrence in the event format (docs/ipc.md; JSON Lines), in time
     /// order per recording: `stream` is the recording's index, times are ns from its start.
     pub fn events_jsonl(&self) -> String {
-        let mut rows: Vec<(usize, usize, &Keyword, usize)> = Vec::new();
+        let mut rows: Vec<(usize, FrameIndex, &Keyword, FrameIndex)> = Vec::new();
         for k in &self.keywords {
             for o in &k.occurrences {
                 rows.push((o.doc, o.start_frame, k, o.end_frame));
             }
         }
         rows.sort_by_key(|&(doc, start, k, _)| (doc, start, k.id));
-        let ns = |frame: usize| (frame as f64 / self.frame_rate_hz * 1e9).round() as u64;
+        let ns = |frame: FrameIndex| (frame as f64 / self.frame_rate_hz * 1e9).round() as u64;
         let mut out = String::new();
         for (doc, start, k, end) in rows {
             let row = crate::online::EventRecord {
                 stream: doc as u32,
                 keyword: k.id,
                 letters: k.letters.clone(),
-                start_frame: start as u64,
-                end_frame: end as u64,
+                start_frame: start,
+                end_frame: end,
                 start_ns: ns(start),
                 end_ns: ns(end),
                 event: None,

@@ -2,6 +2,7 @@
 //! payload [`UnitMotionEvent`](crate::ipc::UnitMotionEvent) is made from it) and the JSON Lines
 //! record of an event ([`EventRecord`]), live or batch.
 
+use crate::frame::FrameIndex;
 use crate::metrics::Span;
 
 /// The fields of a [`UnitMotionEvent`](crate::ipc::UnitMotionEvent) before it is stamped with its sequence number and
@@ -15,16 +16,16 @@ pub struct Occurrence {
     /// The keyword's letters (elemental-motion state labels).
     pub letters: Vec<u32>,
     /// Sequence number of the first frame.
-    pub start_frame: u64,
+    pub start_frame: FrameIndex,
     /// Sequence number one past the last frame (end exclusive).
-    pub end_frame: u64,
+    pub end_frame: FrameIndex,
     /// Capture time of the first frame, ns.
     pub start_ns: u64,
     /// Capture time of the frame at `end_frame` (or the last frame's plus one period), ns.
     pub end_ns: u64,
     /// Sequence number of the frame whose processing decided the occurrence (the settle
     /// delays after `end_frame`; at shutdown, the stream's last frame).
-    pub decided_frame: u64,
+    pub decided_frame: FrameIndex,
 }
 
 impl Occurrence {
@@ -50,9 +51,9 @@ pub struct EventRecord {
     /// The keyword's letters.
     pub letters: Vec<u32>,
     /// First frame's sequence number.
-    pub start_frame: u64,
+    pub start_frame: FrameIndex,
     /// One past the last frame's sequence number.
-    pub end_frame: u64,
+    pub end_frame: FrameIndex,
     /// Capture time of the first frame, ns.
     pub start_ns: u64,
     /// Capture time at the end, ns.
@@ -65,7 +66,7 @@ pub struct EventRecord {
     pub publish_ns: Option<u64>,
     /// Sequence number of the frame whose processing decided it (live events).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub decided_frame: Option<u64>,
+    pub decided_frame: Option<FrameIndex>,
 }
 
 impl EventRecord {

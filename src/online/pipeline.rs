@@ -32,6 +32,7 @@ use super::window::{Settled, Window};
 use super::{FrameView, Occurrence, Stage, StageFactory, StageStats};
 use crate::chunk::{Letter, StreamChunker, StreamChunkerState};
 use crate::config::Config;
+use crate::frame::{FrameIndex, frame_index};
 use crate::model::{ModelSnapshot, Priors, StickyHdpHmm};
 use crate::reduce::{Projection, ReduceError, column_variance};
 use crate::rng::SeedRng;
@@ -40,8 +41,8 @@ use crate::rng::SeedRng;
 #[derive(Debug, Clone, Copy)]
 struct OpenLetter {
     symbol: u32,
-    start_frame: u64,
-    end_frame: u64,
+    start_frame: FrameIndex,
+    end_frame: FrameIndex,
     start_ns: u64,
     last_ns: u64,
 }
@@ -49,8 +50,8 @@ struct OpenLetter {
 /// A letter's span in sequence numbers and capture time, for the events' timestamps.
 #[derive(Debug, Clone, Copy)]
 struct LetterTimes {
-    start_frame: u64,
-    end_frame: u64,
+    start_frame: FrameIndex,
+    end_frame: FrameIndex,
     start_ns: u64,
     end_ns: u64,
 }
@@ -80,7 +81,7 @@ pub struct StreamModel {
     projection: Option<Projection>,
     /// Frames (raw, row-major) buffered until the projection is fitted.
     fit_buf: Vec<f64>,
-    fit_meta: Vec<(u64, u64)>,
+    fit_meta: Vec<(FrameIndex, u64)>,
     window: Option<Window>,
     y: Vec<f64>,
     /// The newest frame's values as f64.
@@ -93,14 +94,14 @@ pub struct StreamModel {
     labels: Vec<Vec<u32>>,
     since_tick: usize,
     /// Frames pushed when the next birth is proposed.
-    next_birth: u64,
+    next_birth: FrameIndex,
     open: Option<OpenLetter>,
     chunker: StreamChunker,
     letters_pushed: usize,
     times: VecDeque<LetterTimes>,
     period_ns: f64,
     /// Frames pushed when memory was last decayed.
-    decayed_to: u64,
+    decayed_to: FrameIndex,
     /// The window's lengths in frames.
     frames: crate::config::WindowFrames,
     rng: SeedRng,
@@ -321,7 +322,7 @@ impl StreamModel {
     fn add(
         &mut self,
         values: &[f64],
-        sequence: u64,
+        sequence: FrameIndex,
         capture_ns: u64,
         out: &mut Vec<Occurrence>,
     ) -> crate::Result<()> {
@@ -389,7 +390,7 @@ impl StreamModel {
         let (Some(w), Some(model)) = (&mut self.window, &mut self.model) else {
             return;
         };
-        let frames = (w.n_pushed() - self.decayed_to) as usize;
+        let frames = w.n_pushed() - self.decayed_to;
         self.decayed_to = w.n_pushed();
         let wc = &self.config.window;
         model.decay_memory(crate::model::memory::decay_factor(
@@ -426,7 +427,7 @@ impl StreamModel {
         if self.frames.birth == 0 || w.n_pushed() < self.next_birth || w.is_empty() {
             return Ok(());
         }
-        self.next_birth = w.n_pushed() + self.frames.birth as u64;
+        self.next_birth = w.n_pushed() + frame_index(self.frames.birth);
         let span = self.frames.birth_span;
         if let Some(b) = model.propose_birth(w.data(), &mut self.labels[0], span, &mut self.rng)? {
             w.labels_mut().copy_from_slice(&self.labels[0]);
@@ -531,8 +532,8 @@ impl StreamModel {
         };
         self.chunker.push(Letter {
             symbol: l.symbol,
-            start_frame: l.start_frame as usize,
-            end_frame: l.end_frame as usize,
+            start_frame: l.start_frame,
+            end_frame: l.end_frame,
         })?;
         self.letters_pushed += 1;
         self.stats.letters_settled += 1;
@@ -572,7 +573,7 @@ impl StreamModel {
             .and_then(Window::last_sequence)
             .unwrap_or(0);
         for e in events {
-            let (start, end) = (e.start_frame as u64, e.end_frame as u64);
+            let (start, end) = (e.start_frame, e.end_frame);
             let start_ns = self
                 .times
                 .iter()
@@ -658,7 +659,7 @@ pub fn run_recording_from(
             *v = *x as f32;
         }
         let frame = FrameView {
-            sequence: t as u64,
+            sequence: frame_index(t),
             capture_ns: (t as f64 * period_ns) as u64,
             values: &values,
         };
@@ -805,7 +806,7 @@ mod tests {
                 *v = *x as f32;
             }
             let frame = FrameView {
-                sequence: t as u64,
+                sequence: frame_index(t),
                 capture_ns: t as u64 * 16_666_667,
                 values: &values,
             };

@@ -14,7 +14,7 @@ use std::collections::{BTreeMap, VecDeque};
 use super::FrameView;
 use super::pipeline::StreamModelState;
 use crate::config::Config;
-use crate::frame::Recording;
+use crate::frame::{FrameIndex, Recording, row};
 
 /// What a batch fit of a stream's frames gives the stream.
 #[derive(Debug, Clone)]
@@ -22,7 +22,7 @@ pub struct Refitted {
     /// The state the stream continues from (its letters' frames are rows of the fitted frames).
     pub state: StreamModelState,
     /// Every keyword occurrence of the fit: keyword id, first row, one past the last row.
-    pub occurrences: Vec<(u32, usize, usize)>,
+    pub occurrences: Vec<(u32, FrameIndex, FrameIndex)>,
 }
 
 /// The batch pipeline a stream refits with.
@@ -139,10 +139,9 @@ impl Refit {
             occurrences,
         } = (self.fit)(&rec, config)?;
         let seq = &self.sequences;
-        let frames = |start: usize, end: usize| (seq[start], seq[end - 1] + 1);
+        let frames = |start: FrameIndex, end: FrameIndex| (seq[row(start)], seq[row(end) - 1] + 1);
         for l in &mut state.chunker.letters {
-            let (start, end) = frames(l.start_frame, l.end_frame);
-            (l.start_frame, l.end_frame) = (start as usize, end as usize);
+            (l.start_frame, l.end_frame) = frames(l.start_frame, l.end_frame);
         }
         let fitted: Vec<(u32, u64, u64)> = occurrences
             .iter()
@@ -166,7 +165,7 @@ impl Refit {
 /// labels those frames itself; the history is decided up to there, with a separator at its end.
 fn cut_history(state: &mut StreamModelState, cut: u64) {
     let c = &mut state.chunker;
-    let keep = c.letters.partition_point(|l| l.end_frame as u64 <= cut);
+    let keep = c.letters.partition_point(|l| l.end_frame <= cut);
     c.letters.truncate(keep);
     c.bounds.truncate(keep);
     c.doc_ends.truncate(keep);

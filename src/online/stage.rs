@@ -5,13 +5,14 @@
 use std::sync::Arc;
 
 use super::Occurrence;
+use crate::frame::FrameIndex;
 
 /// One validated frame of a stream, as a stage reads it: the sender's sequence number, its
 /// capture time and the values as sent (f32; the pipeline converts them to f64 once).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrameView<'a> {
     /// The publisher's sequence number.
-    pub sequence: u64,
+    pub sequence: FrameIndex,
     /// Capture time, ns.
     pub capture_ns: u64,
     /// The values.

@@ -5,13 +5,15 @@
 //! labels of frames more than `settle_frames` behind the newest are *settled*, each exactly once,
 //! and only settled frames are ever evicted (so W must exceed `settle_frames`).
 
+use crate::frame::{FrameIndex, frame_index, row};
+
 /// One settled frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Settled {
     /// Arrival index within the stream.
-    pub index: u64,
+    pub index: FrameIndex,
     /// The publisher's sequence number.
-    pub sequence: u64,
+    pub sequence: FrameIndex,
     /// Capture time, ns.
     pub capture_ns: u64,
     /// The frame's final label.
@@ -25,12 +27,12 @@ pub struct Window {
     n_dims: usize,
     data: Vec<f64>,
     labels: Vec<u32>,
-    sequences: Vec<u64>,
+    sequences: Vec<FrameIndex>,
     capture_ns: Vec<u64>,
     /// Arrival index of the window's first frame.
-    first: u64,
+    first: FrameIndex,
     /// Arrival index of the first unsettled frame.
-    settled_to: u64,
+    settled_to: FrameIndex,
 }
 
 impl Window {
@@ -67,12 +69,12 @@ impl Window {
     }
 
     /// Frames ever pushed.
-    pub fn n_pushed(&self) -> u64 {
-        self.first + self.len() as u64
+    pub fn n_pushed(&self) -> FrameIndex {
+        self.first + frame_index(self.len())
     }
 
     /// Appends a reduced frame with an initial label (e.g. the previous frame's).
-    pub fn push(&mut self, y: &[f64], label: u32, sequence: u64, capture_ns: u64) {
+    pub fn push(&mut self, y: &[f64], label: u32, sequence: FrameIndex, capture_ns: u64) {
         debug_assert_eq!(y.len(), self.n_dims);
         self.data.extend_from_slice(y);
         self.labels.push(label);
@@ -89,7 +91,7 @@ impl Window {
     /// first (the rolling posterior's memory takes them).
     pub fn evict_with(&mut self, mut f: impl FnMut(&[f64], u32)) {
         let over = self.len().saturating_sub(self.capacity);
-        let settled_in_window = (self.settled_to - self.first) as usize;
+        let settled_in_window = row(self.settled_to - self.first);
         let n = over.min(settled_in_window);
         if n > 0 {
             for (y, &z) in self
@@ -104,7 +106,7 @@ impl Window {
             self.labels.drain(..n);
             self.sequences.drain(..n);
             self.capture_ns.drain(..n);
-            self.first += n as u64;
+            self.first += frame_index(n);
         }
     }
 
@@ -129,7 +131,7 @@ impl Window {
     }
 
     /// Sequence number of the newest frame.
-    pub fn last_sequence(&self) -> Option<u64> {
+    pub fn last_sequence(&self) -> Option<FrameIndex> {
         self.sequences.last().copied()
     }
 
@@ -141,9 +143,9 @@ impl Window {
     /// Hands every not yet settled frame at least `settle_frames` behind the newest to `f`,
     /// oldest first, each exactly once over the window's life. `settle_frames = 0` settles all.
     pub fn settle(&mut self, settle_frames: usize, mut f: impl FnMut(Settled)) {
-        let upto = self.n_pushed().saturating_sub(settle_frames as u64);
+        let upto = self.n_pushed().saturating_sub(frame_index(settle_frames));
         while self.settled_to < upto {
-            let i = (self.settled_to - self.first) as usize;
+            let i = row(self.settled_to - self.first);
             f(Settled {
                 index: self.settled_to,
                 sequence: self.sequences[i],

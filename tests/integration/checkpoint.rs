@@ -1,5 +1,6 @@
 use std::collections::BTreeMap;
 
+use articulate::frame::frame_index;
 use articulate::metrics::{Span, unit_motion_scores};
 use articulate::online::EventRecord;
 use articulate::synth::{SynthSpec, Synthetic};
@@ -113,13 +114,14 @@ fn a_restarted_daemon_continues_its_stream_from_the_checkpoint() {
         events2.len()
     );
     // And the second life finds the planted units of the second half (frames numbered from 0).
+    let half_frame = frame_index(half);
     let planted: Vec<Span> = synth
         .planted
         .iter()
-        .filter(|p| p.start_frame >= half as u64)
+        .filter(|p| p.start_frame >= half_frame)
         .map(|p| Span {
-            start: p.start_frame - half as u64,
-            end: p.end_frame - half as u64,
+            start: p.start_frame - half_frame,
+            end: p.end_frame - half_frame,
         })
         .collect();
     let detected: Vec<Span> = events2.iter().map(|e| e.span()).collect();

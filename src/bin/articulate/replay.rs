@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use articulate::config::Config;
-use articulate::frame::Recording;
+use articulate::frame::{FrameIndex, Recording, frame_index};
 use articulate::ipc::ports::{self, FramePublisher};
 use articulate::ipc::{Frame, monotonic_ns};
 
@@ -29,7 +29,7 @@ pub struct Args {
     pub stream: u32,
     /// Sequence number of the first row (a restarted capture continues its numbering).
     #[arg(long, default_value_t = 0)]
-    pub first_sequence: u64,
+    pub first_sequence: FrameIndex,
     /// Configuration file (for `[ipc] frames_service`).
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -95,7 +95,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         for (v, x) in values.iter_mut().zip(rec.frame(t)) {
             *v = *x as f32;
         }
-        let seq = args.first_sequence + t as u64;
+        let seq = args.first_sequence + frame_index(t);
         let frame = Frame::new(
             args.stream,
             seq,

@@ -14,6 +14,7 @@ use std::fmt::Write as _;
 use std::io::Write;
 
 use crate::chunk::{ChunkResult, Keyword};
+use crate::frame::FrameIndex;
 use crate::metrics::{Confusion, label_runs, max_weight_matching};
 use crate::offline::evaluate::score_recordings;
 use crate::offline::segment::Segmentation;
@@ -50,7 +51,7 @@ impl ChunkerReport {
                     occurrences: k
                         .occurrences
                         .iter()
-                        .map(|o| (o.doc, o.start_frame as u64, o.end_frame as u64))
+                        .map(|o| (o.doc, o.start_frame, o.end_frame))
                         .collect(),
                 })
                 .collect(),
@@ -66,7 +67,7 @@ pub struct KeywordReport {
     /// Its letters (state labels, repeats removed).
     pub letters: Vec<u32>,
     /// (recording index, start frame, end frame exclusive) of each occurrence.
-    pub occurrences: Vec<(usize, u64, u64)>,
+    pub occurrences: Vec<(usize, FrameIndex, FrameIndex)>,
 }
 
 /// What the report draws.
@@ -142,7 +143,7 @@ fn timeline(
     name: &str,
     z: &[u32],
     truth: Option<&[i64]>,
-    occurrences: &[(u64, u64, u64)],
+    occurrences: &[(u64, FrameIndex, FrameIndex)],
     colours: &Colours,
     rate: Option<f64>,
     max_frames: usize,
@@ -425,7 +426,7 @@ fn timelines(h: &mut String, input: &ReportInput<'_>, colours: &Colours) {
     h.push_str("</div>");
     let max_frames = seg.labels.iter().map(Vec::len).max().unwrap_or(1);
     for (i, (rec, z)) in seg.recordings.iter().zip(&seg.labels).enumerate() {
-        let occ: Vec<(u64, u64, u64)> = input
+        let occ: Vec<(u64, FrameIndex, FrameIndex)> = input
             .chunker
             .iter()
             .flat_map(|c| &c.keywords)

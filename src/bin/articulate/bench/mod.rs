@@ -32,7 +32,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use articulate::config::Config;
 use articulate::daemon::Stats;
-use articulate::frame::Recording;
+use articulate::frame::{self, FrameIndex, Recording};
 use articulate::ipc::ports::{self, EventSubscriber, FramePublisher, Svc};
 use articulate::ipc::{Frame, monotonic_ns};
 use articulate::latency::{Latency, Percentiles};

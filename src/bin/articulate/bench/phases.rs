@@ -77,8 +77,8 @@ pub(super) fn ipc_one_way(node: &Node<Svc>, plan: &Plan) -> anyhow::Result<Perce
 }
 
 /// Frame `t` of stream `stream` from the shared recording (each stream starts elsewhere).
-pub(super) fn fill_frame(rec: &Recording, stream: u32, t: u64, values: &mut [f32]) {
-    let row = (t as usize + stream as usize * 397) % rec.n_frames();
+pub(super) fn fill_frame(rec: &Recording, stream: u32, t: FrameIndex, values: &mut [f32]) {
+    let row = (frame::row(t) + stream as usize * 397) % rec.n_frames();
     for (v, x) in values.iter_mut().zip(rec.frame(row)) {
         *v = *x as f32;
     }
@@ -89,7 +89,7 @@ pub(super) fn send_values(
     node: &Node<Svc>,
     publisher: &FramePublisher,
     stream: u32,
-    seq: u64,
+    seq: FrameIndex,
     values: &[f32],
 ) -> anyhow::Result<u64> {
     let stamp = monotonic_ns();
@@ -105,7 +105,7 @@ pub(super) fn send(
     publisher: &FramePublisher,
     rec: &Recording,
     stream: u32,
-    seq: u64,
+    seq: FrameIndex,
     values: &mut [f32],
 ) -> anyhow::Result<()> {
     fill_frame(rec, stream, seq, values);
@@ -269,7 +269,7 @@ pub(super) struct Streams<'a> {
     pub(super) rec: &'a Recording,
     pub(super) daemon: Daemon,
     pub(super) publisher: FramePublisher,
-    pub(super) next_seq: Vec<u64>,
+    pub(super) next_seq: Vec<FrameIndex>,
     pub(super) values: Vec<f32>,
     pub(super) window: u64,
     pub(super) tick: usize,

@@ -1,6 +1,7 @@
 //! The end-to-end event latency bookkeeping of `articulate bench`: the send time of every frame
 //! published, and per event received the latency from its deciding and its last frame.
 
+use articulate::frame::{FrameIndex, frame_index};
 use articulate::ipc::UnitMotionEvent;
 use articulate::latency::Latency;
 
@@ -42,15 +43,15 @@ impl SendLog {
     ///
     /// # Panics
     /// If `stream` is not below the `n_streams` given to [`SendLog::new`] (a bench bug).
-    pub fn sent(&mut self, stream: usize, send_ns: u64) -> u64 {
+    pub fn sent(&mut self, stream: usize, send_ns: u64) -> FrameIndex {
         let log = &mut self.sent_ns[stream];
         log.push(send_ns);
-        log.len() as u64 - 1
+        frame_index(log.len()) - 1
     }
 
     /// Frames of `stream` sent so far (0 for an unknown stream).
-    pub fn n_sent(&self, stream: usize) -> u64 {
-        self.sent_ns.get(stream).map_or(0, |l| l.len() as u64)
+    pub fn n_sent(&self, stream: usize) -> FrameIndex {
+        self.sent_ns.get(stream).map_or(0, |l| frame_index(l.len()))
     }
 
     /// Records event `e`, received at `receive_ns`; false (and counted) if it cannot be
@@ -60,7 +61,7 @@ impl SendLog {
             self.unattributed += 1;
             return false;
         };
-        let at = |seq: u64| usize::try_from(seq).ok().and_then(|i| log.get(i)).copied();
+        let at = |seq: FrameIndex| usize::try_from(seq).ok().and_then(|i| log.get(i)).copied();
         match (
             at(e.decided_frame()),
             e.end_frame().checked_sub(1).and_then(at),
@@ -97,7 +98,7 @@ impl SendLog {
 mod tests {
     use super::*;
 
-    fn event(stream: u32, end_frame: u64, decided_frame: u64) -> UnitMotionEvent {
+    fn event(stream: u32, end_frame: FrameIndex, decided_frame: FrameIndex) -> UnitMotionEvent {
         let occ = articulate::online::Occurrence {
             stream_id: stream,
             keyword_id: 0,
@@ -116,8 +117,8 @@ mod tests {
         let mut log = SendLog::new(2, 4);
         // Stream 0 sends frames 0..3 at 100, 200, 300 ns; stream 1 frame 0 at 50 ns (values
         // below 2048 are exact at 3 significant digits).
-        for (i, t) in [100, 200, 300].into_iter().enumerate() {
-            assert_eq!(log.sent(0, t), i as u64);
+        for (i, t) in (0..).zip([100, 200, 300]) {
+            assert_eq!(log.sent(0, t), i);
         }
         assert_eq!(log.sent(1, 50), 0);
         assert_eq!((log.n_sent(0), log.n_sent(1), log.n_sent(7)), (3, 1, 0));
