@@ -57,8 +57,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let mut spell = std::collections::BTreeMap::new();
             for o in &run.occurrences {
                 spell
-                    .entry(o.keyword_id)
-                    .or_insert_with(|| (o.letters.clone(), o.start_frame));
+                    .entry(o.word.keyword)
+                    .or_insert_with(|| (o.word.letters.clone(), o.word.start_frame));
             }
             for (k, (letters, first)) in spell {
                 eprintln!("        keyword {k}: {letters:?} first at frame {first}");

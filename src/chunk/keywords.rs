@@ -14,25 +14,76 @@ use super::{ChunkResult, Document};
 use crate::config::KeywordsConfig;
 use crate::frame::FrameIndex;
 
-/// One occurrence of a keyword.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+/// One occurrence of a keyword: a word whose letters are the keyword's, with the index of its
+/// first letter and the frames its letters span. The chunker's one occurrence type: the batch
+/// extraction ([`extract`], each in a [`DocOccurrence`]) and the streaming chunker
+/// ([`StreamChunker::step`](super::StreamChunker::step)) report it, and a live stream's
+/// [`online::Occurrence`](crate::online::Occurrence) holds it.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Occurrence {
-    /// Index of the document (recording) in the corpus.
-    pub doc: usize,
-    /// Index of the word's first letter in the document.
-    pub start_letter: usize,
+    /// The keyword's id (batch: its index in [`extract`]'s list; stream: its registry id).
+    pub keyword: u32,
+    /// The word's letters (state labels): the keyword's, or, in a stream, a form of it with a
+    /// letter of context that shares its id.
+    pub letters: Vec<u32>,
+    /// Index of the word's first letter in its document (batch), or in the stream from its
+    /// first letter (stream).
+    pub start_letter: u64,
     /// First frame of the word.
     pub start_frame: FrameIndex,
     /// One past its last frame.
     pub end_frame: FrameIndex,
+}
+
+impl Occurrence {
+    /// Its length in frames.
+    pub fn n_frames(&self) -> FrameIndex {
+        self.end_frame - self.start_frame
+    }
+}
+
+/// An occurrence in a batch corpus: the document (recording) it is in and its frames in
+/// seconds. Serializes as the keywords JSON of `segment --out` has it:
+/// `{doc, start_letter, start_frame, end_frame, start_s, end_s}` (the keyword's id and letters
+/// are its [`Keyword`]'s).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DocOccurrence {
+    /// Index of the document (recording) in the corpus.
+    pub doc: usize,
+    /// The occurrence in the document.
+    pub word: Occurrence,
     /// `start_frame` in seconds.
     pub start_s: f64,
     /// `end_frame` in seconds.
     pub end_s: f64,
 }
 
+impl serde::Serialize for DocOccurrence {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        /// The JSON record, fields in the file's order.
+        #[derive(serde::Serialize)]
+        struct Record {
+            doc: usize,
+            start_letter: u64,
+            start_frame: FrameIndex,
+            end_frame: FrameIndex,
+            start_s: f64,
+            end_s: f64,
+        }
+        Record {
+            doc: self.doc,
+            start_letter: self.word.start_letter,
+            start_frame: self.word.start_frame,
+            end_frame: self.word.end_frame,
+            start_s: self.start_s,
+            end_s: self.end_s,
+        }
+        .serialize(serializer)
+    }
+}
+
 /// A keyword with every occurrence.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Keyword {
     /// Its index in the list [`extract`] returns (dictionary order: count, then letters).
     pub id: u32,
@@ -43,7 +94,7 @@ pub struct Keyword {
     /// Longest occurrence, seconds (t_max).
     pub t_max_s: f64,
     /// Every occurrence, in corpus order.
-    pub occurrences: Vec<Occurrence>,
+    pub occurrences: Vec<DocOccurrence>,
 }
 
 /// Whether occurrences with these durations (frames) make a keyword (the three criteria).
@@ -90,7 +141,7 @@ pub fn extract(
         result.word_ends.len(),
         "keywords::extract: documents and chunk result differ"
     );
-    let mut by_word: BTreeMap<Vec<u32>, Vec<Occurrence>> = BTreeMap::new();
+    let mut by_word: BTreeMap<Vec<u32>, Vec<DocOccurrence>> = BTreeMap::new();
     for (d, doc) in docs.iter().enumerate() {
         assert_eq!(
             result.word_ends[d].last().copied().unwrap_or(0),
@@ -101,30 +152,28 @@ pub fn extract(
             let letters = &doc.letters[range.clone()];
             let (start_frame, end_frame) =
                 (letters[0].start_frame, letters[letters.len() - 1].end_frame);
-            by_word
-                .entry(letters.iter().map(|l| l.symbol).collect())
-                .or_default()
-                .push(Occurrence {
-                    doc: d,
-                    start_letter: range.start,
-                    start_frame,
-                    end_frame,
-                    start_s: start_frame as f64 / frame_rate_hz,
-                    end_s: end_frame as f64 / frame_rate_hz,
-                });
+            let symbols: Vec<u32> = letters.iter().map(|l| l.symbol).collect();
+            let word = Occurrence {
+                // Ids are assigned once the keywords are known and sorted.
+                keyword: 0,
+                letters: symbols.clone(),
+                start_letter: range.start as u64,
+                start_frame,
+                end_frame,
+            };
+            by_word.entry(symbols).or_default().push(DocOccurrence {
+                doc: d,
+                word,
+                start_s: start_frame as f64 / frame_rate_hz,
+                end_s: end_frame as f64 / frame_rate_hz,
+            });
         }
     }
     let mut keywords: Vec<Keyword> = by_word
         .into_iter()
-        .filter(|(_, occ)| {
-            qualifies(
-                occ.iter().map(|o| o.end_frame - o.start_frame),
-                config,
-                frame_rate_hz,
-            )
-        })
+        .filter(|(_, occ)| qualifies(occ.iter().map(|o| o.word.n_frames()), config, frame_rate_hz))
         .map(|(letters, occurrences)| {
-            let dur = |o: &Occurrence| o.end_s - o.start_s;
+            let dur = |o: &DocOccurrence| o.end_s - o.start_s;
             Keyword {
                 id: 0,
                 t_min_s: occurrences.iter().map(dur).fold(f64::INFINITY, f64::min),
@@ -142,6 +191,9 @@ pub fn extract(
     });
     for (k, kw) in keywords.iter_mut().enumerate() {
         kw.id = k as u32;
+        for o in &mut kw.occurrences {
+            o.word.keyword = kw.id;
+        }
     }
     keywords
 }
@@ -235,10 +287,27 @@ mod tests {
         let occ: Vec<_> = kw
             .occurrences
             .iter()
-            .map(|o| (o.doc, o.start_letter, o.start_frame, o.end_frame))
+            .map(|o| {
+                (
+                    o.doc,
+                    o.word.start_letter,
+                    o.word.start_frame,
+                    o.word.end_frame,
+                )
+            })
             .collect();
         assert_eq!(occ, vec![(0, 0, 0, 20), (1, 1, 9, 39)]);
         assert_eq!(kw.occurrences[1].start_s, 0.9);
+        assert!(
+            kw.occurrences
+                .iter()
+                .all(|o| o.word.keyword == kw.id && o.word.letters == kw.letters)
+        );
+        // The keywords JSON of an occurrence: its place, not its keyword (the keyword's own).
+        insta::assert_snapshot!(
+            serde_json::to_string(&kw.occurrences[1]).unwrap(),
+            @r#"{"doc":1,"start_letter":1,"start_frame":9,"end_frame":39,"start_s":0.9,"end_s":3.9}"#
+        );
         // Loosening each criterion admits the word it rejected.
         let loose = KeywordsConfig {
             r_tau: 0.05,

@@ -16,8 +16,8 @@ pub mod stream;
 
 pub use document::{Document, Letter, TextCorpus, TextFormat};
 pub use gibbs::{ChunkResult, DictEntry, TracePoint, chunk_corpus};
-pub use keywords::{Keyword, Occurrence};
-pub use stream::{KeywordEvent, KeywordMemory, StreamChunker, StreamChunkerState};
+pub use keywords::{DocOccurrence, Keyword, Occurrence};
+pub use stream::{KeywordMemory, StreamChunker, StreamChunkerState};
 
 /// Errors of the chunker.
 #[derive(Debug, thiserror::Error)]

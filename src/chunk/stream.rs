@@ -33,26 +33,11 @@ use std::collections::{BTreeMap, VecDeque};
 use rand::{Rng, RngExt};
 
 use super::gibbs::{scan, type_sweep};
-use super::keywords::qualifies_durations;
+use super::keywords::{Occurrence, qualifies_durations};
 use super::segmenter::Segmenter;
 use super::{ChunkError, Letter};
 use crate::config::{ChunkerConfig, KeywordsConfig, ScanOrder};
 use crate::frame::FrameIndex;
-
-/// One reported occurrence of a keyword.
-#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct KeywordEvent {
-    /// The keyword's stable id.
-    pub keyword: u32,
-    /// Its letters (state labels).
-    pub letters: Vec<u32>,
-    /// Index of the occurrence's first letter in the stream (from 0).
-    pub start_letter: u64,
-    /// First frame of the occurrence.
-    pub start_frame: FrameIndex,
-    /// One past its last frame.
-    pub end_frame: FrameIndex,
-}
 
 /// Everything a [`StreamChunker`] needs to continue after a restart (a daemon checkpoint):
 /// the history with its separators, the reporting state and the keyword registry.
@@ -241,7 +226,7 @@ impl StreamChunker {
 
     /// Resamples, decides and reports (see the module docs); returns the keyword occurrences
     /// reported by this step, in stream order.
-    pub fn step(&mut self, rng: &mut impl Rng) -> Vec<KeywordEvent> {
+    pub fn step(&mut self, rng: &mut impl Rng) -> Vec<Occurrence> {
         self.resample(rng);
         let decided = self
             .n_pushed
@@ -252,14 +237,14 @@ impl StreamChunker {
 
     /// Ends the stream's current document: its newest letter ends a word, every word is decided
     /// and reported if it is a keyword occurrence. Later letters start a new document.
-    pub fn flush(&mut self, rng: &mut impl Rng) -> Vec<KeywordEvent> {
+    pub fn flush(&mut self, rng: &mut impl Rng) -> Vec<Occurrence> {
         self.resample(rng);
         self.decided = self.n_pushed;
         self.doc_open = false;
         self.finish_step(rng)
     }
 
-    fn finish_step(&mut self, rng: &mut impl Rng) -> Vec<KeywordEvent> {
+    fn finish_step(&mut self, rng: &mut impl Rng) -> Vec<Occurrence> {
         let factor = crate::model::memory::decay_factor(
             std::mem::take(&mut self.frames_since_decay),
             self.frame_rate_hz,
@@ -399,7 +384,7 @@ impl StreamChunker {
 
     /// Reports the decided words of the reporting horizon that are keyword occurrences under the
     /// current segmentation and share no letter with a reported occurrence.
-    fn report(&mut self) -> Vec<KeywordEvent> {
+    fn report(&mut self) -> Vec<Occurrence> {
         let n = self.seg.letters().len();
         // The history's closed words (the newest is open while the document is).
         self.words.clear();
@@ -784,7 +769,7 @@ struct Reported<'a> {
     spans: &'a VecDeque<(FrameIndex, FrameIndex)>,
     offset: u64,
     p: &'a mut usize,
-    events: &'a mut Vec<KeywordEvent>,
+    events: &'a mut Vec<Occurrence>,
 }
 
 impl Reported<'_> {
@@ -795,7 +780,7 @@ impl Reported<'_> {
         self.ranges.insert(*self.p, (a, b));
         *self.p += 1;
         self.keywords.insert(a, (id, end_frame - start_frame));
-        self.events.push(KeywordEvent {
+        self.events.push(Occurrence {
             keyword: id,
             letters: letters.to_vec(),
             start_letter: a,
@@ -893,7 +878,7 @@ mod tests {
         out
     }
 
-    fn run(seed: u64, input: &[Letter], every: usize) -> (Vec<KeywordEvent>, StreamChunker) {
+    fn run(seed: u64, input: &[Letter], every: usize) -> (Vec<Occurrence>, StreamChunker) {
         let config = ChunkerConfig {
             history_letters: 400,
             settle_letters: 30,
@@ -925,7 +910,7 @@ mod tests {
         input: &[Letter],
         every: usize,
         rng: &mut crate::rng::SeedRng,
-    ) -> Vec<KeywordEvent> {
+    ) -> Vec<Occurrence> {
         let mut events = Vec::new();
         for (k, &l) in input.iter().enumerate() {
             sc.push(l).unwrap();

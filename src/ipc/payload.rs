@@ -158,25 +158,26 @@ impl UnitMotionEvent {
     /// Fails if the letters are empty or exceed [`MAX_LETTERS`], or if the span is empty or
     /// reversed.
     pub fn new(occ: &Occurrence, event_sequence: u64, publish_ns: u64) -> Result<Self, IpcError> {
-        check_count(occ.letters.len(), MAX_LETTERS, |found, capacity| {
+        let word = &occ.word;
+        check_count(word.letters.len(), MAX_LETTERS, |found, capacity| {
             IpcError::TooManyLetters { found, capacity }
         })?;
-        if occ.end_frame <= occ.start_frame {
+        if word.end_frame <= word.start_frame {
             return Err(IpcError::EmptySpan {
-                start: occ.start_frame,
-                end: occ.end_frame,
+                start: word.start_frame,
+                end: word.end_frame,
             });
         }
         let mut letters = [0; MAX_LETTERS];
-        letters[..occ.letters.len()].copy_from_slice(&occ.letters);
+        letters[..word.letters.len()].copy_from_slice(&word.letters);
         Ok(Self {
             schema_version: SCHEMA_VERSION,
             stream_id: occ.stream_id,
             event_sequence,
-            keyword_id: occ.keyword_id,
-            n_letters: occ.letters.len() as u32,
-            start_frame: occ.start_frame,
-            end_frame: occ.end_frame,
+            keyword_id: word.keyword,
+            n_letters: word.letters.len() as u32,
+            start_frame: word.start_frame,
+            end_frame: word.end_frame,
             start_ns: occ.start_ns,
             end_ns: occ.end_ns,
             publish_ns,
@@ -364,10 +365,13 @@ mod tests {
     fn occurrence(letters: Vec<u32>, start: FrameIndex, end: FrameIndex) -> Occurrence {
         Occurrence {
             stream_id: 2,
-            keyword_id: 5,
-            letters,
-            start_frame: start,
-            end_frame: end,
+            word: crate::chunk::Occurrence {
+                keyword: 5,
+                letters,
+                start_letter: 0,
+                start_frame: start,
+                end_frame: end,
+            },
             start_ns: 100,
             end_ns: 200,
             decided_frame: end + 150,

@@ -195,10 +195,13 @@ mod tests {
     fn event(i: u64) -> UnitMotionEvent {
         let occ = Occurrence {
             stream_id: 1,
-            keyword_id: (i % 3) as u32,
-            letters: vec![4, 2, i as u32],
-            start_frame: 10 * i,
-            end_frame: 10 * i + 7,
+            word: crate::chunk::Occurrence {
+                keyword: (i % 3) as u32,
+                letters: vec![4, 2, i as u32],
+                start_letter: 0,
+                start_frame: 10 * i,
+                end_frame: 10 * i + 7,
+            },
             start_ns: i,
             end_ns: i + 1,
             decided_frame: 10 * i + 20,

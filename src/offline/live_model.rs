@@ -127,7 +127,7 @@ impl LiveModel {
                     .occurrences
                     .iter()
                     .take(LISTED_OCCURRENCES)
-                    .map(|o| (o.doc, o.start_frame, o.end_frame))
+                    .map(|o| (o.doc, o.word.start_frame, o.word.end_frame))
                     .collect(),
             })
             .collect();
@@ -165,7 +165,7 @@ impl LiveModel {
             .flat_map(|k| {
                 k.occurrences
                     .iter()
-                    .map(move |o| (k.id, o.start_frame, o.end_frame))
+                    .map(move |o| (k.id, o.word.start_frame, o.word.end_frame))
             })
             .collect();
         Ok(Refitted {
@@ -276,7 +276,7 @@ fn chunker_state(seg: &Segmentation, history_letters: usize) -> StreamChunkerSta
                 let n = k.occurrences.len();
                 let durations = k.occurrences[n.saturating_sub(REMEMBERED)..]
                     .iter()
-                    .map(|o| o.end_frame - o.start_frame)
+                    .map(|o| o.word.n_frames())
                     .collect();
                 (
                     k.id,

@@ -11,7 +11,7 @@
 
 use serde::Serialize;
 
-use crate::chunk::keywords::{self, Keyword};
+use crate::chunk::keywords::{self, DocOccurrence, Keyword};
 use crate::chunk::{ChunkResult, Document, chunk_corpus};
 use crate::config::{Config, InitMode, ModelKind};
 use crate::frame::{FrameIndex, Recording};
@@ -91,24 +91,21 @@ impl Chunking {
     /// One event per keyword occurrence in the event format (docs/ipc.md; JSON Lines), in time
     /// order per recording: `stream` is the recording's index, times are ns from its start.
     pub fn events_jsonl(&self) -> String {
-        let mut rows: Vec<(usize, FrameIndex, &Keyword, FrameIndex)> = Vec::new();
-        for k in &self.keywords {
-            for o in &k.occurrences {
-                rows.push((o.doc, o.start_frame, k, o.end_frame));
-            }
-        }
-        rows.sort_by_key(|&(doc, start, k, _)| (doc, start, k.id));
+        let mut rows: Vec<&DocOccurrence> =
+            self.keywords.iter().flat_map(|k| &k.occurrences).collect();
+        rows.sort_by_key(|o| (o.doc, o.word.start_frame, o.word.keyword));
         let ns = |frame: FrameIndex| (frame as f64 / self.frame_rate_hz * 1e9).round() as u64;
         let mut out = String::new();
-        for (doc, start, k, end) in rows {
+        for o in rows {
+            let w = &o.word;
             let row = crate::online::EventRecord {
-                stream: doc as u32,
-                keyword: k.id,
-                letters: k.letters.clone(),
-                start_frame: start,
-                end_frame: end,
-                start_ns: ns(start),
-                end_ns: ns(end),
+                stream: o.doc as u32,
+                keyword: w.keyword,
+                letters: w.letters.clone(),
+                start_frame: w.start_frame,
+                end_frame: w.end_frame,
+                start_ns: ns(w.start_frame),
+                end_ns: ns(w.end_frame),
                 event: None,
                 publish_ns: None,
                 decided_frame: None,

@@ -1,7 +1,9 @@
-//! A keyword occurrence as the live pipeline reports it (the domain event; the shared-memory
-//! payload [`UnitMotionEvent`](crate::ipc::UnitMotionEvent) is made from it) and the JSON Lines
-//! record of an event ([`EventRecord`]), live or batch.
+//! A keyword occurrence as the live pipeline reports it (the domain event: the streaming
+//! chunker's [`chunk::Occurrence`] on a stream, with capture times; the shared-memory payload
+//! [`UnitMotionEvent`](crate::ipc::UnitMotionEvent) is made from it) and the JSON Lines record
+//! of an event ([`EventRecord`]), live or batch.
 
+use crate::chunk;
 use crate::frame::FrameIndex;
 use crate::metrics::Span;
 
@@ -11,14 +13,10 @@ use crate::metrics::Span;
 pub struct Occurrence {
     /// The stream.
     pub stream_id: u32,
-    /// The keyword's id, stable for the same letter sequence within a daemon's life.
-    pub keyword_id: u32,
-    /// The keyword's letters (elemental-motion state labels).
-    pub letters: Vec<u32>,
-    /// Sequence number of the first frame.
-    pub start_frame: FrameIndex,
-    /// Sequence number one past the last frame (end exclusive).
-    pub end_frame: FrameIndex,
+    /// The streaming chunker's occurrence: the keyword's id (stable for the same letter
+    /// sequence within a daemon's life), its letters (elemental-motion state labels), its first
+    /// letter and its frames (sequence numbers, end exclusive).
+    pub word: chunk::Occurrence,
     /// Capture time of the first frame, ns.
     pub start_ns: u64,
     /// Capture time of the frame at `end_frame` (or the last frame's plus one period), ns.
@@ -32,8 +30,8 @@ impl Occurrence {
     /// The frames it spans (for [`unit_motion_scores`](crate::metrics::unit_motion_scores)).
     pub fn span(&self) -> Span {
         Span {
-            start: self.start_frame,
-            end: self.end_frame,
+            start: self.word.start_frame,
+            end: self.word.end_frame,
         }
     }
 }

@@ -213,7 +213,7 @@ impl StreamModel {
             next.push(frame, out)?;
         }
         for o in &out[held..] {
-            refit.reported(o.start_frame, o.end_frame, o.keyword_id);
+            refit.reported(o.word.start_frame, o.word.end_frame, o.word.keyword);
         }
         next.refit = (!refit.is_done()).then_some(refit);
         *self = next;
@@ -572,8 +572,8 @@ impl StreamModel {
             .as_ref()
             .and_then(Window::last_sequence)
             .unwrap_or(0);
-        for e in events {
-            let (start, end) = (e.start_frame, e.end_frame);
+        for word in events {
+            let (start, end) = (word.start_frame, word.end_frame);
             let start_ns = self
                 .times
                 .iter()
@@ -586,14 +586,11 @@ impl StreamModel {
                 .find(|t| t.end_frame == end)
                 .map_or(0, |t| t.end_ns);
             if let Some(r) = &mut self.refit {
-                r.reported(start, end, e.keyword);
+                r.reported(start, end, word.keyword);
             }
             out.push(Occurrence {
                 stream_id: self.stream_id,
-                keyword_id: e.keyword,
-                letters: e.letters,
-                start_frame: start,
-                end_frame: end,
+                word,
                 start_ns,
                 end_ns,
                 decided_frame,
@@ -618,7 +615,7 @@ impl RecordingRun {
     pub fn identified(&self) -> Vec<(crate::metrics::Span, u32)> {
         self.occurrences
             .iter()
-            .map(|o| (o.span(), o.keyword_id))
+            .map(|o| (o.span(), o.word.keyword))
             .collect()
     }
 }
@@ -889,7 +886,7 @@ mod tests {
         assert!(first < 600, "first event after {first} frames");
         let batch = out
             .iter()
-            .filter(|o| batch_ids.contains(&o.keyword_id))
+            .filter(|o| batch_ids.contains(&o.word.keyword))
             .count();
         assert!(
             batch as f64 >= 0.9 * out.len() as f64,

@@ -86,7 +86,14 @@ fn alone(
         articulate::offline::live_model::LiveModel::run_as_daemon(config, id, &rec, None).unwrap();
     run.occurrences
         .into_iter()
-        .map(|o| (o.keyword_id, o.letters, o.start_frame, o.end_frame))
+        .map(|o| {
+            (
+                o.word.keyword,
+                o.word.letters,
+                o.word.start_frame,
+                o.word.end_frame,
+            )
+        })
         .collect()
 }
 

@@ -51,7 +51,7 @@ impl ChunkerReport {
                     occurrences: k
                         .occurrences
                         .iter()
-                        .map(|o| (o.doc, o.start_frame, o.end_frame))
+                        .map(|o| (o.doc, o.word.start_frame, o.word.end_frame))
                         .collect(),
                 })
                 .collect(),

@@ -101,10 +101,13 @@ mod tests {
     fn event(stream: u32, end_frame: FrameIndex, decided_frame: FrameIndex) -> UnitMotionEvent {
         let occ = articulate::online::Occurrence {
             stream_id: stream,
-            keyword_id: 0,
-            letters: vec![1, 2],
-            start_frame: end_frame - 1,
-            end_frame,
+            word: articulate::chunk::Occurrence {
+                keyword: 0,
+                letters: vec![1, 2],
+                start_letter: 0,
+                start_frame: end_frame - 1,
+                end_frame,
+            },
             start_ns: 0,
             end_ns: 0,
             decided_frame,
