@@ -32,7 +32,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use crate::config::Config;
-use crate::ipc::ingest::{self, Ingest, Registry, Stream};
+use crate::ipc::ingest::{self, Ingest, Registry};
 use crate::ipc::publish::{self, JsonSink, PublishCounters};
 use crate::ipc::{IpcError, UnitMotionEvent, ports};
 use crate::online::StageFactory;
@@ -40,7 +40,7 @@ use crate::online::StageFactory;
 use checkpoint::Checkpoints;
 use stats::{LatencyHooks, log_stats, snapshot, write_stats_file};
 pub use stats::{Stats, StreamStats};
-use worker::{Works, worker_loop};
+use worker::{DaemonStream, StreamWork, worker_loop};
 
 /// Runs the daemon on this thread until SIGINT/SIGTERM; `on_ready` runs once frames can be
 /// received and events published. Returns the final counters.
@@ -60,21 +60,19 @@ pub fn run(
         ingest: Arc::default(),
         event: Arc::default(),
     });
-    let (job_tx, job_rx) = crossbeam_channel::unbounded::<Arc<Stream>>();
-    let works: Works = Arc::default();
+    let (job_tx, job_rx) = crossbeam_channel::unbounded::<Arc<DaemonStream>>();
     let n_workers = worker_count(d.workers);
     let checkpoints = open_checkpoints(config)?;
     let workers = spawn_workers(
         n_workers,
         &job_rx,
-        &works,
         &factory,
         &event_tx,
         &checkpoints,
         latency.as_ref(),
     )?;
     drop(job_rx);
-    let registry = Registry::default();
+    let registry: Registry<StreamWork> = Registry::default();
     let mut ingest = Ingest::new(d.max_streams, d.ring_frames, registry.clone(), job_tx);
     if let Some(l) = &latency {
         ingest = ingest.with_latency(l.ingest.clone());
@@ -121,14 +119,7 @@ pub fn run(
     );
     // Whatever ended ingest, shut the rest down in order so queued work is not lost.
     drop(ingest);
-    shut_down(
-        workers,
-        &works,
-        &registry,
-        event_tx,
-        &checkpoints,
-        publisher,
-    );
+    shut_down(workers, &registry, event_tx, &checkpoints, publisher);
     let stats = counters(true);
     if let Some(path) = &stats_path {
         write_stats_file(path, &stats)?;
@@ -192,8 +183,7 @@ fn open_checkpoints(config: &Config) -> crate::Result<Checkpoints> {
 /// sending their events to `event_tx` ([`worker_loop`]).
 fn spawn_workers(
     n_workers: usize,
-    job_rx: &crossbeam_channel::Receiver<Arc<Stream>>,
-    works: &Works,
+    job_rx: &crossbeam_channel::Receiver<Arc<DaemonStream>>,
     factory: &StageFactory,
     event_tx: &crossbeam_channel::Sender<UnitMotionEvent>,
     checkpoints: &Checkpoints,
@@ -201,9 +191,8 @@ fn spawn_workers(
 ) -> crate::Result<Vec<std::thread::JoinHandle<()>>> {
     Ok((0..n_workers)
         .map(|i| {
-            let (jobs, works, factory, events, checkpoints) = (
+            let (jobs, factory, events, checkpoints) = (
                 job_rx.clone(),
-                works.clone(),
                 factory.clone(),
                 event_tx.clone(),
                 checkpoints.clone(),
@@ -211,9 +200,7 @@ fn spawn_workers(
             let event_latency = latency.map(|l| l.event.clone());
             std::thread::Builder::new()
                 .name(format!("worker-{i}"))
-                .spawn(move || {
-                    worker_loop(jobs, works, factory, checkpoints, events, event_latency)
-                })
+                .spawn(move || worker_loop(jobs, factory, checkpoints, events, event_latency))
                 .map_err(|e| IpcError::iceoryx("spawn a worker thread", e))
         })
         .collect::<Result<_, _>>()?)
@@ -224,8 +211,7 @@ fn spawn_workers(
 /// the event channel closes and the `publisher` sends what is queued. Failures are logged.
 fn shut_down(
     workers: Vec<std::thread::JoinHandle<()>>,
-    works: &Works,
-    registry: &Registry,
+    registry: &Registry<StreamWork>,
     event_tx: crossbeam_channel::Sender<UnitMotionEvent>,
     checkpoints: &Checkpoints,
     publisher: std::thread::JoinHandle<Result<(), IpcError>>,
@@ -235,7 +221,7 @@ fn shut_down(
             tracing::error!("a worker thread panicked");
         }
     }
-    worker::finish_streams(works, registry, &event_tx, checkpoints);
+    worker::finish_streams(registry, &event_tx, checkpoints);
     drop(event_tx);
     match publisher.join() {
         Ok(Ok(())) => {}

@@ -74,9 +74,9 @@ fn rejected_map(c: &StreamCounters) -> BTreeMap<String, u64> {
         .collect()
 }
 
-pub(super) fn snapshot(
+pub(super) fn snapshot<W>(
     started: Instant,
-    registry: &Registry,
+    registry: &Registry<W>,
     orphan: &StreamCounters,
     publish: &PublishCounters,
     latency: Option<&LatencyHooks>,

@@ -1,7 +1,6 @@
 //! The worker pool's side of a stream: its stage, event numbering, checkpoint timing and the
 //! drain loop that feeds the ring's frames through the stage.
 
-use std::collections::BTreeMap;
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
@@ -28,30 +27,28 @@ pub(super) struct StreamWork {
     errors_logged: u64,
 }
 
-pub(super) type Works = Arc<Mutex<BTreeMap<u32, Arc<Mutex<StreamWork>>>>>;
-
 pub(super) fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|p| p.into_inner())
 }
 
-fn work_of(works: &Works, id: u32) -> Arc<Mutex<StreamWork>> {
-    lock(works)
-        .entry(id)
-        .or_insert_with(|| {
-            Arc::new(Mutex::new(StreamWork {
-                stage: None,
-                next_event: 0,
-                checkpointed: Instant::now(),
-                batch: Vec::with_capacity(BATCH_FRAMES),
-                occurrences: Vec::new(),
-                errors_logged: 0,
-            }))
-        })
-        .clone()
+impl Default for StreamWork {
+    fn default() -> Self {
+        Self {
+            stage: None,
+            next_event: 0,
+            checkpointed: Instant::now(),
+            batch: Vec::with_capacity(BATCH_FRAMES),
+            occurrences: Vec::new(),
+            errors_logged: 0,
+        }
+    }
 }
 
+/// A stream as the daemon holds it: the ingest side's and this worker side's state together.
+pub(super) type DaemonStream = Stream<StreamWork>;
+
 impl StreamWork {
-    fn model_error(&mut self, stream: &Stream, e: &crate::Error) {
+    fn model_error(&mut self, stream: &DaemonStream, e: &crate::Error) {
         stream.counters.model_errors.fetch_add(1, Ordering::Relaxed);
         // The first error and then every 1000th, so a broken stream cannot flood the log.
         if self.errors_logged.is_multiple_of(1000) {
@@ -60,7 +57,7 @@ impl StreamWork {
         self.errors_logged += 1;
     }
 
-    fn emit(&mut self, stream: &Stream, events: &Sender<UnitMotionEvent>) {
+    fn emit(&mut self, stream: &DaemonStream, events: &Sender<UnitMotionEvent>) {
         for occ in self.occurrences.drain(..) {
             match UnitMotionEvent::new(&occ, self.next_event, 0) {
                 Ok(ev) => {
@@ -87,7 +84,7 @@ impl StreamWork {
     /// hand-over to the publisher.
     fn drain(
         &mut self,
-        stream: &Stream,
+        stream: &DaemonStream,
         factory: &StageFactory,
         checkpoints: &Checkpoints,
         events: &Sender<UnitMotionEvent>,
@@ -135,7 +132,7 @@ impl StreamWork {
     /// numbering continues too), otherwise new.
     fn create_stage(
         &mut self,
-        stream: &Stream,
+        stream: &DaemonStream,
         n_values: usize,
         factory: &StageFactory,
         checkpoints: &Checkpoints,
@@ -171,16 +168,14 @@ impl StreamWork {
 }
 
 pub(super) fn worker_loop(
-    jobs: Receiver<Arc<Stream>>,
-    works: Works,
+    jobs: Receiver<Arc<DaemonStream>>,
     factory: StageFactory,
     checkpoints: Checkpoints,
     events: Sender<UnitMotionEvent>,
     event_latency: Option<Arc<SharedLatency>>,
 ) {
     for stream in jobs.iter() {
-        let work = work_of(&works, stream.id);
-        let mut work = lock(&work);
+        let mut work = lock(&stream.work);
         loop {
             work.drain(
                 &stream,
@@ -199,18 +194,13 @@ pub(super) fn worker_loop(
 /// At shutdown, after the workers stopped: finishes every stream's stage (the occurrences it can
 /// still settle go to the publisher), records its counters and writes its checkpoint.
 pub(super) fn finish_streams(
-    works: &Works,
-    registry: &Registry,
+    registry: &Registry<StreamWork>,
     events: &Sender<UnitMotionEvent>,
     checkpoints: &Checkpoints,
 ) {
-    let works: Vec<(u32, Arc<Mutex<StreamWork>>)> =
-        lock(works).iter().map(|(k, v)| (*k, v.clone())).collect();
-    for (id, work) in works {
-        let stream = lock(registry).get(&id).cloned();
-        let (Some(stream), mut guard) = (stream, lock(&work)) else {
-            continue;
-        };
+    let streams: Vec<Arc<DaemonStream>> = lock(registry).values().cloned().collect();
+    for stream in streams {
+        let mut guard = lock(&stream.work);
         let work = &mut *guard;
         if let Some(stage) = work.stage.as_mut() {
             if let Err(e) = stage.finish(&mut work.occurrences) {
@@ -219,7 +209,7 @@ pub(super) fn finish_streams(
             work.emit(&stream, events);
             work.record_stats(&stream.counters);
             if checkpoints.dir.is_some() {
-                work.checkpoint(id, checkpoints);
+                work.checkpoint(stream.id, checkpoints);
             }
         }
     }

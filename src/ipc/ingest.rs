@@ -138,17 +138,27 @@ impl StreamCounters {
     }
 }
 
-/// One stream as shared between the ingest thread and the model worker that owns it.
-pub struct Stream {
+/// Everything the daemon keeps of one stream, in one place, shared between the ingest thread
+/// and the model worker that drains it: what its frames must match (set by its first frame; the
+/// ingest thread's), its ring, whether a worker has it scheduled, its counters, and the worker's
+/// state `W` (the daemon's stage and event numbering; only the worker that drains the stream
+/// locks it).
+pub struct Stream<W = ()> {
     /// The stream id.
     pub id: u32,
+    /// Values per frame (its first frame's).
+    pub n_values: usize,
+    /// The lowest sequence number accepted next: the last accepted + 1 (0 before the first).
+    next_sequence: AtomicU64,
     ring: Mutex<HeapRb<RingFrame>>,
     scheduled: AtomicBool,
     /// Its counters.
     pub counters: StreamCounters,
+    /// The worker's state.
+    pub work: Mutex<W>,
 }
 
-impl std::fmt::Debug for Stream {
+impl<W> std::fmt::Debug for Stream<W> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Stream")
             .field("id", &self.id)
@@ -157,16 +167,21 @@ impl std::fmt::Debug for Stream {
     }
 }
 
-impl Stream {
-    fn new(id: u32, ring_frames: usize) -> Self {
+impl<W: Default> Stream<W> {
+    fn new(id: u32, n_values: usize, ring_frames: usize) -> Self {
         Self {
             id,
+            n_values,
+            next_sequence: AtomicU64::new(0),
             ring: Mutex::new(HeapRb::new(ring_frames)),
             scheduled: AtomicBool::new(false),
             counters: StreamCounters::default(),
+            work: Mutex::new(W::default()),
         }
     }
+}
 
+impl<W> Stream<W> {
     fn ring(&self) -> MutexGuard<'_, HeapRb<RingFrame>> {
         // A panic while holding the lock leaves the ring itself consistent; keep serving.
         self.ring.lock().unwrap_or_else(|p| p.into_inner())
@@ -201,42 +216,33 @@ impl Stream {
     }
 }
 
-/// All streams, shared with the stats logger (only the ingest thread inserts).
-pub type Registry = Arc<Mutex<BTreeMap<u32, Arc<Stream>>>>;
-
-/// Per-stream validation state, owned by the ingest thread.
-#[derive(Debug)]
-struct Expect {
-    n_values: usize,
-    last_sequence: Option<FrameIndex>,
-    stream: Arc<Stream>,
-}
+/// All streams by id: the one map of the daemon's per-stream state, shared with the workers'
+/// shutdown and the stats logger (only the ingest thread inserts).
+pub type Registry<W = ()> = Arc<Mutex<BTreeMap<u32, Arc<Stream<W>>>>>;
 
 /// The ingest state: validation, rings, scheduling of the stream's worker.
-pub struct Ingest {
+pub struct Ingest<W = ()> {
     max_streams: usize,
     ring_frames: usize,
-    streams: BTreeMap<u32, Expect>,
-    registry: Registry,
-    work: Sender<Arc<Stream>>,
+    registry: Registry<W>,
+    work: Sender<Arc<Stream<W>>>,
     /// Rejections of frames that belong to no served stream (too many streams, malformed).
     pub orphan: Arc<StreamCounters>,
     warned: [bool; 5],
     latency: Option<Arc<crate::latency::SharedLatency>>,
 }
 
-impl Ingest {
+impl<W: Default> Ingest<W> {
     /// Empty state; scheduled streams are sent on `work`.
     pub fn new(
         max_streams: usize,
         ring_frames: usize,
-        registry: Registry,
-        work: Sender<Arc<Stream>>,
+        registry: Registry<W>,
+        work: Sender<Arc<Stream<W>>>,
     ) -> Self {
         Self {
             max_streams,
             ring_frames,
-            streams: BTreeMap::new(),
             registry,
             work,
             orphan: Arc::new(StreamCounters::default()),
@@ -269,13 +275,19 @@ impl Ingest {
         }
     }
 
+    /// The stream `id`, if it is served.
+    fn stream(&self, id: u32) -> Option<Arc<Stream<W>>> {
+        let streams = self.registry.lock().unwrap_or_else(|p| p.into_inner());
+        streams.get(&id).cloned()
+    }
+
     /// Validates one received frame and queues it for its stream's worker; `Err` names why it
     /// was rejected (already counted and, once per interval, logged).
     pub fn accept(&mut self, frame: &Frame) -> Result<(), RejectReason> {
         let (id, seq) = (frame.stream_id(), frame.sequence());
+        let known = self.stream(id);
         if let Err(e) = frame.check() {
-            let counters = self.streams.get(&id).map(|x| x.stream.clone());
-            match counters {
+            match known {
                 Some(s) => {
                     s.counters.received.fetch_add(1, Ordering::Relaxed);
                     s.counters.reject(RejectReason::Malformed);
@@ -285,47 +297,39 @@ impl Ingest {
             self.warn(RejectReason::Malformed, id, seq, &e.to_string());
             return Err(RejectReason::Malformed);
         }
-        if !self.streams.contains_key(&id) {
-            if self.streams.len() >= self.max_streams {
-                self.orphan.reject(RejectReason::TooManyStreams);
-                let detail = format!("already serving daemon.max_streams = {}", self.max_streams);
-                self.warn(RejectReason::TooManyStreams, id, seq, &detail);
-                return Err(RejectReason::TooManyStreams);
+        let stream = match known {
+            Some(s) => s,
+            None => {
+                let mut streams = self.registry.lock().unwrap_or_else(|p| p.into_inner());
+                if streams.len() >= self.max_streams {
+                    drop(streams);
+                    self.orphan.reject(RejectReason::TooManyStreams);
+                    let detail =
+                        format!("already serving daemon.max_streams = {}", self.max_streams);
+                    self.warn(RejectReason::TooManyStreams, id, seq, &detail);
+                    return Err(RejectReason::TooManyStreams);
+                }
+                let stream = Arc::new(Stream::new(id, frame.n_values(), self.ring_frames));
+                streams.insert(id, stream.clone());
+                tracing::info!(stream = id, n_values = frame.n_values(), "new stream");
+                stream
             }
-            let stream = Arc::new(Stream::new(id, self.ring_frames));
-            self.registry
-                .lock()
-                .unwrap_or_else(|p| p.into_inner())
-                .insert(id, stream.clone());
-            tracing::info!(stream = id, n_values = frame.n_values(), "new stream");
-            self.streams.insert(
-                id,
-                Expect {
-                    n_values: frame.n_values(),
-                    last_sequence: None,
-                    stream,
-                },
-            );
-        }
-        let expect = self.streams.get_mut(&id).expect("inserted above");
-        let stream = expect.stream.clone();
+        };
         stream.counters.received.fetch_add(1, Ordering::Relaxed);
-        let rejection = if frame.n_values() != expect.n_values {
+        let next = stream.next_sequence.load(Ordering::Relaxed);
+        let rejection = if frame.n_values() != stream.n_values {
             Some((
                 RejectReason::Width,
                 format!(
                     "{} values, the stream has {}",
                     frame.n_values(),
-                    expect.n_values
+                    stream.n_values
                 ),
             ))
-        } else if expect.last_sequence.is_some_and(|last| seq <= last) {
+        } else if next > 0 && seq < next {
             Some((
                 RejectReason::Backwards,
-                format!(
-                    "sequence {seq} after {}",
-                    expect.last_sequence.unwrap_or_default()
-                ),
+                format!("sequence {seq} after {}", next - 1),
             ))
         } else {
             frame.values().iter().position(|v| !v.is_finite()).map(|i| {
@@ -340,7 +344,10 @@ impl Ingest {
             self.warn(reason, id, seq, &detail);
             return Err(reason);
         }
-        expect.last_sequence = Some(seq);
+        // Only this thread writes it; the worker never reads it.
+        stream
+            .next_sequence
+            .store(seq.saturating_add(1), Ordering::Relaxed);
         stream.counters.accepted.fetch_add(1, Ordering::Relaxed);
         if stream
             .ring()
@@ -363,13 +370,13 @@ impl Ingest {
 /// Runs the ingest loop on this thread until SIGINT/SIGTERM: sleeps in a WaitSet on the frames
 /// listener and a `tick` interval, drains the subscriber into `ingest` on each wake-up, and calls
 /// `on_tick` every `tick`. `on_ready` runs once the ports exist (before any wait).
-pub fn run(
+pub fn run<W: Default>(
     node: &Node<Svc>,
     service: &str,
-    ingest: &mut Ingest,
+    ingest: &mut Ingest<W>,
     tick: Duration,
     on_ready: impl FnOnce(),
-    mut on_tick: impl FnMut(&mut Ingest),
+    mut on_tick: impl FnMut(&mut Ingest<W>),
 ) -> Result<(), IpcError> {
     let subscriber = ports::frames_service(node, service)?
         .subscriber_builder()
@@ -390,7 +397,7 @@ pub fn run(
         .attach_interval(tick)
         .map_err(|e| IpcError::iceoryx("attach stats interval", e))?;
     let mut failure = None;
-    let drain = |ingest: &mut Ingest| -> Result<(), IpcError> {
+    let drain = |ingest: &mut Ingest<W>| -> Result<(), IpcError> {
         while let Some(sample) = subscriber
             .receive()
             .map_err(|e| IpcError::iceoryx("receive frames", e))?
@@ -496,6 +503,23 @@ mod tests {
         let seqs: Vec<FrameIndex> = out.iter().map(|f| f.sequence).collect();
         assert_eq!(seqs, [0, 5, 6]);
         assert_eq!(out[2].values(), &[3.0, 4.0]);
+    }
+
+    #[test]
+    fn a_stream_is_one_registry_entry_shared_with_its_worker() {
+        // The worker receives the registry's own entry (counters, ring and its work state in
+        // one place), and a stream's width is its first frame's.
+        let (tx, rx) = crossbeam_channel::unbounded();
+        let registry: Registry<Vec<u32>> = Registry::default();
+        let mut ing = Ingest::new(4, 16, registry.clone(), tx);
+        assert_eq!(ing.accept(&frame(3, 0, &[1.0])), Ok(()));
+        assert_eq!(ing.accept(&frame(5, 0, &[1.0, 2.0])), Ok(()));
+        let (a, b) = (rx.try_recv().unwrap(), rx.try_recv().unwrap());
+        let streams = registry.lock().unwrap();
+        assert!(Arc::ptr_eq(&a, &streams[&3]) && Arc::ptr_eq(&b, &streams[&5]));
+        assert_eq!((a.n_values, b.n_values), (1, 2));
+        a.work.lock().unwrap().push(7);
+        assert_eq!(*streams[&3].work.lock().unwrap(), [7]);
     }
 
     #[test]
