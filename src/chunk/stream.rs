@@ -847,35 +847,8 @@ mod tests {
     /// A stream of letters: words of a small lexicon (each letter held 20-27 frames) between
     /// random filler letters, so the lexicon's words recur with stable durations.
     fn letters(seed: u64, n_words: usize) -> Vec<Letter> {
-        let mut rng = seeded(seed);
         let lexicon: [&[u32]; 3] = [&[1, 2, 3], &[4, 5, 6, 7], &[8, 9]];
-        let mut out: Vec<Letter> = Vec::new();
-        let mut t = 0;
-        // `n` is drawn as a usize (its draws are the pinned input).
-        let mut push = |out: &mut Vec<Letter>, symbol: u32, n: usize| {
-            if out.last().map(|l| l.symbol) == Some(symbol) {
-                return;
-            }
-            let n = frame_index(n);
-            out.push(Letter {
-                symbol,
-                start_frame: t,
-                end_frame: t + n,
-            });
-            t += n;
-        };
-        for _ in 0..n_words {
-            let w = lexicon[rng.random_range(0..lexicon.len())];
-            for &a in w {
-                let n = rng.random_range(20..28);
-                push(&mut out, a, n);
-            }
-            if rng.random_bool(0.3) {
-                let f = rng.random_range(10..14);
-                push(&mut out, f, 15);
-            }
-        }
-        out
+        words_then_filler(&lexicon, |rng| rng.random_range(10..14), n_words, seed, 0)
     }
 
     fn run(seed: u64, input: &[Letter], every: usize) -> (Vec<Occurrence>, StreamChunker) {
@@ -931,6 +904,20 @@ mod tests {
         seed: u64,
         t0: FrameIndex,
     ) -> Vec<Letter> {
+        let filler = |rng: &mut crate::rng::SeedRng| fillers[rng.random_range(0..2)];
+        words_then_filler(lexicon, filler, n_words, seed, t0)
+    }
+
+    /// Words of `lexicon` (letters of 20-27 frames, `n` drawn as a usize: its draws are the
+    /// pinned input), each followed with probability 0.3 by a 15-frame letter `filler` draws,
+    /// starting at frame `t0`; a letter repeating the one before it is left out.
+    fn words_then_filler(
+        lexicon: &[&[u32]],
+        filler: impl Fn(&mut crate::rng::SeedRng) -> u32,
+        n_words: usize,
+        seed: u64,
+        t0: FrameIndex,
+    ) -> Vec<Letter> {
         let mut rng = seeded(seed);
         let (mut out, mut t) = (Vec::<Letter>::new(), t0);
         let mut push = |out: &mut Vec<Letter>, symbol: u32, n: usize| {
@@ -950,7 +937,8 @@ mod tests {
                 push(&mut out, a, n);
             }
             if rng.random_bool(0.3) {
-                push(&mut out, fillers[rng.random_range(0..2)], 15);
+                let f = filler(&mut rng);
+                push(&mut out, f, 15);
             }
         }
         out

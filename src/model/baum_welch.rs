@@ -325,12 +325,9 @@ impl MlHmm {
             self.table.set_state(k, &g);
             self.states[k] = g;
         }
-        let states_used = self.stats.iter().filter(|s| s.n >= 1.0).count();
-        let states_used_1pct = self
-            .stats
-            .iter()
-            .filter(|s| s.n >= 0.01 * total as f64)
-            .count();
+        // Soft counts: a state is used with at least one expected frame.
+        let (states_used, states_used_1pct) =
+            SweepTrace::occupancy(&self.stats, total, |n| n >= 1.0);
         Ok(SweepTrace {
             ln_lik,
             ln_joint: ln_lik,
@@ -469,20 +466,7 @@ mod tests {
 
     #[test]
     fn forward_backward_likelihood_matches_enumeration() {
-        let states = vec![
-            Gaussian::new(
-                DVector::from_vec(vec![0.0]),
-                DMatrix::from_element(1, 1, 1.0),
-                0,
-            )
-            .unwrap(),
-            Gaussian::new(
-                DVector::from_vec(vec![1.5]),
-                DMatrix::from_element(1, 1, 0.5),
-                1,
-            )
-            .unwrap(),
-        ];
+        let states = Gaussian::scalars(&[(0.0, 1.0), (1.5, 0.5)]);
         let pi = [0.8, 0.2, 0.3, 0.7];
         let pi0 = [0.6, 0.4];
         let data = [0.1, 1.2, 1.9, -0.4, 0.8];
@@ -509,20 +493,7 @@ mod tests {
     fn one_em_step_equals_the_m_step_of_exact_posteriors() {
         // K = 2, T = 6, 1-D: γ and ξ by enumerating all 2^6 paths, then the M-step by hand.
         let eps = 0.01;
-        let states = vec![
-            Gaussian::new(
-                DVector::from_vec(vec![0.0]),
-                DMatrix::from_element(1, 1, 1.0),
-                0,
-            )
-            .unwrap(),
-            Gaussian::new(
-                DVector::from_vec(vec![1.5]),
-                DMatrix::from_element(1, 1, 0.5),
-                1,
-            )
-            .unwrap(),
-        ];
+        let states = Gaussian::scalars(&[(0.0, 1.0), (1.5, 0.5)]);
         let (pi, pi0) = ([0.8f64, 0.2, 0.3, 0.7], [0.6f64, 0.4]);
         let data = [0.1, 1.2, 1.9, -0.4, 0.8, 2.2];
         let n = data.len();

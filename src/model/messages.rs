@@ -595,26 +595,7 @@ mod tests {
 
     /// A tiny HMM: exact posterior over every z by enumeration vs forward-sampled frequencies.
     fn tiny() -> (Vec<Gaussian>, Vec<f64>, Vec<f64>, Vec<f64>) {
-        let states = vec![
-            Gaussian::new(
-                DVector::from_vec(vec![0.0]),
-                DMatrix::from_element(1, 1, 1.0),
-                0,
-            )
-            .unwrap(),
-            Gaussian::new(
-                DVector::from_vec(vec![1.5]),
-                DMatrix::from_element(1, 1, 0.5),
-                1,
-            )
-            .unwrap(),
-            Gaussian::new(
-                DVector::from_vec(vec![-1.0]),
-                DMatrix::from_element(1, 1, 2.0),
-                2,
-            )
-            .unwrap(),
-        ];
+        let states = Gaussian::scalars(&[(0.0, 1.0), (1.5, 0.5), (-1.0, 2.0)]);
         let pi = vec![0.7, 0.2, 0.1, 0.15, 0.8, 0.05, 0.3, 0.3, 0.4];
         let pi0 = vec![0.5, 0.3, 0.2];
         let data = vec![0.1, 1.2, 1.9, -0.4, -1.5, 0.8];

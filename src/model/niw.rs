@@ -294,6 +294,22 @@ pub struct Gaussian {
 }
 
 impl Gaussian {
+    /// One-dimensional states from (mean, variance) pairs, state k the k-th (tests' fixtures).
+    #[cfg(test)]
+    pub(crate) fn scalars(params: &[(f64, f64)]) -> Vec<Self> {
+        params
+            .iter()
+            .enumerate()
+            .map(|(k, &(mean, var))| {
+                let (mean, cov) = (
+                    DVector::from_vec(vec![mean]),
+                    DMatrix::from_element(1, 1, var),
+                );
+                Self::new(mean, cov, k).expect("a positive variance")
+            })
+            .collect()
+    }
+
     /// Builds the state and its cache; `state` names it in the error.
     pub fn new(mean: DVector<f64>, cov: DMatrix<f64>, state: usize) -> Result<Self, ModelError> {
         let chol = Cholesky::new(cov.clone())

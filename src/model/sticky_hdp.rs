@@ -67,6 +67,20 @@ pub struct SweepTrace {
     pub seconds: f64,
 }
 
+impl SweepTrace {
+    /// The states whose frame count is `used`, and those holding at least 1% of the `total`
+    /// frames (the trace's `states_used` and `states_used_1pct`).
+    pub(crate) fn occupancy(
+        stats: &[SuffStats],
+        total: usize,
+        used: impl Fn(f64) -> bool,
+    ) -> (usize, usize) {
+        let used = stats.iter().filter(|s| used(s.n)).count();
+        let big = stats.iter().filter(|s| s.n >= 0.01 * total as f64).count();
+        (used, big)
+    }
+}
+
 /// The model: parameters (β, π, π₀, θ), hyperparameters and the sweep's buffers.
 #[derive(Debug, Clone)]
 pub struct StickyHdpHmm {
@@ -506,12 +520,8 @@ impl StickyHdpHmm {
         }
 
         let ln_joint = self.ln_joint();
-        let states_used = self.stats.iter().filter(|s| s.n > 0.0).count();
-        let states_used_1pct = self
-            .stats
-            .iter()
-            .filter(|s| s.n >= 0.01 * total as f64)
-            .count();
+        let (states_used, states_used_1pct) =
+            SweepTrace::occupancy(&self.stats, total, |n| n > 0.0);
         Ok(SweepTrace {
             ln_lik,
             ln_joint,

@@ -621,29 +621,22 @@ mod tests {
         let p = dir.path().join("p.txt");
         std::fs::write(&g, "ab c de\nxy\n").unwrap();
         std::fs::write(&p, "ab cde\nx y\n").unwrap();
-        let s = evaluate_words(&g, &p, TextFormat::Chars).unwrap();
+        // (correct, predicted, gold) of the boundaries and of the tokens.
+        let counts = |format| {
+            let s = evaluate_words(&g, &p, format).unwrap();
+            let (b, t) = (&s.boundary, &s.token);
+            (
+                (b.correct, b.predicted, b.gold),
+                (t.correct, t.predicted, t.gold),
+                s.documents,
+            )
+        };
         // Boundaries: gold {2, 3} and {}, predicted {2} and {1}: 1 of 2 predicted, 1 of 2 gold.
-        assert_eq!(
-            (s.boundary.correct, s.boundary.predicted, s.boundary.gold),
-            (1, 2, 2)
-        );
         // Tokens: gold (0,2),(2,3),(3,5),(0,2); predicted (0,2),(2,5),(0,1),(1,2).
-        assert_eq!(
-            (s.token.correct, s.token.predicted, s.token.gold),
-            (1, 4, 4)
-        );
-        assert_eq!(s.documents, 2);
+        assert_eq!(counts(TextFormat::Chars), ((1, 2, 2), (1, 4, 4), 2));
         std::fs::write(&g, "10 7 | 14\n3\n").unwrap();
         std::fs::write(&p, "10 | 7 14\n3\n").unwrap();
-        let s = evaluate_words(&g, &p, TextFormat::Tokens).unwrap();
-        assert_eq!(
-            (s.boundary.correct, s.boundary.predicted, s.boundary.gold),
-            (0, 1, 1)
-        );
-        assert_eq!(
-            (s.token.correct, s.token.predicted, s.token.gold),
-            (1, 3, 3)
-        );
+        assert_eq!(counts(TextFormat::Tokens), ((0, 1, 1), (1, 3, 3), 2));
         std::fs::write(&p, "10 | 7 15\n3\n").unwrap();
         let err = evaluate_words(&g, &p, TextFormat::Tokens)
             .unwrap_err()

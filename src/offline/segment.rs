@@ -144,15 +144,20 @@ pub fn segment(
     let seqs: Vec<&[f64]> = reduced.iter().map(Vec::as_slice).collect();
     let mut rng = seeded(config.sampler.seed);
     let kind = config.baseline.model;
+    let input = FitInput {
+        config,
+        reduction: &reduction,
+        seqs: &seqs,
+    };
     let Fit {
         trace,
         best_sweep,
         labels,
         snapshot,
     } = if let ModelKind::MlHmm = kind {
-        fit_ml_hmm(config, &reduction, &seqs, &mut rng, &mut on_sweep)?
+        fit_ml_hmm(&input, &mut rng, &mut on_sweep)?
     } else {
-        fit_sampler(config, &reduction, &seqs, &mut rng, &mut on_sweep)?
+        fit_sampler(&input, &mut rng, &mut on_sweep)?
     };
     let frame_rate_hz = recordings
         .first()
@@ -183,6 +188,22 @@ pub fn segment(
     })
 }
 
+/// What a fit runs on: the config, the reduction and the reduced recordings.
+#[derive(Clone, Copy)]
+struct FitInput<'a> {
+    config: &'a Config,
+    reduction: &'a Projection,
+    seqs: &'a [&'a [f64]],
+}
+
+impl FitInput<'_> {
+    /// Empty labels (one sequence per recording) and an empty trace, for `sampler.sweeps`.
+    fn empty_results(&self) -> (Vec<Vec<u32>>, Vec<TraceRow>) {
+        let labels = vec![Vec::new(); self.seqs.len()];
+        (labels, Vec::with_capacity(self.config.sampler.sweeps))
+    }
+}
+
 /// What fitting a model to the reduced recordings leaves: the trace of every sweep, and the
 /// reported sample (its sweep, labels and model).
 struct Fit {
@@ -199,17 +220,15 @@ struct Fit {
 /// Fits the ML-HMM by Baum-Welch from k-means (`sampler.sweeps` iterations, at least one):
 /// the reported parameters are the last iteration's, labels their Viterbi path.
 fn fit_ml_hmm(
-    config: &Config,
-    reduction: &Projection,
-    seqs: &[&[f64]],
+    fit: &FitInput<'_>,
     rng: &mut SeedRng,
     on_sweep: &mut impl FnMut(usize, &SweepTrace),
 ) -> crate::Result<Fit> {
-    let mut labels: Vec<Vec<u32>> = vec![Vec::new(); seqs.len()];
-    let mut trace = Vec::with_capacity(config.sampler.sweeps);
-    let n_sweeps = config.sampler.sweeps.max(1);
-    let b = &config.baseline;
-    let mut model = MlHmm::new(reduction.dims_out, b.states, b.epsilon)?;
+    let (mut labels, mut trace) = fit.empty_results();
+    let seqs = fit.seqs;
+    let n_sweeps = fit.config.sampler.sweeps.max(1);
+    let b = &fit.config.baseline;
+    let mut model = MlHmm::new(fit.reduction.dims_out, b.states, b.epsilon)?;
     model.init_kmeans(seqs, b.kmeans_iterations, b.kmeans_restarts, rng)?;
     for i in 0..n_sweeps {
         let t = model.iterate(seqs)?;
@@ -234,14 +253,16 @@ fn fit_ml_hmm(
 /// Fits the sticky HDP-HMM, or the finite Bayes-HMM, by blocked Gibbs (`sampler.sweeps`
 /// sweeps, at least one): the reported sample is the sweep with the highest log joint density.
 fn fit_sampler(
-    config: &Config,
-    reduction: &Projection,
-    seqs: &[&[f64]],
+    fit: &FitInput<'_>,
     rng: &mut SeedRng,
     on_sweep: &mut impl FnMut(usize, &SweepTrace),
 ) -> crate::Result<Fit> {
-    let mut labels: Vec<Vec<u32>> = vec![Vec::new(); seqs.len()];
-    let mut trace = Vec::with_capacity(config.sampler.sweeps);
+    let FitInput {
+        config,
+        reduction,
+        seqs,
+    } = *fit;
+    let (mut labels, mut trace) = fit.empty_results();
     let mut best: Option<(f64, usize, Vec<Vec<u32>>, ModelSnapshot)> = None;
     let n_sweeps = config.sampler.sweeps.max(1);
     let kind = config.baseline.model;

@@ -790,6 +790,15 @@ mod tests {
     use super::*;
     use crate::synth::{SynthSpec, Synthetic};
 
+    /// The seeded synthetic recording of `SynthSpec::default()` with `seed` and `n_frames`.
+    fn synthetic(seed: u64, n_frames: usize) -> Synthetic {
+        Synthetic::generate(&SynthSpec {
+            seed,
+            n_frames,
+            ..SynthSpec::default()
+        })
+    }
+
     /// Feeds rows `rows` of `rec` to `model` as a daemon worker would; the occurrences reported.
     fn feed(
         model: &mut StreamModel,
@@ -848,11 +857,7 @@ mod tests {
         // The batch pipeline fits the first half of a recording; a stream started from its model
         // file gets the second half and reports from its first seconds (no fit_frames wait),
         // almost only under the batch keyword ids, and finds the planted units.
-        let s = Synthetic::generate(&SynthSpec {
-            seed: 5,
-            n_frames: 9600,
-            ..SynthSpec::default()
-        });
+        let s = synthetic(5, 9600);
         let config = Config::default();
         let half = crate::frame::Recording {
             values: s.recording.values[..4800 * s.recording.n_dims].to_vec(),
@@ -906,11 +911,7 @@ mod tests {
     #[test]
     fn a_stream_shorter_than_fit_frames_is_modelled_when_it_ends() {
         // 900 frames < fit_frames = 1200: nothing while it plays, then one batch at its end.
-        let s = Synthetic::generate(&SynthSpec {
-            seed: 3,
-            n_frames: 900,
-            ..SynthSpec::default()
-        });
+        let s = synthetic(3, 900);
         let config = Arc::new(Config::default());
         assert!(config.window_frames().fit > 900);
         let run = run_recording(config, 0, &s.recording).unwrap();

@@ -221,10 +221,7 @@ fn chart_axes(s: &mut String, plot: &PlotArea, x_label: &str) {
         right,
         top,
         bottom,
-        x0,
-        x1,
-        y0,
-        y1,
+        ..
     } = *plot;
     let _ = write!(
         s,
@@ -232,7 +229,7 @@ fn chart_axes(s: &mut String, plot: &PlotArea, x_label: &str) {
         pw = w - left - right,
         ph = h - top - bottom
     );
-    let yt = ticks(y0, y1, 5);
+    let yt = ticks(plot.y0, plot.y1, 5);
     for (&t, label) in yt.iter().zip(tick_labels(&yt)) {
         let y = plot.py(t);
         let _ = write!(
@@ -244,7 +241,7 @@ fn chart_axes(s: &mut String, plot: &PlotArea, x_label: &str) {
             v = label
         );
     }
-    let xt = ticks(x0, x1, 6);
+    let xt = ticks(plot.x0, plot.x1, 6);
     for (&t, label) in xt.iter().zip(tick_labels(&xt)) {
         let x = plot.px(t);
         let _ = write!(

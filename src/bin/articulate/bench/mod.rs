@@ -222,6 +222,9 @@ fn print_table(r: &Report) {
         "rss_kib after 60 s {} / after {:.0} s {} ({:+.1} %)",
         r.rss.after_first_minute_kib, r.rss.simulated_s, r.rss.after_all_kib, r.rss.growth_pct
     );
+    if let (Some(kib), Some(pct)) = (r.rss.after_refits_kib, r.rss.growth_after_refits_pct) {
+        println!("rss_kib a minute after the last refit {kib} -> at the end ({pct:+.1} %)");
+    }
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {

@@ -466,15 +466,31 @@ pub(super) fn sweep_grid(plan: &Plan) -> anyhow::Result<Vec<SweepCell>> {
 pub(super) fn rss(node: &Node<Svc>, plan: &Plan, rec: &Recording) -> anyhow::Result<RssReport> {
     let mut config = Config::default();
     config.daemon.stats_interval = Duration::from_millis(100);
-    let (daemon, publisher) = Daemon::start(node, "rss", config)?;
     let total = (plan.rss_simulated_s * RATE_HZ) as u64;
-    let minute = (60.0 * RATE_HZ) as u64;
+    // A minute after the stream's last refit (it keeps its raw frames until then), if in range.
+    let after_refits_at = config
+        .window
+        .refit_at_s
+        .last()
+        .map(|s| ((s + 60.0) * RATE_HZ) as u64)
+        .filter(|&f| f < total);
+    let (daemon, publisher) = Daemon::start(node, "rss", config)?;
+    let marks = [Some((60.0 * RATE_HZ) as u64), after_refits_at];
+    let mut samples: [Option<u64>; 2] = [None, None];
     let mut values = vec![0f32; rec.n_dims];
-    let mut first_minute = None;
     let processed = |d: &Daemon| {
         d.stats()
             .and_then(|s| s.streams.first().map(|s| (s.processed, s.dropped)))
             .unwrap_or((0, 0))
+    };
+    // The RSS at each mark the daemon has processed, taken once.
+    let sample = |samples: &mut [Option<u64>; 2], p: u64| -> anyhow::Result<()> {
+        for (taken, mark) in samples.iter_mut().zip(marks) {
+            if taken.is_none() && mark.is_some_and(|m| p >= m) {
+                *taken = Some(report::rss_kib(daemon.pid())?);
+            }
+        }
+        Ok(())
     };
     let chunk = 1000u64;
     let mut sent = 0u64;
@@ -490,9 +506,7 @@ pub(super) fn rss(node: &Node<Svc>, plan: &Plan, rec: &Recording) -> anyhow::Res
             if dropped > 0 {
                 bail!("the RSS replay overran the daemon's ring ({dropped} frames dropped)");
             }
-            if first_minute.is_none() && p >= minute {
-                first_minute = Some(report::rss_kib(daemon.pid())?);
-            }
+            sample(&mut samples, p)?;
             if p + 2 * chunk >= sent || node.wait(Duration::from_millis(20)).is_err() {
                 break;
             }
@@ -500,20 +514,21 @@ pub(super) fn rss(node: &Node<Svc>, plan: &Plan, rec: &Recording) -> anyhow::Res
     }
     loop {
         let (p, _) = processed(&daemon);
-        if first_minute.is_none() && p >= minute {
-            first_minute = Some(report::rss_kib(daemon.pid())?);
-        }
+        sample(&mut samples, p)?;
         if p >= total || node.wait(Duration::from_millis(20)).is_err() {
             break;
         }
     }
     let after_all = report::rss_kib(daemon.pid())?;
     daemon.stop()?;
-    let first = first_minute.context("the daemon never processed a minute of frames")?;
+    let first = samples[0].context("the daemon never processed a minute of frames")?;
+    let after_refits = samples[1];
     Ok(RssReport {
         simulated_s: plan.rss_simulated_s,
         after_first_minute_kib: first,
         after_all_kib: after_all,
         growth_pct: (after_all as f64 / first as f64 - 1.0) * 100.0,
+        after_refits_kib: after_refits,
+        growth_after_refits_pct: after_refits.map(|r| (after_all as f64 / r as f64 - 1.0) * 100.0),
     })
 }

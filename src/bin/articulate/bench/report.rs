@@ -45,8 +45,17 @@ pub struct RssReport {
     pub after_first_minute_kib: u64,
     /// RSS at the end, KiB.
     pub after_all_kib: u64,
-    /// `after_all / after_first_minute - 1`, percent.
+    /// `after_all / after_first_minute - 1`, percent (includes the stream's refits: its raw
+    /// frames and the batch fits' working set until its last, `window.refit_at_s`).
     pub growth_pct: f64,
+    /// RSS a simulated minute after the stream's last refit, KiB (none when the replay is
+    /// shorter).
+    #[serde(default)]
+    pub after_refits_kib: Option<u64>,
+    /// `after_all / after_refits - 1`, percent: the growth with the stream's age once it no
+    /// longer refits.
+    #[serde(default)]
+    pub growth_after_refits_pct: Option<f64>,
 }
 
 /// The report of one `articulate bench` run (the `--json` output).
