@@ -6,7 +6,7 @@
 //!     --crossbeam channel--> publisher thread --> iceoryx2 events (+ JSON Lines sink)
 //! ```
 //! A worker owns a stream while it drains that stream's ring (a stream is never processed by
-//! two workers at once; see [`Stream::reschedule_after_drain`]), so with more streams than
+//! two workers at once; see [`crate::ipc::ingest::Stream::reschedule_after_drain`]), so with more streams than
 //! workers the streams share the pool. What a worker does with a frame is a [`Stage`](crate::online::Stage): the
 //! streaming model (reduce -> window -> sweeps -> settle -> chunk -> keywords) made by a
 //! [`StageFactory`] for each new stream.
