@@ -148,8 +148,10 @@ pub struct Stream<W = ()> {
     pub id: u32,
     /// Values per frame (its first frame's).
     pub n_values: usize,
-    /// The lowest sequence number accepted next: the last accepted + 1 (0 before the first).
-    next_sequence: AtomicU64,
+    /// The last accepted sequence number (the ingest thread's; meaningless until `any_accepted`).
+    last_sequence: AtomicU64,
+    /// Whether a frame was accepted yet.
+    any_accepted: AtomicBool,
     ring: Mutex<HeapRb<RingFrame>>,
     scheduled: AtomicBool,
     /// Its counters.
@@ -172,7 +174,8 @@ impl<W: Default> Stream<W> {
         Self {
             id,
             n_values,
-            next_sequence: AtomicU64::new(0),
+            last_sequence: AtomicU64::new(0),
+            any_accepted: AtomicBool::new(false),
             ring: Mutex::new(HeapRb::new(ring_frames)),
             scheduled: AtomicBool::new(false),
             counters: StreamCounters::default(),
@@ -316,7 +319,10 @@ impl<W: Default> Ingest<W> {
             }
         };
         stream.counters.received.fetch_add(1, Ordering::Relaxed);
-        let next = stream.next_sequence.load(Ordering::Relaxed);
+        let last = stream
+            .any_accepted
+            .load(Ordering::Relaxed)
+            .then(|| stream.last_sequence.load(Ordering::Relaxed));
         let rejection = if frame.n_values() != stream.n_values {
             Some((
                 RejectReason::Width,
@@ -326,10 +332,10 @@ impl<W: Default> Ingest<W> {
                     stream.n_values
                 ),
             ))
-        } else if next > 0 && seq < next {
+        } else if let Some(last) = last.filter(|&last| seq <= last) {
             Some((
                 RejectReason::Backwards,
-                format!("sequence {seq} after {}", next - 1),
+                format!("sequence {seq} after {last}"),
             ))
         } else {
             frame.values().iter().position(|v| !v.is_finite()).map(|i| {
@@ -344,10 +350,9 @@ impl<W: Default> Ingest<W> {
             self.warn(reason, id, seq, &detail);
             return Err(reason);
         }
-        // Only this thread writes it; the worker never reads it.
-        stream
-            .next_sequence
-            .store(seq.saturating_add(1), Ordering::Relaxed);
+        // Only this thread writes and reads them.
+        stream.last_sequence.store(seq, Ordering::Relaxed);
+        stream.any_accepted.store(true, Ordering::Relaxed);
         stream.counters.accepted.fetch_add(1, Ordering::Relaxed);
         if stream
             .ring()
@@ -503,6 +508,15 @@ mod tests {
         let seqs: Vec<FrameIndex> = out.iter().map(|f| f.sequence).collect();
         assert_eq!(seqs, [0, 5, 6]);
         assert_eq!(out[2].values(), &[3.0, 4.0]);
+    }
+
+    #[test]
+    fn the_largest_sequence_number_once_accepted_is_never_accepted_again() {
+        let (mut ing, _rx) = ingest(1, 4);
+        let at = |seq| Frame::new(0, seq, 0, &[1.0]).unwrap();
+        assert_eq!(ing.accept(&at(u64::MAX - 1)), Ok(()));
+        assert_eq!(ing.accept(&at(u64::MAX)), Ok(()));
+        assert_eq!(ing.accept(&at(u64::MAX)), Err(RejectReason::Backwards));
     }
 
     #[test]
