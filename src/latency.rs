@@ -92,18 +92,12 @@ pub struct SharedLatency(Mutex<Latency>);
 impl SharedLatency {
     /// Records one latency in ns.
     pub fn record_ns(&self, ns: u64) {
-        self.0
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .record_ns(ns);
+        crate::lock(&self.0).record_ns(ns);
     }
 
     /// The percentiles in µs; `None` when empty.
     pub fn percentiles_us(&self) -> Option<Percentiles> {
-        self.0
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .percentiles(1e3)
+        crate::lock(&self.0).percentiles(1e3)
     }
 }
 

@@ -35,6 +35,13 @@ pub mod synth;
 
 pub use error::{Error, Result};
 
+/// Locks `m`, taking the data of a mutex another thread panicked while holding: every mutex
+/// here guards data that stays consistent across a panic (rings, counters, registries, stream
+/// work), and the daemon keeps serving rather than propagate one thread's panic.
+pub(crate) fn lock<T>(m: &std::sync::Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
 /// Sends `tracing` logs to standard error, filtered by the `ARTICULATE_LOG` environment variable
 /// (`EnvFilter` syntax, e.g. `articulate::online=debug`), else by `default_filter`; colours only
 /// on a terminal. The binary uses `info`; programs embedding the library may call it once at

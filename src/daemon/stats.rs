@@ -8,11 +8,11 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use super::worker::lock;
 use crate::ipc::IpcError;
 use crate::ipc::ingest::{Registry, RejectReason, StreamCounters};
 use crate::ipc::publish::PublishCounters;
 use crate::latency::{Percentiles, SharedLatency};
+use crate::lock;
 use crate::online::StageStats;
 
 /// Counters of one stream as logged and written to the stats file.

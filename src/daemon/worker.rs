@@ -1,8 +1,8 @@
 //! The worker pool's side of a stream: its stage, event numbering, checkpoint timing and the
 //! drain loop that feeds the ring's frames through the stage.
 
+use std::sync::Arc;
 use std::sync::atomic::Ordering;
-use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use crossbeam_channel::{Receiver, Sender};
@@ -11,6 +11,7 @@ use super::checkpoint::Checkpoints;
 use crate::ipc::ingest::{Registry, RingFrame, Stream, StreamCounters};
 use crate::ipc::{UnitMotionEvent, monotonic_ns};
 use crate::latency::SharedLatency;
+use crate::lock;
 use crate::online::{Occurrence, Stage, StageFactory};
 
 /// Frames a worker takes from a ring per lock.
@@ -25,10 +26,6 @@ pub(super) struct StreamWork {
     batch: Vec<RingFrame>,
     occurrences: Vec<Occurrence>,
     errors_logged: u64,
-}
-
-pub(super) fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|p| p.into_inner())
 }
 
 impl Default for StreamWork {

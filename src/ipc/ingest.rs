@@ -187,7 +187,7 @@ impl<W: Default> Stream<W> {
 impl<W> Stream<W> {
     fn ring(&self) -> MutexGuard<'_, HeapRb<RingFrame>> {
         // A panic while holding the lock leaves the ring itself consistent; keep serving.
-        self.ring.lock().unwrap_or_else(|p| p.into_inner())
+        crate::lock(&self.ring)
     }
 
     /// Moves up to `max` frames from the ring into `out` (oldest first); returns how many.
@@ -280,7 +280,7 @@ impl<W: Default> Ingest<W> {
 
     /// The stream `id`, if it is served.
     fn stream(&self, id: u32) -> Option<Arc<Stream<W>>> {
-        let streams = self.registry.lock().unwrap_or_else(|p| p.into_inner());
+        let streams = crate::lock(&self.registry);
         streams.get(&id).cloned()
     }
 
@@ -303,7 +303,7 @@ impl<W: Default> Ingest<W> {
         let stream = match known {
             Some(s) => s,
             None => {
-                let mut streams = self.registry.lock().unwrap_or_else(|p| p.into_inner());
+                let mut streams = crate::lock(&self.registry);
                 if streams.len() >= self.max_streams {
                     drop(streams);
                     self.orphan.reject(RejectReason::TooManyStreams);
