@@ -184,8 +184,9 @@ fn cut_history(state: &mut StreamModelState, cut: u64) {
 
 /// The id each keyword of a refit takes: if the stream reported at least half of its frames
 /// (under any ids), the id that shares the most frames with it (largest overlaps first, one
-/// keyword per id); any other keyword a new id from `next_id` up, in the fit's id order. `fitted`: (the fit's keyword id, first frame, one past the last);
-/// `reported`: (first frame, one past the last, keyword id).
+/// keyword per id); any other keyword a new id from `next_id` up, in the fit's id order.
+/// `fitted`: (the fit's keyword id, first frame, one past the last); `reported`: (first frame,
+/// one past the last, keyword id).
 pub fn match_ids(
     fitted: &[(u32, u64, u64)],
     reported: &[(u64, u64, u32)],
