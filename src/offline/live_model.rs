@@ -151,13 +151,23 @@ impl LiveModel {
     }
 
     /// A stream's refit (`window.refit_at_s`, the daemon's [`crate::online::BatchFit`]): the
-    /// batch pipeline over its frames `rec`, the live model of that fit, and every keyword
-    /// occurrence in rows of `rec`.
-    pub fn refit(rec: &Recording, config: &Config) -> crate::Result<Refitted> {
+    /// batch pipeline over its frames `rec`, the live model of that fit remembering the first
+    /// `remembered` rows (the stream feeds it the rest), and every keyword occurrence in rows of
+    /// `rec`.
+    pub fn refit(rec: &Recording, remembered: usize, config: &Config) -> crate::Result<Refitted> {
         let recordings = std::slice::from_ref(rec);
         let seg = crate::offline::segment::segment(recordings, config, |_, _| {})?;
         let mut rng = crate::rng::child(config.sampler.seed, 2);
-        let live = Self::of_fit(recordings, &seg, config, &mut rng)?;
+        // of_fit remembers the frames it is given: the first `remembered` rows.
+        let head = Recording {
+            name: rec.name.clone(),
+            path: rec.path.clone(),
+            n_dims: rec.n_dims,
+            values: rec.values[..remembered.min(rec.n_frames()) * rec.n_dims].to_vec(),
+            channels: None,
+            frame_rate_hz: rec.frame_rate_hz,
+        };
+        let live = Self::of_fit(std::slice::from_ref(&head), &seg, config, &mut rng)?;
         let occurrences = seg
             .chunking
             .keywords

@@ -955,6 +955,42 @@ mod tests {
     }
 
     #[test]
+    fn after_a_refit_every_frame_counts_once_in_memory_or_window() {
+        // The refit's live model remembers the frames before the row it feeds again, and the
+        // window holds (or memory took over) those fed again: with memory that never decays,
+        // memory mass + window frames = frames received, right after the refit and later.
+        let mut config = Config::default();
+        config.window.refit_at_s = vec![40.0];
+        config.window.memory_half_life_s = f64::INFINITY;
+        let s = synthetic(3, 4800);
+        let mut model = StreamModel::new(Arc::new(config), 0, s.recording.n_dims, None)
+            .unwrap()
+            .with_refit(crate::offline::live_model::LiveModel::refit);
+        let rate = model.config.keywords.frame_rate_hz;
+        let refit_at = (40.0 * rate) as usize;
+        let mut checked = 0;
+        for t in 0..4800 {
+            feed(&mut model, &s.recording, t..t + 1);
+            if t + 1 < refit_at || (t + 1 - refit_at) % 200 != 0 {
+                continue;
+            }
+            assert_eq!(model.stats.refits, 1, "frame {t}");
+            let (Some(m), Some(w)) = (&model.model, &model.window) else {
+                panic!("no model at frame {t}");
+            };
+            let remembered = m.memory().expect("memory").total_mass();
+            let counted = remembered + w.len() as f64;
+            assert!(
+                (counted - (t + 1) as f64).abs() < 1e-6,
+                "frame {t}: {remembered} remembered + {} in the window",
+                w.len()
+            );
+            checked += 1;
+        }
+        assert!(checked >= 10);
+    }
+
+    #[test]
     fn a_refit_keeps_the_ids_its_units_had_before_it() {
         // Units 0 and 1 for 60 s, unit 2 for 60 s, 0 and 1 again: the stream refits at 90 s on
         // all it has had, and the units coming back are still reported under their first ids.

@@ -25,8 +25,10 @@ pub struct Refitted {
     pub occurrences: Vec<(u32, FrameIndex, FrameIndex)>,
 }
 
-/// The batch pipeline a stream refits with.
-pub type BatchFit = fn(&Recording, &Config) -> crate::Result<Refitted>;
+/// The batch pipeline a stream refits with: a fit of every frame of the recording, whose
+/// live model remembers (holds in its memory) only its first `remembered` rows: the stream
+/// feeds the others to the refitted model again, and a frame must not count twice.
+pub type BatchFit = fn(&Recording, usize, &Config) -> crate::Result<Refitted>;
 
 /// A stream's refit schedule and what a refit needs: its raw frames and the events it reported.
 #[derive(Debug, Clone)]
@@ -112,8 +114,9 @@ impl Refit {
     /// Runs the due refit on every frame so far: the state to continue from and the row of the
     /// first frame it has not decided, which the stream feeds it again. That row is where the
     /// stream's last reported occurrence ended, or `window_frames` back if that is older: the
-    /// fit's letters from there on are dropped, so the refitted stream labels and reports the
-    /// frames the old model had not yet reported, and no unit in progress is cut. The state's
+    /// fit's letters from there on are dropped and its memory holds only the frames before it,
+    /// so the refitted stream labels and reports the frames the old model had not yet reported,
+    /// no unit in progress is cut, and no frame counts twice in the posterior. The state's
     /// letters' frames are sequence numbers, its keywords renumbered by [`match_ids`] (new ones
     /// from `next_id`, the first id the stream has not used).
     pub(super) fn run(
@@ -134,11 +137,14 @@ impl Refit {
             channels: None,
             frame_rate_hz: Some(config.keywords.frame_rate_hz),
         };
+        let seq = &self.sequences;
+        let last_reported = self.reported.iter().map(|r| r.1).max().unwrap_or(0);
+        let window_start = seq.len().saturating_sub(window_frames);
+        let from = window_start.max(seq.partition_point(|&s| s < last_reported));
         let Refitted {
             mut state,
             occurrences,
-        } = (self.fit)(&rec, config)?;
-        let seq = &self.sequences;
+        } = (self.fit)(&rec, from, config)?;
         let frames = |start: FrameIndex, end: FrameIndex| (seq[row(start)], seq[row(end) - 1] + 1);
         for l in &mut state.chunker.letters {
             (l.start_frame, l.end_frame) = frames(l.start_frame, l.end_frame);
@@ -152,9 +158,6 @@ impl Refit {
             .collect();
         let ids = match_ids(&fitted, &self.reported, next_id);
         renumber(&mut state, &ids, next_id);
-        let last_reported = self.reported.iter().map(|r| r.1).max().unwrap_or(0);
-        let window_start = seq.len().saturating_sub(window_frames);
-        let from = window_start.max(seq.partition_point(|&s| s < last_reported));
         let cut = seq.get(from).copied().unwrap_or(u64::MAX);
         cut_history(&mut state, cut);
         Ok((state, from))
