@@ -440,15 +440,6 @@ impl StreamChunker {
                 p: &mut p,
                 events: &mut events,
             };
-            if known.is_none() {
-                let parts = registered_parts(&self.registry, &letters);
-                if !parts.is_empty() {
-                    for (i0, i1, id) in parts {
-                        reported.add(s + i0, s + i1, id, &letters[i0..i1]);
-                    }
-                    continue;
-                }
-            }
             let (d, is_keyword) = durations
                 .get_mut(&dense[s..e])
                 .expect("every word is counted");
@@ -724,12 +715,7 @@ impl StreamChunker {
             by_id.entry(id).or_default().push(letters);
         }
         for (id, group) in &by_id {
-            let short = group.iter().min_by_key(|l| l.len()).expect("non-empty");
-            let n = short.len();
-            let related = |l: &&[u32]| {
-                l == short || (l.len() == n + 1 && (l[1..] == **short || l[..n] == **short))
-            };
-            if group.len() > 1 && (n < 2 || !group.iter().all(related)) {
+            if !names_one_keyword(group) {
                 return Err(ChunkError::Registry {
                     message: format!("keyword id {id} names unrelated letter sequences"),
                 });
@@ -790,51 +776,51 @@ impl Reported<'_> {
     }
 }
 
-/// The id of a registered keyword that is `letters` (two or more) with one letter of context
-/// before or after: a keyword the chunker first registered with a neighbouring letter joined to
-/// it. The new keyword is the same unit motion and shares its id (lowest id if several).
+/// The id a new keyword `letters` shares with a registered one it differs from by one letter of
+/// context at either end (two letters or more in the shorter): the same unit motion, registered
+/// first with a neighbouring letter joined to it or without one. Only an id whose letter
+/// sequences, with `letters` added, stay one keyword ([`names_one_keyword`]) is shared; the
+/// lowest if several.
 fn context_of(registry: &BTreeMap<Vec<u32>, u32>, letters: &[u32]) -> Option<u32> {
     let n = letters.len();
-    if n < 2 {
-        return None;
-    }
-    registry
+    let context = |k: &[u32]| {
+        let (short, long) = if k.len() < n {
+            (k, letters)
+        } else {
+            (letters, k)
+        };
+        short.len() >= 2
+            && long.len() == short.len() + 1
+            && (long[1..] == *short || long[..short.len()] == *short)
+    };
+    let candidates: std::collections::BTreeSet<u32> = registry
         .iter()
-        .filter(|(k, _)| k.len() == n + 1 && (k[1..] == *letters || k[..n] == *letters))
+        .filter(|(k, _)| context(k))
         .map(|(_, &id)| id)
-        .min()
+        .collect();
+    candidates.into_iter().find(|&id| {
+        let mut group: Vec<&[u32]> = registry
+            .iter()
+            .filter(|&(_, &i)| i == id)
+            .map(|(k, _)| k.as_slice())
+            .collect();
+        group.push(letters);
+        names_one_keyword(&group)
+    })
 }
 
-/// A word that is not a keyword but holds keywords of the registry (of two letters or more),
-/// each with at most one letter of context: `(start, end, id)` of those keywords (word-relative letter indices,
-/// disjoint, in order), longest first when they compete; empty when more letters than keywords
-/// are left over. A known unit motion performed with a neighbouring letter (a filler run the
-/// chunker joined to it) is reported under the id it has, not as a new keyword.
-fn registered_parts(
-    registry: &BTreeMap<Vec<u32>, u32>,
-    letters: &[u32],
-) -> Vec<(usize, usize, u32)> {
-    let n = letters.len();
-    let mut covered = vec![false; n];
-    let mut parts = Vec::new();
-    // Keywords of one letter (a pose held over a second) are left out: every word holds letters.
-    for len in (2..n).rev() {
-        for i in 0..=n - len {
-            if covered[i..i + len].iter().any(|&c| c) {
-                continue;
-            }
-            if let Some(&id) = registry.get(&letters[i..i + len]) {
-                covered[i..i + len].iter_mut().for_each(|c| *c = true);
-                parts.push((i, i + len, id));
-            }
-        }
-    }
-    let uncovered = covered.iter().filter(|&&c| !c).count();
-    if uncovered > parts.len() {
-        parts.clear();
-    }
-    parts.sort_unstable();
-    parts
+/// Whether the letter sequences sharing one id are one keyword: a single sequence, or a shortest
+/// one (two letters or more) and forms of it with one letter of context.
+fn names_one_keyword(group: &[&[u32]]) -> bool {
+    let Some(short) = group.iter().min_by_key(|l| l.len()) else {
+        return true;
+    };
+    let n = short.len();
+    group.len() == 1
+        || (n >= 2
+            && group.iter().all(|l| {
+                l == short || (l.len() == n + 1 && (l[1..] == **short || l[..n] == **short))
+            }))
 }
 
 #[cfg(test)]
@@ -1082,25 +1068,7 @@ mod tests {
     }
 
     #[test]
-    fn a_word_holding_registered_keywords_is_reported_as_them() {
-        let registry: BTreeMap<Vec<u32>, u32> = [(vec![1, 2, 3], 7), (vec![4, 5], 8), (vec![9], 9)]
-            .into_iter()
-            .collect();
-        // A keyword with one letter of context on either side, and two keywords with one.
-        assert_eq!(registered_parts(&registry, &[6, 1, 2, 3]), vec![(1, 4, 7)]);
-        assert_eq!(registered_parts(&registry, &[1, 2, 3, 6]), vec![(0, 3, 7)]);
-        assert_eq!(
-            registered_parts(&registry, &[1, 2, 3, 6, 4, 5]),
-            vec![(0, 3, 7), (4, 6, 8)]
-        );
-        // Two letters of context for one keyword: a word of its own.
-        assert!(registered_parts(&registry, &[6, 6, 1, 2, 3]).is_empty());
-        // One-letter keywords never make a part (every word holds letters).
-        assert!(registered_parts(&registry, &[9, 6]).is_empty());
-        assert!(
-            registered_parts(&registry, &[1, 2, 3]).is_empty(),
-            "not a proper part"
-        );
+    fn a_new_keyword_one_letter_of_context_from_a_registered_one_shares_its_id() {
         // A new keyword that a registered one holds with one letter of context shares its id.
         let registry: BTreeMap<Vec<u32>, u32> = [(vec![6, 1, 2, 3], 7), (vec![4, 5, 6], 8)]
             .into_iter()
@@ -1109,6 +1077,27 @@ mod tests {
         assert_eq!(context_of(&registry, &[4, 5]), Some(8));
         assert_eq!(context_of(&registry, &[1, 2]), None, "two letters short");
         assert_eq!(context_of(&registry, &[5]), None, "one letter");
+        // And one that is a registered keyword with one letter of context joined to it.
+        let registry: BTreeMap<Vec<u32>, u32> = [(vec![1, 2, 3], 7), (vec![4, 5], 8), (vec![6], 9)]
+            .into_iter()
+            .collect();
+        assert_eq!(context_of(&registry, &[1, 2, 3, 6]), Some(7));
+        assert_eq!(context_of(&registry, &[6, 4, 5]), Some(8));
+        assert_eq!(
+            context_of(&registry, &[6, 1, 2, 3, 6]),
+            None,
+            "two letters of context"
+        );
+        assert_eq!(context_of(&registry, &[6, 6]), None, "a one-letter keyword");
+        // Never a chain: 1 2 3 already has a form with context, so 1 2 3 4 joins, but 0 1 2 3 4
+        // (two letters from 1 2 3) does not join 1 2 3 4's id.
+        let registry: BTreeMap<Vec<u32>, u32> = [(vec![1, 2, 3], 7), (vec![1, 2, 3, 4], 7)]
+            .into_iter()
+            .collect();
+        assert_eq!(context_of(&registry, &[0, 1, 2, 3]), Some(7));
+        assert_eq!(context_of(&registry, &[0, 1, 2, 3, 4]), None);
+        // Nor a shorter form under a keyword whose forms would then differ by two letters.
+        assert_eq!(context_of(&registry, &[1, 2]), None);
     }
 
     #[test]
@@ -1262,10 +1251,27 @@ mod tests {
             sc.push(l).unwrap();
             events.extend(sc.step(&mut rng));
         }
+        let top = *shifted.values().max().unwrap();
         for e in &events {
             match shifted.get(&e.letters) {
                 Some(&id) => assert_eq!(e.keyword, id),
-                None => assert!(e.keyword > *shifted.values().max().unwrap()),
+                // A new keyword: a new id, or a restored keyword's when it is that one with a
+                // letter of context more or less.
+                None if e.keyword > top => {}
+                None => {
+                    let forms: Vec<&[u32]> = shifted
+                        .iter()
+                        .filter(|&(_, &id)| id == e.keyword)
+                        .map(|(k, _)| k.as_slice())
+                        .chain([e.letters.as_slice()])
+                        .collect();
+                    assert!(
+                        names_one_keyword(&forms),
+                        "{:?} under {}",
+                        e.letters,
+                        e.keyword
+                    );
+                }
             }
         }
         let mut dup = BTreeMap::new();

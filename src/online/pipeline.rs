@@ -971,7 +971,7 @@ mod tests {
         let mut checked = 0;
         for t in 0..4800 {
             feed(&mut model, &s.recording, t..t + 1);
-            if t + 1 < refit_at || (t + 1 - refit_at) % 200 != 0 {
+            if t + 1 < refit_at || !(t + 1 - refit_at).is_multiple_of(200) {
                 continue;
             }
             assert_eq!(model.stats.refits, 1, "frame {t}");
