@@ -111,11 +111,12 @@ pub fn parse(text: &str, path: &Path, skeleton: &Skeleton) -> Result<Motion, For
             && let Ok(n) = cells[0].parse::<i64>()
         {
             if let Some(prev) = frame {
-                if prev + 1 != n {
+                // i64::MAX has no successor: any number after it is out of sequence.
+                if prev.checked_add(1) != Some(n) {
                     return Err(FormatError::Syntax {
                         path: path.to_path_buf(),
                         line,
-                        expected: format!("frame number {}", prev + 1),
+                        expected: format!("frame number {}", i128::from(prev) + 1),
                         found: quoted(l),
                     });
                 }

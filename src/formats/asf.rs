@@ -15,6 +15,7 @@ use glam::DQuat;
 
 use super::features::{Axis, Composition, Dof};
 use super::{FormatError, number, quoted, read_text};
+use crate::frame::{MAX_CHANNELS, MAX_JOINTS};
 
 /// A bone of the skeleton (the root is the bone named `root`).
 #[derive(Debug, Clone, PartialEq)]
@@ -49,6 +50,15 @@ pub const COMPOSITION: Composition = Composition::Extrinsic;
 /// Reads an ASF file.
 pub fn read(path: &Path) -> Result<Skeleton, FormatError> {
     parse(&read_text(path)?, path)
+}
+
+fn too_many(path: &Path, line: usize, what: &'static str, limit: usize) -> FormatError {
+    FormatError::TooMany {
+        path: path.to_path_buf(),
+        line,
+        what,
+        limit,
+    }
 }
 
 fn syntax(path: &Path, line: usize, expected: &str, found: String) -> FormatError {
@@ -149,6 +159,8 @@ struct AsfParser<'a> {
     root_order: [Axis; 3],
     root_orientation: [f64; 3],
     raw_bones: Vec<Partial>,
+    /// The dofs of `raw_bones`.
+    n_dofs: usize,
     /// The bone between `begin` and `end`.
     current: Option<Partial>,
     seen_bonedata: bool,
@@ -172,6 +184,7 @@ impl<'a> AsfParser<'a> {
             root_order: [Axis::X, Axis::Y, Axis::Z],
             root_orientation: [0.0; 3],
             raw_bones: Vec::new(),
+            n_dofs: 0,
             current: None,
             seen_bonedata: false,
         }
@@ -220,6 +233,9 @@ impl<'a> AsfParser<'a> {
         let path = self.path;
         match key {
             "order" => {
+                if cells.len() - 1 > MAX_CHANNELS {
+                    return Err(too_many(path, line, "dofs", MAX_CHANNELS));
+                }
                 self.root_dofs = cells[1..]
                     .iter()
                     .map(|c| dof(c, path, line))
@@ -267,6 +283,14 @@ impl<'a> AsfParser<'a> {
                 if b.name.is_none() {
                     return Err(syntax(path, line, "a \"name\" line in the bone", quoted(l))
                         .with_begin(b.line));
+                }
+                // The root is a bone too.
+                if self.raw_bones.len() + 1 == MAX_JOINTS {
+                    return Err(too_many(path, line, "bones", MAX_JOINTS));
+                }
+                self.n_dofs += b.dofs.len();
+                if self.n_dofs > MAX_CHANNELS {
+                    return Err(too_many(path, line, "dofs", MAX_CHANNELS));
                 }
                 self.raw_bones.push(b);
             }

@@ -12,7 +12,8 @@ use std::path::Path;
 use glam::DQuat;
 
 use super::features::{Axis, Composition, Dof, Joint, Motion};
-use super::{FormatError, number, quoted, read_text};
+use super::{FormatError, number, quoted, read_text, shown};
+use crate::frame::{MAX_CHANNELS, MAX_DEPTH, MAX_JOINTS, MAX_RATE_HZ, MIN_RATE_HZ};
 
 /// Reads a BVH file.
 pub fn read(path: &Path) -> Result<Motion, FormatError> {
@@ -79,6 +80,15 @@ impl<'a> Tokens<'a> {
         out
     }
 
+    fn too_many(&self, line: usize, what: &'static str, limit: usize) -> FormatError {
+        FormatError::TooMany {
+            path: self.path.to_path_buf(),
+            line,
+            what,
+            limit,
+        }
+    }
+
     fn number(&mut self, what: &str) -> Result<f64, FormatError> {
         let t = self.next(what)?;
         number(t.text, self.path, t.line, what)
@@ -134,8 +144,7 @@ fn hierarchy_section(lines: &[&str], path: &Path) -> Result<(Vec<Joint>, usize),
     };
     tk.expect("HIERARCHY")?;
     let root = tk.expect("ROOT")?;
-    let mut joints = Vec::new();
-    parse_joint(&mut tk, root.line, true, &mut joints)?;
+    let joints = parse_joints(&mut tk, root.line)?;
     if let Some(t) = tk.peek() {
         return Err(tk.syntax(t.line, "\"MOTION\"", quoted(t.text)));
     }
@@ -162,12 +171,13 @@ fn motion_section(
         .filter(|(_, l)| !l.is_empty());
     let last_line = lines.len();
     let (line, frames) = motion_header(&mut rest, "Frames:", "number of frames", path, last_line)?;
-    if frames < 0.0 || frames.fract() != 0.0 {
+    // Below 2^53 every whole number is exact; the count only checks the frames read against it.
+    if !(0.0..9_007_199_254_740_992.0).contains(&frames) || frames.fract() != 0.0 {
         return Err(FormatError::Syntax {
             path: path.to_path_buf(),
             line,
-            expected: "a whole number of frames".into(),
-            found: frames.to_string(),
+            expected: "a whole number of frames below 2^53".into(),
+            found: shown(frames),
         });
     }
     let frames = frames as usize;
@@ -178,12 +188,13 @@ fn motion_section(
         path,
         last_line,
     )?;
-    if frame_time <= 0.0 {
+    // The rate, 1 / frame time, in [MIN_RATE_HZ, MAX_RATE_HZ].
+    if !(1.0 / MAX_RATE_HZ..=1.0 / MIN_RATE_HZ).contains(&frame_time) {
         return Err(FormatError::Syntax {
             path: path.to_path_buf(),
             line,
-            expected: "a positive frame time".into(),
-            found: frame_time.to_string(),
+            expected: "a frame time in [0.00001, 1000] seconds".into(),
+            found: shown(frame_time),
         });
     }
     let values = frame_values(rest, frames, n_raw, path, last_line)?;
@@ -223,7 +234,8 @@ fn motion_header(
 
 /// The frame lines (`rest`: 1-based line and trimmed text, empty lines left out): exactly
 /// `frames` of them, each with `n_raw` values, which are returned frame after frame.
-/// `last_line` is the file's last line, named when frames are missing.
+/// `last_line` is the file's last line, named when frames are missing. Nothing is allocated
+/// from the declared count: the values grow with the lines there are.
 fn frame_values<'a>(
     rest: impl Iterator<Item = (usize, &'a str)>,
     frames: usize,
@@ -231,7 +243,7 @@ fn frame_values<'a>(
     path: &Path,
     last_line: usize,
 ) -> Result<Vec<f64>, FormatError> {
-    let mut values = Vec::with_capacity(frames * n_raw);
+    let mut values = Vec::new();
     let mut found = 0;
     for (line, l) in rest {
         if found == frames {
@@ -278,13 +290,56 @@ fn frame_values<'a>(
     Ok(values)
 }
 
-/// Parses a joint after its `ROOT`/`JOINT` keyword on `line`: name, `{`, `OFFSET`,
-/// `CHANNELS`, children, `}`.
-fn parse_joint(
+/// The joints from the `ROOT` keyword on `root_line` to the root's closing `}`, in hierarchy
+/// order. The nesting is followed with a depth count, not recursion, so a hierarchy nested
+/// deeper than [`MAX_DEPTH`] is an error rather than a stack overflow; more than
+/// [`MAX_JOINTS`] joints or [`MAX_CHANNELS`] channels are errors too.
+fn parse_joints(tk: &mut Tokens, root_line: usize) -> Result<Vec<Joint>, FormatError> {
+    let mut joints = Vec::new();
+    let mut n_channels = 0;
+    joint_header(tk, root_line, true, &mut joints, &mut n_channels)?;
+    // Joints open at this point of the hierarchy: the root and those nested in it.
+    let mut depth = 1usize;
+    while depth > 0 {
+        let t = tk.next("\"JOINT\", \"End Site\" or \"}\"")?;
+        match t.text.to_ascii_lowercase().as_str() {
+            "}" => depth -= 1,
+            "joint" => {
+                if depth == MAX_DEPTH {
+                    return Err(tk.too_many(t.line, "levels of nested joints", MAX_DEPTH));
+                }
+                if joints.len() == MAX_JOINTS {
+                    return Err(tk.too_many(t.line, "joints", MAX_JOINTS));
+                }
+                joint_header(tk, t.line, false, &mut joints, &mut n_channels)?;
+                depth += 1;
+            }
+            "end" => {
+                // `End Site { OFFSET x y z }`: a leaf without channels.
+                tk.rest_of_line(t.line);
+                tk.expect("{")?;
+                tk.expect("OFFSET")?;
+                for _ in 0..3 {
+                    tk.number("an OFFSET coordinate")?;
+                }
+                tk.expect("}")?;
+            }
+            _ => {
+                return Err(tk.syntax(t.line, "\"JOINT\", \"End Site\" or \"}\"", quoted(t.text)));
+            }
+        }
+    }
+    Ok(joints)
+}
+
+/// A joint after its `ROOT`/`JOINT` keyword on `line`, up to its children: name, `{`,
+/// `OFFSET`, `CHANNELS`, pushed onto `joints`; `n_channels` counts the channels so far.
+fn joint_header(
     tk: &mut Tokens,
     line: usize,
     is_root: bool,
     joints: &mut Vec<Joint>,
+    n_channels: &mut usize,
 ) -> Result<(), FormatError> {
     let name: Vec<&str> = tk.rest_of_line(line).iter().map(|t| t.text).collect();
     if name.is_empty() {
@@ -296,14 +351,13 @@ fn parse_joint(
     for _ in 0..3 {
         tk.number("an OFFSET coordinate")?;
     }
-    let index = joints.len();
-    joints.push(Joint {
+    let mut joint = Joint {
         name,
         is_root,
         dofs: Vec::new(),
         composition: Composition::Intrinsic,
         axis: DQuat::IDENTITY,
-    });
+    };
     if tk
         .peek()
         .is_some_and(|t| t.text.eq_ignore_ascii_case("CHANNELS"))
@@ -325,6 +379,10 @@ fn parse_joint(
                 found: names.len(),
             });
         }
+        *n_channels += declared;
+        if *n_channels > MAX_CHANNELS {
+            return Err(tk.too_many(kw.line, "channels", MAX_CHANNELS));
+        }
         for n in names {
             let dof = channel(n.text).ok_or_else(|| {
                 tk.syntax(
@@ -333,29 +391,11 @@ fn parse_joint(
                     quoted(n.text),
                 )
             })?;
-            joints[index].dofs.push(dof);
+            joint.dofs.push(dof);
         }
     }
-    loop {
-        let t = tk.next("\"JOINT\", \"End Site\" or \"}\"")?;
-        match t.text.to_ascii_lowercase().as_str() {
-            "}" => return Ok(()),
-            "joint" => parse_joint(tk, t.line, false, joints)?,
-            "end" => {
-                // `End Site { OFFSET x y z }`: a leaf without channels.
-                tk.rest_of_line(t.line);
-                tk.expect("{")?;
-                tk.expect("OFFSET")?;
-                for _ in 0..3 {
-                    tk.number("an OFFSET coordinate")?;
-                }
-                tk.expect("}")?;
-            }
-            _ => {
-                return Err(tk.syntax(t.line, "\"JOINT\", \"End Site\" or \"}\"", quoted(t.text)));
-            }
-        }
-    }
+    joints.push(joint);
+    Ok(())
 }
 
 #[cfg(test)]
@@ -511,7 +551,7 @@ Frame Time: 0.04
         );
         assert_eq!(
             err(&TWO_JOINTS.replace("Frame Time: 0.04", "Frame Time: 0")),
-            "t.bvh:27: expected a positive frame time, found 0"
+            "t.bvh:27: expected a frame time in [0.00001, 1000] seconds, found 0"
         );
         assert_eq!(
             err(&TWO_JOINTS.replace("Frame Time: 0.04", "FrameTime 0.04")),

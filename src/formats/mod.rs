@@ -117,6 +117,19 @@ pub enum FormatError {
         /// The candidates looked for, comma-separated.
         tried: String,
     },
+    /// The file declares more of something than the readers accept ([`crate::frame::MAX_JOINTS`],
+    /// [`crate::frame::MAX_DEPTH`], [`crate::frame::MAX_CHANNELS`]).
+    #[error("{path}:{line}: more than {limit} {what}")]
+    TooMany {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line where the limit is passed.
+        line: usize,
+        /// What there are too many of (`joints`, `levels of nested joints`, `channels`).
+        what: &'static str,
+        /// The limit.
+        limit: usize,
+    },
     /// The file holds no frame.
     #[error("{path}: no frames")]
     Empty {
@@ -158,6 +171,16 @@ pub(crate) fn read_text(path: &Path) -> Result<String, FormatError> {
 /// Quotes a token for an error message.
 pub(crate) fn quoted(token: &str) -> String {
     format!("{token:?}")
+}
+
+/// A number as an error shows it: in exponent form when very large or small, so a `1e300`
+/// stays short.
+pub(crate) fn shown(v: f64) -> String {
+    if v != 0.0 && v.is_finite() && !(1e-4..1e16).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        v.to_string()
+    }
 }
 
 /// Parses a finite number, or a [`FormatError::Syntax`] naming `what` was expected.

@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use super::{Features, FormatError};
-use crate::frame::Recording;
+use crate::frame::{MAX_CHANNELS, Recording};
 
 /// Errors reading frames.
 #[derive(Debug, thiserror::Error)]
@@ -85,8 +85,19 @@ pub enum FrameError {
     /// A BVH or ASF/AMC file (or a joint selection) is malformed.
     #[error(transparent)]
     Format(#[from] FormatError),
-    /// A frame-rate override that is not a positive number.
-    #[error("frame rate {rate_hz} Hz: must be a finite number > 0")]
+    /// The file has more channels than [`crate::frame::MAX_CHANNELS`].
+    #[error("{path}: {found} channels, more than the {limit} a recording may have")]
+    TooWide {
+        /// The file.
+        path: PathBuf,
+        /// Its channels (CSV: the first row's cells; BVH/AMC: the features).
+        found: usize,
+        /// [`crate::frame::MAX_CHANNELS`].
+        limit: usize,
+    },
+    /// A frame rate (an override, or the file's) out of [`crate::frame::MIN_RATE_HZ`,
+    /// `MAX_RATE_HZ`].
+    #[error("frame rate {rate_hz} Hz: must be in [0.001, 100000]")]
     Rate {
         /// The rate given.
         rate_hz: f64,
@@ -134,7 +145,7 @@ impl Recording {
     /// Reads a file by its extension with `options`.
     pub fn read_with(path: &Path, options: &ReadOptions) -> Result<Self, FrameError> {
         if let Some(rate_hz) = options.rate_hz
-            && !(rate_hz > 0.0 && rate_hz.is_finite())
+            && !crate::frame::rate_in_range(rate_hz)
         {
             return Err(FrameError::Rate { rate_hz });
         }
@@ -274,6 +285,14 @@ pub fn parse_csv(text: &str, path: &Path) -> Result<Recording, FrameError> {
         if n_dims == 0 {
             n_dims = cells.len();
             first_line = line_no;
+        }
+        if n_dims > MAX_CHANNELS {
+            // Checked at the first row, header or data, before any frame is kept.
+            return Err(FrameError::TooWide {
+                path: path.to_path_buf(),
+                found: n_dims,
+                limit: MAX_CHANNELS,
+            });
         }
         if cells.len() != n_dims {
             return Err(FrameError::Ragged {

@@ -364,10 +364,14 @@ fn csv_selection_uses_the_header_and_the_rate_override() {
         ..ReadOptions::default()
     };
     let e = Recording::read_with(&csv, &bad_rate).unwrap_err();
-    assert_eq!(
-        e.to_string(),
-        "frame rate 0 Hz: must be a finite number > 0"
-    );
+    assert_eq!(e.to_string(), "frame rate 0 Hz: must be in [0.001, 100000]");
+    for rate_hz in [1e-300, 1e300, f64::INFINITY, f64::NAN] {
+        let options = ReadOptions {
+            rate_hz: Some(rate_hz),
+            ..ReadOptions::default()
+        };
+        assert!(Recording::read_with(&csv, &options).is_err(), "{rate_hz}");
+    }
     let e = Recording::read(&dir.path().join("x.c3d")).unwrap_err();
     assert!(
         e.to_string()
