@@ -32,6 +32,39 @@ pub enum ReduceError {
     /// All channels are constant.
     #[error("the data has no variance (every channel is constant)")]
     NoVariance,
+    /// A value is NaN or infinite.
+    #[error(
+        "cannot fit the reduction: frame {frame}, column {column}: value is not finite ({value})"
+    )]
+    NonFinite {
+        /// 1-based frame, counted over every recording of the fit.
+        frame: usize,
+        /// 1-based column.
+        column: usize,
+        /// The value.
+        value: f64,
+    },
+    /// A channel's values are so large that its variance (or the frames' squared distances
+    /// from the mean) overflow an f64.
+    #[error(
+        "cannot fit the reduction: column {column}: values as large as {peak:e} make its variance overflow; rescale that channel"
+    )]
+    Overflow {
+        /// 1-based column.
+        column: usize,
+        /// Its largest magnitude.
+        peak: f64,
+    },
+    /// The SVD did not converge within its iteration bound.
+    #[error(
+        "the SVD of the {n_dims} x {n_dims} covariance did not converge in {max_iterations} iterations"
+    )]
+    NoConvergence {
+        /// D.
+        n_dims: usize,
+        /// The bound.
+        max_iterations: usize,
+    },
     /// A frame of the wrong width was projected.
     #[error("frame has {found} values, the projection expects {expected}")]
     Width {
@@ -63,13 +96,50 @@ pub struct Projection {
     pub explained_total: f64,
 }
 
-/// The mean frame of `blocks` (row-major, width `n_dims`, `n_frames` frames in all).
-fn frame_mean(blocks: &[&[f64]], n_dims: usize, n_frames: usize) -> Vec<f64> {
+/// A power of two at least (about) the largest magnitude of each channel of `blocks`
+/// (row-major, width `n_dims`; 1 for a channel of zeros), or the first value that is not
+/// finite. Dividing by a power of two is exact, so statistics computed on the scaled values
+/// and scaled back are those of the raw values bit for bit, yet no sum or square of scaled
+/// values can overflow.
+fn channel_scales(blocks: &[&[f64]], n_dims: usize) -> Result<Vec<f64>, ReduceError> {
+    let mut peak = vec![0.0f64; n_dims];
+    let mut frame = 0;
+    for b in blocks {
+        for row in b.chunks_exact(n_dims) {
+            frame += 1;
+            for (j, (p, v)) in peak.iter_mut().zip(row).enumerate() {
+                if !v.is_finite() {
+                    return Err(ReduceError::NonFinite {
+                        frame,
+                        column: j + 1,
+                        value: *v,
+                    });
+                }
+                *p = p.max(v.abs());
+            }
+        }
+    }
+    Ok(peak
+        .iter()
+        .map(|&p| {
+            if p > 0.0 {
+                // Clamped so the scale itself stays a finite, normal number.
+                2f64.powi((p.log2().ceil() as i32).clamp(-1022, 1023))
+            } else {
+                1.0
+            }
+        })
+        .collect())
+}
+
+/// The mean frame of `blocks` (row-major, width `n_dims`, `n_frames` frames in all), in units
+/// of each channel's `scales`.
+fn frame_mean(blocks: &[&[f64]], n_dims: usize, n_frames: usize, scales: &[f64]) -> Vec<f64> {
     let mut mean = vec![0.0; n_dims];
     for b in blocks {
         for row in b.chunks_exact(n_dims) {
-            for (m, v) in mean.iter_mut().zip(row) {
-                *m += v;
+            for ((m, v), s) in mean.iter_mut().zip(row).zip(scales) {
+                *m += v / s;
             }
         }
     }
@@ -78,14 +148,28 @@ fn frame_mean(blocks: &[&[f64]], n_dims: usize, n_frames: usize) -> Vec<f64> {
 }
 
 /// The scatter matrix Σ (x − mean)(x − mean)ᵀ of the frames of `blocks` (row-major, width
-/// `n_dims`), summed over the lower triangle and mirrored.
-fn centred_scatter(blocks: &[&[f64]], n_dims: usize, mean: &[f64]) -> DMatrix<f64> {
+/// `n_dims`), with x and `mean` in units of `scales`, summed over the lower triangle and
+/// mirrored; and each channel's largest |x − mean|, in the same units.
+fn centred_scatter(
+    blocks: &[&[f64]],
+    n_dims: usize,
+    mean: &[f64],
+    scales: &[f64],
+) -> (DMatrix<f64>, Vec<f64>) {
     let mut scatter = DMatrix::<f64>::zeros(n_dims, n_dims);
     let mut centred = vec![0.0; n_dims];
+    let mut widest = vec![0.0f64; n_dims];
     for b in blocks {
         for row in b.chunks_exact(n_dims) {
-            for ((c, v), m) in centred.iter_mut().zip(row).zip(mean) {
-                *c = v - m;
+            for ((((c, v), m), s), w) in centred
+                .iter_mut()
+                .zip(row)
+                .zip(mean)
+                .zip(scales)
+                .zip(&mut widest)
+            {
+                *c = v / s - m;
+                *w = w.max(c.abs());
             }
             for i in 0..n_dims {
                 for j in 0..=i {
@@ -99,7 +183,13 @@ fn centred_scatter(blocks: &[&[f64]], n_dims: usize, mean: &[f64]) -> DMatrix<f6
             scatter[(j, i)] = scatter[(i, j)];
         }
     }
-    scatter
+    (scatter, widest)
+}
+
+/// The most QR iterations the SVD may take: LAPACK's bound for the bidiagonal SVD (`dbdsqr`,
+/// 6 D² iterations), so a fit ends with an error rather than spinning.
+fn max_svd_iterations(n_dims: usize) -> usize {
+    6 * n_dims * n_dims + 100
 }
 
 /// The fewest leading components whose `explained_ratio` adds up to `variance_kept` (all of
@@ -137,25 +227,74 @@ impl Projection {
                 n_dims,
             });
         }
-        // Two passes (mean, then centred scatter) for accuracy far from the origin.
-        let mean = frame_mean(blocks, n_dims, n_frames);
-        let mut cov = centred_scatter(blocks, n_dims, &mean) / (n_frames as f64 - 1.0);
+        // Two passes (mean, then centred scatter) for accuracy far from the origin, each channel
+        // in units of a power of two near its largest magnitude so nothing overflows.
+        let units = channel_scales(blocks, n_dims)?;
+        let mean_in_units = frame_mean(blocks, n_dims, n_frames, &units);
+        let (scatter, widest) = centred_scatter(blocks, n_dims, &mean_in_units, &units);
+        let mean: Vec<f64> = mean_in_units
+            .iter()
+            .zip(&units)
+            .map(|(m, u)| m * u)
+            .collect();
+        let mut cov = scatter / (n_frames as f64 - 1.0);
         let mut scale = vec![1.0; n_dims];
+        let overflow = |column: usize| ReduceError::Overflow {
+            column: column + 1,
+            peak: blocks
+                .iter()
+                .flat_map(|b| b.iter().skip(column).step_by(n_dims))
+                .fold(0.0f64, |a, v| a.max(v.abs())),
+        };
+        // A frame is projected as w · (x − mean) / scale in raw units: |x − mean| must stay
+        // below half the largest f64, so neither it nor its product with a component (|w| <= 1,
+        // up to rounding) overflows.
+        if let Some(i) = (0..n_dims).find(|&i| widest[i] * units[i] > f64::MAX / 2.0) {
+            return Err(overflow(i));
+        }
         if config.standardize {
+            // The correlation matrix: unit-free, so computed in the channels' units.
+            let sd: Vec<f64> = (0..n_dims).map(|i| cov[(i, i)].sqrt()).collect();
             for (i, s) in scale.iter_mut().enumerate() {
-                let sd = cov[(i, i)].sqrt();
-                *s = if sd > 0.0 { sd } else { 1.0 };
+                if sd[i] > 0.0 {
+                    *s = sd[i] * units[i];
+                    if !s.is_finite() {
+                        return Err(overflow(i));
+                    }
+                }
             }
             for i in 0..n_dims {
                 for j in 0..n_dims {
-                    cov[(i, j)] /= scale[i] * scale[j];
+                    // A constant channel's row is zero: divided by 1, as left.
+                    let s = |k: usize| if sd[k] > 0.0 { sd[k] } else { 1.0 };
+                    cov[(i, j)] /= s(i) * s(j);
+                }
+            }
+        } else {
+            // The raw covariance; every frame's squared distance from the mean (what the model
+            // squares and sums downstream) must be finite, so the scatter's trace must be.
+            let mut trace = 0.0;
+            for i in 0..n_dims {
+                for j in 0..n_dims {
+                    cov[(i, j)] *= units[i] * units[j];
+                }
+                trace += cov[(i, i)] * (n_frames as f64 - 1.0);
+                if !trace.is_finite() {
+                    return Err(overflow(i));
                 }
             }
         }
         // The SVD of the (symmetric, positive semi-definite) covariance: its singular values are
         // the variances along the principal axes (the squared singular values of X / (T − 1))
-        // and its right singular vectors the principal axes (those of X).
-        let svd = cov.svd(false, true);
+        // and its right singular vectors the principal axes (those of X). nalgebra's `svd` is
+        // `try_svd` with this epsilon and no iteration bound.
+        let max_iterations = max_svd_iterations(n_dims);
+        let svd = cov
+            .try_svd(false, true, f64::EPSILON, max_iterations)
+            .ok_or(ReduceError::NoConvergence {
+                n_dims,
+                max_iterations,
+            })?;
         let v_t = svd.v_t.expect("requested V^T");
         let mut order: Vec<usize> = (0..n_dims).collect();
         order.sort_by(|&a, &b| svd.singular_values[b].total_cmp(&svd.singular_values[a]));
@@ -317,6 +456,88 @@ mod tests {
         }
         let c01: f64 = (0..t).map(|i| y[i * 3] * y[i * 3 + 1]).sum::<f64>() / t as f64;
         assert!(c01.abs() < 1e-6 * p.variances[0]);
+    }
+
+    /// 200 frames of 3 channels near 0.5, with `value` at frame 6 of `column` (0-based).
+    fn with_outlier(column: usize, value: f64) -> Vec<f64> {
+        let mut rng = seeded(3);
+        let mut data: Vec<f64> = (0..600)
+            .map(|_| 0.5 + 0.1 * Distribution::<f64>::sample(&StandardNormal, &mut rng))
+            .collect();
+        data[5 * 3 + column] = value;
+        data
+    }
+
+    #[test]
+    fn extreme_magnitudes_are_scaled_before_squaring_or_name_their_column() {
+        let raw = ReduceConfig {
+            standardize: false,
+            ..ReduceConfig::default()
+        };
+        for value in [1e155, -1e200, 1e300, 8e307] {
+            let data = with_outlier(1, value);
+            // Standardised, the statistics are taken in units of a power of two near each
+            // channel's largest value: a finite fit whose projections are finite.
+            let p = Projection::fit(&[&data], 3, &ReduceConfig::default()).unwrap();
+            assert!(p.scale.iter().chain(&p.components).all(|v| v.is_finite()));
+            assert!(p.project(&data).unwrap().iter().all(|v| v.is_finite()));
+            // On the raw scale the squared deviations overflow: an error naming the column.
+            let e = Projection::fit(&[&data], 3, &raw).unwrap_err();
+            assert!(
+                matches!(e, ReduceError::Overflow { column: 2, peak } if peak == value.abs()),
+                "{e}"
+            );
+        }
+        let e = Projection::fit(&[&with_outlier(1, 1e155)], 3, &raw).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "cannot fit the reduction: column 2: values as large as 1e155 make its variance overflow; rescale that channel"
+        );
+        // Beyond half the largest f64 from the mean, a projection could overflow.
+        let e = Projection::fit(&[&with_outlier(1, f64::MAX)], 3, &ReduceConfig::default());
+        assert!(
+            matches!(e, Err(ReduceError::Overflow { column: 2, .. })),
+            "{e:?}"
+        );
+        // Values of both signs near f64::MAX: even the standard deviation overflows.
+        let mut data = with_outlier(0, 0.0);
+        for (t, row) in data.chunks_exact_mut(3).enumerate() {
+            row[2] = if t % 2 == 0 { f64::MAX } else { -f64::MAX };
+        }
+        let e = Projection::fit(&[&data], 3, &ReduceConfig::default()).unwrap_err();
+        assert!(matches!(e, ReduceError::Overflow { column: 3, .. }), "{e}");
+        // Found by the fuzz harness: a finite standard deviation, but a frame's distance from
+        // the mean (what a projection subtracts) overflows.
+        let m = f64::MAX;
+        let data = [m, -101.125, m, -101.125, m, -101.125, -m, 2.2e-308];
+        let e = Projection::fit(&[&data], 2, &ReduceConfig::default()).unwrap_err();
+        assert!(matches!(e, ReduceError::Overflow { column: 1, .. }), "{e}");
+        // And one whose distance is finite, but not its product with a component (1 + 1 ulp).
+        let data = [
+            1.8e19, m, 2.7e279, 27.875, -m, 0.0, 9.671e186, 8.07e85, -5.59e298,
+        ];
+        let e = Projection::fit(&[&data], 3, &ReduceConfig::default()).unwrap_err();
+        assert!(matches!(e, ReduceError::Overflow { column: 2, .. }), "{e}");
+        let e = Projection::fit(&[&with_outlier(2, f64::NAN)], 3, &raw).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "cannot fit the reduction: frame 6, column 3: value is not finite (NaN)"
+        );
+    }
+
+    #[test]
+    fn scaling_by_powers_of_two_leaves_ordinary_fits_bit_for_bit() {
+        // The statistics of data scaled by 2^k are those of the data times 2^k exactly, so a
+        // fit of ordinary data is the fit without any scaling: the standardised fit of data
+        // and of data * 2^40 agree bit for bit in everything unit-free.
+        let data = with_outlier(0, 3.0);
+        let scaled: Vec<f64> = data.iter().map(|v| v * 2f64.powi(40)).collect();
+        let a = Projection::fit(&[&data], 3, &ReduceConfig::default()).unwrap();
+        let b = Projection::fit(&[&scaled], 3, &ReduceConfig::default()).unwrap();
+        assert_eq!(a.components, b.components);
+        assert_eq!(a.explained_ratio, b.explained_ratio);
+        let mean: Vec<f64> = a.mean.iter().map(|m| m * 2f64.powi(40)).collect();
+        assert_eq!(mean, b.mean);
     }
 
     #[test]
