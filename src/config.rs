@@ -403,8 +403,33 @@ pub struct WindowFrames {
     pub birth_span: usize,
 }
 
-/// The longest window, fit or settle delay in frames a config may ask for.
-const MAX_WINDOW_FRAMES: f64 = 10_000_000.0;
+/// The longest window, fit, settle delay or refit age in frames a config may ask for: 2^20
+/// frames (4.9 hours at 60 Hz). A stream holds its fit frames, its window and (until its last
+/// refit) its raw frames as f64, so a stream of the widest frame (128 values) holds at most
+/// 1 GiB in each.
+pub const MAX_WINDOW_FRAMES: usize = 1 << 20;
+
+/// The most states a model may have (`model.truncation`, `baseline.states`): the sampler keeps
+/// an L x L transition matrix, an L x D x D covariance per state and T x L messages, so 1000
+/// states over an hour at 60 Hz already take 1.7 GB of messages.
+pub const MAX_STATES: usize = 1000;
+
+/// The most sweeps, iterations or restarts of any loop a config sets (each a full pass over
+/// the data): a million.
+pub const MAX_ITERATIONS: usize = 1_000_000;
+
+/// The most letters the streaming chunker may keep or look back over (`chunker.history_letters`,
+/// `settle_letters`, `late_letters`, `resample_budget`, `max_keywords`).
+pub const MAX_LETTERS: usize = 1_000_000;
+
+/// The most streams a daemon may serve, and the largest frame ring a stream may have (each
+/// slot holds a whole frame of up to 128 values, about half a KiB, so a ring of 65536 frames
+/// takes 35 MB). The daemon also refuses to start when the rings of `max_streams` streams
+/// would not fit in the machine's physical memory.
+pub const MAX_STREAMS: usize = 65_536;
+
+/// The longest interval between checkpoints or counter logs: a day.
+pub const MAX_INTERVAL: Duration = Duration::from_secs(86_400);
 
 /// `[daemon]`: the streaming daemon.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -572,10 +597,33 @@ impl Default for BaselineConfig {
     }
 }
 
+/// A value as an error shows it (a float like `1e300` in exponent form).
+trait Shown {
+    fn shown(&self) -> String;
+}
+
+impl Shown for f64 {
+    fn shown(&self) -> String {
+        crate::formats::shown(*self)
+    }
+}
+
+impl Shown for usize {
+    fn shown(&self) -> String {
+        self.to_string()
+    }
+}
+
+impl Shown for String {
+    fn shown(&self) -> String {
+        self.clone()
+    }
+}
+
 fn check(
     ok: bool,
     key: &'static str,
-    value: impl ToString,
+    value: impl Shown,
     reason: &'static str,
 ) -> Result<(), ConfigError> {
     if ok {
@@ -583,10 +631,23 @@ fn check(
     } else {
         Err(ConfigError::Value {
             key,
-            value: value.to_string(),
+            value: value.shown(),
             reason,
         })
     }
+}
+
+/// Checks each count of `counts` (`section.key` and its value) is at most `max`, as `reason`
+/// says.
+fn at_most(
+    counts: &[(&'static str, usize)],
+    max: usize,
+    reason: &'static str,
+) -> Result<(), ConfigError> {
+    for &(key, v) in counts {
+        check(v <= max, key, v, reason)?;
+    }
+    Ok(())
 }
 
 impl Config {
@@ -693,6 +754,12 @@ impl Config {
             r.variance_kept,
             "must be in (0, 1]",
         )?;
+        check(
+            r.dims.is_none_or(|d| d.get() <= crate::frame::MAX_CHANNELS),
+            "reduce.dims",
+            r.dims.map_or(0, NonZeroUsize::get),
+            "must be at most 1024 (the most channels a recording may have)",
+        )?;
         Ok(())
     }
 
@@ -700,10 +767,15 @@ impl Config {
     fn validate_model(&self) -> Result<(), ConfigError> {
         let m = &self.model;
         check(
-            m.truncation >= 1,
+            (1..=MAX_STATES).contains(&m.truncation),
             "model.truncation",
             m.truncation,
-            "must be >= 1",
+            "must be in [1, 1000]",
+        )?;
+        at_most(
+            &[("sampler.sweeps", self.sampler.sweeps)],
+            MAX_ITERATIONS,
+            "must be at most 10^6",
         )?;
         check(
             m.alpha > 0.0 && m.alpha.is_finite(),
@@ -749,10 +821,10 @@ impl Config {
             "must be > 1 (so the inverse-Wishart prior has a mean)",
         )?;
         check(
-            m.cov_jitter >= 0.0,
+            m.cov_jitter >= 0.0 && m.cov_jitter.is_finite(),
             "model.cov_jitter",
             m.cov_jitter,
-            "must be >= 0",
+            "must be a finite number >= 0",
         )?;
         Ok(())
     }
@@ -760,6 +832,32 @@ impl Config {
     /// The ranges of `[chunker]`.
     fn validate_chunker(&self) -> Result<(), ConfigError> {
         let c = &self.chunker;
+        at_most(
+            &[
+                ("chunker.sweeps", c.sweeps),
+                ("chunker.greedy_sweeps", c.greedy_sweeps),
+                ("chunker.stream_sweeps", c.stream_sweeps),
+                ("chunker.stream_restart_sweeps", c.stream_restart_sweeps),
+            ],
+            MAX_ITERATIONS,
+            "must be at most 10^6",
+        )?;
+        at_most(
+            &[("chunker.restarts", c.restarts)],
+            1000,
+            "must be at most 1000",
+        )?;
+        at_most(
+            &[
+                ("chunker.history_letters", c.history_letters),
+                ("chunker.settle_letters", c.settle_letters),
+                ("chunker.late_letters", c.late_letters),
+                ("chunker.resample_budget", c.resample_budget),
+                ("chunker.max_keywords", c.max_keywords),
+            ],
+            MAX_LETTERS,
+            "must be at most 10^6",
+        )?;
         check(
             c.beta > 0.0 && c.beta.is_finite(),
             "chunker.beta",
@@ -833,16 +931,16 @@ impl Config {
             "must be in [0, 0.5)",
         )?;
         check(
-            k.tau_min_s >= 0.0,
+            k.tau_min_s >= 0.0 && k.tau_min_s.is_finite(),
             "keywords.tau_min_s",
             k.tau_min_s,
-            "must be >= 0",
+            "must be a finite number >= 0",
         )?;
         check(
-            k.frame_rate_hz > 0.0 && k.frame_rate_hz.is_finite(),
+            crate::frame::rate_in_range(k.frame_rate_hz),
             "keywords.frame_rate_hz",
             k.frame_rate_hz,
-            "must be > 0",
+            "must be in [0.001, 100000]",
         )?;
         Ok(())
     }
@@ -851,6 +949,7 @@ impl Config {
     fn validate_window(&self) -> Result<(), ConfigError> {
         let w = &self.window;
         let rate = self.keywords.frame_rate_hz;
+        let max_frames = MAX_WINDOW_FRAMES as f64;
         for (key, v) in [
             ("window.seconds", w.seconds),
             ("window.tick_s", w.tick_s),
@@ -859,12 +958,20 @@ impl Config {
             ("window.birth_s", w.birth_s),
         ] {
             check(
-                v.is_finite() && v >= 0.0 && v * rate <= MAX_WINDOW_FRAMES,
+                v.is_finite() && v >= 0.0 && v * rate <= max_frames,
                 key,
                 v,
-                "must be >= 0 and at most 10^7 frames at keywords.frame_rate_hz",
+                "must be >= 0 and at most 2^20 frames at keywords.frame_rate_hz",
             )?;
         }
+        at_most(
+            &[
+                ("window.sweeps_per_tick", w.sweeps_per_tick),
+                ("window.init_sweeps", w.init_sweeps),
+            ],
+            MAX_ITERATIONS,
+            "must be at most 10^6",
+        )?;
         let f = self.window_frames();
         check(
             f.frames >= 2,
@@ -882,10 +989,10 @@ impl Config {
         check(f.fit >= 2, "window.fit_s", w.fit_s, "must be >= 2 frames")?;
         for (i, &at) in w.refit_at_s.iter().enumerate() {
             check(
-                at.is_finite() && at >= w.fit_s && at * rate <= MAX_WINDOW_FRAMES,
+                at.is_finite() && at >= w.fit_s && at * rate <= max_frames,
                 "window.refit_at_s",
                 at,
-                "must be >= window.fit_s and at most 10^7 frames",
+                "must be >= window.fit_s and at most 2^20 frames",
             )?;
             check(
                 i == 0 || at > w.refit_at_s[i - 1],
@@ -913,23 +1020,34 @@ impl Config {
             "must be >= 1",
         )?;
         check(
-            d.ring_frames >= 1,
+            d.max_streams <= MAX_STREAMS,
+            "daemon.max_streams",
+            d.max_streams,
+            "must be at most 65536",
+        )?;
+        check(
+            (1..=MAX_STREAMS).contains(&d.ring_frames),
             "daemon.ring_frames",
             d.ring_frames,
-            "must be >= 1",
+            "must be in [1, 65536]",
         )?;
         check(
-            !d.stats_interval.is_zero(),
-            "daemon.stats_interval_s",
-            d.stats_interval.as_secs_f64(),
-            "must be > 0",
+            d.workers.is_none_or(|w| w.get() <= 1024),
+            "daemon.workers",
+            d.workers.map_or(0, NonZeroUsize::get),
+            "must be at most 1024",
         )?;
-        check(
-            !d.checkpoint_interval.is_zero(),
-            "daemon.checkpoint_interval_s",
-            d.checkpoint_interval.as_secs_f64(),
-            "must be > 0",
-        )?;
+        for (key, interval) in [
+            ("daemon.stats_interval_s", d.stats_interval),
+            ("daemon.checkpoint_interval_s", d.checkpoint_interval),
+        ] {
+            check(
+                !interval.is_zero() && interval <= MAX_INTERVAL,
+                key,
+                interval.as_secs_f64(),
+                "must be > 0 and at most 86400 (a day)",
+            )?;
+        }
         check(
             d.shutdown_linger <= Duration::from_secs(60),
             "daemon.shutdown_linger_s",
@@ -942,7 +1060,22 @@ impl Config {
     /// The ranges of `[baseline]` and `[input]`.
     fn validate_baseline(&self) -> Result<(), ConfigError> {
         let b = &self.baseline;
-        check(b.states >= 1, "baseline.states", b.states, "must be >= 1")?;
+        check(
+            (1..=MAX_STATES).contains(&b.states),
+            "baseline.states",
+            b.states,
+            "must be in [1, 1000]",
+        )?;
+        at_most(
+            &[("baseline.kmeans_iterations", b.kmeans_iterations)],
+            MAX_ITERATIONS,
+            "must be at most 10^6",
+        )?;
+        at_most(
+            &[("baseline.kmeans_restarts", b.kmeans_restarts)],
+            1000,
+            "must be at most 1000",
+        )?;
         check(
             b.row_concentration > 0.0 && b.row_concentration.is_finite(),
             "baseline.row_concentration",
@@ -1024,7 +1157,8 @@ mod spelt {
             let secs = f64::deserialize(d)?;
             Duration::try_from_secs_f64(secs).map_err(|_| {
                 serde::de::Error::custom(format!(
-                    "{secs} is not a duration: seconds must be finite and >= 0"
+                    "{} is not a duration: seconds must be finite and >= 0",
+                    crate::formats::shown(secs)
                 ))
             })
         }
@@ -1176,8 +1310,70 @@ mod tests {
             .unwrap_err();
         assert_eq!(
             err.to_string(),
-            "invalid config value daemon.stats_interval_s = 0: must be > 0"
+            "invalid config value daemon.stats_interval_s = 0: must be > 0 and at most 86400 (a day)"
         );
+    }
+
+    #[test]
+    fn sizes_durations_and_rates_have_upper_bounds_named_in_the_error() {
+        for (text, says) in [
+            (
+                "[model]\ntruncation = 100000\n",
+                "invalid config value model.truncation = 100000: must be in [1, 1000]",
+            ),
+            (
+                "[baseline]\nstates = 100000000\n",
+                "invalid config value baseline.states = 100000000: must be in [1, 1000]",
+            ),
+            (
+                "[daemon]\nring_frames = 1000000000\n",
+                "invalid config value daemon.ring_frames = 1000000000: must be in [1, 65536]",
+            ),
+            (
+                "[daemon]\ncheckpoint_interval_s = 1e18\n",
+                "invalid config value daemon.checkpoint_interval_s = 1e18: must be > 0 and at most 86400 (a day)",
+            ),
+            (
+                "[window]\nfit_s = 1e16\n",
+                "invalid config value window.fit_s = 1e16: must be >= 0 and at most 2^20 frames at keywords.frame_rate_hz",
+            ),
+            (
+                "[window]\nseconds = 17477\n",
+                "invalid config value window.seconds = 17477: must be >= 0 and at most 2^20 frames at keywords.frame_rate_hz",
+            ),
+            (
+                "[keywords]\nframe_rate_hz = 1e-300\n",
+                "invalid config value keywords.frame_rate_hz = 1e-300: must be in [0.001, 100000]",
+            ),
+            (
+                "[sampler]\nsweeps = 1000001\n",
+                "invalid config value sampler.sweeps = 1000001: must be at most 10^6",
+            ),
+            (
+                "[chunker]\nsettle_letters = 9223372036854775807\n",
+                "invalid config value chunker.settle_letters = 9223372036854775807: must be at most 10^6",
+            ),
+            (
+                "[reduce]\ndims = 1025\n",
+                "invalid config value reduce.dims = 1025: must be at most 1024 (the most channels a recording may have)",
+            ),
+        ] {
+            let err = Config::from_toml_str(text, Path::new("x.toml")).unwrap_err();
+            assert_eq!(err.to_string(), says);
+        }
+        // The bounds themselves are accepted: a window of 2^20 frames, a day's interval.
+        let c = Config::from_toml_str(
+            "[window]\nseconds = 17476\n[daemon]\nstats_interval_s = 86400\n\
+             [model]\ntruncation = 1000\n",
+            Path::new("x.toml"),
+        )
+        .unwrap();
+        assert_eq!(c.window_frames().frames, 1_048_560);
+        // A duration too large for `Duration` at all is refused as it is parsed, shortly.
+        let err =
+            Config::from_toml_str("[daemon]\nstats_interval_s = 1e300\n", Path::new("x.toml"))
+                .unwrap_err();
+        assert!(err.to_string().contains("1e300 is not a duration"), "{err}");
     }
 
     #[test]

@@ -51,6 +51,18 @@ pub fn run(
 ) -> crate::Result<Stats> {
     let started = Instant::now();
     let d = &config.daemon;
+    // Rings are allocated as streams arrive; refuse a config whose rings, all streams served,
+    // could not be held at all.
+    if let Some(memory) = ingest::physical_memory()
+        && ingest::ring_bytes(d.ring_frames, d.max_streams) > memory
+    {
+        return Err(crate::config::ConfigError::Value {
+            key: "daemon.ring_frames",
+            value: d.ring_frames.to_string(),
+            reason: "times daemon.max_streams frame slots (about half a KiB each) exceed this machine's physical memory",
+        }
+        .into());
+    }
     let pid = std::process::id();
     let node = ports::node(&format!("articulate-daemon-{pid}"))?;
     let (event_tx, event_rx) = crossbeam_channel::unbounded::<UnitMotionEvent>();

@@ -76,6 +76,24 @@ pub struct RingFrame {
     values: [f32; MAX_VALUES],
 }
 
+/// The bytes the rings of `max_streams` streams of `ring_frames` slots each take when all
+/// streams are served.
+pub fn ring_bytes(ring_frames: usize, max_streams: usize) -> u128 {
+    std::mem::size_of::<RingFrame>() as u128 * ring_frames as u128 * max_streams as u128
+}
+
+/// The machine's physical memory in bytes (`None` if the system does not say).
+pub fn physical_memory() -> Option<u128> {
+    // SAFETY: sysconf(3) only reads system constants.
+    let (pages, page_size) = unsafe {
+        (
+            libc::sysconf(libc::_SC_PHYS_PAGES),
+            libc::sysconf(libc::_SC_PAGESIZE),
+        )
+    };
+    (pages > 0 && page_size > 0).then(|| pages as u128 * page_size as u128)
+}
+
 impl RingFrame {
     /// Copies a frame's header and values.
     pub fn from_frame(frame: &Frame) -> Self {
