@@ -25,14 +25,15 @@ const DEMO_CONFIG: &str = include_str!("../../../examples/data/demo.toml");
 /// Starts a daemon, replays a recording into it over iceoryx2, prints events and a summary.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Replay speed as a multiple of real time (0 = as fast as the daemon accepts).
-    #[arg(long, default_value_t = 1.0)]
+    /// Replay speed as a multiple of real time (0 = as fast as the daemon accepts; else in
+    /// [0.001, 1000]).
+    #[arg(long, default_value_t = 1.0, value_parser = crate::bounds::speed)]
     pub speed: f64,
     /// Another recording instead of the bundled one (CSV).
     #[arg(long)]
     pub file: Option<PathBuf>,
-    /// Its frame rate in Hz.
-    #[arg(long, default_value_t = 60.0)]
+    /// Its frame rate in Hz, in [0.001, 100000].
+    #[arg(long, default_value_t = 60.0, value_parser = crate::bounds::rate_hz)]
     pub file_rate: f64,
     /// Configuration for the daemon, over examples/data/demo.toml (the demo picks its own
     /// service names).
@@ -75,9 +76,6 @@ fn sigterm(pid: u32) {
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
-    if !(args.speed >= 0.0 && args.speed.is_finite()) {
-        bail!("--speed must be >= 0, got {}", args.speed);
-    }
     let (rec, truth) = match &args.file {
         Some(path) => (Recording::read(path)?, None),
         None => (

@@ -51,8 +51,9 @@ pub struct EvalArgs {
         allow_negative_numbers = true
     )]
     pub background: Option<i64>,
-    /// An event matches an unused true segment when their concordance rate r_c reaches this.
-    #[arg(long, default_value_t = 0.5, value_name = "R")]
+    /// An event matches an unused true segment when their concordance rate r_c reaches this
+    /// (in [0, 1]).
+    #[arg(long, default_value_t = 0.5, value_name = "R", value_parser = crate::bounds::fraction)]
     pub min_rc: f64,
     /// Gold words, one document per line (e.g. Brent: words separated by spaces).
     #[arg(long, value_name = "G.txt", requires = "pred_words")]
@@ -177,9 +178,6 @@ fn score_labels(args: &EvalArgs, out: &mut impl Write) -> anyhow::Result<()> {
 /// Scores the --events against --truth-segments, or against one --truth labels file (then
 /// also by keyword identity).
 fn score_events(args: &EvalArgs, out: &mut impl Write) -> anyhow::Result<()> {
-    if !(0.0..=1.0).contains(&args.min_rc) {
-        bail!("--min-rc {} must be in [0, 1]", args.min_rc);
-    }
     let Some(e) = &args.events else {
         bail!("--truth-segments needs --events");
     };

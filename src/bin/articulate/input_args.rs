@@ -22,8 +22,8 @@ pub struct InputArgs {
     /// Rotation features of BVH/AMC joints [config: input.features, default expmap].
     #[arg(long, value_enum)]
     pub features: Option<Features>,
-    /// Frame rate in Hz, overriding the file's (BVH Frame Time; AMC 120 Hz).
-    #[arg(long, value_name = "HZ")]
+    /// Frame rate in Hz, overriding the file's (BVH Frame Time; AMC 120 Hz), in [0.001, 100000].
+    #[arg(long, value_name = "HZ", value_parser = crate::bounds::rate_hz)]
     pub rate: Option<f64>,
     /// Keep the root's translation channels (true/false; alone: true) [config:
     /// input.root_translation, default true].

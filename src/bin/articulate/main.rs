@@ -1,6 +1,7 @@
 //! The `articulate` command line.
 //!
-//! Exit codes: 0 success, 2 error (bad input, bad config, I/O), printed as `error: ...`.
+//! Exit codes: 0 success, 2 error (bad input, bad config, I/O, a bad command line), printed
+//! as one line `error: ...`.
 
 // Printing results is the binary's job; the library writes to a `&mut impl Write`.
 #![allow(clippy::print_stdout)]
@@ -10,6 +11,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod bench;
+mod bounds;
 mod chunk;
 mod convert;
 mod daemon;
@@ -64,8 +66,35 @@ enum Command {
     Keywords(keywords::Args),
 }
 
+/// A command line clap refused, as one line `error: ...` (exit 2) like every other error;
+/// `--help` and `--version` print in full (exit 0).
+fn usage_error(e: &clap::Error) -> ExitCode {
+    use clap::error::ErrorKind;
+    match e.kind() {
+        ErrorKind::DisplayHelp | ErrorKind::DisplayVersion => {
+            let _ = e.print();
+            ExitCode::SUCCESS
+        }
+        ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => {
+            eprintln!("error: no command given (see articulate --help)");
+            ExitCode::from(2)
+        }
+        _ => {
+            // clap's first line is `error: <what>`; its tips and usage follow on more lines.
+            let text = e.to_string();
+            let first = text.lines().next().unwrap_or_default().trim();
+            let what = first.strip_prefix("error:").unwrap_or(first).trim();
+            eprintln!("error: {what} (see --help)");
+            ExitCode::from(2)
+        }
+    }
+}
+
 fn run() -> anyhow::Result<ExitCode> {
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => return Ok(usage_error(&e)),
+    };
     articulate::init_logging("info");
     match cli.command {
         Command::Demo(a) => demo::run(&a),

@@ -10,6 +10,7 @@ use articulate::frame::{FrameIndex, Recording, frame_index};
 use articulate::ipc::ports::{self, FramePublisher};
 use articulate::ipc::{Frame, monotonic_ns};
 
+use crate::bounds;
 use crate::input_args::InputArgs;
 
 /// Publishes a recording's frames to the daemon as a capture process would.
@@ -18,11 +19,12 @@ pub struct Args {
     /// The recording (CSV: one frame per row; BVH; AMC with its ASF).
     pub file: PathBuf,
     /// Frame rate in Hz of a file that states none (CSV); BVH/AMC carry their own (capture
-    /// timestamps advance by 1/rate per frame; `--rate` overrides either).
-    #[arg(long, default_value_t = 60.0)]
+    /// timestamps advance by 1/rate per frame; `--rate` overrides either), in [0.001, 100000].
+    #[arg(long, default_value_t = 60.0, value_parser = bounds::rate_hz)]
     pub file_rate: f64,
-    /// Publish at this multiple of the file's rate (0 = as fast as the daemon accepts).
-    #[arg(long, default_value_t = 1.0)]
+    /// Publish at this multiple of the file's rate (0 = as fast as the daemon accepts; else in
+    /// [0.001, 1000]).
+    #[arg(long, default_value_t = 1.0, value_parser = bounds::speed)]
     pub speed: f64,
     /// Stream id of the frames.
     #[arg(long, default_value_t = 0)]
@@ -33,11 +35,13 @@ pub struct Args {
     /// Configuration file (for `[ipc] frames_service`).
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Seconds to wait for a daemon to subscribe before sending (0 = send at once).
-    #[arg(long, default_value_t = 30.0)]
+    /// Seconds to wait for a daemon to subscribe before sending (0 = send at once; at most
+    /// 86400).
+    #[arg(long, default_value_t = 30.0, value_parser = bounds::seconds)]
     pub wait_s: f64,
-    /// Keep the publisher open this long after the last frame so the daemon takes every frame.
-    #[arg(long, default_value_t = 0.5)]
+    /// Keep the publisher open this many seconds after the last frame so the daemon takes every
+    /// frame (at most 60).
+    #[arg(long, default_value_t = 0.5, value_parser = bounds::linger_seconds)]
     pub linger_s: f64,
     /// How input files become frames.
     #[command(flatten)]
@@ -45,12 +49,6 @@ pub struct Args {
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
-    if !(args.file_rate > 0.0 && args.file_rate.is_finite()) {
-        bail!("--file-rate must be > 0, got {}", args.file_rate);
-    }
-    if !(args.speed >= 0.0 && args.speed.is_finite()) {
-        bail!("--speed must be >= 0, got {}", args.speed);
-    }
     let config = Config::load_or_default(args.config.as_deref())?;
     let rec = Recording::read_with(&args.file, &args.input.read_options(&config.input))?;
     let file_rate = rec.frame_rate_hz.unwrap_or(args.file_rate);

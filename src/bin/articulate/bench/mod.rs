@@ -67,7 +67,7 @@ pub struct Args {
     #[arg(long, hide = true, default_value_t = 0)]
     pub helper_count: u64,
     /// Internal: the helper's rate, Hz.
-    #[arg(long, hide = true, default_value_t = 60.0)]
+    #[arg(long, hide = true, default_value_t = 60.0, value_parser = crate::bounds::rate_hz)]
     pub helper_rate: f64,
     /// Experiments: run only the latency phases (ipc_one_way, ingest and events) and print
     /// their figures as JSON.
@@ -77,7 +77,7 @@ pub struct Args {
     #[arg(long, hide = true)]
     pub event_streams: Option<usize>,
     /// Experiments: length of each event-phase stream, s, published at real time.
-    #[arg(long, hide = true)]
+    #[arg(long, hide = true, value_parser = crate::bounds::seconds)]
     pub event_seconds: Option<f64>,
     /// Experiments: `daemon.workers` of the event phase's daemon (default: the config's).
     #[arg(long, hide = true)]
