@@ -20,6 +20,12 @@ mod common;
 /// `articulate eval`, and `segment --model/--report` feeding it.
 #[path = "integration/eval_cli.rs"]
 mod eval_cli;
+/// A seeded property-based fuzz harness per parser (CSV, BVH, ASF, AMC, config).
+#[path = "integration/fuzz.rs"]
+mod fuzz;
+/// Hostile input for every reader and numeric option: one-line errors, exit 2, no hang.
+#[path = "integration/hostile.rs"]
+mod hostile;
 /// Frames in: validation, counters, every frame received, publisher faults, shutdown.
 #[path = "integration/ingest.rs"]
 mod ingest;

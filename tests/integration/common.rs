@@ -260,6 +260,13 @@ pub fn write_csv(env: &Env, name: &str, s: &articulate::synth::Synthetic) -> Pat
     path
 }
 
+/// Writes `text` to `name` in `dir`; returns its path.
+pub fn write_file(dir: &std::path::Path, name: &str, text: &str) -> PathBuf {
+    let path = dir.join(name);
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
 /// Parses `sent N frames` from a replay's stdout.
 pub fn sent_frames(lines: &[String]) -> u64 {
     let line = lines
@@ -295,4 +302,82 @@ pub fn node_of_pid_exists(pid: u32) -> bool {
 /// Runs `articulate ARGS` to its end and returns what it printed and its exit status.
 pub fn articulate(args: &[&str]) -> std::process::Output {
     Command::new(bin()).args(args).output().unwrap()
+}
+
+/// How long a command given hostile input may run before it is killed and the test fails (a
+/// guard against hangs, not a timing assertion: every such command should end at once).
+pub const HOSTILE_GUARD: Duration = Duration::from_secs(60);
+
+/// Runs `articulate ARGS` to its end, killing it if it runs past [`HOSTILE_GUARD`] (the test
+/// then fails naming the command).
+pub fn articulate_guarded(args: &[&str]) -> std::process::Output {
+    let child = Command::new(bin())
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let (tx, rx) = crossbeam_channel::bounded(1);
+    std::thread::spawn(move || {
+        let _ = tx.send(child.wait_with_output());
+    });
+    match rx.recv_timeout(HOSTILE_GUARD) {
+        Ok(out) => out.unwrap(),
+        Err(_) => {
+            // SAFETY: kill(2) on our own child, not yet reaped (its waiter still blocks).
+            unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) };
+            let _ = rx.recv();
+            panic!("articulate {args:?} ran past {HOSTILE_GUARD:?}");
+        }
+    }
+}
+
+/// Whether `out` is the project's answer to bad input: exit code 2 and exactly one stderr
+/// line, `error: ...`, containing `says`; if not, what it was instead.
+pub fn one_line_error(out: &std::process::Output, says: &str) -> Result<(), String> {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let lines: Vec<&str> = stderr.lines().collect();
+    if out.status.code() == Some(2)
+        && lines.len() == 1
+        && lines[0].starts_with("error: ")
+        && lines[0].contains(says)
+    {
+        Ok(())
+    } else {
+        Err(format!(
+            "expected exit 2 and one line `error: ...{says}...`, got {} and:\n{stderr}",
+            out.status
+        ))
+    }
+}
+
+/// Asserts [`one_line_error`].
+#[track_caller]
+pub fn assert_one_line_error(out: &std::process::Output, says: &str, what: &str) {
+    if let Err(e) = one_line_error(out, says) {
+        panic!("{what}: {e}");
+    }
+}
+
+/// Whether `out` ended either successfully or with one line `error: ...` and exit code 2 (no
+/// panic, abort or multi-line report).
+pub fn ok_or_one_line_error(out: &std::process::Output) -> Result<(), String> {
+    if out.status.success() {
+        Ok(())
+    } else {
+        one_line_error(out, "")
+    }
+}
+
+/// Panics listing `failures` (one per case, each naming it), if there are any.
+#[track_caller]
+pub fn assert_no_failures(failures: &[String]) {
+    assert!(
+        failures.is_empty(),
+        "{} case(s) failed:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
 }

@@ -11,9 +11,9 @@ fn articulate(args: &[&str]) -> Output {
 }
 
 fn write(dir: &Path, name: &str, text: &str) -> String {
-    let path = dir.join(name);
-    std::fs::write(&path, text).unwrap();
-    path.display().to_string()
+    super::common::write_file(dir, name, text)
+        .display()
+        .to_string()
 }
 
 fn stdout_json(out: &Output) -> serde_json::Value {
