@@ -2,7 +2,8 @@
 //! non-finite and oversize numbers, for every reader and every numeric option. Each case runs
 //! the real binary and expects the project's answer to bad input, one line `error: ...` and
 //! exit 2 (or, where a value is legal, a run that ends cleanly), under a guard that kills a
-//! run gone far too long.
+//! run gone far too long. Regression tests of issue 13 ("no input that can crash, hang or
+//! exhaust it", points 1 and 4): each case here panicked, aborted or hung before.
 
 use std::fmt::Write as _;
 use std::path::Path;
