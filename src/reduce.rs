@@ -73,6 +73,12 @@ pub enum ReduceError {
         /// Channels given.
         found: usize,
     },
+    /// A saved projection that cannot project (see [`Projection::check`]).
+    #[error("projection unusable: {message}")]
+    Unusable {
+        /// What is wrong, with the offending value.
+        message: String,
+    },
 }
 
 /// A fitted linear reduction y = W (x - mean) / scale.
@@ -335,6 +341,57 @@ impl Projection {
         })
     }
 
+    /// Checks a projection read from a file (`articulate fit`, a model file, a checkpoint) before
+    /// it is used: 1 <= k <= D, every vector of the length D and k say, every number finite,
+    /// every scale > 0 and every component a unit vector (the fit's singular vectors are, to
+    /// rounding). A projection failing this would index out of bounds or turn every frame into
+    /// NaN or infinity.
+    pub fn check(&self) -> Result<(), ReduceError> {
+        let bad = |message: String| Err(ReduceError::Unusable { message });
+        let (d, k) = (self.dims_in, self.dims_out);
+        if d == 0 || k == 0 || k > d {
+            return bad(format!(
+                "dims_out = {k} for dims_in = {d} (need 1 <= dims_out <= dims_in)"
+            ));
+        }
+        let lengths = [
+            ("mean", self.mean.len(), d),
+            ("scale", self.scale.len(), d),
+            ("components", self.components.len(), k * d),
+            ("variances", self.variances.len(), k),
+            ("explained_ratio", self.explained_ratio.len(), d),
+        ];
+        for (what, found, expected) in lengths {
+            if found != expected {
+                return bad(format!(
+                    "{what} has {found} values, dims_in = {d} and dims_out = {k} need {expected}"
+                ));
+            }
+        }
+        let vectors: [(&str, &[f64]); 5] = [
+            ("mean", &self.mean),
+            ("scale", &self.scale),
+            ("components", &self.components),
+            ("variances", &self.variances),
+            ("explained_ratio", &self.explained_ratio),
+        ];
+        for (what, v) in vectors {
+            if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+                return bad(format!("{what}[{i}] = {} is not finite", v[i]));
+            }
+        }
+        if let Some(i) = self.scale.iter().position(|&s| s <= 0.0) {
+            return bad(format!("scale[{i}] = {} (must be > 0)", self.scale[i]));
+        }
+        for (i, row) in self.components.chunks_exact(d).enumerate() {
+            let norm = row.iter().map(|x| x * x).sum::<f64>().sqrt();
+            if (norm - 1.0).abs() > 1e-6 {
+                return bad(format!("component {i} has norm {norm}, not 1"));
+            }
+        }
+        Ok(())
+    }
+
     /// Projects one frame into `out` (length k). No allocation.
     pub fn project_into(&self, frame: &[f64], out: &mut [f64]) -> Result<(), ReduceError> {
         if frame.len() != self.dims_in {
@@ -580,5 +637,34 @@ mod tests {
                 found: 1
             })
         ));
+    }
+
+    #[test]
+    fn a_projection_that_cannot_project_is_rejected_naming_the_value() {
+        let data: Vec<f64> = (0..600)
+            .map(|i| ((i * 7919) % 1000) as f64 / 100.0 + (i % 3) as f64)
+            .collect();
+        let p = Projection::fit(&[&data], 3, &ReduceConfig::default()).unwrap();
+        p.check().unwrap();
+        let broken = |f: &dyn Fn(&mut Projection)| {
+            let mut q = p.clone();
+            f(&mut q);
+            q.check().unwrap_err().to_string()
+        };
+        // The mean of another width: projecting indexed past its end before.
+        let msg = broken(&|q| q.mean.push(0.0));
+        assert!(msg.contains("mean has 4 values"), "{msg}");
+        let msg = broken(&|q| {
+            q.components.pop();
+        });
+        assert!(msg.contains("components has"), "{msg}");
+        let msg = broken(&|q| q.dims_out = q.dims_in + 1);
+        assert!(msg.contains("dims_out"), "{msg}");
+        let msg = broken(&|q| q.scale[1] = 0.0);
+        assert_eq!(msg, "projection unusable: scale[1] = 0 (must be > 0)");
+        let msg = broken(&|q| q.mean[0] = f64::NAN);
+        assert!(msg.contains("mean[0] = NaN is not finite"), "{msg}");
+        let msg = broken(&|q| q.components[0] *= 2.0);
+        assert!(msg.contains("component 0 has norm"), "{msg}");
     }
 }

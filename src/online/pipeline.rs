@@ -73,6 +73,67 @@ pub struct StreamModelState {
     pub chunker: StreamChunkerState,
 }
 
+/// The smallest per-channel scale a stream's projection may divide by. Frames are f32, so
+/// |x - mean| < 2^129 and, with unit components and at most `MAX_VALUES` channels, a projected
+/// value stays below 1e100 and its square (the model's sufficient statistics) finite; any
+/// standard deviation of f32 values that is not 0 is far above it (the smallest f32 step is
+/// 1.4e-45).
+const MIN_STREAM_SCALE: f64 = 1e-60;
+
+impl StreamModelState {
+    /// Checks a saved state (a checkpoint or a model file) before a stream uses it, as strictly
+    /// as a config is checked: a usable projection ([`Projection::check`]) of `n_values`
+    /// channels whose mean and scale f32 frames can have (|mean| and scale at most `f32::MAX`,
+    /// scale at least 1e-60), and, with a model, the per-dimension variance its priors are made
+    /// from (one finite value >= 0 per reduced dimension, not all 0). The model's and chunker's
+    /// own parts are checked as they are restored. Errors name the offending value.
+    pub fn check(&self) -> crate::Result<()> {
+        let p = &self.projection;
+        p.check()?;
+        if p.dims_in != self.n_values {
+            return Err(ReduceError::Width {
+                expected: self.n_values,
+                found: p.dims_in,
+            }
+            .into());
+        }
+        let bad = |message: String| Err(ReduceError::Unusable { message }.into());
+        let f32_max = f64::from(f32::MAX);
+        if let Some(i) = p.mean.iter().position(|m| m.abs() > f32_max) {
+            return bad(format!(
+                "mean[{i}] = {:e} is beyond any f32 frame value",
+                p.mean[i]
+            ));
+        }
+        if let Some(i) = p
+            .scale
+            .iter()
+            .position(|s| !(MIN_STREAM_SCALE..=f32_max).contains(s))
+        {
+            return bad(format!(
+                "scale[{i}] = {:e} (must be in [{MIN_STREAM_SCALE:e}, {f32_max:e}])",
+                p.scale[i]
+            ));
+        }
+        let snapshot = |message: String| Err(crate::model::ModelError::Snapshot { message }.into());
+        match (&self.model, &self.prior_variance) {
+            (Some(_), None) => snapshot("a model without the variance of its priors".into()),
+            (_, Some(var)) if var.len() != p.dims_out => snapshot(format!(
+                "prior variance of {} dimensions, the projection has {}",
+                var.len(),
+                p.dims_out
+            )),
+            (_, Some(var)) if !var.iter().all(|v| v.is_finite() && *v >= 0.0) => {
+                snapshot(format!("prior variance {var:?} is not finite and >= 0"))
+            }
+            (_, Some(var)) if var.iter().all(|&v| v == 0.0) => {
+                snapshot("prior variance is 0 in every dimension".into())
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
 /// One stream's model state.
 pub struct StreamModel {
     config: Arc<Config>,
@@ -222,13 +283,15 @@ impl StreamModel {
 
     /// A stream that continues from `state` (a checkpoint or a model file): its projection, its
     /// model (with memory: from the first tick; without: once `fit_s` seconds are in the window,
-    /// then it sweeps on without a new start) and its chunker. Errors name what does not fit the stream or the config.
+    /// then it sweeps on without a new start) and its chunker. The state is checked first
+    /// ([`StreamModelState::check`]). Errors name what does not fit the stream or the config.
     pub fn restore(
         config: Arc<Config>,
         stream_id: u32,
         n_values: usize,
         state: StreamModelState,
     ) -> crate::Result<Self> {
+        state.check()?;
         if state.n_values != n_values {
             return Err(ReduceError::Width {
                 expected: state.n_values,
@@ -584,7 +647,10 @@ impl StreamModel {
                 .iter()
                 .rev()
                 .find(|t| t.end_frame == end)
-                .map_or(0, |t| t.end_ns);
+                .map_or(0, |t| t.end_ns)
+                // Capture times never run backwards in a stream (the daemon's ingest sees to
+                // it), but an event's span must not, whatever the frames said.
+                .max(start_ns);
             if let Some(r) = &mut self.refit {
                 r.reported(start, end, word.keyword);
             }
@@ -850,6 +916,58 @@ mod tests {
         );
         assert_eq!(again.chunker, state.chunker);
         assert_eq!(again.projection, state.projection);
+    }
+
+    #[test]
+    fn a_saved_state_is_checked_before_a_stream_restores_it() {
+        // A real stream's state restores; each corruption a checkpoint or model file may carry
+        // is refused by `restore` with an error naming it, before any frame could meet it.
+        let s = synthetic(2, 1500);
+        let config = Arc::new(Config::default());
+        let n = s.recording.n_dims;
+        let mut model = StreamModel::new(config.clone(), 0, n, None).unwrap();
+        feed(&mut model, &s.recording, 0..1500);
+        let state = model.state().unwrap();
+        assert!(state.model.is_some());
+        StreamModel::restore(config.clone(), 0, n, state.clone()).unwrap();
+        let refused = |f: &dyn Fn(&mut StreamModelState)| {
+            let mut bad = state.clone();
+            f(&mut bad);
+            match StreamModel::restore(config.clone(), 0, n, bad) {
+                Ok(_) => panic!("a corrupted state was restored"),
+                Err(e) => e.to_string(),
+            }
+        };
+        // The projection of the wrong length that made a worker panic in `project_into`.
+        let msg = refused(&|st| {
+            st.projection.mean.pop();
+        });
+        assert!(msg.contains("mean has"), "{msg}");
+        let msg = refused(&|st| st.projection.scale[0] = 0.0);
+        assert!(msg.contains("scale[0] = 0"), "{msg}");
+        // Finite, but every sweep's statistics would overflow.
+        let msg = refused(&|st| st.projection.mean[2] = 1e308);
+        assert!(
+            msg.contains("mean[2] = 1e308 is beyond any f32 frame value"),
+            "{msg}"
+        );
+        let msg = refused(&|st| st.projection.scale[1] = 1e-300);
+        assert!(msg.contains("scale[1] = 1e-300"), "{msg}");
+        let msg = refused(&|st| st.projection.components[0] = f64::INFINITY);
+        assert!(msg.contains("components[0] = inf"), "{msg}");
+        let msg = refused(&|st| st.projection.dims_in = n + 1);
+        assert!(msg.contains("has"), "{msg}");
+        let msg = refused(&|st| st.prior_variance.as_mut().unwrap().push(1.0));
+        assert!(msg.contains("prior variance of"), "{msg}");
+        let msg = refused(&|st| st.prior_variance.as_mut().unwrap()[0] = f64::NAN);
+        assert!(msg.contains("not finite"), "{msg}");
+        let msg = refused(&|st| st.prior_variance = None);
+        assert!(msg.contains("without the variance"), "{msg}");
+        let msg = refused(&|st| {
+            let m = st.model.as_mut().unwrap();
+            m.means[0].push(0.0);
+        });
+        assert!(msg.contains("invalid model snapshot"), "{msg}");
     }
 
     #[test]
