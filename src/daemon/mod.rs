@@ -23,8 +23,11 @@
 //! `checkpoint_interval_s` after a drain, and for every stream at shutdown after its stage
 //! finished; a new stream whose file exists continues from it (the factory gets the saved
 //! state), and an unusable file is renamed `*.rejected`.
+//!
+//! Only one daemon serves a service name (`lock`).
 
 mod checkpoint;
+mod lock;
 mod stats;
 mod worker;
 
@@ -38,12 +41,15 @@ use crate::ipc::{IpcError, UnitMotionEvent, ports};
 use crate::online::StageFactory;
 
 use checkpoint::Checkpoints;
+use lock::ServiceLocks;
 use stats::{LatencyHooks, log_stats, snapshot, write_stats_file};
 pub use stats::{Stats, StreamStats};
 use worker::{DaemonStream, StreamWork, worker_loop};
 
 /// Runs the daemon on this thread until SIGINT/SIGTERM; `on_ready` runs once frames can be
-/// received and events published. Returns the final counters.
+/// received and events published. Returns the final counters. Fails at once, before opening
+/// anything, if another daemon serves `ipc.frames_service` or `ipc.events_service`
+/// ([`IpcError::ServiceTaken`]).
 pub fn run(
     config: &Config,
     factory: StageFactory,
@@ -63,6 +69,7 @@ pub fn run(
         }
         .into());
     }
+    let locks = ServiceLocks::acquire(&[&config.ipc.frames_service, &config.ipc.events_service])?;
     let pid = std::process::id();
     let node = ports::node(&format!("articulate-daemon-{pid}"))?;
     let (event_tx, event_rx) = crossbeam_channel::unbounded::<UnitMotionEvent>();
@@ -138,6 +145,7 @@ pub fn run(
     }
     stop?;
     drop(node);
+    drop(locks);
     tracing::info!("daemon stopped cleanly");
     Ok(stats)
 }

@@ -65,6 +65,27 @@ pub enum IpcError {
         /// iceoryx2's error, printed.
         message: String,
     },
+    /// Another daemon serves a service this one was to serve.
+    #[error(
+        "another daemon is serving {service:?} ({holder}; lock file {path}): stop it, or give \
+         this one other [ipc] service names"
+    )]
+    ServiceTaken {
+        /// The service name.
+        service: String,
+        /// Who holds it: pid and command line.
+        holder: String,
+        /// The lock file.
+        path: String,
+    },
+    /// The daemon's lock file could not be made or locked.
+    #[error("cannot lock {path}: {source}")]
+    Lock {
+        /// The lock file or its directory.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
     /// Writing the JSON Lines sink failed.
     #[error("cannot write events to {path}: {source}")]
     Sink {
