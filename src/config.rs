@@ -444,6 +444,12 @@ pub struct DaemonConfig {
     pub checkpoint_interval: Duration,
     /// Streams served at most; frames of further streams are rejected and counted.
     pub max_streams: usize,
+    /// A stream that receives no frame for this long is released: its stage is finished (its
+    /// last events published), checkpointed and dropped, freeing its slot of `max_streams`; its
+    /// id coming back later continues from the checkpoint (`stream_idle_s`; `None`, spelt 0:
+    /// never).
+    #[serde(rename = "stream_idle_s", with = "spelt::optional_seconds")]
+    pub stream_idle: Option<Duration>,
     /// Capacity of each stream's frame ring.
     pub ring_frames: usize,
     /// Time between counter logs (`stats_interval_s`).
@@ -483,6 +489,7 @@ impl Default for DaemonConfig {
             state_dir: None,
             checkpoint_interval: Duration::from_secs(60),
             max_streams: 256,
+            stream_idle: Some(Duration::from_secs(600)),
             ring_frames: 4096,
             stats_interval: Duration::from_secs(10),
             events_jsonl: None,
@@ -1048,6 +1055,14 @@ impl Config {
                 "must be > 0 and at most 86400 (a day)",
             )?;
         }
+        if let Some(idle) = d.stream_idle {
+            check(
+                idle >= Duration::from_millis(100) && idle <= MAX_INTERVAL,
+                "daemon.stream_idle_s",
+                idle.as_secs_f64(),
+                "must be 0 (never) or in [0.1, 86400] (a day)",
+            )?;
+        }
         check(
             d.shutdown_linger <= Duration::from_secs(60),
             "daemon.shutdown_linger_s",
@@ -1161,6 +1176,22 @@ mod spelt {
                     crate::formats::shown(secs)
                 ))
             })
+        }
+    }
+
+    /// `Option<Duration>` as seconds (a float, finite and not negative), `0` = `None`.
+    pub mod optional_seconds {
+        use std::time::Duration;
+
+        use serde::{Deserializer, Serializer};
+
+        pub fn serialize<S: Serializer>(v: &Option<Duration>, s: S) -> Result<S::Ok, S::Error> {
+            super::seconds::serialize(&v.unwrap_or(Duration::ZERO), s)
+        }
+
+        pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Duration>, D::Error> {
+            let d = super::seconds::deserialize(d)?;
+            Ok((!d.is_zero()).then_some(d))
         }
     }
 }
@@ -1382,5 +1413,21 @@ mod tests {
         assert_eq!(c.sampler.seed, 9);
         let err = Config::load_with(None, |c| c.model.truncation = 0).unwrap_err();
         assert!(err.to_string().contains("model.truncation"), "{err}");
+    }
+
+    #[test]
+    fn stream_idle_s_of_0_never_releases_and_a_tiny_one_is_refused() {
+        let c =
+            Config::from_toml_str("[daemon]\nstream_idle_s = 0\n", Path::new("x.toml")).unwrap();
+        assert_eq!(c.daemon.stream_idle, None);
+        let c =
+            Config::from_toml_str("[daemon]\nstream_idle_s = 2.5\n", Path::new("x.toml")).unwrap();
+        assert_eq!(c.daemon.stream_idle, Some(Duration::from_millis(2500)));
+        let err = Config::from_toml_str("[daemon]\nstream_idle_s = 0.01\n", Path::new("x.toml"))
+            .unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "invalid config value daemon.stream_idle_s = 0.01: must be 0 (never) or in [0.1, 86400] (a day)"
+        );
     }
 }

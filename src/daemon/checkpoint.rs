@@ -1,13 +1,22 @@
 //! Checkpoints (`daemon.state_dir`): one JSON file per stream, written atomically (a temporary
-//! file renamed over the old one), read back when the stream's first frame arrives.
+//! file renamed over the old one), read back when the stream's first frame arrives. A file that
+//! cannot be used, or whose stream failed, is quarantined: renamed `*.rejected`, with an ERROR.
 
 use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use serde::Serialize;
 
 /// Version of the checkpoint file layout.
 const CHECKPOINT_SCHEMA: u32 = 1;
+
+/// The largest next event number a checkpoint may carry: 2^53, beyond which a JSON reader that
+/// parses numbers as doubles (JavaScript, many others) can no longer tell consecutive event
+/// numbers apart, and far beyond what a stream can publish (a thousand events a second for a
+/// hundred thousand years). It also keeps the numbering far from wrapping at `u64::MAX`.
+pub(super) const MAX_NEXT_EVENT: u64 = 1 << 53;
 
 /// One stream's checkpoint file, `<state_dir>/stream-<id>.json`.
 #[derive(Debug, Serialize, serde::Deserialize)]
@@ -27,6 +36,31 @@ pub(super) struct Checkpoint {
 pub(super) struct Checkpoints {
     pub(super) dir: Option<PathBuf>,
     pub(super) interval: Duration,
+    /// Files quarantined so far (the daemon's counter).
+    pub(super) rejected: Arc<AtomicU64>,
+}
+
+impl Checkpoint {
+    /// Checks the envelope: this layout, this stream, an event number with room to grow
+    /// (at most [`MAX_NEXT_EVENT`]). The stage's state is checked by the stage's factory.
+    fn check(&self, id: u32) -> Result<(), String> {
+        if self.schema != CHECKPOINT_SCHEMA {
+            return Err(format!(
+                "schema {}, this daemon reads {CHECKPOINT_SCHEMA}",
+                self.schema
+            ));
+        }
+        if self.stream != id {
+            return Err(format!("it is stream {}'s", self.stream));
+        }
+        if self.next_event > MAX_NEXT_EVENT {
+            return Err(format!(
+                "next_event = {} (at most {MAX_NEXT_EVENT})",
+                self.next_event
+            ));
+        }
+        Ok(())
+    }
 }
 
 impl Checkpoints {
@@ -36,8 +70,8 @@ impl Checkpoints {
             .map(|d| d.join(format!("stream-{id}.json")))
     }
 
-    /// The stream's checkpoint, if there is one that parses. One that does not is renamed
-    /// `*.rejected` (kept for inspection, never overwritten by the new life) with a warning.
+    /// The stream's checkpoint, if there is one that parses and whose envelope is sound
+    /// ([`Checkpoint::check`]). One that is not is quarantined ([`Checkpoints::reject`]).
     pub(super) fn load(&self, id: u32) -> Option<Checkpoint> {
         let path = self.path(id)?;
         let text = match std::fs::read_to_string(&path) {
@@ -52,25 +86,31 @@ impl Checkpoints {
                 return None;
             }
         };
-        match serde_json::from_str::<Checkpoint>(&text) {
-            Ok(cp) if cp.schema == CHECKPOINT_SCHEMA && cp.stream == id => Some(cp),
-            Ok(cp) => {
-                self.reject(id, &format!("schema {} of stream {}", cp.schema, cp.stream));
-                None
-            }
-            Err(e) => {
-                self.reject(id, &e.to_string());
+        match serde_json::from_str::<Checkpoint>(&text)
+            .map_err(|e| e.to_string())
+            .and_then(|cp| cp.check(id).map(|()| cp))
+        {
+            Ok(cp) => Some(cp),
+            Err(why) => {
+                self.reject(id, &why, "starting the stream afresh");
                 None
             }
         }
     }
 
-    pub(super) fn reject(&self, id: u32, why: &str) {
+    /// Quarantines the stream's checkpoint: renames it `*.rejected` (kept for inspection, never
+    /// read or overwritten by the stream's next life) with an ERROR saying `why` and `what_next`,
+    /// and counts it. Nothing happens without a file.
+    pub(super) fn reject(&self, id: u32, why: &str, what_next: &str) {
         let Some(path) = self.path(id) else { return };
+        if !path.exists() {
+            return;
+        }
         let to = path.with_extension("json.rejected");
-        tracing::warn!(
+        self.rejected.fetch_add(1, Ordering::Relaxed);
+        tracing::error!(
             stream = id,
-            "checkpoint {} unusable ({why}); starting the stream afresh, the file is kept as {}",
+            "checkpoint {} rejected ({why}); {what_next}, the file is kept as {}",
             path.display(),
             to.display()
         );
@@ -102,5 +142,69 @@ impl Checkpoints {
         let bytes = serde_json::to_vec(&cp).map_err(std::io::Error::other)?;
         std::fs::write(&tmp, bytes)?;
         std::fs::rename(&tmp, &path)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn checkpoints(dir: &std::path::Path) -> Checkpoints {
+        Checkpoints {
+            dir: Some(dir.to_path_buf()),
+            interval: Duration::from_secs(60),
+            rejected: Arc::default(),
+        }
+    }
+
+    /// Writes stream 4's checkpoint with `next_event`, then edits its JSON with `edit`.
+    fn written(c: &Checkpoints, next_event: u64, edit: impl Fn(&mut serde_json::Value)) {
+        c.write(4, next_event, serde_json::json!({"any": "state"}))
+            .unwrap();
+        let path = c.path(4).unwrap();
+        let mut v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        edit(&mut v);
+        std::fs::write(&path, v.to_string()).unwrap();
+    }
+
+    #[test]
+    fn a_sound_checkpoint_loads_and_keeps_its_event_number() {
+        let dir = tempfile::tempdir().unwrap();
+        let c = checkpoints(dir.path());
+        assert!(c.load(4).is_none(), "no file, no checkpoint");
+        written(&c, MAX_NEXT_EVENT, |_| {});
+        let cp = c.load(4).unwrap();
+        assert_eq!(cp.next_event, MAX_NEXT_EVENT);
+        assert_eq!(cp.stage["any"], "state");
+        assert_eq!(c.rejected.load(Ordering::Relaxed), 0);
+    }
+
+    /// What the check says, the next event number written and an edit of the file's JSON.
+    type Case = (&'static str, u64, fn(&mut serde_json::Value));
+
+    #[test]
+    fn an_unsound_envelope_is_quarantined_and_counted() {
+        let cases: [Case; 4] = [
+            // Event numbers that would wrap at u64::MAX, or come close.
+            ("next_event = 18446744073709551615", u64::MAX, |_| {}),
+            ("next_event = 9007199254740993", MAX_NEXT_EVENT + 1, |_| {}),
+            ("it is stream 5's", 0, |v| v["stream"] = 5.into()),
+            ("schema 7", 0, |v| v["schema"] = 7.into()),
+        ];
+        for (i, (why, next_event, edit)) in cases.into_iter().enumerate() {
+            let dir = tempfile::tempdir().unwrap();
+            let c = checkpoints(dir.path());
+            written(&c, next_event, edit);
+            let text = std::fs::read_to_string(c.path(4).unwrap()).unwrap();
+            assert!(c.load(4).is_none(), "case {i}: {why}");
+            assert!(!c.path(4).unwrap().exists(), "case {i}: moved away");
+            let rejected = dir.path().join("stream-4.json.rejected");
+            assert_eq!(std::fs::read_to_string(rejected).unwrap(), text);
+            assert_eq!(c.rejected.load(Ordering::Relaxed), 1);
+            // What the check said, so the ERROR names it.
+            let cp: Checkpoint = serde_json::from_str(&text).unwrap();
+            assert!(cp.check(4).unwrap_err().contains(why), "case {i}");
+        }
     }
 }

@@ -22,9 +22,11 @@
 //! stage saves, [`Stage::checkpoint`](crate::online::Stage::checkpoint), plus the next event number) every
 //! `checkpoint_interval_s` after a drain, and for every stream at shutdown after its stage
 //! finished; a new stream whose file exists continues from it (the factory gets the saved
-//! state), and an unusable file is renamed `*.rejected`.
+//! state, which it checks), and an unusable file is renamed `*.rejected` with an ERROR.
 //!
-//! Only one daemon serves a service name (`lock`).
+//! Faults stay in their stream (`worker`): a stage that panics fails its stream alone, which
+//! [`Stats::streams_failed`] reports. A stream idle for `daemon.stream_idle_s` is released
+//! (finished, checkpointed, removed). Only one daemon serves a service name (`lock`).
 
 mod checkpoint;
 mod lock;
@@ -32,6 +34,7 @@ mod stats;
 mod worker;
 
 use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
 use crate::config::Config;
@@ -42,13 +45,14 @@ use crate::online::StageFactory;
 
 use checkpoint::Checkpoints;
 use lock::ServiceLocks;
-use stats::{LatencyHooks, log_stats, snapshot, write_stats_file};
+use stats::{LatencyHooks, LossMarks, log_stats, snapshot, warn_of_losses, write_stats_file};
 pub use stats::{Stats, StreamStats};
-use worker::{DaemonStream, StreamWork, worker_loop};
+use worker::{DaemonCounters, DaemonStream, StreamWork, WorkerContext, worker_loop};
 
 /// Runs the daemon on this thread until SIGINT/SIGTERM; `on_ready` runs once frames can be
-/// received and events published. Returns the final counters. Fails at once, before opening
-/// anything, if another daemon serves `ipc.frames_service` or `ipc.events_service`
+/// received and events published. Returns the final counters (a failed stream is counted in
+/// [`Stats::streams_failed`], not an error). Fails at once, before opening anything, if
+/// another daemon serves `ipc.frames_service` or `ipc.events_service`
 /// ([`IpcError::ServiceTaken`]).
 pub fn run(
     config: &Config,
@@ -82,16 +86,18 @@ pub fn run(
     let (job_tx, job_rx) = crossbeam_channel::unbounded::<Arc<DaemonStream>>();
     let n_workers = worker_count(d.workers);
     let checkpoints = open_checkpoints(config)?;
-    let workers = spawn_workers(
-        n_workers,
-        &job_rx,
-        &factory,
-        &event_tx,
-        &checkpoints,
-        latency.as_ref(),
-    )?;
-    drop(job_rx);
     let registry: Registry<StreamWork> = Registry::default();
+    let ctx = WorkerContext {
+        factory,
+        checkpoints,
+        events: event_tx,
+        event_latency: latency.as_ref().map(|l| l.event.clone()),
+        registry: registry.clone(),
+        counters: Arc::new(DaemonCounters::default()),
+        failpoint: worker::failpoint_from_env()?,
+    };
+    let workers = spawn_workers(n_workers, &job_rx, &ctx)?;
+    drop(job_rx);
     let mut ingest = Ingest::new(d.max_streams, d.ring_frames, registry.clone(), job_tx);
     if let Some(l) = &latency {
         ingest = ingest.with_latency(l.ingest.clone());
@@ -99,17 +105,24 @@ pub fn run(
     let orphan = ingest.orphan.clone();
     let stats_path = d.stats_file.clone();
     let interval = d.stats_interval;
-    // The counters now, logged (`final_record`: the last record, at shutdown).
+    let loss_marks = std::cell::RefCell::new(LossMarks::new());
+    let (daemon_counters, checkpoints_rejected) =
+        (ctx.counters.clone(), ctx.checkpoints.rejected.clone());
+    // The counters now, logged, with a WARN for frames lost or mistimed since the last ones
+    // (`final_record`: the last record, at shutdown).
     let counters = |final_record: bool| {
         let stats = snapshot(
             started,
             &registry,
             &orphan,
             &publish_counters,
+            &daemon_counters,
+            checkpoints_rejected.load(Ordering::Relaxed),
             latency.as_ref(),
             final_record,
         );
         log_stats(&stats);
+        warn_of_losses(&stats, &mut loss_marks.borrow_mut());
         stats
     };
     let stop = ingest::run(
@@ -117,6 +130,7 @@ pub fn run(
         &config.ipc.frames_service,
         &mut ingest,
         interval,
+        d.stream_idle,
         || {
             tracing::info!(
                 frames = config.ipc.frames_service,
@@ -138,7 +152,7 @@ pub fn run(
     );
     // Whatever ended ingest, shut the rest down in order so queued work is not lost.
     drop(ingest);
-    shut_down(workers, &registry, event_tx, &checkpoints, publisher);
+    shut_down(workers, ctx, publisher);
     let stats = counters(true);
     if let Some(path) = &stats_path {
         write_stats_file(path, &stats)?;
@@ -146,7 +160,14 @@ pub fn run(
     stop?;
     drop(node);
     drop(locks);
-    tracing::info!("daemon stopped cleanly");
+    if stats.streams_failed == 0 {
+        tracing::info!("daemon stopped cleanly");
+    } else {
+        tracing::error!(
+            streams_failed = stats.streams_failed,
+            "daemon stopped; streams failed during its life (see the ERRORs above)"
+        );
+    }
     Ok(stats)
 }
 
@@ -189,6 +210,7 @@ fn open_checkpoints(config: &Config) -> crate::Result<Checkpoints> {
     let checkpoints = Checkpoints {
         dir: d.state_dir.clone(),
         interval: d.checkpoint_interval,
+        rejected: Arc::new(AtomicU64::new(0)),
     };
     if let Some(dir) = &checkpoints.dir {
         std::fs::create_dir_all(dir).map_err(|source| crate::Error::Write {
@@ -199,28 +221,19 @@ fn open_checkpoints(config: &Config) -> crate::Result<Checkpoints> {
     Ok(checkpoints)
 }
 
-/// Starts `n_workers` worker threads (`worker-<i>`), each taking streams from `job_rx` and
-/// sending their events to `event_tx` ([`worker_loop`]).
+/// Starts `n_workers` worker threads (`worker-<i>`), each taking streams from `job_rx`
+/// ([`worker_loop`]).
 fn spawn_workers(
     n_workers: usize,
     job_rx: &crossbeam_channel::Receiver<Arc<DaemonStream>>,
-    factory: &StageFactory,
-    event_tx: &crossbeam_channel::Sender<UnitMotionEvent>,
-    checkpoints: &Checkpoints,
-    latency: Option<&LatencyHooks>,
+    ctx: &WorkerContext,
 ) -> crate::Result<Vec<std::thread::JoinHandle<()>>> {
     Ok((0..n_workers)
         .map(|i| {
-            let (jobs, factory, events, checkpoints) = (
-                job_rx.clone(),
-                factory.clone(),
-                event_tx.clone(),
-                checkpoints.clone(),
-            );
-            let event_latency = latency.map(|l| l.event.clone());
+            let (jobs, ctx) = (job_rx.clone(), ctx.clone());
             std::thread::Builder::new()
                 .name(format!("worker-{i}"))
-                .spawn(move || worker_loop(jobs, factory, checkpoints, events, event_latency))
+                .spawn(move || worker_loop(jobs, ctx))
                 .map_err(|e| IpcError::iceoryx("spawn a worker thread", e))
         })
         .collect::<Result<_, _>>()?)
@@ -228,12 +241,11 @@ fn spawn_workers(
 
 /// Shuts the threads down in order once ingest has ended (and with it the job channel): the
 /// `workers` finish their queued frames, each stream's stage is finished (and checkpointed),
-/// the event channel closes and the `publisher` sends what is queued. Failures are logged.
+/// the event channel closes (`ctx`, the last sender, is dropped) and the `publisher` sends
+/// what is queued. Failures are logged.
 fn shut_down(
     workers: Vec<std::thread::JoinHandle<()>>,
-    registry: &Registry<StreamWork>,
-    event_tx: crossbeam_channel::Sender<UnitMotionEvent>,
-    checkpoints: &Checkpoints,
+    ctx: WorkerContext,
     publisher: std::thread::JoinHandle<Result<(), IpcError>>,
 ) {
     for w in workers {
@@ -241,8 +253,8 @@ fn shut_down(
             tracing::error!("a worker thread panicked");
         }
     }
-    worker::finish_streams(registry, &event_tx, checkpoints);
-    drop(event_tx);
+    worker::finish_streams(&ctx);
+    drop(ctx);
     match publisher.join() {
         Ok(Ok(())) => {}
         Ok(Err(e)) => tracing::error!("publisher: {e}"),

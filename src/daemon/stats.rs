@@ -8,6 +8,7 @@ use std::time::Instant;
 
 use serde::Serialize;
 
+use super::worker::DaemonCounters;
 use crate::ipc::IpcError;
 use crate::ipc::ingest::{Registry, RejectReason, StreamCounters};
 use crate::ipc::publish::PublishCounters;
@@ -28,6 +29,10 @@ pub struct StreamStats {
     pub rejected: BTreeMap<String, u64>,
     /// Frames dropped from a full ring.
     pub dropped: u64,
+    /// Accepted frames never processed because the stream failed first.
+    pub discarded: u64,
+    /// Accepted frames whose capture time ran backwards (given the previous one instead).
+    pub capture_backwards: u64,
     /// Frames the model processed.
     pub processed: u64,
     /// The model's totals (sweeps, sweep time, letters settled, states recycled and born).
@@ -39,6 +44,8 @@ pub struct StreamStats {
     pub events: u64,
     /// Model errors.
     pub model_errors: u64,
+    /// The stream's stage panicked: it is no longer processed, its frames are rejected.
+    pub failed: bool,
 }
 
 /// All counters at one instant.
@@ -56,6 +63,13 @@ pub struct Stats {
     pub events_written: u64,
     /// Failed event sends or sink writes.
     pub publish_errors: u64,
+    /// Streams that failed (their stage panicked) over the daemon's life, released ones
+    /// included; the binary exits 3 when it is not 0.
+    pub streams_failed: u64,
+    /// Idle streams released (`daemon.stream_idle_s`).
+    pub streams_released: u64,
+    /// Checkpoint files quarantined as `*.rejected`.
+    pub checkpoints_rejected: u64,
     /// True in the final record written at shutdown.
     pub final_record: bool,
     /// With `daemon.latency_stats`: frame capture -> accepted into its ring, µs.
@@ -79,6 +93,8 @@ pub(super) fn snapshot<W>(
     registry: &Registry<W>,
     orphan: &StreamCounters,
     publish: &PublishCounters,
+    daemon: &DaemonCounters,
+    checkpoints_rejected: u64,
     latency: Option<&LatencyHooks>,
     final_record: bool,
 ) -> Stats {
@@ -93,6 +109,8 @@ pub(super) fn snapshot<W>(
                 accepted: c.accepted.load(Ordering::Relaxed),
                 rejected: rejected_map(c),
                 dropped: c.dropped.load(Ordering::Relaxed),
+                discarded: c.discarded.load(Ordering::Relaxed),
+                capture_backwards: c.capture_backwards.load(Ordering::Relaxed),
                 processed: c.processed.load(Ordering::Relaxed),
                 mean_sweep_ms: if stage.sweeps == 0 {
                     0.0
@@ -102,6 +120,7 @@ pub(super) fn snapshot<W>(
                 stage,
                 events: c.events.load(Ordering::Relaxed),
                 model_errors: c.model_errors.load(Ordering::Relaxed),
+                failed: s.failed.load(Ordering::Relaxed),
             }
         })
         .collect();
@@ -112,6 +131,9 @@ pub(super) fn snapshot<W>(
         events_published: publish.published.load(Ordering::Relaxed),
         events_written: publish.written.load(Ordering::Relaxed),
         publish_errors: publish.errors.load(Ordering::Relaxed),
+        streams_failed: daemon.streams_failed.load(Ordering::Relaxed),
+        streams_released: daemon.streams_released.load(Ordering::Relaxed),
+        checkpoints_rejected,
         final_record,
         ingest_latency_us: latency.and_then(|l| l.ingest.percentiles_us()),
         event_latency_us: latency.and_then(|l| l.event.percentiles_us()),
@@ -136,7 +158,10 @@ pub(super) fn log_stats(stats: &Stats) {
             rejected_width = s.rejected["width"],
             rejected_backwards = s.rejected["backwards"],
             rejected_malformed = s.rejected["malformed"],
+            rejected_stream_failed = s.rejected["stream_failed"],
             dropped = s.dropped,
+            discarded = s.discarded,
+            capture_backwards = s.capture_backwards,
             processed = s.processed,
             sweeps = s.stage.sweeps,
             mean_sweep_ms = s.mean_sweep_ms,
@@ -145,6 +170,7 @@ pub(super) fn log_stats(stats: &Stats) {
             states_born = s.stage.states_born,
             refits = s.stage.refits,
             events = s.events,
+            failed = s.failed,
             "stream counters"
         );
     }
@@ -152,11 +178,69 @@ pub(super) fn log_stats(stats: &Stats) {
         events_published = stats.events_published,
         events_written = stats.events_written,
         publish_errors = stats.publish_errors,
+        streams_failed = stats.streams_failed,
+        streams_released = stats.streams_released,
+        checkpoints_rejected = stats.checkpoints_rejected,
         orphan_too_many_streams = stats.orphan_rejected["too_many_streams"],
         orphan_malformed = stats.orphan_rejected["malformed"],
         final_record = stats.final_record,
         "daemon counters"
     );
+}
+
+/// What [`warn_of_losses`] remembers between intervals: per stream, the ring drops and backwards
+/// capture times counted so far.
+pub(super) type LossMarks = BTreeMap<u32, (u64, u64)>;
+
+/// One WARN per kind when, since the last call (the last stats interval), frames were dropped
+/// from full rings or capture times ran backwards: the total, the streams and the counts of
+/// the first few. `marks` are the counts of the last call.
+pub(super) fn warn_of_losses(stats: &Stats, marks: &mut LossMarks) {
+    let mut dropped = Vec::new();
+    let mut backwards = Vec::new();
+    for s in &stats.streams {
+        let (d0, b0) = marks.get(&s.stream).copied().unwrap_or((0, 0));
+        // A released stream coming back starts its counters afresh.
+        let (d0, b0) = (d0.min(s.dropped), b0.min(s.capture_backwards));
+        if s.dropped > d0 {
+            dropped.push((s.stream, s.dropped - d0));
+        }
+        if s.capture_backwards > b0 {
+            backwards.push((s.stream, s.capture_backwards - b0));
+        }
+    }
+    *marks = stats
+        .streams
+        .iter()
+        .map(|s| (s.stream, (s.dropped, s.capture_backwards)))
+        .collect();
+    let listed = |v: &[(u32, u64)]| {
+        let mut text: Vec<String> = v.iter().take(8).map(|(s, n)| format!("{s}: {n}")).collect();
+        if v.len() > 8 {
+            text.push("...".into());
+        }
+        text.join(", ")
+    };
+    if !dropped.is_empty() {
+        let total: u64 = dropped.iter().map(|d| d.1).sum();
+        tracing::warn!(
+            frames = total,
+            streams = dropped.len(),
+            "frames dropped unprocessed from full rings since the last counters (the model falls \
+             behind; daemon.ring_frames, daemon.workers); by stream: {}",
+            listed(&dropped)
+        );
+    }
+    if !backwards.is_empty() {
+        let total: u64 = backwards.iter().map(|d| d.1).sum();
+        tracing::warn!(
+            frames = total,
+            streams = backwards.len(),
+            "capture times ran backwards since the last counters (each such frame was given its \
+             stream's previous capture time); by stream: {}",
+            listed(&backwards)
+        );
+    }
 }
 
 pub(super) fn write_stats_file(path: &std::path::Path, stats: &Stats) -> Result<(), IpcError> {

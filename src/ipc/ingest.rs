@@ -5,8 +5,11 @@
 //! it into the stream's ring. It never waits on a model worker: when a ring is full the oldest
 //! unprocessed frame is dropped and counted. Bad frames (NaN/inf values, a value count that
 //! differs from the stream's, a sequence number that goes backwards, a foreign schema version,
-//! one stream too many) are rejected and counted by reason, with one WARN per reason per stats
-//! interval naming the sequence number. f32 values are converted to f64 here, once.
+//! one stream too many, a frame of a stream that failed) are rejected and counted by reason, with
+//! one WARN per reason per stats interval naming the sequence number. A capture time earlier than
+//! the stream's previous one is counted and replaced by that one, so capture times never run
+//! backwards within a stream. A stream that received nothing for `daemon.stream_idle_s` is handed
+//! to its worker to be released ([`Ingest::release_idle`]).
 
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -23,6 +26,9 @@ use super::ports::{self, Svc};
 use super::{Frame, IpcError, MAX_VALUES};
 use crate::frame::FrameIndex;
 
+/// How many [`RejectReason`]s there are.
+const N_REASONS: usize = 6;
+
 /// Why a frame was rejected.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub enum RejectReason {
@@ -36,16 +42,19 @@ pub enum RejectReason {
     Malformed,
     /// A new stream beyond `daemon.max_streams`.
     TooManyStreams,
+    /// A frame of a stream whose stage failed (panicked): the stream is no longer processed.
+    StreamFailed,
 }
 
 impl RejectReason {
     /// Every reason, in counter order.
-    pub const ALL: [RejectReason; 5] = [
+    pub const ALL: [RejectReason; N_REASONS] = [
         RejectReason::NonFinite,
         RejectReason::Width,
         RejectReason::Backwards,
         RejectReason::Malformed,
         RejectReason::TooManyStreams,
+        RejectReason::StreamFailed,
     ];
 
     /// The counter's name.
@@ -56,6 +65,7 @@ impl RejectReason {
             RejectReason::Backwards => "backwards",
             RejectReason::Malformed => "malformed",
             RejectReason::TooManyStreams => "too_many_streams",
+            RejectReason::StreamFailed => "stream_failed",
         }
     }
 
@@ -131,9 +141,14 @@ pub struct StreamCounters {
     /// Frames accepted into the ring.
     pub accepted: AtomicU64,
     /// Rejected frames by [`RejectReason`] (index = `RejectReason as usize`).
-    pub rejected: [AtomicU64; 5],
+    pub rejected: [AtomicU64; N_REASONS],
     /// Accepted frames dropped unprocessed because the ring was full.
     pub dropped: AtomicU64,
+    /// Accepted frames never processed because the stream failed before their turn.
+    pub discarded: AtomicU64,
+    /// Accepted frames whose capture time was earlier than the stream's previous one (each got
+    /// that previous capture time instead).
+    pub capture_backwards: AtomicU64,
     /// Frames the model worker has processed.
     pub processed: AtomicU64,
     /// The stage's totals as its worker last recorded them.
@@ -170,6 +185,15 @@ pub struct Stream<W = ()> {
     last_sequence: AtomicU64,
     /// Whether a frame was accepted yet.
     any_accepted: AtomicBool,
+    /// The capture time of the last accepted frame (the ingest thread's).
+    last_capture_ns: AtomicU64,
+    /// When the ingest thread last received a frame of the stream (CLOCK_MONOTONIC ns).
+    last_received_ns: AtomicU64,
+    /// Set by the stream's worker when its stage failed: its frames are rejected from then on.
+    pub failed: AtomicBool,
+    /// Set by the ingest thread when the stream has been idle for `daemon.stream_idle_s`: its
+    /// worker releases it ([`Stream::take_release`]).
+    releasing: AtomicBool,
     ring: Mutex<HeapRb<RingFrame>>,
     scheduled: AtomicBool,
     /// Its counters.
@@ -194,6 +218,10 @@ impl<W: Default> Stream<W> {
             n_values,
             last_sequence: AtomicU64::new(0),
             any_accepted: AtomicBool::new(false),
+            last_capture_ns: AtomicU64::new(0),
+            last_received_ns: AtomicU64::new(super::monotonic_ns()),
+            failed: AtomicBool::new(false),
+            releasing: AtomicBool::new(false),
             ring: Mutex::new(HeapRb::new(ring_frames)),
             scheduled: AtomicBool::new(false),
             counters: StreamCounters::default(),
@@ -229,6 +257,12 @@ impl<W> Stream<W> {
         self.ring().occupied_len()
     }
 
+    /// Called by the worker after draining: true if the ingest thread asked for the stream to
+    /// be released (it was idle for `daemon.stream_idle_s`); the request is cleared.
+    pub fn take_release(&self) -> bool {
+        self.releasing.swap(false, Ordering::SeqCst)
+    }
+
     /// Called by the worker after draining: true if it must keep going (frames arrived and
     /// nobody else scheduled the stream), false if it may stop.
     pub fn reschedule_after_drain(&self) -> bool {
@@ -249,7 +283,7 @@ pub struct Ingest<W = ()> {
     work: Sender<Arc<Stream<W>>>,
     /// Rejections of frames that belong to no served stream (too many streams, malformed).
     pub orphan: Arc<StreamCounters>,
-    warned: [bool; 5],
+    warned: [bool; N_REASONS],
     latency: Option<Arc<crate::latency::SharedLatency>>,
 }
 
@@ -267,7 +301,7 @@ impl<W: Default> Ingest<W> {
             registry,
             work,
             orphan: Arc::new(StreamCounters::default()),
-            warned: [false; 5],
+            warned: [false; N_REASONS],
             latency: None,
         }
     }
@@ -281,7 +315,7 @@ impl<W: Default> Ingest<W> {
 
     /// Allows one more WARN per reason (called every stats interval).
     pub fn rearm_warnings(&mut self) {
-        self.warned = [false; 5];
+        self.warned = [false; N_REASONS];
     }
 
     fn warn(&mut self, reason: RejectReason, stream: u32, sequence: FrameIndex, detail: &str) {
@@ -296,17 +330,15 @@ impl<W: Default> Ingest<W> {
         }
     }
 
-    /// The stream `id`, if it is served.
-    fn stream(&self, id: u32) -> Option<Arc<Stream<W>>> {
-        let streams = crate::lock(&self.registry);
-        streams.get(&id).cloned()
-    }
-
     /// Validates one received frame and queues it for its stream's worker; `Err` names why it
-    /// was rejected (already counted and, once per interval, logged).
+    /// was rejected (already counted and, once per interval, logged). The registry stays locked
+    /// until the frame is in its stream's ring, so a worker releasing the stream
+    /// ([`Ingest::release_idle`]) never removes it with a frame on the way in.
     pub fn accept(&mut self, frame: &Frame) -> Result<(), RejectReason> {
         let (id, seq) = (frame.stream_id(), frame.sequence());
-        let known = self.stream(id);
+        let registry = self.registry.clone();
+        let mut streams = crate::lock(&registry);
+        let known = streams.get(&id).cloned();
         if let Err(e) = frame.check() {
             match known {
                 Some(s) => {
@@ -315,13 +347,13 @@ impl<W: Default> Ingest<W> {
                 }
                 None => self.orphan.reject(RejectReason::Malformed),
             }
+            drop(streams);
             self.warn(RejectReason::Malformed, id, seq, &e.to_string());
             return Err(RejectReason::Malformed);
         }
         let stream = match known {
             Some(s) => s,
             None => {
-                let mut streams = crate::lock(&self.registry);
                 if streams.len() >= self.max_streams {
                     drop(streams);
                     self.orphan.reject(RejectReason::TooManyStreams);
@@ -337,11 +369,19 @@ impl<W: Default> Ingest<W> {
             }
         };
         stream.counters.received.fetch_add(1, Ordering::Relaxed);
+        stream
+            .last_received_ns
+            .store(super::monotonic_ns(), Ordering::Relaxed);
         let last = stream
             .any_accepted
             .load(Ordering::Relaxed)
             .then(|| stream.last_sequence.load(Ordering::Relaxed));
-        let rejection = if frame.n_values() != stream.n_values {
+        let rejection = if stream.failed.load(Ordering::Relaxed) {
+            Some((
+                RejectReason::StreamFailed,
+                "the stream failed and is no longer processed".to_string(),
+            ))
+        } else if frame.n_values() != stream.n_values {
             Some((
                 RejectReason::Width,
                 format!(
@@ -364,21 +404,32 @@ impl<W: Default> Ingest<W> {
             })
         };
         if let Some((reason, detail)) = rejection {
+            drop(streams);
             stream.counters.reject(reason);
             self.warn(reason, id, seq, &detail);
             return Err(reason);
         }
+        let mut ring_frame = RingFrame::from_frame(frame);
+        let last_capture = stream.last_capture_ns.load(Ordering::Relaxed);
+        if last.is_some() && ring_frame.capture_ns < last_capture {
+            // Capture times are the events' times: they must not run backwards.
+            stream
+                .counters
+                .capture_backwards
+                .fetch_add(1, Ordering::Relaxed);
+            ring_frame.capture_ns = last_capture;
+        }
         // Only this thread writes and reads them.
         stream.last_sequence.store(seq, Ordering::Relaxed);
+        stream
+            .last_capture_ns
+            .store(ring_frame.capture_ns, Ordering::Relaxed);
         stream.any_accepted.store(true, Ordering::Relaxed);
         stream.counters.accepted.fetch_add(1, Ordering::Relaxed);
-        if stream
-            .ring()
-            .push_overwrite(RingFrame::from_frame(frame))
-            .is_some()
-        {
+        if stream.ring().push_overwrite(ring_frame).is_some() {
             stream.counters.dropped.fetch_add(1, Ordering::Relaxed);
         }
+        drop(streams);
         if let Some(l) = &self.latency {
             l.record_ns(super::monotonic_ns().saturating_sub(frame.capture_ns()));
         }
@@ -388,16 +439,43 @@ impl<W: Default> Ingest<W> {
         }
         Ok(())
     }
+
+    /// Asks the worker pool to release every stream that received no frame for `idle`
+    /// (`daemon.stream_idle_s`): its worker finishes its stage, checkpoints it and removes it
+    /// from the registry (see `daemon::worker`), so a later frame of its id starts a new entry,
+    /// continued from the checkpoint. Returns how many streams were handed over.
+    pub fn release_idle(&mut self, idle: Duration) -> usize {
+        let now = super::monotonic_ns();
+        let idle_ns = u64::try_from(idle.as_nanos()).unwrap_or(u64::MAX);
+        let streams: Vec<Arc<Stream<W>>> = crate::lock(&self.registry)
+            .values()
+            .filter(|s| {
+                now.saturating_sub(s.last_received_ns.load(Ordering::Relaxed)) >= idle_ns
+                    && !s.releasing.load(Ordering::SeqCst)
+            })
+            .cloned()
+            .collect();
+        for stream in &streams {
+            stream.releasing.store(true, Ordering::SeqCst);
+            if !stream.scheduled.swap(true, Ordering::SeqCst) {
+                let _ = self.work.send(stream.clone());
+            }
+        }
+        streams.len()
+    }
 }
 
 /// Runs the ingest loop on this thread until SIGINT/SIGTERM: sleeps in a WaitSet on the frames
 /// listener and a `tick` interval, drains the subscriber into `ingest` on each wake-up, and calls
-/// `on_tick` every `tick`. `on_ready` runs once the ports exist (before any wait).
+/// `on_tick` every `tick`. With `idle` (`daemon.stream_idle_s`), streams idle that long are
+/// released ([`Ingest::release_idle`], checked every quarter of it). `on_ready` runs once the
+/// ports exist (before any wait).
 pub fn run<W: Default>(
     node: &Node<Svc>,
     service: &str,
     ingest: &mut Ingest<W>,
     tick: Duration,
+    idle: Option<Duration>,
     on_ready: impl FnOnce(),
     mut on_tick: impl FnMut(&mut Ingest<W>),
 ) -> Result<(), IpcError> {
@@ -419,6 +497,14 @@ pub fn run<W: Default>(
     let on_interval = waitset
         .attach_interval(tick)
         .map_err(|e| IpcError::iceoryx("attach stats interval", e))?;
+    let on_idle_check = match idle {
+        None => None,
+        Some(idle) => Some(
+            waitset
+                .attach_interval(idle / 4)
+                .map_err(|e| IpcError::iceoryx("attach idle stream interval", e))?,
+        ),
+    };
     let mut failure = None;
     let drain = |ingest: &mut Ingest<W>| -> Result<(), IpcError> {
         while let Some(sample) = subscriber
@@ -448,6 +534,17 @@ pub fn run<W: Default>(
                 return CallbackProgression::Stop;
             }
             on_tick(ingest);
+        } else if let (Some(check), Some(idle)) = (&on_idle_check, idle)
+            && id.has_event_from(check)
+        {
+            if let Err(e) = drain(ingest) {
+                failure = Some(e);
+                return CallbackProgression::Stop;
+            }
+            let n = ingest.release_idle(idle);
+            if n > 0 {
+                tracing::debug!(streams = n, "idle streams handed over for release");
+            }
         }
         CallbackProgression::Continue
     };
@@ -552,6 +649,63 @@ mod tests {
         assert_eq!((a.n_values, b.n_values), (1, 2));
         a.work.lock().unwrap().push(7);
         assert_eq!(*streams[&3].work.lock().unwrap(), [7]);
+    }
+
+    #[test]
+    fn capture_times_never_run_backwards_within_a_stream() {
+        let (mut ing, _rx) = ingest(2, 16);
+        let at = |stream, seq, ns| Frame::new(stream, seq, ns, &[1.0]).unwrap();
+        for (seq, ns) in [(0, 1000), (1, 2000), (2, 500), (3, 2500), (4, 2400)] {
+            ing.accept(&at(0, seq, ns)).unwrap();
+        }
+        // Another stream has its own clock.
+        ing.accept(&at(1, 0, 10)).unwrap();
+        let streams = ing.registry.lock().unwrap().clone();
+        let mut out = Vec::new();
+        streams[&0].pop_into(&mut out, 10);
+        let times: Vec<u64> = out.iter().map(|f| f.capture_ns).collect();
+        assert_eq!(times, [1000, 2000, 2000, 2500, 2500]);
+        let c = &streams[&0].counters;
+        assert_eq!(c.capture_backwards.load(Ordering::Relaxed), 2);
+        assert_eq!(c.accepted.load(Ordering::Relaxed), 5);
+        let c = &streams[&1].counters;
+        assert_eq!(c.capture_backwards.load(Ordering::Relaxed), 0);
+    }
+
+    #[test]
+    fn a_failed_streams_frames_are_rejected_and_the_others_accepted() {
+        let (mut ing, _rx) = ingest(2, 16);
+        ing.accept(&frame(0, 0, &[1.0])).unwrap();
+        ing.accept(&frame(1, 0, &[1.0])).unwrap();
+        let s0 = ing.registry.lock().unwrap()[&0].clone();
+        s0.failed.store(true, Ordering::SeqCst);
+        assert_eq!(
+            ing.accept(&frame(0, 1, &[1.0])),
+            Err(RejectReason::StreamFailed)
+        );
+        assert_eq!(ing.accept(&frame(1, 1, &[1.0])), Ok(()));
+        assert_eq!(s0.counters.rejected(RejectReason::StreamFailed), 1);
+        assert_eq!(s0.counters.received.load(Ordering::Relaxed), 2);
+    }
+
+    #[test]
+    fn an_idle_stream_is_handed_to_its_worker_once_to_be_released() {
+        let (mut ing, rx) = ingest(2, 16);
+        ing.accept(&frame(0, 0, &[1.0])).unwrap();
+        let s = rx.try_recv().unwrap();
+        let mut out = Vec::new();
+        s.pop_into(&mut out, 10);
+        assert!(!s.reschedule_after_drain());
+        // Not idle for an hour yet.
+        assert_eq!(ing.release_idle(Duration::from_secs(3600)), 0);
+        assert!(rx.try_recv().is_err());
+        assert_eq!(ing.release_idle(Duration::ZERO), 1);
+        let job = rx.try_recv().unwrap();
+        assert!(Arc::ptr_eq(&job, &s));
+        // Asked once until its worker takes the request.
+        assert_eq!(ing.release_idle(Duration::ZERO), 0);
+        assert!(s.take_release());
+        assert!(!s.take_release());
     }
 
     #[test]

@@ -5,31 +5,10 @@ use articulate::metrics::{Span, unit_motion_scores};
 use articulate::online::EventRecord;
 use articulate::synth::{SynthSpec, Synthetic};
 
-use crate::common::{Env, Proc, sent_frames};
+use crate::common::{Env, Proc, csv_part, sent_frames};
 
 /// A ring that holds a whole recording (no drop may make the result depend on timing).
 const RING: &str = "[daemon]\nring_frames = 16384\n";
-
-/// Writes rows `rows` of the recording as a CSV of its own (header kept).
-fn csv_part(
-    env: &Env,
-    synth: &Synthetic,
-    name: &str,
-    rows: std::ops::Range<usize>,
-) -> std::path::PathBuf {
-    let mut all = Vec::new();
-    synth.write_csv(&mut all).unwrap();
-    let text = String::from_utf8(all).unwrap();
-    let mut lines = text.lines();
-    let mut out = format!("{}\n", lines.next().unwrap());
-    for l in lines.skip(rows.start).take(rows.len()) {
-        out.push_str(l);
-        out.push('\n');
-    }
-    let path = env.path(name);
-    std::fs::write(&path, out).unwrap();
-    path
-}
 
 /// One daemon life: start, replay `csv` as fast as it is taken, SIGTERM; the events listened.
 fn life(env: &Env, csv: &std::path::Path, frames: u64) -> (Vec<EventRecord>, Proc) {
@@ -130,8 +109,8 @@ fn a_restarted_daemon_continues_its_stream_from_the_checkpoint() {
     assert!(score.precision >= 0.8 && score.recall >= 0.8, "{score:?}");
 }
 
-/// A checkpoint that cannot be used (here: not JSON) is set aside as `*.rejected`, with a
-/// warning naming it, and the stream starts afresh; the daemon keeps running and writes a new
+/// A checkpoint that cannot be used (here: not JSON) is set aside as `*.rejected`, with an
+/// ERROR naming it, and the stream starts afresh; the daemon keeps running and writes a new
 /// checkpoint at shutdown.
 #[test]
 fn an_unusable_checkpoint_is_set_aside_and_the_stream_starts_afresh() {
@@ -147,7 +126,7 @@ fn an_unusable_checkpoint_is_set_aside_and_the_stream_starts_afresh() {
     let csv = csv_part(&env, &synth, "rec.csv", 0..2400);
     let (_, daemon) = life(&env, &csv, 2400);
     assert_eq!(
-        daemon.stderr_count("unusable"),
+        daemon.stderr_count("starting the stream afresh"),
         1,
         "{}",
         daemon.stderr_seen.join("\n")

@@ -96,9 +96,15 @@ pub fn bin() -> &'static str {
 
 impl Proc {
     pub fn spawn(args: &[&str], capture_stdout: bool) -> Self {
+        Self::spawn_env(args, capture_stdout, &[])
+    }
+
+    /// [`Proc::spawn`] with more environment variables.
+    pub fn spawn_env(args: &[&str], capture_stdout: bool, env: &[(&str, &str)]) -> Self {
         let mut child = Command::new(bin())
             .args(args)
             .env("ARTICULATE_LOG", "info")
+            .envs(env.iter().copied())
             .stdin(Stdio::null())
             .stdout(if capture_stdout {
                 Stdio::piped()
@@ -119,7 +125,13 @@ impl Proc {
     }
 
     pub fn daemon(env: &Env) -> Self {
-        let mut p = Self::spawn(&["daemon", "--config", env.config.to_str().unwrap()], false);
+        Self::daemon_env(env, &[])
+    }
+
+    /// [`Proc::daemon`] with more environment variables.
+    pub fn daemon_env(env: &Env, vars: &[(&str, &str)]) -> Self {
+        let args = ["daemon", "--config", env.config.to_str().unwrap()];
+        let mut p = Self::spawn_env(&args, false, vars);
         p.wait_stderr("daemon ready");
         p
     }
@@ -264,6 +276,24 @@ pub fn write_csv(env: &Env, name: &str, s: &articulate::synth::Synthetic) -> Pat
 pub fn write_file(dir: &std::path::Path, name: &str, text: &str) -> PathBuf {
     let path = dir.join(name);
     std::fs::write(&path, text).unwrap();
+/// Writes rows `rows` of the recording as a CSV of its own (header kept).
+pub fn csv_part(
+    env: &Env,
+    synth: &articulate::synth::Synthetic,
+    name: &str,
+    rows: std::ops::Range<usize>,
+) -> PathBuf {
+    let mut all = Vec::new();
+    synth.write_csv(&mut all).unwrap();
+    let text = String::from_utf8(all).unwrap();
+    let mut lines = text.lines();
+    let mut out = format!("{}\n", lines.next().unwrap());
+    for l in lines.skip(rows.start).take(rows.len()) {
+        out.push_str(l);
+        out.push('\n');
+    }
+    let path = env.path(name);
+    std::fs::write(&path, out).unwrap();
     path
 }
 

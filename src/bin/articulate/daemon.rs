@@ -10,6 +10,11 @@ use articulate::offline::live_model::LiveModel;
 use articulate::reduce::Projection;
 
 /// Runs the streaming daemon until SIGINT/SIGTERM.
+///
+/// Exit codes: 0 stopped, every stream sound; 2 error (bad config or files, or another daemon
+/// already serves the [ipc] service names); 3 stopped, but a stream failed during the run
+/// (its stage panicked: it was isolated, its checkpoint quarantined as *.rejected, the other
+/// streams went on).
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Configuration file (keys not named keep their defaults; see config/default.toml).
@@ -21,12 +26,18 @@ pub struct Args {
     pub model: Option<PathBuf>,
 }
 
-/// Reads a projection written by `articulate fit`.
+/// Reads a projection written by `articulate fit`, checked ([`Projection::check`]).
 pub fn load_projection(path: &Path) -> anyhow::Result<Projection> {
     let shown = path.display();
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {shown}"))?;
-    serde_json::from_str(&text).with_context(|| format!("{shown} is not a projection file"))
+    let p: Projection =
+        serde_json::from_str(&text).with_context(|| format!("{shown} is not a projection file"))?;
+    p.check().with_context(|| format!("{shown}"))?;
+    Ok(p)
 }
+
+/// The exit code of a daemon that stopped with some streams failed.
+const EXIT_STREAMS_FAILED: u8 = 3;
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let config = Config::load_with(args.config.as_deref(), |c| {
@@ -42,6 +53,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         None => None,
         Some(path) => {
             let m = LiveModel::load(path)?;
+            m.stream
+                .check()
+                .with_context(|| format!("{}", path.display()))?;
             tracing::info!(
                 model = %path.display(),
                 keywords = m.keywords.len(),
@@ -53,6 +67,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let config = Arc::new(config);
     let refit = Some(LiveModel::refit as articulate::online::BatchFit);
     let factory = articulate::online::factory(config.clone(), projection, start, refit);
-    articulate::daemon::run(&config, factory, || {})?;
-    Ok(ExitCode::SUCCESS)
+    let stats = articulate::daemon::run(&config, factory, || {})?;
+    Ok(if stats.streams_failed > 0 {
+        ExitCode::from(EXIT_STREAMS_FAILED)
+    } else {
+        ExitCode::SUCCESS
+    })
 }

@@ -1,7 +1,8 @@
 //! The `articulate` command line.
 //!
-//! Exit codes: 0 success, 2 error (bad input, bad config, I/O, a bad command line), printed
-//! as one line `error: ...`.
+//! Exit codes: 0 success, 2 error (bad input, bad config, I/O, a bad command line, another
+//! daemon on the same service names), printed as one line `error: ...`; `daemon` exits 3 when
+//! it stopped with a stream failed during its run.
 
 // Printing results is the binary's job; the library writes to a `&mut impl Write`.
 #![allow(clippy::print_stdout)]
