@@ -275,7 +275,8 @@ impl StreamWork {
                 }
             }
         }
-        self.next_event = 0;
+        // A new stream numbers from 0; one restarted within this life (released with no
+        // checkpoint to write, frames arriving meanwhile) keeps its numbering.
         (ctx.factory)(stream.id, n_values, None)
     }
 

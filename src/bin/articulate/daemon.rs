@@ -9,12 +9,7 @@ use articulate::config::Config;
 use articulate::offline::live_model::LiveModel;
 use articulate::reduce::Projection;
 
-/// Runs the streaming daemon until SIGINT/SIGTERM.
-///
-/// Exit codes: 0 stopped, every stream sound; 2 error (bad config or files, or another daemon
-/// already serves the [ipc] service names); 3 stopped, but a stream failed during the run
-/// (its stage panicked: it was isolated, its checkpoint quarantined as *.rejected, the other
-/// streams went on).
+/// Runs the streaming daemon until SIGINT/SIGTERM (exit codes: `Command::Daemon`'s help).
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Configuration file (keys not named keep their defaults; see config/default.toml).

@@ -38,6 +38,11 @@ enum Command {
     /// Starts a daemon, replays the bundled recording into it and prints the unit motions found.
     Demo(demo::Args),
     /// Runs the streaming daemon until SIGINT/SIGTERM.
+    ///
+    /// Exit codes: 0 stopped, every stream sound; 2 error (bad config or files, or another daemon
+    /// already serves the [ipc] service names); 3 stopped, but a stream failed during the run (its
+    /// stage panicked: it was isolated, its checkpoint quarantined as *.rejected, the other
+    /// streams went on).
     Daemon(daemon::Args),
     /// Publishes a recording's frames to the daemon as a capture process would.
     Replay(replay::Args),
