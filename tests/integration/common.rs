@@ -276,6 +276,9 @@ pub fn write_csv(env: &Env, name: &str, s: &articulate::synth::Synthetic) -> Pat
 pub fn write_file(dir: &std::path::Path, name: &str, text: &str) -> PathBuf {
     let path = dir.join(name);
     std::fs::write(&path, text).unwrap();
+    path
+}
+
 /// Writes rows `rows` of the recording as a CSV of its own (header kept).
 pub fn csv_part(
     env: &Env,
