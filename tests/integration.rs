@@ -20,16 +20,16 @@ mod common;
 /// `articulate eval`, and `segment --model/--report` feeding it.
 #[path = "integration/eval_cli.rs"]
 mod eval_cli;
+/// Faults contained: corrupted checkpoints, a panicking stream, a second daemon, idle streams
+/// released, capture times running backwards.
+#[path = "integration/faults.rs"]
+mod faults;
 /// A seeded property-based fuzz harness per parser (CSV, BVH, ASF, AMC, config).
 #[path = "integration/fuzz.rs"]
 mod fuzz;
 /// Hostile input for every reader and numeric option: one-line errors, exit 2, no hang.
 #[path = "integration/hostile.rs"]
 mod hostile;
-/// Faults contained: corrupted checkpoints, a panicking stream, a second daemon, idle streams
-/// released, capture times running backwards.
-#[path = "integration/faults.rs"]
-mod faults;
 /// Frames in: validation, counters, every frame received, publisher faults, shutdown.
 #[path = "integration/ingest.rs"]
 mod ingest;
