@@ -1183,15 +1183,18 @@ mod spelt {
     pub mod optional_seconds {
         use std::time::Duration;
 
-        use serde::{Deserializer, Serializer};
+        use serde::{Deserialize, Deserializer, Serializer};
 
         pub fn serialize<S: Serializer>(v: &Option<Duration>, s: S) -> Result<S::Ok, S::Error> {
             super::seconds::serialize(&v.unwrap_or(Duration::ZERO), s)
         }
 
+        /// Only `0` itself is `None`: a positive value too small for a `Duration` (1e-300) is
+        /// `Some(ZERO)`, so validation refuses it rather than reading it as "never".
         pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Duration>, D::Error> {
-            let d = super::seconds::deserialize(d)?;
-            Ok((!d.is_zero()).then_some(d))
+            let secs = f64::deserialize(d)?;
+            let d = super::seconds::deserialize(serde::de::value::F64Deserializer::new(secs))?;
+            Ok((secs != 0.0).then_some(d))
         }
     }
 }
