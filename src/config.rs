@@ -381,7 +381,7 @@ impl Default for WindowConfig {
             memory_half_life_s: 1800.0,
             adapt: true,
             birth_s: 1.0,
-            refit_at_s: vec![60.0, 90.0, 120.0, 180.0, 240.0, 360.0, 480.0, 720.0, 960.0],
+            refit_at_s: vec![60.0, 120.0, 240.0, 480.0, 960.0],
         }
     }
 }
