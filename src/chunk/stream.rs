@@ -26,7 +26,9 @@
 //!
 //! **Keyword ids.** A [`BTreeMap`] from letter sequence to id, assigned in order of first
 //! report and never changed or reused; at most `max_keywords` ids, further keywords are counted
-//! in [`StreamChunker::dropped_keywords`] and not reported.
+//! in [`StreamChunker::dropped_keywords`] and not reported, as are occurrences of more than
+//! [`MAX_KEYWORD_LETTERS`] letters (more than an event holds: in practice a whole recording
+//! played in a loop, which recurs as one word).
 
 use std::collections::{BTreeMap, VecDeque};
 
@@ -38,6 +40,10 @@ use super::segmenter::Segmenter;
 use super::{ChunkError, Letter};
 use crate::config::{ChunkerConfig, KeywordsConfig, ScanOrder};
 use crate::frame::FrameIndex;
+
+/// The most letters a reported keyword occurrence has: what an event payload holds
+/// (`ipc::payload::MAX_LETTERS`).
+pub const MAX_KEYWORD_LETTERS: usize = 32;
 
 /// Everything a [`StreamChunker`] needs to continue after a restart (a daemon checkpoint):
 /// the history with its separators, the reporting state and the keyword registry.
@@ -454,6 +460,10 @@ impl StreamChunker {
             if !is_keyword {
                 continue;
             }
+            if letters.len() > MAX_KEYWORD_LETTERS {
+                self.dropped_keywords += 1;
+                continue;
+            }
             let id = match known {
                 Some(id) => id,
                 None if self.registry.len() < self.chunker.max_keywords => {
@@ -731,7 +741,8 @@ impl StreamChunker {
         self.next_id
     }
 
-    /// Keywords that qualified after the registry was full (not reported).
+    /// Keywords that qualified after the registry was full, and occurrences longer than
+    /// [`MAX_KEYWORD_LETTERS`] (not reported).
     pub fn dropped_keywords(&self) -> u64 {
         self.dropped_keywords
     }
@@ -1107,6 +1118,23 @@ mod tests {
         let (b, _) = run(4, &input, 5);
         assert_eq!(a, b);
         assert!(!a.is_empty());
+    }
+
+    #[test]
+    fn no_occurrence_longer_than_an_event_holds_is_reported() {
+        // One 40-letter motion (a recording played in a loop recurs as one long word) and a
+        // short one between filler letters.
+        let long: Vec<u32> = (100..140).collect();
+        let lexicon: [&[u32]; 2] = [&long, &[1, 2, 3]];
+        let input = words_then_filler(&lexicon, |rng| rng.random_range(10..14), 300, 4, 0);
+        let (events, sc) = run(3, &input, 3);
+        assert!(!events.is_empty());
+        assert!(
+            events
+                .iter()
+                .all(|e| e.letters.len() <= MAX_KEYWORD_LETTERS)
+        );
+        assert!(sc.dropped_keywords() > 0, "the long word never qualified");
     }
 
     #[test]

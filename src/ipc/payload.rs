@@ -20,8 +20,9 @@ use crate::online::{EventRecord, Occurrence};
 pub const SCHEMA_VERSION: u32 = 2;
 /// Capacity of [`Frame`] values (joint channels per frame).
 pub const MAX_VALUES: usize = 128;
-/// Capacity of [`UnitMotionEvent`] letters (elemental motions per unit motion).
-pub const MAX_LETTERS: usize = 32;
+/// Capacity of [`UnitMotionEvent`] letters (elemental motions per unit motion): the streaming
+/// chunker reports no longer occurrence.
+pub const MAX_LETTERS: usize = crate::chunk::stream::MAX_KEYWORD_LETTERS;
 
 fn check_version(found: u32) -> Result<(), IpcError> {
     if found == SCHEMA_VERSION {
