@@ -191,9 +191,10 @@ pub struct Stream<W = ()> {
     last_received_ns: AtomicU64,
     /// Set by the stream's worker when its stage failed: its frames are rejected from then on.
     pub failed: AtomicBool,
-    /// Set by the ingest thread when the stream has been idle for `daemon.stream_idle_s`: its
-    /// worker releases it ([`Stream::take_release`]).
-    releasing: AtomicBool,
+    /// Set by the ingest thread when the stream has been idle for `daemon.stream_idle_s`, to
+    /// the `last_received_ns` it saw (0 = no request): its worker releases it if no frame came
+    /// since ([`Stream::take_release`]).
+    releasing: AtomicU64,
     ring: Mutex<HeapRb<RingFrame>>,
     scheduled: AtomicBool,
     /// Its counters.
@@ -219,9 +220,9 @@ impl<W: Default> Stream<W> {
             last_sequence: AtomicU64::new(0),
             any_accepted: AtomicBool::new(false),
             last_capture_ns: AtomicU64::new(0),
-            last_received_ns: AtomicU64::new(super::monotonic_ns()),
+            last_received_ns: AtomicU64::new(super::monotonic_ns().max(1)),
             failed: AtomicBool::new(false),
-            releasing: AtomicBool::new(false),
+            releasing: AtomicU64::new(0),
             ring: Mutex::new(HeapRb::new(ring_frames)),
             scheduled: AtomicBool::new(false),
             counters: StreamCounters::default(),
@@ -258,16 +259,19 @@ impl<W> Stream<W> {
     }
 
     /// Called by the worker after draining: true if the ingest thread asked for the stream to
-    /// be released (it was idle for `daemon.stream_idle_s`); the request is cleared.
+    /// be released (it was idle for `daemon.stream_idle_s`) and no frame was received since it
+    /// asked; the request is cleared either way.
     pub fn take_release(&self) -> bool {
-        self.releasing.swap(false, Ordering::SeqCst)
+        let asked_at = self.releasing.swap(0, Ordering::SeqCst);
+        asked_at != 0 && self.last_received_ns.load(Ordering::SeqCst) == asked_at
     }
 
-    /// Called by the worker after draining: true if it must keep going (frames arrived and
-    /// nobody else scheduled the stream), false if it may stop.
+    /// Called by the worker after draining: true if it must keep going (frames arrived, or a
+    /// release was asked for, and nobody else scheduled the stream), false if it may stop.
     pub fn reschedule_after_drain(&self) -> bool {
         self.scheduled.store(false, Ordering::SeqCst);
-        self.pending() > 0 && !self.scheduled.swap(true, Ordering::SeqCst)
+        (self.pending() > 0 || self.releasing.load(Ordering::SeqCst) != 0)
+            && !self.scheduled.swap(true, Ordering::SeqCst)
     }
 }
 
@@ -369,9 +373,10 @@ impl<W: Default> Ingest<W> {
             }
         };
         stream.counters.received.fetch_add(1, Ordering::Relaxed);
+        // Never 0, which means "no release asked" in `releasing`.
         stream
             .last_received_ns
-            .store(super::monotonic_ns(), Ordering::Relaxed);
+            .store(super::monotonic_ns().max(1), Ordering::SeqCst);
         let last = stream
             .any_accepted
             .load(Ordering::Relaxed)
@@ -450,13 +455,14 @@ impl<W: Default> Ingest<W> {
         let streams: Vec<Arc<Stream<W>>> = crate::lock(&self.registry)
             .values()
             .filter(|s| {
-                now.saturating_sub(s.last_received_ns.load(Ordering::Relaxed)) >= idle_ns
-                    && !s.releasing.load(Ordering::SeqCst)
+                now.saturating_sub(s.last_received_ns.load(Ordering::SeqCst)) >= idle_ns
+                    && s.releasing.load(Ordering::SeqCst) == 0
             })
             .cloned()
             .collect();
         for stream in &streams {
-            stream.releasing.store(true, Ordering::SeqCst);
+            let seen = stream.last_received_ns.load(Ordering::SeqCst);
+            stream.releasing.store(seen, Ordering::SeqCst);
             if !stream.scheduled.swap(true, Ordering::SeqCst) {
                 let _ = self.work.send(stream.clone());
             }
@@ -706,6 +712,39 @@ mod tests {
         assert_eq!(ing.release_idle(Duration::ZERO), 0);
         assert!(s.take_release());
         assert!(!s.take_release());
+    }
+
+    #[test]
+    fn a_release_asked_while_the_worker_drains_is_kept_and_one_a_frame_overtook_is_dropped() {
+        let (mut ing, rx) = ingest(2, 16);
+        ing.accept(&frame(0, 0, &[1.0])).unwrap();
+        let s = rx.try_recv().unwrap();
+        let mut out = Vec::new();
+        s.pop_into(&mut out, 10);
+        // The worker found no request; then the ingest thread asks while the stream is still
+        // scheduled (no job sent): the worker must not stop with the request pending.
+        assert!(!s.take_release());
+        assert_eq!(ing.release_idle(Duration::ZERO), 1);
+        assert!(rx.try_recv().is_err(), "the stream was still scheduled");
+        assert!(
+            s.reschedule_after_drain(),
+            "a pending release keeps the worker going"
+        );
+        assert!(s.take_release());
+        assert!(!s.reschedule_after_drain());
+        // Asked, but a frame arrives before the worker takes the request: the stream is active,
+        // so the request lapses.
+        assert_eq!(ing.release_idle(Duration::ZERO), 1);
+        let _job = rx.try_recv().unwrap();
+        // The clock must move for the frame's receipt to differ from the request's.
+        let asked = s.releasing.load(Ordering::SeqCst);
+        while super::super::monotonic_ns() <= asked {
+            std::hint::spin_loop();
+        }
+        ing.accept(&frame(0, 1, &[1.0])).unwrap();
+        s.pop_into(&mut out, 10);
+        assert!(!s.take_release(), "a frame came after the request");
+        assert_eq!(s.releasing.load(Ordering::SeqCst), 0);
     }
 
     #[test]

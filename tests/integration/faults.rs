@@ -258,7 +258,7 @@ fn a_second_daemon_on_the_same_services_refuses_to_start() {
 fn an_idle_stream_is_released_and_restored_when_it_comes_back() {
     let state = tempfile::tempdir().unwrap();
     let extra = format!(
-        "max_streams = 1\nstream_idle_s = 1.5\nstate_dir = \"{}\"\n{RING}",
+        "max_streams = 1\nstream_idle_s = 3\nstate_dir = \"{}\"\n{RING}",
         state.path().display()
     );
     let env = Env::new("fault-idle", &extra, "");
@@ -283,12 +283,17 @@ fn an_idle_stream_is_released_and_restored_when_it_comes_back() {
     assert!(released.contains("stream=5"), "{released}");
     assert_eq!(replay_stream(&env, &second, 0), 4800);
     daemon.wait_stderr("stream continues from its checkpoint");
+    // Its second life ends idle too: released once all of its frames were processed, so the
+    // test waits for that line rather than racing the idle timer to the shutdown.
+    let released = daemon.wait_stderr("idle stream released");
+    assert!(released.contains("stream=0"), "{released}");
+    assert!(released.contains("processed=4800"), "{released}");
     daemon.terminate();
     let events = listener.listened_events();
 
     let stats = env.final_stats();
     assert_eq!(stats.orphan_rejected["too_many_streams"], 0);
-    assert!(stats.streams_released >= 2, "{stats:?}");
+    assert_eq!(stats.streams_released, 3, "{stats:?}");
     let zero: Vec<&EventRecord> = events.iter().filter(|e| e.stream == 0).collect();
     let before = zero
         .iter()
@@ -310,9 +315,8 @@ fn an_idle_stream_is_released_and_restored_when_it_comes_back() {
             e.keyword
         );
     }
-    // The stream's second life is served as the one entry in the registry at shutdown.
-    assert_eq!(stats.streams.len(), 1);
-    assert_eq!(stats.streams[0].processed, 4800);
+    // Every stream was released before the shutdown.
+    assert!(stats.streams.is_empty(), "{stats:?}");
 }
 
 /// Capture times that run backwards (here the capture clock is set back 1000 s mid-stream) are
