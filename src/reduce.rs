@@ -192,10 +192,13 @@ fn centred_scatter(
     (scatter, widest)
 }
 
-/// The most QR iterations the SVD may take: LAPACK's bound for the bidiagonal SVD (`dbdsqr`,
-/// 6 D² iterations), so a fit ends with an error rather than spinning.
+/// The most QR sweeps the SVD may take, so a fit ends with an error rather than spinning:
+/// LAPACK's bound for the bidiagonal SVD (`dbdsqr`: 6 D² inner steps, a sweep over the whole
+/// matrix counting D of them) is 6 D full sweeps; nalgebra counts a sweep per call whatever
+/// the size of the block it works on, hence the margin. Each sweep costs O(D²), so the bound
+/// keeps a fit of the widest input (1024 channels) to seconds.
 fn max_svd_iterations(n_dims: usize) -> usize {
-    6 * n_dims * n_dims + 100
+    6 * n_dims + 1000
 }
 
 /// The fewest leading components whose `explained_ratio` adds up to `variance_kept` (all of

@@ -176,6 +176,14 @@ impl Recording {
             &options.joints,
             path,
         )?;
+        // The features of 1024 channels can be wider (a quaternion per rotation triple).
+        if f.channels.len() > MAX_CHANNELS {
+            return Err(FrameError::TooWide {
+                path: path.to_path_buf(),
+                found: f.channels.len(),
+                limit: MAX_CHANNELS,
+            });
+        }
         Ok(Recording {
             name: stem(path),
             path: path.to_path_buf(),

@@ -247,6 +247,29 @@ fn bvh_huge_declarations_deep_nesting_and_bad_frame_times_are_one_line_errors() 
         "more than 1024 joints",
         "1100 joints",
     );
+    // 903 channels are within the cap, but 301 quaternions are wider than it.
+    let mut text = String::from(
+        "HIERARCHY\nROOT r\n{\nOFFSET 0 0 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n",
+    );
+    text.push_str(
+        &"JOINT j\n{\nOFFSET 0 0 0\nCHANNELS 3 Zrotation Xrotation Yrotation\nEnd Site\n{\nOFFSET 0 0 1\n}\n}\n"
+            .repeat(300),
+    );
+    text.push_str("}\nMOTION\nFrames: 1\nFrame Time: 0.01\n");
+    text.push_str(&vec!["0"; 903].join(" "));
+    text.push('\n');
+    let f = write(dir.path(), "wide.bvh", &text);
+    let euler = articulate_guarded(&["convert", s(&f), "--to", "csv", "--features", "euler"]);
+    assert!(
+        euler.status.success(),
+        "{}",
+        String::from_utf8_lossy(&euler.stderr)
+    );
+    assert_one_line_error(
+        &articulate_guarded(&["convert", s(&f), "--to", "csv", "--features", "quat"]),
+        "1204 channels, more than the 1024",
+        "301 quaternions",
+    );
     // At the limits the file reads: 256 levels, rates 0.001 and 100000 Hz.
     for text in [
         bvh(256, 1, "2", "0.01", 2),
@@ -335,7 +358,9 @@ fn hostile_values(default: &toml::Value) -> &'static [&'static str] {
 
 /// (key, value) pairs the config accepts by design: finite positive priors and temperatures
 /// of any size, periods (a block move every 10^15 sweeps is never), a seed, a keyword count no
-/// word reaches, and a memory that never forgets. Each must still run to a clean end.
+/// word reaches, and a memory that never forgets. Each must end cleanly: a success, or a
+/// one-line error from the run itself (a fit such extremes make degenerate), never a crash or
+/// a hang.
 fn accepted(key: &str, value: &str) -> bool {
     let finite_positive = ["1e300", "1e-300"].contains(&value);
     let big_int = ["1000000000000000", "9223372036854775807"].contains(&value);
@@ -527,6 +552,10 @@ fn every_numeric_option_refuses_non_finite_and_out_of_range_values() {
         (
             vec!["segment", file, "--no-such-option"],
             "unexpected argument '--no-such-option'",
+        ),
+        (
+            vec!["replay", file, "--first-sequence", "18446744073709551615"],
+            "--first-sequence 18446744073709551615: the recording's",
         ),
         (vec![], "no command given"),
     ] {

@@ -60,6 +60,17 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             articulate::ipc::MAX_VALUES
         );
     }
+    if args
+        .first_sequence
+        .checked_add(frame_index(rec.n_frames()))
+        .is_none()
+    {
+        bail!(
+            "--first-sequence {}: the recording's {} frames would number past 2^64 - 1",
+            args.first_sequence,
+            rec.n_frames()
+        );
+    }
     let node = ports::node(&format!("articulate-replay-{}", std::process::id()))?;
     let publisher = FramePublisher::new(&node, &config.ipc.frames_service)?;
     let waited = Instant::now();
@@ -97,7 +108,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         let frame = Frame::new(
             args.stream,
             seq,
-            t0_ns + (t as f64 * period_ns) as u64,
+            // `as` saturates: a capture time past 2^64 ns (584 years) stays at its maximum.
+            t0_ns.saturating_add((t as f64 * period_ns) as u64),
             &values,
         )?;
         if !publisher
