@@ -98,6 +98,18 @@ impl LiveModel {
         config: &Config,
         rng: &mut impl rand::Rng,
     ) -> crate::Result<Self> {
+        Self::of_fit_remembering(recordings, seg, config, rng, usize::MAX)
+    }
+
+    /// [`LiveModel::of_fit`] whose memory holds only the first `remembered` rows of each
+    /// recording (a refit: the stream feeds the model the rest again).
+    fn of_fit_remembering(
+        recordings: &[Recording],
+        seg: &Segmentation,
+        config: &Config,
+        rng: &mut impl rand::Rng,
+        remembered: usize,
+    ) -> crate::Result<Self> {
         if seg.kind != crate::config::ModelKind::StickyHdp {
             return Err(LiveModelError::Kind(format!("{:?}", seg.kind)).into());
         }
@@ -106,7 +118,8 @@ impl LiveModel {
         let mut model: StickyHdpHmm = seg.model.restore(&config.model, priors)?;
         model.enable_memory();
         for (rec, z) in recordings.iter().zip(&seg.labels) {
-            let y = seg.reduction.project(&rec.values)?;
+            let rows = remembered.min(rec.n_frames());
+            let y = seg.reduction.project(&rec.values[..rows * rec.n_dims])?;
             for (frame, &label) in y.chunks_exact(seg.reduction.dims_out).zip(z) {
                 model.absorb(frame, label, rng);
             }
@@ -158,16 +171,7 @@ impl LiveModel {
         let recordings = std::slice::from_ref(rec);
         let seg = crate::offline::segment::segment(recordings, config, |_, _| {})?;
         let mut rng = crate::rng::child(config.sampler.seed, 2);
-        // of_fit remembers the frames it is given: the first `remembered` rows.
-        let head = Recording {
-            name: rec.name.clone(),
-            path: rec.path.clone(),
-            n_dims: rec.n_dims,
-            values: rec.values[..remembered.min(rec.n_frames()) * rec.n_dims].to_vec(),
-            channels: None,
-            frame_rate_hz: rec.frame_rate_hz,
-        };
-        let live = Self::of_fit(std::slice::from_ref(&head), &seg, config, &mut rng)?;
+        let live = Self::of_fit_remembering(recordings, &seg, config, &mut rng, remembered)?;
         let occurrences = seg
             .chunking
             .keywords
