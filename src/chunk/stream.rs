@@ -793,16 +793,13 @@ impl Reported<'_> {
 /// sequences, with `letters` added, stay one keyword ([`names_one_keyword`]) is shared; the
 /// lowest if several.
 fn context_of(registry: &BTreeMap<Vec<u32>, u32>, letters: &[u32]) -> Option<u32> {
-    let n = letters.len();
     let context = |k: &[u32]| {
-        let (short, long) = if k.len() < n {
+        let (short, long) = if k.len() < letters.len() {
             (k, letters)
         } else {
             (letters, k)
         };
-        short.len() >= 2
-            && long.len() == short.len() + 1
-            && (long[1..] == *short || long[..short.len()] == *short)
+        short.len() >= 2 && with_one_letter_of_context(short, long)
     };
     let candidates: std::collections::BTreeSet<u32> = registry
         .iter()
@@ -820,18 +817,23 @@ fn context_of(registry: &BTreeMap<Vec<u32>, u32>, letters: &[u32]) -> Option<u32
     })
 }
 
+/// Whether `long` is `short` with one letter of context before or after it.
+fn with_one_letter_of_context(short: &[u32], long: &[u32]) -> bool {
+    let n = short.len();
+    long.len() == n + 1 && (long[1..] == *short || long[..n] == *short)
+}
+
 /// Whether the letter sequences sharing one id are one keyword: a single sequence, or a shortest
 /// one (two letters or more) and forms of it with one letter of context.
 fn names_one_keyword(group: &[&[u32]]) -> bool {
-    let Some(short) = group.iter().min_by_key(|l| l.len()) else {
+    let Some(&short) = group.iter().min_by_key(|l| l.len()) else {
         return true;
     };
-    let n = short.len();
     group.len() == 1
-        || (n >= 2
-            && group.iter().all(|l| {
-                l == short || (l.len() == n + 1 && (l[1..] == **short || l[..n] == **short))
-            }))
+        || (short.len() >= 2
+            && group
+                .iter()
+                .all(|&l| l == short || with_one_letter_of_context(short, l)))
 }
 
 #[cfg(test)]
