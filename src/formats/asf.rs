@@ -52,15 +52,6 @@ pub fn read(path: &Path) -> Result<Skeleton, FormatError> {
     parse(&read_text(path)?, path)
 }
 
-fn too_many(path: &Path, line: usize, what: &'static str, limit: usize) -> FormatError {
-    FormatError::TooMany {
-        path: path.to_path_buf(),
-        line,
-        what,
-        limit,
-    }
-}
-
 fn syntax(path: &Path, line: usize, expected: &str, found: String) -> FormatError {
     FormatError::Syntax {
         path: path.to_path_buf(),
@@ -234,7 +225,7 @@ impl<'a> AsfParser<'a> {
         match key {
             "order" => {
                 if cells.len() - 1 > MAX_CHANNELS {
-                    return Err(too_many(path, line, "dofs", MAX_CHANNELS));
+                    return Err(FormatError::too_many(path, line, "dofs", MAX_CHANNELS));
                 }
                 self.root_dofs = cells[1..]
                     .iter()
@@ -286,11 +277,11 @@ impl<'a> AsfParser<'a> {
                 }
                 // The root is a bone too.
                 if self.raw_bones.len() + 1 == MAX_JOINTS {
-                    return Err(too_many(path, line, "bones", MAX_JOINTS));
+                    return Err(FormatError::too_many(path, line, "bones", MAX_JOINTS));
                 }
                 self.n_dofs += b.dofs.len();
                 if self.n_dofs > MAX_CHANNELS {
-                    return Err(too_many(path, line, "dofs", MAX_CHANNELS));
+                    return Err(FormatError::too_many(path, line, "dofs", MAX_CHANNELS));
                 }
                 self.raw_bones.push(b);
             }

@@ -81,12 +81,7 @@ impl<'a> Tokens<'a> {
     }
 
     fn too_many(&self, line: usize, what: &'static str, limit: usize) -> FormatError {
-        FormatError::TooMany {
-            path: self.path.to_path_buf(),
-            line,
-            what,
-            limit,
-        }
+        FormatError::too_many(self.path, line, what, limit)
     }
 
     fn number(&mut self, what: &str) -> Result<f64, FormatError> {

@@ -168,6 +168,18 @@ pub(crate) fn read_text(path: &Path) -> Result<String, FormatError> {
     })
 }
 
+impl FormatError {
+    /// [`FormatError::TooMany`]: `path` passes the readers' `limit` of `what` on `line`.
+    pub(crate) fn too_many(path: &Path, line: usize, what: &'static str, limit: usize) -> Self {
+        FormatError::TooMany {
+            path: path.to_path_buf(),
+            line,
+            what,
+            limit,
+        }
+    }
+}
+
 /// Quotes a token for an error message.
 pub(crate) fn quoted(token: &str) -> String {
     format!("{token:?}")
