@@ -48,9 +48,8 @@ fn iceoryx2_namespace() -> (String, String) {
     (global.root_path().to_string(), global.prefix.to_string())
 }
 
-/// The directory of the lock files: per user, beside iceoryx2's root directory.
-fn lock_dir() -> PathBuf {
-    let (root, _) = iceoryx2_namespace();
+/// The directory of the lock files: per user, beside iceoryx2's `root` directory.
+fn lock_dir(root: &str) -> PathBuf {
     let base = Path::new(root.trim_end_matches('/'))
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
@@ -59,11 +58,10 @@ fn lock_dir() -> PathBuf {
     base.join(format!("articulate-{}", uid()))
 }
 
-/// The lock file of `service` in iceoryx2's current namespace.
-fn lock_path(service: &str) -> PathBuf {
-    let (root, prefix) = iceoryx2_namespace();
+/// The lock file's name of `service` in iceoryx2's namespace `root` and `prefix`.
+fn lock_file_name(root: &str, prefix: &str, service: &str) -> String {
     let key = format!("{root}\0{prefix}\0{service}");
-    lock_dir().join(format!("daemon-{:016x}.lock", fnv1a(key.as_bytes())))
+    format!("daemon-{:016x}.lock", fnv1a(key.as_bytes()))
 }
 
 /// Creates `dir` (0700) if missing and checks it is the user's own: a directory, not a link,
@@ -94,7 +92,8 @@ fn own_dir(dir: &Path) -> Result<(), String> {
 impl ServiceLocks {
     /// Takes the lock of each of `services`, or fails naming the daemon that holds one.
     pub(super) fn acquire(services: &[&str]) -> Result<Self, IpcError> {
-        let dir = lock_dir();
+        let (root, prefix) = iceoryx2_namespace();
+        let dir = lock_dir(&root);
         let io = |path: &PathBuf| {
             let path = path.display().to_string();
             move |source| IpcError::Lock { path, source }
@@ -111,7 +110,7 @@ impl ServiceLocks {
             if services[..i].contains(&service) {
                 continue;
             }
-            let path = lock_path(service);
+            let path = dir.join(lock_file_name(&root, &prefix, service));
             let mut file = OpenOptions::new()
                 .read(true)
                 .write(true)
