@@ -17,7 +17,7 @@ pub mod stream;
 pub use document::{Document, Letter, TextCorpus, TextFormat};
 pub use gibbs::{ChunkResult, DictEntry, TracePoint, chunk_corpus};
 pub use keywords::{DocOccurrence, Keyword, Occurrence};
-pub use stream::{KeywordMemory, StreamChunker, StreamChunkerState};
+pub use stream::{ChunkerResume, KeywordMemory, StreamChunker, StreamChunkerState};
 
 /// Errors of the chunker.
 #[derive(Debug, thiserror::Error)]

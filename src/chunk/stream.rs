@@ -82,6 +82,28 @@ pub struct StreamChunkerState {
     /// No new keyword gets an id below this (ids retired by a refit stay retired).
     #[serde(default)]
     pub next_id: u32,
+    /// What continues the chunker exactly where it was ([`StreamChunker::resume_state`], a
+    /// daemon checkpoint); absent in model files, whose chunker starts a new document.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub resume: Option<ChunkerResume>,
+}
+
+/// The parts of a [`StreamChunker`] beyond its history and lexicon that its next steps depend
+/// on: with them a restored chunker steps exactly as the saved one would have.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ChunkerResume {
+    /// Every symbol seen, in the order they got their dense letters.
+    pub symbols: Vec<u32>,
+    /// Stream index of the first letter not yet resampled as new.
+    pub new_from: u64,
+    /// The end frame of the newest letter.
+    pub last_end_frame: Option<FrameIndex>,
+    /// Whether the newest letter's document is open.
+    pub doc_open: bool,
+    /// Frames of the letters pushed since the memory last decayed.
+    pub frames_since_decay: FrameIndex,
+    /// The decay the remembered words still owe.
+    pub remembered_decay: f64,
 }
 
 /// What a keyword remembers of its reported occurrences that left the history: their decayed
@@ -585,6 +607,23 @@ impl StreamChunker {
                 .map(|(w, &n)| (w.iter().map(|&a| self.symbols[a as usize]).collect(), n))
                 .collect(),
             next_id: self.next_id,
+            resume: None,
+        }
+    }
+
+    /// [`StreamChunker::state`] with what continues the chunker exactly
+    /// ([`ChunkerResume`]): restored, it steps as this one would.
+    pub fn resume_state(&self) -> StreamChunkerState {
+        StreamChunkerState {
+            resume: Some(ChunkerResume {
+                symbols: self.symbols.clone(),
+                new_from: self.new_from,
+                last_end_frame: self.last_end_frame,
+                doc_open: self.doc_open,
+                frames_since_decay: self.frames_since_decay,
+                remembered_decay: self.remembered_decay,
+            }),
+            ..self.state()
         }
     }
 
@@ -627,6 +666,15 @@ impl StreamChunker {
             }
         }
         let mut sc = StreamChunker::new(chunker, keywords, frame_rate_hz);
+        if let Some(r) = &state.resume {
+            // The dense letters in the order the saved chunker gave them.
+            for &symbol in &r.symbols {
+                if sc.dense.contains_key(&symbol) {
+                    return bad(format!("symbol {symbol} listed twice"));
+                }
+                sc.intern(symbol);
+            }
+        }
         let mut docs: Vec<Vec<u32>> = vec![Vec::new()];
         for (i, l) in state.letters.iter().enumerate() {
             let a = sc.intern(l.symbol);
@@ -685,7 +733,44 @@ impl StreamChunker {
         let registry: BTreeMap<Vec<u32>, u32> = state.registry.into_iter().collect();
         sc.restore_registry(registry)?;
         sc.next_id = sc.next_id.max(state.next_id);
+        if let Some(r) = state.resume {
+            sc.resume(r)?;
+        }
         Ok(sc)
+    }
+
+    /// Takes over a saved chunker's [`ChunkerResume`] (its dense letters are already interned).
+    fn resume(&mut self, r: ChunkerResume) -> Result<(), ChunkError> {
+        let bad = |message: String| Err(ChunkError::State { message });
+        if r.symbols.len() != self.symbols.len() {
+            return bad(format!(
+                "{} symbols listed, the history and memory have {}",
+                r.symbols.len(),
+                self.symbols.len()
+            ));
+        }
+        if r.new_from > self.n_pushed {
+            return bad(format!(
+                "letters new from {} of {}",
+                r.new_from, self.n_pushed
+            ));
+        }
+        let newest = self.spans.back().map(|s| s.1);
+        if newest.is_some() && r.last_end_frame != newest {
+            return bad(format!(
+                "newest letter ends at {:?}, the history's at {newest:?}",
+                r.last_end_frame
+            ));
+        }
+        if !(r.remembered_decay > 0.0 && r.remembered_decay <= 1.0) {
+            return bad(format!("a remembered decay of {}", r.remembered_decay));
+        }
+        self.new_from = r.new_from;
+        self.last_end_frame = r.last_end_frame;
+        self.doc_open = r.doc_open && newest.is_some();
+        self.frames_since_decay = r.frames_since_decay;
+        self.remembered_decay = r.remembered_decay;
+        Ok(())
     }
 
     /// The history's letters (symbols and frame spans), oldest first.

@@ -280,6 +280,7 @@ fn chunker_state(seg: &Segmentation, history_letters: usize) -> StreamChunkerSta
             .collect(),
         dropped_keywords: 0,
         n_steps: 0,
+        resume: None,
         reported_keywords: Vec::new(),
         // Every batch occurrence is remembered, so the batch keywords stay keywords once the
         // stream's own letters have replaced the batch history.

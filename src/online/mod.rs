@@ -11,7 +11,8 @@ pub mod window;
 
 pub use occurrence::{EventRecord, Occurrence};
 pub use pipeline::{
-    RecordingRun, StreamModel, StreamModelState, factory, run_recording, run_recording_from,
+    RecordingRun, StreamCheckpoint, StreamModel, StreamModelState, factory, run_recording,
+    run_recording_from,
 };
-pub use refit::{BatchFit, Refitted};
+pub use refit::{BatchFit, RefitState, Refitted};
 pub use stage::{FrameView, Stage, StageFactory, StageStats};

@@ -27,7 +27,7 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
-use super::refit::{BatchFit, Refit};
+use super::refit::{BatchFit, Refit, RefitState};
 use super::window::{Settled, Window};
 use super::{FrameView, Occurrence, Stage, StageFactory, StageStats};
 use crate::chunk::{Letter, StreamChunker, StreamChunkerState};
@@ -38,7 +38,7 @@ use crate::reduce::{Projection, ReduceError, column_variance};
 use crate::rng::SeedRng;
 
 /// The letter being settled (its run may still grow).
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 struct OpenLetter {
     symbol: u32,
     start_frame: FrameIndex,
@@ -48,7 +48,7 @@ struct OpenLetter {
 }
 
 /// A letter's span in sequence numbers and capture time, for the events' timestamps.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 struct LetterTimes {
     start_frame: FrameIndex,
     end_frame: FrameIndex,
@@ -73,6 +73,52 @@ pub struct StreamModelState {
     pub chunker: StreamChunkerState,
 }
 
+/// Everything a stream is, for a daemon checkpoint that continues it exactly: restored with
+/// [`StreamModel::resume`] and given the same frames, it reports the same occurrences as the
+/// stream it was saved from would have (the window's frames, the open letter, the generator's
+/// state and the young stream's refits included). [`StreamModelState`] is the lossy, portable
+/// part a model file holds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StreamCheckpoint {
+    /// Values per frame.
+    pub n_values: usize,
+    /// The reduction, once fitted or loaded.
+    pub projection: Option<Projection>,
+    /// Frames (raw, row-major) buffered until the projection is fitted, and their sequence
+    /// numbers and capture times.
+    pub fit_buf: Vec<f64>,
+    /// Sequence numbers and capture times of `fit_buf`'s frames.
+    pub fit_meta: Vec<(FrameIndex, u64)>,
+    /// The sliding window.
+    pub window: Option<Window>,
+    /// The running model's parameters and memory.
+    pub model: Option<ModelSnapshot>,
+    /// A restored model waiting for its first tick.
+    pub restored: Option<ModelSnapshot>,
+    /// The per-dimension variance the priors were made from.
+    pub prior_variance: Option<Vec<f64>>,
+    /// The sweep's labels.
+    pub labels: Vec<Vec<u32>>,
+    /// Frames since the last tick.
+    pub since_tick: usize,
+    /// Frames pushed when the next birth is proposed.
+    pub next_birth: FrameIndex,
+    open: Option<OpenLetter>,
+    /// The chunker, with what continues it exactly.
+    pub chunker: StreamChunkerState,
+    /// Letters handed to the chunker since its last step.
+    pub letters_pushed: usize,
+    times: VecDeque<LetterTimes>,
+    /// Frames pushed when memory was last decayed.
+    pub decayed_to: FrameIndex,
+    /// The stream's generator.
+    pub rng: SeedRng,
+    /// The stage's totals.
+    pub stats: StageStats,
+    /// The refits still due.
+    pub refit: Option<RefitState>,
+}
+
 /// The smallest per-channel scale a stream's projection may divide by. Frames are f32, so
 /// |x - mean| < 2^129 and, with unit components and at most `MAX_VALUES` channels, a projected
 /// value stays below 1e100 and its square (the model's sufficient statistics) finite; any
@@ -88,50 +134,77 @@ impl StreamModelState {
     /// from (one finite value >= 0 per reduced dimension, not all 0). The model's and chunker's
     /// own parts are checked as they are restored. Errors name the offending value.
     pub fn check(&self) -> crate::Result<()> {
-        let p = &self.projection;
-        p.check()?;
-        if p.dims_in != self.n_values {
-            return Err(ReduceError::Width {
-                expected: self.n_values,
-                found: p.dims_in,
-            }
-            .into());
-        }
-        let bad = |message: String| Err(ReduceError::Unusable { message }.into());
-        let f32_max = f64::from(f32::MAX);
-        if let Some(i) = p.mean.iter().position(|m| m.abs() > f32_max) {
-            return bad(format!(
-                "mean[{i}] = {:e} is beyond any f32 frame value",
-                p.mean[i]
-            ));
-        }
-        if let Some(i) = p
-            .scale
-            .iter()
-            .position(|s| !(MIN_STREAM_SCALE..=f32_max).contains(s))
-        {
-            return bad(format!(
-                "scale[{i}] = {:e} (must be in [{MIN_STREAM_SCALE:e}, {f32_max:e}])",
-                p.scale[i]
-            ));
-        }
-        let snapshot = |message: String| Err(crate::model::ModelError::Snapshot { message }.into());
+        check_projection(&self.projection, self.n_values)?;
         match (&self.model, &self.prior_variance) {
-            (Some(_), None) => snapshot("a model without the variance of its priors".into()),
-            (_, Some(var)) if var.len() != p.dims_out => snapshot(format!(
-                "prior variance of {} dimensions, the projection has {}",
-                var.len(),
-                p.dims_out
-            )),
-            (_, Some(var)) if !var.iter().all(|v| v.is_finite() && *v >= 0.0) => {
-                snapshot(format!("prior variance {var:?} is not finite and >= 0"))
+            (Some(_), None) => Err(crate::model::ModelError::Snapshot {
+                message: "a model without the variance of its priors".into(),
             }
-            (_, Some(var)) if var.iter().all(|&v| v == 0.0) => {
-                snapshot("prior variance is 0 in every dimension".into())
-            }
+            .into()),
+            (_, Some(var)) => check_prior_variance(var, self.projection.dims_out),
             _ => Ok(()),
         }
     }
+}
+
+/// A saved projection a stream of `n_values` channels can use ([`Projection::check`]), with a
+/// mean and scale f32 frames can have (|mean| and scale at most `f32::MAX`, scale at least
+/// 1e-60).
+fn check_projection(p: &Projection, n_values: usize) -> crate::Result<()> {
+    p.check()?;
+    if p.dims_in != n_values {
+        return Err(ReduceError::Width {
+            expected: n_values,
+            found: p.dims_in,
+        }
+        .into());
+    }
+    let bad = |message: String| Err(ReduceError::Unusable { message }.into());
+    let f32_max = f64::from(f32::MAX);
+    if let Some(i) = p.mean.iter().position(|m| m.abs() > f32_max) {
+        return bad(format!(
+            "mean[{i}] = {:e} is beyond any f32 frame value",
+            p.mean[i]
+        ));
+    }
+    if let Some(i) = p
+        .scale
+        .iter()
+        .position(|s| !(MIN_STREAM_SCALE..=f32_max).contains(s))
+    {
+        return bad(format!(
+            "scale[{i}] = {:e} (must be in [{MIN_STREAM_SCALE:e}, {f32_max:e}])",
+            p.scale[i]
+        ));
+    }
+    Ok(())
+}
+
+/// The per-dimension variance saved priors are made from: one finite value >= 0 per reduced
+/// dimension (`dims`), not all 0.
+fn check_prior_variance(var: &[f64], dims: usize) -> crate::Result<()> {
+    let snapshot = |message: String| Err(crate::model::ModelError::Snapshot { message }.into());
+    if var.len() != dims {
+        snapshot(format!(
+            "prior variance of {} dimensions, the projection has {dims}",
+            var.len()
+        ))
+    } else if !var.iter().all(|v| v.is_finite() && *v >= 0.0) {
+        snapshot(format!("prior variance {var:?} is not finite and >= 0"))
+    } else if var.iter().all(|&v| v == 0.0) {
+        snapshot("prior variance is 0 in every dimension".into())
+    } else {
+        Ok(())
+    }
+}
+
+/// Memory and adaptation as `window` configures them, for a restored model and a new one alike.
+fn configure(model: &mut StickyHdpHmm, window: &crate::config::WindowConfig) {
+    if window.memory_half_life_s > 0.0 {
+        model.enable_memory();
+    } else {
+        model.set_memory(None);
+    }
+    model.set_adapt(window.adapt);
 }
 
 /// One stream's model state.
@@ -326,6 +399,139 @@ impl StreamModel {
         Ok(model)
     }
 
+    /// Everything the stream is ([`StreamCheckpoint`]): [`StreamModel::resume`] continues it
+    /// exactly.
+    pub fn checkpoint_state(&self) -> StreamCheckpoint {
+        StreamCheckpoint {
+            n_values: self.n_values,
+            projection: self.projection.clone(),
+            fit_buf: self.fit_buf.clone(),
+            fit_meta: self.fit_meta.clone(),
+            window: self.window.clone(),
+            model: self
+                .model
+                .as_ref()
+                .map(|m| ModelSnapshot::of(m, &self.labels)),
+            restored: self
+                .restored
+                .as_ref()
+                .map(|m| ModelSnapshot::of(m, &self.labels)),
+            prior_variance: self.prior_variance.clone(),
+            labels: self.labels.clone(),
+            since_tick: self.since_tick,
+            next_birth: self.next_birth,
+            open: self.open,
+            chunker: self.chunker.resume_state(),
+            letters_pushed: self.letters_pushed,
+            times: self.times.clone(),
+            decayed_to: self.decayed_to,
+            rng: self.rng.clone(),
+            stats: self.stats,
+            refit: self.refit.as_ref().map(Refit::state),
+        }
+    }
+
+    /// The stream saved in `cp` ([`StreamModel::checkpoint_state`]), checked as strictly as a
+    /// config is: given the frames after it, it reports what the saved stream would have. Its
+    /// refits still due continue with `fit` (without, they are dropped).
+    pub fn resume(
+        config: Arc<Config>,
+        stream_id: u32,
+        n_values: usize,
+        cp: StreamCheckpoint,
+        fit: Option<BatchFit>,
+    ) -> crate::Result<Self> {
+        let bad = |message: String| crate::Error::Checkpoint {
+            message: format!("stream {stream_id}: {message}"),
+        };
+        if cp.n_values != n_values {
+            return Err(ReduceError::Width {
+                expected: cp.n_values,
+                found: n_values,
+            }
+            .into());
+        }
+        if let Some(p) = &cp.projection {
+            check_projection(p, n_values)?;
+        }
+        let mut model = Self::new(config.clone(), stream_id, n_values, cp.projection)?;
+        let frames = model.frames;
+        let fit_rows = cp.fit_meta.len();
+        let fit_ok = match &model.projection {
+            Some(_) => fit_rows == 0 && cp.fit_buf.is_empty(),
+            None => fit_rows < frames.fit && cp.fit_buf.len() == fit_rows * n_values,
+        };
+        if !fit_ok || !cp.fit_buf.iter().all(|v| v.is_finite()) {
+            return Err(bad(format!(
+                "{fit_rows} buffered frames ({} values) with the projection {}",
+                cp.fit_buf.len(),
+                if model.projection.is_some() {
+                    "fitted"
+                } else {
+                    "not fitted"
+                }
+            )));
+        }
+        model.fit_buf.extend_from_slice(&cp.fit_buf);
+        model.fit_meta.extend_from_slice(&cp.fit_meta);
+        model.window = match (cp.window, &model.projection) {
+            (Some(w), Some(p)) => Some(w.check(frames.frames, p.dims_out).map_err(bad)?),
+            (None, None) => None,
+            _ => return Err(bad("a window without a projection, or the reverse".into())),
+        };
+        let l = config.model.truncation;
+        if cp.labels.len() != 1 || cp.labels[0].iter().any(|&z| z as usize >= l) {
+            return Err(bad(format!("labels not of one sequence of {l} states")));
+        }
+        model.labels = cp.labels;
+        let priors = |var: &Option<Vec<f64>>| -> crate::Result<Priors> {
+            let dims = model.projection.as_ref().map_or(0, |p| p.dims_out);
+            match var {
+                Some(var) => {
+                    check_prior_variance(var, dims)?;
+                    Ok(Priors::from_config(&config.model, var)?)
+                }
+                None => Err(bad("a model without the variance of its priors".into())),
+            }
+        };
+        if let Some(snapshot) = &cp.model {
+            let mut m = snapshot.restore(&config.model, priors(&cp.prior_variance)?)?;
+            configure(&mut m, &config.window);
+            model.model = Some(m);
+        }
+        if let Some(snapshot) = &cp.restored {
+            model.restored = Some(snapshot.restore(&config.model, priors(&cp.prior_variance)?)?);
+        }
+        model.prior_variance = cp.prior_variance;
+        let rate = config.keywords.frame_rate_hz;
+        model.chunker =
+            StreamChunker::restore(&config.chunker, &config.keywords, rate, cp.chunker)?;
+        model
+            .chunker
+            .set_memory_half_life(config.window.memory_half_life_s);
+        if cp.since_tick >= frames.tick.max(1) {
+            return Err(bad(format!(
+                "{} frames since the last tick of {}",
+                cp.since_tick, frames.tick
+            )));
+        }
+        model.since_tick = cp.since_tick;
+        model.next_birth = cp.next_birth;
+        model.open = cp.open;
+        model.letters_pushed = cp.letters_pushed;
+        model.times = cp.times;
+        model.decayed_to = cp.decayed_to;
+        model.rng = cp.rng;
+        model.stats = cp.stats;
+        model.refit = match (cp.refit, fit) {
+            (Some(state), Some(fit)) => {
+                Some(Refit::restore(fit, &config, n_values, state).map_err(bad)?)
+            }
+            _ => None,
+        };
+        Ok(model)
+    }
+
     /// The state to continue from after a restart (`None` before the projection exists). With
     /// memory, the window's frames go into the saved memory with their current labels, so the
     /// next life's posterior has every frame this one had.
@@ -515,17 +721,8 @@ impl StreamModel {
             .as_ref()
             .expect("the model starts after the projection");
         let wc = &self.config.window;
-        // Memory and adaptation as configured, for a restored model and a new one alike.
-        let configure = |model: &mut StickyHdpHmm| {
-            if wc.memory_half_life_s > 0.0 {
-                model.enable_memory();
-            } else {
-                model.set_memory(None);
-            }
-            model.set_adapt(wc.adapt);
-        };
         if let Some(mut model) = self.restored.take() {
-            configure(&mut model);
+            configure(&mut model, wc);
             self.model = Some(model);
             tracing::info!(stream = self.stream_id, frames = w.len(), "model restored");
             return Ok(());
@@ -533,7 +730,7 @@ impl StreamModel {
         let var = column_variance(w.data(), w.n_dims());
         let priors = Priors::from_config(&self.config.model, &var)?;
         let mut model = StickyHdpHmm::new(&self.config.model, priors)?;
-        configure(&mut model);
+        configure(&mut model, wc);
         model.init_from_data(&[w.data()], &mut self.rng)?;
         let frames = w.len();
         self.model = Some(model);
@@ -806,7 +1003,9 @@ impl Stage for StreamModel {
     }
 
     fn checkpoint(&self) -> Option<serde_json::Value> {
-        let state = self.state()?;
+        let state = Resumable {
+            resume: self.checkpoint_state(),
+        };
         match serde_json::to_value(state) {
             Ok(v) => Some(v),
             Err(e) => {
@@ -817,8 +1016,15 @@ impl Stage for StreamModel {
     }
 }
 
-/// The daemon's stage factory: a [`StreamModel`] per stream, continuing from a checkpoint's
-/// [`StreamModelState`], else starting from `start` (a model file, `daemon --model`) if given,
+/// What [`Stage::checkpoint`] of a [`StreamModel`] saves: `{"resume": StreamCheckpoint}`, so a
+/// daemon tells it from the lossy [`StreamModelState`] older checkpoints hold.
+#[derive(Serialize)]
+struct Resumable {
+    resume: StreamCheckpoint,
+}
+
+/// The daemon's stage factory: a [`StreamModel`] per stream, continuing exactly from a
+/// checkpoint's [`StreamCheckpoint`] (or from an older checkpoint's [`StreamModelState`]), else starting from `start` (a model file, `daemon --model`) if given,
 /// else new with the loaded projection if any, refitting with `refit` at the ages of
 /// `window.refit_at_s`.
 pub fn factory(
@@ -829,6 +1035,14 @@ pub fn factory(
 ) -> StageFactory {
     Arc::new(move |id, n_values, saved| {
         let model = match (saved, &start) {
+            (Some(serde_json::Value::Object(mut map)), _) if map.contains_key("resume") => {
+                let value = map.remove("resume").unwrap_or_default();
+                let cp: StreamCheckpoint =
+                    serde_json::from_value(value).map_err(|e| crate::Error::Checkpoint {
+                        message: format!("stream {id}: not a stream checkpoint: {e}"),
+                    })?;
+                StreamModel::resume(config.clone(), id, n_values, cp, refit)?
+            }
             (Some(value), _) => {
                 let state: StreamModelState =
                     serde_json::from_value(value).map_err(|e| crate::Error::Checkpoint {
@@ -867,7 +1081,7 @@ mod tests {
 
     /// Feeds rows `rows` of `rec` to `model` as a daemon worker would; the occurrences reported.
     fn feed(
-        model: &mut StreamModel,
+        model: &mut (impl Stage + ?Sized),
         rec: &crate::frame::Recording,
         rows: std::ops::Range<usize>,
     ) -> Vec<Occurrence> {
@@ -1127,6 +1341,130 @@ mod tests {
             assert!(id.returning_with_first_id >= 0.9, "seed {seed}: {id:?}");
             assert!(id.keywords_per_unit <= 1.5, "seed {seed}: {id:?}");
             assert!(id.recall.iter().all(|&r| r >= 0.8), "seed {seed}: {id:?}");
+        }
+    }
+
+    /// Feeds `rows` of `rec` to a stage from [`factory`] that continues from `saved`.
+    fn resumed_tail(
+        config: &Arc<Config>,
+        rec: &crate::frame::Recording,
+        saved: &str,
+        rows: std::ops::Range<usize>,
+    ) -> Vec<Occurrence> {
+        let refit = Some(crate::offline::live_model::LiveModel::refit as BatchFit);
+        let make = factory(config.clone(), None, None, refit);
+        let value: serde_json::Value = serde_json::from_str(saved).unwrap();
+        let mut stage = make(0, rec.n_dims, Some(value)).unwrap();
+        feed(stage.as_mut(), rec, rows)
+    }
+
+    #[test]
+    fn a_stream_resumed_from_its_checkpoint_reports_exactly_what_the_unbroken_stream_reports() {
+        // A daemon killed after a checkpoint continues from it with the frames after it: the
+        // stream must report the same occurrences (ids, spans, letters, deciding frames, times)
+        // as if it had never stopped, wherever the checkpoint fell: while the projection's
+        // frames are buffered, before the model's first sweep, mid-tick, between and after
+        // refits, with a letter open.
+        let mut config = Config::default();
+        config.window.refit_at_s = vec![30.0, 60.0];
+        let config = Arc::new(config);
+        let s = synthetic(5, 6000);
+        let rec = &s.recording;
+        let n = rec.n_frames();
+        let mut model = StreamModel::new(config.clone(), 0, rec.n_dims, None)
+            .unwrap()
+            .with_refit(crate::offline::live_model::LiveModel::refit);
+        let frames = config.window_frames();
+        let mut cuts = vec![
+            frames.fit / 2,
+            frames.fit + 1,
+            frames.fit + frames.tick / 2,
+            1800 - 1,
+            1800 + 7,
+            2500,
+            3600 + 1,
+            5000,
+        ];
+        cuts.retain(|&k| k < n);
+        let (mut events, mut saved, mut at) = (Vec::new(), Vec::new(), 0);
+        for &k in &cuts {
+            events.extend(feed(&mut model, rec, at..k));
+            at = k;
+            let cp = model.checkpoint().expect("a checkpoint");
+            saved.push((k, events.len(), serde_json::to_string(&cp).unwrap()));
+        }
+        events.extend(feed(&mut model, rec, at..n));
+        assert_eq!(model.stats.refits, 2);
+        assert!(events.len() >= 20, "{} events", events.len());
+        for (k, before, json) in &saved {
+            let tail = resumed_tail(&config, rec, json, *k..n);
+            assert_eq!(tail.len(), events.len() - before, "resumed at frame {k}");
+            for (i, (a, b)) in tail.iter().zip(&events[*before..]).enumerate() {
+                assert_eq!(a, b, "resumed at frame {k}: event {i} after the cut");
+            }
+        }
+    }
+
+    /// An edit of a checkpoint's JSON.
+    type Edit = fn(&mut serde_json::Value);
+
+    #[test]
+    fn a_corrupted_stream_checkpoint_is_refused_with_the_part_it_names() {
+        // Each edit a hostile or damaged checkpoint file may carry is refused by the factory
+        // with an error naming it, before a frame meets it (a window sized from the file, not
+        // the config, would be allocated before anything else could object).
+        let mut config = Config::default();
+        config.window.refit_at_s = vec![30.0, 60.0];
+        let config = Arc::new(config);
+        let s = synthetic(2, 1500);
+        let n = s.recording.n_dims;
+        let mut model = StreamModel::new(config.clone(), 0, n, None)
+            .unwrap()
+            .with_refit(crate::offline::live_model::LiveModel::refit);
+        feed(&mut model, &s.recording, 0..1500);
+        let saved = model.checkpoint().unwrap();
+        let refit = Some(crate::offline::live_model::LiveModel::refit as BatchFit);
+        let make = factory(config.clone(), None, None, refit);
+        assert!(make(0, n, Some(saved.clone())).is_ok());
+        let refused = |edit: &dyn Fn(&mut serde_json::Value)| {
+            let mut bad = saved.clone();
+            edit(&mut bad["resume"]);
+            match make(0, n, Some(bad)) {
+                Ok(_) => panic!("a corrupted checkpoint was restored"),
+                Err(e) => e.to_string(),
+            }
+        };
+        let cases: [(&str, Edit); 8] = [
+            ("a window of 1000000000000 frames", |v| {
+                v["window"]["capacity"] = 1_000_000_000_000u64.into()
+            }),
+            ("unequal lengths", |v| {
+                v["window"]["sequences"].as_array_mut().unwrap().pop();
+            }),
+            ("settled to frame", |v| {
+                v["window"]["settled_to"] = u64::MAX.into()
+            }),
+            ("labels not of one sequence", |v| {
+                v["labels"][0][3] = 1000.into()
+            }),
+            ("frames since the last tick", |v| {
+                v["since_tick"] = 1_000_000.into()
+            }),
+            ("kept for refits is NaN", |v| {
+                v["refit"]["value_bits"][0] = f32::NAN.to_bits().into()
+            }),
+            ("refits due at frames", |v| {
+                v["refit"]["due_at"] = serde_json::json!([5])
+            }),
+            ("listed twice", |v| {
+                let symbols = v["chunker"]["resume"]["symbols"].as_array_mut().unwrap();
+                let first = symbols[0].clone();
+                symbols.push(first);
+            }),
+        ];
+        for (what, edit) in cases {
+            let msg = refused(&edit);
+            assert!(msg.contains(what), "{what}: {msg}");
         }
     }
 }

@@ -47,7 +47,84 @@ pub(super) struct Refit {
     reported: Vec<(u64, u64, u32)>,
 }
 
+/// A [`Refit`] as a daemon checkpoint holds it: the refits still due and everything they need.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RefitState {
+    /// Frames at which the refits still due are due, ascending.
+    pub due_at: Vec<usize>,
+    /// Every frame the stream has had, row-major, as the bits of the f32 values received (so
+    /// they come back exactly).
+    pub value_bits: Vec<u32>,
+    /// Their sequence numbers.
+    pub sequences: Vec<u64>,
+    /// Their capture times, ns.
+    pub capture_ns: Vec<u64>,
+    /// The stream's reported occurrences: first frame, one past the last, keyword id.
+    pub reported: Vec<(u64, u64, u32)>,
+}
+
 impl Refit {
+    /// What a checkpoint keeps of the refits ([`Refit::restore`] continues them).
+    pub(super) fn state(&self) -> RefitState {
+        RefitState {
+            due_at: self.due_at.iter().copied().collect(),
+            value_bits: self.values.iter().map(|v| v.to_bits()).collect(),
+            sequences: self.sequences.clone(),
+            capture_ns: self.capture_ns.clone(),
+            reported: self.reported.clone(),
+        }
+    }
+
+    /// The refits of a checkpoint, checked against `config`'s schedule for a stream of
+    /// `n_values` channels: the refits due are the schedule's last ones, the frames are fewer
+    /// than the last is due at, of `n_values` finite values each.
+    pub(super) fn restore(
+        fit: BatchFit,
+        config: &Config,
+        n_values: usize,
+        state: RefitState,
+    ) -> Result<Self, String> {
+        let mut refit = Self::new(fit, config, n_values)
+            .ok_or("refits saved, but the config schedules none")?;
+        let n = state.sequences.len();
+        let schedule: Vec<usize> = refit.due_at.iter().copied().collect();
+        if state.due_at.is_empty() || !schedule.ends_with(&state.due_at) {
+            return Err(format!(
+                "refits due at frames {:?}, the config's schedule is {schedule:?}",
+                state.due_at
+            ));
+        }
+        if n > *schedule.last().unwrap_or(&0)
+            || state.value_bits.len() != n * n_values
+            || state.capture_ns.len() != n
+        {
+            return Err(format!(
+                "{n} frames kept for refits of {} values ({} values, {} capture times)",
+                n_values,
+                state.value_bits.len(),
+                state.capture_ns.len()
+            ));
+        }
+        if let Some(v) = state
+            .value_bits
+            .iter()
+            .find(|&&b| !f32::from_bits(b).is_finite())
+        {
+            return Err(format!(
+                "a frame value kept for refits is {}",
+                f32::from_bits(*v)
+            ));
+        }
+        refit.due_at = state.due_at.into();
+        refit
+            .values
+            .extend(state.value_bits.iter().map(|&b| f32::from_bits(b)));
+        refit.sequences.extend(state.sequences);
+        refit.capture_ns.extend(state.capture_ns);
+        refit.reported = state.reported;
+        Ok(refit)
+    }
+
     /// The schedule of `config` for a stream of `n_values` channels (`None` when it is empty).
     /// The frames are reserved up to the last refit, so recording them allocates nothing.
     pub(super) fn new(fit: BatchFit, config: &Config, n_values: usize) -> Option<Self> {

@@ -20,8 +20,8 @@ pub struct Settled {
     pub label: u32,
 }
 
-/// The sliding window.
-#[derive(Debug, Clone)]
+/// The sliding window (serialised whole in a daemon checkpoint: [`Window::check`] after reading).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Window {
     capacity: usize,
     n_dims: usize,
@@ -51,6 +51,40 @@ impl Window {
             first: 0,
             settled_to: 0,
         }
+    }
+
+    /// Checks a window read from a checkpoint: W = `capacity` frames of `n_dims` values, every
+    /// per-frame vector of one length, settled frames within it, and reserves the room
+    /// [`Window::new`] does (so pushing allocates nothing).
+    pub fn check(mut self, capacity: usize, n_dims: usize) -> Result<Self, String> {
+        let t = self.labels.len();
+        if self.capacity != capacity || self.n_dims != n_dims {
+            return Err(format!(
+                "a window of {} frames of {} values (the config and projection give {capacity} of {n_dims})",
+                self.capacity, self.n_dims
+            ));
+        }
+        if self.data.len() != t * n_dims || self.sequences.len() != t || self.capture_ns.len() != t
+        {
+            return Err(format!("window vectors of unequal lengths for {t} frames"));
+        }
+        if !self.data.iter().all(|v| v.is_finite()) {
+            return Err("a window value is not finite".into());
+        }
+        if self.settled_to < self.first || self.settled_to > self.n_pushed() {
+            return Err(format!(
+                "settled to frame {} outside the window's {}..{}",
+                self.settled_to,
+                self.first,
+                self.n_pushed()
+            ));
+        }
+        let room = self.capacity + self.capacity / 2 + 1;
+        self.data.reserve(room.saturating_sub(t) * n_dims);
+        self.labels.reserve(room.saturating_sub(t));
+        self.sequences.reserve(room.saturating_sub(t));
+        self.capture_ns.reserve(room.saturating_sub(t));
+        Ok(self)
     }
 
     /// Frames in the window.

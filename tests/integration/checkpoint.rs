@@ -11,10 +11,17 @@ use crate::common::{Env, Proc, csv_part, sent_frames};
 const RING: &str = "[daemon]\nring_frames = 16384\n";
 
 /// One daemon life: start, replay `csv` as fast as it is taken, SIGTERM; the events listened.
-fn life(env: &Env, csv: &std::path::Path, frames: u64) -> (Vec<EventRecord>, Proc) {
+fn life(
+    env: &Env,
+    csv: &std::path::Path,
+    first_sequence: usize,
+    frames: u64,
+) -> (Vec<EventRecord>, Proc) {
     let mut daemon = Proc::daemon(env);
     let mut listener = Proc::listen(env);
-    let mut replay = Proc::replay(env, csv, &["--speed", "0"]);
+    let first = first_sequence.to_string();
+    let args = ["--speed", "0", "--first-sequence", &first];
+    let mut replay = Proc::replay(env, csv, &args);
     assert!(replay.wait_exit().success());
     assert_eq!(sent_frames(&replay.stdout_lines()), frames);
     daemon.terminate();
@@ -23,9 +30,11 @@ fn life(env: &Env, csv: &std::path::Path, frames: u64) -> (Vec<EventRecord>, Pro
 }
 
 /// `daemon.state_dir`: a daemon stopped with SIGTERM writes its streams' checkpoints; the next
-/// daemon continues each stream from it: the model restored (no new PCA or start), the
-/// chunker's history and keyword registry kept, event numbers continuing. The second life
-/// replays the rest of the recording numbered from 0 again (a restarted capture process).
+/// daemon continues each stream from it exactly: its projection and running model (no new PCA
+/// or start), the chunker's history and keyword registry, the refits still due, event numbers
+/// continuing. The second life
+/// replays the rest of the recording, its frames numbered on from the first's (a stream's
+/// sequence numbers go on across daemon lives).
 #[test]
 fn a_restarted_daemon_continues_its_stream_from_the_checkpoint() {
     let state = tempfile::tempdir().unwrap();
@@ -43,7 +52,7 @@ fn a_restarted_daemon_continues_its_stream_from_the_checkpoint() {
     let first = csv_part(&env, &synth, "first.csv", 0..half);
     let second = csv_part(&env, &synth, "second.csv", half..synth.recording.n_frames());
 
-    let (events1, _) = life(&env, &first, half as u64);
+    let (events1, _) = life(&env, &first, 0, half as u64);
     assert!(
         events1.len() > 10,
         "{} events in the first life",
@@ -55,16 +64,20 @@ fn a_restarted_daemon_continues_its_stream_from_the_checkpoint() {
     assert_eq!(cp["stream"], 0);
     assert_eq!(cp["next_event"], events1.len() as u64);
 
-    let (events2, daemon2) = life(&env, &second, (synth.recording.n_frames() - half) as u64);
+    let rest = (synth.recording.n_frames() - half) as u64;
+    let (events2, daemon2) = life(&env, &second, half, rest);
     assert_eq!(
         daemon2.stderr_count("stream continues from its checkpoint"),
         1
     );
-    assert_eq!(daemon2.stderr_count("model restored"), 1);
+    // The running model itself was saved and continues, and so do the young stream's refits
+    // (the next is due at 120 s, within the second life).
+    assert!(cp["stage"]["resume"]["model"].is_object());
+    assert_eq!(daemon2.stderr_count("refitted on the stream's frames"), 1);
     assert_eq!(
         daemon2.stderr_count("projection ready"),
-        1,
-        "the saved projection is used"
+        2,
+        "the saved projection is used, then the refit's own"
     );
     assert_eq!(daemon2.stderr_count("model started"), 0, "no new start");
     // Event numbers continue.
@@ -92,15 +105,15 @@ fn a_restarted_daemon_continues_its_stream_from_the_checkpoint() {
         "{again} of {} events are keywords of the first life",
         events2.len()
     );
-    // And the second life finds the planted units of the second half (frames numbered from 0).
+    // And the second life finds the planted units of the second half.
     let half_frame = frame_index(half);
     let planted: Vec<Span> = synth
         .planted
         .iter()
         .filter(|p| p.start_frame >= half_frame)
         .map(|p| Span {
-            start: p.start_frame - half_frame,
-            end: p.end_frame - half_frame,
+            start: p.start_frame,
+            end: p.end_frame,
         })
         .collect();
     let detected: Vec<Span> = events2.iter().map(|e| e.span()).collect();
@@ -124,7 +137,7 @@ fn an_unusable_checkpoint_is_set_aside_and_the_stream_starts_afresh() {
         ..SynthSpec::default()
     });
     let csv = csv_part(&env, &synth, "rec.csv", 0..2400);
-    let (_, daemon) = life(&env, &csv, 2400);
+    let (_, daemon) = life(&env, &csv, 0, 2400);
     assert_eq!(
         daemon.stderr_count("starting the stream afresh"),
         1,

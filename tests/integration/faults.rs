@@ -83,13 +83,15 @@ fn corrupted_checkpoints_are_rejected_at_once_and_their_streams_start_afresh() {
     };
     let written = [
         corrupt(1, &|cp| {
-            cp["stage"]["projection"]["mean"]
+            cp["stage"]["resume"]["projection"]["mean"]
                 .as_array_mut()
                 .unwrap()
                 .pop();
         }),
         corrupt(2, &|cp| cp["next_event"] = u64::MAX.into()),
-        corrupt(3, &|cp| cp["stage"]["projection"]["scale"][0] = 0.0.into()),
+        corrupt(3, &|cp| {
+            cp["stage"]["resume"]["projection"]["scale"][0] = 0.0.into()
+        }),
     ];
 
     let mut daemon = Proc::daemon(&env);
