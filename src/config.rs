@@ -481,6 +481,13 @@ pub struct DaemonConfig {
     /// their percentiles with the counters (for `articulate bench`; capture times must be
     /// CLOCK_MONOTONIC send times).
     pub latency_stats: bool,
+    /// With a `state_dir`: journal every decided event (`stream-<id>.journal`, fsynced before
+    /// it is published) and record what was published (`published.log`), so a daemon killed and
+    /// restarted publishes every event exactly once (docs/ipc.md, "Exactly once"). Off: events
+    /// decided after a stream's last checkpoint are decided again after a kill and published
+    /// again (same numbers), and those decided but not yet sent when it died are lost unless
+    /// decided again.
+    pub journal: bool,
 }
 
 impl Default for DaemonConfig {
@@ -499,6 +506,7 @@ impl Default for DaemonConfig {
             projection: None,
             model: None,
             latency_stats: false,
+            journal: true,
         }
     }
 }
@@ -511,13 +519,21 @@ pub struct IpcConfig {
     pub frames_service: String,
     /// Publish-subscribe service of outgoing unit-motion events.
     pub events_service: String,
+    /// Frames a reliable capture ([`crate::ipc::capture::ReliablePublisher`]: `replay`, the
+    /// demo) keeps per stream until the daemon acknowledges them durable (about 544 bytes
+    /// each: 16384 frames are 8.5 MiB).
+    pub resend_frames: usize,
 }
+
+/// The most frames [`IpcConfig::resend_frames`] allows (about 570 MB per stream).
+pub const MAX_RESEND_FRAMES: usize = 1 << 20;
 
 impl Default for IpcConfig {
     fn default() -> Self {
         Self {
             frames_service: "articulate/frames".into(),
             events_service: "articulate/events".into(),
+            resend_frames: 16384,
         }
     }
 }
@@ -1068,6 +1084,12 @@ impl Config {
             "daemon.shutdown_linger_s",
             d.shutdown_linger.as_secs_f64(),
             "must be in [0, 60]",
+        )?;
+        check(
+            (2..=MAX_RESEND_FRAMES).contains(&self.ipc.resend_frames),
+            "ipc.resend_frames",
+            self.ipc.resend_frames,
+            "must be in [2, 1048576]",
         )?;
         Ok(())
     }

@@ -20,6 +20,9 @@ mod common;
 /// `articulate eval`, and `segment --model/--report` feeding it.
 #[path = "integration/eval_cli.rs"]
 mod eval_cli;
+/// Exactly-once events across a SIGKILL of the daemon or of the capture.
+#[path = "integration/exactly_once.rs"]
+mod exactly_once;
 /// Faults contained: corrupted checkpoints, a panicking stream, a second daemon, idle streams
 /// released, capture times running backwards.
 #[path = "integration/faults.rs"]

@@ -1,6 +1,13 @@
-//! Checkpoints (`daemon.state_dir`): one JSON file per stream, written atomically (a temporary
-//! file renamed over the old one), read back when the stream's first frame arrives. A file that
-//! cannot be used, or whose stream failed, is quarantined: renamed `*.rejected`, with an ERROR.
+//! Checkpoints (`daemon.state_dir`): one JSON file per stream, written atomically and durably
+//! (a temporary file, fsynced, renamed over the old one, the directory fsynced), read back when
+//! the stream's first frame arrives. A file that cannot be used, or whose stream failed, is
+//! quarantined: renamed `*.rejected`, with an ERROR.
+//!
+//! Each checkpoint records its resume point, the last frame pushed into the stage before it
+//! was taken (`last_sequence`), and, once the checkpoint is durable, the same number goes to a
+//! sidecar `stream-<id>.resume` (written the same way) that the ingest thread reads when the
+//! stream is first seen ([`crate::ipc::ingest::read_resume_point`]). Schema-1 files (from
+//! before resume points) still load, with none.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -9,8 +16,10 @@ use std::time::Duration;
 
 use serde::Serialize;
 
-/// Version of the checkpoint file layout.
-const CHECKPOINT_SCHEMA: u32 = 1;
+/// Version of the checkpoint file layout (2: `last_sequence` added).
+const CHECKPOINT_SCHEMA: u32 = 2;
+/// The oldest layout still read.
+const OLDEST_CHECKPOINT_SCHEMA: u32 = 1;
 
 /// The largest next event number a checkpoint may carry: 2^53, beyond which a JSON reader that
 /// parses numbers as doubles (JavaScript, many others) can no longer tell consecutive event
@@ -25,6 +34,10 @@ pub(super) struct Checkpoint {
     stream: u32,
     /// The next event's sequence number.
     pub(super) next_event: u64,
+    /// The last frame pushed into the stage before it was checkpointed (none in a schema-1
+    /// file, or when no frame was pushed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub(super) last_sequence: Option<u64>,
     /// Unix time of writing, ms.
     written_unix_ms: u64,
     /// What the stage saved.
@@ -44,9 +57,9 @@ impl Checkpoint {
     /// Checks the envelope: this layout, this stream, an event number with room to grow
     /// (at most [`MAX_NEXT_EVENT`]). The stage's state is checked by the stage's factory.
     fn check(&self, id: u32) -> Result<(), String> {
-        if self.schema != CHECKPOINT_SCHEMA {
+        if !(OLDEST_CHECKPOINT_SCHEMA..=CHECKPOINT_SCHEMA).contains(&self.schema) {
             return Err(format!(
-                "schema {}, this daemon reads {CHECKPOINT_SCHEMA}",
+                "schema {}, this daemon reads {OLDEST_CHECKPOINT_SCHEMA} to {CHECKPOINT_SCHEMA}",
                 self.schema
             ));
         }
@@ -119,30 +132,62 @@ impl Checkpoints {
         }
     }
 
-    /// Writes the stream's checkpoint atomically (a temporary file renamed over the old one).
+    /// Writes the stream's checkpoint atomically and durably ([`write_durably`]), then its
+    /// resume sidecar (`last_sequence`, if any) the same way: when this returns `Ok`, a daemon
+    /// killed at any point after it continues from this checkpoint.
     pub(super) fn write(
         &self,
         id: u32,
         next_event: u64,
+        last_sequence: Option<u64>,
         stage: serde_json::Value,
     ) -> std::io::Result<()> {
-        let Some(path) = self.path(id) else {
+        let (Some(dir), Some(path)) = (&self.dir, self.path(id)) else {
             return Ok(());
         };
         let cp = Checkpoint {
             schema: CHECKPOINT_SCHEMA,
             stream: id,
             next_event,
+            last_sequence,
             written_unix_ms: std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
                 .map_or(0, |d| d.as_millis() as u64),
             stage,
         };
-        let tmp = path.with_extension("json.tmp");
         let bytes = serde_json::to_vec(&cp).map_err(std::io::Error::other)?;
-        std::fs::write(&tmp, bytes)?;
-        std::fs::rename(&tmp, &path)
+        write_durably(&path, &bytes)?;
+        if let Some(seq) = last_sequence {
+            let sidecar = crate::ipc::ingest::resume_path(dir, id);
+            write_durably(&sidecar, format!("{seq}\n").as_bytes())?;
+        }
+        Ok(())
     }
+}
+
+/// Replaces `path` with `bytes` so that a crash at any point leaves either the old file or
+/// the new one, and the new one survives a power loss once this returns: writes
+/// `<path>.tmp`, fsyncs it, renames it over `path` and fsyncs the directory.
+pub(super) fn write_durably(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()> {
+    use std::io::Write;
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = PathBuf::from(tmp);
+    let mut f = std::fs::File::create(&tmp)?;
+    f.write_all(bytes)?;
+    f.sync_all()?;
+    drop(f);
+    std::fs::rename(&tmp, path)?;
+    sync_dir(path)
+}
+
+/// Fsyncs the directory holding `path` (so a rename in it is durable).
+pub(super) fn sync_dir(path: &std::path::Path) -> std::io::Result<()> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => std::path::Path::new("."),
+    };
+    std::fs::File::open(dir)?.sync_all()
 }
 
 #[cfg(test)]
@@ -159,7 +204,7 @@ mod tests {
 
     /// Writes stream 4's checkpoint with `next_event`, then edits its JSON with `edit`.
     fn written(c: &Checkpoints, next_event: u64, edit: impl Fn(&mut serde_json::Value)) {
-        c.write(4, next_event, serde_json::json!({"any": "state"}))
+        c.write(4, next_event, Some(41), serde_json::json!({"any": "state"}))
             .unwrap();
         let path = c.path(4).unwrap();
         let mut v: serde_json::Value =
@@ -185,12 +230,13 @@ mod tests {
 
     #[test]
     fn an_unsound_envelope_is_quarantined_and_counted() {
-        let cases: [Case; 4] = [
+        let cases: [Case; 5] = [
             // Event numbers that would wrap at u64::MAX, or come close.
             ("next_event = 18446744073709551615", u64::MAX, |_| {}),
             ("next_event = 9007199254740993", MAX_NEXT_EVENT + 1, |_| {}),
             ("it is stream 5's", 0, |v| v["stream"] = 5.into()),
             ("schema 7", 0, |v| v["schema"] = 7.into()),
+            ("schema 0", 0, |v| v["schema"] = 0.into()),
         ];
         for (i, (why, next_event, edit)) in cases.into_iter().enumerate() {
             let dir = tempfile::tempdir().unwrap();
@@ -206,5 +252,45 @@ mod tests {
             let cp: Checkpoint = serde_json::from_str(&text).unwrap();
             assert!(cp.check(4).unwrap_err().contains(why), "case {i}");
         }
+    }
+
+    #[test]
+    fn a_checkpoint_carries_its_resume_point_and_a_durable_sidecar() {
+        let dir = tempfile::tempdir().unwrap();
+        let c = checkpoints(dir.path());
+        c.write(4, 9, Some(1234), serde_json::json!({"s": 1}))
+            .unwrap();
+        let cp = c.load(4).unwrap();
+        assert_eq!((cp.next_event, cp.last_sequence), (9, Some(1234)));
+        assert_eq!(
+            crate::ipc::ingest::read_resume_point(dir.path(), 4),
+            Some(1234)
+        );
+        // No temporary file is left behind.
+        let names: Vec<String> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        assert!(names.iter().all(|n| !n.ends_with(".tmp")), "{names:?}");
+        // A later checkpoint replaces both.
+        c.write(4, 12, Some(2000), serde_json::json!({"s": 2}))
+            .unwrap();
+        assert_eq!(c.load(4).unwrap().stage["s"], 2);
+        assert_eq!(
+            crate::ipc::ingest::read_resume_point(dir.path(), 4),
+            Some(2000)
+        );
+    }
+
+    #[test]
+    fn a_schema_1_checkpoint_still_loads_with_no_resume_point() {
+        let dir = tempfile::tempdir().unwrap();
+        let c = checkpoints(dir.path());
+        written(&c, 3, |v| {
+            v["schema"] = 1.into();
+            v.as_object_mut().unwrap().remove("last_sequence");
+        });
+        let cp = c.load(4).unwrap();
+        assert_eq!((cp.next_event, cp.last_sequence), (3, None));
     }
 }

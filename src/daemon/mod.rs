@@ -24,11 +24,19 @@
 //! finished; a new stream whose file exists continues from it (the factory gets the saved
 //! state, which it checks), and an unusable file is renamed `*.rejected` with an ERROR.
 //!
+//! Exactly once (docs/ipc.md): the publisher thread also sends the frame acknowledgements on
+//! `<frames_service>/acks` (`PROGRESS` from the workers, `RESUME` from the ingest thread); each
+//! ack carries the daemon's epoch, its life id. Checkpoints are durable and leave a resume
+//! sidecar `stream-<id>.resume`; with `daemon.journal`, the workers journal their events
+//! (`stream-<id>.journal`) and the publisher records what it sent (`published.log`, see
+//! `journal`).
+//!
 //! Faults stay in their stream (`worker`): a stage that panics fails its stream alone, which
 //! [`Stats::streams_failed`] reports. A stream idle for `daemon.stream_idle_s` is released
 //! (finished, checkpointed, removed). Only one daemon serves a service name (`lock`).
 
 mod checkpoint;
+mod journal;
 mod lock;
 mod stats;
 mod worker;
@@ -39,15 +47,16 @@ use std::time::Instant;
 
 use crate::config::Config;
 use crate::ipc::ingest::{self, Ingest, Registry};
-use crate::ipc::publish::{self, JsonSink, PublishCounters};
-use crate::ipc::{IpcError, UnitMotionEvent, ports};
+use crate::ipc::publish::{self, JsonSink, Outbound, PublishCounters, Published};
+use crate::ipc::{IpcError, ports};
 use crate::online::StageFactory;
 
 use checkpoint::Checkpoints;
+use journal::PublishedLog;
 use lock::ServiceLocks;
 use stats::{LatencyHooks, LossMarks, log_stats, snapshot, warn_of_losses, write_stats_file};
 pub use stats::{Stats, StreamStats};
-use worker::{DaemonCounters, DaemonStream, StreamWork, WorkerContext, worker_loop};
+use worker::{DaemonCounters, DaemonStream, JournalMarks, StreamWork, WorkerContext, worker_loop};
 
 /// Runs the daemon on this thread until SIGINT/SIGTERM; `on_ready` runs once frames can be
 /// received and events published. Returns the final counters (a failed stream is counted in
@@ -76,21 +85,44 @@ pub fn run(
     let locks = ServiceLocks::acquire(&[&config.ipc.frames_service, &config.ipc.events_service])?;
     let pid = std::process::id();
     let node = ports::node(&format!("articulate-daemon-{pid}"))?;
-    let (event_tx, event_rx) = crossbeam_channel::unbounded::<UnitMotionEvent>();
+    let epoch = epoch(pid);
+    let checkpoints = open_checkpoints(config)?;
+    let (published_log, journal) = match (&d.state_dir, d.journal) {
+        (Some(dir), true) => {
+            let log = PublishedLog::open(dir).map_err(|source| crate::Error::Write {
+                path: PublishedLog::path(dir),
+                source,
+            })?;
+            let marks = JournalMarks {
+                published: log.marks(),
+                handed: Arc::default(),
+            };
+            (Some(Box::new(log) as Box<dyn Published>), Some(marks))
+        }
+        _ => (None, None),
+    };
+    let (event_tx, event_rx) = crossbeam_channel::unbounded::<Outbound>();
     let publish_counters = Arc::new(PublishCounters::default());
-    let publisher = start_publisher(config, pid, event_rx, publish_counters.clone())?;
+    let publisher = start_publisher(
+        config,
+        pid,
+        event_rx,
+        publish_counters.clone(),
+        published_log,
+    )?;
     let latency = d.latency_stats.then(|| LatencyHooks {
         ingest: Arc::default(),
         event: Arc::default(),
     });
     let (job_tx, job_rx) = crossbeam_channel::unbounded::<Arc<DaemonStream>>();
     let n_workers = worker_count(d.workers);
-    let checkpoints = open_checkpoints(config)?;
     let registry: Registry<StreamWork> = Registry::default();
     let ctx = WorkerContext {
         factory,
         checkpoints,
-        events: event_tx,
+        events: event_tx.clone(),
+        epoch,
+        journal,
         event_latency: latency.as_ref().map(|l| l.event.clone()),
         registry: registry.clone(),
         counters: Arc::new(DaemonCounters::default()),
@@ -98,7 +130,9 @@ pub fn run(
     };
     let workers = spawn_workers(n_workers, &job_rx, &ctx)?;
     drop(job_rx);
-    let mut ingest = Ingest::new(d.max_streams, d.ring_frames, registry.clone(), job_tx);
+    let mut ingest = Ingest::new(d.max_streams, d.ring_frames, registry.clone(), job_tx)
+        .with_acks(event_tx, epoch)
+        .with_state_dir(d.state_dir.clone());
     if let Some(l) = &latency {
         ingest = ingest.with_latency(l.ingest.clone());
     }
@@ -136,6 +170,7 @@ pub fn run(
                 frames = config.ipc.frames_service,
                 events = config.ipc.events_service,
                 workers = n_workers,
+                epoch,
                 "daemon ready"
             );
             on_ready();
@@ -171,6 +206,16 @@ pub fn run(
     Ok(stats)
 }
 
+/// The daemon's life id, in every ack: its pid in the high half, the low bits of its start
+/// time (ns since the Unix epoch) in the low half, so a restarted daemon (even one given the
+/// same pid) has another.
+fn epoch(pid: u32) -> u64 {
+    let ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
+    (u64::from(pid) << 32) ^ (ns & 0xffff_ffff)
+}
+
 /// The number of worker threads: `workers` (`daemon.workers`), or one per available core.
 fn worker_count(workers: Option<std::num::NonZeroUsize>) -> usize {
     workers.map_or_else(
@@ -185,8 +230,9 @@ fn worker_count(workers: Option<std::num::NonZeroUsize>) -> usize {
 fn start_publisher(
     config: &Config,
     pid: u32,
-    event_rx: crossbeam_channel::Receiver<UnitMotionEvent>,
+    event_rx: crossbeam_channel::Receiver<Outbound>,
     publish_counters: Arc<PublishCounters>,
+    published: Option<Box<dyn Published>>,
 ) -> crate::Result<std::thread::JoinHandle<Result<(), IpcError>>> {
     let d = &config.daemon;
     let sink = match &d.events_jsonl {
@@ -195,11 +241,15 @@ fn start_publisher(
     };
     Ok(publish::spawn(
         format!("articulate-daemon-{pid}-publish"),
-        config.ipc.events_service.clone(),
+        publish::Services {
+            events: config.ipc.events_service.clone(),
+            acks: Some(ports::acks_service_name(&config.ipc.frames_service)),
+        },
         event_rx,
         sink,
         publish_counters,
         d.shutdown_linger,
+        published,
     )?)
 }
 

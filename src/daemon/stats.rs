@@ -46,6 +46,21 @@ pub struct StreamStats {
     pub model_errors: u64,
     /// The stream's stage panicked: it is no longer processed, its frames are rejected.
     pub failed: bool,
+    /// `RESUME` acks sent (after `duplicate` and `gap` rejections of reliable frames).
+    #[serde(default)]
+    pub resumes: u64,
+    /// Frames lost in gaps the capture flagged (it could no longer re-send them).
+    #[serde(default)]
+    pub lost: u64,
+    /// Reliable frames the worker skipped because the checkpoint it continued from covers them.
+    #[serde(default)]
+    pub skipped: u64,
+    /// Events decided again after a restart and not published twice (`daemon.journal`).
+    #[serde(default)]
+    pub suppressed: u64,
+    /// Journaled events of a previous life published at the stream's restart.
+    #[serde(default)]
+    pub journal_replayed: u64,
 }
 
 /// All counters at one instant.
@@ -63,6 +78,9 @@ pub struct Stats {
     pub events_written: u64,
     /// Failed event sends or sink writes.
     pub publish_errors: u64,
+    /// Frame acknowledgements sent to captures.
+    #[serde(default)]
+    pub acks_published: u64,
     /// Streams that failed (their stage panicked) over the daemon's life, released ones
     /// included; the binary exits 3 when it is not 0.
     pub streams_failed: u64,
@@ -121,6 +139,11 @@ pub(super) fn snapshot<W>(
                 events: c.events.load(Ordering::Relaxed),
                 model_errors: c.model_errors.load(Ordering::Relaxed),
                 failed: s.failed.load(Ordering::Relaxed),
+                resumes: c.resumes.load(Ordering::Relaxed),
+                lost: c.lost.load(Ordering::Relaxed),
+                skipped: c.skipped.load(Ordering::Relaxed),
+                suppressed: c.suppressed.load(Ordering::Relaxed),
+                journal_replayed: c.journal_replayed.load(Ordering::Relaxed),
             }
         })
         .collect();
@@ -131,6 +154,7 @@ pub(super) fn snapshot<W>(
         events_published: publish.published.load(Ordering::Relaxed),
         events_written: publish.written.load(Ordering::Relaxed),
         publish_errors: publish.errors.load(Ordering::Relaxed),
+        acks_published: publish.acks.load(Ordering::Relaxed),
         streams_failed: daemon.streams_failed.load(Ordering::Relaxed),
         streams_released: daemon.streams_released.load(Ordering::Relaxed),
         checkpoints_rejected,
@@ -159,6 +183,12 @@ pub(super) fn log_stats(stats: &Stats) {
             rejected_backwards = s.rejected["backwards"],
             rejected_malformed = s.rejected["malformed"],
             rejected_stream_failed = s.rejected["stream_failed"],
+            rejected_duplicate = s.rejected["duplicate"],
+            rejected_gap = s.rejected["gap"],
+            resumes = s.resumes,
+            lost = s.lost,
+            skipped = s.skipped,
+            suppressed = s.suppressed,
             dropped = s.dropped,
             discarded = s.discarded,
             capture_backwards = s.capture_backwards,
@@ -178,6 +208,7 @@ pub(super) fn log_stats(stats: &Stats) {
         events_published = stats.events_published,
         events_written = stats.events_written,
         publish_errors = stats.publish_errors,
+        acks_published = stats.acks_published,
         streams_failed = stats.streams_failed,
         streams_released = stats.streams_released,
         checkpoints_rejected = stats.checkpoints_rejected,

@@ -10,6 +10,16 @@
 //! the stream's previous one is counted and replaced by that one, so capture times never run
 //! backwards within a stream. A stream that received nothing for `daemon.stream_idle_s` is handed
 //! to its worker to be released ([`Ingest::release_idle`]).
+//!
+//! Reliable frames ([`super::FRAME_RELIABLE`], docs/ipc.md "Exactly once") follow stricter
+//! sequence rules: a frame at or before the stream's last accepted one is a `duplicate`, one past
+//! the next expected (without [`super::FRAME_GAP`]) a `gap`; both are rejected without a WARN
+//! (they are the protocol at work, not bad input) and answered with a `RESUME` ack naming the
+//! frame wanted next, at most one per stream per [`RESUME_INTERVAL`] unless that frame changed.
+//! A stream first seen continues from its resume sidecar (`stream-<id>.resume` in
+//! `daemon.state_dir`, the last frame its checkpoint covers); with none, its first reliable
+//! frame must carry [`super::FRAME_GAP`] (the capture's first frame does). A gap the capture
+//! flags is accepted and its frames counted `lost`, with one WARN per interval.
 
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -23,11 +33,45 @@ use ringbuf::HeapRb;
 use ringbuf::traits::Observer;
 
 use super::ports::{self, Svc};
-use super::{Frame, IpcError, MAX_VALUES};
+use super::publish::Outbound;
+use super::{Frame, FrameAck, IpcError, MAX_VALUES};
 use crate::frame::FrameIndex;
 
 /// How many [`RejectReason`]s there are.
-const N_REASONS: usize = 6;
+const N_REASONS: usize = 8;
+
+/// The least time between two `RESUME` acks of a stream naming the same frame.
+pub const RESUME_INTERVAL: Duration = Duration::from_millis(100);
+
+/// The resume sidecar of stream `id` in `state_dir`: the last sequence number its checkpoint
+/// covers, as decimal text.
+pub fn resume_path(state_dir: &std::path::Path, id: u32) -> std::path::PathBuf {
+    state_dir.join(format!("stream-{id}.resume"))
+}
+
+/// Stream `id`'s resume point from its sidecar (`None`: no file, or one that does not parse,
+/// which is logged).
+pub fn read_resume_point(state_dir: &std::path::Path, id: u32) -> Option<FrameIndex> {
+    let path = resume_path(state_dir, id);
+    match std::fs::read_to_string(&path) {
+        Ok(text) => match text.trim().parse() {
+            Ok(seq) => Some(seq),
+            Err(_) => {
+                tracing::error!(
+                    stream = id,
+                    "{} is not a sequence number: ignored",
+                    path.display()
+                );
+                None
+            }
+        },
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+        Err(e) => {
+            tracing::error!(stream = id, "cannot read {}: {e}", path.display());
+            None
+        }
+    }
+}
 
 /// Why a frame was rejected.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
@@ -44,6 +88,10 @@ pub enum RejectReason {
     TooManyStreams,
     /// A frame of a stream whose stage failed (panicked): the stream is no longer processed.
     StreamFailed,
+    /// A reliable frame at or before the stream's last accepted one (a re-sent frame).
+    Duplicate,
+    /// A reliable frame past the next expected one, without the gap flag.
+    Gap,
 }
 
 impl RejectReason {
@@ -55,6 +103,8 @@ impl RejectReason {
         RejectReason::Malformed,
         RejectReason::TooManyStreams,
         RejectReason::StreamFailed,
+        RejectReason::Duplicate,
+        RejectReason::Gap,
     ];
 
     /// The counter's name.
@@ -66,6 +116,8 @@ impl RejectReason {
             RejectReason::Malformed => "malformed",
             RejectReason::TooManyStreams => "too_many_streams",
             RejectReason::StreamFailed => "stream_failed",
+            RejectReason::Duplicate => "duplicate",
+            RejectReason::Gap => "gap",
         }
     }
 
@@ -82,6 +134,8 @@ pub struct RingFrame {
     pub sequence: FrameIndex,
     /// Capture time, ns.
     pub capture_ns: u64,
+    /// The frame's flags ([`Frame::flags`]).
+    pub flags: u32,
     n_values: usize,
     values: [f32; MAX_VALUES],
 }
@@ -113,6 +167,7 @@ impl RingFrame {
         Self {
             sequence: frame.sequence(),
             capture_ns: frame.capture_ns(),
+            flags: frame.flags(),
             n_values: src.len(),
             values,
         }
@@ -157,6 +212,16 @@ pub struct StreamCounters {
     pub events: AtomicU64,
     /// Model errors (the stream's worker logs each and keeps going).
     pub model_errors: AtomicU64,
+    /// `RESUME` acks sent for the stream.
+    pub resumes: AtomicU64,
+    /// Frames lost in gaps the capture flagged ([`super::FRAME_GAP`]).
+    pub lost: AtomicU64,
+    /// Reliable frames the worker skipped because its restored checkpoint covers them.
+    pub skipped: AtomicU64,
+    /// Events decided again after a restart and not published twice (the journal had them).
+    pub suppressed: AtomicU64,
+    /// Journaled events of a previous life published at the stream's restart.
+    pub journal_replayed: AtomicU64,
 }
 
 impl StreamCounters {
@@ -189,6 +254,13 @@ pub struct Stream<W = ()> {
     last_capture_ns: AtomicU64,
     /// When the ingest thread last received a frame of the stream (CLOCK_MONOTONIC ns).
     last_received_ns: AtomicU64,
+    /// The last frame the stream's checkpoint covers, from its resume sidecar when the entry
+    /// was made: the last accepted reliable frame until one is accepted.
+    pub resume_from: Option<FrameIndex>,
+    /// The `next` of the last `RESUME` sent (the ingest thread's; [`super::ACK_NONE`] - 1:
+    /// none yet) and when, ns.
+    last_resume_next: AtomicU64,
+    last_resume_ns: AtomicU64,
     /// Set by the stream's worker when its stage failed: its frames are rejected from then on.
     pub failed: AtomicBool,
     /// Set by the ingest thread when the stream has been idle for `daemon.stream_idle_s`, to
@@ -213,7 +285,7 @@ impl<W> std::fmt::Debug for Stream<W> {
 }
 
 impl<W: Default> Stream<W> {
-    fn new(id: u32, n_values: usize, ring_frames: usize) -> Self {
+    fn new(id: u32, n_values: usize, ring_frames: usize, resume_from: Option<FrameIndex>) -> Self {
         Self {
             id,
             n_values,
@@ -221,6 +293,9 @@ impl<W: Default> Stream<W> {
             any_accepted: AtomicBool::new(false),
             last_capture_ns: AtomicU64::new(0),
             last_received_ns: AtomicU64::new(super::monotonic_ns().max(1)),
+            resume_from,
+            last_resume_next: AtomicU64::new(super::ACK_NONE - 1),
+            last_resume_ns: AtomicU64::new(0),
             failed: AtomicBool::new(false),
             releasing: AtomicU64::new(0),
             ring: Mutex::new(HeapRb::new(ring_frames)),
@@ -232,6 +307,13 @@ impl<W: Default> Stream<W> {
 }
 
 impl<W> Stream<W> {
+    /// The last accepted sequence number, if any frame was accepted.
+    pub fn last_accepted(&self) -> Option<FrameIndex> {
+        self.any_accepted
+            .load(Ordering::Acquire)
+            .then(|| self.last_sequence.load(Ordering::Acquire))
+    }
+
     fn ring(&self) -> MutexGuard<'_, HeapRb<RingFrame>> {
         // A panic while holding the lock leaves the ring itself consistent; keep serving.
         crate::lock(&self.ring)
@@ -288,7 +370,14 @@ pub struct Ingest<W = ()> {
     /// Rejections of frames that belong to no served stream (too many streams, malformed).
     pub orphan: Arc<StreamCounters>,
     warned: [bool; N_REASONS],
+    warned_lost: bool,
     latency: Option<Arc<crate::latency::SharedLatency>>,
+    /// Where `RESUME` acks go, and the daemon's epoch.
+    acks: Option<(Sender<Outbound>, u64)>,
+    /// `daemon.state_dir`, for the streams' resume sidecars.
+    state_dir: Option<std::path::PathBuf>,
+    /// [`RESUME_INTERVAL`] (longer in tests, so no timing enters them).
+    resume_interval: Duration,
 }
 
 impl<W: Default> Ingest<W> {
@@ -306,8 +395,31 @@ impl<W: Default> Ingest<W> {
             work,
             orphan: Arc::new(StreamCounters::default()),
             warned: [false; N_REASONS],
+            warned_lost: false,
             latency: None,
+            acks: None,
+            state_dir: None,
+            resume_interval: RESUME_INTERVAL,
         }
+    }
+
+    /// Sends `RESUME` acks of daemon life `epoch` on `tx` (for the publisher thread).
+    pub fn with_acks(mut self, tx: Sender<Outbound>, epoch: u64) -> Self {
+        self.acks = Some((tx, epoch));
+        self
+    }
+
+    /// Repeats a `RESUME` naming the same frame only after `interval` (default
+    /// [`RESUME_INTERVAL`]).
+    pub fn with_resume_interval(mut self, interval: Duration) -> Self {
+        self.resume_interval = interval;
+        self
+    }
+
+    /// Reads each new stream's resume sidecar in `state_dir` ([`read_resume_point`]).
+    pub fn with_state_dir(mut self, state_dir: Option<std::path::PathBuf>) -> Self {
+        self.state_dir = state_dir;
+        self
     }
 
     /// Records, for every accepted frame, the time from its capture timestamp to its push into
@@ -320,6 +432,27 @@ impl<W: Default> Ingest<W> {
     /// Allows one more WARN per reason (called every stats interval).
     pub fn rearm_warnings(&mut self) {
         self.warned = [false; N_REASONS];
+        self.warned_lost = false;
+    }
+
+    /// Sends `RESUME{next}` for `stream` unless the last one named the same frame less than
+    /// [`RESUME_INTERVAL`] ago.
+    fn resume(&self, stream: &Stream<W>, next: Option<FrameIndex>) {
+        let Some((tx, epoch)) = &self.acks else {
+            return;
+        };
+        let code = next.unwrap_or(super::ACK_NONE);
+        let now = super::monotonic_ns();
+        let last = stream.last_resume_next.load(Ordering::Relaxed);
+        let at = stream.last_resume_ns.load(Ordering::Relaxed);
+        let interval = u64::try_from(self.resume_interval.as_nanos()).unwrap_or(u64::MAX);
+        if last == code && now.saturating_sub(at) < interval {
+            return;
+        }
+        stream.last_resume_next.store(code, Ordering::Relaxed);
+        stream.last_resume_ns.store(now, Ordering::Relaxed);
+        stream.counters.resumes.fetch_add(1, Ordering::Relaxed);
+        let _ = tx.send(Outbound::Ack(FrameAck::resume(stream.id, *epoch, next)));
     }
 
     fn warn(&mut self, reason: RejectReason, stream: u32, sequence: FrameIndex, detail: &str) {
@@ -332,6 +465,16 @@ impl<W: Default> Ingest<W> {
                 reason.name()
             );
         }
+    }
+
+    /// The first non-finite value of `frame`, as a rejection.
+    fn non_finite(&self, frame: &Frame) -> Option<(RejectReason, String)> {
+        frame.values().iter().position(|v| !v.is_finite()).map(|i| {
+            (
+                RejectReason::NonFinite,
+                format!("value {i} is {}", frame.values()[i]),
+            )
+        })
     }
 
     /// Validates one received frame and queues it for its stream's worker; `Err` names why it
@@ -366,9 +509,23 @@ impl<W: Default> Ingest<W> {
                     self.warn(RejectReason::TooManyStreams, id, seq, &detail);
                     return Err(RejectReason::TooManyStreams);
                 }
-                let stream = Arc::new(Stream::new(id, frame.n_values(), self.ring_frames));
+                let resume_from = self
+                    .state_dir
+                    .as_deref()
+                    .and_then(|dir| read_resume_point(dir, id));
+                let stream = Arc::new(Stream::new(
+                    id,
+                    frame.n_values(),
+                    self.ring_frames,
+                    resume_from,
+                ));
                 streams.insert(id, stream.clone());
-                tracing::info!(stream = id, n_values = frame.n_values(), "new stream");
+                tracing::info!(
+                    stream = id,
+                    n_values = frame.n_values(),
+                    resume_from,
+                    "new stream"
+                );
                 stream
             }
         };
@@ -377,10 +534,9 @@ impl<W: Default> Ingest<W> {
         stream
             .last_received_ns
             .store(super::monotonic_ns().max(1), Ordering::SeqCst);
-        let last = stream
-            .any_accepted
-            .load(Ordering::Relaxed)
-            .then(|| stream.last_sequence.load(Ordering::Relaxed));
+        let last = stream.last_accepted();
+        let reliable = frame.is_reliable();
+        let mut lost = 0;
         let rejection = if stream.failed.load(Ordering::Relaxed) {
             Some((
                 RejectReason::StreamFailed,
@@ -395,18 +551,42 @@ impl<W: Default> Ingest<W> {
                     stream.n_values
                 ),
             ))
+        } else if reliable {
+            // The last frame the daemon holds: accepted in this life, or covered by the
+            // checkpoint the stream continues from.
+            match last.or(stream.resume_from) {
+                Some(held) if seq <= held => {
+                    drop(streams);
+                    stream.counters.reject(RejectReason::Duplicate);
+                    self.resume(&stream, held.checked_add(1));
+                    return Err(RejectReason::Duplicate);
+                }
+                Some(held) if seq - held > 1 && !frame.accepts_gap() => {
+                    drop(streams);
+                    stream.counters.reject(RejectReason::Gap);
+                    self.resume(&stream, Some(held + 1));
+                    return Err(RejectReason::Gap);
+                }
+                None if !frame.accepts_gap() => {
+                    drop(streams);
+                    stream.counters.reject(RejectReason::Gap);
+                    self.resume(&stream, None);
+                    return Err(RejectReason::Gap);
+                }
+                Some(held) => {
+                    lost = seq - held - 1;
+                    None
+                }
+                None => None,
+            }
+            .or_else(|| self.non_finite(frame))
         } else if let Some(last) = last.filter(|&last| seq <= last) {
             Some((
                 RejectReason::Backwards,
                 format!("sequence {seq} after {last}"),
             ))
         } else {
-            frame.values().iter().position(|v| !v.is_finite()).map(|i| {
-                (
-                    RejectReason::NonFinite,
-                    format!("value {i} is {}", frame.values()[i]),
-                )
-            })
+            self.non_finite(frame)
         };
         if let Some((reason, detail)) = rejection {
             drop(streams);
@@ -424,12 +604,24 @@ impl<W: Default> Ingest<W> {
                 .fetch_add(1, Ordering::Relaxed);
             ring_frame.capture_ns = last_capture;
         }
-        // Only this thread writes and reads them.
-        stream.last_sequence.store(seq, Ordering::Relaxed);
+        if lost > 0 {
+            stream.counters.lost.fetch_add(lost, Ordering::Relaxed);
+            if !std::mem::replace(&mut self.warned_lost, true) {
+                tracing::warn!(
+                    stream = id,
+                    sequence = seq,
+                    lost,
+                    "frames lost: the capture could no longer re-send them (further losses this \
+                     interval are only counted)"
+                );
+            }
+        }
+        // Only this thread writes them; the worker reads them for its acks.
+        stream.last_sequence.store(seq, Ordering::Release);
         stream
             .last_capture_ns
             .store(ring_frame.capture_ns, Ordering::Relaxed);
-        stream.any_accepted.store(true, Ordering::Relaxed);
+        stream.any_accepted.store(true, Ordering::Release);
         stream.counters.accepted.fetch_add(1, Ordering::Relaxed);
         if stream.ring().push_overwrite(ring_frame).is_some() {
             stream.counters.dropped.fetch_add(1, Ordering::Relaxed);
@@ -789,5 +981,105 @@ mod tests {
         // Now idle: the next frame schedules a new job.
         ing.accept(&frame(0, 2, &[1.0])).unwrap();
         assert!(rx.try_recv().is_ok());
+    }
+
+    fn reliable(stream: u32, seq: FrameIndex, flags: u32) -> Frame {
+        Frame::with_flags(
+            stream,
+            seq,
+            seq,
+            &[1.0],
+            super::super::FRAME_RELIABLE | flags,
+        )
+        .unwrap()
+    }
+
+    /// The `next` of every RESUME ack sent so far.
+    fn resumes(rx: &crossbeam_channel::Receiver<Outbound>) -> Vec<Option<FrameIndex>> {
+        rx.try_iter()
+            .map(|o| match o {
+                Outbound::Ack(a) if a.is_resume() => a.next(),
+                other => panic!("{other:?}"),
+            })
+            .collect()
+    }
+
+    #[test]
+    fn reliable_duplicates_and_gaps_are_rejected_and_answered_with_one_resume() {
+        let (mut ing, _rx) = ingest(2, 64);
+        let (tx, acks) = crossbeam_channel::unbounded();
+        ing = ing.with_acks(tx, 9);
+        ing.resume_interval = Duration::from_secs(3600);
+        use super::super::FRAME_GAP;
+        // A stream the daemon holds nothing of starts at a frame flagged GAP only.
+        assert_eq!(ing.accept(&reliable(0, 5, 0)), Err(RejectReason::Gap));
+        assert_eq!(resumes(&acks), [None]);
+        assert_eq!(ing.accept(&reliable(0, 5, FRAME_GAP)), Ok(()));
+        assert_eq!(ing.accept(&reliable(0, 6, 0)), Ok(()));
+        // Re-sent frames are duplicates (not backwards), a frame ahead is a gap; the RESUMEs
+        // name frame 7 once within the rate limit.
+        for seq in [3, 6, 5] {
+            assert_eq!(
+                ing.accept(&reliable(0, seq, 0)),
+                Err(RejectReason::Duplicate)
+            );
+        }
+        assert_eq!(ing.accept(&reliable(0, 9, 0)), Err(RejectReason::Gap));
+        assert_eq!(ing.accept(&reliable(0, 10, 0)), Err(RejectReason::Gap));
+        assert_eq!(resumes(&acks), [Some(7)]);
+        assert_eq!(ing.accept(&reliable(0, 7, 0)), Ok(()));
+        // A gap the capture flags is accepted and its frames counted lost.
+        assert_eq!(ing.accept(&reliable(0, 12, FRAME_GAP)), Ok(()));
+        // A GAP flag does not make a duplicate acceptable.
+        assert_eq!(
+            ing.accept(&reliable(0, 12, FRAME_GAP)),
+            Err(RejectReason::Duplicate)
+        );
+        assert_eq!(resumes(&acks), [Some(13)]);
+        let s = ing.registry.lock().unwrap()[&0].clone();
+        let c = &s.counters;
+        assert_eq!(c.rejected(RejectReason::Duplicate), 4);
+        assert_eq!(c.rejected(RejectReason::Gap), 3);
+        assert_eq!(c.rejected(RejectReason::Backwards), 0);
+        assert_eq!(c.lost.load(Ordering::Relaxed), 4);
+        assert_eq!(c.resumes.load(Ordering::Relaxed), 3);
+        let mut out = Vec::new();
+        s.pop_into(&mut out, 100);
+        let seqs: Vec<FrameIndex> = out.iter().map(|f| f.sequence).collect();
+        assert_eq!(seqs, [5, 6, 7, 12]);
+        // Unreliable frames of another stream keep the old rules: any first frame, gaps.
+        assert_eq!(ing.accept(&frame(1, 40, &[1.0])), Ok(()));
+        assert_eq!(ing.accept(&frame(1, 50, &[1.0])), Ok(()));
+        assert_eq!(
+            ing.accept(&frame(1, 50, &[1.0])),
+            Err(RejectReason::Backwards)
+        );
+        assert!(resumes(&acks).is_empty());
+    }
+
+    #[test]
+    fn a_new_stream_continues_from_its_resume_sidecar() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(resume_path(dir.path(), 3), "99\n").unwrap();
+        let (ing, _rx) = ingest(2, 64);
+        let (tx, acks) = crossbeam_channel::unbounded();
+        let mut ing = ing
+            .with_acks(tx, 1)
+            .with_state_dir(Some(dir.path().to_path_buf()));
+        ing.resume_interval = Duration::from_secs(3600);
+        // The restarted capture's first frame (flagged GAP) is a duplicate of what the
+        // checkpoint covers; a frame ahead is a gap; both ask for frame 100.
+        assert_eq!(
+            ing.accept(&reliable(3, 0, super::super::FRAME_GAP)),
+            Err(RejectReason::Duplicate)
+        );
+        assert_eq!(ing.accept(&reliable(3, 150, 0)), Err(RejectReason::Gap));
+        assert_eq!(resumes(&acks), [Some(100)]);
+        assert_eq!(ing.accept(&reliable(3, 100, 0)), Ok(()));
+        // Unreliable frames ignore the sidecar (today's rules: a restarted capture may number
+        // from 0 again).
+        std::fs::write(resume_path(dir.path(), 4), "99\n").unwrap();
+        assert_eq!(ing.accept(&frame(4, 0, &[1.0])), Ok(()));
+        assert_eq!(read_resume_point(dir.path(), 5), None);
     }
 }

@@ -6,13 +6,19 @@
 //!   per-stream bounded rings.
 //! - [`publish`]: events from a channel to iceoryx2 subscribers and an optional JSON Lines sink.
 //! - [`ports`]: opening the services with the QoS both sides agree on, for library users.
+//! - [`capture`]: the capture side of the exactly-once protocol: a frames publisher that
+//!   numbers, buffers and re-sends frames on the daemon's acknowledgements.
 
+pub mod capture;
 pub mod ingest;
 pub mod payload;
 pub mod ports;
 pub mod publish;
 
-pub use payload::{Frame, MAX_LETTERS, MAX_VALUES, SCHEMA_VERSION, UnitMotionEvent};
+pub use payload::{
+    ACK_NONE, ACK_PROGRESS, ACK_RESUME, FRAME_CHECKPOINT, FRAME_GAP, FRAME_RELIABLE, Frame,
+    FrameAck, MAX_LETTERS, MAX_VALUES, SCHEMA_VERSION, UnitMotionEvent,
+};
 
 /// Errors of the IPC layer.
 #[derive(Debug, thiserror::Error)]

@@ -60,9 +60,19 @@ pub struct Frame {
     sequence: FrameIndex,
     capture_ns: u64,
     n_values: u32,
-    reserved: u32,
+    flags: u32,
     values: [f32; MAX_VALUES],
 }
+
+/// [`Frame::flags`] bit 0: the capture numbers the stream's frames contiguously and re-sends
+/// them on request ([`FrameAck`] `RESUME`); the daemon then rejects duplicates and gaps.
+pub const FRAME_RELIABLE: u32 = 1;
+/// [`Frame::flags`] bit 1: the capture asks the daemon to make the stream durable soon (a
+/// checkpoint after the drain that processed this frame), so it can forget its frames.
+pub const FRAME_CHECKPOINT: u32 = 1 << 1;
+/// [`Frame::flags`] bit 2: the capture cannot re-send the frames before this one: the daemon
+/// accepts the gap (and counts the frames lost).
+pub const FRAME_GAP: u32 = 1 << 2;
 
 impl Frame {
     /// A frame of stream `stream_id`, sequence number `sequence` (the publisher's frame index),
@@ -85,10 +95,24 @@ impl Frame {
             sequence,
             capture_ns,
             n_values: values.len() as u32,
-            reserved: 0,
+            flags: 0,
             values: [0.0; MAX_VALUES],
         };
         frame.values[..values.len()].copy_from_slice(values);
+        Ok(frame)
+    }
+
+    /// [`Frame::new`] with `flags` ([`FRAME_RELIABLE`], [`FRAME_CHECKPOINT`], [`FRAME_GAP`];
+    /// unknown bits are kept and ignored by the daemon).
+    pub fn with_flags(
+        stream_id: u32,
+        sequence: FrameIndex,
+        capture_ns: u64,
+        values: &[f32],
+        flags: u32,
+    ) -> Result<Self, IpcError> {
+        let mut frame = Self::new(stream_id, sequence, capture_ns, values)?;
+        frame.flags = flags;
         Ok(frame)
     }
 
@@ -98,6 +122,31 @@ impl Frame {
         check_count(self.n_values as usize, MAX_VALUES, |found, capacity| {
             IpcError::TooManyValues { found, capacity }
         })
+    }
+
+    /// The flag bits (0 from a peer that predates them: today's unreliable behaviour).
+    pub fn flags(&self) -> u32 {
+        self.flags
+    }
+
+    /// Replaces the flag bits.
+    pub fn set_flags(&mut self, flags: u32) {
+        self.flags = flags;
+    }
+
+    /// [`FRAME_RELIABLE`] is set.
+    pub fn is_reliable(&self) -> bool {
+        self.flags & FRAME_RELIABLE != 0
+    }
+
+    /// [`FRAME_CHECKPOINT`] is set.
+    pub fn wants_checkpoint(&self) -> bool {
+        self.flags & FRAME_CHECKPOINT != 0
+    }
+
+    /// [`FRAME_GAP`] is set.
+    pub fn accepts_gap(&self) -> bool {
+        self.flags & FRAME_GAP != 0
     }
 
     /// The schema version the writer used.
@@ -271,6 +320,149 @@ impl UnitMotionEvent {
     }
 }
 
+impl UnitMotionEvent {
+    /// The event of a record written by [`UnitMotionEvent::to_json`] (or the daemon's journal):
+    /// its number must be set; the publish time is the record's or 0.
+    pub fn from_record(r: &EventRecord) -> Result<Self, IpcError> {
+        let occ = Occurrence {
+            stream_id: r.stream,
+            word: crate::chunk::Occurrence {
+                keyword: r.keyword,
+                letters: r.letters.clone(),
+                start_letter: 0,
+                start_frame: r.start_frame,
+                end_frame: r.end_frame,
+            },
+            start_ns: r.start_ns,
+            end_ns: r.end_ns,
+            decided_frame: r.decided_frame.unwrap_or(r.end_frame),
+        };
+        Self::new(&occ, r.event.unwrap_or(0), r.publish_ns.unwrap_or(0))
+    }
+}
+
+/// Version of the [`FrameAck`] layout (its type name carries it).
+pub const ACK_SCHEMA_VERSION: u32 = 1;
+/// [`FrameAck::kind`]: what the daemon has of a stream (after a drain or a checkpoint).
+pub const ACK_PROGRESS: u32 = 0;
+/// [`FrameAck::kind`]: the daemon rejected a reliable frame (a gap or a duplicate) and wants
+/// [`FrameAck::next`] next.
+pub const ACK_RESUME: u32 = 1;
+/// "None" in the sequence fields of a [`FrameAck`].
+pub const ACK_NONE: u64 = u64::MAX;
+
+/// The daemon's acknowledgement of a stream's frames, on `<frames_service>/acks`
+/// (docs/ipc.md, "Acknowledgements").
+///
+/// Sequence fields hold [`ACK_NONE`] for "none"; the accessors return `Option`s.
+/// Layout (size 48, alignment 8): see docs/ipc.md.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[type_name("articulate.FrameAck.v1")]
+pub struct FrameAck {
+    schema_version: u32,
+    stream_id: u32,
+    kind: u32,
+    reserved: u32,
+    epoch: u64,
+    processed: u64,
+    durable: u64,
+    next: u64,
+}
+
+fn none_as_max(v: Option<u64>) -> u64 {
+    v.unwrap_or(ACK_NONE)
+}
+
+fn max_as_none(v: u64) -> Option<u64> {
+    (v != ACK_NONE).then_some(v)
+}
+
+impl FrameAck {
+    /// A `PROGRESS` ack: the stage of `stream_id` processed up to `processed`, a durable
+    /// checkpoint covers up to `durable`, the daemon accepted frames up to `next - 1`.
+    pub fn progress(
+        stream_id: u32,
+        epoch: u64,
+        processed: Option<u64>,
+        durable: Option<u64>,
+        next: Option<u64>,
+    ) -> Self {
+        Self {
+            schema_version: ACK_SCHEMA_VERSION,
+            stream_id,
+            kind: ACK_PROGRESS,
+            reserved: 0,
+            epoch,
+            processed: none_as_max(processed),
+            durable: none_as_max(durable),
+            next: none_as_max(next),
+        }
+    }
+
+    /// A `RESUME` ack: send `next` next (`None`: the daemon holds nothing of the stream; send
+    /// from the oldest frame you still have, marked [`FRAME_GAP`]).
+    pub fn resume(stream_id: u32, epoch: u64, next: Option<u64>) -> Self {
+        Self {
+            kind: ACK_RESUME,
+            next: none_as_max(next),
+            ..Self::progress(stream_id, epoch, None, None, None)
+        }
+    }
+
+    /// Checks a received ack: schema version and a known kind.
+    pub fn check(&self) -> Result<(), IpcError> {
+        if self.schema_version != ACK_SCHEMA_VERSION {
+            return Err(IpcError::SchemaVersion {
+                expected: ACK_SCHEMA_VERSION,
+                found: self.schema_version,
+            });
+        }
+        if self.kind > ACK_RESUME {
+            return Err(IpcError::iceoryx(
+                "read an ack",
+                format!("kind {}", self.kind),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The stream.
+    pub fn stream_id(&self) -> u32 {
+        self.stream_id
+    }
+
+    /// [`ACK_PROGRESS`] or [`ACK_RESUME`].
+    pub fn kind(&self) -> u32 {
+        self.kind
+    }
+
+    /// Whether this is a `RESUME`.
+    pub fn is_resume(&self) -> bool {
+        self.kind == ACK_RESUME
+    }
+
+    /// The daemon's life id (another after every restart).
+    pub fn epoch(&self) -> u64 {
+        self.epoch
+    }
+
+    /// The last sequence the stage processed.
+    pub fn processed(&self) -> Option<u64> {
+        max_as_none(self.processed)
+    }
+
+    /// The last sequence a durable checkpoint covers (the capture may forget frames up to it).
+    pub fn durable(&self) -> Option<u64> {
+        max_as_none(self.durable)
+    }
+
+    /// The sequence the daemon wants next.
+    pub fn next(&self) -> Option<u64> {
+        max_as_none(self.next)
+    }
+}
+
 impl From<&UnitMotionEvent> for EventRecord {
     fn from(e: &UnitMotionEvent) -> Self {
         Self {
@@ -300,7 +492,7 @@ mod tests {
         assert_eq!(offset_of!(Frame, sequence), 8);
         assert_eq!(offset_of!(Frame, capture_ns), 16);
         assert_eq!(offset_of!(Frame, n_values), 24);
-        assert_eq!(offset_of!(Frame, reserved), 28);
+        assert_eq!(offset_of!(Frame, flags), 28);
         assert_eq!(offset_of!(Frame, values), 32);
         assert_eq!(size_of::<Frame>(), 32 + 4 * MAX_VALUES);
         assert_eq!(size_of::<Frame>(), 544);
@@ -324,6 +516,46 @@ mod tests {
         assert_eq!(size_of::<UnitMotionEvent>(), 72 + 4 * MAX_LETTERS);
         assert_eq!(size_of::<UnitMotionEvent>(), 200);
         assert_eq!(align_of::<UnitMotionEvent>(), 8);
+    }
+
+    #[test]
+    fn ack_layout_matches_the_documented_offsets() {
+        assert_eq!(offset_of!(FrameAck, schema_version), 0);
+        assert_eq!(offset_of!(FrameAck, stream_id), 4);
+        assert_eq!(offset_of!(FrameAck, kind), 8);
+        assert_eq!(offset_of!(FrameAck, reserved), 12);
+        assert_eq!(offset_of!(FrameAck, epoch), 16);
+        assert_eq!(offset_of!(FrameAck, processed), 24);
+        assert_eq!(offset_of!(FrameAck, durable), 32);
+        assert_eq!(offset_of!(FrameAck, next), 40);
+        assert_eq!(size_of::<FrameAck>(), 48);
+        assert_eq!(align_of::<FrameAck>(), 8);
+        // SAFETY: type_name only returns the derive's string.
+        let name = unsafe { <FrameAck as ZeroCopySend>::type_name() };
+        assert_eq!(name, format!("articulate.FrameAck.v{ACK_SCHEMA_VERSION}"));
+    }
+
+    #[test]
+    fn acks_say_none_with_the_sentinel_and_flags_are_separate_bits() {
+        let a = FrameAck::progress(3, 9, Some(10), None, Some(11));
+        assert_eq!(
+            (a.processed(), a.durable(), a.next()),
+            (Some(10), None, Some(11))
+        );
+        assert!(!a.is_resume());
+        a.check().unwrap();
+        let r = FrameAck::resume(3, 9, None);
+        assert!(r.is_resume() && r.next().is_none() && r.processed().is_none());
+        let f = Frame::with_flags(0, 1, 2, &[1.0], FRAME_RELIABLE | FRAME_GAP).unwrap();
+        assert!(f.is_reliable() && f.accepts_gap() && !f.wants_checkpoint());
+        assert_eq!(Frame::new(0, 1, 2, &[1.0]).unwrap().flags(), 0);
+    }
+
+    #[test]
+    fn an_event_survives_its_record() {
+        let e = UnitMotionEvent::new(&occurrence(vec![10, 7, 14], 1200, 1337), 4, 0).unwrap();
+        let back = UnitMotionEvent::from_record(&EventRecord::from(&e)).unwrap();
+        assert_eq!(back, e);
     }
 
     #[test]

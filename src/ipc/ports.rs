@@ -7,6 +7,9 @@
 //!   when the daemon's ingest buffer is full; the ingest thread always drains into its rings.
 //! - Events: safe overflow on, so a slow controller loses its oldest events, never blocks the
 //!   daemon.
+//! - Acks (`<frames_service>/acks`, [`acks_service_name`]): safe overflow on, so the daemon
+//!   never blocks on a capture; a capture that falls behind loses old acks, and every ack
+//!   repeats the whole state it reports, so a later one replaces a lost one.
 
 use iceoryx2::port::listener::ListenerWaitError;
 use iceoryx2::port::publisher::Publisher;
@@ -14,7 +17,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
-use super::{Frame, IpcError, UnitMotionEvent};
+use super::{Frame, FrameAck, IpcError, UnitMotionEvent};
 
 /// Samples a frames subscriber buffers before the publisher waits.
 pub const FRAMES_BUFFER: usize = 1024;
@@ -24,6 +27,11 @@ pub const EVENTS_BUFFER: usize = 1024;
 pub const MAX_FRAME_PUBLISHERS: usize = 16;
 /// Controllers (subscribers) per events service.
 pub const MAX_EVENT_SUBSCRIBERS: usize = 16;
+/// Samples an acks subscriber buffers before its oldest are overwritten.
+pub const ACKS_BUFFER: usize = 1024;
+/// How long a frames publisher with [`FramePublisher::new_bounded`] retries a frame a
+/// daemon's full buffer holds back before discarding it for that daemon.
+pub const FRAME_BACKPRESSURE_LIMIT: core::time::Duration = core::time::Duration::from_secs(1);
 
 /// The iceoryx2 service flavour used throughout (inter-process, ports stay on their thread).
 pub type Svc = ipc::Service;
@@ -81,6 +89,28 @@ pub fn events_service(
         .map_err(|e| IpcError::iceoryx(format!("open service {name}"), e))
 }
 
+/// The name of the acks service of frames service `frames_service`: `<frames_service>/acks`.
+pub fn acks_service_name(frames_service: &str) -> String {
+    format!("{frames_service}/acks")
+}
+
+/// The acks publish-subscribe service `name` (see [`acks_service_name`]).
+pub fn acks_service(
+    node: &Node<Svc>,
+    name: &str,
+) -> Result<publish_subscribe::PortFactory<Svc, FrameAck, ()>, IpcError> {
+    node.service_builder(&service_name(name)?)
+        .publish_subscribe::<FrameAck>()
+        .enable_safe_overflow(true)
+        .subscriber_max_buffer_size(ACKS_BUFFER)
+        .history_size(0)
+        // A daemon, and a dead one's port until it is cleaned up.
+        .max_publishers(4)
+        .max_subscribers(MAX_FRAME_PUBLISHERS)
+        .open_or_create()
+        .map_err(|e| IpcError::iceoryx(format!("open service {name}"), e))
+}
+
 /// The wake-up event service paired with publish-subscribe service `name`.
 pub fn wake_service(node: &Node<Svc>, name: &str) -> Result<event::PortFactory<Svc>, IpcError> {
     node.service_builder(&service_name(name)?)
@@ -100,12 +130,37 @@ pub struct FramePublisher {
 }
 
 impl FramePublisher {
-    /// Opens (or creates) the frames service `service` on `node`.
+    /// Opens (or creates) the frames service `service` on `node`. A send waits for as long as
+    /// a daemon's full buffer holds the frame back (the raw port: see
+    /// [`FramePublisher::new_bounded`]).
     pub fn new(node: &Node<Svc>, service: &str) -> Result<Self, IpcError> {
+        Self::open(node, service, false)
+    }
+
+    /// [`FramePublisher::new`], but a frame a daemon's full buffer holds back for
+    /// [`FRAME_BACKPRESSURE_LIMIT`] is discarded for that daemon instead (a daemon that died
+    /// with a full buffer then no longer blocks the capture).
+    pub fn new_bounded(node: &Node<Svc>, service: &str) -> Result<Self, IpcError> {
+        Self::open(node, service, true)
+    }
+
+    fn open(node: &Node<Svc>, service: &str, bounded: bool) -> Result<Self, IpcError> {
         let factory = frames_service(node, service)?;
-        let publisher = factory
+        let builder = factory
             .publisher_builder()
-            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered);
+        let builder = if bounded {
+            builder.set_backpressure_handler(|info: &iceoryx2::port::BackpressureInfo| {
+                if info.elapsed_time >= FRAME_BACKPRESSURE_LIMIT {
+                    iceoryx2::port::BackpressureAction::DiscardData
+                } else {
+                    iceoryx2::port::BackpressureAction::Retry
+                }
+            })
+        } else {
+            builder
+        };
+        let publisher = builder
             .create()
             .map_err(|e| IpcError::iceoryx("create frames publisher", e))?;
         let wake = wake_service(node, service)?;
@@ -172,6 +227,67 @@ impl FramePublisher {
                 return Ok(false);
             }
         }
+    }
+}
+
+/// An acks subscriber with its listener: what a reliable capture reads
+/// ([`super::capture::ReliablePublisher`]).
+pub struct AckSubscriber {
+    subscriber: Subscriber<Svc, FrameAck, ()>,
+    listener: iceoryx2::port::listener::Listener<Svc>,
+}
+
+impl AckSubscriber {
+    /// Opens (or creates) the acks service of frames service `frames_service` on `node`.
+    pub fn new(node: &Node<Svc>, frames_service: &str) -> Result<Self, IpcError> {
+        let name = acks_service_name(frames_service);
+        let subscriber = acks_service(node, &name)?
+            .subscriber_builder()
+            .buffer_size(ACKS_BUFFER)
+            .create()
+            .map_err(|e| IpcError::iceoryx("create acks subscriber", e))?;
+        let listener = wake_service(node, &name)?
+            .listener_builder()
+            .create()
+            .map_err(|e| IpcError::iceoryx("create acks listener", e))?;
+        let _ = subscriber
+            .receive()
+            .map_err(|e| IpcError::iceoryx("receive acks", e))?;
+        Ok(Self {
+            subscriber,
+            listener,
+        })
+    }
+
+    /// Sleeps until notified or `timeout` passes (a signal ends the sleep early).
+    pub fn wait(&self, timeout: core::time::Duration) -> Result<(), IpcError> {
+        if timeout < core::time::Duration::from_micros(1) {
+            return Ok(());
+        }
+        match self.listener.timed_wait(|_| {}, timeout) {
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
+            Err(e) => Err(IpcError::iceoryx("wait for acks", e)),
+        }
+    }
+
+    /// Consumes pending notifications and hands every well-formed ack to `f`; returns how
+    /// many were handed over.
+    pub fn drain(&self, mut f: impl FnMut(&FrameAck)) -> Result<usize, IpcError> {
+        self.listener
+            .try_wait(|_| {})
+            .map_err(|e| IpcError::iceoryx("consume ack notifications", e))?;
+        let mut n = 0;
+        while let Some(sample) = self
+            .subscriber
+            .receive()
+            .map_err(|e| IpcError::iceoryx("receive acks", e))?
+        {
+            if sample.payload().check().is_ok() {
+                f(sample.payload());
+                n += 1;
+            }
+        }
+        Ok(n)
     }
 }
 

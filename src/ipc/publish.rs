@@ -1,5 +1,8 @@
 //! The event publisher: unit-motion events from the model workers' channel to iceoryx2
-//! subscribers (with a wake-up notify) and to an optional JSON Lines sink.
+//! subscribers (with a wake-up notify) and to an optional JSON Lines sink, and the daemon's
+//! frame acknowledgements ([`FrameAck`]) to the captures on `<frames_service>/acks`. The channel
+//! carries both ([`Outbound`]), so one thread owns every port the daemon sends on. After each
+//! event it sent, the thread tells its [`Published`] hook (the daemon's `published.log`).
 //!
 //! The events service has safe overflow on, so a slow or dead controller never blocks the
 //! publisher: it loses its own oldest events. The thread ends when every sender of the channel
@@ -17,7 +20,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use crossbeam_channel::Receiver;
 
 use super::ports::{self, Svc};
-use super::{IpcError, UnitMotionEvent, monotonic_ns};
+use super::{FrameAck, IpcError, UnitMotionEvent, monotonic_ns};
 use iceoryx2::prelude::*;
 
 /// Counters of the publisher thread.
@@ -29,6 +32,35 @@ pub struct PublishCounters {
     pub written: AtomicU64,
     /// Failed sends or sink writes (each logged).
     pub errors: AtomicU64,
+    /// Acks sent.
+    pub acks: AtomicU64,
+}
+
+/// What the publisher thread sends.
+#[derive(Debug, Clone, Copy)]
+pub enum Outbound {
+    /// An event for the controllers.
+    Event(UnitMotionEvent),
+    /// An acknowledgement for the captures.
+    Ack(FrameAck),
+}
+
+/// Told of every event the publisher sent, right after the send (the daemon records it in its
+/// `published.log`).
+pub trait Published: Send {
+    /// `event` was sent.
+    fn published(&mut self, event: &UnitMotionEvent);
+    /// The channel closed: the last call.
+    fn close(&mut self) {}
+}
+
+/// Where the publisher thread sends.
+#[derive(Debug, Clone)]
+pub struct Services {
+    /// The events service.
+    pub events: String,
+    /// The acks service ([`super::ports::acks_service_name`]), if acks are sent.
+    pub acks: Option<String>,
 }
 
 /// Where JSON Lines go besides iceoryx2.
@@ -78,17 +110,21 @@ impl JsonSink {
     }
 }
 
-/// Opens the events service on `node` and publishes every event from `rx` until the channel
-/// closes. `on_ready` runs once the ports exist. Each event is stamped with its publish time.
+/// Opens the events service on `node` (and the acks service, if named) and sends everything
+/// from `rx` until the channel closes. `on_ready` runs once the ports exist. Each event is
+/// stamped with its publish time, then handed to `published` once sent.
+#[allow(clippy::too_many_arguments)]
 pub fn run(
     node: &Node<Svc>,
-    service: &str,
-    rx: &Receiver<UnitMotionEvent>,
+    services: &Services,
+    rx: &Receiver<Outbound>,
     mut sink: Option<JsonSink>,
     counters: &PublishCounters,
     linger: std::time::Duration,
+    mut published: Option<Box<dyn Published>>,
     on_ready: impl FnOnce(),
 ) -> Result<(), IpcError> {
+    let service = services.events.as_str();
     let factory = ports::events_service(node, service)?;
     let publisher = factory
         .publisher_builder()
@@ -99,8 +135,51 @@ pub fn run(
         .notifier_builder()
         .create()
         .map_err(|e| IpcError::iceoryx("create events notifier", e))?;
+    let acks = match &services.acks {
+        None => None,
+        Some(name) => {
+            let publisher = ports::acks_service(node, name)?
+                .publisher_builder()
+                .backpressure_strategy(BackpressureStrategy::DiscardData)
+                .create()
+                .map_err(|e| IpcError::iceoryx("create acks publisher", e))?;
+            let notifier = ports::wake_service(node, name)?
+                .notifier_builder()
+                .create()
+                .map_err(|e| IpcError::iceoryx("create acks notifier", e))?;
+            Some((publisher, notifier))
+        }
+    };
     on_ready();
-    for mut event in rx.iter() {
+    for out in rx.iter() {
+        let mut event = match out {
+            Outbound::Event(e) => e,
+            Outbound::Ack(ack) => {
+                if let Some((publisher, notifier)) = &acks {
+                    let sent = publisher
+                        .loan_uninit()
+                        .map_err(|e| IpcError::iceoryx("loan an ack sample", e))
+                        .and_then(|s| {
+                            s.write_payload(ack)
+                                .send()
+                                .map_err(|e| IpcError::iceoryx("send an ack", e))
+                        })
+                        .and_then(|_| {
+                            notifier
+                                .notify()
+                                .map_err(|e| IpcError::iceoryx("notify ack listeners", e))
+                        });
+                    match sent {
+                        Ok(_) => counters.acks.fetch_add(1, Ordering::Relaxed),
+                        Err(e) => {
+                            tracing::error!("{e}");
+                            counters.errors.fetch_add(1, Ordering::Relaxed)
+                        }
+                    };
+                }
+                continue;
+            }
+        };
         event.set_publish_ns(monotonic_ns());
         let sent = publisher
             .loan_uninit()
@@ -116,7 +195,12 @@ pub fn run(
                     .map_err(|e| IpcError::iceoryx("notify event listeners", e))
             });
         match sent {
-            Ok(_) => counters.published.fetch_add(1, Ordering::Relaxed),
+            Ok(_) => {
+                if let Some(p) = published.as_mut() {
+                    p.published(&event);
+                }
+                counters.published.fetch_add(1, Ordering::Relaxed)
+            }
             Err(e) => {
                 tracing::error!("{e}");
                 counters.errors.fetch_add(1, Ordering::Relaxed)
@@ -132,6 +216,9 @@ pub fn run(
             };
         }
     }
+    if let Some(p) = published.as_mut() {
+        p.close();
+    }
     if factory.dynamic_config().number_of_subscribers() > 0 && !linger.is_zero() {
         std::thread::sleep(linger);
     }
@@ -142,20 +229,30 @@ pub fn run(
 /// error that prevented them).
 pub fn spawn(
     node_name: String,
-    service: String,
-    rx: Receiver<UnitMotionEvent>,
+    services: Services,
+    rx: Receiver<Outbound>,
     sink: Option<JsonSink>,
     counters: Arc<PublishCounters>,
     linger: std::time::Duration,
+    published: Option<Box<dyn Published>>,
 ) -> Result<std::thread::JoinHandle<Result<(), IpcError>>, IpcError> {
     let (ready_tx, ready_rx) = crossbeam_channel::bounded::<()>(1);
     let handle = std::thread::Builder::new()
         .name("publish".into())
         .spawn(move || {
             let node = ports::node(&node_name)?;
-            run(&node, &service, &rx, sink, &counters, linger, || {
-                let _ = ready_tx.send(());
-            })
+            run(
+                &node,
+                &services,
+                &rx,
+                sink,
+                &counters,
+                linger,
+                published,
+                || {
+                    let _ = ready_tx.send(());
+                },
+            )
         })
         .map_err(|e| IpcError::iceoryx("spawn the publisher thread", e))?;
     if ready_rx.recv().is_err() {
@@ -192,6 +289,10 @@ mod tests {
         }
     }
 
+    fn events_only(events: String) -> Services {
+        Services { events, acks: None }
+    }
+
     fn event(i: u64) -> UnitMotionEvent {
         let occ = Occurrence {
             stream_id: 1,
@@ -216,18 +317,19 @@ mod tests {
         let sub = EventSubscriber::new(&node, &service).unwrap();
         let (tx, rx) = crossbeam_channel::unbounded();
         for i in 0..50 {
-            tx.send(event(i)).unwrap();
+            tx.send(Outbound::Event(event(i))).unwrap();
         }
         let buf = Shared::default();
         let counters = Arc::new(PublishCounters::default());
         let sink = JsonSink::new("memory", Box::new(buf.clone()));
         let h = spawn(
             "publish-thread".into(),
-            service,
+            events_only(service),
             rx,
             Some(sink),
             counters.clone(),
             Duration::ZERO,
+            None,
         )
         .unwrap();
         let mut got = Vec::new();
@@ -263,15 +365,16 @@ mod tests {
         let counters = Arc::new(PublishCounters::default());
         let h = spawn(
             "linger-thread".into(),
-            service,
+            events_only(service),
             rx,
             None,
             counters.clone(),
             Duration::from_secs(3),
+            None,
         )
         .unwrap();
         for i in 0..20 {
-            tx.send(event(i)).unwrap();
+            tx.send(Outbound::Event(event(i))).unwrap();
         }
         drop(tx); // shutdown: the thread publishes the queue, then lingers
         let mut got = Vec::new();
@@ -294,17 +397,18 @@ mod tests {
         let (tx, rx) = crossbeam_channel::unbounded();
         let n = 3 * ports::EVENTS_BUFFER as u64;
         for i in 0..n {
-            tx.send(event(i)).unwrap();
+            tx.send(Outbound::Event(event(i))).unwrap();
         }
         drop(tx);
         let counters = Arc::new(PublishCounters::default());
         let h = spawn(
             "slow-thread".into(),
-            service,
+            events_only(service),
             rx,
             None,
             counters.clone(),
             Duration::ZERO,
+            None,
         )
         .unwrap();
         // Connect once so the subscriber holds its buffer, then never read while it fills.

@@ -7,13 +7,16 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use articulate::config::Config;
 use articulate::frame::{FrameIndex, Recording, frame_index};
-use articulate::ipc::ports::{self, FramePublisher};
-use articulate::ipc::{Frame, monotonic_ns};
+use articulate::ipc::capture::{ReliablePublisher, WaitOutcome};
+use articulate::ipc::ports;
+use articulate::ipc::{FRAME_CHECKPOINT, Frame, monotonic_ns};
 
 use crate::bounds;
 use crate::input_args::InputArgs;
 
-/// Publishes a recording's frames to the daemon as a capture process would.
+/// Publishes a recording's frames to the daemon as a reliable capture process would: frames
+/// are kept until acknowledged and re-sent after a daemon restart; restarted on the same file,
+/// it continues where the daemon is (docs/ipc.md, "Exactly once").
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// The recording (CSV: one frame per row; BVH; AMC with its ASF).
@@ -35,12 +38,13 @@ pub struct Args {
     /// Configuration file (for `[ipc] frames_service`).
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Seconds to wait for a daemon to subscribe before sending (0 = send at once; at most
-    /// 86400).
+    /// Seconds to wait for a daemon to subscribe before sending, for room in the re-send
+    /// buffer, and at the end for the daemon to acknowledge the last frame (exit 2 if it does
+    /// not; 0 = send at once and wait for nothing; at most 86400).
     #[arg(long, default_value_t = 30.0, value_parser = bounds::seconds)]
     pub wait_s: f64,
-    /// Keep the publisher open this many seconds after the last frame so the daemon takes every
-    /// frame (at most 60).
+    /// With --wait-s 0: keep the publisher open this many seconds after the last frame so the
+    /// daemon takes every frame (at most 60).
     #[arg(long, default_value_t = 0.5, value_parser = bounds::linger_seconds)]
     pub linger_s: f64,
     /// How input files become frames.
@@ -72,62 +76,139 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         );
     }
     let node = ports::node(&format!("articulate-replay-{}", std::process::id()))?;
-    let publisher = FramePublisher::new(&node, &config.ipc.frames_service)?;
+    let mut publisher =
+        ReliablePublisher::new(&node, &config.ipc.frames_service, config.ipc.resend_frames)?;
     let waited = Instant::now();
-    while publisher.n_subscribers() == 0 && waited.elapsed().as_secs_f64() < args.wait_s {
+    while publisher.port().n_subscribers() == 0 && waited.elapsed().as_secs_f64() < args.wait_s {
         if node.wait(Duration::from_millis(5)).is_err() {
             return Ok(ExitCode::SUCCESS);
         }
     }
-    if args.wait_s > 0.0 && publisher.n_subscribers() == 0 {
+    if args.wait_s > 0.0 && publisher.port().n_subscribers() == 0 {
         bail!(
             "no daemon subscribed to {} within {} s",
             config.ipc.frames_service,
             args.wait_s
         );
     }
+    let wait = Duration::from_secs_f64(args.wait_s.max(1.0));
     let period_ns = 1e9 / file_rate;
     let t0_ns = monotonic_ns();
     let start = Instant::now();
     let mut values = vec![0f32; rec.n_dims];
-    let mut sent = 0u64;
-    for t in 0..rec.n_frames() {
+    let (mut sent, mut skipped) = (0u64, 0u64);
+    let n_frames = rec.n_frames();
+    let last_seq = args.first_sequence + frame_index(n_frames.saturating_sub(1));
+    let mut t = 0;
+    let mut interrupted = false;
+    while t < n_frames {
+        let seq = args.first_sequence + frame_index(t);
+        // A daemon that already holds the stream past this row (this replay was restarted)
+        // says where to continue.
+        if let Some(next) = publisher.resume_point(args.stream)
+            && next > seq
+        {
+            let rows = usize::try_from(next - args.first_sequence).unwrap_or(usize::MAX);
+            let to = rows.min(n_frames);
+            skipped += (to - t) as u64;
+            t = to;
+            continue;
+        }
         if args.speed > 0.0 {
             let due = Duration::from_secs_f64(t as f64 / (file_rate * args.speed));
             let now = start.elapsed();
             if due > now && node.wait(due - now).is_err() {
+                interrupted = true;
                 break; // SIGINT/SIGTERM
             }
         } else if t % 64 == 0 && node.wait(Duration::ZERO).is_err() {
+            interrupted = true;
             break;
         }
         for (v, x) in values.iter_mut().zip(rec.frame(t)) {
             *v = *x as f32;
         }
-        let seq = args.first_sequence + frame_index(t);
-        let frame = Frame::new(
+        // The last frame asks the daemon to make the stream durable at once.
+        let flags = if t + 1 == n_frames {
+            FRAME_CHECKPOINT
+        } else {
+            0
+        };
+        let frame = Frame::with_flags(
             args.stream,
             seq,
             // `as` saturates: a capture time past 2^64 ns (584 years) stays at its maximum.
             t0_ns.saturating_add((t as f64 * period_ns) as u64),
             &values,
+            flags,
         )?;
-        if !publisher
-            .send_delivered(&node, &frame, Duration::from_secs_f64(args.wait_s.max(1.0)))
+        match publisher
+            .wait_for_room(&node, args.stream, wait)
             .with_context(|| format!("sending frame {seq}"))?
         {
-            break; // SIGINT/SIGTERM
+            WaitOutcome::Done => {}
+            WaitOutcome::Interrupted => {
+                interrupted = true;
+                break;
+            }
+            WaitOutcome::TimedOut => bail!(
+                "no daemon acknowledged frames of stream {} within {} s (frame {seq} waits for \
+                 room among {} unacknowledged)",
+                args.stream,
+                wait.as_secs_f64(),
+                config.ipc.resend_frames
+            ),
         }
+        publisher
+            .send(&node, &frame)
+            .with_context(|| format!("sending frame {seq}"))?;
         sent += 1;
+        t += 1;
     }
     let secs = start.elapsed().as_secs_f64();
-    if args.linger_s > 0.0 {
-        let _ = node.wait(Duration::from_secs_f64(args.linger_s));
-    }
     println!(
         "sent {sent} frames of {} in {secs:.2} s ({:.0} frames/s)",
         args.file.display(),
         sent as f64 / secs.max(1e-9)
+    );
+    if interrupted || n_frames == 0 {
+        return Ok(ExitCode::SUCCESS);
+    }
+    if args.wait_s == 0.0 {
+        if args.linger_s > 0.0 {
+            let _ = node.wait(Duration::from_secs_f64(args.linger_s));
+        }
+        return Ok(ExitCode::SUCCESS);
+    }
+    match publisher.wait_acknowledged(
+        &node,
+        args.stream,
+        last_seq,
+        Duration::from_secs_f64(args.wait_s),
+    )? {
+        WaitOutcome::Done => {}
+        WaitOutcome::Interrupted => return Ok(ExitCode::SUCCESS),
+        WaitOutcome::TimedOut => bail!(
+            "no daemon acknowledged frame {last_seq} of stream {} within {} s",
+            args.stream,
+            args.wait_s
+        ),
+    }
+    let stats = publisher.stats();
+    let durable = publisher
+        .durable(args.stream)
+        .is_some_and(|d| d >= last_seq);
+    println!(
+        "acknowledged {} frames up to frame {last_seq} ({}); skipped {skipped} the daemon had, \
+         re-sent {}, lost {}",
+        n_frames as u64 - stats.lost.min(n_frames as u64),
+        if durable {
+            "durable"
+        } else {
+            "processed, not yet durable: the stage had nothing to checkpoint"
+        },
+        stats.resent,
+        stats.lost
     );
     Ok(ExitCode::SUCCESS)
 }
