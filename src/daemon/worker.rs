@@ -199,6 +199,11 @@ impl StreamWork {
 
     /// The stream's stage panicked `during` something: the stream fails (see the module doc).
     fn fail(&mut self, stream: &DaemonStream, during: &str, panic: &str, ctx: &WorkerContext) {
+        // The frames up to the newest accepted are discarded: a reliable capture forgets them.
+        if let Some(last) = stream.last_accepted() {
+            let ack = FrameAck::failed(stream.id, ctx.epoch, last);
+            let _ = ctx.events.send(Outbound::Ack(ack));
+        }
         self.stage = None;
         self.occurrences.clear();
         stream.failed.store(true, Ordering::SeqCst);
@@ -299,6 +304,9 @@ impl StreamWork {
     /// hand-over to the publisher. A failed stream's frames are counted as discarded.
     fn drain(&mut self, stream: &DaemonStream, ctx: &WorkerContext) {
         let pushed_before = self.last_pushed;
+        if stream.resume_pending() {
+            self.settle_resume(stream, ctx);
+        }
         loop {
             self.batch.clear();
             let n = stream.pop_into(&mut self.batch, BATCH_FRAMES);
@@ -310,6 +318,10 @@ impl StreamWork {
                 if self.failed.is_some() {
                     let left = (n - i) as u64;
                     stream.counters.discarded.fetch_add(left, Ordering::Relaxed);
+                    // A reliable capture forgets them and learns why.
+                    let last = batch[n - 1].sequence;
+                    let ack = FrameAck::failed(stream.id, ctx.epoch, last);
+                    let _ = ctx.events.send(Outbound::Ack(ack));
                     break;
                 }
                 self.push(stream, frame, ctx);
@@ -326,6 +338,31 @@ impl StreamWork {
             self.checkpoint(stream, ctx);
         } else if self.last_pushed != pushed_before {
             self.progress(stream, ctx);
+        }
+    }
+
+    /// A stream new in this daemon life with a checkpoint on disk: its stage is created now
+    /// (continuing from the checkpoint if it is usable), and the frames the ingest thread
+    /// accepted meanwhile are judged against what the stage covers: a reliable capture whose
+    /// first frame is past the frame after the checkpoint (or, with no usable checkpoint, one
+    /// not flagged as starting a gap) is asked to send from there (`RESUME`).
+    fn settle_resume(&mut self, stream: &DaemonStream, ctx: &WorkerContext) {
+        if self.stage.is_none() {
+            match guarded(|| self.create_stage(stream, stream.n_values, ctx)) {
+                Ok(Ok(s)) => self.stage = Some(s),
+                Ok(Err(e)) => self.model_error(stream, &e),
+                Err(panic) => return self.fail(stream, "when created", &panic, ctx),
+            }
+        }
+        let covered = self.restored_last;
+        let asks = {
+            let _ingest_waits = lock(&ctx.registry);
+            stream.settle_resume(covered)
+        };
+        if let Some(next) = asks {
+            stream.counters.resumes.fetch_add(1, Ordering::Relaxed);
+            let ack = FrameAck::resume(stream.id, ctx.epoch, next);
+            let _ = ctx.events.send(Outbound::Ack(ack));
         }
     }
 

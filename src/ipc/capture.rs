@@ -92,6 +92,8 @@ struct CaptureStream {
     since_checkpoint_mark: usize,
     last_ack: Instant,
     warned_full: bool,
+    /// The daemon said the stream failed (`FAILED`): it discards every frame.
+    failed: bool,
 }
 
 impl CaptureStream {
@@ -109,6 +111,7 @@ impl CaptureStream {
             since_checkpoint_mark: 0,
             last_ack: Instant::now(),
             warned_full: false,
+            failed: false,
         }
     }
 
@@ -267,6 +270,22 @@ impl ReliablePublisher {
         let st = self.streams.get_mut(&id)?;
         st.last_ack = Instant::now();
         st.see_epoch(ack.epoch());
+        if ack.is_failed() {
+            // Nothing is to be sent again: the daemon discards the stream's frames.
+            if !st.failed {
+                tracing::error!(
+                    stream = id,
+                    "the daemon reports the stream failed (see its log): it discards its frames"
+                );
+            }
+            st.failed = true;
+            let upto = ack.processed().unwrap_or(0);
+            while st.buffer.front().is_some_and(|f| f.sequence() <= upto) {
+                st.buffer.pop_front();
+                st.forgot = true;
+            }
+            return None;
+        }
         if !ack.is_resume() {
             st.processed = ack.processed();
             st.durable = ack.durable();
@@ -423,7 +442,13 @@ impl ReliablePublisher {
         self.wait_until(node, timeout, |p| p.buffered(stream) < capacity)
     }
 
-    /// Waits until the daemon reports frame `sequence` of `stream` processed or durable.
+    /// Whether the daemon reported `stream` failed (its frames are discarded).
+    pub fn failed(&self, stream: u32) -> bool {
+        self.streams.get(&stream).is_some_and(|s| s.failed)
+    }
+
+    /// Waits until the daemon reports frame `sequence` of `stream` processed or durable, or the
+    /// stream failed ([`ReliablePublisher::failed`]).
     pub fn wait_acknowledged(
         &mut self,
         node: &Node<Svc>,
@@ -432,7 +457,7 @@ impl ReliablePublisher {
         timeout: Duration,
     ) -> Result<WaitOutcome, IpcError> {
         self.wait_until(node, timeout, |p| {
-            p.processed(stream).max(p.durable(stream)) >= Some(sequence)
+            p.failed(stream) || p.processed(stream).max(p.durable(stream)) >= Some(sequence)
         })
     }
 

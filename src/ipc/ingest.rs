@@ -254,9 +254,11 @@ pub struct Stream<W = ()> {
     last_capture_ns: AtomicU64,
     /// When the ingest thread last received a frame of the stream (CLOCK_MONOTONIC ns).
     last_received_ns: AtomicU64,
-    /// The last frame the stream's checkpoint covers, from its resume sidecar when the entry
-    /// was made: the last accepted reliable frame until one is accepted.
-    pub resume_from: Option<FrameIndex>,
+    /// Set when the entry was made with a resume sidecar on disk (a checkpoint of an earlier
+    /// life): until the stream's worker has judged the frames against the checkpoint it
+    /// continues from ([`Stream::settle_resume`]), frames are accepted in order without the
+    /// reliable rules.
+    resume_pending: AtomicBool,
     /// The `next` of the last `RESUME` sent (the ingest thread's; [`super::ACK_NONE`] - 1:
     /// none yet) and when, ns.
     last_resume_next: AtomicU64,
@@ -285,7 +287,7 @@ impl<W> std::fmt::Debug for Stream<W> {
 }
 
 impl<W: Default> Stream<W> {
-    fn new(id: u32, n_values: usize, ring_frames: usize, resume_from: Option<FrameIndex>) -> Self {
+    fn new(id: u32, n_values: usize, ring_frames: usize, resume_pending: bool) -> Self {
         Self {
             id,
             n_values,
@@ -293,7 +295,7 @@ impl<W: Default> Stream<W> {
             any_accepted: AtomicBool::new(false),
             last_capture_ns: AtomicU64::new(0),
             last_received_ns: AtomicU64::new(super::monotonic_ns().max(1)),
-            resume_from,
+            resume_pending: AtomicBool::new(resume_pending),
             last_resume_next: AtomicU64::new(super::ACK_NONE - 1),
             last_resume_ns: AtomicU64::new(0),
             failed: AtomicBool::new(false),
@@ -312,6 +314,73 @@ impl<W> Stream<W> {
         self.any_accepted
             .load(Ordering::Acquire)
             .then(|| self.last_sequence.load(Ordering::Acquire))
+    }
+
+    /// Whether the stream waits for its worker to settle its resume ([`Stream::settle_resume`]).
+    pub fn resume_pending(&self) -> bool {
+        self.resume_pending.load(Ordering::Acquire)
+    }
+
+    /// Called by the stream's worker, with the registry locked (so no frame comes in meanwhile),
+    /// once its stage exists: `covered` is the last frame of the checkpoint it continues from
+    /// (`None`: it starts afresh). Judges the frames accepted while the resume was pending:
+    /// - a reliable first frame after `covered + 1` not flagged [`FRAME_GAP`](super::FRAME_GAP)
+    ///   (the frames between are missing), or with nothing covered a reliable first frame not
+    ///   flagged as starting a gap: every frame waiting is dropped (counted `skipped`), the
+    ///   stream's last accepted frame becomes `covered`, and the `RESUME` to send is returned
+    ///   (`Some(next)`);
+    /// - otherwise the frames stay (those `covered` already are skipped by the worker) and,
+    ///   with no frame after `covered` yet, the stream continues from `covered`.
+    pub fn settle_resume(&self, covered: Option<FrameIndex>) -> Option<Option<FrameIndex>> {
+        if !self.resume_pending.swap(false, Ordering::AcqRel) {
+            return None;
+        }
+        let mut ring = self.ring();
+        let front = ring
+            .iter()
+            .find(|f| covered.is_none_or(|c| f.sequence > c))
+            .map(|f| (f.sequence, f.flags));
+        let starts_gap = |flags: u32| flags & super::FRAME_GAP != 0;
+        let reliable = |flags: u32| flags & super::FRAME_RELIABLE != 0;
+        let asks = match (covered, front) {
+            (Some(c), Some((seq, flags)))
+                if reliable(flags) && !starts_gap(flags) && seq > c.saturating_add(1) =>
+            {
+                Some(c.checked_add(1))
+            }
+            (None, Some((_, flags))) if reliable(flags) && !starts_gap(flags) => Some(None),
+            _ => None,
+        };
+        match (asks, covered, front) {
+            (Some(_), _, _) => {
+                let n = ring.occupied_len() as u64;
+                ring.clear();
+                self.counters.skipped.fetch_add(n, Ordering::Relaxed);
+                // The frames sent again are older than those dropped: their capture times
+                // stand as sent.
+                self.last_capture_ns.store(0, Ordering::Release);
+                // The RESUME the worker sends counts for the ingest thread's rate limit.
+                let next = asks.flatten().unwrap_or(super::ACK_NONE);
+                self.last_resume_next.store(next, Ordering::Relaxed);
+                self.last_resume_ns
+                    .store(super::monotonic_ns(), Ordering::Relaxed);
+                match covered {
+                    Some(c) => self.set_last_accepted(c),
+                    None => self.any_accepted.store(false, Ordering::Release),
+                }
+            }
+            (None, Some(c), None) => {
+                let last = self.last_accepted().map_or(c, |l| l.max(c));
+                self.set_last_accepted(last);
+            }
+            _ => {}
+        }
+        asks
+    }
+
+    fn set_last_accepted(&self, sequence: FrameIndex) {
+        self.last_sequence.store(sequence, Ordering::Release);
+        self.any_accepted.store(true, Ordering::Release);
     }
 
     fn ring(&self) -> MutexGuard<'_, HeapRb<RingFrame>> {
@@ -438,21 +507,43 @@ impl<W: Default> Ingest<W> {
     /// Sends `RESUME{next}` for `stream` unless the last one named the same frame less than
     /// [`RESUME_INTERVAL`] ago.
     fn resume(&self, stream: &Stream<W>, next: Option<FrameIndex>) {
-        let Some((tx, epoch)) = &self.acks else {
+        let Some((_, epoch)) = &self.acks else {
             return;
         };
-        let code = next.unwrap_or(super::ACK_NONE);
+        let ack = FrameAck::resume(stream.id, *epoch, next);
+        if self.rate_limited(stream, next.unwrap_or(super::ACK_NONE), ack) {
+            stream.counters.resumes.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    /// Sends `FAILED` for a frame of a failed `stream` (so a reliable capture forgets it and
+    /// learns why), rate-limited as [`Ingest::resume`] is.
+    fn failed(&self, stream: &Stream<W>, sequence: FrameIndex) {
+        let Some((_, epoch)) = &self.acks else {
+            return;
+        };
+        // A code no RESUME uses: the frame sequence with the top bit set.
+        let code = sequence | 1 << 63;
+        self.rate_limited(stream, code, FrameAck::failed(stream.id, *epoch, sequence));
+    }
+
+    /// Sends `ack` unless the last rate-limited ack of `stream` had the same `code` less than
+    /// the resume interval ago; whether it was sent.
+    fn rate_limited(&self, stream: &Stream<W>, code: u64, ack: FrameAck) -> bool {
+        let Some((tx, _)) = &self.acks else {
+            return false;
+        };
         let now = super::monotonic_ns();
         let last = stream.last_resume_next.load(Ordering::Relaxed);
         let at = stream.last_resume_ns.load(Ordering::Relaxed);
         let interval = u64::try_from(self.resume_interval.as_nanos()).unwrap_or(u64::MAX);
         if last == code && now.saturating_sub(at) < interval {
-            return;
+            return false;
         }
         stream.last_resume_next.store(code, Ordering::Relaxed);
         stream.last_resume_ns.store(now, Ordering::Relaxed);
-        stream.counters.resumes.fetch_add(1, Ordering::Relaxed);
-        let _ = tx.send(Outbound::Ack(FrameAck::resume(stream.id, *epoch, next)));
+        let _ = tx.send(Outbound::Ack(ack));
+        true
     }
 
     fn warn(&mut self, reason: RejectReason, stream: u32, sequence: FrameIndex, detail: &str) {
@@ -517,7 +608,7 @@ impl<W: Default> Ingest<W> {
                     id,
                     frame.n_values(),
                     self.ring_frames,
-                    resume_from,
+                    resume_from.is_some(),
                 ));
                 streams.insert(id, stream.clone());
                 tracing::info!(
@@ -551,10 +642,10 @@ impl<W: Default> Ingest<W> {
                     stream.n_values
                 ),
             ))
-        } else if reliable {
+        } else if reliable && !stream.resume_pending() {
             // The last frame the daemon holds: accepted in this life, or covered by the
-            // checkpoint the stream continues from.
-            match last.or(stream.resume_from) {
+            // checkpoint the stream continues from (set when its worker settled the resume).
+            match last {
                 Some(held) if seq <= held => {
                     drop(streams);
                     stream.counters.reject(RejectReason::Duplicate);
@@ -592,6 +683,9 @@ impl<W: Default> Ingest<W> {
             drop(streams);
             stream.counters.reject(reason);
             self.warn(reason, id, seq, &detail);
+            if reason == RejectReason::StreamFailed && reliable {
+                self.failed(&stream, seq);
+            }
             return Err(reason);
         }
         let mut ring_frame = RingFrame::from_frame(frame);
@@ -1058,28 +1152,64 @@ mod tests {
     }
 
     #[test]
-    fn a_new_stream_continues_from_its_resume_sidecar() {
+    fn a_new_stream_with_a_checkpoint_is_judged_against_it_once_its_worker_settles_it() {
+        // A stream first seen with a resume sidecar accepts frames in order until its worker
+        // has restored the checkpoint and knows what it covers (the sidecar alone may belong to
+        // a checkpoint the worker then refuses).
         let dir = tempfile::tempdir().unwrap();
-        std::fs::write(resume_path(dir.path(), 3), "99\n").unwrap();
-        let (ing, _rx) = ingest(2, 64);
+        let ids = [3, 4, 5, 6];
+        for id in ids {
+            std::fs::write(resume_path(dir.path(), id), "99\n").unwrap();
+        }
+        let (ing, _rx) = ingest(8, 64);
         let (tx, acks) = crossbeam_channel::unbounded();
         let mut ing = ing
             .with_acks(tx, 1)
             .with_state_dir(Some(dir.path().to_path_buf()));
         ing.resume_interval = Duration::from_secs(3600);
-        // The restarted capture's first frame (flagged GAP) is a duplicate of what the
-        // checkpoint covers; a frame ahead is a gap; both ask for frame 100.
+        let registry = ing.registry.clone();
+        let stream = |id: u32| registry.lock().unwrap()[&id].clone();
+        // Stream 3: the capture went on past the checkpoint while the daemon was down; its
+        // first frame after the restart is 150.
+        assert_eq!(ing.accept(&reliable(3, 150, 0)), Ok(()));
+        assert_eq!(ing.accept(&reliable(3, 151, 0)), Ok(()));
+        let s3 = stream(3);
+        assert!(s3.resume_pending());
+        // The checkpoint covers up to 99: frames 100..149 are missing, ask for them.
+        assert_eq!(s3.settle_resume(Some(99)), Some(Some(100)));
         assert_eq!(
-            ing.accept(&reliable(3, 0, super::super::FRAME_GAP)),
+            (s3.pending(), s3.counters.skipped.load(Ordering::Relaxed)),
+            (0, 2)
+        );
+        assert_eq!(
+            ing.accept(&reliable(3, 99, 0)),
             Err(RejectReason::Duplicate)
         );
-        assert_eq!(ing.accept(&reliable(3, 150, 0)), Err(RejectReason::Gap));
-        assert_eq!(resumes(&acks), [Some(100)]);
+        assert_eq!(ing.accept(&reliable(3, 151, 0)), Err(RejectReason::Gap));
+        // The worker sends the settling RESUME; the ingest thread's own for 100 are within its
+        // rate limit of that one.
+        assert_eq!(resumes(&acks), []);
         assert_eq!(ing.accept(&reliable(3, 100, 0)), Ok(()));
-        // Unreliable frames ignore the sidecar (today's rules: a restarted capture may number
-        // from 0 again).
-        std::fs::write(resume_path(dir.path(), 4), "99\n").unwrap();
-        assert_eq!(ing.accept(&frame(4, 0, &[1.0])), Ok(()));
-        assert_eq!(read_resume_point(dir.path(), 5), None);
+        // Stream 4: a restarted capture numbering from 0 (flagged GAP) while the checkpoint
+        // covers up to 99: its frames wait; the worker skips those covered, and the stream
+        // continues from 99 (later duplicates ask for 100).
+        assert_eq!(ing.accept(&reliable(4, 0, super::super::FRAME_GAP)), Ok(()));
+        assert_eq!(stream(4).settle_resume(Some(99)), None);
+        assert_eq!(ing.accept(&reliable(4, 1, 0)), Err(RejectReason::Duplicate));
+        // Stream 5: the checkpoint turned out unusable and the capture's first frame does not
+        // start a gap: it is asked to send from its oldest frame.
+        assert_eq!(ing.accept(&reliable(5, 150, 0)), Ok(()));
+        assert_eq!(stream(5).settle_resume(None), Some(None));
+        assert_eq!(ing.accept(&reliable(5, 151, 0)), Err(RejectReason::Gap));
+        // Stream 6: the capture's first frame starts a gap (it had nothing older): kept.
+        assert_eq!(ing.accept(&reliable(6, 7, super::super::FRAME_GAP)), Ok(()));
+        assert_eq!(stream(6).settle_resume(None), None);
+        assert_eq!(stream(6).pending(), 1);
+        // Settled once.
+        assert_eq!(stream(6).settle_resume(None), None);
+        // Unreliable frames follow today's rules.
+        std::fs::write(resume_path(dir.path(), 7), "99\n").unwrap();
+        assert_eq!(ing.accept(&frame(7, 0, &[1.0])), Ok(()));
+        assert_eq!(read_resume_point(dir.path(), 9), None);
     }
 }

@@ -348,6 +348,9 @@ pub const ACK_PROGRESS: u32 = 0;
 /// [`FrameAck::kind`]: the daemon rejected a reliable frame (a gap or a duplicate) and wants
 /// [`FrameAck::next`] next.
 pub const ACK_RESUME: u32 = 1;
+/// [`FrameAck::kind`]: the stream failed in the daemon (its stage panicked): the daemon discards
+/// its frames, up to [`FrameAck::processed`] so far, and never processes another.
+pub const ACK_FAILED: u32 = 2;
 /// "None" in the sequence fields of a [`FrameAck`].
 pub const ACK_NONE: u64 = u64::MAX;
 
@@ -410,6 +413,15 @@ impl FrameAck {
         }
     }
 
+    /// A `FAILED` ack: stream `stream_id` failed; its frame `discarded` was discarded, as every
+    /// frame of it will be.
+    pub fn failed(stream_id: u32, epoch: u64, discarded: u64) -> Self {
+        Self {
+            kind: ACK_FAILED,
+            ..Self::progress(stream_id, epoch, Some(discarded), None, None)
+        }
+    }
+
     /// Checks a received ack: schema version and a known kind.
     pub fn check(&self) -> Result<(), IpcError> {
         if self.schema_version != ACK_SCHEMA_VERSION {
@@ -418,7 +430,7 @@ impl FrameAck {
                 found: self.schema_version,
             });
         }
-        if self.kind > ACK_RESUME {
+        if self.kind > ACK_FAILED {
             return Err(IpcError::iceoryx(
                 "read an ack",
                 format!("kind {}", self.kind),
@@ -432,7 +444,7 @@ impl FrameAck {
         self.stream_id
     }
 
-    /// [`ACK_PROGRESS`] or [`ACK_RESUME`].
+    /// [`ACK_PROGRESS`], [`ACK_RESUME`] or [`ACK_FAILED`].
     pub fn kind(&self) -> u32 {
         self.kind
     }
@@ -440,6 +452,11 @@ impl FrameAck {
     /// Whether this is a `RESUME`.
     pub fn is_resume(&self) -> bool {
         self.kind == ACK_RESUME
+    }
+
+    /// Whether this is a `FAILED`.
+    pub fn is_failed(&self) -> bool {
+        self.kind == ACK_FAILED
     }
 
     /// The daemon's life id (another after every restart).

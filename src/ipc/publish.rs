@@ -156,21 +156,8 @@ pub fn run(
             Outbound::Event(e) => e,
             Outbound::Ack(ack) => {
                 if let Some((publisher, notifier)) = &acks {
-                    let sent = publisher
-                        .loan_uninit()
-                        .map_err(|e| IpcError::iceoryx("loan an ack sample", e))
-                        .and_then(|s| {
-                            s.write_payload(ack)
-                                .send()
-                                .map_err(|e| IpcError::iceoryx("send an ack", e))
-                        })
-                        .and_then(|_| {
-                            notifier
-                                .notify()
-                                .map_err(|e| IpcError::iceoryx("notify ack listeners", e))
-                        });
-                    match sent {
-                        Ok(_) => counters.acks.fetch_add(1, Ordering::Relaxed),
+                    match send_and_notify(publisher, notifier, ack, "ack", || {}) {
+                        Ok(()) => counters.acks.fetch_add(1, Ordering::Relaxed),
                         Err(e) => {
                             tracing::error!("{e}");
                             counters.errors.fetch_add(1, Ordering::Relaxed)
@@ -181,26 +168,15 @@ pub fn run(
             }
         };
         event.set_publish_ns(monotonic_ns());
-        let sent = publisher
-            .loan_uninit()
-            .map_err(|e| IpcError::iceoryx("loan an event sample", e))
-            .and_then(|s| {
-                s.write_payload(event)
-                    .send()
-                    .map_err(|e| IpcError::iceoryx("send an event", e))
-            })
-            .and_then(|_| {
-                notifier
-                    .notify()
-                    .map_err(|e| IpcError::iceoryx("notify event listeners", e))
-            });
-        match sent {
-            Ok(_) => {
-                if let Some(p) = published.as_mut() {
-                    p.published(&event);
-                }
-                counters.published.fetch_add(1, Ordering::Relaxed)
+        // Marked published before any subscriber is woken: a subscriber that saw the event
+        // (and a daemon killed then) leaves it marked, so a restart does not publish it again.
+        let sent = send_and_notify(&publisher, &notifier, event, "event", || {
+            if let Some(p) = published.as_mut() {
+                p.published(&event);
             }
+        });
+        match sent {
+            Ok(()) => counters.published.fetch_add(1, Ordering::Relaxed),
             Err(e) => {
                 tracing::error!("{e}");
                 counters.errors.fetch_add(1, Ordering::Relaxed)
@@ -222,6 +198,28 @@ pub fn run(
     if factory.dynamic_config().number_of_subscribers() > 0 && !linger.is_zero() {
         std::thread::sleep(linger);
     }
+    Ok(())
+}
+
+/// Loans, writes and sends one sample of `what` (named in errors), runs `sent` once it is sent
+/// and before any subscriber is woken, then notifies the listeners.
+fn send_and_notify<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend>(
+    publisher: &iceoryx2::port::publisher::Publisher<Svc, T, ()>,
+    notifier: &iceoryx2::port::notifier::Notifier<Svc>,
+    payload: T,
+    what: &str,
+    sent: impl FnOnce(),
+) -> Result<(), IpcError> {
+    publisher
+        .loan_uninit()
+        .map_err(|e| IpcError::iceoryx(format!("loan an {what} sample"), e))?
+        .write_payload(payload)
+        .send()
+        .map_err(|e| IpcError::iceoryx(format!("send an {what}"), e))?;
+    sent();
+    notifier
+        .notify()
+        .map_err(|e| IpcError::iceoryx(format!("notify {what} listeners"), e))?;
     Ok(())
 }
 

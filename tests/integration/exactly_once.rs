@@ -116,6 +116,16 @@ fn assert_same_events(want: &[EventRecord], got: &[EventRecord], with_times: boo
     }
 }
 
+/// The events a run publishes while frames still arrive: those decided before the last frame
+/// (the rest come when the stage is finished at shutdown, so a kill cannot wait for them).
+fn live_events(events: &[EventRecord]) -> usize {
+    let last = N_FRAMES as u64 - 1;
+    events
+        .iter()
+        .filter(|e| e.decided_frame.is_some_and(|f| f < last))
+        .count()
+}
+
 /// A seeded point in 1..n.
 fn kill_point(seed: u64, n: usize) -> usize {
     let mut x = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0xD1B5_4A32_D192_ED03;
@@ -136,9 +146,10 @@ fn reference(test: &str) -> Vec<EventRecord> {
     assert_replay_done(&mut r);
     let events = finish(daemon, listener, Vec::new());
     assert!(
-        events.len() >= 4,
-        "{} events in the reference run",
-        events.len()
+        live_events(&events) >= 4,
+        "{} events in the reference run, {} while frames arrived",
+        events.len(),
+        live_events(&events)
     );
     events
 }
@@ -153,7 +164,7 @@ fn a_daemon_killed_mid_stream_and_restarted_publishes_every_event_exactly_once()
         let mut daemon = Proc::daemon(&env);
         let listener = Proc::listen(&env);
         let mut r = replay(&env, &csv);
-        let k = kill_point(seed, want.len());
+        let k = kill_point(seed, live_events(&want));
         let mut seen = Vec::new();
         take_events(&listener, k, &mut seen);
         daemon.signal(libc::SIGKILL);
@@ -180,7 +191,7 @@ fn a_replay_killed_mid_stream_and_restarted_continues_where_the_daemon_is() {
         let daemon = Proc::daemon(&env);
         let listener = Proc::listen(&env);
         let mut r = replay(&env, &csv);
-        let k = kill_point(seed, want.len());
+        let k = kill_point(seed, live_events(&want));
         let mut seen = Vec::new();
         take_events(&listener, k, &mut seen);
         r.signal(libc::SIGKILL);

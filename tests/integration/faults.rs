@@ -12,10 +12,34 @@ const RING: &str = "ring_frames = 16384";
 
 /// `replay CSV --stream N` as fast as the daemon takes frames; the frames sent.
 fn replay_stream(env: &Env, csv: &std::path::Path, stream: u32) -> u64 {
-    let id = stream.to_string();
-    let mut r = Proc::replay(env, csv, &["--speed", "0", "--stream", &id]);
+    replay_stream_from(env, csv, stream, 0)
+}
+
+/// [`replay_stream`] with the rows numbered from `first` (a stream's numbering goes on across
+/// its lives).
+fn replay_stream_from(env: &Env, csv: &std::path::Path, stream: u32, first: u64) -> u64 {
+    let (id, first) = (stream.to_string(), first.to_string());
+    let args = ["--speed", "0", "--stream", &id, "--first-sequence", &first];
+    let mut r = Proc::replay(env, csv, &args);
     let status = r.wait_exit();
     assert!(status.success(), "{status}: {}", r.stderr_seen.join("\n"));
+    sent_frames(&r.stdout_lines())
+}
+
+/// `replay CSV --stream N [--first-sequence F]` of a stream the daemon failed: every frame is
+/// sent, and replay exits 2 saying the daemon discarded them; the frames sent.
+fn replay_failed_stream(env: &Env, csv: &std::path::Path, stream: u32, first: u64) -> u64 {
+    let (id, first) = (stream.to_string(), first.to_string());
+    let args = ["--speed", "0", "--stream", &id, "--first-sequence", &first];
+    let mut r = Proc::replay(env, csv, &args);
+    let status = r.wait_exit();
+    assert_eq!(status.code(), Some(2), "{}", r.stderr_seen.join("\n"));
+    let said = format!("error: the daemon failed stream {stream}");
+    assert!(
+        r.stderr_seen.iter().any(|l| l.starts_with(&said)),
+        "{}",
+        r.stderr_seen.join("\n")
+    );
     sent_frames(&r.stdout_lines())
 }
 
@@ -153,28 +177,18 @@ fn a_panicking_stream_fails_alone_and_the_daemon_exits_3() {
     let full = write_csv(&env, "full.csv", &recording(4800));
     let short = env.path("short.csv");
 
-    let mut daemon = Proc::daemon_env(&env, &[("ARTICULATE_FAILPOINT_PANIC", "1:100")]);
+    // Stream 1 continues from its checkpoint (frames 0-1499) and panics 100 frames on.
+    let mut daemon = Proc::daemon_env(&env, &[("ARTICULATE_FAILPOINT_PANIC", "1:1600")]);
     let mut listener = Proc::listen(&env);
-    assert_eq!(replay_stream(&env, &short, 1), 1500);
+    assert_eq!(replay_failed_stream(&env, &short, 1, 1500), 1500);
     let error = daemon.wait_stderr("stream failed");
     assert!(
-        error.contains("ERROR") && error.contains("on frame 100"),
+        error.contains("ERROR") && error.contains("on frame 1600"),
         "{error}"
     );
-    // The failed stream's publisher goes on: its frames are rejected from now on.
-    let config = env.config.to_str().unwrap();
-    let args = [
-        "replay",
-        short.to_str().unwrap(),
-        "--speed",
-        "0",
-        "--stream",
-        "1",
-    ];
-    let more = ["--first-sequence", "1500", "--config", config];
-    let mut again = Proc::spawn(&[&args[..], &more[..]].concat(), true);
-    assert!(again.wait_exit().success());
-    assert_eq!(sent_frames(&again.stdout_lines()), 1500);
+    // The failed stream's publisher goes on: its frames are rejected from now on, and replay
+    // is told.
+    assert_eq!(replay_failed_stream(&env, &short, 1, 3000), 1500);
     assert_eq!(replay_stream(&env, &full, 0), 4800);
     daemon.signal(libc::SIGTERM);
     let status = daemon.wait_exit();
@@ -283,7 +297,7 @@ fn an_idle_stream_is_released_and_restored_when_it_comes_back() {
     assert_eq!(replay_stream(&env, &other, 5), 600);
     let released = daemon.wait_stderr("idle stream released");
     assert!(released.contains("stream=5"), "{released}");
-    assert_eq!(replay_stream(&env, &second, 0), 4800);
+    assert_eq!(replay_stream_from(&env, &second, 0, 4800), 4800);
     daemon.wait_stderr("stream continues from its checkpoint");
     // Its second life ends idle too: released once all of its frames were processed, so the
     // test waits for that line rather than racing the idle timer to the shutdown.

@@ -194,6 +194,12 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             args.wait_s
         ),
     }
+    if publisher.failed(args.stream) {
+        bail!(
+            "the daemon failed stream {} (see its log): it discarded the stream's frames",
+            args.stream
+        );
+    }
     let stats = publisher.stats();
     let durable = publisher
         .durable(args.stream)
