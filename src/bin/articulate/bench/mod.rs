@@ -100,6 +100,8 @@ struct Plan {
     rss_simulated_s: f64,
     /// `daemon.workers` for the event phase (None: the default config's).
     event_workers: Option<usize>,
+    /// The speed of the event phase's runs with a `state_dir` (journal on and off).
+    durability_speed: f64,
 }
 
 const RATE_HZ: f64 = 60.0;
@@ -125,6 +127,7 @@ impl Plan {
                 grid_dims: &[4],
                 rss_simulated_s: 180.0,
                 event_workers: None,
+                durability_speed: 4.0,
             }
         } else {
             Self {
@@ -147,6 +150,7 @@ impl Plan {
                 grid_dims: &[3, 8],
                 rss_simulated_s: 3600.0,
                 event_workers: None,
+                durability_speed: 2.0,
             }
         }
     }
@@ -201,6 +205,15 @@ fn print_table(r: &Report) {
         "events: {} streams x {:.0} s at {:.0} Hz, {} unattributed",
         r.event_streams, r.event_stream_s, r.event_rate_hz, r.event_unattributed
     );
+    for g in &r.guarantees {
+        let on = if g.journal { "on" } else { "off" };
+        println!(
+            "with a state_dir, checkpoints every 1 s, journal {on} ({} events):",
+            g.events
+        );
+        println!("{}", row(" ingest_us", &g.ingest_us));
+        println!("{}", row(" daemon part", &g.event_daemon_ms));
+    }
     let probes: Vec<String> = r
         .streams_probes
         .iter()
@@ -240,7 +253,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     phase("ipc_one_way");
     let ipc = ipc_one_way(&node, &plan)?;
     phase("ingest and events");
-    let events = ingest_and_events(&node, &plan)?;
+    let events = ingest_and_events(&node, &plan, Durability::None, plan.event_speed)?;
     let event_ms = events
         .log
         .event()
@@ -266,6 +279,18 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         println!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(ExitCode::SUCCESS);
     }
+    phase("ingest and events with a state_dir, journal on and off");
+    let mut guarantees = Vec::new();
+    for journal in [true, false] {
+        let durability = Durability::StateDir { journal };
+        let e = ingest_and_events(&node, &plan, durability, plan.durability_speed)?;
+        guarantees.push(report::GuaranteeCost {
+            journal,
+            ingest_us: e.ingest,
+            event_daemon_ms: e.daemon_event,
+            events: e.daemon_event.n,
+        });
+    }
     phase("streams_sustained");
     let streams = streams_sustained(&node, &plan, &rec)?;
     phase("sweep grid");
@@ -286,6 +311,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         event_stream_s: plan.event_frames as f64 / RATE_HZ,
         event_rate_hz: RATE_HZ * plan.event_speed,
         event_unattributed: events.log.unattributed(),
+        guarantees,
         streams_sustained: streams.sustained,
         streams_probes: streams.probes,
         sweep_ms: sweep,

@@ -134,10 +134,32 @@ fn event_recordings(plan: &Plan) -> Vec<Recording> {
         .collect()
 }
 
+/// What of the exactly-once guarantees phase 2's daemon runs with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Durability {
+    /// No `state_dir` (the defaults): nothing durable.
+    None,
+    /// A `state_dir` with a checkpoint every second, the event journal on or off.
+    StateDir {
+        /// `daemon.journal`.
+        journal: bool,
+    },
+}
+
 /// Phase 2's daemon configuration: the defaults with latency recording, a stats record every
-/// 0.1 s and `plan.event_workers` workers if set.
-fn event_config(plan: &Plan) -> Config {
+/// 0.1 s and `plan.event_workers` workers if set; with `state_dir`, checkpoints there every
+/// second and the journal as `durability` says.
+fn event_config(
+    plan: &Plan,
+    durability: Durability,
+    state_dir: Option<&std::path::Path>,
+) -> Config {
     let mut config = Config::default();
+    if let (Durability::StateDir { journal }, Some(dir)) = (durability, state_dir) {
+        config.daemon.state_dir = Some(dir.to_path_buf());
+        config.daemon.checkpoint_interval = Duration::from_secs(1);
+        config.daemon.journal = journal;
+    }
     config.daemon.latency_stats = true;
     config.daemon.stats_interval = Duration::from_millis(100);
     if let Some(w) = plan.event_workers {
@@ -158,10 +180,46 @@ fn us_to_ms(p: Percentiles) -> Percentiles {
 }
 
 /// Phase 2: ingest and end-to-end event latency through a daemon with `daemon.latency_stats`,
-/// `plan.event_streams` concurrent streams (one synthetic recording each).
-pub(super) fn ingest_and_events(node: &Node<Svc>, plan: &Plan) -> anyhow::Result<EventPhase> {
+/// `plan.event_streams` concurrent streams (one synthetic recording each), at `speed` times
+/// real time, with the guarantees of `durability` (a fresh `state_dir` under the system's
+/// temporary directory, removed afterwards).
+pub(super) fn ingest_and_events(
+    node: &Node<Svc>,
+    plan: &Plan,
+    durability: Durability,
+    speed: f64,
+) -> anyhow::Result<EventPhase> {
+    let state_dir = match durability {
+        Durability::None => None,
+        Durability::StateDir { journal } => {
+            let dir = std::env::temp_dir().join(format!(
+                "articulate-bench-{}-journal-{journal}",
+                std::process::id()
+            ));
+            std::fs::create_dir_all(&dir).with_context(|| format!("create {}", dir.display()))?;
+            Some(dir)
+        }
+    };
+    let phase = events_through(
+        node,
+        plan,
+        event_config(plan, durability, state_dir.as_deref()),
+        speed,
+    );
+    if let Some(dir) = &state_dir {
+        let _ = std::fs::remove_dir_all(dir);
+    }
+    phase
+}
+
+fn events_through(
+    node: &Node<Svc>,
+    plan: &Plan,
+    config: Config,
+    speed: f64,
+) -> anyhow::Result<EventPhase> {
     let recs = event_recordings(plan);
-    let (daemon, publisher) = Daemon::start(node, "ingest", event_config(plan))?;
+    let (daemon, publisher) = Daemon::start(node, "ingest", config)?;
     let events = EventSubscriber::new(node, &daemon.events)?;
     let waitset = WaitSetBuilder::new()
         .create::<Svc>()
@@ -206,7 +264,7 @@ pub(super) fn ingest_and_events(node: &Node<Svc>, plan: &Plan) -> anyhow::Result
         }
     };
     let mut values = vec![0f32; recs[0].n_dims];
-    let rate = RATE_HZ * plan.event_speed;
+    let rate = RATE_HZ * speed;
     let start = Instant::now();
     for t in 0..plan.event_frames {
         wait_until(&mut log, start + Duration::from_secs_f64(t as f64 / rate))?;

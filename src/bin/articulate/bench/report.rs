@@ -58,6 +58,19 @@ pub struct RssReport {
     pub growth_after_refits_pct: Option<f64>,
 }
 
+/// The event phase's latencies with a `state_dir` and the journal on or off.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GuaranteeCost {
+    /// `daemon.journal`.
+    pub journal: bool,
+    /// Frame published -> accepted into its ring, µs.
+    pub ingest_us: Percentiles,
+    /// The daemon's part of the event latency, ms (as `event_daemon_ms`).
+    pub event_daemon_ms: Percentiles,
+    /// Events received.
+    pub events: u64,
+}
+
 /// The report of one `articulate bench` run (the `--json` output).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Report {
@@ -91,6 +104,10 @@ pub struct Report {
     pub event_rate_hz: f64,
     /// Events received that no sent frame explains (expected 0).
     pub event_unattributed: u64,
+    /// The cost of the exactly-once guarantees: the event phase again (at `durability_speed`)
+    /// with a `state_dir`, checkpoints every second, and the journal on, then off.
+    #[serde(default)]
+    pub guarantees: Vec<GuaranteeCost>,
     /// Concurrent 60 Hz streams carried with the default model config.
     pub streams_sustained: usize,
     /// The step-up's probes.
