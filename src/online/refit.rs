@@ -47,7 +47,8 @@ pub(super) struct Refit {
     reported: Vec<(u64, u64, u32)>,
 }
 
-/// A [`Refit`] as a daemon checkpoint holds it: the refits still due and everything they need.
+/// A young stream's refits as a daemon checkpoint holds them: the refits still due and everything
+/// they need.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RefitState {
     /// Frames at which the refits still due are due, ascending.
