@@ -414,3 +414,10 @@ pub fn assert_no_failures(failures: &[String]) {
         failures.join("\n")
     );
 }
+
+/// Frames of a stream the daemon received once: a reliable capture may send a frame again (a
+/// probe after a second of silent acks), which the daemon counts as received and rejects as a
+/// duplicate.
+pub fn received_once(s: &articulate::daemon::StreamStats) -> u64 {
+    s.received - s.rejected.get("duplicate").copied().unwrap_or(0)
+}

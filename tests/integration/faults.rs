@@ -5,7 +5,7 @@ use articulate::ipc::ports::{self, FramePublisher};
 use articulate::online::EventRecord;
 use articulate::synth::{SynthSpec, Synthetic};
 
-use crate::common::{Env, Proc, csv_part, sent_frames, write_csv};
+use crate::common::{Env, Proc, csv_part, received_once, sent_frames, write_csv};
 
 /// A ring that holds a whole recording (no drop may make the result depend on timing).
 const RING: &str = "ring_frames = 16384";
@@ -154,7 +154,7 @@ fn corrupted_checkpoints_are_rejected_at_once_and_their_streams_start_afresh() {
     let stats = env.final_stats();
     assert_eq!((stats.checkpoints_rejected, stats.streams_failed), (3, 0));
     for s in &stats.streams {
-        assert_eq!((s.processed, s.failed), (s.received, false), "{s:?}");
+        assert_eq!((s.processed, s.failed), (received_once(s), false), "{s:?}");
     }
     assert_eq!(daemon.stderr_count("model started"), 4, "each one afresh");
     assert!(identity(&events, 0).len() > 10, "stream 0 reported");
@@ -202,8 +202,10 @@ fn a_panicking_stream_fails_alone_and_the_daemon_exits_3() {
     let by_id: BTreeMap<u32, _> = stats.streams.iter().map(|s| (s.stream, s)).collect();
     let s1 = by_id[&1];
     assert!(s1.failed);
-    assert_eq!((s1.received, s1.processed), (3000, 100));
-    assert_eq!(s1.accepted + s1.rejected["stream_failed"], 3000);
+    // Every frame sent arrived (a frame the replay sent again to a silent daemon is rejected
+    // too, so received may exceed 3000).
+    assert!(s1.received >= 3000 && s1.processed == 100, "{s1:?}");
+    assert_eq!(s1.accepted + s1.rejected["stream_failed"], s1.received);
     assert!(s1.rejected["stream_failed"] >= 1500, "{s1:?}");
     assert_eq!(s1.processed + s1.discarded + s1.dropped, s1.accepted);
     assert_eq!(
@@ -212,7 +214,10 @@ fn a_panicking_stream_fails_alone_and_the_daemon_exits_3() {
         "one WARN"
     );
     let s0 = by_id[&0];
-    assert_eq!((s0.received, s0.processed, s0.failed), (4800, 4800, false));
+    assert_eq!(
+        (received_once(s0), s0.processed, s0.failed),
+        (4800, 4800, false)
+    );
     // Quarantined, and not rewritten at shutdown: the next daemon does not repeat the failure.
     assert!(!state.path().join("stream-1.json").exists());
     let rejected = read_json(&state.path().join("stream-1.json.rejected"));

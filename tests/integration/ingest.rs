@@ -2,7 +2,7 @@ use articulate::ipc::Frame;
 use articulate::ipc::ports::{self, FramePublisher};
 use articulate::synth::SynthSpec;
 
-use crate::common::{Env, Proc, node_of_pid_exists, sent_frames, synthetic_csv};
+use crate::common::{Env, Proc, node_of_pid_exists, received_once, sent_frames, synthetic_csv};
 
 fn publisher(env: &Env, name: &str) -> (iceoryx2::node::Node<ports::Svc>, FramePublisher) {
     let node = ports::node(name).unwrap();
@@ -80,7 +80,7 @@ fn every_frame_sent_by_replay_is_received_accepted_and_processed() {
     assert!(daemon.wait_exit().success());
     let s = &env.final_stats().streams[0];
     assert_eq!(
-        (s.received, s.accepted, s.processed, s.dropped),
+        (received_once(s), s.accepted, s.processed, s.dropped),
         (sent, sent, sent, 0)
     );
 }
@@ -117,13 +117,16 @@ fn a_sigkilled_publisher_restarted_continues_the_stream() {
     assert!(daemon.wait_exit().success());
     let s = &env.final_stats().streams[0];
     assert!(
-        s.received > sent,
+        received_once(s) > sent,
         "frames of both publishers: {}",
         s.received
     );
-    assert_eq!(s.accepted, s.received);
-    assert_eq!(s.processed, s.received);
-    assert_eq!(s.rejected.values().sum::<u64>(), 0);
+    assert_eq!(s.accepted, received_once(s));
+    assert_eq!(s.processed, received_once(s));
+    assert_eq!(
+        s.rejected.values().sum::<u64>(),
+        s.received - received_once(s)
+    );
     assert_eq!(daemon.stderr_count("ERROR"), 0);
 }
 
@@ -164,6 +167,6 @@ fn a_full_ring_drops_the_oldest_frames_and_counts_them() {
     daemon.signal(libc::SIGTERM);
     assert!(daemon.wait_exit().success());
     let s = &env.final_stats().streams[0];
-    assert_eq!((s.received, s.accepted), (n as u64, n as u64));
+    assert_eq!((received_once(s), s.accepted), (n as u64, n as u64));
     assert_eq!(s.processed + s.dropped, s.accepted);
 }

@@ -2,7 +2,7 @@ use articulate::metrics::{Span, unit_motion_scores};
 use articulate::synth::{SynthSpec, Synthetic};
 use std::collections::BTreeMap;
 
-use crate::common::{Env, Proc, sent_frames, write_csv};
+use crate::common::{Env, Proc, received_once, sent_frames, write_csv};
 
 /// The demo's configuration: the defaults with a ring that holds the whole recording.
 const DEMO_CONFIG: &str = include_str!("../../examples/data/demo.toml");
@@ -45,7 +45,7 @@ fn three_processes_find_the_planted_unit_motions_while_other_subscribers_die_or_
     let s = &stats.streams[0];
     assert_eq!(sent, synth.recording.n_frames() as u64);
     assert_eq!(
-        (s.received, s.accepted, s.processed, s.dropped),
+        (received_once(s), s.accepted, s.processed, s.dropped),
         (sent, sent, sent, 0)
     );
     // Every event the daemon published reached the healthy listener, in order.
@@ -142,7 +142,7 @@ fn three_streams_share_the_worker_pool_and_each_finds_its_own_units() {
         let n = synth.recording.n_frames() as u64;
         assert_eq!(sent[k], n);
         assert_eq!(
-            (s.received, s.accepted, s.processed, s.dropped),
+            (received_once(s), s.accepted, s.processed, s.dropped),
             (n, n, n, 0)
         );
         let mine: Vec<_> = events.iter().filter(|e| e.stream == k as u32).collect();
