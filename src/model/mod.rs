@@ -19,6 +19,7 @@ pub mod hyper;
 pub mod kmeans;
 pub mod memory;
 pub mod messages;
+pub mod mniw;
 pub mod niw;
 pub mod snapshot;
 pub mod sticky_hdp;

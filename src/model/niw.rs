@@ -280,6 +280,19 @@ impl StatsAccumulator {
     }
 }
 
+/// The lower Cholesky factor L of a covariance and ln|Σ| = 2 Σ ln L_ii; `state` names the state
+/// in the error.
+pub fn cholesky_and_ln_det(
+    cov: &DMatrix<f64>,
+    state: usize,
+) -> Result<(DMatrix<f64>, f64), ModelError> {
+    let chol = Cholesky::new(cov.clone())
+        .ok_or(ModelError::Cholesky { state })?
+        .l();
+    let ln_det = 2.0 * chol.diagonal().iter().map(|x| x.ln()).sum::<f64>();
+    Ok((chol, ln_det))
+}
+
 /// A Gaussian state with its cached Cholesky factor.
 #[derive(Debug, Clone)]
 pub struct Gaussian {
@@ -312,10 +325,7 @@ impl Gaussian {
 
     /// Builds the state and its cache; `state` names it in the error.
     pub fn new(mean: DVector<f64>, cov: DMatrix<f64>, state: usize) -> Result<Self, ModelError> {
-        let chol = Cholesky::new(cov.clone())
-            .ok_or(ModelError::Cholesky { state })?
-            .l();
-        let ln_det = 2.0 * chol.diagonal().iter().map(|x| x.ln()).sum::<f64>();
+        let (chol, ln_det) = cholesky_and_ln_det(&cov, state)?;
         Ok(Self {
             mean,
             cov,
