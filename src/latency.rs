@@ -97,7 +97,10 @@ impl SharedLatency {
 
     /// The percentiles in µs; `None` when empty.
     pub fn percentiles_us(&self) -> Option<Percentiles> {
-        crate::lock(&self.0).percentiles(1e3)
+        // Copied under the lock and summarised outside it: the recorder (the ingest thread, per
+        // frame) then waits for a copy at most, not for the quantile walks over every bucket.
+        let copy = crate::lock(&self.0).clone();
+        copy.percentiles(1e3)
     }
 }
 

@@ -1,9 +1,10 @@
 //! The streaming daemon (docs/architecture.md, docs/ipc.md): threads, per-stream workers, counters, shutdown.
 //!
 //! ```text
-//! main thread: ingest (WaitSet on the frames listener + a stats interval)
+//! main thread: ingest (WaitSet on the frames listener + an interval re-arming its WARNs)
 //!     --per-stream ring + job channel--> worker pool (daemon.workers threads)
 //!     --crossbeam channel--> publisher thread --> iceoryx2 events (+ JSON Lines sink)
+//! stats thread: a counter record every daemon.stats_interval_s (logged, daemon.stats_file)
 //! ```
 //! A worker owns a stream while it drains that stream's ring (a stream is never processed by
 //! two workers at once; see [`crate::ipc::ingest::Stream::reschedule_after_drain`]), so with more streams than
@@ -136,34 +137,24 @@ pub fn run(
     if let Some(l) = &latency {
         ingest = ingest.with_latency(l.ingest.clone());
     }
-    let orphan = ingest.orphan.clone();
-    let stats_path = d.stats_file.clone();
-    let interval = d.stats_interval;
-    let loss_marks = std::cell::RefCell::new(LossMarks::new());
-    let (daemon_counters, checkpoints_rejected) =
-        (ctx.counters.clone(), ctx.checkpoints.rejected.clone());
-    // The counters now, logged, with a WARN for frames lost or mistimed since the last ones
-    // (`final_record`: the last record, at shutdown).
-    let counters = |final_record: bool| {
-        let stats = snapshot(
-            started,
-            &registry,
-            &orphan,
-            &publish_counters,
-            &daemon_counters,
-            checkpoints_rejected.load(Ordering::Relaxed),
-            latency.as_ref(),
-            final_record,
-        );
-        log_stats(&stats);
-        warn_of_losses(&stats, &mut loss_marks.borrow_mut());
-        stats
+    let source = StatsSource {
+        started,
+        registry: registry.clone(),
+        orphan: ingest.orphan.clone(),
+        publish: publish_counters.clone(),
+        daemon: ctx.counters.clone(),
+        checkpoints_rejected: ctx.checkpoints.rejected.clone(),
+        latency,
+        path: d.stats_file.clone(),
     };
+    // Periodic records are taken, logged and written on a thread of their own, so the ingest
+    // thread never waits for them (it only re-arms its once-per-interval WARNs).
+    let (stop_stats, stats_thread) = spawn_stats(source, d.stats_interval)?;
     let stop = ingest::run(
         &node,
         &config.ipc.frames_service,
         &mut ingest,
-        interval,
+        d.stats_interval,
         d.stream_idle,
         || {
             tracing::info!(
@@ -175,21 +166,17 @@ pub fn run(
             );
             on_ready();
         },
-        |ingest| {
-            let stats = counters(false);
-            if let Some(path) = &stats_path
-                && let Err(e) = write_stats_file(path, &stats)
-            {
-                tracing::error!("{e}");
-            }
-            ingest.rearm_warnings();
-        },
+        |ingest| ingest.rearm_warnings(),
     );
     // Whatever ended ingest, shut the rest down in order so queued work is not lost.
     drop(ingest);
     shut_down(workers, ctx, publisher);
-    let stats = counters(true);
-    if let Some(path) = &stats_path {
+    drop(stop_stats);
+    let (source, mut marks) = stats_thread
+        .join()
+        .map_err(|_| IpcError::iceoryx("join the stats thread", "it panicked"))?;
+    let stats = source.record(true, &mut marks);
+    if let Some(path) = &source.path {
         write_stats_file(path, &stats)?;
     }
     stop?;
@@ -214,6 +201,71 @@ fn epoch(pid: u32) -> u64 {
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_nanos() as u64);
     (u64::from(pid) << 32) ^ (ns & 0xffff_ffff)
+}
+
+/// What the daemon's counter records are read from.
+struct StatsSource {
+    started: Instant,
+    registry: Registry<StreamWork>,
+    orphan: Arc<ingest::StreamCounters>,
+    publish: Arc<PublishCounters>,
+    daemon: Arc<DaemonCounters>,
+    checkpoints_rejected: Arc<AtomicU64>,
+    latency: Option<LatencyHooks>,
+    /// `daemon.stats_file`.
+    path: Option<std::path::PathBuf>,
+}
+
+impl StatsSource {
+    /// The counters now, logged, with a WARN for frames lost or mistimed since `marks`
+    /// (`final_record`: the last record, at shutdown).
+    fn record(&self, final_record: bool, marks: &mut LossMarks) -> Stats {
+        let stats = snapshot(
+            self.started,
+            &self.registry,
+            &self.orphan,
+            &self.publish,
+            &self.daemon,
+            self.checkpoints_rejected.load(Ordering::Relaxed),
+            self.latency.as_ref(),
+            final_record,
+        );
+        log_stats(&stats);
+        warn_of_losses(&stats, marks);
+        stats
+    }
+}
+
+/// The stats thread: a record every `interval` (logged, and written to `daemon.stats_file` if
+/// set) until the returned sender is dropped; it then hands back its source and loss marks for
+/// the final record.
+#[allow(clippy::type_complexity)]
+fn spawn_stats(
+    source: StatsSource,
+    interval: std::time::Duration,
+) -> crate::Result<(
+    crossbeam_channel::Sender<()>,
+    std::thread::JoinHandle<(StatsSource, LossMarks)>,
+)> {
+    let (stop_tx, stop_rx) = crossbeam_channel::bounded::<()>(0);
+    let handle = std::thread::Builder::new()
+        .name("stats".into())
+        .spawn(move || {
+            let mut marks = LossMarks::new();
+            while let Err(crossbeam_channel::RecvTimeoutError::Timeout) =
+                stop_rx.recv_timeout(interval)
+            {
+                let stats = source.record(false, &mut marks);
+                if let Some(path) = &source.path
+                    && let Err(e) = write_stats_file(path, &stats)
+                {
+                    tracing::error!("{e}");
+                }
+            }
+            (source, marks)
+        })
+        .map_err(|e| IpcError::iceoryx("spawn the stats thread", e))?;
+    Ok((stop_tx, handle))
 }
 
 /// The number of worker threads: `workers` (`daemon.workers`), or one per available core.

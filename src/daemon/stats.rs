@@ -116,8 +116,10 @@ pub(super) fn snapshot<W>(
     latency: Option<&LatencyHooks>,
     final_record: bool,
 ) -> Stats {
-    let streams = lock(registry)
-        .values()
+    // The registry is locked for the list only: the ingest thread locks it for every frame.
+    let listed: Vec<_> = lock(registry).values().cloned().collect();
+    let streams = listed
+        .iter()
         .map(|s| {
             let c = &s.counters;
             let stage = *lock(&c.stage);
