@@ -141,6 +141,8 @@ pub struct ReliablePublisher {
     streams: BTreeMap<u32, CaptureStream>,
     last_cleanup: Option<Instant>,
     stats: CaptureStats,
+    /// The acks of one [`ReliablePublisher::poll`], kept so a poll per frame allocates nothing.
+    acks_read: Vec<FrameAck>,
 }
 
 impl ReliablePublisher {
@@ -158,6 +160,7 @@ impl ReliablePublisher {
             streams: BTreeMap::new(),
             last_cleanup: None,
             stats: CaptureStats::default(),
+            acks_read: Vec::new(),
         })
     }
 
@@ -254,14 +257,21 @@ impl ReliablePublisher {
 
     /// Drains the acks and acts on them (forgets, rewinds); returns how many were read.
     pub fn poll(&mut self, node: &Node<Svc>) -> Result<usize, IpcError> {
-        let mut acks = Vec::new();
-        let n = self.acks.drain(|a| acks.push(*a))?;
-        for ack in acks {
-            if let Some(rewind) = self.on_ack(&ack) {
-                self.resend(node, rewind)?;
+        let mut acks = std::mem::take(&mut self.acks_read);
+        acks.clear();
+        let read = self.acks.drain(|a| acks.push(*a));
+        let mut resent = Ok(());
+        for ack in &acks {
+            if let Some(rewind) = self.on_ack(ack) {
+                resent = self.resend(node, rewind);
+                if resent.is_err() {
+                    break;
+                }
             }
         }
-        Ok(n)
+        self.acks_read = acks;
+        let n = read?;
+        resent.map(|()| n)
     }
 
     /// Applies one ack to its stream's state; the frames to send again, if any.
