@@ -197,6 +197,9 @@ fn print_table(r: &Report) {
         "metric", "n", "p50", "p99", "p99.9", "max"
     );
     println!("{}", row("ipc_one_way_us", &r.ipc_one_way_us));
+    if let Some(p) = &r.ipc_one_way_under_load_us {
+        println!("{}", row(" under load", p));
+    }
     println!("{}", row("ingest_us", &r.ingest_us));
     println!("{}", row("event_ms", &r.event_ms));
     println!("{}", row("event_total_ms", &r.event_total_ms));
@@ -252,8 +255,25 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let phase = |name: &str| tracing::info!("bench phase: {name}");
     phase("ipc_one_way");
     let ipc = ipc_one_way(&node, &plan)?;
-    phase("ingest and events");
+    phase("ingest and events, with the raw reference under the same load");
+    // The raw one-way latency again, on a thread of its own, while the event phase's daemon
+    // models its streams (from the end of their 20 s fit on): the reference for the ingest tail
+    // under the same load.
+    let loaded = {
+        let (frames, rate) = (plan.ipc_frames, plan.ipc_rate_hz);
+        let after_fit = Duration::from_secs_f64(20.0 / plan.event_speed);
+        std::thread::Builder::new()
+            .name("raw-under-load".into())
+            .spawn(move || -> anyhow::Result<Percentiles> {
+                std::thread::sleep(after_fit);
+                let node = ports::node(&format!("articulate-bench-{}-loaded", std::process::id()))?;
+                raw_one_way(&node, "loaded", frames, rate)
+            })?
+    };
     let events = ingest_and_events(&node, &plan, Durability::None, plan.event_speed)?;
+    let ipc_under_load = loaded
+        .join()
+        .map_err(|_| anyhow::anyhow!("the raw-under-load thread panicked"))??;
     let event_ms = events
         .log
         .event()
@@ -272,6 +292,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             "event_frames": plan.event_frames,
             "daemon_workers": plan.event_workers,
             "ipc_one_way_us": ipc,
+            "ipc_one_way_under_load_us": ipc_under_load,
             "ingest_us": events.ingest,
             "event_ms": event_ms,
             "event_daemon_ms": events.daemon_event,
@@ -303,6 +324,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         cpu: report::cpu_model(),
         load_avg_start: load,
         ipc_one_way_us: ipc,
+        ipc_one_way_under_load_us: Some(ipc_under_load),
         ingest_us: events.ingest,
         event_ms,
         event_total_ms,

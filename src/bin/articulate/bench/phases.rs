@@ -6,7 +6,18 @@ use super::*;
 
 /// Phase 1: a helper publishes, this process receives in a WaitSet.
 pub(super) fn ipc_one_way(node: &Node<Svc>, plan: &Plan) -> anyhow::Result<Percentiles> {
-    let service = format!("articulate-bench-{}-ipc/frames", std::process::id());
+    raw_one_way(node, "ipc", plan.ipc_frames, plan.ipc_rate_hz)
+}
+
+/// The raw iceoryx2 one-way latency of `frames` stamped frames a helper process publishes at
+/// `rate_hz` on a service of its own (named after `name`), received in a WaitSet here.
+pub(super) fn raw_one_way(
+    node: &Node<Svc>,
+    name: &str,
+    frames: u64,
+    rate_hz: f64,
+) -> anyhow::Result<Percentiles> {
+    let service = format!("articulate-bench-{}-{name}/frames", std::process::id());
     let subscriber = ports::frames_service(node, &service)?
         .subscriber_builder()
         .buffer_size(ports::FRAMES_BUFFER)
@@ -28,9 +39,9 @@ pub(super) fn ipc_one_way(node: &Node<Svc>, plan: &Plan) -> anyhow::Result<Perce
     let mut child = Command::new(std::env::current_exe()?)
         .args(["bench", "--helper-publish", &service])
         .arg("--helper-count")
-        .arg(plan.ipc_frames.to_string())
+        .arg(frames.to_string())
         .arg("--helper-rate")
-        .arg(plan.ipc_rate_hz.to_string())
+        .arg(rate_hz.to_string())
         .stdin(Stdio::null())
         .spawn()
         .context("cannot start the publisher helper")?;
@@ -69,7 +80,7 @@ pub(super) fn ipc_one_way(node: &Node<Svc>, plan: &Plan) -> anyhow::Result<Perce
             bail!("interrupted");
         }
         // After the helper exits, one more wake-up (at most the interval) drains what it sent.
-        done = lat.len() >= plan.ipc_frames || exited;
+        done = lat.len() >= frames || exited;
         exited = child.try_wait()?.is_some();
     }
     let _ = child.wait();

@@ -84,6 +84,11 @@ pub struct Report {
     pub load_avg_start: f64,
     /// Raw iceoryx2 frame one-way latency with a WaitSet wake-up, µs.
     pub ipc_one_way_us: Percentiles,
+    /// The same, measured while the event phase's daemon models its streams (on this
+    /// process's other thread, from the end of their fit): the raw reference for `ingest_us`
+    /// under the same load.
+    #[serde(default)]
+    pub ipc_one_way_under_load_us: Option<Percentiles>,
     /// Frame published -> accepted into the daemon's stream ring, µs.
     pub ingest_us: Percentiles,
     /// End to end, ms: the frame whose processing decided a unit motion's event sent -> the
