@@ -103,6 +103,17 @@ pub enum PriorMode {
     Absolute,
 }
 
+/// The emission family of the states.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EmissionKind {
+    /// y_t ~ N(μ_k, Σ_k) under Normal / inverse-Wishart priors (the seed study's model).
+    Gaussian,
+    /// y_t = A_k [y_{t−r}; …; y_{t−1}; 1] + e_t, e_t ~ N(0, Σ_k), r = `ar_lags`, under a
+    /// matrix-normal inverse-Wishart prior: a state is a linear dynamical regime.
+    Ar,
+}
+
 /// How the sampler's first state is chosen.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -156,6 +167,16 @@ pub struct ModelConfig {
     /// Jitter added to a covariance's diagonal, as a multiple of the data variance, when its
     /// Cholesky factorisation fails (0 = fail with an error instead).
     pub cov_jitter: f64,
+    /// The emission family: `gaussian` or `ar` (autoregressive).
+    pub emission: EmissionKind,
+    /// r, the lag order of autoregressive states (1 to 3).
+    pub ar_lags: usize,
+    /// With `ar`: K₀ (A's column precision) = this · diag(variance of each lag, 1), the weight
+    /// in frames of the prior that A continues the newest frame.
+    pub ar_prior_frames: f64,
+    /// With `ar`: E(Σ) under the prior = this · diag(variance of the frame-to-frame
+    /// differences), S₀ set to match (ν₀ = D + `nu_offset`).
+    pub ar_noise_scale: f64,
 }
 
 impl Default for ModelConfig {
@@ -180,6 +201,10 @@ impl Default for ModelConfig {
             rho_b: 1.0,
             init: InitMode::Kmeans,
             cov_jitter: 1e-9,
+            emission: EmissionKind::Gaussian,
+            ar_lags: 1,
+            ar_prior_frames: 1.0,
+            ar_noise_scale: 0.75,
         }
     }
 }
@@ -829,6 +854,8 @@ impl Config {
             ("model.gamma_rate", m.gamma_rate),
             ("model.rho_a", m.rho_a),
             ("model.rho_b", m.rho_b),
+            ("model.ar_prior_frames", m.ar_prior_frames),
+            ("model.ar_noise_scale", m.ar_noise_scale),
         ] {
             check(
                 v > 0.0 && v.is_finite(),
@@ -849,7 +876,24 @@ impl Config {
             m.cov_jitter,
             "must be a finite number >= 0",
         )?;
+        check(
+            (1..=3).contains(&m.ar_lags),
+            "model.ar_lags",
+            m.ar_lags,
+            "must be in [1, 3]",
+        )?;
         Ok(())
+    }
+
+    /// What the live pipeline (daemon, `segment --save-model`) does not support yet: states other
+    /// than Gaussian.
+    pub fn validate_live(&self) -> Result<(), ConfigError> {
+        check(
+            self.model.emission == EmissionKind::Gaussian,
+            "model.emission",
+            String::from("\"ar\""),
+            "the live pipeline has Gaussian states only (\"ar\" is for segment and fit)",
+        )
     }
 
     /// The ranges of `[chunker]`.

@@ -429,6 +429,18 @@ impl Projection {
     }
 }
 
+/// Per-column variance of the frame-to-frame differences y_t − y_{t−1} within each of the
+/// sequences (T_i x D row-major), pooled (the autoregressive prior's innovation scale).
+pub fn difference_variance(seqs: &[&[f64]], n_dims: usize) -> Vec<f64> {
+    let mut diffs = Vec::new();
+    for s in seqs {
+        for (a, b) in s.chunks_exact(n_dims).zip(s.chunks_exact(n_dims).skip(1)) {
+            diffs.extend(a.iter().zip(b).map(|(x, y)| y - x));
+        }
+    }
+    column_variance(&diffs, n_dims)
+}
+
 /// Per-column variance of a T x D row-major block (the auto priors' scale).
 pub fn column_variance(data: &[f64], n_dims: usize) -> Vec<f64> {
     let n = (data.len() / n_dims).max(1) as f64;

@@ -1,12 +1,18 @@
-//! Gaussian emission log-likelihoods of one frame under every state, in one pass.
+//! Emission log-likelihoods of one frame under every state, in one pass.
 //!
-//! ln N(y; μ_k, Σ_k) = c_k − ½ ‖W_k y − b_k‖², with W_k = L_k⁻¹ (L_k the cached Cholesky
-//! factor of Σ_k), b_k = W_k μ_k and c_k = −½ (D ln 2π + ln|Σ_k|). The table stores W and b
-//! state-innermost (`[entry][state]`, states padded to a multiple of [`LANES`]) so the inner
-//! loops run over states and vectorise; the x86-64 build dispatches at run time to an
-//! AVX2+FMA version of the same loops. Nothing is allocated per frame.
+//! A Gaussian state: ln N(y; μ_k, Σ_k) = c_k − ½ ‖W_k y − b_k‖², with W_k = L_k⁻¹ (L_k the
+//! cached Cholesky factor of Σ_k), b_k = W_k μ_k and c_k = −½ (D ln 2π + ln|Σ_k|). An
+//! autoregressive state of lag order r ([`super::mniw`]) explains y_t from the r frames before
+//! it, u = [y_{t−r}; …; y_{t−1}] (stored just before y_t, so the frame's whole input is one
+//! contiguous slice [u; y_t]): ln N(y_t; A_k [u; 1], Σ_k) = c_k − ½ ‖W_k y_t − B_k u − b_k‖²
+//! with B_k = W_k A_k's lag columns and b_k = W_k times its constant column: the Gaussian row
+//! plus one dense D × rD product per state. The table stores W, B and b state-innermost
+//! (`[entry][state]`, states padded to a multiple of [`LANES`]) so the inner loops run over
+//! states and vectorise; the x86-64 build dispatches at run time to AVX2+FMA or AVX-512
+//! versions of the same loops. Nothing is allocated per frame.
 
 use super::aligned::AlignedVec;
+use super::mniw::ArState;
 use super::niw::{Gaussian, LN_2PI};
 
 /// States are padded to a multiple of this (one AVX-512 vector, two AVX2 vectors of f64).
@@ -71,26 +77,74 @@ pub fn padded(n_states: usize) -> usize {
 #[derive(Debug, Clone)]
 pub struct EmissionTable {
     n_dims: usize,
+    /// r D, the values of the previous frames a row reads (0 for Gaussian states).
+    n_lag: usize,
     n_states: usize,
     n_pad: usize,
     /// Packed lower triangle of W_k: entry (i, j), j ≤ i, at i(i+1)/2 + j, times n_pad.
     w: AlignedVec,
-    /// b_k = W_k μ_k: `[i][state]`.
+    /// B_k = W_k A_k (lag columns): entry (i, j) at i·rD + j, times n_pad.
+    a: AlignedVec,
+    /// b_k = W_k μ_k (or W_k times A_k's constant column): `[i][state]`.
     b: AlignedVec,
     /// c_k = −½ (D ln 2π + ln|Σ_k|).
     c: AlignedVec,
     simd: Simd,
 }
 
+/// A table's arrays as the kernels read them.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Rows<'a> {
+    /// D.
+    pub d: usize,
+    /// r D (0 for Gaussian states).
+    pub lag: usize,
+    /// States padded to the lane width.
+    pub n_pad: usize,
+    /// W, packed lower triangles.
+    pub w: &'a [f64],
+    /// B, D × rD per state.
+    pub a: &'a [f64],
+    /// b.
+    pub b: &'a [f64],
+    /// c.
+    pub c: &'a [f64],
+}
+
+impl<'a> Rows<'a> {
+    /// Every length the kernels index within, checked once per call.
+    #[inline(always)]
+    fn check(&self, frames: usize, input: usize, out: usize) {
+        let (d, n_pad) = (self.d, self.n_pad);
+        assert!(
+            self.w.len() >= d * (d + 1) / 2 * n_pad
+                && self.a.len() >= d * self.lag * n_pad
+                && self.b.len() >= d * n_pad
+                && self.c.len() >= n_pad
+        );
+        assert!(input >= self.lag + frames * d && out >= frames * n_pad);
+        assert!(n_pad.is_multiple_of(LANES));
+    }
+}
+
 impl EmissionTable {
-    /// A table for L states of dimension D (all states zero until set).
+    /// A table for L Gaussian states of dimension D (all states zero until set).
     pub fn new(n_dims: usize, n_states: usize) -> Self {
+        Self::with_lags(n_dims, 0, n_states)
+    }
+
+    /// A table for L states of dimension D that read `lags` previous frames (0: Gaussian
+    /// states, else autoregressive states of that order).
+    pub fn with_lags(n_dims: usize, lags: usize, n_states: usize) -> Self {
         let n_pad = padded(n_states);
+        let n_lag = n_dims * lags;
         Self {
             n_dims,
+            n_lag,
             n_states,
             n_pad,
             w: AlignedVec::zeros(n_dims * (n_dims + 1) / 2 * n_pad),
+            a: AlignedVec::zeros(n_dims * n_lag * n_pad),
             b: AlignedVec::zeros(n_dims * n_pad),
             // Padding states have zero density (ln = −∞), so whole padded rows can be processed.
             c: {
@@ -122,70 +176,93 @@ impl EmissionTable {
         self.n_pad
     }
 
-    /// Refreshes state k's factors from its cached Cholesky factor.
+    /// r, the previous frames a row reads.
+    pub fn lags(&self) -> usize {
+        self.n_lag / self.n_dims.max(1)
+    }
+
+    /// Refreshes Gaussian state k's factors from its cached Cholesky factor.
     pub fn set_state(&mut self, k: usize, g: &Gaussian) {
-        let d = self.n_dims;
-        let n_pad = self.n_pad;
-        // W = L⁻¹ by forward substitution, column by column.
-        let w = g
-            .chol
-            .solve_lower_triangular(&nalgebra::DMatrix::identity(d, d))
-            .expect("a Cholesky factor has a positive diagonal");
+        debug_assert_eq!(self.n_lag, 0, "a Gaussian state in an autoregressive table");
+        let w = whitening(&g.chol);
         let bvec = &w * &g.mean;
+        self.set_factors(k, &w, &bvec, g.ln_det);
+    }
+
+    /// Refreshes autoregressive state k's factors (its lag order must be the table's).
+    pub fn set_ar_state(&mut self, k: usize, s: &ArState) {
+        let (d, lag, n_pad) = (self.n_dims, self.n_lag, self.n_pad);
+        assert_eq!(s.a.shape(), (d, lag + 1), "A_k's shape is D x (rD + 1)");
+        let w = whitening(&s.chol);
+        let wa = &w * &s.a;
+        for i in 0..d {
+            for j in 0..lag {
+                self.a[(i * lag + j) * n_pad + k] = wa[(i, j)];
+            }
+        }
+        let bvec = wa.column(lag).into_owned();
+        self.set_factors(k, &w, &bvec, s.ln_det);
+    }
+
+    fn set_factors(
+        &mut self,
+        k: usize,
+        w: &nalgebra::DMatrix<f64>,
+        bvec: &nalgebra::DVector<f64>,
+        ln_det: f64,
+    ) {
+        let (d, n_pad) = (self.n_dims, self.n_pad);
         for i in 0..d {
             for j in 0..=i {
                 self.w[(i * (i + 1) / 2 + j) * n_pad + k] = w[(i, j)];
             }
             self.b[i * n_pad + k] = bvec[i];
         }
-        self.c[k] = -0.5 * (d as f64 * LN_2PI + g.ln_det);
+        self.c[k] = -0.5 * (d as f64 * LN_2PI + ln_det);
     }
 
-    /// ln N(y; θ_k) for every state into `out[..n_pad]` (padding entries are −∞).
+    /// The emission log-likelihood of one frame under every state into `out[..n_pad]`
+    /// (padding entries are −∞). `input` is the frame's whole input: the r previous frames
+    /// then the frame, (r + 1) D values (just the frame for Gaussian states).
     #[inline]
-    pub fn ln_lik_row(&self, y: &[f64], out: &mut [f64]) {
-        debug_assert_eq!(y.len(), self.n_dims);
-        debug_assert!(out.len() >= self.n_pad);
+    pub fn ln_lik_row(&self, input: &[f64], out: &mut [f64]) {
+        debug_assert_eq!(input.len(), self.n_lag + self.n_dims);
+        let rows = self.rows();
         match self.simd {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: Avx512 is only selected when the CPU reports avx512f and fma.
-            Simd::Avx512 => unsafe {
-                ln_lik_row_avx512_intrinsics(
-                    self.n_dims,
-                    self.n_pad,
-                    &self.w,
-                    &self.b,
-                    &self.c,
-                    y,
-                    out,
-                )
-            },
+            Simd::Avx512 => unsafe { ln_lik_row_avx512_intrinsics(rows, input, out) },
             #[cfg(target_arch = "x86_64")]
             // SAFETY: Avx2Fma is only selected when the CPU reports avx2 and fma.
-            Simd::Avx2Fma => unsafe {
-                ln_lik_row_avx2(self.n_dims, self.n_pad, &self.w, &self.b, &self.c, y, out)
-            },
-            _ => ln_lik_row_kernel::<false>(
-                self.n_dims,
-                self.n_pad,
-                &self.w,
-                &self.b,
-                &self.c,
-                y,
-                out,
-            ),
+            Simd::Avx2Fma => unsafe { ln_lik_row_avx2(rows, input, out) },
+            _ => ln_lik_row_kernel::<false>(rows, input, out),
         }
     }
 
-    /// (D, n_pad, W, b, c) for fused kernels.
-    pub(crate) fn raw(&self) -> (usize, usize, &[f64], &[f64], &[f64]) {
-        (self.n_dims, self.n_pad, &self.w, &self.b, &self.c)
+    /// The arrays, for fused kernels.
+    pub(crate) fn rows(&self) -> Rows<'_> {
+        Rows {
+            d: self.n_dims,
+            lag: self.n_lag,
+            n_pad: self.n_pad,
+            w: &self.w,
+            a: &self.a,
+            b: &self.b,
+            c: &self.c,
+        }
     }
 
     /// The kernel in use.
     pub fn simd(&self) -> Simd {
         self.simd
     }
+}
+
+/// W = L⁻¹ by forward substitution, column by column.
+fn whitening(chol: &nalgebra::DMatrix<f64>) -> nalgebra::DMatrix<f64> {
+    let d = chol.nrows();
+    chol.solve_lower_triangular(&nalgebra::DMatrix::identity(d, d))
+        .expect("a Cholesky factor has a positive diagonal")
 }
 
 #[inline(always)]
@@ -200,29 +277,39 @@ unsafe fn load4(p: *const f64, offset: usize) -> [f64; LANES] {
     unsafe { std::ptr::read_unaligned(p.add(offset) as *const [f64; LANES]) }
 }
 
+/// One frame's row: `input` holds the r D lag values then the frame's D values.
 #[inline(always)]
-pub(crate) fn ln_lik_row_kernel<const FMA: bool>(
-    d: usize,
-    n_pad: usize,
-    w: &[f64],
-    b: &[f64],
-    c: &[f64],
-    y: &[f64],
-    out: &mut [f64],
-) {
+pub(crate) fn ln_lik_row_kernel<const FMA: bool>(t: Rows<'_>, input: &[f64], out: &mut [f64]) {
     // Bounds are checked once here; the loops below index within them.
-    assert!(w.len() >= d * (d + 1) / 2 * n_pad && b.len() >= d * n_pad && c.len() >= n_pad);
-    assert!(y.len() >= d && out.len() >= n_pad && n_pad.is_multiple_of(LANES));
-    let (wp, bp, yp) = (w.as_ptr(), b.as_ptr(), y.as_ptr());
+    t.check(1, input.len(), out.len());
+    let Rows {
+        d,
+        lag,
+        n_pad,
+        w,
+        a,
+        b,
+        c,
+    } = t;
+    let (wp, ap, bp, xp) = (w.as_ptr(), a.as_ptr(), b.as_ptr(), input.as_ptr());
+    // SAFETY: lag + d <= input.len() was checked.
+    let yp = unsafe { xp.add(lag) };
     for kb in (0..n_pad).step_by(LANES) {
         let mut sq = [0.0f64; LANES];
         let mut tri = 0;
         for i in 0..d {
-            // r = b_k − W_k y, whose squared norm equals that of W_k y − b_k.
-            // SAFETY: i < d and kb + LANES <= n_pad, within the asserted lengths.
+            // r = b_k + B_k u − W_k y, whose squared norm equals that of W_k y − B_k u − b_k.
+            // SAFETY: i < d and kb + LANES <= n_pad, within the checked lengths.
             let mut acc = unsafe { load4(bp, i * n_pad + kb) };
+            for j in 0..lag {
+                // SAFETY: i·lag + j < d·lag and j < lag, within the checked lengths.
+                let (av, xj) = unsafe { (load4(ap, (i * lag + j) * n_pad + kb), *xp.add(j)) };
+                for l in 0..LANES {
+                    acc[l] = fmadd::<FMA>(av[l], xj, acc[l]);
+                }
+            }
             for j in 0..=i {
-                // SAFETY: tri + j < d(d+1)/2 and j < d, within the asserted lengths.
+                // SAFETY: tri + j < d(d+1)/2 and j < d, within the checked lengths.
                 let (wv, yj) = unsafe { (load4(wp, (tri + j) * n_pad + kb), -*yp.add(j)) };
                 for l in 0..LANES {
                     acc[l] = fmadd::<FMA>(wv[l], yj, acc[l]);
@@ -242,60 +329,57 @@ pub(crate) fn ln_lik_row_kernel<const FMA: bool>(
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn ln_lik_row_avx2(
-    d: usize,
-    n_pad: usize,
-    w: &[f64],
-    b: &[f64],
-    c: &[f64],
-    y: &[f64],
-    out: &mut [f64],
-) {
-    ln_lik_row_kernel::<true>(d, n_pad, w, b, c, y, out)
+unsafe fn ln_lik_row_avx2(t: Rows<'_>, input: &[f64], out: &mut [f64]) {
+    ln_lik_row_kernel::<true>(t, input, out)
 }
 
 /// The AVX-512 emission row with explicit intrinsics: pairs of 8-state blocks share each
-/// broadcast y_j; the triangular W walks by one row of `n_pad` per entry.
+/// broadcast input value; W and B walk by one row of `n_pad` per entry.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
 #[inline]
-pub(crate) unsafe fn ln_lik_row_avx512_intrinsics(
-    d: usize,
-    n_pad: usize,
-    w: &[f64],
-    b: &[f64],
-    c: &[f64],
-    y: &[f64],
-    out: &mut [f64],
-) {
+pub(crate) unsafe fn ln_lik_row_avx512_intrinsics(t: Rows<'_>, input: &[f64], out: &mut [f64]) {
     use std::arch::x86_64::*;
-    assert!(
-        LANES == 8
-            && w.len() >= d * (d + 1) / 2 * n_pad
-            && b.len() >= d * n_pad
-            && c.len() >= n_pad
-    );
-    assert!(y.len() >= d && out.len() >= n_pad && n_pad.is_multiple_of(8));
-    let (wp, bp, cp, yp, op) = (
+    t.check(1, input.len(), out.len());
+    let Rows {
+        d,
+        lag,
+        n_pad,
+        w,
+        a,
+        b,
+        c,
+    } = t;
+    let (wp, ap, bp, cp, xp, op) = (
         w.as_ptr(),
+        a.as_ptr(),
         b.as_ptr(),
         c.as_ptr(),
-        y.as_ptr(),
+        input.as_ptr(),
         out.as_mut_ptr(),
     );
     let n_blocks = n_pad / 8;
     let half = _mm512_set1_pd(-0.5);
-    // SAFETY (whole body): entry e of W is read at e·n_pad + kb (+8) < d(d+1)/2·n_pad, b at
-    // i·n_pad + kb (+8), c and out at kb (+8) < n_pad, y at j < d: all within the asserted lengths.
+    // SAFETY (whole body): entry e of W is read at e·n_pad + kb (+8) < d(d+1)/2·n_pad, of B at
+    // e·n_pad + kb (+8) < d·lag·n_pad, b at i·n_pad + kb (+8), c and out at kb (+8) < n_pad, the
+    // input at j < lag + d: all within the checked lengths.
     unsafe {
+        let yp = xp.add(lag);
         let mut blk = 0;
         while blk + 2 <= n_blocks {
             let kb = blk * 8;
             let (mut sq0, mut sq1) = (_mm512_setzero_pd(), _mm512_setzero_pd());
             let mut wq = wp.add(kb);
+            let mut aq = ap.add(kb);
             for i in 0..d {
                 let mut a0 = _mm512_loadu_pd(bp.add(i * n_pad + kb));
                 let mut a1 = _mm512_loadu_pd(bp.add(i * n_pad + kb + 8));
+                for j in 0..lag {
+                    let xj = _mm512_set1_pd(*xp.add(j));
+                    a0 = _mm512_fmadd_pd(_mm512_loadu_pd(aq), xj, a0);
+                    a1 = _mm512_fmadd_pd(_mm512_loadu_pd(aq.add(8)), xj, a1);
+                    aq = aq.add(n_pad);
+                }
                 for j in 0..=i {
                     let yj = _mm512_set1_pd(*yp.add(j));
                     a0 = _mm512_fnmadd_pd(_mm512_loadu_pd(wq), yj, a0);
@@ -319,8 +403,13 @@ pub(crate) unsafe fn ln_lik_row_avx512_intrinsics(
             let kb = blk * 8;
             let mut sq0 = _mm512_setzero_pd();
             let mut wq = wp.add(kb);
+            let mut aq = ap.add(kb);
             for i in 0..d {
                 let mut a0 = _mm512_loadu_pd(bp.add(i * n_pad + kb));
+                for j in 0..lag {
+                    a0 = _mm512_fmadd_pd(_mm512_loadu_pd(aq), _mm512_set1_pd(*xp.add(j)), a0);
+                    aq = aq.add(n_pad);
+                }
                 for j in 0..=i {
                     a0 = _mm512_fnmadd_pd(_mm512_loadu_pd(wq), _mm512_set1_pd(*yp.add(j)), a0);
                     wq = wq.add(n_pad);
@@ -335,39 +424,39 @@ pub(crate) unsafe fn ln_lik_row_avx512_intrinsics(
     }
 }
 
-/// Four frames' emission rows at once (AVX-512): each W entry is loaded once and used by four
-/// independent FMA chains. Frame f's row goes to `out[f * n_pad..(f + 1) * n_pad]`.
+/// Four consecutive frames' emission rows at once (AVX-512): each W and B entry is loaded once
+/// and used by four independent FMA chains. `inputs` is the four frames' inputs overlapped as
+/// stored: the r frames before the first, then the four frames ((r + 4) D values); frame f's
+/// row goes to `out[f * n_pad..(f + 1) * n_pad]`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
 #[inline]
-pub(crate) unsafe fn ln_lik_rows4_avx512(
-    d: usize,
-    n_pad: usize,
-    w: &[f64],
-    b: &[f64],
-    c: &[f64],
-    ys: &[f64],
-    out: &mut [f64],
-) {
+pub(crate) unsafe fn ln_lik_rows4_avx512(t: Rows<'_>, inputs: &[f64], out: &mut [f64]) {
     use std::arch::x86_64::*;
-    assert!(
-        LANES == 8
-            && w.len() >= d * (d + 1) / 2 * n_pad
-            && b.len() >= d * n_pad
-            && c.len() >= n_pad
-    );
-    assert!(ys.len() >= 4 * d && out.len() >= 4 * n_pad && n_pad.is_multiple_of(8));
-    let (wp, bp, cp, yp, op) = (
+    t.check(4, inputs.len(), out.len());
+    let Rows {
+        d,
+        lag,
+        n_pad,
+        w,
+        a,
+        b,
+        c,
+    } = t;
+    let (wp, ap, bp, cp, xp, op) = (
         w.as_ptr(),
+        a.as_ptr(),
         b.as_ptr(),
         c.as_ptr(),
-        ys.as_ptr(),
+        inputs.as_ptr(),
         out.as_mut_ptr(),
     );
     let half = _mm512_set1_pd(-0.5);
-    // SAFETY (whole body): W entry e is read at e·n_pad + kb < d(d+1)/2·n_pad, b at i·n_pad + kb,
-    // c at kb, frames f < 4 at f·d + j < 4d, out at f·n_pad + kb: all within the asserted lengths.
+    // SAFETY (whole body): W entry e is read at e·n_pad + kb < d(d+1)/2·n_pad, B entry e at
+    // e·n_pad + kb < d·lag·n_pad, b at i·n_pad + kb, c at kb, frame f's input at
+    // f·d + j < 3d + lag + d, out at f·n_pad + kb: all within the checked lengths.
     unsafe {
+        let yp = xp.add(lag);
         for kb in (0..n_pad).step_by(8) {
             let (mut s0, mut s1, mut s2, mut s3) = (
                 _mm512_setzero_pd(),
@@ -376,9 +465,18 @@ pub(crate) unsafe fn ln_lik_rows4_avx512(
                 _mm512_setzero_pd(),
             );
             let mut wq = wp.add(kb);
+            let mut aq = ap.add(kb);
             for i in 0..d {
                 let bi = _mm512_loadu_pd(bp.add(i * n_pad + kb));
                 let (mut a0, mut a1, mut a2, mut a3) = (bi, bi, bi, bi);
+                for j in 0..lag {
+                    let av = _mm512_loadu_pd(aq);
+                    a0 = _mm512_fmadd_pd(av, _mm512_set1_pd(*xp.add(j)), a0);
+                    a1 = _mm512_fmadd_pd(av, _mm512_set1_pd(*xp.add(d + j)), a1);
+                    a2 = _mm512_fmadd_pd(av, _mm512_set1_pd(*xp.add(2 * d + j)), a2);
+                    a3 = _mm512_fmadd_pd(av, _mm512_set1_pd(*xp.add(3 * d + j)), a3);
+                    aq = aq.add(n_pad);
+                }
                 for j in 0..=i {
                     let wv = _mm512_loadu_pd(wq);
                     a0 = _mm512_fnmadd_pd(wv, _mm512_set1_pd(*yp.add(j)), a0);
@@ -466,6 +564,48 @@ mod tests {
         assert_eq!(fast_exp(-709.0), 0.0);
         assert_eq!(fast_exp(f64::NEG_INFINITY), 0.0);
         assert_eq!(fast_exp(0.0), 1.0);
+    }
+
+    #[test]
+    fn autoregressive_rows_match_each_state_density_with_every_kernel() {
+        use crate::model::mniw::{ArState, regressor_into, regressor_len};
+        let mut rng = seeded(7);
+        for (d, r, l) in [(3, 1, 5), (4, 2, 17), (1, 3, 9)] {
+            let p = regressor_len(d, r);
+            let states: Vec<ArState> = (0..l)
+                .map(|k| {
+                    let a = DMatrix::from_fn(d, p, |_, _| rng.random_range(-1.0..1.0));
+                    let m = DMatrix::from_fn(d, d, |_, _| rng.random_range(-1.0..1.0));
+                    let cov = &m * m.transpose() + DMatrix::identity(d, d) * 0.1;
+                    ArState::new(a, cov, k).unwrap()
+                })
+                .collect();
+            let frames: Vec<f64> = (0..(r + 30) * d)
+                .map(|_| rng.random_range(-2.0..2.0))
+                .collect();
+            let mut x = vec![0.0; p];
+            for simd in Simd::all_available() {
+                let mut table = EmissionTable::with_lags(d, r, l).with_simd(simd);
+                assert_eq!(table.lags(), r);
+                for (k, s) in states.iter().enumerate() {
+                    table.set_ar_state(k, s);
+                }
+                let mut out = vec![0.0; table.n_pad()];
+                for t in r..r + 30 {
+                    table.ln_lik_row(&frames[(t - r) * d..(t + 1) * d], &mut out);
+                    regressor_into(&frames, d, r, t, &mut x);
+                    for (k, s) in states.iter().enumerate() {
+                        let want = s.ln_pdf(&frames[t * d..(t + 1) * d], &x);
+                        assert!(
+                            (out[k] - want).abs() < 1e-9 * (1.0 + want.abs()),
+                            "{simd:?} d {d} r {r} state {k}: {} vs {want}",
+                            out[k]
+                        );
+                    }
+                    assert!(out[l..].iter().all(|&v| v == f64::NEG_INFINITY));
+                }
+            }
+        }
     }
 
     #[test]

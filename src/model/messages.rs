@@ -93,8 +93,16 @@ impl MessageWorkspace {
     }
 }
 
+/// The frames of a sequence of `len` values that emit under states of lag order `lags`: all
+/// but the first `lags`, which are conditioned on.
+pub fn emitting_frames(len: usize, n_dims: usize, lags: usize) -> usize {
+    (len / n_dims).saturating_sub(lags)
+}
+
 /// Runs the backward pass over one sequence (`data` T × D row-major). `pi_t` is the transposed
 /// transition matrix, n_pad × n_pad with zero padding: `pi_t[j * n_pad + k] = π_k(j)`.
+/// With autoregressive states of lag order r the first r frames are conditioned on: the rows
+/// are those of the T − r frames after them ([`emitting_frames`]), row t for frame r + t.
 /// Returns ln C_1, the log scale of b_1 (see [`sample_forward`]).
 pub fn backward(
     table: &EmissionTable,
@@ -103,7 +111,7 @@ pub fn backward(
     n_dims: usize,
     ws: &mut MessageWorkspace,
 ) -> f64 {
-    let n_frames = data.len() / n_dims;
+    let n_frames = emitting_frames(data.len(), n_dims, table.lags());
     ws.reserve(n_frames, table.n_pad());
     match table.simd() {
         #[cfg(target_arch = "x86_64")]
@@ -170,10 +178,12 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
     n_dims: usize,
     ws: &mut MessageWorkspace,
 ) -> f64 {
-    let n_frames = data.len() / n_dims;
-    let n_states = table.n_states();
-    let (d, n_pad, w, bb, c) = table.raw();
+    let rows = table.rows();
+    let (d, lag, n_pad) = (rows.d, rows.lag, rows.n_pad);
     debug_assert_eq!(d, n_dims);
+    // Frame t's input is data[t·D..(t + 1)·D + lag]: the r frames it conditions on, then itself.
+    let n_frames = emitting_frames(data.len(), n_dims, table.lags());
+    let n_states = table.n_states();
     let MessageWorkspace { b, ll, m } = ws;
     let m = &mut m[..n_pad];
     let ll = &mut ll[..n_pad];
@@ -197,20 +207,16 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
             #[cfg(target_arch = "x86_64")]
             if AVX512 && t + 4 <= end {
                 // Four frames' log-likelihood rows straight into their b rows.
-                let rows = &mut b[t * n_pad..(t + 4) * n_pad];
+                let out = &mut b[t * n_pad..(t + 4) * n_pad];
                 // SAFETY: AVX512 is true only inside backward_avx512, which requires avx512f.
                 unsafe {
                     super::emission::ln_lik_rows4_avx512(
-                        d,
-                        n_pad,
-                        w,
-                        bb,
-                        c,
-                        &data[t * n_dims..(t + 4) * n_dims],
                         rows,
+                        &data[t * n_dims..(t + 4) * n_dims + lag],
+                        out,
                     )
                 };
-                for row in rows.chunks_exact_mut(n_pad) {
+                for row in out.chunks_exact_mut(n_pad) {
                     let ln_max = lane_max(row);
                     ln_scale += ln_max;
                     for r in row.iter_mut() {
@@ -220,16 +226,16 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
                 t += 4;
                 continue;
             }
-            let y = &data[t * n_dims..(t + 1) * n_dims];
+            let y = &data[t * n_dims..(t + 1) * n_dims + lag];
             #[cfg(target_arch = "x86_64")]
             if AVX512 {
                 // SAFETY: AVX512 is true only inside backward_avx512, which requires avx512f.
-                unsafe { super::emission::ln_lik_row_avx512_intrinsics(d, n_pad, w, bb, c, y, ll) };
+                unsafe { super::emission::ln_lik_row_avx512_intrinsics(rows, y, ll) };
             } else {
-                ln_lik_row_kernel::<FMA>(d, n_pad, w, bb, c, y, ll);
+                ln_lik_row_kernel::<FMA>(rows, y, ll);
             }
             #[cfg(not(target_arch = "x86_64"))]
-            ln_lik_row_kernel::<FMA>(d, n_pad, w, bb, c, y, ll);
+            ln_lik_row_kernel::<FMA>(rows, y, ll);
             let ln_max = lane_max(ll);
             ln_scale += ln_max;
             let row = &mut b[t * n_pad..(t + 1) * n_pad];
@@ -248,8 +254,8 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
             let mut row_max = lane_max(row);
             if row_max <= 1e-290 || row_max.is_nan() {
                 // Rare: the product underflowed; rebuild this row in log space.
-                let y = &data[t * n_dims..(t + 1) * n_dims];
-                ln_lik_row_kernel::<FMA>(d, n_pad, w, bb, c, y, ll);
+                let y = &data[t * n_dims..(t + 1) * n_dims + lag];
+                ln_lik_row_kernel::<FMA>(rows, y, ll);
                 let ln_max = lane_max(ll);
                 ln_scale += log_space_row(&ll[..n_states], ln_max, &m[..n_states], inv, row);
                 row_max = 1.0;
@@ -615,11 +621,19 @@ mod tests {
         (a, at)
     }
 
-    #[test]
-    fn forward_samples_match_exact_enumeration_and_the_likelihood() {
-        let (states, pi, pi0, data) = tiny();
-        let (l, t) = (3usize, data.len());
-        // Exact joint over all 3^6 paths.
+    /// Checks the forward draws and ln p(y) after [`backward`] against exact enumeration of
+    /// every path of `t` emitting frames: `ln_e(k, s)` is frame s's emission under state k,
+    /// `table(simd)` the same states in a table, `data` the frames (with the table's lags first).
+    fn check_against_enumeration(
+        pi: &[f64],
+        pi0: &[f64],
+        data: &[f64],
+        d: usize,
+        t: usize,
+        ln_e: impl Fn(usize, usize) -> f64,
+        table: impl Fn(Simd) -> EmissionTable,
+    ) {
+        let l = pi0.len();
         let mut probs = vec![0.0; l.pow(t as u32)];
         for (idx, p) in probs.iter_mut().enumerate() {
             let mut z = vec![0usize; t];
@@ -628,28 +642,25 @@ mod tests {
                 *zt = r % l;
                 r /= l;
             }
-            let mut lp = pi0[z[0]].ln() + states[z[0]].ln_pdf(&[data[0]]);
+            let mut lp = pi0[z[0]].ln() + ln_e(z[0], 0);
             for s in 1..t {
-                lp += pi[z[s - 1] * l + z[s]].ln() + states[z[s]].ln_pdf(&[data[s]]);
+                lp += pi[z[s - 1] * l + z[s]].ln() + ln_e(z[s], s);
             }
             *p = lp.exp();
         }
         let evidence: f64 = probs.iter().sum();
         for simd in Simd::all_available() {
-            let mut table = EmissionTable::new(1, l).with_simd(simd);
-            for (k, g) in states.iter().enumerate() {
-                table.set_state(k, g);
-            }
-            let (a, at) = pad(&pi, l);
-            let mut p0 = pi0.clone();
+            let table = table(simd);
+            let (a, at) = pad(pi, l);
+            let mut p0 = pi0.to_vec();
             p0.resize(padded(l), 0.0);
             let mut ws = MessageWorkspace::default();
             let mut rng = seeded(1);
             let n = 200_000;
             let mut counts = vec![0u32; probs.len()];
-            let mut marg = vec![[0u32; 3]; t];
+            let mut marg = vec![vec![0u32; l]; t];
             let mut z = vec![0u32; t];
-            let ln_scale = backward(&table, &at, &data, 1, &mut ws);
+            let ln_scale = backward(&table, &at, data, d, &mut ws);
             let mut ln_lik = 0.0;
             for _ in 0..n {
                 ln_lik = sample_forward(&a, &p0, ln_scale, l, padded(l), &ws, &mut z, &mut rng);
@@ -692,6 +703,66 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn forward_samples_match_exact_enumeration_and_the_likelihood() {
+        let (states, pi, pi0, data) = tiny();
+        check_against_enumeration(
+            &pi,
+            &pi0,
+            &data,
+            1,
+            data.len(),
+            |k, s| states[k].ln_pdf(&[data[s]]),
+            |simd| {
+                let mut table = EmissionTable::new(1, 3).with_simd(simd);
+                for (k, g) in states.iter().enumerate() {
+                    table.set_state(k, g);
+                }
+                table
+            },
+        );
+    }
+
+    #[test]
+    fn forward_samples_match_exact_enumeration_with_autoregressive_states() {
+        // Three VAR(2) states of two channels; 8 frames, the first 2 conditioned on, so 6
+        // emitting frames (3^6 paths; the AVX-512 kernel takes four of them in one block).
+        use crate::model::mniw::{ArState, regressor_into, regressor_len};
+        let (d, r) = (2usize, 2usize);
+        let p = regressor_len(d, r);
+        let coef = [
+            [0.9, 0.0, 0.5, -0.3, 0.0, 0.2, 0.1, 0.6, 0.0, -0.5],
+            [-0.2, 0.4, 1.0, 0.0, 0.3, 0.1, -0.6, 0.2, 0.9, 0.4],
+            [0.0, 0.0, 0.1, 0.1, 1.5, 0.5, 0.0, -0.7, 0.2, -1.0],
+        ];
+        let covs = [[0.3, 0.1, 0.4], [0.8, -0.2, 0.5], [0.2, 0.05, 0.9]];
+        let states: Vec<ArState> = (0..3)
+            .map(|k| {
+                let a = DMatrix::from_row_slice(d, p, &coef[k]);
+                let c = covs[k];
+                let cov = DMatrix::from_row_slice(2, 2, &[c[0], c[1], c[1], c[2]]);
+                ArState::new(a, cov, k).unwrap()
+            })
+            .collect();
+        let data = [
+            0.2, -0.1, 0.5, 0.3, 0.9, 0.2, 0.4, -0.6, -0.3, 0.1, 1.1, 0.7, 0.0, -0.2, 0.6, 0.4,
+        ];
+        let pi = vec![0.7, 0.2, 0.1, 0.15, 0.8, 0.05, 0.3, 0.3, 0.4];
+        let pi0 = vec![0.5, 0.3, 0.2];
+        let ln_e = |k: usize, s: usize| {
+            let mut x = vec![0.0; p];
+            regressor_into(&data, d, r, s + r, &mut x);
+            states[k].ln_pdf(&data[(s + r) * d..(s + r + 1) * d], &x)
+        };
+        check_against_enumeration(&pi, &pi0, &data, d, 6, ln_e, |simd| {
+            let mut table = EmissionTable::with_lags(d, r, 3).with_simd(simd);
+            for (k, s) in states.iter().enumerate() {
+                table.set_ar_state(k, s);
+            }
+            table
+        });
     }
 
     #[test]

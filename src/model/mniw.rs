@@ -2,8 +2,9 @@
 //! pieces of a state that is a linear dynamical regime (docs/model.md, "Autoregressive states").
 //!
 //! A state k of lag order r explains frame y_t (D values) from its regressor
-//! x_t = [y_{t−1}; …; y_{t−r}; 1] (p = D r + 1 values) as y_t = A_k x_t + e_t, e_t ~ N(0, Σ_k),
-//! with A_k a D × p matrix. The prior is
+//! x_t = [y_{t−r}; …; y_{t−1}; 1] (p = D r + 1 values, the previous frames oldest first, so
+//! they are the r frames stored just before y_t) as y_t = A_k x_t + e_t, e_t ~ N(0, Σ_k), with
+//! A_k a D × p matrix. The prior is
 //! - Σ_k ~ IW(ν₀, S₀) (mean S₀ / (ν₀ − D − 1));
 //! - A_k | Σ_k ~ MN(M₀, Σ_k, K₀⁻¹): vec(A_k) ~ N(vec(M₀), K₀⁻¹ ⊗ Σ_k), K₀ the p × p column
 //!   precision.
@@ -25,7 +26,7 @@ use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 
 use super::ModelError;
-use super::niw::{LN_2PI, cholesky_and_ln_det, sample_inverse_wishart};
+use super::niw::{LN_2PI, SuffStats, cholesky_and_ln_det, ln_mvgamma, sample_inverse_wishart};
 
 /// The number of values of the regressor of lag order `lags` over `n_dims` channels: the `lags`
 /// previous frames and a constant.
@@ -34,13 +35,11 @@ pub fn regressor_len(n_dims: usize, lags: usize) -> usize {
 }
 
 /// Writes the regressor of frame `t` of `frames` (row-major, `n_dims` per frame) into `x`:
-/// frames t−1, …, t−`lags` and a final 1. Needs `t >= lags`.
+/// frames t−`lags`, …, t−1 (the stored frames just before t, in order) and a final 1. Needs
+/// `t >= lags`.
 pub fn regressor_into(frames: &[f64], n_dims: usize, lags: usize, t: usize, x: &mut [f64]) {
     debug_assert!(t >= lags && x.len() == regressor_len(n_dims, lags));
-    for lag in 1..=lags {
-        let row = &frames[(t - lag) * n_dims..(t - lag + 1) * n_dims];
-        x[(lag - 1) * n_dims..lag * n_dims].copy_from_slice(row);
-    }
+    x[..n_dims * lags].copy_from_slice(&frames[(t - lags) * n_dims..t * n_dims]);
     x[n_dims * lags] = 1.0;
 }
 
@@ -55,6 +54,10 @@ pub struct MniwPrior {
     pub nu0: f64,
     /// S₀, D × D, positive definite: the inverse-Wishart scale.
     pub s0: DMatrix<f64>,
+    /// ln|K₀|.
+    ln_det_k0: f64,
+    /// ln|S₀|.
+    ln_det_s0: f64,
 }
 
 impl MniwPrior {
@@ -73,10 +76,114 @@ impl MniwPrior {
         if !(nu0.is_finite() && nu0 > d as f64 - 1.0) {
             return bad("nu0 must exceed D - 1");
         }
-        if Cholesky::new(k0.clone()).is_none() || Cholesky::new(s0.clone()).is_none() {
+        let (Ok((_, ln_det_k0)), Ok((_, ln_det_s0))) =
+            (cholesky_and_ln_det(&k0, 0), cholesky_and_ln_det(&s0, 0))
+        else {
             return bad("K0 and S0 must be positive definite");
+        };
+        Ok(Self {
+            m0,
+            k0,
+            nu0,
+            s0,
+            ln_det_k0,
+            ln_det_s0,
+        })
+    }
+
+    /// The `auto` prior of lag order `lags` for data whose reduced channels have variances
+    /// `var` and whose first differences have variances `diff_var` (docs/model.md,
+    /// "Autoregressive states"):
+    /// - M₀ = [0, …, 0, I, 0]: a priori a state continues its newest frame (y_t ≈ y_{t−1}), the
+    ///   motion of smoothly sampled data;
+    /// - K₀ = c · diag(var (each lag), 1) with c = `prior_frames`: the evidence of c frames of
+    ///   the data's spread about M₀ (S_xx of n frames is about n · diag(var, 1));
+    /// - ν₀ = D + `nu_offset`;
+    /// - S₀ = (ν₀ − D − 1) · `noise_scale` · diag(diff_var), so E(Σ) = `noise_scale` ·
+    ///   diag(diff_var): the innovation of a random walk on the data.
+    pub fn auto(
+        var: &[f64],
+        diff_var: &[f64],
+        lags: usize,
+        prior_frames: f64,
+        nu_offset: f64,
+        noise_scale: f64,
+    ) -> Result<Self, ModelError> {
+        let d = var.len();
+        if d == 0 || diff_var.len() != d || lags == 0 {
+            return Err(ModelError::Prior {
+                what: "an autoregressive prior needs channels and at least one lag",
+            });
         }
-        Ok(Self { m0, k0, nu0, s0 })
+        let p = regressor_len(d, lags);
+        let floor = |v: &[f64]| {
+            let max = v.iter().copied().fold(0.0f64, f64::max);
+            if max > 0.0 && max.is_finite() {
+                Ok(v.iter().map(|x| x.max(max * 1e-12)).collect::<Vec<_>>())
+            } else {
+                Err(ModelError::Prior {
+                    what: "the data has no variance",
+                })
+            }
+        };
+        let (var, diff_var) = (floor(var)?, floor(diff_var)?);
+        let mut m0 = DMatrix::zeros(d, p);
+        for i in 0..d {
+            m0[(i, (lags - 1) * d + i)] = 1.0;
+        }
+        let k0 = DMatrix::from_diagonal(&DVector::from_iterator(
+            p,
+            (0..p).map(|j| prior_frames * if j < d * lags { var[j % d] } else { 1.0 }),
+        ));
+        let nu0 = d as f64 + nu_offset;
+        let s0 = DMatrix::from_diagonal(&DVector::from_iterator(
+            d,
+            diff_var
+                .iter()
+                .map(|v| (nu0 - d as f64 - 1.0).max(1.0) * noise_scale * v),
+        ));
+        Self::new(m0, k0, nu0, s0)
+    }
+
+    /// ln p(A, Σ) under the prior: ln MN(A; M₀, Σ, K₀⁻¹) + ln IW(Σ; ν₀, S₀).
+    pub fn ln_density(&self, s: &ArState) -> f64 {
+        let (d, p) = self.m0.shape();
+        let (df, pf) = (d as f64, p as f64);
+        let dev = &s.a - &self.m0;
+        // tr(Σ⁻¹ (A − M₀) K₀ (A − M₀)ᵀ) + tr(Σ⁻¹ S₀) = tr(Σ⁻¹ [(A − M₀) K₀ (A − M₀)ᵀ + S₀]).
+        let q = &dev * &self.k0 * dev.transpose() + &self.s0;
+        -0.5 * df * pf * LN_2PI + 0.5 * df * self.ln_det_k0 - 0.5 * pf * s.ln_det
+            + 0.5 * self.nu0 * self.ln_det_s0
+            - 0.5 * self.nu0 * df * std::f64::consts::LN_2
+            - ln_mvgamma(d, self.nu0 / 2.0)
+            - 0.5 * (self.nu0 + df + 1.0) * s.ln_det
+            - 0.5 * s.trace_inv_times(&q)
+    }
+
+    /// ln p(Y | X) of frames with statistics `stats`, (A, Σ) integrated out (0 for no frames;
+    /// counts may be fractional): −(nD/2) ln π + (D/2)(ln|K₀| − ln|K_n|) + (ν₀/2) ln|S₀|
+    /// − (ν_n/2) ln|S_n| + ln Γ_D(ν_n/2) − ln Γ_D(ν₀/2).
+    pub fn ln_marginal(&self, stats: &ArStats, state: usize) -> Result<f64, ModelError> {
+        if stats.n <= 1e-9 {
+            return Ok(0.0);
+        }
+        let post = ArPosterior::new(self, stats, state)?;
+        let d = self.n_dims();
+        let df = d as f64;
+        let ln_det_kn = 2.0
+            * post
+                .precision_chol
+                .diagonal()
+                .iter()
+                .map(|x| x.ln())
+                .sum::<f64>();
+        let (_, ln_det_sn) = cholesky_and_ln_det(&post.scale, state)?;
+        Ok(-0.5 * stats.n * df * std::f64::consts::PI.ln()
+            + 0.5 * df * (self.ln_det_k0 - ln_det_kn)
+            + 0.5 * self.nu0 * self.ln_det_s0
+            - 0.5 * post.nu * ln_det_sn
+            + ln_mvgamma(d, post.nu / 2.0)
+            - ln_mvgamma(d, self.nu0 / 2.0))
     }
 
     /// D.
@@ -139,6 +246,45 @@ impl ArStats {
                 self.syy[(i, j)] += y[i] * wy;
             }
         }
+    }
+}
+
+impl ArStats {
+    /// The statistics of a state of lag order `lags` from the statistics of its frames' inputs
+    /// u = [y_{t−r}; …; y_{t−1}; y_t] ((r + 1) D values, see [`super::emission`]): with
+    /// x = [y_{t−r}; …; y_{t−1}; 1], S_xx, S_yx and S_yy are blocks of Σ u uᵀ bordered by Σ u
+    /// and n. Only the lower triangle of Σ u uᵀ is read.
+    pub fn from_inputs(s: &SuffStats, n_dims: usize, lags: usize) -> Self {
+        let (d, q) = (n_dims, n_dims * lags);
+        debug_assert_eq!(s.sum.len(), q + d);
+        let p = q + 1;
+        let outer = |i: usize, j: usize| s.outer[(i.max(j), i.min(j))];
+        let mut out = Self::new(d, p);
+        out.n = s.n;
+        for i in 0..q {
+            for j in 0..q {
+                out.sxx[(i, j)] = outer(i, j);
+            }
+            out.sxx[(i, q)] = s.sum[i];
+            out.sxx[(q, i)] = s.sum[i];
+        }
+        out.sxx[(q, q)] = s.n;
+        for i in 0..d {
+            for j in 0..q {
+                out.syx[(i, j)] = outer(q + i, j);
+            }
+            out.syx[(i, q)] = s.sum[q + i];
+            for j in 0..d {
+                out.syy[(i, j)] = outer(q + i, q + j);
+            }
+        }
+        out
+    }
+
+    /// Σ_t (y_t − A x_t)(y_t − A x_t)ᵀ = S_yy − A S_yxᵀ − S_yx Aᵀ + A S_xx Aᵀ.
+    pub fn residual_scatter(&self, a: &DMatrix<f64>) -> DMatrix<f64> {
+        let cross = a * self.syx.transpose();
+        &self.syy - &cross - cross.transpose() + a * &self.sxx * a.transpose()
     }
 }
 
@@ -253,6 +399,23 @@ impl ArState {
         })
     }
 
+    /// tr(Σ⁻¹ Q) by triangular solves with the cached factor.
+    pub fn trace_inv_times(&self, q: &DMatrix<f64>) -> f64 {
+        let w = self
+            .chol
+            .solve_lower_triangular(&DMatrix::identity(q.nrows(), q.nrows()))
+            .expect("a Cholesky factor has a positive diagonal");
+        (w.transpose() * &w).component_mul(q).sum()
+    }
+
+    /// ln p(frames | A, Σ) of frames with statistics `stats`:
+    /// −½ n (D ln 2π + ln|Σ|) − ½ tr(Σ⁻¹ Σ_t (y_t − A x_t)(y_t − A x_t)ᵀ).
+    pub fn ln_lik(&self, stats: &ArStats) -> f64 {
+        let d = self.cov.nrows() as f64;
+        -0.5 * stats.n * (d * LN_2PI + self.ln_det)
+            - 0.5 * self.trace_inv_times(&stats.residual_scatter(&self.a))
+    }
+
     /// ln N(y; A x, Σ) by a triangular solve of the residual (tests and single evaluations).
     pub fn ln_pdf(&self, y: &[f64], x: &[f64]) -> f64 {
         let d = y.len();
@@ -312,17 +475,17 @@ mod tests {
     }
 
     #[test]
-    fn the_regressor_holds_the_previous_frames_newest_first_and_a_one() {
+    fn the_regressor_holds_the_previous_frames_oldest_first_and_a_one() {
         let frames: Vec<f64> = (0..12).map(f64::from).collect(); // 6 frames of 2
         let mut x = vec![0.0; regressor_len(2, 2)];
         regressor_into(&frames, 2, 2, 3, &mut x);
-        assert_eq!(x, vec![4.0, 5.0, 2.0, 3.0, 1.0]);
+        assert_eq!(x, vec![2.0, 3.0, 4.0, 5.0, 1.0]);
     }
 
     #[test]
     fn the_posterior_of_a_simulated_regime_recovers_its_a_and_sigma() {
         // 20 000 frames of a known VAR(1): the posterior mean of A is within a few standard
-        // errors of the truth, and so is E[Σ]; regressors shifted by one frame miss by far.
+        // errors of the truth, and so is E(Σ); regressors shifted by one frame miss by far.
         let (a, cov) = truth();
         let frames = var1(20_000, &a, &cov, 3);
         let post = ArPosterior::new(&weak_prior(2, 3), &stats_of(&frames, 2, 1), 0).unwrap();
@@ -372,7 +535,7 @@ mod tests {
 
     #[test]
     fn draws_have_the_conditional_moments_of_the_closed_form() {
-        // E[Σ] = S_n/(ν_n − D − 1); given Σ, E[A] = M_n and Cov(vec A) = K_n⁻¹ ⊗ Σ.
+        // E(Σ) = S_n/(ν_n − D − 1); given Σ, E[A] = M_n and Cov(vec A) = K_n⁻¹ ⊗ Σ.
         let (a, cov) = truth();
         let frames = var1(40, &a, &cov, 5);
         let post = ArPosterior::new(&weak_prior(2, 3), &stats_of(&frames, 2, 1), 0).unwrap();
@@ -384,7 +547,7 @@ mod tests {
         }
         let mean_cov = post.mean_cov();
         let rel = ((sum_cov / n as f64) - &mean_cov).abs().max() / mean_cov.abs().max();
-        assert!(rel < 0.03, "E[Σ] off by {rel}");
+        assert!(rel < 0.03, "E(Σ) off by {rel}");
         let l = Cholesky::new(cov.clone()).unwrap().l();
         let mut sum = DVector::<f64>::zeros(6);
         let mut outer = DMatrix::<f64>::zeros(6, 6);
@@ -411,6 +574,95 @@ mod tests {
         }
         let rel = (&emp - &exact).abs().max() / exact.abs().max();
         assert!(rel < 0.05, "Cov(vec A) off by {rel}\n{emp}\n{exact}");
+    }
+
+    #[test]
+    fn input_statistics_hold_the_regressor_statistics_as_blocks() {
+        let (a, cov) = truth();
+        let frames = var1(300, &a, &cov, 4);
+        let d = 2;
+        for lags in 1..=3 {
+            let mut inputs = SuffStats::new(d * (lags + 1));
+            for t in lags..frames.len() / d {
+                inputs.add(&frames[(t - lags) * d..(t + 1) * d]);
+            }
+            let got = ArStats::from_inputs(&inputs, d, lags);
+            let want = stats_of(&frames, d, lags);
+            assert!((got.n - want.n).abs() < 1e-12);
+            for (g, w) in [
+                (&got.sxx, &want.sxx),
+                (&got.syx, &want.syx),
+                (&got.syy, &want.syy),
+            ] {
+                assert!((g - w).abs().max() < 1e-9, "lags {lags}: {g} vs {w}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_marginal_likelihood_is_likelihood_times_prior_over_posterior() {
+        // Bayes' rule at any (A, Σ): ln p(Y | X) = ln p(Y | X, A, Σ) + ln p(A, Σ) − ln p(A, Σ | Y).
+        let (a, cov) = truth();
+        let frames = var1(60, &a, &cov, 8);
+        let stats = stats_of(&frames, 2, 1);
+        let prior = MniwPrior::new(
+            DMatrix::from_row_slice(2, 3, &[0.5, 0.0, 0.0, 0.0, 0.5, 0.0]),
+            DMatrix::from_diagonal(&DVector::from_vec(vec![2.0, 3.0, 0.5])),
+            5.0,
+            DMatrix::from_row_slice(2, 2, &[0.2, 0.05, 0.05, 0.3]),
+        )
+        .unwrap();
+        let post = ArPosterior::new(&prior, &stats, 0).unwrap();
+        let post_as_prior = MniwPrior::new(
+            post.mean.clone(),
+            post.precision.clone(),
+            post.nu,
+            post.scale.clone(),
+        )
+        .unwrap();
+        let marginal = prior.ln_marginal(&stats, 0).unwrap();
+        let mut rng = seeded(2);
+        for _ in 0..5 {
+            let at = post.sample(0, &mut rng).unwrap();
+            let bayes = at.ln_lik(&stats) + prior.ln_density(&at) - post_as_prior.ln_density(&at);
+            assert!(
+                (bayes - marginal).abs() < 1e-8 * marginal.abs(),
+                "{bayes} vs {marginal}"
+            );
+        }
+        // ln_lik sums the frames' densities.
+        let mut x = vec![0.0; 3];
+        let direct: f64 = (1..frames.len() / 2)
+            .map(|t| {
+                regressor_into(&frames, 2, 1, t, &mut x);
+                ArState::new(a.clone(), cov.clone(), 0)
+                    .unwrap()
+                    .ln_pdf(&frames[t * 2..t * 2 + 2], &x)
+            })
+            .sum();
+        let summed = ArState::new(a.clone(), cov.clone(), 0)
+            .unwrap()
+            .ln_lik(&stats);
+        assert!((direct - summed).abs() < 1e-9 * direct.abs());
+    }
+
+    #[test]
+    fn the_auto_prior_centres_on_a_random_walk_with_the_innovation_scale() {
+        let prior = MniwPrior::auto(&[4.0, 1.0], &[0.1, 0.2], 2, 1.0, 3.0, 0.75).unwrap();
+        // Regressor [y_{t−2}; y_{t−1}; 1]: M₀ continues y_{t−1}.
+        let m0 = DMatrix::from_row_slice(2, 5, &[0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]);
+        assert_eq!(prior.m0, m0);
+        assert_eq!(
+            prior.k0.diagonal().as_slice(),
+            &[4.0, 1.0, 4.0, 1.0, 1.0][..]
+        );
+        assert_eq!(prior.nu0, 5.0);
+        let mean_cov = &prior.s0 / (prior.nu0 - 3.0);
+        assert!(
+            (mean_cov[(0, 0)] - 0.075).abs() < 1e-12 && (mean_cov[(1, 1)] - 0.15).abs() < 1e-12
+        );
+        assert!(MniwPrior::auto(&[1.0], &[1.0], 0, 1.0, 3.0, 0.75).is_err());
+        assert!(MniwPrior::auto(&[0.0], &[0.0], 1, 1.0, 3.0, 0.75).is_err());
     }
 
     #[test]

@@ -280,6 +280,15 @@ impl StatsAccumulator {
     }
 }
 
+/// ln Γ_D(a), the multivariate Gamma function.
+pub fn ln_mvgamma(d: usize, a: f64) -> f64 {
+    let df = d as f64;
+    df * (df - 1.0) / 4.0 * std::f64::consts::PI.ln()
+        + (0..d)
+            .map(|j| statrs::function::gamma::ln_gamma(a - j as f64 / 2.0))
+            .sum::<f64>()
+}
+
 /// The lower Cholesky factor L of a covariance and ln|Σ| = 2 Σ ln L_ii; `state` names the state
 /// in the error.
 pub fn cholesky_and_ln_det(

@@ -25,7 +25,6 @@ use std::time::Instant;
 use nalgebra::{DMatrix, DVector};
 use rand::Rng;
 use serde::Serialize;
-use statrs::function::gamma::ln_gamma;
 
 use super::ModelError;
 use super::aligned::AlignedVec;
@@ -35,8 +34,12 @@ use super::hyper::{
     resample_gamma, transition_params,
 };
 use super::memory::Memory;
-use super::messages::{FlushSubnormals, MessageWorkspace, backward, sample_forward};
+use super::messages::{
+    FlushSubnormals, MessageWorkspace, backward, emitting_frames, sample_forward,
+};
+mod ar;
 mod birth;
+use ar::ArEmissions;
 pub use birth::Birth;
 
 use super::niw::{
@@ -109,6 +112,12 @@ pub struct StickyHdpHmm {
     pi0: Vec<f64>,
     ln_pi0: Vec<f64>,
     states: Vec<Gaussian>,
+    /// Autoregressive states and their prior, when the emissions are autoregressive (`states`
+    /// then only start the chain).
+    ar: Option<ArEmissions>,
+    /// Values of one frame's input to the emission: (r + 1) D for lag order r (D for Gaussian
+    /// states). The statistics of a state are those of its frames' inputs.
+    n_input: usize,
     table: EmissionTable,
     /// The rolling posterior's memory of evicted frames (streams only).
     memory: Option<Memory>,
@@ -157,6 +166,8 @@ impl StickyHdpHmm {
             pi0: vec![0.0; n_pad],
             ln_pi0: vec![0.0; n_states],
             states: vec![g0; n_states],
+            ar: None,
+            n_input: n_dims,
             table: EmissionTable::new(n_dims, n_states),
             memory: None,
             adapt: true,
@@ -217,6 +228,18 @@ impl StickyHdpHmm {
     /// D.
     pub fn n_dims(&self) -> usize {
         self.n_dims
+    }
+
+    /// r, the lag order of the states (0 for Gaussian states): the first r frames of every
+    /// sequence are conditioned on, and take the label of the frame after them.
+    pub fn lags(&self) -> usize {
+        self.ar.as_ref().map_or(0, |a| a.lags)
+    }
+
+    /// Values of one frame's input to the emission, (r + 1) D: the dimension of the states'
+    /// statistics and of memory.
+    pub fn n_input(&self) -> usize {
+        self.n_input
     }
 
     /// L, the truncation.
@@ -281,9 +304,12 @@ impl StickyHdpHmm {
         self.kappa = kappa;
     }
 
-    /// Sets θ_k and refreshes its cached factors.
+    /// Sets a Gaussian θ_k and refreshes its cached factors (a model with autoregressive
+    /// states keeps it as the start of its chain only).
     pub fn set_state(&mut self, k: usize, g: Gaussian) {
-        self.table.set_state(k, &g);
+        if self.ar.is_none() {
+            self.table.set_state(k, &g);
+        }
         self.states[k] = g;
     }
 
@@ -296,7 +322,7 @@ impl StickyHdpHmm {
     /// on it.
     pub fn set_memory(&mut self, memory: Option<Memory>) {
         if memory.is_some() && self.post.is_empty() {
-            self.post = vec![SuffStats::new(self.n_dims); self.n_states];
+            self.post = vec![SuffStats::new(self.n_input); self.n_states];
         }
         self.memory = memory;
     }
@@ -304,7 +330,7 @@ impl StickyHdpHmm {
     /// Starts an empty memory if the model has none.
     pub fn enable_memory(&mut self) {
         if self.memory.is_none() {
-            self.set_memory(Some(Memory::new(self.n_states, self.n_dims)));
+            self.set_memory(Some(Memory::new(self.n_states, self.n_input)));
         }
     }
 
@@ -320,10 +346,12 @@ impl StickyHdpHmm {
     }
 
     /// Moves an evicted frame with its (now fixed) label into memory, seated under the current
-    /// α, β, κ. No-op without memory.
-    pub fn absorb<R: Rng + ?Sized>(&mut self, y: &[f64], z: u32, rng: &mut R) {
+    /// α, β, κ. `input` is the frame's input ([`n_input`](Self::n_input) values: for lag order
+    /// r the r frames before it, then the frame). No-op without memory.
+    pub fn absorb<R: Rng + ?Sized>(&mut self, input: &[f64], z: u32, rng: &mut R) {
+        debug_assert_eq!(input.len(), self.n_input);
         if let Some(m) = &mut self.memory {
-            m.absorb(y, z, (self.alpha, &self.beta, self.kappa), rng);
+            m.absorb(input, z, (self.alpha, &self.beta, self.kappa), rng);
         }
     }
 
@@ -398,6 +426,13 @@ impl StickyHdpHmm {
 
     /// Every θ_k drawn from its prior; β uniform, π at its prior mean.
     pub fn init_from_prior<R: Rng + ?Sized>(&mut self, rng: &mut R) -> Result<(), ModelError> {
+        if self.ar.is_some() {
+            for k in 0..self.n_states {
+                let empty = SuffStats::new(self.n_input);
+                self.draw_ar_state(k, &empty, rng)?;
+            }
+            return Ok(());
+        }
         for k in 0..self.n_states {
             let (mean, cov) = self.priors.sample_prior(rng);
             let mut g = self.factorable(cov, k)?;
@@ -446,6 +481,11 @@ impl StickyHdpHmm {
         let mut chosen = cand[rng.random_range(0..cand.len())];
         for k in 0..self.n_states {
             let g = Gaussian::new(DVector::from_row_slice(chosen), cov0.clone(), k)?;
+            if self.ar.is_some() {
+                // The autoregressive state that predicts the centre whatever came before: the
+                // first sweep labels frames as the Gaussian start would, then A is fitted.
+                self.set_ar_constant(k, &g)?;
+            }
             self.set_state(k, g);
             let mut sum = 0.0;
             for (dst, y) in dist.iter_mut().zip(&cand) {
@@ -482,14 +522,19 @@ impl StickyHdpHmm {
     ) -> Result<SweepTrace, ModelError> {
         let start = Instant::now();
         let (d, l, p) = (self.n_dims, self.n_states, self.n_pad);
+        let r = self.lags();
         assert_eq!(seqs.len(), labels.len(), "one label buffer per sequence");
-        let total = super::count_frames(seqs, d)?;
+        super::count_frames(seqs, d)?;
+        let total: usize = seqs.iter().map(|s| emitting_frames(s.len(), d, r)).sum();
+        if total == 0 {
+            return Err(ModelError::NoData);
+        }
 
         // Steps 1-2: messages and states, sequence by sequence; counts and statistics.
         let mut ln_lik = 0.0;
         self.n_trans.fill(0);
         self.n_init.fill(0);
-        self.acc.reset(l, d);
+        self.acc.reset(l, self.n_input);
         // With memory, the first sequence (the window) continues from the newest evicted frame.
         let continues = self
             .memory
@@ -499,19 +544,21 @@ impl StickyHdpHmm {
         let flush = FlushSubnormals::new();
         for (i, (data, z)) in seqs.iter().zip(labels.iter_mut()).enumerate() {
             let n_frames = data.len() / d;
-            if n_frames == 0 {
-                z.clear();
+            z.clear();
+            z.resize(n_frames, 0);
+            if n_frames <= r {
                 continue;
             }
-            z.resize(n_frames, 0);
             let ln_scale = backward(&self.table, &self.pi_t, data, d, &mut self.msg);
             let pred = if i == 0 { continues } else { None };
             let init = match pred {
                 Some(j) => &self.pi[j * p..(j + 1) * p],
                 None => &self.pi0[..],
             };
-            ln_lik += sample_forward(&self.pi, init, ln_scale, l, p, &self.msg, z, rng);
-            self.tally(data, z, pred);
+            let (cond, emit) = z.split_at_mut(r);
+            ln_lik += sample_forward(&self.pi, init, ln_scale, l, p, &self.msg, emit, rng);
+            cond.fill(emit[0]);
+            self.tally(data, emit, pred);
         }
         drop(flush);
         self.acc.write_to(&mut self.stats);
@@ -535,7 +582,8 @@ impl StickyHdpHmm {
     }
 
     /// Adds one labelled sequence to the sweep's counts (n_jk, or the initial count when the
-    /// sequence has no predecessor `pred`) and statistics.
+    /// sequence has no predecessor `pred`) and statistics. `z` labels the sequence's emitting
+    /// frames (all but the first r).
     fn tally(&mut self, data: &[f64], z: &[u32], pred: Option<usize>) {
         let l = self.n_states;
         let mut prev = match pred {
@@ -545,9 +593,10 @@ impl StickyHdpHmm {
                 usize::MAX
             }
         };
-        for (y, &zt) in data.chunks_exact(self.n_dims).zip(z) {
+        let (d, n) = (self.n_dims, self.n_input);
+        for (t, &zt) in z.iter().enumerate() {
             let k = zt as usize;
-            self.acc.add(k, y);
+            self.acc.add(k, &data[t * d..t * d + n]);
             if prev != usize::MAX {
                 self.n_trans[prev * l + k] += 1;
             }
@@ -608,6 +657,17 @@ impl StickyHdpHmm {
                 post.outer.copy_from(&w.outer);
                 post.outer += &r.outer;
             }
+        }
+        if self.ar.is_some() {
+            for k in 0..l {
+                let stats = if self.memory.is_some() {
+                    self.post[k].clone()
+                } else {
+                    self.stats[k].clone()
+                };
+                self.draw_ar_state(k, &stats, rng)?;
+            }
+            return Ok(());
         }
         for k in 0..l {
             let stats = if self.memory.is_some() {
@@ -757,7 +817,10 @@ impl StickyHdpHmm {
     /// sampled π and β, whose tiny weak-limit parameters make it swing by orders of magnitude
     /// from sweep to sweep, this stays comparable between sweeps.
     fn ln_joint(&self) -> f64 {
-        let (d, l) = (self.n_dims, self.n_states);
+        if let Some(ar) = &self.ar {
+            return ar.ln_joint(&self.stats, self.n_dims) + self.ln_p_labels_given_beta();
+        }
+        let d = self.n_dims;
         let df = d as f64;
         let mut lp = 0.0;
         // ln p(y | z, θ) = Σ_k [−½ n_k (D ln 2π + ln|Σ_k|) − ½ tr(Σ_k⁻¹ S_k)], S_k about μ_k.
@@ -768,12 +831,7 @@ impl StickyHdpHmm {
                     - 0.5 * trace_inv_times(&g.chol, &scatter);
             }
         }
-        // ln p(z | β) with π_j and π₀ collapsed.
-        let params = (self.alpha, &self.beta[..], self.kappa);
-        for j in 0..l {
-            lp += ln_restaurant(params, &self.n_trans[j * l..(j + 1) * l], Some(j), None);
-        }
-        lp += ln_restaurant(params, &self.n_init, None, None);
+        lp += self.ln_p_labels_given_beta();
         // ln p(θ_k) for the states in use.
         let pr = &self.priors;
         let s0_chol = pr.sigma0_chol();
@@ -786,10 +844,7 @@ impl StickyHdpHmm {
                 .map(|x| x.ln())
                 .sum::<f64>();
         let nu = pr.nu;
-        let ln_mvgamma: f64 = df * (df - 1.0) / 4.0 * std::f64::consts::PI.ln()
-            + (1..=d)
-                .map(|j| ln_gamma(nu / 2.0 + (1.0 - j as f64) / 2.0))
-                .sum::<f64>();
+        let ln_mvgamma = super::niw::ln_mvgamma(d, nu / 2.0);
         for (g, s) in self.states.iter().zip(&self.stats) {
             if s.n == 0.0 {
                 continue;
@@ -804,6 +859,19 @@ impl StickyHdpHmm {
                 - 0.5 * trace_inv_times(&g.chol, &psi);
         }
         lp
+    }
+}
+
+impl StickyHdpHmm {
+    /// ln p(z | β) of this sweep's labels with π_j and π₀ collapsed (the label term of
+    /// `ln_joint`).
+    fn ln_p_labels_given_beta(&self) -> f64 {
+        let l = self.n_states;
+        let params = (self.alpha, &self.beta[..], self.kappa);
+        (0..l)
+            .map(|j| ln_restaurant(params, &self.n_trans[j * l..(j + 1) * l], Some(j), None))
+            .sum::<f64>()
+            + ln_restaurant(params, &self.n_init, None, None)
     }
 }
 

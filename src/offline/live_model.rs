@@ -98,6 +98,7 @@ impl LiveModel {
         config: &Config,
         rng: &mut impl rand::Rng,
     ) -> crate::Result<Self> {
+        config.validate_live()?;
         Self::of_fit_remembering(recordings, seg, config, rng, usize::MAX)
     }
 

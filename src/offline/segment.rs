@@ -274,7 +274,7 @@ fn fit_sampler(
             config.baseline.states,
             config.baseline.row_concentration,
         )?,
-        _ => StickyHdpHmm::new(&config.model, priors)?,
+        _ => StickyHdpHmm::from_config(&config.model, priors, &reduction.variances, seqs)?,
     };
     let b = &config.baseline;
     if kind == ModelKind::BayesHmm && config.model.init == InitMode::Kmeans {

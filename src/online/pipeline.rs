@@ -729,6 +729,7 @@ impl StreamModel {
         }
         let var = column_variance(w.data(), w.n_dims());
         let priors = Priors::from_config(&self.config.model, &var)?;
+        self.config.validate_live()?;
         let mut model = StickyHdpHmm::new(&self.config.model, priors)?;
         configure(&mut model, wc);
         model.init_from_data(&[w.data()], &mut self.rng)?;

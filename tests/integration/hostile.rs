@@ -376,6 +376,8 @@ fn accepted(key: &str, value: &str) -> bool {
         | "model.rho_a"
         | "model.rho_b"
         | "model.cov_jitter"
+        | "model.ar_prior_frames"
+        | "model.ar_noise_scale"
         | "model.alpha"
         | "model.gamma"
         | "model.kappa"

@@ -30,14 +30,13 @@
 
 use nalgebra::DVector;
 use rand::{Rng, RngExt};
-use statrs::function::gamma::ln_gamma;
 
 use super::StickyHdpHmm;
 use crate::model::ModelError;
 use crate::model::hyper::ln_restaurant;
 use crate::model::memory::Memory;
 use crate::model::messages::{FlushSubnormals, backward, sample_forward};
-use crate::model::niw::{Gaussian, Priors, SuffStats};
+use crate::model::niw::{Gaussian, Priors, SuffStats, ln_mvgamma};
 
 /// An accepted birth.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -111,13 +110,6 @@ impl<'a> Conjugate<'a> {
     }
 }
 
-/// ln Γ_D(a), the multivariate Gamma function.
-fn ln_mvgamma(d: usize, a: f64) -> f64 {
-    let df = d as f64;
-    df * (df - 1.0) / 4.0 * std::f64::consts::PI.ln()
-        + (0..d).map(|j| ln_gamma(a - j as f64 / 2.0)).sum::<f64>()
-}
-
 impl StickyHdpHmm {
     /// Proposes a birth on the window `data` (one sequence, following memory's newest frame)
     /// whose labels of the last sweep are `labels` (see the module docs); `span` is the length in
@@ -134,6 +126,9 @@ impl StickyHdpHmm {
         let (d, l) = (self.n_dims, self.n_states);
         let n_frames = data.len() / d;
         let span = span.max(d + 2);
+        if self.ar.is_some() {
+            return Ok(None);
+        }
         if !self.adapt || self.fixed_beta || n_frames < 2 * span || labels.len() != n_frames {
             return Ok(None);
         }
@@ -374,6 +369,7 @@ mod tests {
     use crate::rng::seeded;
     use nalgebra::DMatrix;
     use rand_distr::{Distribution, StandardNormal};
+    use statrs::function::gamma::ln_gamma;
 
     #[test]
     fn the_conjugate_marginal_of_one_frame_is_its_student_t_predictive() {
