@@ -54,6 +54,62 @@ pub fn sticky_gaussian_hmm(
     }
 }
 
+/// Generates `n_frames` frames of a K-state sticky switching VAR(r) chain in D dimensions, like
+/// the autoregressive peer's benchmark generator: state k is y_t = Σ_l A_kl y_{t−l} + b_k + e_t
+/// with each A_kl a random orthonormal matrix times a diagonal uniform in [0.2, 0.9 / r) (so
+/// the regime is stable), b_k uniform in [-2, 2)^D and e_t ~ N(0, 0.25 I); frames before the
+/// first count as 0. Self-transition `p_self`, uniform switches otherwise.
+pub fn sticky_var_chain(
+    seed: u64,
+    n_frames: usize,
+    n_states: usize,
+    n_dims: usize,
+    lags: usize,
+    p_self: f64,
+) -> SyntheticHmm {
+    let mut rng = seeded(seed);
+    let d = n_dims;
+    let regimes: Vec<(Vec<DMatrix<f64>>, DVector<f64>)> = (0..n_states)
+        .map(|_| {
+            let blocks = (0..lags)
+                .map(|_| {
+                    let q = random_orthonormal(&mut rng, d, d);
+                    let scale =
+                        DVector::from_fn(d, |_, _| rng.random_range(0.2..0.9 / lags as f64));
+                    q * DMatrix::from_diagonal(&scale)
+                })
+                .collect();
+            (
+                blocks,
+                DVector::from_fn(d, |_, _| rng.random_range(-2.0..2.0)),
+            )
+        })
+        .collect();
+    let mut z = rng.random_range(0..n_states);
+    let mut data: Vec<f64> = Vec::with_capacity(n_frames * d);
+    let mut labels = Vec::with_capacity(n_frames);
+    for t in 0..n_frames {
+        if n_states > 1 && rng.random::<f64>() > p_self {
+            z = (z + 1 + rng.random_range(0..n_states - 1)) % n_states;
+        }
+        labels.push(z as u32);
+        let (blocks, bias) = &regimes[z];
+        let mut y = bias + DVector::from_fn(d, |_, _| 0.5 * normal(&mut rng));
+        for (l, a) in blocks.iter().enumerate() {
+            if t > l {
+                let prev = DVector::from_column_slice(&data[(t - l - 1) * d..(t - l) * d]);
+                y += a * prev;
+            }
+        }
+        data.extend(y.iter());
+    }
+    SyntheticHmm {
+        data,
+        labels,
+        n_dims,
+    }
+}
+
 /// `n_states` means uniform in [-4, 4)^D, each drawn again until it is at least
 /// `min_separation` from those before it (the separation is given up after 10 000 draws in
 /// all: tiny boxes, many states).
