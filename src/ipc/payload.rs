@@ -497,10 +497,129 @@ impl From<&UnitMotionEvent> for EventRecord {
     }
 }
 
+/// One field of a payload, as `articulate layout` prints it.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct FieldLayout {
+    /// The field's name (as in docs/ipc.md).
+    pub name: &'static str,
+    /// Its byte offset ([`std::mem::offset_of!`]).
+    pub offset: usize,
+    /// Its size in bytes.
+    pub size: usize,
+    /// Its Rust type (`u32`, `u64`, `[f32; 128]`).
+    pub rust_type: &'static str,
+}
+
+/// A payload's layout: what a peer in another language must reproduce exactly.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct PayloadLayout {
+    /// The Rust type's name.
+    pub rust_name: &'static str,
+    /// The iceoryx2 type name the service records.
+    pub type_name: &'static str,
+    /// `size_of`.
+    pub size: usize,
+    /// `align_of`.
+    pub align: usize,
+    /// Every field, in order.
+    pub fields: Vec<FieldLayout>,
+}
+
+fn field<T, F>(name: &'static str, offset: usize, _: fn(&T) -> &F) -> FieldLayout {
+    FieldLayout {
+        name,
+        offset,
+        size: std::mem::size_of::<F>(),
+        rust_type: std::any::type_name::<F>(),
+    }
+}
+
+/// The layout of payload `$t` with fields `$f` (every field, in declaration order: a unit test
+/// checks that they tile the type).
+macro_rules! payload_layout {
+    ($t:ident { $($f:ident),+ $(,)? }) => {
+        PayloadLayout {
+            rust_name: stringify!($t),
+            // SAFETY: type_name only returns the derive's string.
+            type_name: unsafe { <$t as ZeroCopySend>::type_name() },
+            size: std::mem::size_of::<$t>(),
+            align: std::mem::align_of::<$t>(),
+            fields: vec![$(field(stringify!($f), std::mem::offset_of!($t, $f), |p: &$t| &p.$f)),+],
+        }
+    };
+}
+
+/// The layouts of every payload of the contract: [`Frame`], [`UnitMotionEvent`], [`FrameAck`].
+pub fn layouts() -> Vec<PayloadLayout> {
+    vec![
+        payload_layout!(Frame {
+            schema_version,
+            stream_id,
+            sequence,
+            capture_ns,
+            n_values,
+            flags,
+            values,
+        }),
+        payload_layout!(UnitMotionEvent {
+            schema_version,
+            stream_id,
+            event_sequence,
+            keyword_id,
+            n_letters,
+            start_frame,
+            end_frame,
+            start_ns,
+            end_ns,
+            publish_ns,
+            decided_frame,
+            letters,
+        }),
+        payload_layout!(FrameAck {
+            schema_version,
+            stream_id,
+            kind,
+            reserved,
+            epoch,
+            processed,
+            durable,
+            next,
+        }),
+    ]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use std::mem::{align_of, offset_of, size_of};
+
+    /// The layouts `articulate layout` prints list every field: in order, without gaps or
+    /// overlaps, up to the type's size (so a field added to a payload and not to
+    /// [`layouts`] fails here, and one added to both fails the Python client's layout test).
+    #[test]
+    fn layouts_tile_every_payload() {
+        let all = layouts();
+        assert_eq!(all.len(), 3);
+        for l in &all {
+            let mut end = 0;
+            for f in &l.fields {
+                assert_eq!(
+                    f.offset, end,
+                    "{}.{} does not follow its predecessor",
+                    l.rust_name, f.name
+                );
+                end = f.offset + f.size;
+            }
+            assert_eq!(
+                end, l.size,
+                "{} has bytes no listed field covers",
+                l.rust_name
+            );
+            assert!(l.type_name.starts_with("articulate."), "{}", l.type_name);
+        }
+        assert_eq!(all[0].fields[6].rust_type, "[f32; 128]");
+        assert_eq!(all[1].type_name, "articulate.UnitMotionEvent.v2");
+    }
 
     #[test]
     fn frame_layout_matches_the_documented_offsets() {

@@ -57,36 +57,99 @@ fn service_name(name: &str) -> Result<ServiceName, IpcError> {
     ServiceName::new(name).map_err(|e| IpcError::iceoryx(format!("name service {name:?}"), e))
 }
 
-/// The frames publish-subscribe service.
-pub fn frames_service(
+/// The QoS of a publish-subscribe service of the contract: a peer that creates the service
+/// must use exactly these values (a peer that opens it with higher demands fails), whatever its
+/// language (`articulate layout` prints them for clients outside Rust).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct PubSubQos {
+    /// Safe overflow: a full subscriber buffer loses its oldest sample instead of holding the
+    /// publisher back.
+    pub safe_overflow: bool,
+    /// Samples a subscriber buffers.
+    pub subscriber_max_buffer_size: usize,
+    /// Samples a late subscriber is given from before it connected.
+    pub history_size: usize,
+    /// Publishers the service admits.
+    pub max_publishers: usize,
+    /// Subscribers the service admits.
+    pub max_subscribers: usize,
+}
+
+/// The QoS of the wake-up event service paired with every publish-subscribe service.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct WakeQos {
+    /// Notifiers (publishers that wake) the service admits.
+    pub max_notifiers: usize,
+    /// Listeners (subscribers that sleep) the service admits.
+    pub max_listeners: usize,
+}
+
+/// The frames service: the capture is held back (never silently overrun) when the daemon's
+/// buffer is full.
+pub const FRAMES_QOS: PubSubQos = PubSubQos {
+    safe_overflow: false,
+    subscriber_max_buffer_size: FRAMES_BUFFER,
+    history_size: 0,
+    max_publishers: MAX_FRAME_PUBLISHERS,
+    max_subscribers: 4,
+};
+
+/// The events service: a slow controller loses its oldest events, never blocks the daemon.
+pub const EVENTS_QOS: PubSubQos = PubSubQos {
+    safe_overflow: true,
+    subscriber_max_buffer_size: EVENTS_BUFFER,
+    history_size: 0,
+    max_publishers: 2,
+    max_subscribers: MAX_EVENT_SUBSCRIBERS,
+};
+
+/// The acks service: the daemon never blocks on a capture.
+pub const ACKS_QOS: PubSubQos = PubSubQos {
+    safe_overflow: true,
+    subscriber_max_buffer_size: ACKS_BUFFER,
+    history_size: 0,
+    // A daemon, and a dead one's port until it is cleaned up.
+    max_publishers: 4,
+    max_subscribers: MAX_FRAME_PUBLISHERS,
+};
+
+/// Every wake-up event service.
+pub const WAKE_QOS: WakeQos = WakeQos {
+    max_notifiers: MAX_FRAME_PUBLISHERS + 2,
+    max_listeners: MAX_EVENT_SUBSCRIBERS + 2,
+};
+
+/// Opens or creates publish-subscribe service `name` of payload `T` with `qos`.
+fn pubsub_service<T: std::fmt::Debug + ZeroCopySend + 'static>(
     node: &Node<Svc>,
     name: &str,
-) -> Result<publish_subscribe::PortFactory<Svc, Frame, ()>, IpcError> {
+    qos: &PubSubQos,
+) -> Result<publish_subscribe::PortFactory<Svc, T, ()>, IpcError> {
     node.service_builder(&service_name(name)?)
-        .publish_subscribe::<Frame>()
-        .enable_safe_overflow(false)
-        .subscriber_max_buffer_size(FRAMES_BUFFER)
-        .history_size(0)
-        .max_publishers(MAX_FRAME_PUBLISHERS)
-        .max_subscribers(4)
+        .publish_subscribe::<T>()
+        .enable_safe_overflow(qos.safe_overflow)
+        .subscriber_max_buffer_size(qos.subscriber_max_buffer_size)
+        .history_size(qos.history_size)
+        .max_publishers(qos.max_publishers)
+        .max_subscribers(qos.max_subscribers)
         .open_or_create()
         .map_err(|e| IpcError::iceoryx(format!("open service {name}"), e))
 }
 
-/// The events publish-subscribe service.
+/// The frames publish-subscribe service ([`FRAMES_QOS`]).
+pub fn frames_service(
+    node: &Node<Svc>,
+    name: &str,
+) -> Result<publish_subscribe::PortFactory<Svc, Frame, ()>, IpcError> {
+    pubsub_service(node, name, &FRAMES_QOS)
+}
+
+/// The events publish-subscribe service ([`EVENTS_QOS`]).
 pub fn events_service(
     node: &Node<Svc>,
     name: &str,
 ) -> Result<publish_subscribe::PortFactory<Svc, UnitMotionEvent, ()>, IpcError> {
-    node.service_builder(&service_name(name)?)
-        .publish_subscribe::<UnitMotionEvent>()
-        .enable_safe_overflow(true)
-        .subscriber_max_buffer_size(EVENTS_BUFFER)
-        .history_size(0)
-        .max_publishers(2)
-        .max_subscribers(MAX_EVENT_SUBSCRIBERS)
-        .open_or_create()
-        .map_err(|e| IpcError::iceoryx(format!("open service {name}"), e))
+    pubsub_service(node, name, &EVENTS_QOS)
 }
 
 /// The name of the acks service of frames service `frames_service`: `<frames_service>/acks`.
@@ -94,29 +157,20 @@ pub fn acks_service_name(frames_service: &str) -> String {
     format!("{frames_service}/acks")
 }
 
-/// The acks publish-subscribe service `name` (see [`acks_service_name`]).
+/// The acks publish-subscribe service `name` (see [`acks_service_name`]; [`ACKS_QOS`]).
 pub fn acks_service(
     node: &Node<Svc>,
     name: &str,
 ) -> Result<publish_subscribe::PortFactory<Svc, FrameAck, ()>, IpcError> {
-    node.service_builder(&service_name(name)?)
-        .publish_subscribe::<FrameAck>()
-        .enable_safe_overflow(true)
-        .subscriber_max_buffer_size(ACKS_BUFFER)
-        .history_size(0)
-        // A daemon, and a dead one's port until it is cleaned up.
-        .max_publishers(4)
-        .max_subscribers(MAX_FRAME_PUBLISHERS)
-        .open_or_create()
-        .map_err(|e| IpcError::iceoryx(format!("open service {name}"), e))
+    pubsub_service(node, name, &ACKS_QOS)
 }
 
-/// The wake-up event service paired with publish-subscribe service `name`.
+/// The wake-up event service paired with publish-subscribe service `name` ([`WAKE_QOS`]).
 pub fn wake_service(node: &Node<Svc>, name: &str) -> Result<event::PortFactory<Svc>, IpcError> {
     node.service_builder(&service_name(name)?)
         .event()
-        .max_notifiers(MAX_FRAME_PUBLISHERS + 2)
-        .max_listeners(MAX_EVENT_SUBSCRIBERS + 2)
+        .max_notifiers(WAKE_QOS.max_notifiers)
+        .max_listeners(WAKE_QOS.max_listeners)
         .open_or_create()
         .map_err(|e| IpcError::iceoryx(format!("open event service {name}"), e))
 }

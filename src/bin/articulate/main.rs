@@ -21,6 +21,7 @@ mod eval;
 mod fit;
 mod input_args;
 mod keywords;
+mod layout;
 mod listen;
 mod replay;
 mod segment;
@@ -70,6 +71,9 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Lists the keywords (unit motions) of a model file written by `segment --save-model`.
     Keywords(keywords::Args),
+    /// Prints the IPC contract as JSON: payload layouts, flags, service names and QoS (for
+    /// clients in other languages, docs/ipc.md).
+    Layout(layout::Args),
 }
 
 /// A command line clap refused, as one line `error: ...` (exit 2) like every other error;
@@ -114,6 +118,7 @@ fn run() -> anyhow::Result<ExitCode> {
         Command::Bench(a) => bench::run(&a),
         Command::Eval(args) => eval::run(args),
         Command::Keywords(a) => keywords::run(&a),
+        Command::Layout(a) => layout::run(&a),
     }
 }
 
