@@ -39,6 +39,9 @@ mod ingest;
 /// Three processes end to end: planted unit motions found; subscriber faults.
 #[path = "integration/pipeline.rs"]
 mod pipeline;
+/// The Python client's pytest suite against the real daemon (clients/python/ci.sh).
+#[path = "integration/python_client.rs"]
+mod python_client;
 /// Motion-capture readers (BVH, ASF/AMC, CSV selection), rotation features and `convert`.
 #[path = "integration/readers.rs"]
 mod readers;
