@@ -114,6 +114,16 @@ pub enum EmissionKind {
     Ar,
 }
 
+impl ModelConfig {
+    /// r, the previous frames a state's emission reads: `ar_lags` with `emission = "ar"`, else 0.
+    pub fn lags(&self) -> usize {
+        match self.emission {
+            EmissionKind::Gaussian => 0,
+            EmissionKind::Ar => self.ar_lags,
+        }
+    }
+}
+
 /// How the sampler's first state is chosen.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -883,17 +893,6 @@ impl Config {
             "must be in [1, 3]",
         )?;
         Ok(())
-    }
-
-    /// What the live pipeline (daemon, `segment --save-model`) does not support yet: states other
-    /// than Gaussian.
-    pub fn validate_live(&self) -> Result<(), ConfigError> {
-        check(
-            self.model.emission == EmissionKind::Gaussian,
-            "model.emission",
-            String::from("\"ar\""),
-            "the live pipeline has Gaussian states only (\"ar\" is for segment and fit)",
-        )
     }
 
     /// The ranges of `[chunker]`.

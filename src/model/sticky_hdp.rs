@@ -355,6 +355,19 @@ impl StickyHdpHmm {
         }
     }
 
+    /// Absorbs one sequence's frames (`data`, T × D row-major, labelled by `labels`, one per
+    /// frame) into memory, as [`absorb`](Self::absorb) each frame with its input; the first r
+    /// frames, which a sweep conditions on, are skipped. No-op without memory.
+    pub fn absorb_sequence<R: Rng + ?Sized>(&mut self, data: &[f64], labels: &[u32], rng: &mut R) {
+        let (d, r, n) = (self.n_dims, self.lags(), self.n_input);
+        for (t, &z) in labels.iter().enumerate().skip(r) {
+            if (t + 1) * d > data.len() {
+                break;
+            }
+            self.absorb(&data[(t - r) * d..(t - r) * d + n], z, rng);
+        }
+    }
+
     /// Ends the sequence memory absorbs (see [`Memory::end_sequence`]).
     pub fn end_memory_sequence(&mut self) {
         if let Some(m) = &mut self.memory {

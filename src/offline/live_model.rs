@@ -98,7 +98,6 @@ impl LiveModel {
         config: &Config,
         rng: &mut impl rand::Rng,
     ) -> crate::Result<Self> {
-        config.validate_live()?;
         Self::of_fit_remembering(recordings, seg, config, rng, usize::MAX)
     }
 
@@ -121,9 +120,7 @@ impl LiveModel {
         for (rec, z) in recordings.iter().zip(&seg.labels) {
             let rows = remembered.min(rec.n_frames());
             let y = seg.reduction.project(&rec.values[..rows * rec.n_dims])?;
-            for (frame, &label) in y.chunks_exact(seg.reduction.dims_out).zip(z) {
-                model.absorb(frame, label, rng);
-            }
+            model.absorb_sequence(&y, z, rng);
             model.end_memory_sequence();
         }
         let n_values = seg.reduction.dims_in;

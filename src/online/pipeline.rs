@@ -475,7 +475,10 @@ impl StreamModel {
         model.fit_buf.extend_from_slice(&cp.fit_buf);
         model.fit_meta.extend_from_slice(&cp.fit_meta);
         model.window = match (cp.window, &model.projection) {
-            (Some(w), Some(p)) => Some(w.check(frames.frames, p.dims_out).map_err(bad)?),
+            (Some(w), Some(p)) => Some(
+                w.check(frames.frames, p.dims_out, config.model.lags())
+                    .map_err(bad)?,
+            ),
             (None, None) => None,
             _ => return Err(bad("a window without a projection, or the reverse".into())),
         };
@@ -542,9 +545,10 @@ impl StreamModel {
                 let mut m = m.clone();
                 // A seating stream of its own, so writing a checkpoint changes nothing live.
                 let mut rng = crate::rng::child(self.config.sampler.seed ^ w.n_pushed(), 1 << 40);
-                for (y, &z) in w.data().chunks_exact(w.n_dims()).zip(w.labels()) {
-                    m.absorb(y, z, &mut rng);
-                }
+                // The history frames' labels are never read (they are conditioned on).
+                let mut labels = vec![0; w.history()];
+                labels.extend_from_slice(w.labels());
+                m.absorb_sequence(w.inputs(), &labels, &mut rng);
                 Some(ModelSnapshot::of(&m, &self.labels))
             }
             (Some(m), _) => Some(ModelSnapshot::of(m, &self.labels)),
@@ -571,7 +575,11 @@ impl StreamModel {
             "projection ready"
         );
         self.y = vec![0.0; p.dims_out];
-        self.window = Some(Window::new(self.frames.frames, p.dims_out));
+        self.window = Some(Window::with_lags(
+            self.frames.frames,
+            p.dims_out,
+            self.config.model.lags(),
+        ));
         self.labels = vec![Vec::with_capacity(
             self.frames.frames.max(self.frames.fit) * 2,
         )];
@@ -613,8 +621,12 @@ impl StreamModel {
         let (Some(model), Some(w)) = (&mut self.model, &mut self.window) else {
             return Ok(());
         };
+        if w.history() + w.len() <= model.lags() {
+            // No frame is explained yet: all are conditioned on.
+            return Ok(());
+        }
         for _ in 0..n {
-            let trace = model.sweep(&[w.data()], &mut self.labels, &mut self.rng)?;
+            let trace = model.sweep(&[w.inputs()], &mut self.labels, &mut self.rng)?;
             self.stats.sweeps += 1;
             tracing::debug!(
                 stream = self.stream_id,
@@ -626,7 +638,8 @@ impl StreamModel {
             self.stats.sweep_ns += (trace.seconds * 1e9) as u64;
         }
         if n > 0 {
-            w.labels_mut().copy_from_slice(&self.labels[0]);
+            let h = w.history();
+            w.labels_mut().copy_from_slice(&self.labels[0][h..]);
         }
         Ok(())
     }
@@ -698,8 +711,11 @@ impl StreamModel {
         }
         self.next_birth = w.n_pushed() + frame_index(self.frames.birth);
         let span = self.frames.birth_span;
-        if let Some(b) = model.propose_birth(w.data(), &mut self.labels[0], span, &mut self.rng)? {
-            w.labels_mut().copy_from_slice(&self.labels[0]);
+        if let Some(b) =
+            model.propose_birth(w.inputs(), &mut self.labels[0], span, &mut self.rng)?
+        {
+            let h = w.history();
+            w.labels_mut().copy_from_slice(&self.labels[0][h..]);
             self.stats.states_born += 1;
             tracing::info!(
                 stream = self.stream_id,
@@ -729,8 +745,7 @@ impl StreamModel {
         }
         let var = column_variance(w.data(), w.n_dims());
         let priors = Priors::from_config(&self.config.model, &var)?;
-        self.config.validate_live()?;
-        let mut model = StickyHdpHmm::new(&self.config.model, priors)?;
+        let mut model = StickyHdpHmm::from_config(&self.config.model, priors, &var, &[w.data()])?;
         configure(&mut model, wc);
         model.init_from_data(&[w.data()], &mut self.rng)?;
         let frames = w.len();
@@ -1189,9 +1204,17 @@ mod tests {
     fn a_stream_started_from_a_batch_fit_reports_the_batch_keywords_from_its_first_seconds() {
         // The batch pipeline fits the first half of a recording; a stream started from its model
         // file gets the second half and reports from its first seconds (no fit_frames wait),
-        // almost only under the batch keyword ids, and finds the planted units.
+        // almost only under the batch keyword ids, and finds the planted units. With Gaussian
+        // states (at least 90% of the events under batch ids) and with autoregressive ones
+        // (measured 32 of 40, so at least 75%: their live states drift more from the batch's).
+        started_from_a_batch_fit(Config::default(), 0.9);
+        let mut config = Config::default();
+        config.model.emission = crate::config::EmissionKind::Ar;
+        started_from_a_batch_fit(config, 0.75);
+    }
+
+    fn started_from_a_batch_fit(config: Config, batch_share: f64) {
         let s = synthetic(5, 9600);
-        let config = Config::default();
         let half = crate::frame::Recording {
             values: s.recording.values[..4800 * s.recording.n_dims].to_vec(),
             ..s.recording.clone()
@@ -1227,7 +1250,7 @@ mod tests {
             .filter(|o| batch_ids.contains(&o.word.keyword))
             .count();
         assert!(
-            batch as f64 >= 0.9 * out.len() as f64,
+            batch as f64 >= batch_share * out.len() as f64,
             "{batch} of {}",
             out.len()
         );
@@ -1255,6 +1278,27 @@ mod tests {
             run.occurrences.iter().map(Occurrence::span).collect();
         let score = crate::metrics::unit_motion_scores(&s.planted_spans(), &events, 0.5);
         assert_eq!(score.precision, 1.0, "{score:?}");
+    }
+
+    #[test]
+    fn an_autoregressive_stream_identifies_the_planted_units() {
+        // The live pipeline with `emission = "ar"` (a window that keeps the frame before its
+        // first, memory of AR statistics, births scored by the MNIW marginal): on synthetic
+        // seeds 1-3 it reports the planted units under stable ids about as well as with
+        // Gaussian states (measured: recall 0.92 / 0.98 / 0.92, Gaussian 0.90 / 1.0 / 1.0).
+        let mut config = Config::default();
+        config.model.emission = crate::config::EmissionKind::Ar;
+        let config = Arc::new(config);
+        let mut born = 0;
+        for seed in [1u64, 2, 3] {
+            let s = synthetic(seed, 6000);
+            let run = run_recording(config.clone(), 0, &s.recording).unwrap();
+            let id = s.phase_identity(&run.identified(), 0.5);
+            assert!(id.recall[0] >= 0.85, "seed {seed}: {id:?}");
+            assert!(id.keywords_per_unit <= 2.0, "seed {seed}: {id:?}");
+            born += run.stats.states_born;
+        }
+        assert!(born >= 1, "no state was born");
     }
 
     #[test]
@@ -1365,9 +1409,17 @@ mod tests {
         // stream must report the same occurrences (ids, spans, letters, deciding frames, times)
         // as if it had never stopped, wherever the checkpoint fell: while the projection's
         // frames are buffered, before the model's first sweep, mid-tick, between and after
-        // refits, with a letter open.
+        // refits, with a letter open. With Gaussian states and with autoregressive ones (whose
+        // window keeps the frames before its first).
         let mut config = Config::default();
         config.window.refit_at_s = vec![30.0, 60.0];
+        resumes_exactly(config.clone());
+        config.model.emission = crate::config::EmissionKind::Ar;
+        config.model.ar_lags = 2;
+        resumes_exactly(config);
+    }
+
+    fn resumes_exactly(config: Config) {
         let config = Arc::new(config);
         let s = synthetic(5, 6000);
         let rec = &s.recording;
@@ -1397,6 +1449,8 @@ mod tests {
         events.extend(feed(&mut model, rec, at..n));
         assert_eq!(model.stats.refits, 2);
         assert!(events.len() >= 20, "{} events", events.len());
+        let lags = config.model.lags();
+        assert_eq!(model.window.as_ref().unwrap().history(), lags);
         for (k, before, json) in &saved {
             let tail = resumed_tail(&config, rec, json, *k..n);
             assert_eq!(tail.len(), events.len() - before, "resumed at frame {k}");

@@ -4,6 +4,11 @@
 //! labels, sequence numbers and capture times. Frames are numbered by arrival (`index`, from 0);
 //! labels of frames more than `settle_frames` behind the newest are *settled*, each exactly once,
 //! and only settled frames are ever evicted (so W must exceed `settle_frames`).
+//!
+//! For autoregressive states of lag order r the window also keeps the r frames evicted last
+//! (its *history*, values only) just before its first frame, so the frames' inputs
+//! ([`Window::inputs`]) are contiguous and the first window frame is explained from the frames
+//! before it. Gaussian states (r = 0) keep none.
 
 use crate::frame::{FrameIndex, frame_index, row};
 
@@ -25,6 +30,13 @@ pub struct Settled {
 pub struct Window {
     capacity: usize,
     n_dims: usize,
+    /// r, the history frames kept before the first frame once there are that many.
+    #[serde(default)]
+    lags: usize,
+    /// History frames kept now (r once r frames were evicted, fewer before).
+    #[serde(default)]
+    history: usize,
+    /// The history's values, then the window's frames.
     data: Vec<f64>,
     labels: Vec<u32>,
     sequences: Vec<FrameIndex>,
@@ -38,12 +50,19 @@ pub struct Window {
 impl Window {
     /// An empty window of `capacity` (W) frames of `n_dims` (k) values.
     pub fn new(capacity: usize, n_dims: usize) -> Self {
+        Self::with_lags(capacity, n_dims, 0)
+    }
+
+    /// An empty window that keeps `lags` frames of history before its first frame.
+    pub fn with_lags(capacity: usize, n_dims: usize, lags: usize) -> Self {
         assert!(capacity >= 1 && n_dims >= 1, "window of 0 frames or dims");
         // Room for a tick's worth of frames beyond W before eviction, without reallocating.
-        let room = capacity + capacity / 2 + 1;
+        let room = capacity + capacity / 2 + 1 + lags;
         Self {
             capacity,
             n_dims,
+            lags,
+            history: 0,
             data: Vec::with_capacity(room * n_dims),
             labels: Vec::with_capacity(room),
             sequences: Vec::with_capacity(room),
@@ -53,18 +72,27 @@ impl Window {
         }
     }
 
-    /// Checks a window read from a checkpoint: W = `capacity` frames of `n_dims` values, every
-    /// per-frame vector of one length, settled frames within it, and reserves the room
-    /// [`Window::new`] does (so pushing allocates nothing).
-    pub fn check(mut self, capacity: usize, n_dims: usize) -> Result<Self, String> {
+    /// Checks a window read from a checkpoint: W = `capacity` frames of `n_dims` values with
+    /// `lags` frames of history, every per-frame vector of one length, settled frames within it,
+    /// and reserves the room [`Window::new`] does (so pushing allocates nothing).
+    pub fn check(mut self, capacity: usize, n_dims: usize, lags: usize) -> Result<Self, String> {
         let t = self.labels.len();
-        if self.capacity != capacity || self.n_dims != n_dims {
+        if self.capacity != capacity || self.n_dims != n_dims || self.lags != lags {
             return Err(format!(
-                "a window of {} frames of {} values (the config and projection give {capacity} of {n_dims})",
-                self.capacity, self.n_dims
+                "a window of {} frames of {} values with {} lags (the config and projection give {capacity} of {n_dims} with {lags})",
+                self.capacity, self.n_dims, self.lags
             ));
         }
-        if self.data.len() != t * n_dims || self.sequences.len() != t || self.capture_ns.len() != t
+        if self.history > self.lags {
+            return Err(format!(
+                "{} history frames for {} lags",
+                self.history, self.lags
+            ));
+        }
+        let h = self.history;
+        if self.data.len() != (h + t) * n_dims
+            || self.sequences.len() != t
+            || self.capture_ns.len() != t
         {
             return Err(format!("window vectors of unequal lengths for {t} frames"));
         }
@@ -80,7 +108,8 @@ impl Window {
             ));
         }
         let room = self.capacity + self.capacity / 2 + 1;
-        self.data.reserve(room.saturating_sub(t) * n_dims);
+        self.data
+            .reserve((room + self.lags).saturating_sub(t + h) * n_dims);
         self.labels.reserve(room.saturating_sub(t));
         self.sequences.reserve(room.saturating_sub(t));
         self.capture_ns.reserve(room.saturating_sub(t));
@@ -121,22 +150,27 @@ impl Window {
         self.evict_with(|_, _| {});
     }
 
-    /// [`evict`](Self::evict), handing each dropped frame and its label to `f` first, oldest
-    /// first (the rolling posterior's memory takes them).
+    /// [`evict`](Self::evict), handing each dropped frame's input (the r frames before it and
+    /// the frame, (r + 1) k values) and its label to `f` first, oldest first (the rolling
+    /// posterior's memory takes them). A frame with fewer than r frames before it (one of the
+    /// stream's first r) is dropped without: like a recording's first r frames, it was
+    /// conditioned on, not explained.
     pub fn evict_with(&mut self, mut f: impl FnMut(&[f64], u32)) {
         let over = self.len().saturating_sub(self.capacity);
         let settled_in_window = row(self.settled_to - self.first);
         let n = over.min(settled_in_window);
         if n > 0 {
-            for (y, &z) in self
-                .data
-                .chunks_exact(self.n_dims)
-                .zip(&self.labels)
-                .take(n)
-            {
-                f(y, z);
+            let (k, r, h) = (self.n_dims, self.lags, self.history);
+            for (i, &z) in self.labels.iter().take(n).enumerate() {
+                // Frame i of the window is stored frame h + i; its input starts r frames before.
+                if h + i >= r {
+                    f(&self.data[(h + i - r) * k..(h + i + 1) * k], z);
+                }
             }
-            self.data.drain(..n * self.n_dims);
+            // The newest r of the history and the dropped frames stay as history.
+            let keep = r.min(h + n);
+            self.data.drain(..(h + n - keep) * k);
+            self.history = keep;
             self.labels.drain(..n);
             self.sequences.drain(..n);
             self.capture_ns.drain(..n);
@@ -146,7 +180,18 @@ impl Window {
 
     /// The window's frames, T x k row-major.
     pub fn data(&self) -> &[f64] {
+        &self.data[self.history * self.n_dims..]
+    }
+
+    /// The history frames then the window's ([`history`](Self::history) + T frames): what a
+    /// sweep with autoregressive states runs over, the history conditioned on.
+    pub fn inputs(&self) -> &[f64] {
         &self.data
+    }
+
+    /// History frames kept before the first frame now (at most r).
+    pub fn history(&self) -> usize {
+        self.history
     }
 
     /// The labels (resampled in place by the sweeps).
@@ -222,6 +267,42 @@ mod tests {
         w.evict();
         assert_eq!(w.len(), 10);
         assert_eq!(w.data()[0], 40.0);
+    }
+
+    #[test]
+    fn a_window_with_lags_keeps_the_frames_before_its_first_and_evicts_inputs() {
+        // Frames t = 0, 1, … of one value t; W = 4, r = 2.
+        let mut w = Window::with_lags(4, 1, 2);
+        let mut evicted = Vec::new();
+        for t in 0..12u64 {
+            w.push(&[t as f64], t as u32, t, t);
+            if t % 3 == 2 {
+                w.settle(1, |_| {});
+                w.evict_with(|u, z| evicted.push((u.to_vec(), z)));
+                assert_eq!(w.inputs().len(), (w.history() + w.len()));
+                let first = w.data()[0];
+                // The history is the frames just before the first.
+                let h = w.history();
+                let want: Vec<f64> = (0..h).map(|i| first - (h - i) as f64).collect();
+                assert_eq!(&w.inputs()[..h], &want[..]);
+            }
+        }
+        // Frames 0 and 1 had no two frames before them: dropped without an input.
+        assert_eq!(evicted[0], (vec![0.0, 1.0, 2.0], 2));
+        for (u, z) in &evicted {
+            let t = f64::from(*z);
+            assert_eq!(u, &vec![t - 2.0, t - 1.0, t]);
+        }
+        assert_eq!(w.history(), 2);
+        // A checkpoint's window round-trips and is checked against the lags.
+        let json = serde_json::to_string(&w).unwrap();
+        let back: Window = serde_json::from_str(&json).unwrap();
+        assert_eq!(back.clone().check(4, 1, 2).unwrap(), w);
+        assert!(back.clone().check(4, 1, 1).unwrap_err().contains("lags"));
+        let mut bad: serde_json::Value = serde_json::from_str(&json).unwrap();
+        bad["history"] = 3.into();
+        let bad: Window = serde_json::from_value(bad).unwrap();
+        assert!(bad.check(4, 1, 2).unwrap_err().contains("history"));
     }
 
     #[test]

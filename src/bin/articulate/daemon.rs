@@ -40,7 +40,6 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             c.daemon.model = Some(m.clone());
         }
     })?;
-    config.validate_live()?;
     let projection = match &config.daemon.projection {
         None => None,
         Some(path) => Some(load_projection(path)?),

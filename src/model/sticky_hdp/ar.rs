@@ -312,4 +312,106 @@ mod tests {
             Err(ModelError::NoData)
         ));
     }
+
+    /// A continuous chain through the regimes of `schedule`, `block` frames each (noise sd 0.1).
+    fn scheduled(schedule: &[usize], block: usize, seed: u64) -> (Vec<f64>, Vec<i64>) {
+        let a = regimes();
+        let mut rng = seeded(seed);
+        let mut y = DVector::from_vec(vec![1.0, 0.0]);
+        let (mut data, mut labels) = (Vec::new(), Vec::new());
+        for &z in schedule {
+            for _ in 0..block {
+                let x = DVector::from_vec(vec![y[0], y[1], 1.0]);
+                y = &a[z] * x + standard_normal_vector(2, &mut rng) * 0.1;
+                data.extend(y.iter());
+                labels.push(z as i64);
+            }
+        }
+        (data, labels)
+    }
+
+    /// An AR model fitted to 2400 frames of regimes 0 and 2 that remembers them, then swept 5
+    /// times on `window`: the model, its labels and its generator.
+    fn remembering_two_regimes(
+        window: &[f64],
+        seed: u64,
+    ) -> (StickyHdpHmm, Vec<Vec<u32>>, crate::rng::SeedRng) {
+        let config = ModelConfig {
+            truncation: 10,
+            emission: EmissionKind::Ar,
+            ..ModelConfig::default()
+        };
+        let (start, _) = scheduled(&[0, 2].repeat(12), 100, seed);
+        let var = crate::reduce::column_variance(&start, 2);
+        let priors = Priors::from_config(&config, &var).unwrap();
+        let mut model = StickyHdpHmm::from_config(&config, priors, &var, &[&start]).unwrap();
+        model.enable_memory();
+        let mut rng = seeded(seed);
+        model.initialize(&[&start], &mut rng).unwrap();
+        let mut labels = vec![Vec::new()];
+        for _ in 0..60 {
+            model.sweep(&[&start], &mut labels, &mut rng).unwrap();
+        }
+        model.absorb_sequence(&start, &labels[0], &mut rng);
+        for _ in 0..5 {
+            model.sweep(&[window], &mut labels, &mut rng).unwrap();
+        }
+        (model, labels, rng)
+    }
+
+    #[test]
+    fn a_regime_never_seen_is_given_its_own_state_by_a_birth() {
+        // Memory holds 2400 frames of regimes 0 and 2; the window then shows regime 1, whose
+        // frames overlap regime 0's in space: only its dynamics tell it apart, so the birth's
+        // fit and its collapsed score must be the autoregressive ones.
+        let mut born = 0;
+        for seed in 0..3u64 {
+            let (window, truth) = scheduled(&[0, 1, 2, 1], 100, seed + 10);
+            let (mut model, mut labels, mut rng) = remembering_two_regimes(&window, seed);
+            for _ in 0..5 {
+                if model
+                    .propose_birth(&window, &mut labels[0], 20, &mut rng)
+                    .unwrap()
+                    .is_some()
+                {
+                    born += 1;
+                }
+                model.sweep(&[&window], &mut labels, &mut rng).unwrap();
+            }
+            // Regime 1's 200 frames in one state that holds at most 20 of the 200 others.
+            let separated = |z: &[u32]| {
+                let new = z[150];
+                let of = |want: bool| {
+                    truth
+                        .iter()
+                        .zip(z)
+                        .filter(|(t, s)| (**t == 1) == want && **s == new)
+                        .count()
+                };
+                of(true) >= 180 && of(false) <= 20
+            };
+            assert!(separated(&labels[0]), "seed {seed}: {:?}", labels[0]);
+        }
+        // Accepted births that label the new regime right. (The sampler alone often separates
+        // it too here: a free AR state's prior draw continues the newest frame, close enough to
+        // a smooth regime to be tried; the births' refusals are checked below.)
+        assert!(born >= 2, "{born} births");
+    }
+
+    #[test]
+    fn no_state_is_born_for_regimes_the_states_explain() {
+        // The collapsed MNIW score's Occam factor: on windows of known regimes every proposal
+        // is refused.
+        for seed in 0..3u64 {
+            let (window, _) = scheduled(&[0, 2, 0, 2], 100, seed + 10);
+            let (mut model, mut labels, mut rng) = remembering_two_regimes(&window, seed);
+            for _ in 0..5 {
+                let b = model
+                    .propose_birth(&window, &mut labels[0], 20, &mut rng)
+                    .unwrap();
+                assert!(b.is_none(), "seed {seed}: {b:?}");
+                model.sweep(&[&window], &mut labels, &mut rng).unwrap();
+            }
+        }
+    }
 }

@@ -28,7 +28,6 @@
 //! 5. accepted, the parameters (β, π, θ) are drawn given the new labels, so the next sweep sees
 //!    the state with its frames; rejected, nothing changes.
 
-use nalgebra::DVector;
 use rand::{Rng, RngExt};
 
 use super::StickyHdpHmm;
@@ -36,6 +35,7 @@ use crate::model::ModelError;
 use crate::model::hyper::ln_restaurant;
 use crate::model::memory::Memory;
 use crate::model::messages::{FlushSubnormals, backward, sample_forward};
+use crate::model::mniw::{ArPosterior, ArState, ArStats};
 use crate::model::niw::{Gaussian, Priors, SuffStats, ln_mvgamma};
 
 /// An accepted birth.
@@ -47,6 +47,12 @@ pub struct Birth {
     pub frames: usize,
     /// The rise of the collapsed log posterior that accepted it (nats).
     pub gain: f64,
+}
+
+/// A proposed state's parameters.
+enum Theta {
+    Gaussian(Gaussian),
+    Ar(ArState),
 }
 
 /// The conjugate Normal-inverse-Wishart prior a birth is scored with: μ | Σ ~ N(μ₀, Σ/κ₀),
@@ -123,13 +129,11 @@ impl StickyHdpHmm {
         span: usize,
         rng: &mut R,
     ) -> Result<Option<Birth>, ModelError> {
-        let (d, l) = (self.n_dims, self.n_states);
+        let (d, l, r) = (self.n_dims, self.n_states, self.lags());
         let n_frames = data.len() / d;
-        let span = span.max(d + 2);
-        if self.ar.is_some() {
-            return Ok(None);
-        }
-        if !self.adapt || self.fixed_beta || n_frames < 2 * span || labels.len() != n_frames {
+        // Enough frames to fit θ*: D + 2 for a covariance, and as many as A has columns.
+        let span = span.max(self.n_input + 2);
+        if !self.adapt || self.fixed_beta || n_frames < 2 * span + r || labels.len() != n_frames {
             return Ok(None);
         }
         let pred = self
@@ -144,17 +148,21 @@ impl StickyHdpHmm {
         // 2.-3.
         let theta = self.birth_theta(data, labels, span, kb, rng)?;
         let mut z_prop = self.birth_draw(data, kb, &theta, pred, rng);
-        // The proposal: the frames k* took move to it, every other label stays.
-        let mut moved = vec![SuffStats::new(d); l];
+        // The proposal: the frames k* took move to it, every other label stays (the first r,
+        // conditioned on, follow the first emitting frame).
+        let mut moved = vec![SuffStats::new(self.n_input); l];
         let mut born = 0usize;
-        for (t, (zp, z)) in z_prop.iter_mut().zip(labels.iter()).enumerate() {
-            if *zp as usize == kb {
-                moved[*z as usize].add(&data[t * d..(t + 1) * d]);
+        for t in r..n_frames {
+            let z = labels[t];
+            if z_prop[t] as usize == kb {
+                moved[z as usize].add(&data[(t - r) * d..(t + 1) * d]);
                 born += 1;
             } else {
-                *zp = *z;
+                z_prop[t] = z;
             }
         }
+        let first = z_prop[r];
+        z_prop[..r].fill(first);
         if born == 0 {
             return Ok(None);
         }
@@ -190,7 +198,7 @@ impl StickyHdpHmm {
     }
 
     /// Step 2: θ* fitted to a stretch of `span` window frames drawn from the tenth its states
-    /// explain worst.
+    /// explain worst (only emitting frames: the first r are conditioned on).
     fn birth_theta<R: Rng + ?Sized>(
         &self,
         data: &[f64],
@@ -198,18 +206,15 @@ impl StickyHdpHmm {
         span: usize,
         kb: usize,
         rng: &mut R,
-    ) -> Result<Gaussian, ModelError> {
-        let d = self.n_dims;
-        let n_frames = data.len() / d;
-        let mut r = DVector::zeros(d);
+    ) -> Result<Theta, ModelError> {
+        let (d, lags) = (self.n_dims, self.lags());
+        let n_frames = data.len() / d - lags;
+        let mut row = vec![0.0; self.n_pad];
         let mut ln_fit = Vec::with_capacity(n_frames);
-        for (y, &z) in data.chunks_exact(d).zip(labels.iter()) {
-            let g = &self.states[z as usize];
-            for (ri, (yi, mi)) in r.iter_mut().zip(y.iter().zip(g.mean.iter())) {
-                *ri = yi - mi;
-            }
-            g.chol.solve_lower_triangular_mut(&mut r);
-            ln_fit.push(-0.5 * (g.ln_det + r.norm_squared()));
+        for (t, &z) in labels[lags..].iter().enumerate() {
+            self.table
+                .ln_lik_row(&data[t * d..t * d + self.n_input], &mut row);
+            ln_fit.push(row[z as usize]);
         }
         // sums[a] = Σ ln_fit[a..a + span].
         let n_starts = n_frames + 1 - span;
@@ -226,16 +231,22 @@ impl StickyHdpHmm {
         let decile = (n_starts / 10).max(1);
         order.select_nth_unstable_by(decile - 1, |&a, &b| sums[a].total_cmp(&sums[b]));
         let start = order[rng.random_range(0..decile)];
-        let mut fit = SuffStats::new(d);
-        for y in data[start * d..(start + span) * d].chunks_exact(d) {
-            fit.add(y);
+        let mut fit = SuffStats::new(self.n_input);
+        for t in start..start + span {
+            fit.add(&data[t * d..t * d + self.n_input]);
         }
         fit.symmetrize();
+        if let Some(ar) = &self.ar {
+            // The MNIW posterior's mode given the stretch: A = M_n, Σ = S_n / (ν_n + D + 1).
+            let post = ArPosterior::new(&ar.prior, &ArStats::from_inputs(&fit, d, lags), kb)?;
+            let cov = &post.scale / (post.nu + d as f64 + 1.0);
+            return Ok(Theta::Ar(ArState::new(post.mean, cov, kb)?));
+        }
         let mean = &fit.sum / fit.n;
         let pr = &self.priors;
         let cov = (fit.scatter_about(&mean) + &pr.delta * pr.nu) / (fit.n + pr.nu + d as f64 + 1.0);
         let cov = (&cov + cov.transpose()) * 0.5;
-        Gaussian::new(mean, cov, kb)
+        Ok(Theta::Gaussian(Gaussian::new(mean, cov, kb)?))
     }
 
     /// Step 3: one backward pass and forward draw over the window with θ* in k* and the entries
@@ -245,7 +256,7 @@ impl StickyHdpHmm {
         &mut self,
         data: &[f64],
         kb: usize,
-        theta: &Gaussian,
+        theta: &Theta,
         pred: Option<usize>,
         rng: &mut R,
     ) -> Vec<u32> {
@@ -286,7 +297,11 @@ impl StickyHdpHmm {
                 self.pi0[k] * (1.0 - open0)
             };
         }
-        self.table.set_state(kb, theta);
+        match theta {
+            Theta::Gaussian(g) => self.table.set_state(kb, g),
+            Theta::Ar(s) => self.table.set_ar_state(kb, s),
+        }
+        let r = self.lags();
         let mut z_prop = vec![0u32; data.len() / d];
         {
             let _flush = FlushSubnormals::new();
@@ -295,10 +310,14 @@ impl StickyHdpHmm {
                 Some(j) => &self.pi[j * p..(j + 1) * p],
                 None => &self.pi0[..],
             };
-            sample_forward(&self.pi, init, ln_scale, l, p, &self.msg, &mut z_prop, rng);
+            let emit = &mut z_prop[r..];
+            sample_forward(&self.pi, init, ln_scale, l, p, &self.msg, emit, rng);
         }
         (self.pi, self.pi_t, self.pi0) = saved;
-        self.table.set_state(kb, &self.states[kb]);
+        match &self.ar {
+            None => self.table.set_state(kb, &self.states[kb]),
+            Some(ar) => self.table.set_ar_state(kb, &ar.states[kb]),
+        }
         z_prop
     }
 
@@ -306,8 +325,15 @@ impl StickyHdpHmm {
     /// (per state they came from) over window + memory statistics.
     fn emission_gain(&self, moved: &mut [SuffStats], kb: usize) -> Result<f64, ModelError> {
         let conj = Conjugate::new(&self.priors);
+        // ln p(frames) with θ integrated out, for the model's emission family.
+        let marginal = |s: &SuffStats, k: usize| match &self.ar {
+            None => conj.ln_marginal(s, k),
+            Some(ar) => ar
+                .prior
+                .ln_marginal(&ArStats::from_inputs(s, self.n_dims, ar.lags), k),
+        };
         let mut gain = 0.0;
-        let mut taken = SuffStats::new(self.n_dims);
+        let mut taken = SuffStats::new(self.n_input);
         for (k, mv) in moved.iter_mut().enumerate() {
             if mv.n == 0.0 {
                 continue;
@@ -319,12 +345,12 @@ impl StickyHdpHmm {
             after.n -= mv.n;
             after.sum -= &mv.sum;
             after.outer -= &mv.outer;
-            gain += conj.ln_marginal(&after, k)? - conj.ln_marginal(before, k)?;
+            gain += marginal(&after, k)? - marginal(before, k)?;
             taken.n += mv.n;
             taken.sum += &mv.sum;
             taken.outer += &mv.outer;
         }
-        Ok(gain + conj.ln_marginal(&taken, kb)?)
+        Ok(gain + marginal(&taken, kb)?)
     }
 
     /// Step 4, transitions: Δ ln p(z | β) with π collapsed between the sweep's counts (`old_*`)
@@ -340,8 +366,8 @@ impl StickyHdpHmm {
         let ln_pz_old = self.ln_p_labels(old_trans, old_init);
         self.n_trans.fill(0);
         self.n_init.fill(0);
-        self.acc.reset(self.n_states, self.n_dims);
-        self.tally(data, z_prop, pred);
+        self.acc.reset(self.n_states, self.n_input);
+        self.tally(data, &z_prop[self.lags()..], pred);
         self.ln_p_labels(&self.n_trans, &self.n_init) - ln_pz_old
     }
 
@@ -368,6 +394,7 @@ mod tests {
     use crate::config::ModelConfig;
     use crate::rng::seeded;
     use nalgebra::DMatrix;
+    use nalgebra::DVector;
     use rand_distr::{Distribution, StandardNormal};
     use statrs::function::gamma::ln_gamma;
 
