@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
-# Side-by-side with the reference peer (pyhsmm 0.1.7, weak-limit sticky HDP-HMM) in one run, on
-# the same data, one core each: seconds per sweep (median of 100) and Hamming error after optimal
-# matching. Prints a markdown table with the speed ratio.
+# Side-by-side with the reference peers in one run, on the same data, one core each: seconds per
+# sweep and Hamming error after optimal matching, as markdown tables with the speed ratio. First
+# pyhsmm 0.1.7 (weak-limit sticky HDP-HMM, Gaussian states; median of 100 sweeps), then
+# pyhsmm-autoregressive (ARWeakLimitStickyHDPHMM, MNIW prior; median of AR_SWEEPS sweeps, default
+# 30) against `emission = "ar"` with the peer's settings on the switching VAR chains the peer
+# writes (T in AR_TS, default "6000 60000"; D, r in {6 1, 12 2}; L in {20, 50}). AR=0 skips them.
 #
 # usage: scripts/peer_compare.sh PEER_DIR [OUT_DIR]
 #   PEER_DIR the peer package (its install.sh; PEER_VENV: an existing venv made by it)
@@ -42,4 +45,37 @@ for tl in "600 20" "6000 20" "6000 50" "60000 20" "60000 50"; do
   a_h=$(ham "$out/synthetic_T${T}_labels.txt" "$out/labels_T${T}_L${L}/synthetic_T$T.labels")
   ratio=$("$venv/bin/python" -c "print('%.1fx' % ($p_s / $a_s))")
   echo "| $T | $L | $p_s | $a_s | $ratio | $p_h | $a_h | $a_n |"
+done
+
+[ "${AR:-1}" = 0 ] && exit 0
+"$venv/bin/python" -c "import autoregressive" 2>/dev/null || "$peer/install.sh" "$venv" >&2
+echo
+echo "| T | D | r | L | pyhsmm-ar s/sweep | articulate s/sweep | speed-up | pyhsmm-ar Hamming | articulate Hamming | articulate states |"
+echo "|---|---|---|---|---|---|---|---|---|---|"
+for dr in "6 1" "12 2"; do
+  set -- $dr; D=$1; r=$2
+  for L in 20 50; do
+    log="$out/peer_ar_D${D}_r${r}_L${L}.log"
+    # shellcheck disable=SC2086
+    PEER_DATA_DIR="$out" PEER_VENV="$venv" "$peer/run_bench_ar.sh" --T ${AR_TS:-6000 60000} --D "$D" --r "$r" --L "$L" \
+      --sweeps "${AR_SWEEPS:-30}" > "$log" 2>&1
+    cp "$out/results_ar.json" "$out/results_ar_D${D}_r${r}_L${L}.json"
+    for T in ${AR_TS:-6000 60000}; do
+      stem="synthetic_ar_T${T}_D${D}_r${r}"
+      printf '[reduce]\nvariance_kept = 1.0\n[model]\ntruncation = %s\nalpha = 6.0\ngamma = 6.0\nkappa = 50.0\nemission = "ar"\nar_lags = %s\n[sampler]\nsweeps = 100\n' \
+        "$L" "$r" > "$out/ar_L${L}_r${r}.toml"
+      taskset -c 0 "$bin" segment "$out/$stem.csv" --config "$out/ar_L${L}_r${r}.toml" \
+        --out "$out/articulate_${stem}_L${L}.json" --labels-dir "$out/labels_${stem}_L${L}" 2>/dev/null
+      cp "$out/${stem}_labels.txt" "$out/${stem}_truth.labels"
+      a_h=$(ham "$out/${stem}_truth.labels" "$out/labels_${stem}_L${L}/$stem.labels")
+      "$venv/bin/python" - "$out/results_ar_D${D}_r${r}_L${L}.json" "$out/articulate_${stem}_L${L}.json" "$T" "$a_h" <<'PY'
+import json, sys
+peer = next(p for p in json.load(open(sys.argv[1])) if p["T"] == int(sys.argv[3]))
+a = json.load(open(sys.argv[2]))
+s = a["seconds_per_sweep"]
+print(f"| {peer['T']} | {peer['D']} | {peer['r']} | {peer['L']} | {peer['s_per_sweep']:.5f} | {s:.5f} | "
+      f"{peer['s_per_sweep'] / s:.1f}x | {peer['hamming']:.4f} | {sys.argv[4]} | {len(a['model']['states_used'])} |")
+PY
+    done
+  done
 done
