@@ -82,9 +82,14 @@ fn hot_paths(c: &mut Criterion) {
         let ln_scale = backward(&s.table, &s.pi_t, &s.data, 6, &mut ws);
         let mut z = vec![0u32; n];
         let mut rng = seeded(1);
+        let ln_pi0: Vec<f64> = s.pi0[..s.l].iter().map(|v| v.ln()).collect();
         group.bench_with_input(BenchmarkId::new("forward_sample", l), &l, |b, _| {
             let _flush = FlushSubnormals::new();
-            b.iter(|| sample_forward(&s.pi, &s.pi0, ln_scale, s.l, p, &ws, &mut z, &mut rng))
+            b.iter(|| {
+                sample_forward(
+                    &s.pi, &s.pi0, &ln_pi0, ln_scale, s.l, p, &ws, &mut z, &mut rng,
+                )
+            })
         });
     }
     group.finish();

@@ -114,6 +114,7 @@ fn messages_and_forward_sampling_allocate_nothing_once_sized() {
         }
     }
     let mut pi0 = vec![1.0 / l as f64; l];
+    let ln_pi0: Vec<f64> = pi0.iter().map(|v: &f64| v.ln()).collect();
     pi0.resize(p, 0.0);
     let chain = sticky_gaussian_hmm(3, 8000, 5, d, 0.95, 4.0);
     let mut ws = MessageWorkspace::default();
@@ -123,7 +124,17 @@ fn messages_and_forward_sampling_allocate_nothing_once_sized() {
     for n in [100usize, 8000] {
         let before = allocations();
         let ln_scale = backward(&table, &pi_t, &chain.data[..n * d], d, &mut ws);
-        let ln_lik = sample_forward(&pi, &pi0, ln_scale, l, p, &ws, &mut z[..n], &mut rng);
+        let ln_lik = sample_forward(
+            &pi,
+            &pi0,
+            &ln_pi0,
+            ln_scale,
+            l,
+            p,
+            &ws,
+            &mut z[..n],
+            &mut rng,
+        );
         assert_eq!(allocations() - before, 0, "T = {n}");
         assert!(ln_lik.is_finite());
     }

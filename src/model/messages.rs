@@ -518,10 +518,15 @@ fn message_tile<const G: usize, const S: usize, const FMA: bool>(
 }
 
 /// Draws z_{1:T} after [`backward`] and returns ln p(y_{1:T} | π, π₀, θ).
-/// `pi` is row-major n_pad × n_pad (π_j(k) at `j * n_pad + k`), `pi0` the initial distribution.
+/// `pi` is row-major n_pad × n_pad (π_j(k) at `j * n_pad + k`), `pi0` the initial distribution
+/// and `ln_pi0` its logarithm (L entries): when every state the first frame could take has an
+/// initial probability that underflowed to 0 (a Dirichlet draw of ln π₀ = −800, say), the first
+/// draw is made in log space instead.
+#[allow(clippy::too_many_arguments)]
 pub fn sample_forward<R: Rng + ?Sized>(
     pi: &[f64],
     pi0: &[f64],
+    ln_pi0: &[f64],
     ln_scale: f64,
     n_states: usize,
     n_pad: usize,
@@ -549,6 +554,13 @@ pub fn sample_forward<R: Rng + ?Sized>(
         }
         let total: f64 = lanes.iter().sum();
         if t == 0 {
+            if !(total > 0.0 && total.is_finite()) {
+                let (pick, ln_total) = first_draw_in_log_space(&ln_pi0[..n_states], row, rng);
+                ln_lik += ln_total;
+                *zt = pick as u32;
+                prev = pick;
+                continue;
+            }
             ln_lik += total.ln();
         }
         let u = rng.random::<f64>() * total;
@@ -589,6 +601,44 @@ pub fn sample_forward<R: Rng + ?Sized>(
     }
     debug_assert_eq!(n_frames, z.len());
     ln_lik
+}
+
+/// The first frame's draw from ln π₀(k) + ln b_1(k) when π₀ ⊙ b_1 underflowed; returns the
+/// state and ln Σ_k π₀(k) b_1(k).
+#[cold]
+#[inline(never)]
+fn first_draw_in_log_space<R: Rng + ?Sized>(
+    ln_pi0: &[f64],
+    row: &[f64],
+    rng: &mut R,
+) -> (usize, f64) {
+    let w = |k: usize| {
+        if row[k] > 0.0 {
+            ln_pi0[k] + row[k].ln()
+        } else {
+            f64::NEG_INFINITY
+        }
+    };
+    let max = (0..ln_pi0.len()).map(w).fold(f64::NEG_INFINITY, f64::max);
+    if max == f64::NEG_INFINITY {
+        // No state can emit the first frame at all: a degenerate model, reported through ln p.
+        return (0, f64::NEG_INFINITY);
+    }
+    let sum: f64 = (0..ln_pi0.len()).map(|k| (w(k) - max).exp()).sum();
+    let u = rng.random::<f64>() * sum;
+    let mut acc = 0.0;
+    let mut pick = 0;
+    for k in 0..ln_pi0.len() {
+        let p = (w(k) - max).exp();
+        if p > 0.0 {
+            pick = k;
+        }
+        acc += p;
+        if u < acc {
+            break;
+        }
+    }
+    (pick, max + sum.ln())
 }
 
 #[cfg(test)]
@@ -654,6 +704,7 @@ mod tests {
             let (a, at) = pad(pi, l);
             let mut p0 = pi0.to_vec();
             p0.resize(padded(l), 0.0);
+            let ln_p0: Vec<f64> = pi0.iter().map(|p| p.ln()).collect();
             let mut ws = MessageWorkspace::default();
             let mut rng = seeded(1);
             let n = 200_000;
@@ -663,7 +714,17 @@ mod tests {
             let ln_scale = backward(&table, &at, data, d, &mut ws);
             let mut ln_lik = 0.0;
             for _ in 0..n {
-                ln_lik = sample_forward(&a, &p0, ln_scale, l, padded(l), &ws, &mut z, &mut rng);
+                ln_lik = sample_forward(
+                    &a,
+                    &p0,
+                    &ln_p0,
+                    ln_scale,
+                    l,
+                    padded(l),
+                    &ws,
+                    &mut z,
+                    &mut rng,
+                );
                 let idx = z.iter().rev().fold(0usize, |acc, &s| acc * l + s as usize);
                 counts[idx] += 1;
                 for (s, &zs) in z.iter().enumerate() {
@@ -794,10 +855,73 @@ mod tests {
         let mut z = vec![0u32; data.len()];
         let mut p0 = [0.5, 0.5].to_vec();
         p0.resize(padded(2), 0.0);
-        let ln_lik = sample_forward(&a, &p0, ln_scale, 2, padded(2), &ws, &mut z, &mut seeded(3));
+        let ln_p0 = [0.5f64.ln(); 2];
+        let ln_lik = sample_forward(
+            &a,
+            &p0,
+            &ln_p0,
+            ln_scale,
+            2,
+            padded(2),
+            &ws,
+            &mut z,
+            &mut seeded(3),
+        );
         assert!(ln_lik.is_finite(), "{ln_lik}");
         assert!(z[..200].iter().all(|&s| s == 0) && z[200..].iter().all(|&s| s == 1));
         let expect = 0.5f64.ln() + 1e-300f64.ln() + 400.0 * states[0].ln_pdf(&[0.0]);
+        assert!(
+            (ln_lik - expect).abs() < 1e-6 * expect.abs(),
+            "{ln_lik} vs {expect}"
+        );
+    }
+
+    #[test]
+    fn a_first_frame_whose_likely_states_have_underflowed_initial_mass_is_drawn_in_log_space() {
+        // π₀ = (1, e^-800): the second entry is 0 in f64, its logarithm is not. The first frame
+        // sits on state 1 (state 0's density there underflows): z_1 must be 1, not a fallback,
+        // and ln p(y) must be finite and exact.
+        let g = |m: f64| {
+            Gaussian::new(
+                DVector::from_vec(vec![m]),
+                DMatrix::from_element(1, 1, 1e-4),
+                0,
+            )
+            .unwrap()
+        };
+        let states = [g(0.0), g(10.0), g(-10.0)];
+        let pi = vec![0.98, 0.01, 0.01, 0.01, 0.98, 0.01, 0.01, 0.01, 0.98];
+        let (a, at) = pad(&pi, 3);
+        let mut table = EmissionTable::new(1, 3);
+        for (k, s) in states.iter().enumerate() {
+            table.set_state(k, s);
+        }
+        let data = [10.0, 10.0, 10.0, 0.0];
+        let mut ws = MessageWorkspace::default();
+        let _flush = FlushSubnormals::new();
+        let ln_scale = backward(&table, &at, &data, 1, &mut ws);
+        let ln_p0 = [0.0, -800.0, -f64::INFINITY];
+        let mut p0: Vec<f64> = ln_p0.iter().map(|v: &f64| v.exp()).collect();
+        assert_eq!(p0[1], 0.0);
+        p0.resize(padded(3), 0.0);
+        let mut z = vec![0u32; 4];
+        let ln_lik = sample_forward(
+            &a,
+            &p0,
+            &ln_p0,
+            ln_scale,
+            3,
+            padded(3),
+            &ws,
+            &mut z,
+            &mut seeded(1),
+        );
+        assert_eq!(z, vec![1, 1, 1, 0]);
+        let expect = -800.0
+            + 3.0 * states[1].ln_pdf(&[10.0])
+            + 2.0 * 0.98f64.ln()
+            + 0.01f64.ln()
+            + states[0].ln_pdf(&[0.0]);
         assert!(
             (ln_lik - expect).abs() < 1e-6 * expect.abs(),
             "{ln_lik} vs {expect}"

@@ -564,12 +564,17 @@ impl StickyHdpHmm {
             }
             let ln_scale = backward(&self.table, &self.pi_t, data, d, &mut self.msg);
             let pred = if i == 0 { continues } else { None };
-            let init = match pred {
-                Some(j) => &self.pi[j * p..(j + 1) * p],
-                None => &self.pi0[..],
+            let (init, ln_init) = match pred {
+                Some(j) => (
+                    &self.pi[j * p..(j + 1) * p],
+                    &self.ln_pi[j * l..(j + 1) * l],
+                ),
+                None => (&self.pi0[..], &self.ln_pi0[..]),
             };
             let (cond, emit) = z.split_at_mut(r);
-            ln_lik += sample_forward(&self.pi, init, ln_scale, l, p, &self.msg, emit, rng);
+            ln_lik += sample_forward(
+                &self.pi, init, ln_init, ln_scale, l, p, &self.msg, emit, rng,
+            );
             cond.fill(emit[0]);
             self.tally(data, emit, pred);
         }

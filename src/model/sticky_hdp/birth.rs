@@ -306,12 +306,19 @@ impl StickyHdpHmm {
         {
             let _flush = FlushSubnormals::new();
             let ln_scale = backward(&self.table, &self.pi_t, data, d, &mut self.msg);
+            // The opened π and π₀ in log space (the entries into k* were changed above).
+            let ln_init: Vec<f64> = match pred {
+                Some(j) => self.pi[j * p..j * p + l].iter().map(|v| v.ln()).collect(),
+                None => self.pi0[..l].iter().map(|v| v.ln()).collect(),
+            };
             let init = match pred {
                 Some(j) => &self.pi[j * p..(j + 1) * p],
                 None => &self.pi0[..],
             };
             let emit = &mut z_prop[r..];
-            sample_forward(&self.pi, init, ln_scale, l, p, &self.msg, emit, rng);
+            sample_forward(
+                &self.pi, init, &ln_init, ln_scale, l, p, &self.msg, emit, rng,
+            );
         }
         (self.pi, self.pi_t, self.pi0) = saved;
         match &self.ar {
