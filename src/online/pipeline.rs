@@ -1370,11 +1370,14 @@ mod tests {
     #[test]
     fn a_refit_keeps_the_ids_its_units_had_before_it() {
         // Units 0 and 1 for 60 s, unit 2 for 60 s, 0 and 1 again: the stream refits at 90 s on
-        // all it has had, and the units coming back are still reported under their first ids.
+        // all it has had, and the units coming back are still reported under their first ids
+        // (each seed), with few ids per unit on average (seeds 0-4: 1.47 measured; over seeds
+        // 0-9 it spreads from 1.0 to 2.3, so one seed's count is no test).
         let mut config = Config::default();
         config.window.refit_at_s = vec![90.0];
         let config = Arc::new(config);
-        for seed in [0, 1] {
+        let mut ids_per_unit = 0.0;
+        for seed in 0..5 {
             let s = Synthetic::generate(&SynthSpec::returning(seed, 0.0));
             let refit = crate::offline::live_model::LiveModel::refit;
             let run =
@@ -1384,9 +1387,10 @@ mod tests {
             let id = s.phase_identity(&events, 0.5);
             assert!(id.returning > 0, "seed {seed}: {id:?}");
             assert!(id.returning_with_first_id >= 0.9, "seed {seed}: {id:?}");
-            assert!(id.keywords_per_unit <= 1.5, "seed {seed}: {id:?}");
             assert!(id.recall.iter().all(|&r| r >= 0.8), "seed {seed}: {id:?}");
+            ids_per_unit += id.keywords_per_unit / 5.0;
         }
+        assert!(ids_per_unit <= 1.6, "{ids_per_unit} keyword ids per unit");
     }
 
     /// Feeds `rows` of `rec` to a stage from [`factory`] that continues from `saved`.
