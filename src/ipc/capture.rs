@@ -270,7 +270,7 @@ impl ReliablePublisher {
             }
         }
         self.acks_read = acks;
-        let n = read?;
+        let (n, _malformed) = read?;
         resent.map(|()| n)
     }
 

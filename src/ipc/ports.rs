@@ -284,92 +284,65 @@ impl FramePublisher {
     }
 }
 
-/// An acks subscriber with its listener: what a reliable capture reads
-/// ([`super::capture::ReliablePublisher`]).
-pub struct AckSubscriber {
-    subscriber: Subscriber<Svc, FrameAck, ()>,
-    listener: iceoryx2::port::listener::Listener<Svc>,
+/// A payload a subscriber checks before handing it on: a foreign peer may write anything.
+pub trait Checked: std::fmt::Debug + ZeroCopySend + 'static {
+    /// What the peer wrote is well-formed (the payload's own `check`).
+    fn checked(&self) -> Result<(), IpcError>;
 }
 
-impl AckSubscriber {
-    /// Opens (or creates) the acks service of frames service `frames_service` on `node`.
-    pub fn new(node: &Node<Svc>, frames_service: &str) -> Result<Self, IpcError> {
-        let name = acks_service_name(frames_service);
-        let subscriber = acks_service(node, &name)?
+impl Checked for Frame {
+    fn checked(&self) -> Result<(), IpcError> {
+        self.check()
+    }
+}
+
+impl Checked for FrameAck {
+    fn checked(&self) -> Result<(), IpcError> {
+        self.check()
+    }
+}
+
+impl Checked for UnitMotionEvent {
+    fn checked(&self) -> Result<(), IpcError> {
+        self.check()
+    }
+}
+
+/// A subscriber with its listener on one service of the contract, connected once made (so
+/// nothing published from then on is lost).
+pub struct Subscription<T: Checked> {
+    subscriber: Subscriber<Svc, T, ()>,
+    listener: iceoryx2::port::listener::Listener<Svc>,
+    what: &'static str,
+}
+
+impl<T: Checked> Subscription<T> {
+    /// Subscribes to `factory`, service `name`, buffering `buffer` samples; `what` names the
+    /// payload in errors ("events").
+    fn open(
+        node: &Node<Svc>,
+        factory: publish_subscribe::PortFactory<Svc, T, ()>,
+        name: &str,
+        buffer: usize,
+        what: &'static str,
+    ) -> Result<Self, IpcError> {
+        let subscriber = factory
             .subscriber_builder()
-            .buffer_size(ACKS_BUFFER)
+            .buffer_size(buffer)
             .create()
-            .map_err(|e| IpcError::iceoryx("create acks subscriber", e))?;
-        let listener = wake_service(node, &name)?
+            .map_err(|e| IpcError::iceoryx(format!("create {what} subscriber"), e))?;
+        let listener = wake_service(node, name)?
             .listener_builder()
             .create()
-            .map_err(|e| IpcError::iceoryx("create acks listener", e))?;
-        let _ = subscriber
-            .receive()
-            .map_err(|e| IpcError::iceoryx("receive acks", e))?;
-        Ok(Self {
-            subscriber,
-            listener,
-        })
-    }
-
-    /// Sleeps until notified or `timeout` passes (a signal ends the sleep early).
-    pub fn wait(&self, timeout: core::time::Duration) -> Result<(), IpcError> {
-        if timeout < core::time::Duration::from_micros(1) {
-            return Ok(());
-        }
-        match self.listener.timed_wait(|_| {}, timeout) {
-            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
-            Err(e) => Err(IpcError::iceoryx("wait for acks", e)),
-        }
-    }
-
-    /// Consumes pending notifications and hands every well-formed ack to `f`; returns how
-    /// many were handed over.
-    pub fn drain(&self, mut f: impl FnMut(&FrameAck)) -> Result<usize, IpcError> {
-        self.listener
-            .try_wait(|_| {})
-            .map_err(|e| IpcError::iceoryx("consume ack notifications", e))?;
-        let mut n = 0;
-        while let Some(sample) = self
-            .subscriber
-            .receive()
-            .map_err(|e| IpcError::iceoryx("receive acks", e))?
-        {
-            if sample.payload().check().is_ok() {
-                f(sample.payload());
-                n += 1;
-            }
-        }
-        Ok(n)
-    }
-}
-
-/// An events subscriber with its listener: what a controller needs.
-pub struct EventSubscriber {
-    subscriber: Subscriber<Svc, UnitMotionEvent, ()>,
-    listener: iceoryx2::port::listener::Listener<Svc>,
-}
-
-impl EventSubscriber {
-    /// Opens (or creates) the events service `service` on `node`.
-    pub fn new(node: &Node<Svc>, service: &str) -> Result<Self, IpcError> {
-        let subscriber = events_service(node, service)?
-            .subscriber_builder()
-            .buffer_size(EVENTS_BUFFER)
-            .create()
-            .map_err(|e| IpcError::iceoryx("create events subscriber", e))?;
-        let listener = wake_service(node, service)?
-            .listener_builder()
-            .create()
-            .map_err(|e| IpcError::iceoryx("create events listener", e))?;
+            .map_err(|e| IpcError::iceoryx(format!("create {what} listener"), e))?;
         // Connect now, so nothing published from here on is lost.
         let _ = subscriber
             .receive()
-            .map_err(|e| IpcError::iceoryx("receive events", e))?;
+            .map_err(|e| IpcError::iceoryx(format!("receive {what}"), e))?;
         Ok(Self {
             subscriber,
             listener,
+            what,
         })
     }
 
@@ -378,42 +351,46 @@ impl EventSubscriber {
         &self.listener
     }
 
-    /// Sleeps until notified or `timeout` passes, then hands every received event to `f`.
-    /// Events failing [`UnitMotionEvent::check`] are skipped and counted in the return value's
-    /// second field.
-    pub fn wait_and_drain(
-        &self,
-        timeout: core::time::Duration,
-        f: impl FnMut(&UnitMotionEvent),
-    ) -> Result<(usize, usize), IpcError> {
+    /// Sleeps until notified or `timeout` passes (a signal ends the sleep early).
+    pub fn wait(&self, timeout: core::time::Duration) -> Result<(), IpcError> {
         // A timeout below the socket's 1 us resolution becomes a zero receive timeout, which
         // POSIX reads as "block forever": a caller computing `deadline - now` hung there when
-        // the deadline had just passed. Such a wait is a plain drain.
+        // the deadline had just passed. Such a wait returns at once.
         if timeout < core::time::Duration::from_micros(1) {
-            return self.drain(f);
+            return Ok(());
         }
         match self.listener.timed_wait(|_| {}, timeout) {
             // A signal interrupted the wait (SIGCHLD, SIGWINCH, or a termination request the
-            // caller sees on its next node.wait): just drain what is there.
-            Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
-            Err(e) => return Err(IpcError::iceoryx("wait for events", e)),
+            // caller sees on its next node.wait).
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
+            Err(e) => Err(IpcError::iceoryx(format!("wait for {}", self.what), e)),
         }
+    }
+
+    /// Sleeps until notified or `timeout` passes, then hands every received sample to `f`
+    /// ([`Subscription::drain`]).
+    pub fn wait_and_drain(
+        &self,
+        timeout: core::time::Duration,
+        f: impl FnMut(&T),
+    ) -> Result<(usize, usize), IpcError> {
+        self.wait(timeout)?;
         self.drain(f)
     }
 
-    /// Consumes pending notifications and hands every received event to `f`; returns
-    /// (events handed over, events skipped as malformed).
-    pub fn drain(&self, mut f: impl FnMut(&UnitMotionEvent)) -> Result<(usize, usize), IpcError> {
+    /// Consumes pending notifications and hands every well-formed sample to `f`; returns
+    /// (samples handed over, samples skipped as malformed).
+    pub fn drain(&self, mut f: impl FnMut(&T)) -> Result<(usize, usize), IpcError> {
         self.listener
             .try_wait(|_| {})
-            .map_err(|e| IpcError::iceoryx("consume event notifications", e))?;
+            .map_err(|e| IpcError::iceoryx(format!("consume {} notifications", self.what), e))?;
         let (mut good, mut bad) = (0, 0);
         while let Some(sample) = self
             .subscriber
             .receive()
-            .map_err(|e| IpcError::iceoryx("receive events", e))?
+            .map_err(|e| IpcError::iceoryx(format!("receive {}", self.what), e))?
         {
-            if sample.payload().check().is_ok() {
+            if sample.payload().checked().is_ok() {
                 f(sample.payload());
                 good += 1;
             } else {
@@ -421,6 +398,131 @@ impl EventSubscriber {
             }
         }
         Ok((good, bad))
+    }
+}
+
+/// An acks subscriber with its listener: what a reliable capture reads
+/// ([`super::capture::ReliablePublisher`]).
+pub type AckSubscriber = Subscription<FrameAck>;
+
+impl Subscription<FrameAck> {
+    /// Opens (or creates) the acks service of frames service `frames_service` on `node`.
+    pub fn new(node: &Node<Svc>, frames_service: &str) -> Result<Self, IpcError> {
+        let name = acks_service_name(frames_service);
+        Self::open(node, acks_service(node, &name)?, &name, ACKS_BUFFER, "acks")
+    }
+}
+
+/// An events subscriber with its listener: what a controller needs.
+pub type EventSubscriber = Subscription<UnitMotionEvent>;
+
+impl Subscription<UnitMotionEvent> {
+    /// Opens (or creates) the events service `service` on `node`.
+    pub fn new(node: &Node<Svc>, service: &str) -> Result<Self, IpcError> {
+        Self::open(
+            node,
+            events_service(node, service)?,
+            service,
+            EVENTS_BUFFER,
+            "events",
+        )
+    }
+}
+
+/// A frames subscriber with its listener: what a process standing in for the daemon on a
+/// capture host reads (`articulate bridge --role rig`). It counts as a daemon for
+/// [`FramePublisher::n_subscribers`].
+pub type FrameSubscriber = Subscription<Frame>;
+
+impl Subscription<Frame> {
+    /// Opens (or creates) the frames service `service` on `node`.
+    pub fn new(node: &Node<Svc>, service: &str) -> Result<Self, IpcError> {
+        Self::open(
+            node,
+            frames_service(node, service)?,
+            service,
+            FRAMES_BUFFER,
+            "frames",
+        )
+    }
+}
+
+/// A publisher that never blocks (a full subscriber loses its oldest sample) with its
+/// notifier: how the daemon sends events and acks.
+pub struct Sender<T: Checked> {
+    publisher: Publisher<Svc, T, ()>,
+    notifier: iceoryx2::port::notifier::Notifier<Svc>,
+    what: &'static str,
+}
+
+impl<T: Checked> Sender<T> {
+    fn open(
+        node: &Node<Svc>,
+        factory: &publish_subscribe::PortFactory<Svc, T, ()>,
+        name: &str,
+        what: &'static str,
+    ) -> Result<Self, IpcError> {
+        let publisher = factory
+            .publisher_builder()
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .create()
+            .map_err(|e| IpcError::iceoryx(format!("create {what} publisher"), e))?;
+        let notifier = wake_service(node, name)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| IpcError::iceoryx(format!("create {what} notifier"), e))?;
+        Ok(Self {
+            publisher,
+            notifier,
+            what,
+        })
+    }
+
+    /// Loans, writes and sends one sample, runs `sent` once it is sent and before any
+    /// subscriber is woken, then notifies the listeners.
+    pub fn send_then(&self, payload: T, sent: impl FnOnce()) -> Result<(), IpcError> {
+        let what = self.what;
+        self.publisher
+            .loan_uninit()
+            .map_err(|e| IpcError::iceoryx(format!("loan a {what} sample"), e))?
+            .write_payload(payload)
+            .send()
+            .map_err(|e| IpcError::iceoryx(format!("send {what}"), e))?;
+        sent();
+        self.notifier
+            .notify()
+            .map_err(|e| IpcError::iceoryx(format!("notify {what} listeners"), e))?;
+        Ok(())
+    }
+
+    /// [`Sender::send_then`] with nothing in between.
+    pub fn send(&self, payload: T) -> Result<(), IpcError> {
+        self.send_then(payload, || {})
+    }
+}
+
+impl Sender<UnitMotionEvent> {
+    /// The events publisher of service `service`, and the service itself (for its
+    /// subscriber count).
+    pub fn events(
+        node: &Node<Svc>,
+        service: &str,
+    ) -> Result<
+        (
+            Self,
+            publish_subscribe::PortFactory<Svc, UnitMotionEvent, ()>,
+        ),
+        IpcError,
+    > {
+        let factory = events_service(node, service)?;
+        Ok((Self::open(node, &factory, service, "events")?, factory))
+    }
+}
+
+impl Sender<FrameAck> {
+    /// The acks publisher of acks service `name` ([`acks_service_name`]).
+    pub fn acks(node: &Node<Svc>, name: &str) -> Result<Self, IpcError> {
+        Self::open(node, &acks_service(node, name)?, name, "acks")
     }
 }
 

@@ -124,39 +124,18 @@ pub fn run(
     mut published: Option<Box<dyn Published>>,
     on_ready: impl FnOnce(),
 ) -> Result<(), IpcError> {
-    let service = services.events.as_str();
-    let factory = ports::events_service(node, service)?;
-    let publisher = factory
-        .publisher_builder()
-        .backpressure_strategy(BackpressureStrategy::DiscardData)
-        .create()
-        .map_err(|e| IpcError::iceoryx("create events publisher", e))?;
-    let notifier = ports::wake_service(node, service)?
-        .notifier_builder()
-        .create()
-        .map_err(|e| IpcError::iceoryx("create events notifier", e))?;
+    let (publisher, factory) = ports::Sender::events(node, &services.events)?;
     let acks = match &services.acks {
         None => None,
-        Some(name) => {
-            let publisher = ports::acks_service(node, name)?
-                .publisher_builder()
-                .backpressure_strategy(BackpressureStrategy::DiscardData)
-                .create()
-                .map_err(|e| IpcError::iceoryx("create acks publisher", e))?;
-            let notifier = ports::wake_service(node, name)?
-                .notifier_builder()
-                .create()
-                .map_err(|e| IpcError::iceoryx("create acks notifier", e))?;
-            Some((publisher, notifier))
-        }
+        Some(name) => Some(ports::Sender::acks(node, name)?),
     };
     on_ready();
     for out in rx.iter() {
         let mut event = match out {
             Outbound::Event(e) => e,
             Outbound::Ack(ack) => {
-                if let Some((publisher, notifier)) = &acks {
-                    match send_and_notify(publisher, notifier, ack, "ack", || {}) {
+                if let Some(acks) = &acks {
+                    match acks.send(ack) {
                         Ok(()) => counters.acks.fetch_add(1, Ordering::Relaxed),
                         Err(e) => {
                             tracing::error!("{e}");
@@ -170,7 +149,7 @@ pub fn run(
         event.set_publish_ns(monotonic_ns());
         // Marked published before any subscriber is woken: a subscriber that saw the event
         // (and a daemon killed then) leaves it marked, so a restart does not publish it again.
-        let sent = send_and_notify(&publisher, &notifier, event, "event", || {
+        let sent = publisher.send_then(event, || {
             if let Some(p) = published.as_mut() {
                 p.published(&event);
             }
@@ -198,28 +177,6 @@ pub fn run(
     if factory.dynamic_config().number_of_subscribers() > 0 && !linger.is_zero() {
         std::thread::sleep(linger);
     }
-    Ok(())
-}
-
-/// Loans, writes and sends one sample of `what` (named in errors), runs `sent` once it is sent
-/// and before any subscriber is woken, then notifies the listeners.
-fn send_and_notify<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend>(
-    publisher: &iceoryx2::port::publisher::Publisher<Svc, T, ()>,
-    notifier: &iceoryx2::port::notifier::Notifier<Svc>,
-    payload: T,
-    what: &str,
-    sent: impl FnOnce(),
-) -> Result<(), IpcError> {
-    publisher
-        .loan_uninit()
-        .map_err(|e| IpcError::iceoryx(format!("loan an {what} sample"), e))?
-        .write_payload(payload)
-        .send()
-        .map_err(|e| IpcError::iceoryx(format!("send an {what}"), e))?;
-    sent();
-    notifier
-        .notify()
-        .map_err(|e| IpcError::iceoryx(format!("notify {what} listeners"), e))?;
     Ok(())
 }
 
