@@ -8,6 +8,10 @@
 /// `articulate bench --quick --json` end to end.
 #[path = "integration/bench_cli.rs"]
 mod bench_cli;
+/// `articulate bridge` over zenoh on loopback: frames and events across two bridges, a
+/// bridge killed and restarted, bad input refused.
+#[path = "integration/bridge.rs"]
+mod bridge;
 /// `daemon.state_dir`: checkpoints written and continued from.
 #[path = "integration/checkpoint.rs"]
 mod checkpoint;

@@ -8,12 +8,15 @@
 //! - [`ports`]: opening the services with the QoS both sides agree on, for library users.
 //! - [`capture`]: the capture side of the exactly-once protocol: a frames publisher that
 //!   numbers, buffers and re-sends frames on the daemon's acknowledgements.
+//! - [`wire`]: the payloads as bytes and JSON off shared memory, checked on the way in (the
+//!   cross-host bridge).
 
 pub mod capture;
 pub mod ingest;
 pub mod payload;
 pub mod ports;
 pub mod publish;
+pub mod wire;
 
 pub use payload::{
     ACK_NONE, ACK_PROGRESS, ACK_RESUME, FRAME_CHECKPOINT, FRAME_GAP, FRAME_RELIABLE, Frame,

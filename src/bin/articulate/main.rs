@@ -13,6 +13,8 @@ use clap::{Parser, Subcommand};
 
 mod bench;
 mod bounds;
+#[cfg(feature = "bridge")]
+mod bridge;
 mod chunk;
 mod convert;
 mod daemon;
@@ -45,6 +47,15 @@ enum Command {
     /// stage panicked: it was isolated, its checkpoint quarantined as *.rejected, the other
     /// streams went on).
     Daemon(daemon::Args),
+    /// Carries events and frames between the daemon and other hosts over zenoh (feature
+    /// `bridge`).
+    ///
+    /// Role daemon (the daemon's host): its events out on articulate/<host>/events/<stream>
+    /// (JSON), remote frames in from articulate/<from>/frames/<stream>, its acks out. Role rig
+    /// (a capture host): local frames out, the remote daemon's acks in. Prints its counters as
+    /// JSON at exit.
+    #[cfg(feature = "bridge")]
+    Bridge(bridge::Args),
     /// Publishes a recording's frames to the daemon as a capture process would.
     Replay(replay::Args),
     /// Prints unit-motion events as they are published.
@@ -109,6 +120,8 @@ fn run() -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Demo(a) => demo::run(&a),
         Command::Daemon(a) => daemon::run(&a),
+        #[cfg(feature = "bridge")]
+        Command::Bridge(a) => bridge::run(&a),
         Command::Replay(a) => replay::run(&a),
         Command::Listen(a) => listen::run(&a),
         Command::Fit(a) => fit::run(&a),
