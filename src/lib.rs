@@ -16,6 +16,11 @@
 //! # Ok(())
 //! # }
 //! ```
+//!
+//! Feature flags: `bridge` (off by default) builds `articulate bridge`, which carries events and
+//! frames between hosts over zenoh (its async runtime stays out of the default build;
+//! `cargo test` and `cargo bench` turn it on). The library's [`ipc::wire`] (payload bytes, the
+//! checks a bridge applies to frames from the network) needs no feature.
 
 pub mod chunk;
 pub mod config;
