@@ -37,6 +37,7 @@ use super::memory::Memory;
 use super::messages::{
     FlushSubnormals, MessageWorkspace, backward, emitting_frames, sample_forward,
 };
+use super::mniw::ArStats;
 mod ar;
 mod birth;
 use ar::ArEmissions;
@@ -439,10 +440,10 @@ impl StickyHdpHmm {
 
     /// Every θ_k drawn from its prior; β uniform, π at its prior mean.
     pub fn init_from_prior<R: Rng + ?Sized>(&mut self, rng: &mut R) -> Result<(), ModelError> {
-        if self.ar.is_some() {
+        if let Some(ar) = &self.ar {
+            let none = ArStats::new(self.n_dims, ar.prior.n_regressors());
             for k in 0..self.n_states {
-                let empty = SuffStats::new(self.n_input);
-                self.draw_ar_state(k, &empty, rng)?;
+                self.draw_ar_state(k, &none, rng)?;
             }
             return Ok(());
         }
@@ -557,9 +558,9 @@ impl StickyHdpHmm {
         let flush = FlushSubnormals::new();
         for (i, (data, z)) in seqs.iter().zip(labels.iter_mut()).enumerate() {
             let n_frames = data.len() / d;
-            z.clear();
             z.resize(n_frames, 0);
             if n_frames <= r {
+                z.fill(0);
                 continue;
             }
             let ln_scale = backward(&self.table, &self.pi_t, data, d, &mut self.msg);
@@ -676,13 +677,9 @@ impl StickyHdpHmm {
                 post.outer += &r.outer;
             }
         }
-        if self.ar.is_some() {
+        if let Some(lags) = self.ar.as_ref().map(|a| a.lags) {
             for k in 0..l {
-                let stats = if self.memory.is_some() {
-                    self.post[k].clone()
-                } else {
-                    self.stats[k].clone()
-                };
+                let stats = ArStats::from_inputs(self.conditional_stats(k), self.n_dims, lags);
                 self.draw_ar_state(k, &stats, rng)?;
             }
             return Ok(());

@@ -137,18 +137,17 @@ impl StickyHdpHmm {
         Ok(())
     }
 
-    /// Draws θ_k from its MNIW conditional given the statistics `stats` of its frames' inputs
+    /// Draws θ_k from its MNIW conditional given the regressor statistics `stats` of its frames
     /// (the prior for none): Σ_k ~ IW(ν_n, S_n), then A_k | Σ_k. A Σ_k that does not factor is
     /// given the configured jitter once, as for Gaussian states.
     pub(super) fn draw_ar_state<R: Rng + ?Sized>(
         &mut self,
         k: usize,
-        stats: &SuffStats,
+        stats: &ArStats,
         rng: &mut R,
     ) -> Result<(), ModelError> {
         let ar = self.ar.as_ref().expect("autoregressive states");
-        let st = ArStats::from_inputs(stats, self.n_dims, ar.lags);
-        let post = ArPosterior::new(&ar.prior, &st, k)?;
+        let post = ArPosterior::new(&ar.prior, stats, k)?;
         let cov = post.sample_cov(k, rng)?;
         let g = self.factorable(cov, k)?;
         let a = post.sample_a(&g.chol, rng);
