@@ -124,6 +124,53 @@ impl ModelConfig {
     }
 }
 
+/// `[model] emission_weight`: estimated from the data (`"auto"`), or a fixed number.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum EmissionWeight {
+    /// `"auto"`: w = (1 − ρ) / (1 + ρ), ρ the lag-1 correlation of a VAR fit's innovations.
+    Auto,
+    /// A fixed w in (0, 1].
+    Fixed(f64),
+}
+
+impl Serialize for EmissionWeight {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Self::Auto => s.serialize_str("auto"),
+            Self::Fixed(w) => s.serialize_f64(*w),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for EmissionWeight {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Visitor;
+        impl serde::de::Visitor<'_> for Visitor {
+            type Value = EmissionWeight;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("\"auto\" or a number in (0, 1]")
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<Self::Value, E> {
+                if v == "auto" {
+                    Ok(EmissionWeight::Auto)
+                } else {
+                    Err(E::invalid_value(serde::de::Unexpected::Str(v), &self))
+                }
+            }
+            fn visit_f64<E: serde::de::Error>(self, v: f64) -> Result<Self::Value, E> {
+                Ok(EmissionWeight::Fixed(v))
+            }
+            fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<Self::Value, E> {
+                Ok(EmissionWeight::Fixed(v as f64))
+            }
+            fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<Self::Value, E> {
+                Ok(EmissionWeight::Fixed(v as f64))
+            }
+        }
+        d.deserialize_any(Visitor)
+    }
+}
+
 /// How the sampler's first state is chosen.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -187,6 +234,10 @@ pub struct ModelConfig {
     /// With `ar`: E(Σ) under the prior = this · diag(variance of the frame-to-frame
     /// differences), S₀ set to match (ν₀ = D + `nu_offset`).
     pub ar_noise_scale: f64,
+    /// w, the power each frame's emission density is raised to (a tempered likelihood):
+    /// `auto` estimates it from the data (`crate::model::tempering`), a number fixes it
+    /// (1 = the model as written).
+    pub emission_weight: EmissionWeight,
 }
 
 impl Default for ModelConfig {
@@ -215,6 +266,7 @@ impl Default for ModelConfig {
             ar_lags: 1,
             ar_prior_frames: 1.0,
             ar_noise_scale: 0.75,
+            emission_weight: EmissionWeight::Auto,
         }
     }
 }
@@ -886,6 +938,14 @@ impl Config {
             m.cov_jitter,
             "must be a finite number >= 0",
         )?;
+        if let EmissionWeight::Fixed(w) = m.emission_weight {
+            check(
+                w > 0.0 && w <= 1.0,
+                "model.emission_weight",
+                w,
+                "must be \"auto\" or a number in (0, 1]",
+            )?;
+        }
         check(
             (1..=3).contains(&m.ar_lags),
             "model.ar_lags",
@@ -1411,6 +1471,47 @@ mod tests {
             err.to_string(),
             "invalid config value daemon.stats_interval_s = 0: must be > 0 and at most 86400 (a day)"
         );
+    }
+
+    #[test]
+    fn the_emission_weight_is_auto_or_a_number_in_zero_to_one() {
+        let parse = |v: &str| {
+            Config::from_toml_str(
+                &format!("[model]\nemission_weight = {v}\n"),
+                Path::new("x.toml"),
+            )
+        };
+        assert_eq!(
+            parse("\"auto\"").unwrap().model.emission_weight,
+            EmissionWeight::Auto
+        );
+        assert_eq!(
+            parse("0.25").unwrap().model.emission_weight,
+            EmissionWeight::Fixed(0.25)
+        );
+        assert_eq!(
+            parse("1").unwrap().model.emission_weight,
+            EmissionWeight::Fixed(1.0)
+        );
+        for v in ["0", "-1", "1.5", "nan", "inf"] {
+            let err = parse(v).unwrap_err().to_string();
+            assert!(
+                err.starts_with("invalid config value model.emission_weight = ")
+                    && err.ends_with("must be \"auto\" or a number in (0, 1]"),
+                "{v}: {err}"
+            );
+        }
+        for v in ["\"bogus\"", "true", "[1.0]"] {
+            let err = parse(v).unwrap_err().to_string();
+            assert!(
+                err.contains("expected \"auto\" or a number in (0, 1]"),
+                "{v}: {err}"
+            );
+            assert!(!err.contains('\n'), "{v}: {err}");
+        }
+        // The default round-trips through the file format.
+        let text = toml::to_string(&Config::default()).unwrap();
+        assert!(text.contains("emission_weight = \"auto\""), "{text}");
     }
 
     #[test]

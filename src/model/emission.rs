@@ -89,6 +89,9 @@ pub struct EmissionTable {
     b: AlignedVec,
     /// c_k = −½ (D ln 2π + ln|Σ_k|).
     c: AlignedVec,
+    /// The emission weight w: the rows are w ln p(y | θ_k), stored as √w W_k, √w b_k, √w B_k and
+    /// w c_k, so every kernel computes them unchanged.
+    weight: f64,
     simd: Simd,
 }
 
@@ -152,8 +155,24 @@ impl EmissionTable {
                 c[n_states..].fill(f64::NEG_INFINITY);
                 c
             },
+            weight: 1.0,
             simd: Simd::detect(),
         }
+    }
+
+    /// Makes the rows tempered densities w ln p(y | θ_k) (w in (0, 1]); every state must be set
+    /// again afterwards.
+    pub fn set_weight(&mut self, weight: f64) {
+        assert!(
+            weight > 0.0 && weight <= 1.0,
+            "an emission weight in (0, 1]"
+        );
+        self.weight = weight;
+    }
+
+    /// w, the power of the densities the rows hold.
+    pub fn weight(&self) -> f64 {
+        self.weight
     }
 
     /// Forces a kernel choice (tests compare them); one the CPU lacks falls back to portable.
@@ -184,7 +203,7 @@ impl EmissionTable {
     /// Refreshes Gaussian state k's factors from its cached Cholesky factor.
     pub fn set_state(&mut self, k: usize, g: &Gaussian) {
         debug_assert_eq!(self.n_lag, 0, "a Gaussian state in an autoregressive table");
-        let w = whitening(&g.chol);
+        let w = whitening(&g.chol) * self.weight.sqrt();
         let bvec = &w * &g.mean;
         self.set_factors(k, &w, &bvec, g.ln_det);
     }
@@ -193,7 +212,7 @@ impl EmissionTable {
     pub fn set_ar_state(&mut self, k: usize, s: &ArState) {
         let (d, lag, n_pad) = (self.n_dims, self.n_lag, self.n_pad);
         assert_eq!(s.a.shape(), (d, lag + 1), "A_k's shape is D x (rD + 1)");
-        let w = whitening(&s.chol);
+        let w = whitening(&s.chol) * self.weight.sqrt();
         let wa = &w * &s.a;
         for i in 0..d {
             for j in 0..lag {
@@ -218,7 +237,7 @@ impl EmissionTable {
             }
             self.b[i * n_pad + k] = bvec[i];
         }
-        self.c[k] = -0.5 * (d as f64 * LN_2PI + ln_det);
+        self.c[k] = -0.5 * self.weight * (d as f64 * LN_2PI + ln_det);
     }
 
     /// The emission log-likelihood of one frame under every state into `out[..n_pad]`
@@ -584,8 +603,13 @@ mod tests {
                 .map(|_| rng.random_range(-2.0..2.0))
                 .collect();
             let mut x = vec![0.0; p];
-            for simd in Simd::all_available() {
+            // Tempered tables hold w ln p: weight 0.3 checks the folding of √w and w.
+            for (simd, weight) in Simd::all_available()
+                .into_iter()
+                .flat_map(|s| [(s, 1.0), (s, 0.3)])
+            {
                 let mut table = EmissionTable::with_lags(d, r, l).with_simd(simd);
+                table.set_weight(weight);
                 assert_eq!(table.lags(), r);
                 for (k, s) in states.iter().enumerate() {
                     table.set_ar_state(k, s);
@@ -595,7 +619,7 @@ mod tests {
                     table.ln_lik_row(&frames[(t - r) * d..(t + 1) * d], &mut out);
                     regressor_into(&frames, d, r, t, &mut x);
                     for (k, s) in states.iter().enumerate() {
-                        let want = s.ln_pdf(&frames[t * d..(t + 1) * d], &x);
+                        let want = weight * s.ln_pdf(&frames[t * d..(t + 1) * d], &x);
                         assert!(
                             (out[k] - want).abs() < 1e-9 * (1.0 + want.abs()),
                             "{simd:?} d {d} r {r} state {k}: {} vs {want}",
@@ -609,7 +633,7 @@ mod tests {
     }
 
     #[test]
-    fn table_rows_match_each_state_density_with_both_kernels() {
+    fn table_rows_match_each_state_density_tempered_or_not_with_every_kernel() {
         let mut rng = seeded(6);
         let (d, l) = (5, 7);
         let mut states = Vec::new();
@@ -619,8 +643,12 @@ mod tests {
             let mean = DVector::from_fn(d, |_, _| rng.random_range(-3.0..3.0));
             states.push(Gaussian::new(mean, cov, k).unwrap());
         }
-        for simd in Simd::all_available() {
+        for (simd, weight) in Simd::all_available()
+            .into_iter()
+            .flat_map(|s| [(s, 1.0), (s, 0.3)])
+        {
             let mut table = EmissionTable::new(d, l).with_simd(simd);
+            table.set_weight(weight);
             for (k, g) in states.iter().enumerate() {
                 table.set_state(k, g);
             }
@@ -629,9 +657,10 @@ mod tests {
                 let y: Vec<f64> = (0..d).map(|_| rng.random_range(-4.0..4.0)).collect();
                 table.ln_lik_row(&y, &mut out);
                 for (k, g) in states.iter().enumerate() {
+                    let want = weight * g.ln_pdf(&y);
                     assert!(
-                        (out[k] - g.ln_pdf(&y)).abs() < 1e-9 * (1.0 + out[k].abs()),
-                        "{simd:?} state {k}"
+                        (out[k] - want).abs() < 1e-9 * (1.0 + want.abs()),
+                        "{simd:?} weight {weight} state {k}"
                     );
                 }
             }

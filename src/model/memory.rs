@@ -162,9 +162,7 @@ impl Memory {
             return;
         }
         for s in &mut self.stats {
-            s.n *= factor;
-            s.sum *= factor;
-            s.outer *= factor;
+            s.scale(factor);
         }
         for v in [
             &mut self.counts.n_trans,

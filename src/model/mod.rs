@@ -23,6 +23,7 @@ pub mod mniw;
 pub mod niw;
 pub mod snapshot;
 pub mod sticky_hdp;
+pub mod tempering;
 
 pub use baum_welch::MlHmm;
 pub use memory::{Memory, MemorySnapshot};

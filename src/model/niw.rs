@@ -205,6 +205,14 @@ impl SuffStats {
         }
     }
 
+    /// Multiplies the count and both sums by `factor` (a decay, or the emission weight of a
+    /// tempered likelihood: the statistics of frames whose density is raised to that power).
+    pub fn scale(&mut self, factor: f64) {
+        self.n *= factor;
+        self.sum *= factor;
+        self.outer *= factor;
+    }
+
     /// Copies the lower triangle of the outer-product sum to the upper.
     pub fn symmetrize(&mut self) {
         let d = self.sum.len();

@@ -39,6 +39,13 @@ pub struct ModelSnapshot {
     /// for streams), if any.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub memory: Option<MemorySnapshot>,
+    /// w, the power of each frame's emission density the model was sampled with (1 when absent).
+    #[serde(default = "untempered")]
+    pub emission_weight: f64,
+}
+
+fn untempered() -> f64 {
+    1.0
 }
 
 impl ModelSnapshot {
@@ -54,6 +61,7 @@ impl ModelSnapshot {
             labels,
         );
         s.memory = model.memory().map(super::Memory::snapshot);
+        s.emission_weight = model.emission_weight();
         if let (Some(states), Some(prior)) = (model.ar_states(), model.ar_prior()) {
             let p = prior.n_regressors();
             s.means = states
@@ -116,6 +124,7 @@ impl ModelSnapshot {
             covs: states.iter().map(|g| rows(&g.cov)).collect(),
             ar: None,
             memory: None,
+            emission_weight: 1.0,
         }
     }
 }
@@ -236,6 +245,12 @@ impl ModelSnapshot {
         {
             return bad("a hyperparameter, mean or covariance is not finite".into());
         }
+        if !(self.emission_weight > 0.0 && self.emission_weight <= 1.0) {
+            return bad(format!(
+                "emission_weight {} (must be in (0, 1])",
+                self.emission_weight
+            ));
+        }
         let wanted = config.emission == EmissionKind::Ar;
         if self.ar.is_some() != wanted {
             let (saved, asked) = if wanted {
@@ -272,6 +287,9 @@ impl ModelSnapshot {
         if let Some(m) = &self.memory {
             model.set_memory(Some(m.restore(l, model.n_input())?));
         }
+        if self.emission_weight != 1.0 {
+            model.set_emission_weight(self.emission_weight);
+        }
         Ok(model)
     }
 }
@@ -293,6 +311,7 @@ mod tests {
         let var = crate::reduce::column_variance(&data, 3);
         let priors = Priors::from_config(&config, &var).unwrap();
         let mut model = StickyHdpHmm::new(&config, priors.clone()).unwrap();
+        model.set_emission_weight(0.37);
         let mut rng = seeded(1);
         model.initialize(&[&data], &mut rng).unwrap();
         let mut labels = vec![Vec::new()];
@@ -309,7 +328,16 @@ mod tests {
         assert_eq!(back, snap);
         let restored = back.restore(&config, priors).unwrap();
         assert_eq!(restored.memory(), model.memory());
+        assert_eq!(restored.emission_weight(), 0.37);
         assert_eq!(ModelSnapshot::of(&restored, &labels), snap);
+        // A weight outside (0, 1] is refused with the value.
+        let mut bad = snap.clone();
+        bad.emission_weight = 1.5;
+        let err = bad
+            .restore(&config, restored.priors().clone())
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("emission_weight 1.5"), "{err}");
     }
 
     #[test]
@@ -326,6 +354,7 @@ mod tests {
         let var = crate::reduce::column_variance(&data, 3);
         let priors = Priors::from_config(&config, &var).unwrap();
         let mut model = StickyHdpHmm::from_config(&config, priors.clone(), &var, &[&data]).unwrap();
+        model.set_emission_weight(0.6);
         let mut rng = seeded(1);
         model.initialize(&[&data], &mut rng).unwrap();
         let mut labels = vec![Vec::new()];
@@ -343,6 +372,7 @@ mod tests {
         assert_eq!(back, snap);
         let restored = back.restore(&config, priors.clone()).unwrap();
         assert_eq!(restored.memory(), model.memory());
+        assert_eq!(restored.emission_weight(), 0.6);
         assert_eq!(ModelSnapshot::of(&restored, &labels), snap);
         // The restored chain continues as the saved one.
         let (mut a, mut b) = (model.clone(), restored);

@@ -141,7 +141,8 @@ pub struct StickyHdpHmm {
 }
 
 impl StickyHdpHmm {
-    /// A model with L = `config.truncation` states for data of the priors' dimension. The
+    /// A model with L = `config.truncation` states for data of the priors' dimension, its
+    /// emissions untempered ([`from_config`](Self::from_config) applies `emission_weight`). The
     /// parameters are a neutral start (β uniform, π at its prior mean, every θ_k at the prior
     /// mean); call [`init_from_data`](Self::init_from_data) or set states before sampling.
     pub fn new(config: &ModelConfig, priors: Priors) -> Result<Self, ModelError> {
@@ -417,12 +418,37 @@ impl StickyHdpHmm {
     }
 
     /// The statistics θ_k was last drawn from: the window's frames of k at the last sweep plus
-    /// memory's (the window's alone without memory).
+    /// memory's (the window's alone without memory), times the emission weight.
     pub fn conditional_stats(&self, k: usize) -> &SuffStats {
-        if self.memory.is_some() {
-            &self.post[k]
-        } else {
+        if self.post.is_empty() {
             &self.stats[k]
+        } else {
+            &self.post[k]
+        }
+    }
+
+    /// w, the power of each frame's emission density ([`ModelConfig::emission_weight`]).
+    pub fn emission_weight(&self) -> f64 {
+        self.table.weight()
+    }
+
+    /// Tempers the emissions: from now on each frame's density enters as p(y_t | θ_k)^w, in the
+    /// messages and in θ_k's conditional (the statistics times w), w in (0, 1].
+    pub fn set_emission_weight(&mut self, weight: f64) {
+        self.table.set_weight(weight);
+        if weight != 1.0 && self.post.is_empty() {
+            self.post = vec![SuffStats::new(self.n_input); self.n_states];
+        }
+        for k in 0..self.n_states {
+            self.refresh_factors(k);
+        }
+    }
+
+    /// Writes θ_k's cached factors into the emission table again.
+    pub(crate) fn refresh_factors(&mut self, k: usize) {
+        match &self.ar {
+            None => self.table.set_state(k, &self.states[k]),
+            Some(ar) => self.table.set_ar_state(k, &ar.states[k]),
         }
     }
 
@@ -667,14 +693,22 @@ impl StickyHdpHmm {
 
         // Step 5: θ_k from Σ | μ (eq. 4) then μ | Σ (eq. 5, corrected eq. 9), given the window's
         // frames and memory's; states with neither from the prior.
-        if let Some(m) = &self.memory {
-            for (k, post) in self.post.iter_mut().enumerate() {
-                let (w, r) = (&self.stats[k], m.stats(k));
-                post.n = w.n + r.n;
-                post.sum.copy_from(&w.sum);
+        // With a tempered likelihood, θ_k's conditional is the conjugate posterior of the
+        // statistics times w.
+        let weight = self.table.weight();
+        for (k, post) in self.post.iter_mut().enumerate() {
+            let w = &self.stats[k];
+            post.n = w.n;
+            post.sum.copy_from(&w.sum);
+            post.outer.copy_from(&w.outer);
+            if let Some(m) = &self.memory {
+                let r = m.stats(k);
+                post.n += r.n;
                 post.sum += &r.sum;
-                post.outer.copy_from(&w.outer);
                 post.outer += &r.outer;
+            }
+            if weight != 1.0 {
+                post.scale(weight);
             }
         }
         if let Some(lags) = self.ar.as_ref().map(|a| a.lags) {
@@ -685,11 +719,7 @@ impl StickyHdpHmm {
             return Ok(());
         }
         for k in 0..l {
-            let stats = if self.memory.is_some() {
-                &self.post[k]
-            } else {
-                &self.stats[k]
-            };
+            let stats = self.conditional_stats(k);
             let g = if stats.n > 0.0 {
                 let cov = sample_cov_given_mean(&self.priors, stats, &self.states[k].mean, k, rng)?;
                 let cov = self.factorable(cov, k)?;
@@ -825,25 +855,28 @@ impl StickyHdpHmm {
     }
 
     /// ln p(y, z, θ_used | β, α, κ) with π and π₀ integrated out: the emission term of the
-    /// frames, the prior density of the states that hold frames, and the Dirichlet-multinomial
+    /// frames (times the emission weight w: the tempered target the sampler draws from), the prior density of the states that hold frames, and the Dirichlet-multinomial
     /// probability of the label sequence,
     /// Σ_j [ln Γ(Σ_k a_jk) − ln Γ(Σ_k a_jk + n_j·) + Σ_k (ln Γ(a_jk + n_jk) − ln Γ(a_jk))],
     /// a_jk = αβ_k + κ δ_jk (and a_0k = αβ_k for the initial state). Unlike the density of the
     /// sampled π and β, whose tiny weak-limit parameters make it swing by orders of magnitude
     /// from sweep to sweep, this stays comparable between sweeps.
     fn ln_joint(&self) -> f64 {
+        let weight = self.table.weight();
         if let Some(ar) = &self.ar {
-            return ar.ln_joint(&self.stats, self.n_dims) + self.ln_p_labels_given_beta();
+            return ar.ln_joint(&self.stats, self.n_dims, weight) + self.ln_p_labels_given_beta();
         }
         let d = self.n_dims;
         let df = d as f64;
         let mut lp = 0.0;
-        // ln p(y | z, θ) = Σ_k [−½ n_k (D ln 2π + ln|Σ_k|) − ½ tr(Σ_k⁻¹ S_k)], S_k about μ_k.
+        // ln p(y | z, θ) = Σ_k [−½ n_k (D ln 2π + ln|Σ_k|) − ½ tr(Σ_k⁻¹ S_k)], S_k about μ_k,
+        // times w for tempered emissions.
         for (g, s) in self.states.iter().zip(&self.stats) {
             if s.n > 0.0 {
                 let scatter = s.scatter_about(&g.mean);
-                lp += -0.5 * s.n * (df * LN_2PI + g.ln_det)
-                    - 0.5 * trace_inv_times(&g.chol, &scatter);
+                lp += weight
+                    * (-0.5 * s.n * (df * LN_2PI + g.ln_det)
+                        - 0.5 * trace_inv_times(&g.chol, &scatter));
             }
         }
         lp += self.ln_p_labels_given_beta();
@@ -903,6 +936,7 @@ fn trace_inv_times(chol: &DMatrix<f64>, a: &DMatrix<f64>) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::EmissionKind;
     use crate::metrics::hamming_error;
     use crate::rng::seeded;
     use rand::RngExt;
@@ -1118,6 +1152,119 @@ mod tests {
         model.sweep(&[&data[1800..]], &mut wl, &mut rng).unwrap();
         let drift = (&model.states()[only_evicted].mean - &mean).norm();
         assert!(drift > 0.3, "a forgotten state stayed at {drift}");
+    }
+
+    /// The draws of one parameter of a one-state model over `sweeps` sweeps (after 20) of `data`
+    /// (D = 1) with emission weight `w`: μ for Gaussian states, A's lag coefficient for AR(1).
+    fn one_state_draws(data: &[f64], emission: EmissionKind, w: f64, sweeps: usize) -> Vec<f64> {
+        let config = ModelConfig {
+            truncation: 1,
+            emission,
+            emission_weight: crate::config::EmissionWeight::Fixed(w),
+            ..ModelConfig::default()
+        };
+        let var = crate::reduce::column_variance(data, 1);
+        let priors = Priors::from_config(&config, &var).unwrap();
+        let mut model = StickyHdpHmm::from_config(&config, priors, &var, &[data]).unwrap();
+        assert_eq!(model.emission_weight(), w);
+        let mut rng = seeded(3);
+        model.initialize(&[data], &mut rng).unwrap();
+        let mut labels = vec![Vec::new()];
+        let mut draws = Vec::new();
+        for i in 0..20 + sweeps {
+            model.sweep(&[data], &mut labels, &mut rng).unwrap();
+            if i >= 20 {
+                draws.push(match model.ar_states() {
+                    Some(ar) => ar[0].a[(0, 0)],
+                    None => model.states()[0].mean[0],
+                });
+            }
+        }
+        draws
+    }
+
+    #[test]
+    fn a_tempered_state_is_as_uncertain_as_w_times_its_frames_make_it() {
+        // One state over n frames: with the density raised to w, θ's conditional is the
+        // posterior of w n frames, so a parameter's spread over the chain grows by 1 / √w:
+        // Var(μ) ≈ σ² / (w n) for a Gaussian state, Var(a) ≈ σ_e² / (w Σ y²_{t−1}) for AR(1).
+        let n = 600;
+        let mut rng = seeded(17);
+        let iid: Vec<f64> = (0..n)
+            .map(|_| 2.0 * Distribution::<f64>::sample(&StandardNormal, &mut rng))
+            .collect();
+        let mut ar = vec![0.0];
+        for t in 1..n {
+            let e: f64 = Distribution::<f64>::sample(&StandardNormal, &mut rng);
+            ar.push(0.8 * ar[t - 1] + e);
+        }
+        let variance = |x: &[f64]| {
+            let m = x.iter().sum::<f64>() / x.len() as f64;
+            x.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / (x.len() - 1) as f64
+        };
+        let sxx: f64 = ar[..n - 1].iter().map(|y| y * y).sum();
+        for (data, emission, sigma2, info) in [
+            (&iid, EmissionKind::Gaussian, 4.0, n as f64),
+            (&ar, EmissionKind::Ar, 1.0, sxx),
+        ] {
+            for w in [1.0, 0.25] {
+                let got = variance(&one_state_draws(data, emission, w, 1500));
+                let want = sigma2 / (w * info);
+                assert!(
+                    (got / want - 1.0).abs() < 0.2,
+                    "{emission:?} w {w}: variance {got}, tempered posterior {want}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_tempered_state_is_drawn_from_w_times_window_plus_memory() {
+        let (data, _) = sticky_hmm(13, 600, &MEANS, 0.7, 0.97);
+        let config = ModelConfig {
+            truncation: 6,
+            ..ModelConfig::default()
+        };
+        let priors =
+            Priors::from_config(&config, &crate::reduce::column_variance(&data, 3)).unwrap();
+        let mut model = StickyHdpHmm::new(&config, priors).unwrap();
+        let mut rng = seeded(2);
+        model.initialize(&[&data], &mut rng).unwrap();
+        model.set_emission_weight(0.4);
+        let mut labels = vec![Vec::new()];
+        for _ in 0..10 {
+            model.sweep(&[&data], &mut labels, &mut rng).unwrap();
+        }
+        model.enable_memory();
+        for (y, &z) in data[..900].chunks_exact(3).zip(&labels[0]) {
+            model.absorb(y, z, &mut rng);
+        }
+        let mut wl = vec![Vec::new()];
+        model.sweep(&[&data[900..]], &mut wl, &mut rng).unwrap();
+        let mut expected = vec![SuffStats::new(3); 6];
+        for (y, &z) in data
+            .chunks_exact(3)
+            .zip(labels[0][..300].iter().chain(&wl[0]))
+        {
+            expected[z as usize].add(y);
+        }
+        for (k, e) in expected.iter_mut().enumerate() {
+            e.symmetrize();
+            e.scale(0.4);
+            let got = model.conditional_stats(k);
+            assert!(
+                (got.n - e.n).abs() < 1e-9,
+                "state {k}: n {} vs {}",
+                got.n,
+                e.n
+            );
+            let scale = e.outer.abs().max().max(1.0);
+            assert!((&got.sum - &e.sum).abs().max() <= 1e-9 * scale, "state {k}");
+            assert!(
+                (&got.outer - &e.outer).abs().max() <= 1e-9 * scale,
+                "state {k}"
+            );
+        }
     }
 
     #[test]

@@ -11,11 +11,12 @@ use nalgebra::DMatrix;
 use rand::Rng;
 
 use super::StickyHdpHmm;
-use crate::config::{EmissionKind, ModelConfig};
+use crate::config::{EmissionKind, EmissionWeight, ModelConfig};
 use crate::model::ModelError;
 use crate::model::emission::EmissionTable;
 use crate::model::mniw::{ArPosterior, ArState, ArStats, MniwPrior};
 use crate::model::niw::{Gaussian, Priors, SuffStats};
+use crate::model::tempering;
 
 /// The autoregressive states of a model and their prior.
 #[derive(Debug, Clone)]
@@ -27,14 +28,16 @@ pub(super) struct ArEmissions {
 }
 
 impl ArEmissions {
-    /// ln p(y | z, θ) + ln p(θ) over the states that hold frames (`stats` of their inputs).
-    pub fn ln_joint(&self, stats: &[SuffStats], n_dims: usize) -> f64 {
+    /// w ln p(y | z, θ) + ln p(θ) over the states that hold frames (`stats` of their inputs; w
+    /// the emission weight).
+    pub fn ln_joint(&self, stats: &[SuffStats], n_dims: usize, weight: f64) -> f64 {
         self.states
             .iter()
             .zip(stats)
             .filter(|(_, s)| s.n > 0.0)
             .map(|(st, s)| {
-                st.ln_lik(&ArStats::from_inputs(s, n_dims, self.lags)) + self.prior.ln_density(st)
+                weight * st.ln_lik(&ArStats::from_inputs(s, n_dims, self.lags))
+                    + self.prior.ln_density(st)
             })
             .sum()
     }
@@ -80,8 +83,27 @@ impl StickyHdpHmm {
     /// The model `config` asks for: Gaussian states under `priors`, or with `emission = "ar"`
     /// autoregressive states of lag order `ar_lags` under the `auto` MNIW prior
     /// ([`MniwPrior::auto`]) scaled from the reduced data's variances `var` and its sequences
-    /// `seqs` (T_i × D row-major; their frame-to-frame differences set the innovation scale).
+    /// `seqs` (T_i × D row-major; their frame-to-frame differences set the innovation scale),
+    /// its emissions tempered by `emission_weight` (fixed, or estimated on `seqs`:
+    /// [`tempering::auto_weight`]).
     pub fn from_config(
+        config: &ModelConfig,
+        priors: Priors,
+        var: &[f64],
+        seqs: &[&[f64]],
+    ) -> Result<Self, ModelError> {
+        let mut model = Self::of_family(config, priors, var, seqs)?;
+        let weight = match config.emission_weight {
+            EmissionWeight::Fixed(w) => w,
+            EmissionWeight::Auto => tempering::auto_weight(seqs, model.n_dims, config.lags()),
+        };
+        if weight != 1.0 {
+            model.set_emission_weight(weight);
+        }
+        Ok(model)
+    }
+
+    fn of_family(
         config: &ModelConfig,
         priors: Priors,
         var: &[f64],
@@ -218,11 +240,19 @@ mod tests {
         (data, labels)
     }
 
-    fn fit(data: &[f64], lags: usize, sweeps: usize, seed: u64) -> (StickyHdpHmm, Vec<u32>) {
+    /// The model as written (emission weight 1), or with `weight` tempering.
+    fn fit_weighted(
+        data: &[f64],
+        lags: usize,
+        sweeps: usize,
+        seed: u64,
+        weight: EmissionWeight,
+    ) -> (StickyHdpHmm, Vec<u32>) {
         let config = ModelConfig {
             truncation: 10,
             emission: EmissionKind::Ar,
             ar_lags: lags,
+            emission_weight: weight,
             ..ModelConfig::default()
         };
         let var = crate::reduce::column_variance(data, 2);
@@ -238,10 +268,30 @@ mod tests {
         (model, labels.pop().unwrap())
     }
 
+    fn fit(data: &[f64], lags: usize, sweeps: usize, seed: u64) -> (StickyHdpHmm, Vec<u32>) {
+        fit_weighted(data, lags, sweeps, seed, EmissionWeight::Fixed(1.0))
+    }
+
     #[test]
     fn a_switching_var_chain_is_recovered_with_its_dynamics() {
         for seed in [6, 7, 8] {
             recovers(seed);
+        }
+    }
+
+    #[test]
+    fn the_auto_weight_tempers_a_switching_chain_yet_keeps_its_regimes() {
+        // One VAR fit to every regime leaves innovations correlated by the regimes' persistence,
+        // so "auto" tempers this chain although its states are exactly VAR (docs/model.md); the
+        // regimes are still found.
+        for seed in [6, 7, 8] {
+            let (data, truth) = switching_var(seed, 3000, 0.99);
+            let (model, z) = fit_weighted(&data, 1, 100, 2, EmissionWeight::Auto);
+            let w = model.emission_weight();
+            assert!(w < 0.5, "seed {seed}: w {w}");
+            let pred: Vec<i64> = z.iter().map(|&s| i64::from(s)).collect();
+            let h = hamming_error(&truth, &pred);
+            assert!(h <= 0.05, "seed {seed}: w {w}, Hamming error {h}");
         }
     }
 

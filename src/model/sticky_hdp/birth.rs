@@ -236,6 +236,7 @@ impl StickyHdpHmm {
             fit.add(&data[t * d..t * d + self.n_input]);
         }
         fit.symmetrize();
+        fit.scale(self.table.weight());
         if let Some(ar) = &self.ar {
             // The MNIW posterior's mode given the stretch: A = M_n, Σ = S_n / (ν_n + D + 1).
             let post = ArPosterior::new(&ar.prior, &ArStats::from_inputs(&fit, d, lags), kb)?;
@@ -321,10 +322,7 @@ impl StickyHdpHmm {
             );
         }
         (self.pi, self.pi_t, self.pi0) = saved;
-        match &self.ar {
-            None => self.table.set_state(kb, &self.states[kb]),
-            Some(ar) => self.table.set_ar_state(kb, &ar.states[kb]),
-        }
+        self.refresh_factors(kb);
         z_prop
     }
 
@@ -339,6 +337,7 @@ impl StickyHdpHmm {
                 .prior
                 .ln_marginal(&ArStats::from_inputs(s, self.n_dims, ar.lags), k),
         };
+        let weight = self.table.weight();
         let mut gain = 0.0;
         let mut taken = SuffStats::new(self.n_input);
         for (k, mv) in moved.iter_mut().enumerate() {
@@ -346,7 +345,9 @@ impl StickyHdpHmm {
                 continue;
             }
             mv.symmetrize();
-            // The statistics θ_k was drawn from at the sweep: window + memory.
+            // Tempered: the moved frames' statistics count w each, as in θ_k's conditional.
+            mv.scale(weight);
+            // The statistics θ_k was drawn from at the sweep: window + memory (times w).
             let before = self.conditional_stats(k);
             let mut after = before.clone();
             after.n -= mv.n;
