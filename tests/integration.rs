@@ -18,6 +18,9 @@ mod checkpoint;
 /// `articulate chunk` on small files.
 #[path = "integration/chunk_cli.rs"]
 mod chunk_cli;
+/// `replay` and `listen` into a pipe whose reader has gone: a quiet end, no panic.
+#[path = "integration/closed_stdout.rs"]
+mod closed_stdout;
 /// Process harness: spawning, readiness, signals, stats.
 #[path = "integration/common.rs"]
 mod common;

@@ -101,16 +101,22 @@ impl Proc {
 
     /// [`Proc::spawn`] with more environment variables.
     pub fn spawn_env(args: &[&str], capture_stdout: bool, env: &[(&str, &str)]) -> Self {
+        let stdout = if capture_stdout {
+            Stdio::piped()
+        } else {
+            Stdio::null()
+        };
+        Self::spawn_io(args, stdout, env)
+    }
+
+    /// [`Proc::spawn`] with standard output to `stdout` (e.g. a pipe of the test's own).
+    pub fn spawn_io(args: &[&str], stdout: Stdio, env: &[(&str, &str)]) -> Self {
         let mut child = Command::new(bin())
             .args(args)
             .env("ARTICULATE_LOG", "info")
             .envs(env.iter().copied())
             .stdin(Stdio::null())
-            .stdout(if capture_stdout {
-                Stdio::piped()
-            } else {
-                Stdio::null()
-            })
+            .stdout(stdout)
             .stderr(Stdio::piped())
             .spawn()
             .unwrap();

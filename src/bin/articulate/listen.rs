@@ -1,6 +1,6 @@
 //! `articulate listen [--json]`.
 
-use std::io::Write;
+use std::cell::Cell;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -9,6 +9,8 @@ use articulate::config::Config;
 use articulate::ipc::UnitMotionEvent;
 use articulate::ipc::ports::{self, EventSubscriber, Svc};
 use iceoryx2::prelude::*;
+
+use crate::out::Out;
 
 /// Subscribes to unit-motion events and prints them until SIGINT/SIGTERM.
 #[derive(clap::Args, Debug)]
@@ -49,12 +51,15 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         .attach_notification(sub.listener())
         .map_err(|e| anyhow::anyhow!("cannot attach the events listener: {e:?}"))?;
     eprintln!("listening on {}", config.ipc.events_service);
-    let mut out = std::io::stdout().lock();
-    let n = std::cell::Cell::new(0u64);
-    let mut failure = None;
+    let mut out = Out::default();
+    let n = Cell::new(0u64);
+    // Printing ends at a write error, or quietly when the reader closed standard output.
+    let failure = Cell::new(None);
+    let stopped = Cell::new(false);
+    let ended = || stopped.get() || (args.count > 0 && n.get() >= args.count);
     let rate = config.keywords.frame_rate_hz;
     let mut handle = |e: &UnitMotionEvent| {
-        if args.count > 0 && n.get() >= args.count {
+        if ended() {
             return;
         }
         let line = if args.json {
@@ -62,10 +67,14 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         } else {
             describe(e, rate)
         };
-        if let Err(err) = writeln!(out, "{line}").and_then(|()| out.flush()) {
-            failure = Some(err);
+        match out.line(&line) {
+            Ok(true) => n.set(n.get() + 1),
+            Ok(false) => stopped.set(true),
+            Err(err) => {
+                failure.set(Some(err));
+                stopped.set(true);
+            }
         }
-        n.set(n.get() + 1);
     };
     let result = waitset.wait_and_process(|id| {
         if id.has_event_from(&guard)
@@ -74,14 +83,14 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             eprintln!("error: {e}");
             return CallbackProgression::Stop;
         }
-        if args.count > 0 && n.get() >= args.count {
+        if ended() {
             return CallbackProgression::Stop;
         }
         CallbackProgression::Continue
     });
     // Events already delivered when the signal came are still printed.
     sub.drain(&mut handle)?;
-    if let Some(e) = failure {
+    if let Some(e) = failure.take() {
         return Err(e).context("cannot write events to standard output");
     }
     result.map_err(|e| anyhow::anyhow!("waiting for events failed: {e:?}"))?;

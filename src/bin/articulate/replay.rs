@@ -13,6 +13,7 @@ use articulate::ipc::{FRAME_CHECKPOINT, Frame, monotonic_ns};
 
 use crate::bounds;
 use crate::input_args::InputArgs;
+use crate::out::Out;
 
 /// Publishes a recording's frames to the daemon as a reliable capture process would: frames
 /// are kept until acknowledged and re-sent after a daemon restart; restarted on the same file,
@@ -166,11 +167,15 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         t += 1;
     }
     let secs = start.elapsed().as_secs_f64();
-    println!(
+    // A reader that closed standard output ends the report, not the delivery: the frames
+    // sent are still waited for.
+    let mut out = Out::default();
+    out.line(&format!(
         "sent {sent} frames of {} in {secs:.2} s ({:.0} frames/s)",
         args.file.display(),
         sent as f64 / secs.max(1e-9)
-    );
+    ))
+    .context("cannot write to standard output")?;
     if interrupted || n_frames == 0 {
         return Ok(ExitCode::SUCCESS);
     }
@@ -204,7 +209,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let durable = publisher
         .durable(args.stream)
         .is_some_and(|d| d >= last_seq);
-    println!(
+    out.line(&format!(
         "acknowledged {} frames up to frame {last_seq} ({}); skipped {skipped} the daemon had, \
          re-sent {}, lost {}",
         n_frames as u64 - stats.lost.min(n_frames as u64),
@@ -215,6 +220,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         },
         stats.resent,
         stats.lost
-    );
+    ))
+    .context("cannot write to standard output")?;
     Ok(ExitCode::SUCCESS)
 }
