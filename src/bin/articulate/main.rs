@@ -25,6 +25,7 @@ mod input_args;
 mod keywords;
 mod layout;
 mod listen;
+mod out;
 mod replay;
 mod segment;
 
@@ -56,6 +57,10 @@ enum Command {
     /// JSON at exit.
     #[cfg(feature = "bridge")]
     Bridge(bridge::Args),
+    /// Not in this build: it was built without the cargo feature `bridge` (build it with
+    /// `cargo build --release --features bridge`).
+    #[cfg(not(feature = "bridge"))]
+    Bridge(NoBridge),
     /// Publishes a recording's frames to the daemon as a capture process would.
     Replay(replay::Args),
     /// Prints unit-motion events as they are published.
@@ -85,6 +90,21 @@ enum Command {
     /// Prints the IPC contract as JSON: payload layouts, flags, service names and QoS (for
     /// clients in other languages, docs/ipc.md).
     Layout(layout::Args),
+}
+
+/// What the bridge command says in a build without the feature `bridge`.
+#[cfg_attr(feature = "bridge", allow(dead_code))]
+const NO_BRIDGE: &str = "this articulate was built without the bridge feature; build it with \
+                         cargo build --release --features bridge";
+
+/// `articulate bridge` in a build without the feature: takes any arguments, so that every
+/// command line gets the same one-line error instead of clap's about the first option.
+#[derive(clap::Args, Debug)]
+#[cfg_attr(feature = "bridge", allow(dead_code))]
+struct NoBridge {
+    /// The arguments a bridge would take (docs/ipc.md, "Across hosts").
+    #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
+    args: Vec<String>,
 }
 
 /// A command line clap refused, as one line `error: ...` (exit 2) like every other error;
@@ -122,6 +142,8 @@ fn run() -> anyhow::Result<ExitCode> {
         Command::Daemon(a) => daemon::run(&a),
         #[cfg(feature = "bridge")]
         Command::Bridge(a) => bridge::run(&a),
+        #[cfg(not(feature = "bridge"))]
+        Command::Bridge(_) => anyhow::bail!(NO_BRIDGE),
         Command::Replay(a) => replay::run(&a),
         Command::Listen(a) => listen::run(&a),
         Command::Fit(a) => fit::run(&a),
@@ -142,5 +164,49 @@ fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             ExitCode::from(2)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    use super::*;
+
+    /// The default build's `Command::Bridge(NoBridge)`, here where the feature is on (`cargo
+    /// test` always builds it).
+    #[derive(Parser, Debug)]
+    struct WithoutBridge {
+        #[command(subcommand)]
+        command: Only,
+    }
+
+    #[derive(clap::Subcommand, Debug)]
+    enum Only {
+        Bridge(NoBridge),
+    }
+
+    #[test]
+    fn a_build_without_the_bridge_takes_any_bridge_command_line_to_say_so() {
+        for line in [
+            &["articulate", "bridge"][..],
+            &[
+                "articulate",
+                "bridge",
+                "--role",
+                "rig",
+                "--connect",
+                "tcp/h:1",
+            ],
+            &["articulate", "bridge", "--no-such-option", "x"],
+        ] {
+            let parsed = WithoutBridge::try_parse_from(line);
+            assert!(parsed.is_ok(), "{line:?}: {parsed:?}");
+        }
+        assert_eq!(
+            format!("error: {NO_BRIDGE}"),
+            "error: this articulate was built without the bridge feature; build it with cargo \
+             build --release --features bridge"
+        );
     }
 }
