@@ -13,7 +13,7 @@ venv="$root/target/python-venv"
 python="${PYTHON:-python3}"
 
 if [[ -z "${ARTICULATE_BIN:-}" ]]; then
-    cargo build --release --quiet --manifest-path "$root/Cargo.toml"
+    cargo build --release --quiet --features bridge --manifest-path "$root/Cargo.toml"
     export ARTICULATE_BIN="$root/target/release/articulate"
 fi
 

@@ -10,12 +10,15 @@
 //!   numbers, buffers and re-sends frames on the daemon's acknowledgements.
 //! - [`wire`]: the payloads as bytes and JSON off shared memory, checked on the way in (the
 //!   cross-host bridge).
+//! - [`ros2`]: events as CDR-encoded ROS 2 messages (`articulate_msgs/msg/KeywordEvent`), for
+//!   the bridge's ROS 2 route.
 
 pub mod capture;
 pub mod ingest;
 pub mod payload;
 pub mod ports;
 pub mod publish;
+pub mod ros2;
 pub mod wire;
 
 pub use payload::{

@@ -337,8 +337,16 @@ fn the_bridge_keeps_order_and_refuses_bad_frames() {
 #[test]
 fn bad_bridge_options_are_one_line_errors() {
     use crate::common::{articulate_guarded, assert_one_line_error};
-    let cases: [(&[&str], &str); 4] = [
+    let cases: [(&[&str], &str); 6] = [
         (&["bridge", "--host", "a/b"], "not a zenoh key chunk"),
+        (
+            &["bridge", "--host", "my-lab", "--ros2"],
+            "ROS 2 name token",
+        ),
+        (
+            &["bridge", "--role", "rig", "--ros2"],
+            "goes with --role daemon",
+        ),
         (&["bridge", "--from", "r*g"], "not a zenoh key chunk"),
         (&["bridge", "--listen", "nonsense"], "zenoh"),
         (&["bridge", "--mode", "router"], "invalid value"),

@@ -2,7 +2,8 @@
 //! `bridge`; docs/ipc.md, "Across hosts").
 //!
 //! Keys: `articulate/<host>/events/<stream>` (JSON, the record of `listen --json`; with
-//! `--raw-events` also the payload bytes on `.../<stream>/raw`), `articulate/<host>/frames/<stream>`
+//! `--raw-events` also the payload bytes on `.../<stream>/raw`; with `--ros2` also a CDR-encoded
+//! ROS 2 message on `articulate/<host>/keyword_events`, `articulate::ipc::ros2`), `articulate/<host>/frames/<stream>`
 //! (the frame payload's bytes, or a JSON frame) and `articulate/<host>/acks/<stream>` (the ack
 //! payload's bytes). The second chunk names the host that puts the sample.
 //!
@@ -28,6 +29,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use articulate::config::Config;
 use articulate::ipc::ports::{self, EventSubscriber, FramePublisher, FrameSubscriber, Sender};
+use articulate::ipc::ros2;
 use articulate::ipc::wire::{self, FrameGate, Refusal};
 use zenoh::Wait;
 use zenoh::qos::CongestionControl;
@@ -73,6 +75,12 @@ pub struct Args {
     /// Also put each event's payload bytes (docs/ipc.md layout) on `.../events/<stream>/raw`.
     #[arg(long)]
     pub raw_events: bool,
+    /// Role daemon: also put each event as a CDR-encoded ROS 2 message
+    /// `articulate_msgs/msg/KeywordEvent` (clients/ros2) on `articulate/<host>/keyword_events`,
+    /// the key zenoh-bridge-ros2dds carries the topic `/articulate/<host>/keyword_events` on
+    /// (the host must then be a ROS 2 name token: letters, digits, `_`, no leading digit).
+    #[arg(long)]
+    pub ros2: bool,
     /// Role rig: seconds to wait for a remote bridge to subscribe to this host's frames before
     /// taking any (exit 2 if none does; 0 = do not wait; at most 86400).
     #[arg(long, default_value_t = 30.0, value_parser = bounds::seconds)]
@@ -124,6 +132,7 @@ struct Shared {
     counters: Counters,
     stop: AtomicBool,
     raw_events: bool,
+    ros2: bool,
 }
 
 type Ready = crossbeam_channel::Sender<anyhow::Result<()>>;
@@ -188,6 +197,18 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     };
     key_chunk("--host", &host, false)?;
     key_chunk("--from", &args.from, true)?;
+    if args.ros2 {
+        if args.role != Role::Daemon {
+            bail!("--ros2 publishes events: it goes with --role daemon");
+        }
+        if !ros2::is_name_token(&host) {
+            bail!(
+                "--host {host:?} with --ros2: the host names the topic {}, so it must be a ROS 2 \
+                 name token (letters, digits and '_', not starting with a digit)",
+                ros2::keyword_events_topic("<host>")
+            );
+        }
+    }
     let zconfig = zenoh_config(args)?;
     // The main thread's node catches SIGINT/SIGTERM for every thread.
     let node = ports::node(&format!("articulate-bridge-{}", std::process::id()))?;
@@ -201,6 +222,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         counters: Counters::default(),
         stop: AtomicBool::new(false),
         raw_events: args.raw_events,
+        ros2: args.ros2,
     });
     let (ready_tx, ready_rx) = crossbeam_channel::unbounded();
     let mut threads = Vec::new();
@@ -381,18 +403,37 @@ fn matching(publisher: &zenoh::pubsub::Publisher<'_>) -> anyhow::Result<bool> {
         .matching())
 }
 
-/// Role daemon: the daemon's events to `articulate/<host>/events/<stream>`. Events are taken
-/// only while someone subscribes on zenoh (until then they wait in the events buffer).
+/// Role daemon: the daemon's events to `articulate/<host>/events/<stream>` (and with `--ros2` as
+/// CDR to the ROS 2 topic's key). Events are taken only while someone subscribes on zenoh
+/// (until then they wait in the events buffer).
 fn events_out(shared: &Shared, ready: Ready) -> anyhow::Result<Refused> {
     let node = ports::node(&format!("articulate-bridge-events-{}", std::process::id()))?;
     let sub = EventSubscriber::new(&node, &shared.config.ipc.events_service)?;
     let mut out = Publishers::new(shared, "events");
     let any = out.any()?;
+    let ros2_out = match shared.ros2 {
+        true => Some(
+            shared
+                .session
+                .declare_publisher(
+                    ros2::topic_key(&ros2::keyword_events_topic(&shared.host)).to_owned(),
+                )
+                .encoding(zenoh::bytes::Encoding::APPLICATION_CDR)
+                .congestion_control(CongestionControl::Block)
+                .wait()
+                .map_err(zerr("declare the ROS 2 publisher"))?,
+        ),
+        false => None,
+    };
     let _ = ready.send(Ok(()));
     let c = &shared.counters;
     while !shared.stop.load(Ordering::Relaxed) {
         sub.wait(POLL)?;
-        if !matching(&any)? {
+        let ros2_matching = match &ros2_out {
+            Some(p) => matching(p)?,
+            None => false,
+        };
+        if !(ros2_matching || matching(&any)?) {
             continue;
         }
         let mut failure = Ok(());
@@ -408,6 +449,13 @@ fn events_out(shared: &Shared, ready: Ready) -> anyhow::Result<Refused> {
                     } else {
                         Ok(())
                     }
+                })
+                .and_then(|()| match &ros2_out {
+                    Some(p) => p
+                        .put(ros2::keyword_event_cdr(e))
+                        .wait()
+                        .map_err(zerr("put")),
+                    None => Ok(()),
                 });
             c.events_out.fetch_add(1, Ordering::Relaxed);
         })?;
