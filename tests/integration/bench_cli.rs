@@ -81,4 +81,43 @@ fn quick_bench_reports_every_figure() {
         }
     }
     assert_eq!(v["quick"], Value::Bool(true));
+    bridge_phase_reports_every_figure(&v["bridge"]);
+}
+
+/// The bridge phase (`cargo test` builds the feature): counts, not times.
+fn bridge_phase_reports_every_figure(b: &Value) {
+    for metric in ["frame_straight_us", "frame_bridged_us", "event_hop_us"] {
+        for field in ["n", "p50", "p99", "p999", "max"] {
+            positive(b, &format!("{metric}.{field}"));
+        }
+    }
+    // Every event reached both subscribers of the bench, and each is in the hop's sample.
+    positive(b, "events_iceoryx2");
+    assert_eq!(b["events_zenoh"], b["events_iceoryx2"], "{b:#}");
+    assert_eq!(b["events_matched"], b["events_iceoryx2"], "{b:#}");
+    assert_eq!(b["event_hop_us"]["n"], b["events_matched"], "{b:#}");
+    // The bundled recording at 10x through both bridges: nothing lost, every frame processed.
+    let runs = b["lossless"].as_array().expect("lossless is a list");
+    assert_eq!(runs.len(), 1, "{b:#}");
+    for r in runs {
+        let n = &r["frames"];
+        assert_eq!(n, 4800, "{r:#}");
+        for field in [
+            "sent",
+            "acknowledged",
+            "daemon_accepted",
+            "daemon_processed",
+        ] {
+            assert_eq!(&r[field], n, "{field}: {r:#}");
+        }
+        for field in ["lost", "daemon_lost", "daemon_dropped"] {
+            assert_eq!(r[field], 0, "{field}: {r:#}");
+        }
+    }
+    let passes = b["throughput"].as_array().expect("throughput is a list");
+    assert_eq!(passes.len(), 2, "{b:#}");
+    for p in passes {
+        positive(p, "frames_per_s");
+    }
+    positive(b, "throughput_ratio");
 }

@@ -52,7 +52,8 @@ enum Command {
     /// `bridge`).
     ///
     /// Role daemon (the daemon's host): its events out on articulate/<host>/events/<stream>
-    /// (JSON), remote frames in from articulate/<from>/frames/<stream>, its acks out. Role rig
+    /// (JSON; with --ros2 also CDR for ROS 2 on articulate/<host>/keyword_events), remote
+    /// frames in from articulate/<from>/frames/<stream>, its acks out. Role rig
     /// (a capture host): local frames out, the remote daemon's acks in. Prints its counters as
     /// JSON at exit.
     #[cfg(feature = "bridge")]
@@ -73,7 +74,8 @@ enum Command {
     Convert(convert::ConvertArgs),
     /// Chunk documents (one per line) into words (MDL Gibbs sampler).
     Chunk(chunk::ChunkArgs),
-    /// Measures latency and throughput over real iceoryx2 processes (table, or JSON).
+    /// Measures latency and throughput over real iceoryx2 processes (table, or JSON); built
+    /// with the feature `bridge`, also through `articulate bridge` on loopback.
     Bench(bench::Args),
     /// Score a segmentation against ground truth (labels, unit-motion events, words).
     ///

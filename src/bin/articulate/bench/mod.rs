@@ -19,6 +19,10 @@
 //! 4. `sweep_ms`: blocked Gibbs sweeps in this process over a grid of T, L, D.
 //! 5. RSS: a daemon fed one stream as fast as it processes, for a simulated hour (quick: 3
 //!    minutes); VmRSS after the first simulated minute and at the end.
+//! 6. Built with the feature `bridge`: `articulate bridge` on loopback (`bridge.rs`): frame
+//!    one-way latency through a rig bridge and a daemon bridge against straight, per event the
+//!    hop the daemon bridge adds, the bundled recording at 10x through both bridges with its
+//!    losses counted, and frames/s through one bridge against straight.
 //!
 //! This file holds the command (its flags, the plan, the table); `phases.rs` the phases,
 //! `process.rs` the child processes they drive, `search.rs` the step-up search and its
@@ -40,6 +44,8 @@ use articulate::model::{Priors, StickyHdpHmm};
 use articulate::synth::{SynthSpec, Synthetic};
 use iceoryx2::prelude::*;
 
+#[cfg(feature = "bridge")]
+mod bridge;
 mod phases;
 mod process;
 mod report;
@@ -69,6 +75,9 @@ pub struct Args {
     /// Internal: the helper's rate, Hz.
     #[arg(long, hide = true, default_value_t = 60.0, value_parser = crate::bounds::rate_hz)]
     pub helper_rate: f64,
+    /// Experiments: run only the bridge phase and print its figures as JSON.
+    #[arg(long, hide = true)]
+    pub bridge_only: bool,
     /// Experiments: run only the latency phases (ipc_one_way, ingest and events) and print
     /// their figures as JSON.
     #[arg(long, hide = true)]
@@ -234,6 +243,9 @@ fn print_table(r: &Report) {
             c.frames, c.truncation, c.dims, c.ms
         );
     }
+    if let Some(b) = &r.bridge {
+        print_bridge(b);
+    }
     println!(
         "rss_kib after 60 s {} / after {:.0} s {} ({:+.1} %)",
         r.rss.after_first_minute_kib, r.rss.simulated_s, r.rss.after_all_kib, r.rss.growth_pct
@@ -241,6 +253,64 @@ fn print_table(r: &Report) {
     if let (Some(kib), Some(pct)) = (r.rss.after_refits_kib, r.rss.growth_after_refits_pct) {
         println!("rss_kib a minute after the last refit {kib} -> at the end ({pct:+.1} %)");
     }
+}
+
+fn print_bridge(b: &report::BridgeReport) {
+    println!("bridge (loopback):");
+    println!("{}", row(" frame straight", &b.frame_straight_us));
+    println!("{}", row(" frame 2 bridges", &b.frame_bridged_us));
+    println!(
+        " frame p50 / p99 through 2 bridges: {:.1}x / {:.1}x straight",
+        b.frame_bridged_us.p50 / b.frame_straight_us.p50,
+        b.frame_bridged_us.p99 / b.frame_straight_us.p99
+    );
+    println!("{}", row(" event hop us", &b.event_hop_us));
+    println!(
+        " events: {} straight, {} over zenoh, {} on both",
+        b.events_iceoryx2, b.events_zenoh, b.events_matched
+    );
+    for l in &b.lossless {
+        println!(
+            " {} frames at {}x, stream {}: sent {} acknowledged {} re-sent {} lost {}; daemon \
+             accepted {} processed {} lost {} dropped {}",
+            l.frames,
+            l.speed,
+            l.stream,
+            l.sent,
+            l.acknowledged,
+            l.resent,
+            l.lost,
+            l.daemon_accepted,
+            l.daemon_processed,
+            l.daemon_lost,
+            l.daemon_dropped
+        );
+    }
+    for p in &b.throughput {
+        println!(
+            " {:<8} {:>7} frames {:>6.2} s {:>8.0} frames/s",
+            if p.bridged { "1 bridge" } else { "straight" },
+            p.frames,
+            p.seconds,
+            p.frames_per_s
+        );
+    }
+    println!(
+        " frames/s through 1 bridge / straight: {:.2} ({} in flight)",
+        b.throughput_ratio, b.throughput_in_flight
+    );
+}
+
+/// The bridge phase, in a build with the feature.
+#[cfg(feature = "bridge")]
+fn bridge_phase(node: &Node<Svc>, quick: bool) -> anyhow::Result<Option<report::BridgeReport>> {
+    bridge::bridge_phase(node, &bridge::BridgePlan::new(quick)).map(Some)
+}
+
+/// No bridge phase in a build without the feature.
+#[cfg(not(feature = "bridge"))]
+fn bridge_phase(_: &Node<Svc>, _: bool) -> anyhow::Result<Option<report::BridgeReport>> {
+    Ok(None)
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
@@ -253,6 +323,17 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let node = ports::node(&format!("articulate-bench-{}", std::process::id()))?;
     let rec = Synthetic::generate(&SynthSpec::default()).recording;
     let phase = |name: &str| tracing::info!("bench phase: {name}");
+    if args.bridge_only {
+        phase("bridge");
+        let b = bridge_phase(&node, args.quick)?
+            .context("this articulate was built without the bridge feature")?;
+        if args.json {
+            println!("{}", serde_json::to_string_pretty(&b)?);
+        } else {
+            print_bridge(&b);
+        }
+        return Ok(ExitCode::SUCCESS);
+    }
     phase("ipc_one_way");
     let ipc = ipc_one_way(&node, &plan)?;
     phase("ingest and events, with the raw reference under the same load");
@@ -312,6 +393,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             events: e.daemon_event.n,
         });
     }
+    phase("bridge");
+    let bridge = bridge_phase(&node, args.quick)?;
     phase("streams_sustained");
     let streams = streams_sustained(&node, &plan, &rec)?;
     phase("sweep grid");
@@ -338,6 +421,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         streams_probes: streams.probes,
         sweep_ms: sweep,
         rss,
+        bridge,
         wall_s: started.elapsed().as_secs_f64(),
     };
     if args.json {

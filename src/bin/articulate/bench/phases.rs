@@ -18,12 +18,26 @@ pub(super) fn raw_one_way(
     rate_hz: f64,
 ) -> anyhow::Result<Percentiles> {
     let service = format!("articulate-bench-{}-{name}/frames", std::process::id());
-    let subscriber = ports::frames_service(node, &service)?
+    one_way(node, &service, &service, frames, rate_hz)
+}
+
+/// The one-way latency of `frames` stamped frames a helper process publishes at `rate_hz` on
+/// `publish` (once something subscribes there), received in a WaitSet here on `receive`:
+/// the same service for the raw reference, or two services something carries frames between
+/// (the bridge phase's two bridges).
+pub(super) fn one_way(
+    node: &Node<Svc>,
+    publish: &str,
+    receive: &str,
+    frames: u64,
+    rate_hz: f64,
+) -> anyhow::Result<Percentiles> {
+    let subscriber = ports::frames_service(node, receive)?
         .subscriber_builder()
         .buffer_size(ports::FRAMES_BUFFER)
         .create()
         .map_err(|e| anyhow::anyhow!("create subscriber: {e:?}"))?;
-    let listener = ports::wake_service(node, &service)?
+    let listener = ports::wake_service(node, receive)?
         .listener_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("create listener: {e:?}"))?;
@@ -37,7 +51,7 @@ pub(super) fn raw_one_way(
         .attach_interval(Duration::from_millis(100))
         .map_err(|e| anyhow::anyhow!("attach interval: {e:?}"))?;
     let mut child = Command::new(std::env::current_exe()?)
-        .args(["bench", "--helper-publish", &service])
+        .args(["bench", "--helper-publish", publish])
         .arg("--helper-count")
         .arg(frames.to_string())
         .arg("--helper-rate")

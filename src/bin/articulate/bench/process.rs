@@ -15,6 +15,9 @@ pub(super) struct Daemon {
     pub(super) child: Child,
     pub(super) dir: PathBuf,
     pub(super) stats: PathBuf,
+    /// Its services (the bridge phase names them to its bridges).
+    #[cfg_attr(not(feature = "bridge"), allow(dead_code))]
+    pub(super) frames: String,
     pub(super) events: String,
 }
 
@@ -55,6 +58,7 @@ impl Daemon {
             child,
             dir,
             stats,
+            frames: config.ipc.frames_service,
             events: config.ipc.events_service,
         };
         let waited = Instant::now();

@@ -71,6 +71,82 @@ pub struct GuaranteeCost {
     pub events: u64,
 }
 
+/// One replay of the bundled recording through both bridges (the bridge phase).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LosslessRun {
+    /// Its stream id.
+    pub stream: u32,
+    /// Frames in the recording.
+    pub frames: u64,
+    /// Replay speed, times the recording's 60 Hz.
+    pub speed: f64,
+    /// Frames the replay sent, had acknowledged by the daemon, re-sent and lost (its own
+    /// counts, the exactly-once protocol across both bridges).
+    pub sent: u64,
+    /// See `sent`.
+    pub acknowledged: u64,
+    /// See `sent`.
+    pub resent: u64,
+    /// See `sent`.
+    pub lost: u64,
+    /// The daemon's counters of the stream: accepted, processed, lost (gaps), dropped (ring
+    /// full).
+    pub daemon_accepted: u64,
+    /// See `daemon_accepted`.
+    pub daemon_processed: u64,
+    /// See `daemon_accepted`.
+    pub daemon_lost: u64,
+    /// See `daemon_accepted`.
+    pub daemon_dropped: u64,
+    /// The two bridges' counters at their exit (on the first run: they cover every run).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bridges: Option<serde_json::Value>,
+}
+
+/// One throughput pass of the bridge phase.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ThroughputPass {
+    /// Through the daemon bridge over zenoh (else straight into the daemon's frames service).
+    pub bridged: bool,
+    /// Its stream id.
+    pub stream: u32,
+    /// Frames sent.
+    pub frames: u64,
+    /// First send to the last frame's acknowledgement, s.
+    pub seconds: f64,
+    /// `frames / seconds`.
+    pub frames_per_s: f64,
+}
+
+/// The bridge phase (`articulate bridge` on loopback; built with the feature `bridge`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BridgeReport {
+    /// Frame one-way latency straight over iceoryx2, the helper and receiver of
+    /// `ipc_one_way_us` on one service, µs (the reference of the next).
+    pub frame_straight_us: Percentiles,
+    /// The same helper and receiver with a rig bridge and a daemon bridge in between (helper ->
+    /// iceoryx2 -> rig bridge -> zenoh over loopback TCP -> daemon bridge -> iceoryx2 ->
+    /// receiver), µs.
+    pub frame_bridged_us: Percentiles,
+    /// Per event: received over zenoh from the daemon bridge minus received straight from the
+    /// daemon's events service, same event, same process, µs: what the events hop adds.
+    pub event_hop_us: Percentiles,
+    /// Events received straight, over zenoh, and on both (the hop's sample).
+    pub events_iceoryx2: u64,
+    /// See `events_iceoryx2`.
+    pub events_zenoh: u64,
+    /// See `events_iceoryx2`.
+    pub events_matched: u64,
+    /// The bundled recording at 10x through both bridges, one run per stream.
+    pub lossless: Vec<LosslessRun>,
+    /// Frames a throughput pass keeps unacknowledged at most.
+    pub throughput_in_flight: u64,
+    /// Throughput passes, straight and through one bridge, interleaved.
+    pub throughput: Vec<ThroughputPass>,
+    /// Median frames/s through the bridge / median straight.
+    pub throughput_ratio: f64,
+}
+
 /// The report of one `articulate bench` run (the `--json` output).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Report {
@@ -121,6 +197,9 @@ pub struct Report {
     pub sweep_ms: Vec<SweepCell>,
     /// Daemon RSS, long replay against its first minute.
     pub rss: RssReport,
+    /// The bridge phase (none in a build without the feature `bridge`).
+    #[serde(default)]
+    pub bridge: Option<BridgeReport>,
     /// Wall time of the run, s.
     pub wall_s: f64,
 }
