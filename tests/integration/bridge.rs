@@ -62,8 +62,9 @@ fn daemon_bridge(env: &Env, listen: u16, subscriber: u16) -> Proc {
 }
 
 /// The capture host: its frames out, the daemon's acks in, connecting to the daemon bridge.
+/// It listens on a loopback port of its own: zenoh's default for a peer is every interface.
 fn rig_bridge(env: &Env, daemon_port: u16) -> Proc {
-    let c = endpoint(daemon_port);
+    let (c, l) = (endpoint(daemon_port), endpoint(free_port()));
     bridge(
         env,
         &[
@@ -73,6 +74,8 @@ fn rig_bridge(env: &Env, daemon_port: u16) -> Proc {
             "rig",
             "--from",
             "lab",
+            "--listen",
+            &l,
             "--connect",
             &c,
         ],
