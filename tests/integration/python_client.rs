@@ -2,7 +2,8 @@
 //! `clients/python/ci.sh` makes its venv under `target/` (once; pinned requirements from
 //! PyPI) and runs its pytest suite, which starts this build's `articulate` as real processes
 //! (layout against `articulate layout`, a Python capture and subscribers against the Rust
-//! `replay` + `listen` path, bad frames counted as from Rust).
+//! `replay` + `listen` path, bad frames counted as from Rust, and the bridge's ROS 2 route:
+//! `bridge --ros2` over a Python zenoh session, decoded by rosbags against the .msg file).
 
 use std::process::{Command, Stdio};
 use std::time::Duration;
