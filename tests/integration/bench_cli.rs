@@ -36,14 +36,14 @@ fn quick_bench_reports_every_figure() {
     std::thread::spawn(move || {
         let _ = tx.send(child.wait_with_output());
     });
-    // Watchdog only as a failure guard: the quick run takes ~30-60 s; a hang must fail the
+    // Watchdog only as a failure guard: the quick run takes 1-2 minutes; a hang must fail the
     // suite instead of stalling it.
-    let out = match rx.recv_timeout(std::time::Duration::from_secs(300)) {
+    let out = match rx.recv_timeout(std::time::Duration::from_secs(600)) {
         Ok(out) => out.unwrap(),
         Err(_) => {
             // SAFETY: kill(2) on our own child.
             unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) };
-            panic!("articulate bench --quick did not finish within 300 s");
+            panic!("articulate bench --quick did not finish within 600 s");
         }
     };
     assert!(

@@ -63,7 +63,7 @@ pub struct Args {
     /// Print the report as JSON (instead of the table).
     #[arg(long)]
     pub json: bool,
-    /// A short run (under a minute) for CI smoke use; figures are indicative only.
+    /// A short run (1-2 minutes) for CI smoke use; figures are indicative only.
     #[arg(long)]
     pub quick: bool,
     /// Internal: publish `--helper-count` stamped frames at `--helper-rate` Hz on this service.
