@@ -62,8 +62,9 @@ fn daemon_bridge(env: &Env, listen: u16, subscriber: u16) -> Proc {
 }
 
 /// The capture host: its frames out, the daemon's acks in, connecting to the daemon bridge.
+/// It listens on a loopback port of its own: zenoh's default for a peer is every interface.
 fn rig_bridge(env: &Env, daemon_port: u16) -> Proc {
-    let c = endpoint(daemon_port);
+    let (c, l) = (endpoint(daemon_port), endpoint(free_port()));
     bridge(
         env,
         &[
@@ -73,6 +74,8 @@ fn rig_bridge(env: &Env, daemon_port: u16) -> Proc {
             "rig",
             "--from",
             "lab",
+            "--listen",
+            &l,
             "--connect",
             &c,
         ],
@@ -337,8 +340,16 @@ fn the_bridge_keeps_order_and_refuses_bad_frames() {
 #[test]
 fn bad_bridge_options_are_one_line_errors() {
     use crate::common::{articulate_guarded, assert_one_line_error};
-    let cases: [(&[&str], &str); 4] = [
+    let cases: [(&[&str], &str); 6] = [
         (&["bridge", "--host", "a/b"], "not a zenoh key chunk"),
+        (
+            &["bridge", "--host", "my-lab", "--ros2"],
+            "ROS 2 name token",
+        ),
+        (
+            &["bridge", "--role", "rig", "--ros2"],
+            "goes with --role daemon",
+        ),
         (&["bridge", "--from", "r*g"], "not a zenoh key chunk"),
         (&["bridge", "--listen", "nonsense"], "zenoh"),
         (&["bridge", "--mode", "router"], "invalid value"),
