@@ -80,6 +80,22 @@ fn quick_bench_reports_every_figure() {
             positive(c, field);
         }
     }
+    // Both emission families ran the event phase, found unit motions and cost CPU.
+    let emissions = v["emissions"].as_array().expect("emissions is a list");
+    let names: Vec<&str> = emissions
+        .iter()
+        .map(|e| e["emission"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["gaussian", "ar"], "{v:#}");
+    for e in emissions {
+        for metric in ["event_ms", "event_daemon_ms"] {
+            positive(e, &format!("{metric}.n"));
+            positive(e, &format!("{metric}.p99"));
+        }
+        for field in ["daemon_cpu_s", "stream_s", "cores_per_stream"] {
+            positive(e, field);
+        }
+    }
     assert_eq!(v["quick"], Value::Bool(true));
     bridge_phase_reports_every_figure(&v["bridge"]);
 }

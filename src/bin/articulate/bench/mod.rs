@@ -12,6 +12,8 @@
 //!    stopped, receive time - send time of the event's `decided_frame` (`event_ms`, the daemon's
 //!    own cost) and of its last frame (`event_total_ms`, with the settle delay). The daemon's
 //!    own event hook (deciding frame's stamp -> hand-over to its publisher) is the breakdown.
+//!    The same phase again with autoregressive states (`emissions`): beside the Gaussian
+//!    run's, each family's event latency and the daemon's CPU time per 60 Hz stream.
 //! 3. `streams_sustained`: one daemon with the default model config; streams are added (each
 //!    pre-filled to a full window at high rate), then all active streams run at 60 Hz while the
 //!    backlog (accepted - processed - dropped) is sampled from the stats file; the count steps up
@@ -226,6 +228,14 @@ fn print_table(r: &Report) {
         println!("{}", row(" ingest_us", &g.ingest_us));
         println!("{}", row(" daemon part", &g.event_daemon_ms));
     }
+    for e in &r.emissions {
+        println!(
+            "{} states: {:.3} of a core per 60 Hz stream ({:.1} s CPU for {:.0} s of streams)",
+            e.emission, e.cores_per_stream, e.daemon_cpu_s, e.stream_s
+        );
+        println!("{}", row(" event_ms", &e.event_ms));
+        println!("{}", row(" daemon part", &e.event_daemon_ms));
+    }
     let probes: Vec<String> = r
         .streams_probes
         .iter()
@@ -393,6 +403,28 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             events: e.daemon_event.n,
         });
     }
+    phase("ingest and events with autoregressive states");
+    let ar = events_with_ar(&node, &plan, plan.event_speed)?;
+    let stream_s = plan.event_streams as f64 * plan.event_frames as f64 / RATE_HZ;
+    let emissions =
+        [("gaussian", &events), ("ar", &ar)]
+            .into_iter()
+            .map(|(emission, e)| -> anyhow::Result<report::EmissionCost> {
+                let cpu = e
+                    .daemon_cpu_s
+                    .context("cannot read the daemon's CPU time from /proc")?;
+                Ok(report::EmissionCost {
+                    emission: emission.into(),
+                    event_ms: e.log.event().percentiles(1e6).with_context(|| {
+                        format!("no event of the {emission} daemon was received")
+                    })?,
+                    event_daemon_ms: e.daemon_event,
+                    daemon_cpu_s: cpu,
+                    stream_s,
+                    cores_per_stream: cpu / stream_s,
+                })
+            })
+            .collect::<anyhow::Result<Vec<_>>>()?;
     phase("bridge");
     let bridge = bridge_phase(&node, args.quick)?;
     phase("streams_sustained");
@@ -417,6 +449,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         event_rate_hz: RATE_HZ * plan.event_speed,
         event_unattributed: events.log.unattributed(),
         guarantees,
+        emissions,
         streams_sustained: streams.sustained,
         streams_probes: streams.probes,
         sweep_ms: sweep,

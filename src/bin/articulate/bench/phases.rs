@@ -142,6 +142,20 @@ pub(super) struct EventPhase {
     pub(super) ingest: Percentiles,
     pub(super) log: SendLog,
     pub(super) daemon_event: Percentiles,
+    /// The daemon process's CPU time when it was stopped, s.
+    pub(super) daemon_cpu_s: Option<f64>,
+}
+
+/// The event phase's daemon with autoregressive states (otherwise as `ingest_and_events`
+/// without durability), at `speed` times real time.
+pub(super) fn events_with_ar(
+    node: &Node<Svc>,
+    plan: &Plan,
+    speed: f64,
+) -> anyhow::Result<EventPhase> {
+    let mut config = event_config(plan, Durability::None, None);
+    config.model.emission = articulate::config::EmissionKind::Ar;
+    events_through(node, plan, config, speed)
 }
 
 /// Phase 2's recordings: one synthetic recording of `plan.event_frames` frames per stream
@@ -321,6 +335,7 @@ fn events_through(
     }
     // Events decided by the last frames are in flight for a moment longer.
     wait_until(&mut log, Instant::now() + Duration::from_millis(200))?;
+    let daemon_cpu_s = super::report::cpu_seconds(daemon.pid());
     let stats = daemon.stop()?;
     let ingest = stats
         .ingest_latency_us
@@ -332,6 +347,7 @@ fn events_through(
         ingest,
         log,
         daemon_event: us_to_ms(daemon_event),
+        daemon_cpu_s,
     })
 }
 

@@ -103,6 +103,23 @@ pub struct LosslessRun {
     pub bridges: Option<serde_json::Value>,
 }
 
+/// The event phase's daemon with one emission family.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EmissionCost {
+    /// `gaussian` or `ar`.
+    pub emission: String,
+    /// End to end from the deciding frame, ms (as `event_ms`).
+    pub event_ms: Percentiles,
+    /// The daemon's own part, ms (as `event_daemon_ms`).
+    pub event_daemon_ms: Percentiles,
+    /// CPU time of the daemon process over the phase, s (user + system).
+    pub daemon_cpu_s: f64,
+    /// Seconds of 60 Hz capture it modelled (streams x frames / 60).
+    pub stream_s: f64,
+    /// `daemon_cpu_s / stream_s`: the share of one core a 60 Hz stream takes.
+    pub cores_per_stream: f64,
+}
+
 /// One throughput pass of the bridge phase.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ThroughputPass {
@@ -189,6 +206,10 @@ pub struct Report {
     /// with a `state_dir`, checkpoints every second, and the journal on, then off.
     #[serde(default)]
     pub guarantees: Vec<GuaranteeCost>,
+    /// The event phase with each emission family: Gaussian states (the default config, the run
+    /// above) and autoregressive states (`emission = "ar"`, the same streams).
+    #[serde(default)]
+    pub emissions: Vec<EmissionCost>,
     /// Concurrent 60 Hz streams carried with the default model config.
     pub streams_sustained: usize,
     /// The step-up's probes.
@@ -224,6 +245,19 @@ pub fn cpu_model() -> String {
         .unwrap_or_else(|| "unknown".into())
 }
 
+/// CPU time process `pid` has used, user and system, s (/proc/PID/stat; None when unreadable).
+pub fn cpu_seconds(pid: u32) -> Option<f64> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // The fields after the command name, which is in parentheses and may hold spaces.
+    let rest = &text[text.rfind(')')? + 1..];
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    // utime and stime are fields 14 and 15 of stat(5), 12 and 13 after the name and state.
+    let ticks: f64 = fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?;
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    (hz > 0).then(|| ticks / hz as f64)
+}
+
 /// The resident set size of process `pid`, KiB (VmRSS of /proc/PID/status).
 pub fn rss_kib(pid: u32) -> Result<u64, RssError> {
     let path = format!("/proc/{pid}/status");
@@ -240,6 +274,19 @@ pub fn rss_kib(pid: u32) -> Result<u64, RssError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn cpu_time_of_this_process_grows_and_a_missing_process_has_none() {
+        let before = cpu_seconds(std::process::id()).unwrap();
+        let mut x = 0u64;
+        let until = std::time::Instant::now() + std::time::Duration::from_millis(300);
+        while std::time::Instant::now() < until {
+            x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+        }
+        let after = cpu_seconds(std::process::id()).unwrap();
+        assert!(after > before, "{before} -> {after} ({x})");
+        assert_eq!(cpu_seconds(u32::MAX), None);
+    }
 
     #[test]
     fn rss_of_this_process_is_positive_and_a_missing_process_is_an_error() {
