@@ -633,6 +633,52 @@ mod tests {
     }
 
     #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn the_four_frame_block_equals_four_single_rows() {
+        use crate::model::mniw::{ArState, regressor_len};
+        if !Simd::Avx512.available() {
+            return;
+        }
+        let mut rng = seeded(8);
+        // Lane groups 1, 2, 3 and 7 (blocks of 3 + 3 + 1), Gaussian and AR tables.
+        for (d, r, l) in [(3, 1, 5), (2, 0, 9), (4, 2, 17), (12, 2, 50), (5, 0, 30)] {
+            let mut table = EmissionTable::with_lags(d, r, l).with_simd(Simd::Avx512);
+            table.set_weight(0.7);
+            for k in 0..l {
+                let m = DMatrix::from_fn(d, d, |_, _| rng.random_range(-1.0..1.0));
+                let cov = &m * m.transpose() + DMatrix::identity(d, d) * 0.1;
+                if r == 0 {
+                    let mean = DVector::from_fn(d, |_, _| rng.random_range(-2.0..2.0));
+                    table.set_state(k, &Gaussian::new(mean, cov, k).unwrap());
+                } else {
+                    let a = DMatrix::from_fn(d, regressor_len(d, r), |_, _| {
+                        rng.random_range(-1.0..1.0)
+                    });
+                    table.set_ar_state(k, &ArState::new(a, cov, k).unwrap());
+                }
+            }
+            let inputs: Vec<f64> = (0..(r + 4) * d)
+                .map(|_| rng.random_range(-2.0..2.0))
+                .collect();
+            let n_pad = table.n_pad();
+            let mut block = vec![0.0; 4 * n_pad];
+            // SAFETY: the CPU has AVX-512 (checked above).
+            unsafe { ln_lik_rows4_avx512(table.rows(), &inputs, &mut block) };
+            let mut one = vec![0.0; n_pad];
+            for f in 0..4 {
+                table.ln_lik_row(&inputs[f * d..(f + r + 1) * d], &mut one);
+                for k in 0..n_pad {
+                    let (x, y) = (block[f * n_pad + k], one[k]);
+                    assert!(
+                        x == y || (x - y).abs() < 1e-12 * (1.0 + y.abs()),
+                        "d {d} r {r} l {l} frame {f} state {k}: {x} vs {y}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
     fn table_rows_match_each_state_density_tempered_or_not_with_every_kernel() {
         let mut rng = seeded(6);
         let (d, l) = (5, 7);
