@@ -323,10 +323,18 @@ impl StickyHdpHmm {
     /// Gives the model a memory (or takes it away with `None`): from now on the sweeps condition
     /// on it.
     pub fn set_memory(&mut self, memory: Option<Memory>) {
-        if memory.is_some() && self.post.is_empty() {
-            self.post = vec![SuffStats::new(self.n_input); self.n_states];
+        if memory.is_some() {
+            self.ensure_post();
         }
         self.memory = memory;
+    }
+
+    /// Gives θ's conditional statistics a buffer of their own (memory and tempering make them
+    /// differ from the window's; [`conditional_stats`](Self::conditional_stats)).
+    fn ensure_post(&mut self) {
+        if self.post.is_empty() {
+            self.post = vec![SuffStats::new(self.n_input); self.n_states];
+        }
     }
 
     /// Starts an empty memory if the model has none.
@@ -436,8 +444,8 @@ impl StickyHdpHmm {
     /// messages and in θ_k's conditional (the statistics times w), w in (0, 1].
     pub fn set_emission_weight(&mut self, weight: f64) {
         self.table.set_weight(weight);
-        if weight != 1.0 && self.post.is_empty() {
-            self.post = vec![SuffStats::new(self.n_input); self.n_states];
+        if weight != 1.0 {
+            self.ensure_post();
         }
         for k in 0..self.n_states {
             self.refresh_factors(k);

@@ -19,9 +19,7 @@
 //! k-means residuals instead (frames about the nearest of L centres) tempered far more on
 //! smooth recordings and was measured worse (docs/results.md).
 
-use nalgebra::DMatrix;
-
-use super::mniw::{regressor_into, regressor_len};
+use super::mniw::{ArStats, regressor_into, regressor_len};
 
 /// The smallest weight an estimate gives (ρ near 1: τ of 100 frames).
 pub const MIN_WEIGHT: f64 = 0.01;
@@ -40,57 +38,25 @@ pub fn auto_weight(seqs: &[&[f64]], n_dims: usize, lags: usize) -> f64 {
     weight_of_autocorrelation(var_residual_autocorrelation(seqs, n_dims, lags.max(1)))
 }
 
-/// Σ e_t · e_{t−1} / Σ ½ (|e_t|² + |e_{t−1}|²) over the pairs added.
-#[derive(Default)]
-struct Correlation {
-    cross: f64,
-    power: f64,
-}
-
-impl Correlation {
-    fn add(&mut self, a: &[f64], b: &[f64]) {
-        for (x, y) in a.iter().zip(b) {
-            self.cross += x * y;
-            self.power += 0.5 * (x * x + y * y);
-        }
-    }
-
-    fn rho(&self) -> f64 {
-        if self.power > 0.0 {
-            self.cross / self.power
-        } else {
-            0.0
-        }
-    }
-}
-
 /// ρ of the innovations of one least-squares VAR(`lags`) fit (with a constant) to all the
-/// sequences, each dimension divided by its innovation's standard deviation.
+/// sequences, each dimension divided by its innovation's standard deviation:
+/// Σ_i (Σ_t e_ti e_(t−1)i) / v_i over Σ_i (Σ_t ½ (e_ti² + e_(t−1)i²)) / v_i, v_i = Σ_t e_ti² / n,
+/// so one pass over the innovations gives every sum.
 pub fn var_residual_autocorrelation(seqs: &[&[f64]], d: usize, lags: usize) -> f64 {
     let p = regressor_len(d, lags);
-    let mut sxx = DMatrix::<f64>::zeros(p, p);
-    let mut syx = DMatrix::<f64>::zeros(d, p);
+    let mut stats = ArStats::new(d, p);
     let mut x = vec![0.0; p];
-    let mut n = 0usize;
     for s in seqs {
         for t in lags..s.len() / d {
             regressor_into(s, d, lags, t, &mut x);
-            let y = &s[t * d..(t + 1) * d];
-            for j in 0..p {
-                for i in 0..p {
-                    sxx[(i, j)] += x[i] * x[j];
-                }
-                for i in 0..d {
-                    syx[(i, j)] += y[i] * x[j];
-                }
-            }
-            n += 1;
+            stats.add(&s[t * d..(t + 1) * d], &x);
         }
     }
-    if n < p + 2 {
+    if stats.n < (p + 2) as f64 {
         return 0.0;
     }
     // A tiny ridge keeps constant or collinear channels solvable.
+    let mut sxx = stats.sxx;
     let ridge = 1e-9 * (sxx.trace() / p as f64).max(1e-300);
     for i in 0..p {
         sxx[(i, i)] += ridge;
@@ -99,43 +65,35 @@ pub fn var_residual_autocorrelation(seqs: &[&[f64]], d: usize, lags: usize) -> f
         return 0.0;
     };
     // A = S_yx S_xx⁻¹.
-    let a = chol.solve(&syx.transpose()).transpose();
-    let residual = |s: &[f64], t: usize, x: &mut [f64], e: &mut [f64]| {
-        regressor_into(s, d, lags, t, x);
-        for (i, ei) in e.iter_mut().enumerate() {
-            let pred: f64 = (0..p).map(|j| a[(i, j)] * x[j]).sum();
-            *ei = s[t * d + i] - pred;
-        }
-    };
-    let mut e = vec![0.0; d];
-    let mut var = vec![0.0; d];
+    let a = chol.solve(&stats.syx.transpose()).transpose();
+    // Per dimension: Σ e², Σ e_t e_(t−1) and Σ ½ (e_t² + e_(t−1)²) over consecutive pairs.
+    let (mut sq, mut cross, mut power) = (vec![0.0; d], vec![0.0; d], vec![0.0; d]);
+    let (mut e, mut prev) = (vec![0.0; d], vec![0.0; d]);
     for s in seqs {
         for t in lags..s.len() / d {
-            residual(s, t, &mut x, &mut e);
-            for (v, ei) in var.iter_mut().zip(&e) {
-                *v += ei * ei / n as f64;
+            regressor_into(s, d, lags, t, &mut x);
+            for (i, ei) in e.iter_mut().enumerate() {
+                let pred: f64 = (0..p).map(|j| a[(i, j)] * x[j]).sum();
+                *ei = s[t * d + i] - pred;
+                sq[i] += *ei * *ei;
+                if t > lags {
+                    cross[i] += *ei * prev[i];
+                    power[i] += 0.5 * (*ei * *ei + prev[i] * prev[i]);
+                }
             }
+            std::mem::swap(&mut e, &mut prev);
         }
     }
-    let inv_sd: Vec<f64> = var
-        .iter()
-        .map(|v| if *v > 0.0 { 1.0 / v.sqrt() } else { 0.0 })
-        .collect();
-    let mut corr = Correlation::default();
-    let mut prev = vec![0.0; d];
-    for s in seqs {
-        for t in lags..s.len() / d {
-            residual(s, t, &mut x, &mut e);
-            for (ei, w) in e.iter_mut().zip(&inv_sd) {
-                *ei *= w;
-            }
-            if t > lags {
-                corr.add(&e, &prev);
-            }
-            prev.copy_from_slice(&e);
+    let (mut num, mut den) = (0.0, 0.0);
+    for i in 0..d {
+        // Dimensions without innovations (constant, or predicted exactly) weigh nothing.
+        if sq[i] > 0.0 {
+            let v = sq[i] / stats.n;
+            num += cross[i] / v;
+            den += power[i] / v;
         }
     }
-    corr.rho()
+    if den > 0.0 { num / den } else { 0.0 }
 }
 
 #[cfg(test)]
