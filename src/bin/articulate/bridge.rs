@@ -167,24 +167,45 @@ fn hostname() -> anyhow::Result<String> {
 
 /// The zenoh configuration of `args`.
 fn zenoh_config(args: &Args) -> anyhow::Result<zenoh::Config> {
-    let mut config = match &args.zenoh_config {
-        Some(path) => zenoh::Config::from_file(path)
-            .map_err(|e| anyhow::anyhow!("cannot read zenoh config {}: {e}", path.display()))?,
-        None => zenoh::Config::default(),
+    let file = match &args.zenoh_config {
+        Some(path) => Some(
+            zenoh::Config::from_file(path)
+                .map_err(|e| anyhow::anyhow!("cannot read zenoh config {}: {e}", path.display()))?,
+        ),
+        None => None,
     };
+    zenoh_session_config(
+        file,
+        &args.mode,
+        args.multicast,
+        &args.listen,
+        &args.connect,
+    )
+}
+
+/// `base` (or zenoh's defaults) with the bridge's options on top: `mode`, multicast scouting,
+/// and the `listen` and `connect` endpoints when given (the bench's peers use it too).
+pub(crate) fn zenoh_session_config(
+    base: Option<zenoh::Config>,
+    mode: &str,
+    multicast: bool,
+    listen: &[String],
+    connect: &[String],
+) -> anyhow::Result<zenoh::Config> {
+    let mut config = base.unwrap_or_default();
     let json = |v: &[String]| serde_json::to_string(v).expect("strings serialize");
     let mut set = |key: &str, value: String| {
         config
             .insert_json5(key, &value)
             .map_err(|e| anyhow::anyhow!("zenoh config {key} = {value}: {e}"))
     };
-    set("mode", format!("{:?}", args.mode))?;
-    set("scouting/multicast/enabled", args.multicast.to_string())?;
-    if !args.listen.is_empty() {
-        set("listen/endpoints", json(&args.listen))?;
+    set("mode", format!("{mode:?}"))?;
+    set("scouting/multicast/enabled", multicast.to_string())?;
+    if !listen.is_empty() {
+        set("listen/endpoints", json(listen))?;
     }
-    if !args.connect.is_empty() {
-        set("connect/endpoints", json(&args.connect))?;
+    if !connect.is_empty() {
+        set("connect/endpoints", json(connect))?;
     }
     Ok(config)
 }

@@ -87,18 +87,13 @@ fn endpoint(port: u16) -> String {
 
 /// This process's zenoh peer: listens on a loopback port of its own, connects to `connect`.
 fn session(connect: u16) -> anyhow::Result<zenoh::Session> {
-    let mut c = zenoh::Config::default();
-    let listen = serde_json::to_string(&[endpoint(free_port()?)])?;
-    let connect = serde_json::to_string(&[endpoint(connect)])?;
-    for (key, value) in [
-        ("mode", "\"peer\""),
-        ("scouting/multicast/enabled", "false"),
-        ("listen/endpoints", &listen),
-        ("connect/endpoints", &connect),
-    ] {
-        c.insert_json5(key, value)
-            .map_err(|e| anyhow::anyhow!("zenoh config {key}: {e}"))?;
-    }
+    let c = crate::bridge::zenoh_session_config(
+        None,
+        "peer",
+        false,
+        &[endpoint(free_port()?)],
+        &[endpoint(connect)],
+    )?;
     zenoh::open(c)
         .wait()
         .map_err(|e| anyhow::anyhow!("cannot open the bench's zenoh session: {e}"))
