@@ -58,6 +58,8 @@ pub struct Config {
     pub chunker: ChunkerConfig,
     /// Keyword (unit motion) extraction.
     pub keywords: KeywordsConfig,
+    /// Repetition bouts of keywords and periodic letter runs.
+    pub bouts: BoutsConfig,
     /// The daemon's sliding window.
     pub window: WindowConfig,
     /// The daemon process.
@@ -418,6 +420,42 @@ impl Default for KeywordsConfig {
             tau_min_s: 1.0,
             duration_trim: 0.05,
             frame_rate_hz: 60.0,
+        }
+    }
+}
+
+/// `[bouts]`: repetition bouts ("jumping jacks x 7" as one event): consecutive occurrences of a
+/// keyword, or of a short cycle of keywords, and letter runs whose frames repeat a cycle
+/// (`src/chunk/bouts.rs`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BoutsConfig {
+    /// Two occurrences are consecutive repetitions when the gap between them is at most this
+    /// times the mean of their durations.
+    pub max_gap_ratio: f64,
+    /// The most keywords in a repeated cycle (1: only one keyword repeated).
+    pub max_cycle: usize,
+    /// Look for a repeated cycle within a single letter's run (a periodic motion labelled as
+    /// one long state run).
+    pub periodic_runs: bool,
+    /// A letter's run is searched for a cycle once it lasts at least this many seconds.
+    pub min_run_s: f64,
+    /// The shortest cycle of a periodic run, seconds.
+    pub min_period_s: f64,
+    /// A run is periodic when the correlation of its frames with themselves one cycle later
+    /// (each centred on the run's mean) reaches this (and three times its chance level).
+    pub min_autocorrelation: f64,
+}
+
+impl Default for BoutsConfig {
+    fn default() -> Self {
+        Self {
+            max_gap_ratio: 0.25,
+            max_cycle: 3,
+            periodic_runs: true,
+            min_run_s: 2.0,
+            min_period_s: 0.25,
+            min_autocorrelation: 0.3,
         }
     }
 }
@@ -850,6 +888,7 @@ impl Config {
         self.validate_model()?;
         self.validate_chunker()?;
         self.validate_keywords()?;
+        self.validate_bouts()?;
         self.validate_window()?;
         self.validate_daemon()?;
         self.validate_baseline()
@@ -1067,6 +1106,42 @@ impl Config {
             "keywords.frame_rate_hz",
             k.frame_rate_hz,
             "must be in [0.001, 100000]",
+        )?;
+        Ok(())
+    }
+
+    /// The ranges of `[bouts]`.
+    fn validate_bouts(&self) -> Result<(), ConfigError> {
+        let b = &self.bouts;
+        check(
+            (0.0..=10.0).contains(&b.max_gap_ratio),
+            "bouts.max_gap_ratio",
+            b.max_gap_ratio,
+            "must be in [0, 10]",
+        )?;
+        check(
+            (1..=8).contains(&b.max_cycle),
+            "bouts.max_cycle",
+            b.max_cycle,
+            "must be in 1-8",
+        )?;
+        check(
+            (0.0..=3600.0).contains(&b.min_run_s),
+            "bouts.min_run_s",
+            b.min_run_s,
+            "must be in [0, 3600]",
+        )?;
+        check(
+            b.min_period_s > 0.0 && b.min_period_s <= 600.0,
+            "bouts.min_period_s",
+            b.min_period_s,
+            "must be in (0, 600]",
+        )?;
+        check(
+            b.min_autocorrelation > 0.0 && b.min_autocorrelation <= 1.0,
+            "bouts.min_autocorrelation",
+            b.min_autocorrelation,
+            "must be in (0, 1]",
         )?;
         Ok(())
     }

@@ -61,6 +61,18 @@ pub struct SynthSpec {
     /// replaces `n_frames`. Empty: one phase of every unit over `n_frames`.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub schedule: Vec<Phase>,
+    /// Each planted unit is performed this many times back to back (a bout), drawn uniformly
+    /// from the range; `[1, 1]`: once.
+    #[serde(default = "once", skip_serializing_if = "is_once")]
+    pub repetitions: [usize; 2],
+}
+
+fn once() -> [usize; 2] {
+    [1, 1]
+}
+
+fn is_once(r: &[usize; 2]) -> bool {
+    *r == once()
 }
 
 /// One phase of a [`SynthSpec::schedule`].
@@ -90,6 +102,7 @@ impl Default for SynthSpec {
             mean_scale: 1.0,
             noise_sd: 0.08,
             schedule: Vec::new(),
+            repetitions: once(),
         }
     }
 }
@@ -289,17 +302,29 @@ fn plant_labels(
                 break;
             }
             let unit = phase.units[rng.random_range(0..phase.units.len())];
-            let start = labels.len();
-            for &s in &units[unit] {
-                let len = letter_len(spec, rng);
-                labels.extend(std::iter::repeat_n(s, len));
-                last_state = s;
+            // The RNG draws a count only for bouts, so specs without them generate as before.
+            let [lo, hi] = spec.repetitions;
+            let reps = if hi > 1 {
+                rng.random_range(lo.max(1)..=hi.max(lo).max(1))
+            } else {
+                1
+            };
+            if labels.len() + reps * max_unit_len > phase_end {
+                break;
             }
-            planted.push(Planted {
-                unit,
-                start_frame: start as u64,
-                end_frame: labels.len() as u64,
-            });
+            for _ in 0..reps {
+                let start = labels.len();
+                for &s in &units[unit] {
+                    let len = letter_len(spec, rng);
+                    labels.extend(std::iter::repeat_n(s, len));
+                    last_state = s;
+                }
+                planted.push(Planted {
+                    unit,
+                    start_frame: start as u64,
+                    end_frame: labels.len() as u64,
+                });
+            }
         }
         // Fill up to the phase's end with the last state.
         labels.truncate(phase_end);
@@ -453,6 +478,24 @@ impl Synthetic {
     /// The planted occurrences as frame spans, for [`crate::metrics::unit_motion_scores`].
     pub fn planted_spans(&self) -> Vec<crate::metrics::Span> {
         self.truth().planted_spans()
+    }
+
+    /// The planted bouts: each maximal run of back-to-back occurrences of one unit, as the
+    /// indices of its occurrences in [`Synthetic::planted`] (one index: performed once).
+    pub fn planted_bouts(&self) -> Vec<std::ops::Range<usize>> {
+        let mut bouts: Vec<std::ops::Range<usize>> = Vec::new();
+        for (i, p) in self.planted.iter().enumerate() {
+            match bouts.last_mut() {
+                Some(b)
+                    if self.planted[b.end - 1].unit == p.unit
+                        && self.planted[b.end - 1].end_frame == p.start_frame =>
+                {
+                    b.end = i + 1;
+                }
+                _ => bouts.push(i..i + 1),
+            }
+        }
+        bouts
     }
 
     /// The ground truth (spec, units, planted occurrences).

@@ -7,6 +7,7 @@
 //! - [`keywords`]: unit motions (sec. 3.3) with every occurrence.
 //! - [`stream`]: the daemon's incremental chunker with a stable keyword registry.
 
+pub mod bouts;
 pub mod document;
 pub mod gibbs;
 pub mod keywords;
@@ -14,6 +15,7 @@ pub mod mdl;
 pub mod segmenter;
 pub mod stream;
 
+pub use bouts::{Bout, BoutTracker, EventKind, Repetition};
 pub use document::{Document, Letter, TextCorpus, TextFormat};
 pub use gibbs::{ChunkResult, DictEntry, TracePoint, chunk_corpus};
 pub use keywords::{DocOccurrence, Keyword, Occurrence};

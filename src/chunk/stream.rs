@@ -821,6 +821,29 @@ impl StreamChunker {
         Ok(())
     }
 
+    /// The id of the unit named by `letters` (a cycle of keywords or a periodic run's letter,
+    /// `src/chunk/bouts.rs`): its registered id, or a new one registered for it (so a word of
+    /// those letters that becomes a keyword later shares it); `None` when the registry is full.
+    pub fn unit_id(&mut self, letters: &[u32]) -> Option<u32> {
+        if let Some(&id) = self.registry.get(letters) {
+            return Some(id);
+        }
+        if self.registry.len() >= self.chunker.max_keywords {
+            self.dropped_keywords += 1;
+            return None;
+        }
+        let id = self.next_id;
+        self.next_id += 1;
+        self.registry.insert(letters.to_vec(), id);
+        Some(id)
+    }
+
+    /// The end frame of the newest letter whose words are all decided (`None` before one is).
+    pub fn decided_end_frame(&self) -> Option<FrameIndex> {
+        let k = self.decided.checked_sub(1)?.checked_sub(self.offset)?;
+        self.spans.get(k as usize).map(|s| s.1)
+    }
+
     /// The id the next new keyword gets.
     pub fn next_id(&self) -> u32 {
         self.next_id

@@ -246,6 +246,10 @@ mod tests {
             start_ns: n,
             end_ns: n + 3,
             decided_frame: 10 * n + 9,
+            kind: crate::chunk::EventKind::Occurrence,
+            count: 1,
+            period_ns: 0,
+            period_spread_ns: 0,
         };
         UnitMotionEvent::new(&occ, n, 77).unwrap()
     }

@@ -682,6 +682,10 @@ mod tests {
                     start_ns: f.capture_ns,
                     end_ns: f.capture_ns + 1,
                     decided_frame: f.sequence,
+                    kind: crate::chunk::EventKind::Occurrence,
+                    count: 1,
+                    period_ns: 0,
+                    period_spread_ns: 0,
                 });
             }
             Ok(())

@@ -22,8 +22,8 @@ pub mod ros2;
 pub mod wire;
 
 pub use payload::{
-    ACK_NONE, ACK_PROGRESS, ACK_RESUME, FRAME_CHECKPOINT, FRAME_GAP, FRAME_RELIABLE, Frame,
-    FrameAck, MAX_LETTERS, MAX_VALUES, SCHEMA_VERSION, UnitMotionEvent,
+    ACK_NONE, ACK_PROGRESS, ACK_RESUME, EVENT_SCHEMA_VERSION, FRAME_CHECKPOINT, FRAME_GAP,
+    FRAME_RELIABLE, Frame, FrameAck, MAX_LETTERS, MAX_VALUES, SCHEMA_VERSION, UnitMotionEvent,
 };
 
 /// Errors of the IPC layer.
@@ -56,9 +56,15 @@ pub enum IpcError {
     /// A payload written with another schema version.
     #[error("payload schema version {found}, expected {expected}")]
     SchemaVersion {
-        /// [`SCHEMA_VERSION`].
+        /// The payload's version ([`SCHEMA_VERSION`], [`EVENT_SCHEMA_VERSION`]).
         expected: u32,
         /// Found in the payload.
+        found: u32,
+    },
+    /// An event of a kind this build does not know.
+    #[error("event kind {found} is unknown (0 occurrence, 1 bout started, 2 bout ended)")]
+    EventKind {
+        /// The payload's kind code.
         found: u32,
     },
     /// No subscriber took a frame in time.

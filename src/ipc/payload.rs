@@ -12,26 +12,26 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 use super::IpcError;
+use crate::chunk::EventKind;
 use crate::frame::FrameIndex;
 use crate::metrics::Span;
 use crate::online::{EventRecord, Occurrence};
 
-/// Version of both payload layouts; bumped with any layout change (and the type names with it).
+/// Version of the [`Frame`] layout; bumped with any change of it (and the type name with it).
 pub const SCHEMA_VERSION: u32 = 2;
+/// Version of the [`UnitMotionEvent`] layout (3: the event kind, the bout count and period).
+pub const EVENT_SCHEMA_VERSION: u32 = 3;
 /// Capacity of [`Frame`] values (joint channels per frame).
 pub const MAX_VALUES: usize = 128;
 /// Capacity of [`UnitMotionEvent`] letters (elemental motions per unit motion): the streaming
 /// chunker reports no longer occurrence.
 pub const MAX_LETTERS: usize = crate::chunk::stream::MAX_KEYWORD_LETTERS;
 
-fn check_version(found: u32) -> Result<(), IpcError> {
-    if found == SCHEMA_VERSION {
+fn check_version(expected: u32, found: u32) -> Result<(), IpcError> {
+    if found == expected {
         Ok(())
     } else {
-        Err(IpcError::SchemaVersion {
-            expected: SCHEMA_VERSION,
-            found,
-        })
+        Err(IpcError::SchemaVersion { expected, found })
     }
 }
 
@@ -118,7 +118,7 @@ impl Frame {
 
     /// Checks a received frame's header: schema version and value count within capacity.
     pub fn check(&self) -> Result<(), IpcError> {
-        check_version(self.schema_version)?;
+        check_version(SCHEMA_VERSION, self.schema_version)?;
         check_count(self.n_values as usize, MAX_VALUES, |found, capacity| {
             IpcError::TooManyValues { found, capacity }
         })
@@ -181,12 +181,13 @@ impl Frame {
     }
 }
 
-/// One occurrence of a unit motion (keyword) in a stream, published when its last letter settles.
+/// One occurrence of a unit motion (keyword) in a stream, published when its last letter
+/// settles, or the start or end of a bout of them ([`EventKind`]).
 ///
-/// Layout (size 200, alignment 8): see docs/ipc.md.
+/// Layout (size 224, alignment 8): see docs/ipc.md.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("articulate.UnitMotionEvent.v2")]
+#[type_name("articulate.UnitMotionEvent.v3")]
 pub struct UnitMotionEvent {
     schema_version: u32,
     stream_id: u32,
@@ -199,6 +200,10 @@ pub struct UnitMotionEvent {
     end_ns: u64,
     publish_ns: u64,
     decided_frame: FrameIndex,
+    kind: u32,
+    count: u32,
+    period_ns: u64,
+    period_spread_ns: u64,
     letters: [u32; MAX_LETTERS],
 }
 
@@ -221,7 +226,7 @@ impl UnitMotionEvent {
         let mut letters = [0; MAX_LETTERS];
         letters[..word.letters.len()].copy_from_slice(&word.letters);
         Ok(Self {
-            schema_version: SCHEMA_VERSION,
+            schema_version: EVENT_SCHEMA_VERSION,
             stream_id: occ.stream_id,
             event_sequence,
             keyword_id: word.keyword,
@@ -232,16 +237,45 @@ impl UnitMotionEvent {
             end_ns: occ.end_ns,
             publish_ns,
             decided_frame: occ.decided_frame,
+            kind: occ.kind.code(),
+            count: occ.count,
+            period_ns: occ.period_ns,
+            period_spread_ns: occ.period_spread_ns,
             letters,
         })
     }
 
-    /// Checks a received event's header: schema version and letter count within capacity.
+    /// Checks a received event's header: schema version, kind and letter count within
+    /// capacity.
     pub fn check(&self) -> Result<(), IpcError> {
-        check_version(self.schema_version)?;
+        check_version(EVENT_SCHEMA_VERSION, self.schema_version)?;
+        if EventKind::from_code(self.kind).is_none() {
+            return Err(IpcError::EventKind { found: self.kind });
+        }
         check_count(self.n_letters as usize, MAX_LETTERS, |found, capacity| {
             IpcError::TooManyLetters { found, capacity }
         })
+    }
+
+    /// An occurrence, or the start or end of a bout (an unknown code reads as an occurrence;
+    /// [`UnitMotionEvent::check`] refuses it).
+    pub fn kind(&self) -> EventKind {
+        EventKind::from_code(self.kind).unwrap_or_default()
+    }
+
+    /// A bout's repetitions so far (1 for an occurrence).
+    pub fn count(&self) -> u32 {
+        self.count
+    }
+
+    /// A bout's mean period, ns (0 for an occurrence).
+    pub fn period_ns(&self) -> u64 {
+        self.period_ns
+    }
+
+    /// The standard deviation of a bout's periods, ns (0 for an occurrence).
+    pub fn period_spread_ns(&self) -> u64 {
+        self.period_spread_ns
     }
 
     /// The schema version the writer used.
@@ -336,6 +370,10 @@ impl UnitMotionEvent {
             start_ns: r.start_ns,
             end_ns: r.end_ns,
             decided_frame: r.decided_frame.unwrap_or(r.end_frame),
+            kind: r.kind,
+            count: r.count.unwrap_or(1),
+            period_ns: r.period_ns.unwrap_or(0),
+            period_spread_ns: r.period_spread_ns.unwrap_or(0),
         };
         Self::new(&occ, r.event.unwrap_or(0), r.publish_ns.unwrap_or(0))
     }
@@ -482,14 +520,19 @@ impl FrameAck {
 
 impl From<&UnitMotionEvent> for EventRecord {
     fn from(e: &UnitMotionEvent) -> Self {
+        let bout = e.kind() != EventKind::Occurrence;
         Self {
             stream: e.stream_id,
+            kind: e.kind(),
             keyword: e.keyword_id,
             letters: e.letters().to_vec(),
             start_frame: e.start_frame,
             end_frame: e.end_frame,
             start_ns: e.start_ns,
             end_ns: e.end_ns,
+            count: bout.then_some(e.count),
+            period_ns: bout.then_some(e.period_ns),
+            period_spread_ns: bout.then_some(e.period_spread_ns),
             event: Some(e.event_sequence),
             publish_ns: Some(e.publish_ns),
             decided_frame: Some(e.decided_frame),
@@ -573,6 +616,10 @@ pub fn layouts() -> Vec<PayloadLayout> {
             end_ns,
             publish_ns,
             decided_frame,
+            kind,
+            count,
+            period_ns,
+            period_spread_ns,
             letters,
         }),
         payload_layout!(FrameAck {
@@ -618,7 +665,7 @@ mod tests {
             assert!(l.type_name.starts_with("articulate."), "{}", l.type_name);
         }
         assert_eq!(all[0].fields[6].rust_type, "[f32; 128]");
-        assert_eq!(all[1].type_name, "articulate.UnitMotionEvent.v2");
+        assert_eq!(all[1].type_name, "articulate.UnitMotionEvent.v3");
     }
 
     #[test]
@@ -648,9 +695,13 @@ mod tests {
         assert_eq!(offset_of!(UnitMotionEvent, end_ns), 48);
         assert_eq!(offset_of!(UnitMotionEvent, publish_ns), 56);
         assert_eq!(offset_of!(UnitMotionEvent, decided_frame), 64);
-        assert_eq!(offset_of!(UnitMotionEvent, letters), 72);
-        assert_eq!(size_of::<UnitMotionEvent>(), 72 + 4 * MAX_LETTERS);
-        assert_eq!(size_of::<UnitMotionEvent>(), 200);
+        assert_eq!(offset_of!(UnitMotionEvent, kind), 72);
+        assert_eq!(offset_of!(UnitMotionEvent, count), 76);
+        assert_eq!(offset_of!(UnitMotionEvent, period_ns), 80);
+        assert_eq!(offset_of!(UnitMotionEvent, period_spread_ns), 88);
+        assert_eq!(offset_of!(UnitMotionEvent, letters), 96);
+        assert_eq!(size_of::<UnitMotionEvent>(), 96 + 4 * MAX_LETTERS);
+        assert_eq!(size_of::<UnitMotionEvent>(), 224);
         assert_eq!(align_of::<UnitMotionEvent>(), 8);
     }
 
@@ -700,7 +751,10 @@ mod tests {
         // SAFETY: type_name only returns the derive's string.
         let (f, e) = unsafe { (Frame::type_name(), UnitMotionEvent::type_name()) };
         assert_eq!(f, format!("articulate.Frame.v{SCHEMA_VERSION}"));
-        assert_eq!(e, format!("articulate.UnitMotionEvent.v{SCHEMA_VERSION}"));
+        assert_eq!(
+            e,
+            format!("articulate.UnitMotionEvent.v{EVENT_SCHEMA_VERSION}")
+        );
     }
 
     #[test]
@@ -744,6 +798,10 @@ mod tests {
             start_ns: 100,
             end_ns: 200,
             decided_frame: end + 150,
+            kind: crate::chunk::EventKind::Occurrence,
+            count: 1,
+            period_ns: 0,
+            period_spread_ns: 0,
         }
     }
 
@@ -764,6 +822,37 @@ mod tests {
         insta::assert_snapshot!(
             UnitMotionEvent::new(&occurrence(vec![1], 5, 5), 0, 0).unwrap_err(),
             @"an event's frame span [5, 5) is empty"
+        );
+    }
+
+    #[test]
+    fn a_bout_event_carries_its_kind_count_and_period_through_payload_and_json() {
+        let occ = Occurrence {
+            kind: EventKind::BoutEnded,
+            count: 7,
+            period_ns: 1_500_000_000,
+            period_spread_ns: 20_000_000,
+            ..occurrence(vec![3, 4], 100, 1000)
+        };
+        let e = UnitMotionEvent::new(&occ, 9, 5).unwrap();
+        e.check().unwrap();
+        assert_eq!(
+            (e.kind(), e.count(), e.period_ns(), e.period_spread_ns()),
+            (EventKind::BoutEnded, 7, 1_500_000_000, 20_000_000)
+        );
+        let json = e.to_json();
+        assert_eq!(
+            json,
+            r#"{"stream":2,"kind":"bout_ended","keyword":5,"letters":[3,4],"start_frame":100,"end_frame":1000,"start_ns":100,"end_ns":200,"count":7,"period_ns":1500000000,"period_spread_ns":20000000,"event":9,"publish_ns":5,"decided_frame":1150}"#
+        );
+        let back = UnitMotionEvent::from_record(&serde_json::from_str(&json).unwrap()).unwrap();
+        assert_eq!(back, e);
+        // A kind this build does not know is refused.
+        let mut bad = e;
+        bad.kind = 3;
+        insta::assert_snapshot!(
+            bad.check().unwrap_err(),
+            @"event kind 3 is unknown (0 occurrence, 1 bout started, 2 bout ended)"
         );
     }
 }

@@ -261,6 +261,10 @@ mod tests {
             start_ns: i,
             end_ns: i + 1,
             decided_frame: 10 * i + 20,
+            kind: crate::chunk::EventKind::Occurrence,
+            count: 1,
+            period_ns: 0,
+            period_spread_ns: 0,
         };
         UnitMotionEvent::new(&occ, i, 0).unwrap()
     }

@@ -84,6 +84,10 @@ pub fn keyword_event_cdr(e: &UnitMotionEvent) -> Vec<u8> {
     c.u64(e.event_sequence());
     c.u64(e.publish_ns());
     c.u64(e.decided_frame());
+    c.u32(e.kind().code());
+    c.u32(e.count());
+    c.u64(e.period_ns());
+    c.u64(e.period_spread_ns());
     c.bytes
 }
 
@@ -104,6 +108,10 @@ mod tests {
             event: Some(5),
             publish_ns: Some(0x2122_2324_2526_2728),
             decided_frame: Some(0x30),
+            kind: crate::chunk::EventKind::BoutEnded,
+            count: Some(7),
+            period_ns: Some(0x4142_4344_4546_4748),
+            period_spread_ns: Some(0x5152_5354_5556_5758),
         })
         .unwrap()
     }
@@ -122,7 +130,11 @@ mod tests {
                     1817161514131211\
                     0500000000000000\
                     2827262524232221\
-                    3000000000000000";
+                    3000000000000000\
+                    02000000\
+                    07000000\
+                    4847464544434241\
+                    5857565554535251";
         let odd = keyword_event_cdr(&event(vec![9]));
         assert_eq!(
             hex(&odd),
@@ -157,6 +169,10 @@ mod tests {
                 "uint64 event",
                 "uint64 publish_ns",
                 "uint64 decided_frame",
+                "uint32 kind",
+                "uint32 count",
+                "uint64 period_ns",
+                "uint64 period_spread_ns",
             ]
         );
         assert_eq!(crate::ipc::MAX_LETTERS, 32);

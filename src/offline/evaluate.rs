@@ -333,9 +333,12 @@ struct EventLine {
     start_frame: FrameIndex,
     end_frame: FrameIndex,
     keyword: Option<u32>,
+    #[serde(default)]
+    kind: crate::chunk::EventKind,
 }
 
-/// Each event of a JSON Lines file with its 1-based line, its frames and its keyword if given.
+/// Each occurrence event of a JSON Lines file with its 1-based line, its frames and its keyword
+/// if given (a bout's start and end events span repetitions, not one unit motion: left out).
 fn read_event_lines(path: &Path) -> Result<Vec<(usize, Span, Option<u32>)>, EvalError> {
     let text = read_text(path)?;
     let mut out = Vec::new();
@@ -349,13 +352,16 @@ fn read_event_lines(path: &Path) -> Result<Vec<(usize, Span, Option<u32>)>, Eval
             message: format!("expected an event object with start_frame and end_frame: {e}"),
         })?;
         let span = checked_span(path, i + 1, e.start_frame, e.end_frame)?;
-        out.push((i + 1, span, e.keyword));
+        if e.kind == crate::chunk::EventKind::Occurrence {
+            out.push((i + 1, span, e.keyword));
+        }
     }
     Ok(out)
 }
 
 /// Reads unit-motion events from JSON Lines (`segment --events-out`, `listen --json`): each
-/// non-blank line an object with at least `start_frame` and `end_frame` (end exclusive).
+/// non-blank line an object with at least `start_frame` and `end_frame` (end exclusive); bout
+/// events (`kind` other than `occurrence`) are left out.
 pub fn read_events(path: &Path) -> Result<Vec<Span>, EvalError> {
     Ok(read_event_lines(path)?
         .into_iter()

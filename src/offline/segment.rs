@@ -11,7 +11,9 @@
 
 use serde::Serialize;
 
-use crate::chunk::keywords::{self, DocOccurrence, Keyword};
+use crate::chunk::EventKind;
+use crate::chunk::bouts::{CorpusBouts, corpus_bouts};
+use crate::chunk::keywords::{self, Keyword};
 use crate::chunk::{ChunkResult, Document, chunk_corpus};
 use crate::config::{Config, InitMode, ModelKind};
 use crate::frame::{FrameIndex, Recording};
@@ -69,47 +71,124 @@ pub struct Chunking {
     pub result: ChunkResult,
     /// Keywords with every occurrence (`doc` = recording index; frames end-exclusive).
     pub keywords: Vec<Keyword>,
+    /// Repetition bouts (`bouts`: keyword, count, period and spread, frames; `bout_units`: the
+    /// ids of bout units that are no keywords), `src/chunk/bouts.rs`.
+    #[serde(flatten)]
+    pub bouts: CorpusBouts,
 }
 
 impl Chunking {
-    /// Chunks per-recording label sequences and extracts keywords (seed study sec. 3).
-    pub fn of_labels(labels: &[Vec<u32>], config: &Config, frame_rate_hz: f64, seed: u64) -> Self {
+    /// Chunks per-recording label sequences, extracts keywords (seed study sec. 3) and finds
+    /// their repetition bouts, periodic runs over `frames` (per recording, row-major, `n_dims`
+    /// values each) included.
+    pub fn of_labels(
+        labels: &[Vec<u32>],
+        frames: &[&[f64]],
+        n_dims: usize,
+        config: &Config,
+        frame_rate_hz: f64,
+        seed: u64,
+    ) -> Self {
         let documents: Vec<Document> = labels.iter().map(|z| Document::from_labels(z)).collect();
         let symbols: Vec<Vec<u32>> = documents.iter().map(Document::symbols).collect();
         // A child stream, so the chunker's draws do not depend on how many the sampler made.
         let mut rng = child(seed, 1);
         let result = chunk_corpus(&symbols, &config.chunker, &mut rng);
         let keywords = keywords::extract(&documents, &result, &config.keywords, frame_rate_hz);
+        let bouts = corpus_bouts(
+            &documents,
+            &keywords,
+            frames,
+            n_dims,
+            &config.bouts,
+            frame_rate_hz,
+        );
         Self {
             frame_rate_hz,
             documents,
             result,
             keywords,
+            bouts,
         }
     }
 
-    /// One event per keyword occurrence in the event format (docs/ipc.md; JSON Lines), in time
-    /// order per recording: `stream` is the recording's index, times are ns from its start.
+    /// Per frame of document `doc` (`n_frames` frames), the id of the keyword whose bout or
+    /// occurrence covers it, or -1: a periodic run's bout over a keyword's bout over an
+    /// occurrence (`segment --behaviour-labels-dir`).
+    pub fn behaviour_labels(&self, doc: usize, n_frames: usize) -> Vec<i64> {
+        let mut z = vec![-1i64; n_frames];
+        let mut paint = |start: FrameIndex, end: FrameIndex, id: u32| {
+            let end = (end as usize).min(n_frames);
+            for v in z.iter_mut().take(end).skip(start as usize) {
+                *v = i64::from(id);
+            }
+        };
+        for k in &self.keywords {
+            for o in k.occurrences.iter().filter(|o| o.doc == doc) {
+                paint(o.word.start_frame, o.word.end_frame, k.id);
+            }
+        }
+        for periodic in [false, true] {
+            for b in &self.bouts.bouts {
+                if b.doc == doc && b.periodic_run == periodic {
+                    paint(b.bout.start_frame, b.bout.end_frame, b.bout.keyword);
+                }
+            }
+        }
+        z
+    }
+
+    /// One event per keyword occurrence and two per bout (its start and its end) in the event
+    /// format (docs/ipc.md; JSON Lines), in the order a live stream decides them per recording
+    /// (an occurrence at its end, a bout's start at its second repetition's end): `stream` is the
+    /// recording's index, times are ns from its start.
     pub fn events_jsonl(&self) -> String {
-        let mut rows: Vec<&DocOccurrence> =
-            self.keywords.iter().flat_map(|k| &k.occurrences).collect();
-        rows.sort_by_key(|o| (o.doc, o.word.start_frame, o.word.keyword));
-        let ns = |frame: FrameIndex| (frame as f64 / self.frame_rate_hz * 1e9).round() as u64;
-        let mut out = String::new();
-        for o in rows {
+        let ns = |frames: f64| (frames / self.frame_rate_hz * 1e9).round() as u64;
+        // (document, the frame it is decided at, order, record): an occurrence at its end, a
+        // bout's start at its second repetition's end, its end at its last one's.
+        let mut rows: Vec<(usize, FrameIndex, u32, crate::online::EventRecord)> = Vec::new();
+        for o in self.keywords.iter().flat_map(|k| &k.occurrences) {
             let w = &o.word;
             let row = crate::online::EventRecord {
                 stream: o.doc as u32,
+                kind: EventKind::Occurrence,
                 keyword: w.keyword,
                 letters: w.letters.clone(),
                 start_frame: w.start_frame,
                 end_frame: w.end_frame,
-                start_ns: ns(w.start_frame),
-                end_ns: ns(w.end_frame),
+                start_ns: ns(w.start_frame as f64),
+                end_ns: ns(w.end_frame as f64),
+                count: None,
+                period_ns: None,
+                period_spread_ns: None,
                 event: None,
                 publish_ns: None,
                 decided_frame: None,
             };
+            rows.push((o.doc, w.end_frame, 0, row));
+        }
+        for (doc, kind, b) in &self.bouts.events {
+            let row = crate::online::EventRecord {
+                stream: *doc as u32,
+                kind: *kind,
+                keyword: b.keyword,
+                letters: b.letters.clone(),
+                start_frame: b.start_frame,
+                end_frame: b.end_frame,
+                start_ns: ns(b.start_frame as f64),
+                end_ns: ns(b.end_frame as f64),
+                count: Some(b.count),
+                period_ns: Some(ns(b.period_frames)),
+                period_spread_ns: Some(ns(b.period_spread_frames)),
+                event: None,
+                publish_ns: None,
+                decided_frame: None,
+            };
+            rows.push((*doc, b.end_frame, 1 + kind.code(), row));
+        }
+        rows.sort_by_key(|(doc, at, order, r)| (*doc, *at, *order, r.start_frame, r.keyword));
+        let mut out = String::new();
+        for (_, _, _, row) in rows {
             out.push_str(&serde_json::to_string(&row).expect("plain numbers serialise"));
             out.push('\n');
         }
@@ -163,7 +242,14 @@ pub fn segment(
         .first()
         .and_then(|r| r.frame_rate_hz)
         .unwrap_or(config.keywords.frame_rate_hz);
-    let chunking = Chunking::of_labels(&labels, config, frame_rate_hz, config.sampler.seed);
+    let chunking = Chunking::of_labels(
+        &labels,
+        &seqs,
+        reduction.dims_out,
+        config,
+        frame_rate_hz,
+        config.sampler.seed,
+    );
     let mut secs: Vec<f64> = trace.iter().map(|r| r.trace.seconds).collect();
     secs.sort_by(f64::total_cmp);
     let seconds_per_sweep = secs[secs.len() / 2];

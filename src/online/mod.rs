@@ -3,6 +3,7 @@
 //! transport: the daemon and `ipc/` convert frames into a [`FrameView`] and [`Occurrence`]s into
 //! payloads at the edge (docs/architecture.md).
 
+pub mod bouts;
 pub mod occurrence;
 pub mod pipeline;
 pub mod refit;

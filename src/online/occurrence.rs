@@ -4,6 +4,7 @@
 //! of an event ([`EventRecord`]), live or batch.
 
 use crate::chunk;
+use crate::chunk::EventKind;
 use crate::frame::FrameIndex;
 use crate::metrics::Span;
 
@@ -24,6 +25,15 @@ pub struct Occurrence {
     /// Sequence number of the frame whose processing decided the occurrence (the settle
     /// delays after `end_frame`; at shutdown, the stream's last frame).
     pub decided_frame: FrameIndex,
+    /// An occurrence, or the start or end of a bout of the keyword `word` names (its frames
+    /// then span the bout's repetitions).
+    pub kind: EventKind,
+    /// A bout's repetitions so far (1 for an occurrence).
+    pub count: u32,
+    /// A bout's mean period, ns (0 for an occurrence).
+    pub period_ns: u64,
+    /// The standard deviation of a bout's periods, ns.
+    pub period_spread_ns: u64,
 }
 
 impl Occurrence {
@@ -44,6 +54,9 @@ impl Occurrence {
 pub struct EventRecord {
     /// Stream id.
     pub stream: u32,
+    /// `occurrence`, `bout_started` or `bout_ended` (`occurrence` when absent).
+    #[serde(default, skip_serializing_if = "EventKind::is_occurrence")]
+    pub kind: EventKind,
     /// Keyword id.
     pub keyword: u32,
     /// The keyword's letters.
@@ -56,6 +69,15 @@ pub struct EventRecord {
     pub start_ns: u64,
     /// Capture time at the end, ns.
     pub end_ns: u64,
+    /// A bout's repetitions so far (bout events only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub count: Option<u32>,
+    /// A bout's mean period, ns (bout events only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub period_ns: Option<u64>,
+    /// The standard deviation of a bout's periods, ns (bout events only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub period_spread_ns: Option<u64>,
     /// The event's number within its stream (live events).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub event: Option<u64>,

@@ -27,9 +27,11 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
+use super::bouts::{EventContext, LiveBouts};
 use super::refit::{BatchFit, Refit, RefitState};
 use super::window::{Settled, Window};
 use super::{FrameView, Occurrence, Stage, StageFactory, StageStats};
+use crate::chunk::EventKind;
 use crate::chunk::{Letter, StreamChunker, StreamChunkerState};
 use crate::config::Config;
 use crate::frame::{FrameIndex, frame_index};
@@ -109,6 +111,9 @@ pub struct StreamCheckpoint {
     /// Letters handed to the chunker since its last step.
     pub letters_pushed: usize,
     times: VecDeque<LetterTimes>,
+    /// The bouts' state (none in a checkpoint that predates them).
+    #[serde(default)]
+    pub bouts: LiveBouts,
     /// Frames pushed when memory was last decayed.
     pub decayed_to: FrameIndex,
     /// The stream's generator.
@@ -233,6 +238,8 @@ pub struct StreamModel {
     chunker: StreamChunker,
     letters_pushed: usize,
     times: VecDeque<LetterTimes>,
+    /// Repetition bouts of the keywords and periodic runs.
+    bouts: LiveBouts,
     period_ns: f64,
     /// Frames pushed when memory was last decayed.
     decayed_to: FrameIndex,
@@ -291,6 +298,7 @@ impl StreamModel {
             open: None,
             letters_pushed: 0,
             times: VecDeque::new(),
+            bouts: LiveBouts::default(),
             decayed_to: 0,
             frames,
             stats: StageStats::default(),
@@ -334,6 +342,7 @@ impl StreamModel {
         };
         let mut next = Self::restore(self.config.clone(), self.stream_id, self.n_values, state)?;
         next.stats = self.stats;
+        next.bouts = std::mem::take(&mut self.bouts);
         next.stats.refits += 1;
         tracing::info!(
             stream = self.stream_id,
@@ -424,6 +433,7 @@ impl StreamModel {
             chunker: self.chunker.resume_state(),
             letters_pushed: self.letters_pushed,
             times: self.times.clone(),
+            bouts: self.bouts.clone(),
             decayed_to: self.decayed_to,
             rng: self.rng.clone(),
             stats: self.stats,
@@ -523,6 +533,7 @@ impl StreamModel {
         model.open = cp.open;
         model.letters_pushed = cp.letters_pushed;
         model.times = cp.times;
+        model.bouts = cp.bouts;
         model.decayed_to = cp.decayed_to;
         model.rng = cp.rng;
         model.stats = cp.stats;
@@ -660,7 +671,7 @@ impl StreamModel {
         self.sweep(self.config.window.sweeps_per_tick)?;
         self.tidy_memory();
         self.propose_birth()?;
-        self.settle(self.frames.settle)?;
+        self.settle(self.frames.settle, out)?;
         self.step_chunker(false, out);
         self.evict();
         Ok(())
@@ -774,12 +785,13 @@ impl StreamModel {
     }
 
     /// Settles the window's labels at least `settle_frames` behind the newest into letters.
-    fn settle(&mut self, settle_frames: usize) -> crate::Result<()> {
+    fn settle(&mut self, settle_frames: usize, out: &mut Vec<Occurrence>) -> crate::Result<()> {
         let Some(w) = &mut self.window else {
             return Ok(());
         };
         let mut done: Vec<Settled> = Vec::new();
         w.settle(settle_frames, |s| done.push(s));
+        let any = !done.is_empty();
         for s in done {
             match &mut self.open {
                 Some(l) if l.symbol == s.label => {
@@ -787,7 +799,7 @@ impl StreamModel {
                     l.last_ns = s.capture_ns;
                 }
                 _ => {
-                    self.close_letter()?;
+                    self.close_letter(out)?;
                     self.open = Some(OpenLetter {
                         symbol: s.label,
                         start_frame: s.sequence,
@@ -798,14 +810,59 @@ impl StreamModel {
                 }
             }
         }
+        if any && let Some(l) = self.open {
+            self.watch_run(&l, false, out);
+        }
         Ok(())
     }
 
+    /// Watches the letter being settled for a cycle within its run (`closed`: it just ended).
+    fn watch_run(&mut self, l: &OpenLetter, closed: bool, out: &mut Vec<Occurrence>) {
+        let period_ns = self.period_ns;
+        let open = *l;
+        // The run's frames are not in the letters' times yet: times from its first frame's at
+        // the stream's frame period.
+        let span_ns = move |a: FrameIndex, b: FrameIndex| {
+            let at = |f: FrameIndex| {
+                open.start_ns + (f.saturating_sub(open.start_frame) as f64 * period_ns) as u64
+            };
+            (at(a), at(b.max(a)))
+        };
+        let ctx = EventContext {
+            stream_id: self.stream_id,
+            decided_frame: self.decided_frame(),
+            period_ns,
+            times: &span_ns,
+            letter_spans: &|_, _| None,
+        };
+        self.bouts.watch_run(
+            l.symbol,
+            l.start_frame,
+            l.end_frame,
+            closed,
+            self.window.as_ref(),
+            &mut self.chunker,
+            &self.config,
+            &ctx,
+            out,
+        );
+    }
+
+    /// Sequence number of the newest frame (the one whose processing decides what is reported
+    /// now).
+    fn decided_frame(&self) -> FrameIndex {
+        self.window
+            .as_ref()
+            .and_then(Window::last_sequence)
+            .unwrap_or(0)
+    }
+
     /// Hands the open letter to the chunker.
-    fn close_letter(&mut self) -> crate::Result<()> {
+    fn close_letter(&mut self, out: &mut Vec<Occurrence>) -> crate::Result<()> {
         let Some(l) = self.open.take() else {
             return Ok(());
         };
+        self.watch_run(&l, true, out);
         self.chunker.push(Letter {
             symbol: l.symbol,
             start_frame: l.start_frame,
@@ -843,27 +900,11 @@ impl StreamModel {
         } else {
             self.chunker.step(&mut self.rng)
         };
-        let decided_frame = self
-            .window
-            .as_ref()
-            .and_then(Window::last_sequence)
-            .unwrap_or(0);
+        let decided_frame = self.decided_frame();
+        let first = out.len();
         for word in events {
             let (start, end) = (word.start_frame, word.end_frame);
-            let start_ns = self
-                .times
-                .iter()
-                .find(|t| t.start_frame == start)
-                .map_or(0, |t| t.start_ns);
-            let end_ns = self
-                .times
-                .iter()
-                .rev()
-                .find(|t| t.end_frame == end)
-                .map_or(0, |t| t.end_ns)
-                // Capture times never run backwards in a stream (the daemon's ingest sees to
-                // it), but an event's span must not, whatever the frames said.
-                .max(start_ns);
+            let (start_ns, end_ns) = span_ns(&self.times, start, end);
             if let Some(r) = &mut self.refit {
                 r.reported(start, end, word.keyword);
             }
@@ -873,9 +914,59 @@ impl StreamModel {
                 start_ns,
                 end_ns,
                 decided_frame,
+                kind: EventKind::Occurrence,
+                count: 1,
+                period_ns: 0,
+                period_spread_ns: 0,
             });
         }
+        let new: Vec<Occurrence> = out[first..].to_vec();
+        let times = &self.times;
+        let ctx = EventContext {
+            stream_id: self.stream_id,
+            decided_frame,
+            period_ns: self.period_ns,
+            times: &|a, b| span_ns(times, a, b),
+            letter_spans: &|start, n| {
+                let i = times.iter().position(|t| t.start_frame == start)?;
+                let spans: Vec<(FrameIndex, FrameIndex)> = times
+                    .iter()
+                    .skip(i)
+                    .take(n)
+                    .map(|t| (t.start_frame, t.end_frame))
+                    .collect();
+                (spans.len() == n).then_some(spans)
+            },
+        };
+        let horizon = self.chunker.decided_end_frame();
+        self.bouts.on_occurrences(
+            &new,
+            &mut self.chunker,
+            horizon,
+            flush,
+            &self.config,
+            &ctx,
+            out,
+        );
     }
+}
+
+/// Capture times of the frames [start, end) from the letters' times: the first frame's, and
+/// the end of the letter that ends at `end` (0 when no letter starts or ends there); capture
+/// times never run backwards in a stream (the daemon's ingest sees to it), but an event's span
+/// must not, whatever the frames said.
+fn span_ns(times: &VecDeque<LetterTimes>, start: FrameIndex, end: FrameIndex) -> (u64, u64) {
+    let start_ns = times
+        .iter()
+        .find(|t| t.start_frame == start)
+        .map_or(0, |t| t.start_ns);
+    let end_ns = times
+        .iter()
+        .rev()
+        .find(|t| t.end_frame == end)
+        .map_or(0, |t| t.end_ns)
+        .max(start_ns);
+    (start_ns, end_ns)
 }
 
 /// The result of [`run_recording`].
@@ -883,6 +974,8 @@ impl StreamModel {
 pub struct RecordingRun {
     /// Every occurrence, in the order the stream reported them.
     pub occurrences: Vec<Occurrence>,
+    /// Every bout event (`bout_started`, `bout_ended`), in the order the stream reported them.
+    pub bouts: Vec<Occurrence>,
     /// How many of them came while frames arrived (the rest at the stream's end).
     pub live: usize,
     /// The stage's totals.
@@ -941,10 +1034,17 @@ pub fn run_recording_from(
         };
         model.push(frame, &mut out)?;
     }
-    let live = out.len();
+    let live = out
+        .iter()
+        .filter(|o| o.kind == EventKind::Occurrence)
+        .count();
     model.finish(&mut out)?;
+    let (occurrences, bouts) = out
+        .into_iter()
+        .partition(|o| o.kind == EventKind::Occurrence);
     Ok(RecordingRun {
-        occurrences: out,
+        occurrences,
+        bouts,
         live,
         stats: model.stats(),
     })
@@ -1001,8 +1101,8 @@ impl Stage for StreamModel {
         if self.since_tick > 0 {
             self.sweep(self.config.window.sweeps_per_tick)?;
         }
-        self.settle(0)?;
-        self.close_letter()?;
+        self.settle(0, out)?;
+        self.close_letter(out)?;
         self.step_chunker(true, out);
         tracing::debug!(
             stream = self.stream_id,
@@ -1243,6 +1343,8 @@ mod tests {
             }
         }
         model.finish(&mut out).unwrap();
+        // The occurrences (bouts of them are scored elsewhere).
+        out.retain(|o| o.kind == EventKind::Occurrence);
         let first = first_event_at.expect("events while frames arrive");
         assert!(first < 600, "first event after {first} frames");
         let batch = out
@@ -1425,7 +1527,13 @@ mod tests {
 
     fn resumes_exactly(config: Config) {
         let config = Arc::new(config);
-        let s = synthetic(5, 6000);
+        // Units performed 2-4 times back to back, so bouts open and close across the cuts.
+        let s = Synthetic::generate(&SynthSpec {
+            seed: 5,
+            n_frames: 6000,
+            repetitions: [2, 4],
+            ..SynthSpec::default()
+        });
         let rec = &s.recording;
         let n = rec.n_frames();
         let mut model = StreamModel::new(config.clone(), 0, rec.n_dims, None)
@@ -1453,6 +1561,11 @@ mod tests {
         events.extend(feed(&mut model, rec, at..n));
         assert_eq!(model.stats.refits, 2);
         assert!(events.len() >= 20, "{} events", events.len());
+        let bouts = events
+            .iter()
+            .filter(|e| e.kind == EventKind::BoutEnded)
+            .count();
+        assert!(bouts >= 3, "{bouts} bouts ended");
         let lags = config.model.lags();
         assert_eq!(model.window.as_ref().unwrap().history(), lags);
         for (k, before, json) in &saved {

@@ -178,6 +178,14 @@ impl Window {
         }
     }
 
+    /// The window's frames whose sequence numbers are in [start, end) (row-major; the part of
+    /// that span still in the window).
+    pub fn frames_of(&self, start: FrameIndex, end: FrameIndex) -> &[f64] {
+        let a = self.sequences.partition_point(|&s| s < start);
+        let b = self.sequences.partition_point(|&s| s < end).max(a);
+        &self.data()[a * self.n_dims..b * self.n_dims]
+    }
+
     /// The window's frames, T x k row-major.
     pub fn data(&self) -> &[f64] {
         &self.data[self.history * self.n_dims..]

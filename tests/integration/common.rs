@@ -210,6 +210,13 @@ impl Proc {
             .collect()
     }
 
+    /// [`Proc::listened_events`] without the bout events: the keyword occurrences.
+    pub fn listened_occurrences(&mut self) -> Vec<articulate::online::EventRecord> {
+        let mut events = self.listened_events();
+        events.retain(|e| e.kind == articulate::chunk::EventKind::Occurrence);
+        events
+    }
+
     /// Waits for exit under the watchdog, collecting the rest of stderr.
     pub fn wait_exit(&mut self) -> ExitStatus {
         let deadline = Instant::now() + WATCHDOG;

@@ -395,6 +395,10 @@ fn accepted(key: &str, value: &str) -> bool {
         | "chunker.init_boundary_prob"
         | "keywords.r_tau"
         | "keywords.duration_trim"
+        | "bouts.max_gap_ratio"
+        | "bouts.min_run_s"
+        | "bouts.min_period_s"
+        | "bouts.min_autocorrelation"
         | "reduce.variance_kept" => value == "1e-300",
         "sampler.seed"
         | "chunker.block_every"

@@ -145,13 +145,15 @@ fn three_streams_share_the_worker_pool_and_each_finds_its_own_units() {
             (received_once(s), s.accepted, s.processed, s.dropped),
             (n, n, n, 0)
         );
-        let mine: Vec<_> = events.iter().filter(|e| e.stream == k as u32).collect();
+        let mut mine: Vec<_> = events.iter().filter(|e| e.stream == k as u32).collect();
         assert_eq!(mine.len() as u64, s.events);
         assert!(
             mine.iter()
                 .enumerate()
                 .all(|(i, e)| e.event == Some(i as u64))
         );
+        // The occurrences (the bout events come from them: the same or not at all).
+        mine.retain(|e| e.kind == articulate::chunk::EventKind::Occurrence);
         let got: Vec<(u32, Vec<u32>, u64, u64)> = mine
             .iter()
             .map(|e| (e.keyword, e.letters.clone(), e.start_frame, e.end_frame))
@@ -188,7 +190,7 @@ fn returning_units_keep_their_keyword_ids_after_a_long_absence() {
             synth.recording.n_frames() as u64
         );
         daemon.terminate();
-        let events = listener.listened_events();
+        let events = listener.listened_occurrences();
         let got: Vec<(u32, Vec<u32>, u64, u64)> = events
             .iter()
             .map(|e| (e.keyword, e.letters.clone(), e.start_frame, e.end_frame))

@@ -80,7 +80,8 @@ def test_python_capture_and_subscribers_get_the_rust_paths_events(tmp_path, proc
     assert [e["end_ns"] - e["start_ns"] for e in py] == \
         [e["end_ns"] - e["start_ns"] for e in rust_events]
     assert all(before_ns <= e.publish_ns <= after_ns for e in events)
-    assert all(len(e.letters) == e.n_letters and e.schema_version == 2 for e in events)
+    assert all(len(e.letters) == e.n_letters and e.schema_version == pl.EVENT_SCHEMA_VERSION
+               for e in events)
 
     # The controller example printed every event, and acted on keyword 0's.
     lines = [controller.stdout.get(timeout=120) for _ in range(len(events))]
@@ -115,7 +116,7 @@ def test_services_the_daemon_created_have_the_clients_qos_and_types(tmp_path, pr
         got = qos.PubSubQos(sc.has_safe_overflow, sc.subscriber_max_buffer_size,
                             sc.history_size, sc.max_publishers, sc.max_subscribers)
         assert got == mine
-        assert type_detail(sc) == (payload.type_name(), 544 if payload is pl.Frame else 200, 8)
+        assert type_detail(sc) == (payload.type_name(), 544 if payload is pl.Frame else 224, 8)
     daemon.terminate()
 
 

@@ -55,8 +55,10 @@ def test_payload_layout_equals_rust(contract, name):
 
 
 def test_constants_equal_rust(contract):
-    assert (pl.SCHEMA_VERSION, pl.ACK_SCHEMA_VERSION) == (
-        contract["schema_version"], contract["ack_schema_version"])
+    assert (pl.SCHEMA_VERSION, pl.EVENT_SCHEMA_VERSION, pl.ACK_SCHEMA_VERSION) == (
+        contract["schema_version"], contract["event_schema_version"],
+        contract["ack_schema_version"])
+    assert list(pl.EVENT_KINDS) == contract["event_kinds"]
     assert (pl.MAX_VALUES, pl.MAX_LETTERS) == (contract["max_values"], contract["max_letters"])
     assert {"reliable": pl.FRAME_RELIABLE, "checkpoint": pl.FRAME_CHECKPOINT,
             "gap": pl.FRAME_GAP} == contract["frame_flags"]

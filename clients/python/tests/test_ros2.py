@@ -21,7 +21,17 @@ from conftest import BUNDLED_CSV, ROOT, WATCHDOG, Env, Proc, articulate_bin
 MSG = ROOT / "clients" / "ros2" / "articulate_msgs" / "msg" / "KeywordEvent.msg"
 TYPE = "articulate_msgs/msg/KeywordEvent"
 FIELDS = ["stream", "keyword", "letters", "start_frame", "end_frame", "start_ns", "end_ns",
-          "event", "publish_ns", "decided_frame"]
+          "event", "publish_ns", "decided_frame", "kind", "count", "period_ns",
+          "period_spread_ns"]
+
+
+def expected(record: dict) -> dict:
+    """The message fields of a JSON event record (an occurrence's record leaves the bout fields
+    out: kind 0, count 1, no period)."""
+    kinds = {"occurrence": 0, "bout_started": 1, "bout_ended": 2}
+    return {**record, "kind": kinds[record.get("kind", "occurrence")],
+            "count": record.get("count", 1), "period_ns": record.get("period_ns", 0),
+            "period_spread_ns": record.get("period_spread_ns", 0)}
 
 
 def free_port() -> int:
@@ -89,7 +99,7 @@ def test_ros2_events_decode_against_the_message_definition(tmp_path, procs):
         msg = store.deserialize_cdr(data, TYPE)
         got = {f: getattr(msg, f) for f in FIELDS}
         got["letters"] = [int(x) for x in got["letters"]]
-        assert got == {f: want[f] for f in FIELDS}
+        assert got == {f: expected(want)[f] for f in FIELDS}
         assert bytes(store.serialize_cdr(msg, TYPE)) == data
         letter_counts.add(len(want["letters"]) % 2)
     # Both paddings before start_frame occur (none after an odd letter count, 4 bytes after an

@@ -4,13 +4,15 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use articulate::chunk::EventKind;
 use articulate::config::Config;
 use articulate::ipc::payload::{
     ACK_FAILED, ACK_SCHEMA_VERSION, FRAME_CHECKPOINT, FRAME_GAP, FRAME_RELIABLE, layouts,
 };
 use articulate::ipc::ports::{self, ACKS_QOS, EVENTS_QOS, FRAMES_QOS, WAKE_QOS};
 use articulate::ipc::{
-    ACK_NONE, ACK_PROGRESS, ACK_RESUME, MAX_LETTERS, MAX_VALUES, SCHEMA_VERSION,
+    ACK_NONE, ACK_PROGRESS, ACK_RESUME, EVENT_SCHEMA_VERSION, MAX_LETTERS, MAX_VALUES,
+    SCHEMA_VERSION,
 };
 use serde_json::json;
 
@@ -29,7 +31,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let ipc = &config.ipc;
     let contract = json!({
         "schema_version": SCHEMA_VERSION,
+        "event_schema_version": EVENT_SCHEMA_VERSION,
         "ack_schema_version": ACK_SCHEMA_VERSION,
+        "event_kinds": [EventKind::Occurrence, EventKind::BoutStarted, EventKind::BoutEnded],
         "max_values": MAX_VALUES,
         "max_letters": MAX_LETTERS,
         "frame_flags": {"reliable": FRAME_RELIABLE, "checkpoint": FRAME_CHECKPOINT, "gap": FRAME_GAP},

@@ -47,6 +47,10 @@ pub struct SegmentArgs {
     /// Write DIR/<file stem>.labels: one state label per input frame.
     #[arg(long)]
     pub labels_dir: Option<PathBuf>,
+    /// Write DIR/<file stem>.labels: per input frame, the keyword id of the repetition bout or
+    /// keyword occurrence covering it, or -1 (behaviour-level labels, for `eval`).
+    #[arg(long, value_name = "DIR")]
+    pub behaviour_labels_dir: Option<PathBuf>,
     /// Write a self-contained HTML report (SVG plots: trace, transition matrix, timelines).
     #[arg(long, value_name = "REPORT.html")]
     pub report: Option<PathBuf>,
@@ -54,7 +58,8 @@ pub struct SegmentArgs {
     /// summary scores against them.
     #[arg(long, value_name = "DIR")]
     pub truth_dir: Option<PathBuf>,
-    /// Write one unit-motion event per keyword occurrence (JSON Lines, the event format of docs/ipc.md).
+    /// Write one unit-motion event per keyword occurrence and the start and end of each
+    /// repetition bout (JSON Lines, the event format of docs/ipc.md).
     #[arg(long)]
     pub events_out: Option<PathBuf>,
     /// Write a live model for `daemon --model` (sticky-hdp only): the reduction, the fitted
@@ -115,7 +120,27 @@ fn segment_with_progress(
     Ok(result)
 }
 
-/// Writes the files asked for: `--labels-dir`, `--out`, `--events-out` and `--save-model`.
+/// Writes DIR/<recording>.labels for each recording: one label per line.
+fn write_label_files(
+    dir: &std::path::Path,
+    recordings: &[Recording],
+    labels: impl Iterator<Item = Vec<i64>>,
+) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    for (rec, z) in recordings.iter().zip(labels) {
+        let path = dir.join(format!("{}.labels", rec.name));
+        let mut text = String::with_capacity(z.len() * 3);
+        for s in z {
+            text.push_str(&s.to_string());
+            text.push('\n');
+        }
+        std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(())
+}
+
+/// Writes the files asked for: `--labels-dir`, `--behaviour-labels-dir`, `--out`,
+/// `--events-out` and `--save-model`.
 fn write_outputs(
     args: &SegmentArgs,
     recordings: &[Recording],
@@ -123,17 +148,19 @@ fn write_outputs(
     config: &Config,
 ) -> anyhow::Result<()> {
     if let Some(dir) = &args.labels_dir {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-        for (rec, z) in recordings.iter().zip(&result.labels) {
-            let path = dir.join(format!("{}.labels", rec.name));
-            let mut text = String::with_capacity(z.len() * 3);
-            for s in z {
-                text.push_str(&s.to_string());
-                text.push('\n');
-            }
-            std::fs::write(&path, text)
-                .with_context(|| format!("cannot write {}", path.display()))?;
-        }
+        let labels = result
+            .labels
+            .iter()
+            .map(|z| z.iter().map(|&s| i64::from(s)).collect());
+        write_label_files(dir, recordings, labels)?;
+    }
+    if let Some(dir) = &args.behaviour_labels_dir {
+        let labels = (0..recordings.len()).map(|d| {
+            result
+                .chunking
+                .behaviour_labels(d, recordings[d].n_frames())
+        });
+        write_label_files(dir, recordings, labels)?;
     }
     if let Some(out) = &args.out {
         let json = serde_json::to_string_pretty(result)?;
@@ -190,10 +217,10 @@ fn write_html_report(
         segmentation: result,
         truth: truth.to_vec(),
         frame_rate_hz: Some(result.chunking.frame_rate_hz),
-        chunker: Some(ChunkerReport::from_chunker(
-            &result.chunking.result,
-            &result.chunking.keywords,
-        )),
+        chunker: Some(
+            ChunkerReport::from_chunker(&result.chunking.result, &result.chunking.keywords)
+                .with_bouts(&result.chunking.bouts.bouts),
+        ),
     };
     let file =
         std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;

@@ -30,6 +30,8 @@ pub struct ChunkerReport {
     pub description_length: Vec<(usize, f64, f64)>,
     /// The keywords (unit motions) with every occurrence.
     pub keywords: Vec<KeywordReport>,
+    /// Repetition bouts: (recording index, keyword id, count, start frame, end frame exclusive).
+    pub bouts: Vec<(usize, u32, u32, FrameIndex, FrameIndex)>,
 }
 
 impl ChunkerReport {
@@ -55,7 +57,20 @@ impl ChunkerReport {
                         .collect(),
                 })
                 .collect(),
+            bouts: Vec::new(),
         }
+    }
+
+    /// With the repetition bouts drawn as bars with their counts.
+    pub fn with_bouts(mut self, bouts: &[crate::chunk::bouts::DocBout]) -> Self {
+        self.bouts = bouts
+            .iter()
+            .map(|b| {
+                let x = &b.bout;
+                (b.doc, x.keyword, x.count, x.start_frame, x.end_frame)
+            })
+            .collect();
+        self
     }
 }
 
@@ -144,6 +159,7 @@ fn timeline(
     z: &[u32],
     truth: Option<&[i64]>,
     occurrences: &[(u64, FrameIndex, FrameIndex)],
+    bouts: &[(u32, u32, FrameIndex, FrameIndex)],
     colours: &Colours,
     rate: Option<f64>,
     max_frames: usize,
@@ -151,9 +167,10 @@ fn timeline(
     let (left, right) = (10.0, 48.0);
     let width = 1000.0;
     let scale = (width - left - right) / max_frames.max(1) as f64;
+    let bout_h = if bouts.is_empty() { 0.0 } else { 22.0 };
     let kw_h = if occurrences.is_empty() { 0.0 } else { 22.0 };
     let row_h = 26.0;
-    let top = 4.0 + kw_h;
+    let top = 4.0 + bout_h + kw_h;
     let truth_top = top + row_h + 4.0;
     let axis_y = truth_top + if truth.is_some() { row_h + 4.0 } else { 0.0 };
     let h = axis_y + 24.0;
@@ -163,12 +180,23 @@ fn timeline(
         r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{h}" viewBox="0 0 {width} {h}" role="img"><title>{n}</title>"#,
         n = esc(name)
     );
+    for &(id, count, a, b) in bouts {
+        let x = left + a as f64 * scale;
+        let ww = ((b - a) as f64 * scale).max(1.0);
+        let _ = write!(
+            s,
+            r##"<g><title>bout of keyword {id} x {count}: frames {a}-{b}</title><rect x="{x:.1}" y="6" width="{ww:.1}" height="12" rx="3" class="bout"/><text x="{tx:.1}" y="16" class="kwt">{id} x{count}</text></g>"##,
+            tx = x + ww / 2.0
+        );
+    }
     for &(id, a, b) in occurrences {
         let x = left + a as f64 * scale;
         let ww = ((b - a) as f64 * scale).max(1.0);
         let _ = write!(
             s,
-            r##"<g><title>keyword {id}: frames {a}-{b}</title><rect x="{x:.1}" y="6" width="{ww:.1}" height="12" rx="3" class="kw"/><text x="{tx:.1}" y="16" class="kwt">{id}</text></g>"##,
+            r##"<g><title>keyword {id}: frames {a}-{b}</title><rect x="{x:.1}" y="{y}" width="{ww:.1}" height="12" rx="3" class="kw"/><text x="{tx:.1}" y="{ty}" class="kwt">{id}</text></g>"##,
+            y = 6.0 + bout_h,
+            ty = 16.0 + bout_h,
             tx = x + ww / 2.0
         );
     }
@@ -241,7 +269,7 @@ th{background:#f5f5f5}td.l,th.l{text-align:left}.row{display:flex;flex-wrap:wrap
 .ct{font-size:13px;font-weight:600;text-anchor:middle}.xt{font-size:10px;text-anchor:middle;fill:#444}\
 .yt{font-size:10px;text-anchor:end;fill:#444}.xl{font-size:11px;text-anchor:middle;fill:#444}.lt{font-size:11px;fill:#444}\
 .cell{font-size:9px;text-anchor:middle}.tl{font-size:10px;text-anchor:middle;fill:#fff;font-weight:600;paint-order:stroke;stroke:rgba(0,0,0,.55);stroke-width:2px}\
-.frame{fill:none;stroke:#bbb}.grid{stroke:#eee}.tick{stroke:#888}.kw{fill:#333}.kwt{font-size:9px;fill:#fff;text-anchor:middle}\
+.frame{fill:none;stroke:#bbb}.grid{stroke:#eee}.tick{stroke:#888}.kw{fill:#333}.bout{fill:#2563eb}.kwt{font-size:9px;fill:#fff;text-anchor:middle}\
 .legend span{display:inline-block;margin:0 10px 4px 0;font-size:12px}.legend i{display:inline-block;width:12px;height:12px;margin-right:4px;vertical-align:-1px}\
 .muted{color:#666}";
 
@@ -415,6 +443,9 @@ fn timelines(h: &mut String, input: &ReportInput<'_>, colours: &Colours) {
     {
         h.push_str(" Black bars above: keyword occurrences.");
     }
+    if input.chunker.as_ref().is_some_and(|c| !c.bouts.is_empty()) {
+        h.push_str(" Blue bars at the top: repetition bouts, keyword id x repetitions.");
+    }
     h.push_str("</p><div class=\"legend\">");
     for &k in &seg.model.states_used {
         let _ = write!(
@@ -437,6 +468,13 @@ fn timelines(h: &mut String, input: &ReportInput<'_>, colours: &Colours) {
                     .map(move |o| (k.id, o.1, o.2))
             })
             .collect();
+        let bouts: Vec<(u32, u32, FrameIndex, FrameIndex)> = input
+            .chunker
+            .iter()
+            .flat_map(|c| &c.bouts)
+            .filter(|b| b.0 == i)
+            .map(|b| (b.1, b.2, b.3, b.4))
+            .collect();
         let _ = write!(
             h,
             "<h3>{} <span class=\"muted\">({} frames)</span></h3>",
@@ -448,6 +486,7 @@ fn timelines(h: &mut String, input: &ReportInput<'_>, colours: &Colours) {
             z,
             input.truth.get(i).and_then(|t| t.as_deref()),
             &occ,
+            &bouts,
             colours,
             input.frame_rate_hz,
             max_frames,
@@ -539,6 +578,8 @@ mod tests {
             "Chunker",
             "Keywords",
             "keyword ",
+            "<title>bout of",
+            "repetition bouts",
         ] {
             assert!(!bare.contains(absent), "{absent} drawn without its data");
         }
@@ -549,6 +590,7 @@ mod tests {
                 letters: vec![0, 2],
                 occurrences: vec![(0, 10, 40), (1, 5, 25)],
             }],
+            bouts: vec![(1, 7, 4, 5, 120)],
         };
         let full = render(&ReportInput {
             title: "t".into(),
@@ -562,6 +604,12 @@ mod tests {
         assert!(full.contains("Chunker: description length") && full.contains("L(d) + L(dict)"));
         assert!(full.contains("<title>keyword 7: frames 10-40</title>"));
         assert!(full.contains("<title>keyword 7: frames 5-25</title>"));
+        assert!(full.contains("<title>bout of keyword 7 x 4: frames 5-120</title>"));
+        assert_eq!(
+            full.matches("<title>bout of").count(),
+            1,
+            "in its recording only"
+        );
         // Durations 30 and 20 frames at 10 fps.
         assert!(full.contains("<td>2.00 s</td><td>2.50 s</td><td>3.00 s</td><td>0.67</td>"));
         // Well recovered: every true label takes a state's colour (none hatched).

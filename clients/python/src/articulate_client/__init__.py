@@ -18,6 +18,11 @@ The bindings must be iceoryx2 0.10.0, the version the daemon is built with.
 
 from .payload import (
     ACK_SCHEMA_VERSION,
+    EVENT_BOUT_ENDED,
+    EVENT_BOUT_STARTED,
+    EVENT_KINDS,
+    EVENT_OCCURRENCE,
+    EVENT_SCHEMA_VERSION,
     FRAME_CHECKPOINT,
     FRAME_GAP,
     FRAME_RELIABLE,

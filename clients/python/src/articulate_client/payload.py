@@ -8,8 +8,10 @@ alignment, offset and type name with `articulate layout`.
 
 import ctypes
 
-#: Version of the Frame and UnitMotionEvent layouts (their type names carry it).
+#: Version of the Frame layout (its type name carries it).
 SCHEMA_VERSION = 2
+#: Version of the UnitMotionEvent layout (3: the event kind, a bout's count and period).
+EVENT_SCHEMA_VERSION = 3
 #: Version of the FrameAck layout.
 ACK_SCHEMA_VERSION = 1
 #: Capacity of `Frame.values`.
@@ -23,6 +25,11 @@ FRAME_RELIABLE = 1
 FRAME_CHECKPOINT = 1 << 1
 #: `Frame.flags` bit 2: the frames before this one cannot be re-sent.
 FRAME_GAP = 1 << 2
+
+#: `UnitMotionEvent.kind` values: one occurrence, a bout's start, a bout's end.
+EVENT_OCCURRENCE, EVENT_BOUT_STARTED, EVENT_BOUT_ENDED = 0, 1, 2
+#: Their names, as the JSON record's `kind` has them.
+EVENT_KINDS = ("occurrence", "bout_started", "bout_ended")
 
 #: `FrameAck.kind` values and the "none" sequence value.
 ACK_PROGRESS, ACK_RESUME, ACK_FAILED = 0, 1, 2
@@ -49,7 +56,7 @@ class Frame(ctypes.Structure):
 
 
 class UnitMotionEvent(ctypes.Structure):
-    """One unit-motion event (`articulate.UnitMotionEvent.v2`, 200 bytes, alignment 8)."""
+    """One unit-motion event (`articulate.UnitMotionEvent.v3`, 224 bytes, alignment 8)."""
 
     _fields_ = [
         ("schema_version", ctypes.c_uint32),
@@ -63,13 +70,17 @@ class UnitMotionEvent(ctypes.Structure):
         ("end_ns", ctypes.c_uint64),
         ("publish_ns", ctypes.c_uint64),
         ("decided_frame", ctypes.c_uint64),
+        ("kind", ctypes.c_uint32),
+        ("count", ctypes.c_uint32),
+        ("period_ns", ctypes.c_uint64),
+        ("period_spread_ns", ctypes.c_uint64),
         ("letters", ctypes.c_uint32 * MAX_LETTERS),
     ]
 
     @staticmethod
     def type_name() -> str:
         """The iceoryx2 type name the events service records."""
-        return "articulate.UnitMotionEvent.v2"
+        return "articulate.UnitMotionEvent.v3"
 
 
 class FrameAck(ctypes.Structure):

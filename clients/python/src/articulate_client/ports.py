@@ -270,6 +270,10 @@ class Event:
     end_ns: int
     publish_ns: int
     decided_frame: int
+    kind: int
+    count: int
+    period_ns: int
+    period_spread_ns: int
     letters: Tuple[int, ...]
 
     @classmethod
@@ -288,28 +292,57 @@ class Event:
             end_ns=p.end_ns,
             publish_ns=p.publish_ns,
             decided_frame=p.decided_frame,
+            kind=p.kind,
+            count=p.count,
+            period_ns=p.period_ns,
+            period_spread_ns=p.period_spread_ns,
             letters=tuple(p.letters[:n]),
         )
 
     def is_well_formed(self) -> bool:
-        """The schema version is known and the letter count within 1..=MAX_LETTERS (the Rust
-        subscriber's check)."""
-        return self.schema_version == pl.SCHEMA_VERSION and 1 <= self.n_letters <= pl.MAX_LETTERS
+        """The schema version and the kind are known and the letter count within
+        1..=MAX_LETTERS (the Rust subscriber's check)."""
+        return (
+            self.schema_version == pl.EVENT_SCHEMA_VERSION
+            and self.kind < len(pl.EVENT_KINDS)
+            and 1 <= self.n_letters <= pl.MAX_LETTERS
+        )
+
+    @property
+    def kind_name(self) -> str:
+        """`occurrence`, `bout_started` or `bout_ended`."""
+        return pl.EVENT_KINDS[self.kind] if self.kind < len(pl.EVENT_KINDS) else "unknown"
+
+    @property
+    def is_bout(self) -> bool:
+        """The start or the end of a bout of repetitions (`count`, `period_ns` are set)."""
+        return self.kind in (pl.EVENT_BOUT_STARTED, pl.EVENT_BOUT_ENDED)
 
     def to_record(self) -> dict:
         """The event as the JSON record of `articulate listen --json` (docs/ipc.md)."""
-        return {
-            "stream": self.stream_id,
+        record = {"stream": self.stream_id}
+        if self.kind != pl.EVENT_OCCURRENCE:
+            record["kind"] = self.kind_name
+        record.update({
             "keyword": self.keyword_id,
             "letters": list(self.letters),
             "start_frame": self.start_frame,
             "end_frame": self.end_frame,
             "start_ns": self.start_ns,
             "end_ns": self.end_ns,
+        })
+        if self.is_bout:
+            record.update({
+                "count": self.count,
+                "period_ns": self.period_ns,
+                "period_spread_ns": self.period_spread_ns,
+            })
+        record.update({
             "event": self.event_sequence,
             "publish_ns": self.publish_ns,
             "decided_frame": self.decided_frame,
-        }
+        })
+        return record
 
 
 class EventSubscriber(_Ports):

@@ -20,3 +20,11 @@ uint64 event
 uint64 publish_ns
 # Sequence number of the frame whose processing decided the event.
 uint64 decided_frame
+# 0: one occurrence of the keyword; 1: a bout of its repetitions started (the frames span the
+# first two); 2: the bout ended (the frames span every repetition).
+uint32 kind
+# A bout's repetitions so far (1 for an occurrence).
+uint32 count
+# A bout's mean period and the standard deviation of its periods, ns (0 for an occurrence).
+uint64 period_ns
+uint64 period_spread_ns

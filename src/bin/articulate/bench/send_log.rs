@@ -111,6 +111,10 @@ mod tests {
             start_ns: 0,
             end_ns: 0,
             decided_frame,
+            kind: articulate::chunk::EventKind::Occurrence,
+            count: 1,
+            period_ns: 0,
+            period_spread_ns: 0,
         };
         UnitMotionEvent::new(&occ, 0, 0).unwrap()
     }

@@ -1,0 +1,765 @@
+//! Repetition bouts: "jumping jacks x 7" as one event.
+//!
+//! People repeat motions (waving, stirring, exercise), and a repeated unit motion is one
+//! behaviour, not a stream of unrelated events. Two sources of bouts:
+//!
+//! - **Repeated keywords** ([`BoutTracker`]): consecutive occurrences of one keyword, or of a
+//!   short cycle of keywords ("A B A B ..."), each gap at most `max_gap_ratio` times the mean
+//!   duration of the two occurrences around it. A bout starts when the second repetition is
+//!   decided and ends at the first occurrence that does not continue it, or when the decided
+//!   frames pass the last repetition by more than the gap allowed and two of its lengths (a
+//!   next repetition up to twice as long would have been decided by then). An occurrence whose letters
+//!   are a shorter word repeated k times ([`repeated_root`]) counts as k repetitions of it.
+//! - **Periodic runs** ([`run_cycle`]): a periodic motion that the model labels as one long
+//!   state run. A letter's run of at least `min_run_s` seconds whose frames correlate with
+//!   themselves one cycle later (`min_autocorrelation`, each frame centred on the run's mean,
+//!   after the correlation has dipped below 0: a centred periodic signal's autocovariance
+//!   averages 0 over a cycle, a drift's does not) is a bout of round(n / cycle) repetitions of
+//!   the one-letter unit.
+//!
+//! A bout's unit is named by letters, as keywords are: one keyword's id, or for a cycle of
+//! keywords and for a periodic run the id of the letter sequence (the cycle's rotation whose
+//! letters sort first), so the same motion gets the same id wherever it repeats. The batch
+//! pipeline ([`crate::offline::segment`]) and the live one (`src/online/pipeline.rs`) share the
+//! tracker.
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::BoutsConfig;
+use crate::frame::FrameIndex;
+
+/// What an event says: one occurrence of a keyword, or the start or end of a bout of them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EventKind {
+    /// One occurrence of a keyword.
+    #[default]
+    Occurrence,
+    /// A bout's second repetition was decided: the span covers the first two.
+    BoutStarted,
+    /// A bout ended: the span covers every repetition, the count is final.
+    BoutEnded,
+}
+
+impl EventKind {
+    /// The payload's code: 0 occurrence, 1 bout started, 2 bout ended.
+    pub fn code(self) -> u32 {
+        match self {
+            Self::Occurrence => 0,
+            Self::BoutStarted => 1,
+            Self::BoutEnded => 2,
+        }
+    }
+
+    /// The kind of a payload code.
+    pub fn from_code(code: u32) -> Option<Self> {
+        match code {
+            0 => Some(Self::Occurrence),
+            1 => Some(Self::BoutStarted),
+            2 => Some(Self::BoutEnded),
+            _ => None,
+        }
+    }
+
+    /// Whether it is the default (for `skip_serializing_if`).
+    pub fn is_occurrence(&self) -> bool {
+        *self == Self::Occurrence
+    }
+}
+
+/// One repetition handed to a [`BoutTracker`]: a keyword occurrence.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Repetition {
+    /// The keyword's id.
+    pub unit: u32,
+    /// Its letters.
+    pub letters: Vec<u32>,
+    /// First frame.
+    pub start_frame: FrameIndex,
+    /// One past the last frame.
+    pub end_frame: FrameIndex,
+}
+
+impl Repetition {
+    fn n_frames(&self) -> f64 {
+        (self.end_frame - self.start_frame) as f64
+    }
+}
+
+/// A bout: `count` repetitions of one unit.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Bout {
+    /// The unit's id (a keyword's, or that of a cycle's or a periodic run's letters).
+    pub keyword: u32,
+    /// The unit's letters (a cycle of keywords: their letters in the cycle's order).
+    pub letters: Vec<u32>,
+    /// Repetitions (complete cycles).
+    pub count: u32,
+    /// First frame of the first repetition.
+    pub start_frame: FrameIndex,
+    /// One past the last frame of the last repetition.
+    pub end_frame: FrameIndex,
+    /// Mean period, frames: from each repetition's start to the next one's (the last: to its
+    /// end).
+    pub period_frames: f64,
+    /// Standard deviation of the periods, frames.
+    pub period_spread_frames: f64,
+}
+
+/// The bout a [`BoutTracker`] has open.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct OpenBout {
+    /// The units of one cycle, in the order the bout repeats them.
+    cycle: Vec<u32>,
+    keyword: u32,
+    letters: Vec<u32>,
+    /// The place in the cycle of the next repetition.
+    pos: usize,
+    /// Complete cycles.
+    count: u32,
+    start_frame: FrameIndex,
+    /// Start of the last complete cycle.
+    cycle_start: FrameIndex,
+    /// End of the last complete cycle.
+    end_frame: FrameIndex,
+    /// The last repetition taken (perhaps of an incomplete cycle).
+    last: Repetition,
+    /// The repetitions of the incomplete cycle.
+    pending: Vec<Repetition>,
+    /// Sum and sum of squares of the start-to-start periods of complete cycles, frames.
+    sum_period: f64,
+    sum_period_sq: f64,
+}
+
+impl OpenBout {
+    /// The bout as it stands: its complete cycles, the last one's own length as its period.
+    fn bout(&self) -> Bout {
+        let last = (self.end_frame - self.cycle_start) as f64;
+        let n = f64::from(self.count);
+        let mean = (self.sum_period + last) / n;
+        let var = ((self.sum_period_sq + last * last) / n - mean * mean).max(0.0);
+        Bout {
+            keyword: self.keyword,
+            letters: self.letters.clone(),
+            count: self.count,
+            start_frame: self.start_frame,
+            end_frame: self.end_frame,
+            period_frames: mean,
+            period_spread_frames: var.sqrt(),
+        }
+    }
+}
+
+/// Whether `b` follows `a` closely enough to repeat it: the gap between them is at most
+/// `max_gap_ratio` times the mean of their durations.
+fn follows(a: &Repetition, b: &Repetition, config: &BoutsConfig) -> bool {
+    b.start_frame >= a.end_frame
+        && ((b.start_frame - a.end_frame) as f64)
+            <= config.max_gap_ratio * 0.5 * (a.n_frames() + b.n_frames())
+}
+
+/// Finds bouts in a sequence of keyword occurrences given in frame order, one at a time: the
+/// same state machine for a batch corpus (per document) and a live stream (its state is part of
+/// the stream's checkpoint).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct BoutTracker {
+    /// The latest consecutive repetitions not in a bout (at most 2 `max_cycle`).
+    chain: Vec<Repetition>,
+    open: Option<OpenBout>,
+    /// End of the latest repetition taken: an occurrence that starts before it (reported late)
+    /// is left out.
+    last_end: FrameIndex,
+}
+
+impl BoutTracker {
+    /// A tracker with nothing seen.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Whether a bout is open.
+    pub fn in_bout(&self) -> bool {
+        self.open.is_some()
+    }
+
+    /// Takes the next occurrence (frames after the previous one's; an earlier one is ignored)
+    /// and appends the bout events it decides. `id_of` names a cycle of keywords by its
+    /// letters (`None`: no id left; the cycle is not reported).
+    pub fn push(
+        &mut self,
+        rep: Repetition,
+        config: &BoutsConfig,
+        id_of: &mut dyn FnMut(&[u32]) -> Option<u32>,
+        out: &mut Vec<(EventKind, Bout)>,
+    ) {
+        if rep.start_frame < self.last_end || rep.end_frame <= rep.start_frame {
+            return;
+        }
+        self.last_end = rep.end_frame;
+        if let Some(open) = &mut self.open {
+            if open.cycle[open.pos] == rep.unit && follows(&open.last, &rep, config) {
+                open.pending.push(rep.clone());
+                open.last = rep;
+                open.pos += 1;
+                if open.pos == open.cycle.len() {
+                    let start = open.pending[0].start_frame;
+                    let period = (start - open.cycle_start) as f64;
+                    open.sum_period += period;
+                    open.sum_period_sq += period * period;
+                    open.cycle_start = start;
+                    open.end_frame = open.last.end_frame;
+                    open.count += 1;
+                    open.pos = 0;
+                    open.pending.clear();
+                }
+                return;
+            }
+            let open = self.open.take().expect("a bout is open");
+            out.push((EventKind::BoutEnded, open.bout()));
+            // The incomplete cycle's repetitions may begin the next bout.
+            self.chain = open.pending;
+        }
+        if self
+            .chain
+            .last()
+            .is_some_and(|last| !follows(last, &rep, config))
+        {
+            self.chain.clear();
+        }
+        self.chain.push(rep);
+        let keep = 2 * config.max_cycle;
+        if self.chain.len() > keep {
+            self.chain.drain(..self.chain.len() - keep);
+        }
+        self.detect(config, id_of, out);
+    }
+
+    /// Opens a bout when the chain ends with two repetitions of a cycle of at most `max_cycle`
+    /// keywords (the shortest such cycle).
+    fn detect(
+        &mut self,
+        config: &BoutsConfig,
+        id_of: &mut dyn FnMut(&[u32]) -> Option<u32>,
+        out: &mut Vec<(EventKind, Bout)>,
+    ) {
+        let n = self.chain.len();
+        for c in 1..=config.max_cycle {
+            if n < 2 * c {
+                break;
+            }
+            let (first, second) = (&self.chain[n - 2 * c..n - c], &self.chain[n - c..]);
+            if !first.iter().zip(second).all(|(a, b)| a.unit == b.unit) {
+                continue;
+            }
+            let units: Vec<u32> = second.iter().map(|r| r.unit).collect();
+            if repeated_root(&units).is_some() {
+                continue;
+            }
+            let (keyword, letters) = if c == 1 {
+                (second[0].unit, first[0].letters.clone())
+            } else {
+                let letters = cycle_letters(second);
+                match id_of(&letters) {
+                    Some(id) => (id, letters),
+                    None => continue,
+                }
+            };
+            let period = (second[0].start_frame - first[0].start_frame) as f64;
+            let open = OpenBout {
+                cycle: units,
+                keyword,
+                letters,
+                pos: 0,
+                count: 2,
+                start_frame: first[0].start_frame,
+                cycle_start: second[0].start_frame,
+                end_frame: second[c - 1].end_frame,
+                last: second[c - 1].clone(),
+                pending: Vec::new(),
+                sum_period: period,
+                sum_period_sq: period * period,
+            };
+            out.push((EventKind::BoutStarted, open.bout()));
+            self.open = Some(open);
+            self.chain.clear();
+            return;
+        }
+    }
+
+    /// The decided frames reach `horizon` with no further occurrence: a bout ends once a next
+    /// repetition that follows its last (within the gap allowed) and lasts up to twice as long
+    /// (the keywords' r_τ = 0.5) would have been decided.
+    pub fn idle(
+        &mut self,
+        horizon: FrameIndex,
+        config: &BoutsConfig,
+        out: &mut Vec<(EventKind, Bout)>,
+    ) {
+        let Some(open) = &self.open else {
+            return;
+        };
+        let last = &open.last;
+        let allowed = (config.max_gap_ratio + 2.0) * last.n_frames();
+        if horizon > last.end_frame && (horizon - last.end_frame) as f64 > allowed {
+            let open = self.open.take().expect("a bout is open");
+            out.push((EventKind::BoutEnded, open.bout()));
+            self.chain.clear();
+        }
+    }
+
+    /// The stream or document ends: an open bout ends.
+    pub fn finish(&mut self, out: &mut Vec<(EventKind, Bout)>) {
+        if let Some(open) = self.open.take() {
+            out.push((EventKind::BoutEnded, open.bout()));
+        }
+        self.chain.clear();
+        self.last_end = 0;
+    }
+}
+
+/// The letters of a cycle of repetitions, from the rotation whose letters sort first (so the
+/// same cycle gets the same name whichever keyword a bout of it began with).
+fn cycle_letters(cycle: &[Repetition]) -> Vec<u32> {
+    (0..cycle.len())
+        .map(|s| {
+            (0..cycle.len())
+                .flat_map(|i| cycle[(s + i) % cycle.len()].letters.iter().copied())
+                .collect::<Vec<u32>>()
+        })
+        .min()
+        .expect("a cycle has repetitions")
+}
+
+/// `(p, k)` when `seq` is its first `p` items repeated `k` >= 2 times (the shortest such `p`);
+/// `None` when it is no repetition.
+pub fn repeated_root<T: PartialEq>(seq: &[T]) -> Option<(usize, usize)> {
+    let n = seq.len();
+    (1..n)
+        .filter(|&p| n.is_multiple_of(p))
+        .find(|&p| (p..n).all(|i| seq[i] == seq[i - p]))
+        .map(|p| (p, n / p))
+}
+
+/// The cycle of a letter's run, in frames: `frames` is the run (row-major, `n_dims` values per
+/// frame). Each frame is centred on the run's mean; r(P) is the correlation of frames t and t +
+/// P over the run. The cycle is the first P >= `min_period` at which r has dipped below 0 and
+/// has a peak of at least `min_r` and of three times chance (3 / sqrt(values overlapping)), in
+/// frames between lags from the parabola through the peak and its neighbours; `None` when there
+/// is none of at most 2n/3 frames (so that round(n / cycle) >= 2).
+pub fn run_cycle(frames: &[f64], n_dims: usize, min_period: usize, min_r: f64) -> Option<f64> {
+    let n = frames.len() / n_dims.max(1);
+    let min_period = min_period.max(2);
+    if n_dims == 0 || n < 2 * min_period {
+        return None;
+    }
+    let mut mean = vec![0.0; n_dims];
+    for x in frames.chunks_exact(n_dims) {
+        for (m, v) in mean.iter_mut().zip(x) {
+            *m += v;
+        }
+    }
+    for m in &mut mean {
+        *m /= n as f64;
+    }
+    let centred: Vec<f64> = frames
+        .chunks_exact(n_dims)
+        .flat_map(|x| x.iter().zip(&mean).map(|(v, m)| v - m))
+        .collect();
+    let norm: Vec<f64> = centred
+        .chunks_exact(n_dims)
+        .map(|x| x.iter().map(|v| v * v).sum())
+        .collect();
+    // Prefix sums of the squared norms: the energies of the two overlapping stretches.
+    let mut prefix = vec![0.0; n + 1];
+    for t in 0..n {
+        prefix[t + 1] = prefix[t] + norm[t];
+    }
+    let r = |p: usize| -> f64 {
+        let dot: f64 = (0..n - p)
+            .map(|t| {
+                let (a, b) = (
+                    &centred[t * n_dims..][..n_dims],
+                    &centred[(t + p) * n_dims..][..n_dims],
+                );
+                a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>()
+            })
+            .sum();
+        let e = (prefix[n - p] * (prefix[n] - prefix[p])).sqrt();
+        if e > 0.0 { dot / e } else { 0.0 }
+    };
+    // A cycle of up to 2n/3 frames: round(n / cycle) is then 2 or more.
+    let max_p = 2 * n / 3;
+    let rs: Vec<f64> = (0..=max_p)
+        .map(|p| if p == 0 { 1.0 } else { r(p) })
+        .collect();
+    let mut dipped = false;
+    for p in 1..=max_p {
+        dipped |= rs[p] < 0.0;
+        let peak = rs[p] >= rs[p - 1] && rs.get(p + 1).is_none_or(|&next| rs[p] >= next);
+        // Above chance too: white noise gives r(P) a standard deviation of about 1 /
+        // sqrt(values overlapping).
+        let chance = 3.0 / ((n_dims * (n - p)) as f64).sqrt();
+        if dipped && p >= min_period && rs[p] >= min_r.max(chance) && peak {
+            // The peak between lags, from the parabola through its neighbours.
+            let Some(&next) = rs.get(p + 1) else {
+                return Some(p as f64);
+            };
+            let curve = rs[p - 1] - 2.0 * rs[p] + next;
+            let shift = if curve < 0.0 {
+                (0.5 * (rs[p - 1] - next) / curve).clamp(-0.5, 0.5)
+            } else {
+                0.0
+            };
+            return Some(p as f64 + shift);
+        }
+    }
+    None
+}
+
+/// The repetitions of a periodic run of `n_frames` frames with cycle `period`: round(n /
+/// period), at least 2.
+pub fn run_count(n_frames: usize, period: f64) -> u32 {
+    ((n_frames as f64 / period).round() as u32).max(2)
+}
+
+/// A bout in a batch corpus, as the segment JSON has it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DocBout {
+    /// The document (recording).
+    pub doc: usize,
+    /// The bout.
+    #[serde(flatten)]
+    pub bout: Bout,
+    /// `start_frame` in seconds.
+    pub start_s: f64,
+    /// `end_frame` in seconds.
+    pub end_s: f64,
+    /// The mean period, seconds.
+    pub period_s: f64,
+    /// The standard deviation of the periods, seconds.
+    pub period_spread_s: f64,
+    /// Found within one letter's run ([`run_cycle`]) rather than from repeated keywords.
+    pub periodic_run: bool,
+}
+
+/// A bout's unit that is no keyword of the corpus (a cycle of keywords, a periodic run's
+/// letter), with the id it is given after the keywords'.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct BoutUnit {
+    /// Its id (after every keyword's).
+    pub id: u32,
+    /// Its letters.
+    pub letters: Vec<u32>,
+}
+
+/// The bouts of a batch corpus.
+#[derive(Debug, Clone, PartialEq, Default, Serialize)]
+pub struct CorpusBouts {
+    /// Every bout (as it ended), by document, then start.
+    pub bouts: Vec<DocBout>,
+    /// The bouts' units that are no keywords.
+    #[serde(rename = "bout_units")]
+    pub units: Vec<BoutUnit>,
+    /// Every bout event (a start, then its end), by document then frame, with its
+    /// document: what `segment --events-out` writes.
+    #[serde(skip)]
+    pub events: Vec<(usize, EventKind, Bout)>,
+}
+
+/// The bouts of a chunked corpus: per document, its keywords' occurrences in frame order
+/// through a [`BoutTracker`] (a word that is a shorter one repeated split into its
+/// repetitions), and, with `periodic_runs`, each letter's run of at least `min_run_s` seconds
+/// with a cycle ([`run_cycle`]) over its frames (`frames[d]`: document d's frames, row-major,
+/// `n_dims` values each).
+pub fn corpus_bouts(
+    docs: &[super::Document],
+    keywords: &[super::Keyword],
+    frames: &[&[f64]],
+    n_dims: usize,
+    config: &BoutsConfig,
+    frame_rate_hz: f64,
+) -> CorpusBouts {
+    let mut ids: std::collections::BTreeMap<Vec<u32>, u32> =
+        keywords.iter().map(|k| (k.letters.clone(), k.id)).collect();
+    let mut units = Vec::new();
+    let n_keywords = keywords.len() as u32;
+    let mut id_of = |letters: &[u32]| -> Option<u32> {
+        let next = n_keywords + units.len() as u32;
+        let id = *ids.entry(letters.to_vec()).or_insert(next);
+        if id == next {
+            units.push(BoutUnit {
+                id,
+                letters: letters.to_vec(),
+            });
+        }
+        Some(id)
+    };
+    let mut events: Vec<(usize, EventKind, Bout, bool)> = Vec::new();
+    for (d, doc) in docs.iter().enumerate() {
+        let mut occ: Vec<&super::DocOccurrence> = keywords
+            .iter()
+            .flat_map(|k| &k.occurrences)
+            .filter(|o| o.doc == d)
+            .collect();
+        occ.sort_by_key(|o| o.word.start_frame);
+        let mut tracker = BoutTracker::new();
+        let mut out = Vec::new();
+        for o in occ {
+            let w = &o.word;
+            let first = w.start_letter as usize;
+            match repeated_root(&w.letters) {
+                Some((p, k)) => {
+                    let Some(unit) = id_of(&w.letters[..p]) else {
+                        continue;
+                    };
+                    for i in 0..k {
+                        let (a, b) = (first + i * p, first + (i + 1) * p);
+                        let rep = Repetition {
+                            unit,
+                            letters: w.letters[..p].to_vec(),
+                            start_frame: doc.letters[a].start_frame,
+                            end_frame: doc.letters[b - 1].end_frame,
+                        };
+                        tracker.push(rep, config, &mut id_of, &mut out);
+                    }
+                }
+                None => {
+                    let rep = Repetition {
+                        unit: w.keyword,
+                        letters: w.letters.clone(),
+                        start_frame: w.start_frame,
+                        end_frame: w.end_frame,
+                    };
+                    tracker.push(rep, config, &mut id_of, &mut out);
+                }
+            }
+        }
+        tracker.finish(&mut out);
+        events.extend(out.into_iter().map(|(kind, b)| (d, kind, b, false)));
+        if !config.periodic_runs {
+            continue;
+        }
+        let min_run = (config.min_run_s * frame_rate_hz).ceil() as u64;
+        let min_period = (config.min_period_s * frame_rate_hz).ceil() as usize;
+        for l in &doc.letters {
+            let n = l.end_frame - l.start_frame;
+            if n < min_run.max(1) {
+                continue;
+            }
+            let (a, b) = (
+                l.start_frame as usize * n_dims,
+                l.end_frame as usize * n_dims,
+            );
+            let Some(period) = frames
+                .get(d)
+                .and_then(|f| f.get(a..b))
+                .and_then(|run| run_cycle(run, n_dims, min_period, config.min_autocorrelation))
+            else {
+                continue;
+            };
+            let Some(keyword) = id_of(&[l.symbol]) else {
+                continue;
+            };
+            let count = run_count(n as usize, period);
+            let bout = Bout {
+                keyword,
+                letters: vec![l.symbol],
+                count,
+                start_frame: l.start_frame,
+                end_frame: l.end_frame,
+                period_frames: n as f64 / f64::from(count),
+                period_spread_frames: 0.0,
+            };
+            let started = Bout {
+                count: 2,
+                end_frame: (l.start_frame + (2.0 * period).round() as u64).min(l.end_frame),
+                ..bout.clone()
+            };
+            events.push((d, EventKind::BoutStarted, started, true));
+            events.push((d, EventKind::BoutEnded, bout, true));
+        }
+    }
+    events.sort_by_key(|(d, kind, b, _)| {
+        let at = if *kind == EventKind::BoutStarted {
+            b.start_frame
+        } else {
+            b.end_frame
+        };
+        (*d, at, kind.code())
+    });
+    let s = |f: f64| f / frame_rate_hz;
+    let mut bouts: Vec<DocBout> = events
+        .iter()
+        .filter(|(_, kind, _, _)| *kind == EventKind::BoutEnded)
+        .map(|(d, _, b, periodic)| DocBout {
+            doc: *d,
+            start_s: s(b.start_frame as f64),
+            end_s: s(b.end_frame as f64),
+            period_s: s(b.period_frames),
+            period_spread_s: s(b.period_spread_frames),
+            periodic_run: *periodic,
+            bout: b.clone(),
+        })
+        .collect();
+    bouts.sort_by_key(|b| (b.doc, b.bout.start_frame, b.periodic_run));
+    CorpusBouts {
+        bouts,
+        units,
+        events: events.into_iter().map(|(d, k, b, _)| (d, k, b)).collect(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rep(unit: u32, start: FrameIndex, end: FrameIndex) -> Repetition {
+        Repetition {
+            unit,
+            letters: vec![unit * 10, unit * 10 + 1],
+            start_frame: start,
+            end_frame: end,
+        }
+    }
+
+    /// Feeds occurrences (unit, start, end) and ends the sequence.
+    fn run(reps: &[(u32, FrameIndex, FrameIndex)]) -> Vec<(EventKind, Bout)> {
+        let config = BoutsConfig::default();
+        let mut t = BoutTracker::new();
+        let mut out = Vec::new();
+        let mut names = std::collections::BTreeMap::new();
+        let mut id_of = |l: &[u32]| {
+            let next = 100 + names.len() as u32;
+            Some(*names.entry(l.to_vec()).or_insert(next))
+        };
+        for &(u, s, e) in reps {
+            t.push(rep(u, s, e), &config, &mut id_of, &mut out);
+        }
+        t.finish(&mut out);
+        out
+    }
+
+    #[test]
+    fn consecutive_occurrences_of_one_keyword_are_one_bout_with_their_count_and_period() {
+        // Four repetitions of 10 frames with gaps of 0-2 frames (at most a quarter of a
+        // repetition), then another keyword once, then unit 1 twice after a long pause.
+        let out = run(&[
+            (1, 0, 10),
+            (1, 12, 22),
+            (1, 22, 32),
+            (1, 34, 44),
+            (2, 44, 60),
+            (1, 200, 210),
+            (1, 210, 220),
+        ]);
+        let kinds: Vec<EventKind> = out.iter().map(|(k, _)| *k).collect();
+        use EventKind::*;
+        assert_eq!(kinds, [BoutStarted, BoutEnded, BoutStarted, BoutEnded]);
+        let started = &out[0].1;
+        assert_eq!(
+            (started.count, started.start_frame, started.end_frame),
+            (2, 0, 22)
+        );
+        let ended = &out[1].1;
+        assert_eq!(
+            (
+                ended.keyword,
+                ended.count,
+                ended.start_frame,
+                ended.end_frame
+            ),
+            (1, 4, 0, 44)
+        );
+        // Periods 12, 10, 12 and the last repetition's 10.
+        assert!((ended.period_frames - 11.0).abs() < 1e-12);
+        assert!((ended.period_spread_frames - 1.0).abs() < 1e-12);
+        assert_eq!((out[3].1.count, out[3].1.start_frame), (2, 200));
+    }
+
+    #[test]
+    fn a_gap_longer_than_the_ratio_allows_splits_a_bout() {
+        // Gap 3 > 0.25 x 10: no bout from the first two; the next three make one.
+        let out = run(&[(1, 0, 10), (1, 13, 23), (1, 23, 33), (1, 33, 43)]);
+        assert_eq!(out.len(), 2);
+        assert_eq!((out[1].1.count, out[1].1.start_frame), (3, 13));
+    }
+
+    #[test]
+    fn a_cycle_of_two_keywords_is_a_bout_named_by_its_rotation_whose_letters_sort_first() {
+        // B A B A B A B: three complete cycles of (B A) and a trailing B.
+        let reps: Vec<(u32, FrameIndex, FrameIndex)> = (0..7)
+            .map(|i| (if i % 2 == 0 { 2 } else { 1 }, i * 10, i * 10 + 10))
+            .collect();
+        let out = run(&reps);
+        assert_eq!(out.len(), 2);
+        let b = &out[1].1;
+        assert_eq!((b.count, b.start_frame, b.end_frame), (3, 0, 60));
+        // Unit 1's letters [10, 11] sort before unit 2's [20, 21].
+        assert_eq!(b.letters, [10, 11, 20, 21]);
+        assert_eq!(b.keyword, 100);
+        // The same cycle begun with A gets the same name.
+        let out = run(&[(1, 0, 10), (2, 10, 20), (1, 20, 30), (2, 30, 40)]);
+        assert_eq!((out[1].1.keyword, out[1].1.count), (100, 2));
+    }
+
+    #[test]
+    fn a_bout_ends_when_the_decided_frames_pass_its_last_repetition_by_more_than_the_gap() {
+        let config = BoutsConfig::default();
+        let mut t = BoutTracker::new();
+        let mut out = Vec::new();
+        let mut id_of = |_: &[u32]| None;
+        for (s, e) in [(0, 10), (10, 20), (20, 30)] {
+            t.push(rep(1, s, e), &config, &mut id_of, &mut out);
+        }
+        t.idle(52, &config, &mut out);
+        assert_eq!(
+            out.len(),
+            1,
+            "a next repetition of 20 frames may still be undecided"
+        );
+        t.idle(53, &config, &mut out);
+        assert_eq!(out.len(), 2);
+        assert_eq!((out[1].0, out[1].1.count), (EventKind::BoutEnded, 3));
+        // A late occurrence inside what was already taken is left out.
+        t.push(rep(1, 15, 25), &config, &mut id_of, &mut out);
+        assert_eq!(out.len(), 2);
+    }
+
+    #[test]
+    fn a_repeated_root_is_found_only_for_whole_repetitions() {
+        assert_eq!(repeated_root(&[1, 2, 1, 2, 1, 2]), Some((2, 3)));
+        assert_eq!(repeated_root(&[3, 3]), Some((1, 2)));
+        assert_eq!(repeated_root(&[1, 2, 1]), None);
+        assert_eq!(repeated_root(&[1]), None);
+        assert_eq!(repeated_root::<u32>(&[]), None);
+    }
+
+    /// A run of `n` frames of a 2-channel cycle of `period` frames plus noise.
+    fn periodic(n: usize, period: f64, noise: f64, seed: u64) -> Vec<f64> {
+        use rand::RngExt;
+        let mut rng = crate::rng::seeded(seed);
+        (0..n)
+            .flat_map(|t| {
+                let ph = std::f64::consts::TAU * t as f64 / period;
+                let a = ph.sin() + 0.4 * (2.0 * ph).cos() + noise * (rng.random::<f64>() - 0.5);
+                let b = ph.cos() + 3.0 + noise * (rng.random::<f64>() - 0.5);
+                [a, b]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_cycle_of_a_periodic_run_is_found_and_a_drift_or_noise_has_none() {
+        for (period, n) in [(12.0, 96), (25.0, 200), (7.5, 60)] {
+            let p = run_cycle(&periodic(n, period, 0.3, 1), 2, 3, 0.5).expect("periodic");
+            assert!((p - period).abs() <= 0.25, "cycle {p} for {period}");
+            assert_eq!(run_count(n, p), (n as f64 / period).round() as u32);
+        }
+        // A slow drift, white noise, and a run shorter than two cycles of the shortest period.
+        let drift: Vec<f64> = (0..100).flat_map(|t| [t as f64 * 0.1, 1.0]).collect();
+        assert_eq!(run_cycle(&drift, 2, 3, 0.5), None);
+        let noise = periodic(200, 1e9, 5.0, 2);
+        assert_eq!(run_cycle(&noise, 2, 3, 0.5), None);
+        assert_eq!(run_cycle(&periodic(11, 4.0, 0.0, 3), 2, 6, 0.5), None);
+    }
+}

@@ -1,0 +1,303 @@
+//! Repetition bouts on a live stream (`src/chunk/bouts.rs` has the method): the stream's
+//! keyword occurrences go through a [`BoutTracker`] as they are decided, and the letter being
+//! settled is watched for a cycle within its run. Each bout gives two events beside its
+//! occurrences: `bout_started` as soon as its second repetition is decided (a periodic run: as
+//! soon as two cycles are seen) and `bout_ended` with the count and period when it ends.
+//! Everything here is part of the stream's checkpoint, so a resumed stream reports the same
+//! bouts.
+
+use serde::{Deserialize, Serialize};
+
+use super::Occurrence;
+use super::window::Window;
+use crate::chunk::bouts::{BoutTracker, Repetition, repeated_root, run_count, run_cycle};
+use crate::chunk::{Bout, EventKind, StreamChunker, stream::MAX_KEYWORD_LETTERS};
+use crate::config::Config;
+use crate::frame::FrameIndex;
+
+/// The letter run watched for a cycle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct RunWatch {
+    symbol: u32,
+    start_frame: FrameIndex,
+    /// The run is searched again once it is this many frames long.
+    next_check: FrameIndex,
+    /// Once a cycle was found: the unit's id and the cycle, frames.
+    started: Option<(u32, f64)>,
+}
+
+/// A stream's bout state.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct LiveBouts {
+    tracker: BoutTracker,
+    run: Option<RunWatch>,
+}
+
+/// What a stream's bouts need of it to make events: its id, the deciding frame, and the
+/// capture times of a span's first frame and its end.
+pub(super) struct EventContext<'a> {
+    pub stream_id: u32,
+    pub decided_frame: FrameIndex,
+    pub period_ns: f64,
+    /// (start_ns, end_ns) of the frames [start, end).
+    pub times: &'a dyn Fn(FrameIndex, FrameIndex) -> (u64, u64),
+    /// The frame spans of the letters of an occurrence starting at a frame, in order.
+    pub letter_spans: &'a dyn Fn(FrameIndex, usize) -> Option<Vec<(FrameIndex, FrameIndex)>>,
+}
+
+impl EventContext<'_> {
+    fn event(&self, kind: EventKind, b: &Bout) -> Option<Occurrence> {
+        if b.letters.is_empty() || b.letters.len() > MAX_KEYWORD_LETTERS {
+            return None;
+        }
+        let (start_ns, end_ns) = (self.times)(b.start_frame, b.end_frame);
+        Some(Occurrence {
+            stream_id: self.stream_id,
+            word: crate::chunk::Occurrence {
+                keyword: b.keyword,
+                letters: b.letters.clone(),
+                start_letter: 0,
+                start_frame: b.start_frame,
+                end_frame: b.end_frame,
+            },
+            start_ns,
+            end_ns,
+            decided_frame: self.decided_frame,
+            kind,
+            count: b.count,
+            period_ns: (b.period_frames * self.period_ns).round() as u64,
+            period_spread_ns: (b.period_spread_frames * self.period_ns).round() as u64,
+        })
+    }
+}
+
+impl LiveBouts {
+    /// Takes the occurrences the chunker just decided (`new`, in `out` already) and appends
+    /// the bout events they decide; `horizon` is the end of the frames the chunker has decided
+    /// (a bout whose next repetition can no longer follow ends); `flush` ends the stream.
+    pub(super) fn on_occurrences(
+        &mut self,
+        new: &[Occurrence],
+        chunker: &mut StreamChunker,
+        horizon: Option<FrameIndex>,
+        flush: bool,
+        config: &Config,
+        ctx: &EventContext<'_>,
+        out: &mut Vec<Occurrence>,
+    ) {
+        let cfg = &config.bouts;
+        let mut found = Vec::new();
+        let mut id_of = |letters: &[u32]| chunker.unit_id(letters);
+        for o in new {
+            let w = &o.word;
+            let root = repeated_root(&w.letters);
+            let spans = root.and_then(|_| (ctx.letter_spans)(w.start_frame, w.letters.len()));
+            match (root, spans) {
+                (Some((p, k)), Some(spans)) => {
+                    let Some(unit) = id_of(&w.letters[..p]) else {
+                        continue;
+                    };
+                    for i in 0..k {
+                        let rep = Repetition {
+                            unit,
+                            letters: w.letters[..p].to_vec(),
+                            start_frame: spans[i * p].0,
+                            end_frame: spans[(i + 1) * p - 1].1,
+                        };
+                        self.tracker.push(rep, cfg, &mut id_of, &mut found);
+                    }
+                }
+                _ => {
+                    let rep = Repetition {
+                        unit: w.keyword,
+                        letters: w.letters.clone(),
+                        start_frame: w.start_frame,
+                        end_frame: w.end_frame,
+                    };
+                    self.tracker.push(rep, cfg, &mut id_of, &mut found);
+                }
+            }
+        }
+        if flush {
+            self.tracker.finish(&mut found);
+        } else if let Some(h) = horizon {
+            self.tracker.idle(h, cfg, &mut found);
+        }
+        out.extend(found.iter().filter_map(|(kind, b)| ctx.event(*kind, b)));
+    }
+
+    /// Watches the letter being settled (`symbol` over frames [start, end)) for a cycle in its
+    /// frames still in `window`: a `bout_started` the first time one is found. `closed`: the
+    /// run ended there (its `bout_ended`, or both events if the cycle shows only now).
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn watch_run(
+        &mut self,
+        symbol: u32,
+        start: FrameIndex,
+        end: FrameIndex,
+        closed: bool,
+        window: Option<&Window>,
+        chunker: &mut StreamChunker,
+        config: &Config,
+        ctx: &EventContext<'_>,
+        out: &mut Vec<Occurrence>,
+    ) {
+        let cfg = &config.bouts;
+        if !cfg.periodic_runs {
+            return;
+        }
+        let rate = config.keywords.frame_rate_hz;
+        let min_run = ((cfg.min_run_s * rate).ceil() as FrameIndex).max(1);
+        if self
+            .run
+            .as_ref()
+            .is_none_or(|r| r.symbol != symbol || r.start_frame != start)
+        {
+            self.run = Some(RunWatch {
+                symbol,
+                start_frame: start,
+                next_check: min_run,
+                started: None,
+            });
+        }
+        let run = self.run.as_mut().expect("set above");
+        let n = end.saturating_sub(start);
+        if n >= run.next_check || (closed && n >= min_run) {
+            // Searched again each time the run grew by a quarter, and at its end.
+            run.next_check = n + n / 4 + 1;
+            let min_period = (cfg.min_period_s * rate).ceil() as usize;
+            let dims = window.map_or(0, Window::n_dims);
+            let cycle = window
+                .map(|w| w.frames_of(start, end))
+                .and_then(|f| run_cycle(f, dims, min_period, cfg.min_autocorrelation));
+            if let Some(period) = cycle {
+                match &mut run.started {
+                    Some((_, p)) => *p = period,
+                    None => {
+                        if let Some(id) = chunker.unit_id(&[symbol]) {
+                            run.started = Some((id, period));
+                            let b = run_bout(id, symbol, start, end, period, 2);
+                            let b = Bout {
+                                end_frame: (start + (2.0 * period).round() as FrameIndex).min(end),
+                                period_frames: period,
+                                ..b
+                            };
+                            out.extend(ctx.event(EventKind::BoutStarted, &b));
+                        }
+                    }
+                }
+            }
+        }
+        if closed {
+            if let Some((id, period)) = run.started {
+                let b = run_bout(
+                    id,
+                    symbol,
+                    start,
+                    end,
+                    period,
+                    run_count(n as usize, period),
+                );
+                out.extend(ctx.event(EventKind::BoutEnded, &b));
+            }
+            self.run = None;
+        }
+    }
+}
+
+/// The bout of a periodic run of `symbol` over [start, end) with `count` cycles.
+fn run_bout(
+    id: u32,
+    symbol: u32,
+    start: FrameIndex,
+    end: FrameIndex,
+    period: f64,
+    count: u32,
+) -> Bout {
+    Bout {
+        keyword: id,
+        letters: vec![symbol],
+        count,
+        start_frame: start,
+        end_frame: end,
+        period_frames: if count >= 2 {
+            (end - start) as f64 / f64::from(count)
+        } else {
+            period
+        },
+        period_spread_frames: 0.0,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+
+    use crate::chunk::EventKind;
+    use crate::config::Config;
+    use crate::online::run_recording;
+    use crate::synth::{SynthSpec, Synthetic};
+
+    /// Per planted bout (of 2 or more repetitions): whether a `bout_started` came within its
+    /// first two repetitions and whether a `bout_ended` carried its exact count.
+    pub(crate) fn bout_recovery(
+        s: &Synthetic,
+        events: &[(EventKind, u64, u64, u32)],
+    ) -> (usize, usize, usize) {
+        let (mut n, mut started, mut exact) = (0, 0, 0);
+        for b in s.planted_bouts().into_iter().filter(|b| b.len() >= 2) {
+            n += 1;
+            let (first, second) = (&s.planted[b.start], &s.planted[b.start + 1]);
+            let last = &s.planted[b.end - 1];
+            let rep = (first.end_frame - first.start_frame) / 2;
+            let overlaps = |a: u64, e: u64| a < last.end_frame && e > first.start_frame;
+            if events.iter().any(|&(k, a, e, _)| {
+                k == EventKind::BoutStarted && overlaps(a, e) && e <= second.end_frame + rep
+            }) {
+                started += 1;
+            }
+            if events.iter().any(|&(k, a, e, c)| {
+                k == EventKind::BoutEnded && overlaps(a, e) && c as usize == b.len()
+            }) {
+                exact += 1;
+            }
+        }
+        (n, started, exact)
+    }
+
+    #[test]
+    fn most_bouts_of_planted_units_start_within_two_repetitions_and_end_with_their_count() {
+        // Recordings of 4 minutes with each planted unit performed 3-10 times back to back.
+        // Measured over seeds 1-4: 71% of 92 bouts started within two repetitions, 57% ended
+        // with their exact count (the misses: a first or a last repetition the chunker did not
+        // report as an occurrence, or a bout split in two). An off-by-one count or a bout that
+        // never ends fails this.
+        let (mut n, mut started, mut exact) = (0, 0, 0);
+        for seed in [1, 2, 3, 4] {
+            let s = Synthetic::generate(&SynthSpec {
+                seed,
+                n_frames: 14_400,
+                repetitions: [3, 10],
+                ..SynthSpec::default()
+            });
+            let run = run_recording(Arc::new(Config::default()), 0, &s.recording).unwrap();
+            let events: Vec<(EventKind, u64, u64, u32)> = run
+                .bouts
+                .iter()
+                .map(|o| (o.kind, o.word.start_frame, o.word.end_frame, o.count))
+                .collect();
+            let (k, st, ex) = bout_recovery(&s, &events);
+            eprintln!("seed {seed}: {k} bouts, {st} started in time, {ex} exact counts");
+            (n, started, exact) = (n + k, started + st, exact + ex);
+        }
+        assert!(n >= 80, "{n} bouts");
+        assert!(
+            started as f64 >= 0.6 * n as f64,
+            "{started} of {n} started in time"
+        );
+        assert!(
+            exact as f64 >= 0.5 * n as f64,
+            "{exact} of {n} counted exactly"
+        );
+    }
+}
