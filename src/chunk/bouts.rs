@@ -122,6 +122,8 @@ struct OpenBout {
     cycle_start: FrameIndex,
     /// End of the last complete cycle.
     end_frame: FrameIndex,
+    /// The first repetition (a late one may come before it).
+    first: Repetition,
     /// The last repetition taken (perhaps of an incomplete cycle).
     last: Repetition,
     /// The repetitions of the incomplete cycle.
@@ -192,7 +194,24 @@ impl BoutTracker {
         id_of: &mut dyn FnMut(&[u32]) -> Option<u32>,
         out: &mut Vec<(EventKind, Bout)>,
     ) {
-        if rep.start_frame < self.last_end || rep.end_frame <= rep.start_frame {
+        if rep.end_frame <= rep.start_frame {
+            return;
+        }
+        if rep.start_frame < self.last_end {
+            // Reported late (the chunker changed its mind): it can only extend an open bout of
+            // one keyword at its start.
+            if let Some(open) = &mut self.open
+                && open.cycle.len() == 1
+                && open.cycle[0] == rep.unit
+                && follows(&rep, &open.first, config)
+            {
+                let period = (open.start_frame - rep.start_frame) as f64;
+                open.sum_period += period;
+                open.sum_period_sq += period * period;
+                open.start_frame = rep.start_frame;
+                open.count += 1;
+                open.first = rep;
+            }
             return;
         }
         self.last_end = rep.end_frame;
@@ -274,6 +293,7 @@ impl BoutTracker {
                 start_frame: first[0].start_frame,
                 cycle_start: second[0].start_frame,
                 end_frame: second[c - 1].end_frame,
+                first: first[0].clone(),
                 last: second[c - 1].clone(),
                 pending: Vec::new(),
                 sum_period: period,
@@ -723,6 +743,26 @@ mod tests {
         // A late occurrence inside what was already taken is left out.
         t.push(rep(1, 15, 25), &config, &mut id_of, &mut out);
         assert_eq!(out.len(), 2);
+    }
+
+    #[test]
+    fn a_late_occurrence_just_before_an_open_bout_is_its_first_repetition() {
+        let config = BoutsConfig::default();
+        let mut t = BoutTracker::new();
+        let mut out = Vec::new();
+        let mut id_of = |_: &[u32]| None;
+        for (s, e) in [(100, 110), (110, 120)] {
+            t.push(rep(1, s, e), &config, &mut id_of, &mut out);
+        }
+        // Another keyword's, and one too far before the bout, change nothing.
+        t.push(rep(2, 90, 100), &config, &mut id_of, &mut out);
+        t.push(rep(1, 70, 80), &config, &mut id_of, &mut out);
+        t.push(rep(1, 90, 100), &config, &mut id_of, &mut out);
+        t.push(rep(1, 120, 130), &config, &mut id_of, &mut out);
+        t.finish(&mut out);
+        let b = &out[1].1;
+        assert_eq!((b.count, b.start_frame, b.end_frame), (4, 90, 130));
+        assert!((b.period_frames - 10.0).abs() < 1e-12 && b.period_spread_frames < 1e-12);
     }
 
     #[test]
