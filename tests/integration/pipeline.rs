@@ -353,3 +353,90 @@ fn the_demo_finds_the_unit_motions_of_the_bundled_recording() {
     assert!(figure("precision") >= 0.9, "{summary}");
     assert!(figure("recall") >= 0.9, "{summary}");
 }
+
+/// Repetition bouts through real processes: a recording whose planted units are each performed
+/// 3-10 times back to back, replayed into the daemon and listened to. The daemon's bout events
+/// (kind, keyword, frames, count) are exactly those of the same recording through the pipeline
+/// in process, and most planted bouts get a `bout_started` within their first two repetitions
+/// and a `bout_ended` with their exact count (in process over seeds 1-4: 71% and 57%; this seed:
+/// 20 and 17 of 26).
+#[test]
+fn bouts_of_repeated_units_are_reported_live_with_their_counts() {
+    let env = Env::new("bouts", "", "[daemon]\nring_frames = 65536\n");
+    let config = articulate::config::Config::load(&env.config).unwrap();
+    let synth = Synthetic::generate(&SynthSpec {
+        seed: 3,
+        n_frames: 14_400,
+        repetitions: [3, 10],
+        ..SynthSpec::default()
+    });
+    let csv = write_csv(&env, "rec.csv", &synth);
+    let mut daemon = Proc::daemon(&env);
+    let mut listener = Proc::listen(&env);
+    let mut replay = Proc::replay(&env, &csv, &["--speed", "0"]);
+    assert!(replay.wait_exit().success());
+    daemon.terminate();
+    let kind = |k: articulate::chunk::EventKind| k != articulate::chunk::EventKind::Occurrence;
+    let got: Vec<_> = listener
+        .listened_events()
+        .into_iter()
+        .filter(|e| kind(e.kind))
+        .map(|e| {
+            (
+                e.kind,
+                e.keyword,
+                e.start_frame,
+                e.end_frame,
+                e.count.unwrap(),
+            )
+        })
+        .collect();
+    let rec = articulate::frame::Recording::read(&csv).unwrap();
+    let run = articulate::offline::live_model::LiveModel::run_as_daemon(
+        std::sync::Arc::new(config),
+        0,
+        &rec,
+        None,
+    )
+    .unwrap();
+    let want: Vec<_> = run
+        .bouts
+        .iter()
+        .map(|o| {
+            (
+                o.kind,
+                o.word.keyword,
+                o.word.start_frame,
+                o.word.end_frame,
+                o.count,
+            )
+        })
+        .collect();
+    assert_eq!(got, want);
+    let (mut n, mut started, mut exact) = (0, 0, 0);
+    for b in synth.planted_bouts().into_iter().filter(|b| b.len() >= 2) {
+        n += 1;
+        let (first, second) = (&synth.planted[b.start], &synth.planted[b.start + 1]);
+        let last = &synth.planted[b.end - 1];
+        let half = (first.end_frame - first.start_frame) / 2;
+        let overlaps = |a: u64, e: u64| a < last.end_frame && e > first.start_frame;
+        use articulate::chunk::EventKind::{BoutEnded, BoutStarted};
+        started += usize::from(got.iter().any(|&(k, _, a, e, _)| {
+            k == BoutStarted && overlaps(a, e) && e <= second.end_frame + half
+        }));
+        exact += usize::from(
+            got.iter()
+                .any(|&(k, _, a, e, c)| k == BoutEnded && overlaps(a, e) && c as usize == b.len()),
+        );
+    }
+    eprintln!("{n} bouts: {started} started in time, {exact} with their exact count");
+    assert!(n >= 20, "{n} planted bouts");
+    assert!(
+        started as f64 >= 0.6 * n as f64,
+        "{started} of {n} started in time"
+    );
+    assert!(
+        exact as f64 >= 0.5 * n as f64,
+        "{exact} of {n} with their count"
+    );
+}
