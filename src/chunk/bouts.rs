@@ -131,11 +131,76 @@ struct OpenBout {
     /// Sum and sum of squares of the start-to-start periods of complete cycles, frames.
     sum_period: f64,
     sum_period_sq: f64,
+    /// Following the letters: the cycle's letters (empty: the bout follows occurrences).
+    #[serde(default)]
+    pattern: Vec<u32>,
+    /// The place in `pattern` of the next letter.
+    #[serde(default)]
+    phase: usize,
+    /// Letters matched, and start-to-start periods summed (following the letters).
+    #[serde(default)]
+    n_letters: u64,
+    #[serde(default)]
+    n_periods: u32,
 }
 
 impl OpenBout {
+    /// A bout of two cycles, `first` then `second` (the repetitions of each, in order), of the
+    /// unit `keyword` named by `letters`.
+    fn of_two(
+        cycle: Vec<u32>,
+        keyword: u32,
+        letters: Vec<u32>,
+        first: &[Repetition],
+        second: &[Repetition],
+    ) -> Self {
+        let period = (second[0].start_frame - first[0].start_frame) as f64;
+        let last = second[second.len() - 1].clone();
+        Self {
+            cycle,
+            keyword,
+            letters,
+            pos: 0,
+            count: 2,
+            start_frame: first[0].start_frame,
+            cycle_start: second[0].start_frame,
+            end_frame: last.end_frame,
+            first: first[0].clone(),
+            last,
+            pending: Vec::new(),
+            sum_period: period,
+            sum_period_sq: period * period,
+            pattern: Vec::new(),
+            phase: 0,
+            n_letters: 0,
+            n_periods: 0,
+        }
+    }
+
     /// The bout as it stands: its complete cycles, the last one's own length as its period.
     fn bout(&self) -> Bout {
+        if !self.pattern.is_empty() {
+            // Following the letters: round(letters / cycle) repetitions over the span.
+            let m = self.pattern.len() as f64;
+            let count = ((self.n_letters as f64 / m).round() as u32).max(2);
+            let mean = (self.end_frame - self.start_frame) as f64 / f64::from(count);
+            let spread = if self.n_periods >= 2 {
+                let n = f64::from(self.n_periods);
+                let mu = self.sum_period / n;
+                (self.sum_period_sq / n - mu * mu).max(0.0).sqrt()
+            } else {
+                0.0
+            };
+            return Bout {
+                keyword: self.keyword,
+                letters: self.letters.clone(),
+                count,
+                start_frame: self.start_frame,
+                end_frame: self.end_frame,
+                period_frames: mean,
+                period_spread_frames: spread,
+            };
+        }
         let last = (self.end_frame - self.cycle_start) as f64;
         let n = f64::from(self.count);
         let mean = (self.sum_period + last) / n;
@@ -151,6 +216,9 @@ impl OpenBout {
         }
     }
 }
+
+/// The longest keyword a bout is looked for in the letters (the live payload's letter capacity).
+const MAX_PATTERN_LETTERS: usize = 32;
 
 /// Whether `b` follows `a` closely enough to repeat it: the gap between them is at most
 /// `max_gap_ratio` times the mean of their durations.
@@ -171,12 +239,179 @@ pub struct BoutTracker {
     /// End of the latest repetition taken: an occurrence that starts before it (reported late)
     /// is left out.
     last_end: FrameIndex,
+    /// The latest letters ([`BoutTracker::push_letter`]): symbol, first frame, one past the last.
+    #[serde(default)]
+    letters: std::collections::VecDeque<(u32, FrameIndex, FrameIndex)>,
+    /// The most letters kept (0: all).
+    #[serde(default)]
+    letter_capacity: usize,
 }
 
 impl BoutTracker {
-    /// A tracker with nothing seen.
+    /// A tracker with nothing seen, that keeps every letter pushed to it.
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// A tracker that keeps the latest `letter_capacity` letters (a live stream's).
+    pub fn with_letter_capacity(letter_capacity: usize) -> Self {
+        Self {
+            letter_capacity,
+            ..Self::default()
+        }
+    }
+
+    /// Takes the next letter of the stream or document (in order, before the occurrences that
+    /// cover it are pushed): an open bout that follows its letters grows by it, or ends when it
+    /// breaks the cycle.
+    pub fn push_letter(
+        &mut self,
+        symbol: u32,
+        start: FrameIndex,
+        end: FrameIndex,
+        known: &dyn Fn(&[u32]) -> Option<u32>,
+        out: &mut Vec<(EventKind, Bout)>,
+    ) {
+        self.letters.push_back((symbol, start, end));
+        if self.letter_capacity > 0 && self.letters.len() > self.letter_capacity {
+            self.letters.pop_front();
+        }
+        let Some(open) = &mut self.open else {
+            self.detect_in_letters(known, out);
+            return;
+        };
+        if open.pattern.is_empty() || start < open.end_frame {
+            return;
+        }
+        if symbol == open.pattern[open.phase] {
+            if open.phase == 0 {
+                let period = (start - open.cycle_start) as f64;
+                open.sum_period += period;
+                open.sum_period_sq += period * period;
+                open.n_periods += 1;
+                open.cycle_start = start;
+            }
+            open.phase = (open.phase + 1) % open.pattern.len();
+            open.n_letters += 1;
+            open.end_frame = end;
+            self.last_end = self.last_end.max(end);
+        } else {
+            self.end_open(out);
+        }
+    }
+
+    /// Opens a bout when the newest letters are a keyword's letters twice over (`known` names
+    /// the keyword of a letter sequence): a repetition is seen in the letters before the
+    /// chunker decides its word.
+    fn detect_in_letters(
+        &mut self,
+        known: &dyn Fn(&[u32]) -> Option<u32>,
+        out: &mut Vec<(EventKind, Bout)>,
+    ) {
+        let n = self.letters.len();
+        if self.letters.back().is_some_and(|l| l.2 <= self.last_end) {
+            return;
+        }
+        for m in 2..=(n / 2).min(MAX_PATTERN_LETTERS) {
+            let (a, b) = (n - 2 * m, n - m);
+            if !(0..m).all(|i| self.letters[a + i].0 == self.letters[b + i].0)
+                || self.letters[a].1 < self.last_end
+            {
+                continue;
+            }
+            let pattern: Vec<u32> = (b..n).map(|j| self.letters[j].0).collect();
+            if repeated_root(&pattern).is_some() {
+                continue;
+            }
+            let Some(keyword) = known(&pattern) else {
+                continue;
+            };
+            let rep = |i: usize| Repetition {
+                unit: keyword,
+                letters: pattern.clone(),
+                start_frame: self.letters[i].1,
+                end_frame: self.letters[i + m - 1].2,
+            };
+            let (first, second) = (rep(a), rep(b));
+            let open =
+                OpenBout::of_two(vec![keyword], keyword, pattern.clone(), &[first], &[second]);
+            self.open_bout(open, pattern, out);
+            return;
+        }
+    }
+
+    /// Opens `open` (its `bout_started`, spanning its first two cycles), following the letters
+    /// of `pattern` when they are at hand, and ends it at once if they already break it.
+    fn open_bout(
+        &mut self,
+        mut open: OpenBout,
+        pattern: Vec<u32>,
+        out: &mut Vec<(EventKind, Bout)>,
+    ) {
+        let started = open.bout();
+        let broken = self.follow_letters(&mut open, pattern);
+        out.push((EventKind::BoutStarted, started));
+        self.open = Some(open);
+        self.chain.clear();
+        if broken {
+            self.end_open(out);
+        }
+    }
+
+    /// Ends the open bout: its `bout_ended`; occurrences within it are not taken again.
+    fn end_open(&mut self, out: &mut Vec<(EventKind, Bout)>) {
+        if let Some(open) = self.open.take() {
+            self.last_end = self.last_end.max(open.end_frame);
+            out.push((EventKind::BoutEnded, open.bout()));
+            self.chain.clear();
+        }
+    }
+
+    /// Has a bout just opened follow its letters when they are at hand: from the first place its
+    /// cycle's letters appear in full within its first repetition, back over the letters before
+    /// it that continue the cycle and forward over those after it; it ends at once if a letter
+    /// already breaks the cycle. `false`: the letters are not at hand (the bout follows the
+    /// occurrences).
+    fn follow_letters(&mut self, open: &mut OpenBout, pattern: Vec<u32>) -> bool {
+        let (buf, m) = (&self.letters, pattern.len());
+        if m == 0 {
+            return false;
+        }
+        let Some(j0) = (0..buf.len().saturating_sub(m - 1))
+            .find(|&j| buf[j].1 >= open.start_frame && (0..m).all(|i| buf[j + i].0 == pattern[i]))
+        else {
+            return false;
+        };
+        if buf[j0].1 >= open.first.end_frame {
+            return false;
+        }
+        let at = |j: usize| pattern[(j as i64 - j0 as i64).rem_euclid(m as i64) as usize];
+        let mut jb = j0;
+        while jb > 0 && buf[jb - 1].0 == at(jb - 1) && buf[jb - 1].2 == buf[jb].1 {
+            jb -= 1;
+        }
+        let mut je = j0;
+        while je < buf.len() && buf[je].0 == at(je) {
+            je += 1;
+        }
+        let (mut sum, mut sum_sq, mut n, mut cycle_start) = (0.0, 0.0, 0, None::<FrameIndex>);
+        for j in (jb..je).filter(|&j| (j as i64 - j0 as i64).rem_euclid(m as i64) == 0) {
+            if let Some(c) = cycle_start {
+                let p = (buf[j].1 - c) as f64;
+                (sum, sum_sq, n) = (sum + p, sum_sq + p * p, n + 1);
+            }
+            cycle_start = Some(buf[j].1);
+        }
+        open.start_frame = buf[jb].1;
+        open.end_frame = buf[je - 1].2;
+        open.cycle_start = cycle_start.unwrap_or(buf[j0].1);
+        open.n_letters = (je - jb) as u64;
+        open.phase = (je - j0) % m;
+        (open.sum_period, open.sum_period_sq, open.n_periods) = (sum, sum_sq, n);
+        open.pattern = pattern;
+        self.last_end = self.last_end.max(open.end_frame);
+        // A letter after the matched ones already breaks the cycle.
+        je < buf.len()
     }
 
     /// Whether a bout is open.
@@ -201,6 +436,7 @@ impl BoutTracker {
             // Reported late (the chunker changed its mind): it can only extend an open bout of
             // one keyword at its start.
             if let Some(open) = &mut self.open
+                && open.pattern.is_empty()
                 && open.cycle.len() == 1
                 && open.cycle[0] == rep.unit
                 && follows(&rep, &open.first, config)
@@ -215,6 +451,10 @@ impl BoutTracker {
             return;
         }
         self.last_end = rep.end_frame;
+        if self.open.as_ref().is_some_and(|o| !o.pattern.is_empty()) {
+            // The bout follows the letters, which came first.
+            return;
+        }
         if let Some(open) = &mut self.open {
             if open.cycle[open.pos] == rep.unit && follows(&open.last, &rep, config) {
                 open.pending.push(rep.clone());
@@ -283,25 +523,23 @@ impl BoutTracker {
                     None => continue,
                 }
             };
-            let period = (second[0].start_frame - first[0].start_frame) as f64;
-            let open = OpenBout {
-                cycle: units,
-                keyword,
-                letters,
-                pos: 0,
-                count: 2,
-                start_frame: first[0].start_frame,
-                cycle_start: second[0].start_frame,
-                end_frame: second[c - 1].end_frame,
-                first: first[0].clone(),
-                last: second[c - 1].clone(),
-                pending: Vec::new(),
-                sum_period: period,
-                sum_period_sq: period * period,
-            };
-            out.push((EventKind::BoutStarted, open.bout()));
-            self.open = Some(open);
-            self.chain.clear();
+            // The cycle's letters: the shortest form of each keyword in it (without a letter of
+            // context), in the bout's order.
+            let pattern: Vec<u32> = first
+                .iter()
+                .zip(second)
+                .flat_map(|(a, b)| {
+                    if a.letters.len() <= b.letters.len() {
+                        &a.letters
+                    } else {
+                        &b.letters
+                    }
+                    .iter()
+                    .copied()
+                })
+                .collect();
+            let open = OpenBout::of_two(units, keyword, letters, first, second);
+            self.open_bout(open, pattern, out);
             return;
         }
     }
@@ -315,7 +553,7 @@ impl BoutTracker {
         config: &BoutsConfig,
         out: &mut Vec<(EventKind, Bout)>,
     ) {
-        let Some(open) = &self.open else {
+        let Some(open) = self.open.as_ref().filter(|o| o.pattern.is_empty()) else {
             return;
         };
         let last = &open.last;
@@ -333,6 +571,7 @@ impl BoutTracker {
             out.push((EventKind::BoutEnded, open.bout()));
         }
         self.chain.clear();
+        self.letters.clear();
         self.last_end = 0;
     }
 }
@@ -499,8 +738,9 @@ pub fn corpus_bouts(
     config: &BoutsConfig,
     frame_rate_hz: f64,
 ) -> CorpusBouts {
-    let mut ids: std::collections::BTreeMap<Vec<u32>, u32> =
+    let word_ids: std::collections::BTreeMap<Vec<u32>, u32> =
         keywords.iter().map(|k| (k.letters.clone(), k.id)).collect();
+    let mut ids = word_ids.clone();
     let mut units = Vec::new();
     let n_keywords = keywords.len() as u32;
     let mut id_of = |letters: &[u32]| -> Option<u32> {
@@ -524,6 +764,11 @@ pub fn corpus_bouts(
         occ.sort_by_key(|o| o.word.start_frame);
         let mut tracker = BoutTracker::new();
         let mut out = Vec::new();
+        // The letters first, as a stream settles them before it decides their words.
+        let known = |letters: &[u32]| word_ids.get(letters).copied();
+        for l in &doc.letters {
+            tracker.push_letter(l.symbol, l.start_frame, l.end_frame, &known, &mut out);
+        }
         for o in occ {
             let w = &o.word;
             let first = w.start_letter as usize;
@@ -742,6 +987,50 @@ mod tests {
         assert_eq!((out[1].0, out[1].1.count), (EventKind::BoutEnded, 3));
         // A late occurrence inside what was already taken is left out.
         t.push(rep(1, 15, 25), &config, &mut id_of, &mut out);
+        assert_eq!(out.len(), 2);
+    }
+
+    #[test]
+    fn a_bout_opens_on_a_keyword_spelt_twice_in_the_letters_and_follows_them_to_the_break() {
+        // Letters of 10 frames: 9, then [1 2 3] four times, then 7.
+        let symbols: Vec<u32> = std::iter::once(9)
+            .chain([1, 2, 3].repeat(4))
+            .chain(std::iter::once(7))
+            .collect();
+        let known = |l: &[u32]| (l == [1, 2, 3]).then_some(5);
+        let config = BoutsConfig::default();
+        let mut t = BoutTracker::new();
+        let mut out = Vec::new();
+        for (i, &s) in symbols.iter().enumerate() {
+            let at = 10 * i as FrameIndex;
+            t.push_letter(s, at, at + 10, &known, &mut out);
+            if i == 6 {
+                // The second [1 2 3] just settled: the bout started, spanning the first two.
+                assert_eq!(out.len(), 1);
+                assert_eq!(
+                    (out[0].0, out[0].1.count, out[0].1.start_frame),
+                    (EventKind::BoutStarted, 2, 10)
+                );
+            }
+        }
+        // The 7 broke the cycle: four repetitions over frames 10-130, one every 30 frames.
+        assert_eq!(out.len(), 2);
+        let b = &out[1].1;
+        assert_eq!(
+            (out[1].0, b.keyword, b.count, b.start_frame, b.end_frame),
+            (EventKind::BoutEnded, 5, 4, 10, 130)
+        );
+        assert!((b.period_frames - 30.0).abs() < 1e-12 && b.period_spread_frames < 1e-12);
+        // Occurrences the chunker decides later within the bout add nothing.
+        let mut id_of = |_: &[u32]| None;
+        for k in 0..4 {
+            t.push(
+                rep(5, 10 + 30 * k, 40 + 30 * k),
+                &config,
+                &mut id_of,
+                &mut out,
+            );
+        }
         assert_eq!(out.len(), 2);
     }
 

@@ -27,10 +27,23 @@ struct RunWatch {
 }
 
 /// A stream's bout state.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LiveBouts {
     tracker: BoutTracker,
     run: Option<RunWatch>,
+}
+
+/// Letters a stream's bout tracker keeps: enough to follow a bout back from its first decided
+/// repetition over the letters settled before it.
+const LETTERS_KEPT: usize = 512;
+
+impl Default for LiveBouts {
+    fn default() -> Self {
+        Self {
+            tracker: BoutTracker::with_letter_capacity(LETTERS_KEPT),
+            run: None,
+        }
+    }
 }
 
 /// What a stream's bouts need of it to make events: its id, the deciding frame, and the
@@ -123,6 +136,23 @@ impl LiveBouts {
         } else if let Some(h) = horizon {
             self.tracker.idle(h, cfg, &mut found);
         }
+        out.extend(found.iter().filter_map(|(kind, b)| ctx.event(*kind, b)));
+    }
+
+    /// Takes a letter the stream settled: a bout that follows its letters grows by it or ends.
+    pub(super) fn on_letter(
+        &mut self,
+        symbol: u32,
+        start: FrameIndex,
+        end: FrameIndex,
+        chunker: &StreamChunker,
+        ctx: &EventContext<'_>,
+        out: &mut Vec<Occurrence>,
+    ) {
+        let mut found = Vec::new();
+        let known = |letters: &[u32]| chunker.registry().get(letters).copied();
+        self.tracker
+            .push_letter(symbol, start, end, &known, &mut found);
         out.extend(found.iter().filter_map(|(kind, b)| ctx.event(*kind, b)));
     }
 
@@ -268,10 +298,10 @@ mod tests {
     #[test]
     fn most_bouts_of_planted_units_start_within_two_repetitions_and_end_with_their_count() {
         // Recordings of 4 minutes with each planted unit performed 3-10 times back to back.
-        // Measured over seeds 1-4: 71% of 92 bouts started within two repetitions, 57% ended
-        // with their exact count (the misses: a first or a last repetition the chunker did not
-        // report as an occurrence, or a bout split in two). An off-by-one count or a bout that
-        // never ends fails this.
+        // Measured over seeds 1-4: 72% of 92 bouts started within two repetitions, 73% ended
+        // with their exact count (seed 2, whose model merges one unit's first and last letters,
+        // 12 and 7 of 20; the other seeds 75% and 83%). An off-by-one count or a bout that never
+        // ends fails this.
         let (mut n, mut started, mut exact) = (0, 0, 0);
         for seed in [1, 2, 3, 4] {
             let s = Synthetic::generate(&SynthSpec {

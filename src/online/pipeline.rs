@@ -863,6 +863,33 @@ impl StreamModel {
             return Ok(());
         };
         self.watch_run(&l, true, out);
+        {
+            let times = &self.times;
+            let ctx = EventContext {
+                stream_id: self.stream_id,
+                decided_frame: self.decided_frame(),
+                period_ns: self.period_ns,
+                times: &|a, b| {
+                    // The letter closing now is not in the times yet: its end from its last frame.
+                    let (start, end) = span_ns(times, a, b);
+                    let end = if b == l.end_frame {
+                        l.last_ns + self.period_ns as u64
+                    } else {
+                        end
+                    };
+                    (start, end.max(start))
+                },
+                letter_spans: &|_, _| None,
+            };
+            self.bouts.on_letter(
+                l.symbol,
+                l.start_frame,
+                l.end_frame,
+                &self.chunker,
+                &ctx,
+                out,
+            );
+        }
         self.chunker.push(Letter {
             symbol: l.symbol,
             start_frame: l.start_frame,
