@@ -300,9 +300,9 @@ impl BoutTracker {
         }
     }
 
-    /// Opens a bout when the newest letters are a keyword's letters twice over (`known` names
-    /// the keyword of a letter sequence): a repetition is seen in the letters before the
-    /// chunker decides its word.
+    /// Opens a bout when the newest letters are a keyword's letters twice over, from any of its
+    /// letters on (`known` names the keyword of a letter sequence): a repetition is seen in the
+    /// letters before the chunker decides its word.
     fn detect_in_letters(
         &mut self,
         known: &dyn Fn(&[u32]) -> Option<u32>,
@@ -323,18 +323,22 @@ impl BoutTracker {
             if repeated_root(&pattern).is_some() {
                 continue;
             }
-            let Some(keyword) = known(&pattern) else {
+            // A cycle has no phase of its own: the letters may repeat a keyword from any of its
+            // letters on (the keyword's own phase first).
+            let Some((keyword, letters)) = (0..m).find_map(|r| {
+                let rotated: Vec<u32> = pattern[r..].iter().chain(&pattern[..r]).copied().collect();
+                known(&rotated).map(|id| (id, rotated))
+            }) else {
                 continue;
             };
             let rep = |i: usize| Repetition {
                 unit: keyword,
-                letters: pattern.clone(),
+                letters: letters.clone(),
                 start_frame: self.letters[i].1,
                 end_frame: self.letters[i + m - 1].2,
             };
             let (first, second) = (rep(a), rep(b));
-            let open =
-                OpenBout::of_two(vec![keyword], keyword, pattern.clone(), &[first], &[second]);
+            let open = OpenBout::of_two(vec![keyword], keyword, letters, &[first], &[second]);
             self.open_bout(open, pattern, out);
             return;
         }
@@ -1021,6 +1025,24 @@ mod tests {
             (EventKind::BoutEnded, 5, 4, 10, 130)
         );
         assert!((b.period_frames - 30.0).abs() < 1e-12 && b.period_spread_frames < 1e-12);
+        // The same letters from another phase ([2 3 1] twice) open a bout of the same keyword.
+        let mut t2 = BoutTracker::new();
+        let mut out2 = Vec::new();
+        for (i, &s) in [9, 2, 3, 1, 2, 3, 1, 7].iter().enumerate() {
+            let at = 10 * i as FrameIndex;
+            t2.push_letter(s, at, at + 10, &known, &mut out2);
+        }
+        let b2 = &out2[1].1;
+        assert_eq!(
+            (
+                b2.keyword,
+                b2.letters.as_slice(),
+                b2.count,
+                b2.start_frame,
+                b2.end_frame
+            ),
+            (5, &[1, 2, 3][..], 2, 10, 70)
+        );
         // Occurrences the chunker decides later within the bout add nothing.
         let mut id_of = |_: &[u32]| None;
         for k in 0..4 {

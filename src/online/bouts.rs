@@ -298,9 +298,9 @@ mod tests {
     #[test]
     fn most_bouts_of_planted_units_start_within_two_repetitions_and_end_with_their_count() {
         // Recordings of 4 minutes with each planted unit performed 3-10 times back to back.
-        // Measured over seeds 1-4: 72% of 92 bouts started within two repetitions, 73% ended
+        // Measured over seeds 1-4: 80% of 92 bouts started within two repetitions, 73% ended
         // with their exact count (seed 2, whose model merges one unit's first and last letters,
-        // 12 and 7 of 20; the other seeds 75% and 83%). An off-by-one count or a bout that never
+        // 12 and 7 of 20; the other seeds 86% and 83%). An off-by-one count or a bout that never
         // ends fails this.
         let (mut n, mut started, mut exact) = (0, 0, 0);
         for seed in [1, 2, 3, 4] {

@@ -358,8 +358,8 @@ fn the_demo_finds_the_unit_motions_of_the_bundled_recording() {
 /// 3-10 times back to back, replayed into the daemon and listened to. The daemon's bout events
 /// (kind, keyword, frames, count) are exactly those of the same recording through the pipeline
 /// in process, and most planted bouts get a `bout_started` within their first two repetitions
-/// and a `bout_ended` with their exact count (in process over seeds 1-4: 72% and 73%; this seed:
-/// 20 and 19 of 26).
+/// and a `bout_ended` with their exact count (in process over seeds 1-4: 80% and 73%; this seed:
+/// 21 and 19 of 26).
 #[test]
 fn bouts_of_repeated_units_are_reported_live_with_their_counts() {
     let env = Env::new("bouts", "", "[daemon]\nring_frames = 65536\n");
