@@ -418,11 +418,6 @@ impl BoutTracker {
         je < buf.len()
     }
 
-    /// Whether a bout is open.
-    pub fn in_bout(&self) -> bool {
-        self.open.is_some()
-    }
-
     /// Takes the next occurrence (frames after the previous one's; an earlier one is ignored)
     /// and appends the bout events it decides. `id_of` names a cycle of keywords by its
     /// letters (`None`: no id left; the cycle is not reported).
