@@ -558,17 +558,13 @@ impl BoutTracker {
         let last = &open.last;
         let allowed = (config.max_gap_ratio + 2.0) * last.n_frames();
         if horizon > last.end_frame && (horizon - last.end_frame) as f64 > allowed {
-            let open = self.open.take().expect("a bout is open");
-            out.push((EventKind::BoutEnded, open.bout()));
-            self.chain.clear();
+            self.end_open(out);
         }
     }
 
     /// The stream or document ends: an open bout ends.
     pub fn finish(&mut self, out: &mut Vec<(EventKind, Bout)>) {
-        if let Some(open) = self.open.take() {
-            out.push((EventKind::BoutEnded, open.bout()));
-        }
+        self.end_open(out);
         self.chain.clear();
         self.letters.clear();
         self.last_end = 0;
