@@ -381,8 +381,10 @@ impl BoutTracker {
         if m == 0 {
             return false;
         }
-        let Some(j0) = (0..buf.len().saturating_sub(m - 1))
-            .find(|&j| buf[j].1 >= open.start_frame && (0..m).all(|i| buf[j + i].0 == pattern[i]))
+        // The letters are in frame order: the bout's start is found by bisection.
+        let from = buf.partition_point(|l| l.1 < open.start_frame);
+        let Some(j0) = (from..buf.len().saturating_sub(m - 1))
+            .find(|&j| (0..m).all(|i| buf[j + i].0 == pattern[i]))
         else {
             return false;
         };
