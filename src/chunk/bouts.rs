@@ -420,6 +420,44 @@ impl BoutTracker {
         je < buf.len()
     }
 
+    /// Takes a keyword occurrence ([`BoutTracker::push`]); one whose letters are a shorter word
+    /// repeated k times goes in as its k repetitions, split where `letter_spans` (the frames of
+    /// each of its letters, asked for only then) says, or whole when they are not known.
+    /// `id_of` names the shorter word (`None`: no id left; the occurrence is left out).
+    pub fn push_occurrence(
+        &mut self,
+        word: &super::Occurrence,
+        letter_spans: impl FnOnce() -> Option<Vec<(FrameIndex, FrameIndex)>>,
+        config: &BoutsConfig,
+        id_of: &mut dyn FnMut(&[u32]) -> Option<u32>,
+        out: &mut Vec<(EventKind, Bout)>,
+    ) {
+        let root = repeated_root(&word.letters);
+        let spans = root.and_then(|_| letter_spans());
+        if let (Some((p, k)), Some(spans)) = (root, spans) {
+            let Some(unit) = id_of(&word.letters[..p]) else {
+                return;
+            };
+            for i in 0..k {
+                let rep = Repetition {
+                    unit,
+                    letters: word.letters[..p].to_vec(),
+                    start_frame: spans[i * p].0,
+                    end_frame: spans[(i + 1) * p - 1].1,
+                };
+                self.push(rep, config, id_of, out);
+            }
+            return;
+        }
+        let rep = Repetition {
+            unit: word.keyword,
+            letters: word.letters.clone(),
+            start_frame: word.start_frame,
+            end_frame: word.end_frame,
+        };
+        self.push(rep, config, id_of, out);
+    }
+
     /// Takes the next occurrence (frames after the previous one's; an earlier one is ignored)
     /// and appends the bout events it decides. `id_of` names a cycle of keywords by its
     /// letters (`None`: no id left; the cycle is not reported).
@@ -767,34 +805,17 @@ pub fn corpus_bouts(
             tracker.push_letter(l.symbol, l.start_frame, l.end_frame, &known, &mut out);
         }
         for o in occ {
-            let w = &o.word;
-            let first = w.start_letter as usize;
-            match repeated_root(&w.letters) {
-                Some((p, k)) => {
-                    let Some(unit) = id_of(&w.letters[..p]) else {
-                        continue;
-                    };
-                    for i in 0..k {
-                        let (a, b) = (first + i * p, first + (i + 1) * p);
-                        let rep = Repetition {
-                            unit,
-                            letters: w.letters[..p].to_vec(),
-                            start_frame: doc.letters[a].start_frame,
-                            end_frame: doc.letters[b - 1].end_frame,
-                        };
-                        tracker.push(rep, config, &mut id_of, &mut out);
-                    }
-                }
-                None => {
-                    let rep = Repetition {
-                        unit: w.keyword,
-                        letters: w.letters.clone(),
-                        start_frame: w.start_frame,
-                        end_frame: w.end_frame,
-                    };
-                    tracker.push(rep, config, &mut id_of, &mut out);
-                }
-            }
+            let first = o.word.start_letter as usize;
+            let spans = || {
+                let letters = doc.letters.get(first..first + o.word.letters.len())?;
+                Some(
+                    letters
+                        .iter()
+                        .map(|l| (l.start_frame, l.end_frame))
+                        .collect(),
+                )
+            };
+            tracker.push_occurrence(&o.word, spans, config, &mut id_of, &mut out);
         }
         tracker.finish(&mut out);
         events.extend(out.into_iter().map(|(kind, b)| (d, kind, b, false)));

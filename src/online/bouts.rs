@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use super::Occurrence;
 use super::window::Window;
-use crate::chunk::bouts::{BoutTracker, Repetition, repeated_root, run_count, run_cycle};
+use crate::chunk::bouts::{BoutTracker, run_count, run_cycle};
 use crate::chunk::{Bout, EventKind, StreamChunker, stream::MAX_KEYWORD_LETTERS};
 use crate::config::Config;
 use crate::frame::FrameIndex;
@@ -103,33 +103,9 @@ impl LiveBouts {
         let mut id_of = |letters: &[u32]| chunker.unit_id(letters);
         for o in new {
             let w = &o.word;
-            let root = repeated_root(&w.letters);
-            let spans = root.and_then(|_| (ctx.letter_spans)(w.start_frame, w.letters.len()));
-            match (root, spans) {
-                (Some((p, k)), Some(spans)) => {
-                    let Some(unit) = id_of(&w.letters[..p]) else {
-                        continue;
-                    };
-                    for i in 0..k {
-                        let rep = Repetition {
-                            unit,
-                            letters: w.letters[..p].to_vec(),
-                            start_frame: spans[i * p].0,
-                            end_frame: spans[(i + 1) * p - 1].1,
-                        };
-                        self.tracker.push(rep, cfg, &mut id_of, &mut found);
-                    }
-                }
-                _ => {
-                    let rep = Repetition {
-                        unit: w.keyword,
-                        letters: w.letters.clone(),
-                        start_frame: w.start_frame,
-                        end_frame: w.end_frame,
-                    };
-                    self.tracker.push(rep, cfg, &mut id_of, &mut found);
-                }
-            }
+            let spans = || (ctx.letter_spans)(w.start_frame, w.letters.len());
+            self.tracker
+                .push_occurrence(w, spans, cfg, &mut id_of, &mut found);
         }
         if flush {
             self.tracker.finish(&mut found);
