@@ -85,9 +85,9 @@ impl EventContext<'_> {
 }
 
 impl LiveBouts {
-    /// Takes the occurrences the chunker just decided (`new`, in `out` already) and appends
-    /// the bout events they decide; `horizon` is the end of the frames the chunker has decided
-    /// (a bout whose next repetition can no longer follow ends); `flush` ends the stream.
+    /// Takes the occurrences the chunker just decided (`new`) and returns the bout events they
+    /// decide; `horizon` is the end of the frames the chunker has decided (a bout whose next
+    /// repetition can no longer follow ends); `flush` ends the stream.
     pub(super) fn on_occurrences(
         &mut self,
         new: &[Occurrence],
@@ -96,8 +96,7 @@ impl LiveBouts {
         flush: bool,
         config: &Config,
         ctx: &EventContext<'_>,
-        out: &mut Vec<Occurrence>,
-    ) {
+    ) -> Vec<Occurrence> {
         let cfg = &config.bouts;
         let mut found = Vec::new();
         let mut id_of = |letters: &[u32]| chunker.unit_id(letters);
@@ -112,7 +111,10 @@ impl LiveBouts {
         } else if let Some(h) = horizon {
             self.tracker.idle(h, cfg, &mut found);
         }
-        out.extend(found.iter().filter_map(|(kind, b)| ctx.event(*kind, b)));
+        found
+            .iter()
+            .filter_map(|(kind, b)| ctx.event(*kind, b))
+            .collect()
     }
 
     /// Takes a letter the stream settled: a bout that follows its letters grows by it or ends.

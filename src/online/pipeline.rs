@@ -947,7 +947,6 @@ impl StreamModel {
                 period_spread_ns: 0,
             });
         }
-        let new: Vec<Occurrence> = out[first..].to_vec();
         let times = &self.times;
         let ctx = EventContext {
             stream_id: self.stream_id,
@@ -966,15 +965,15 @@ impl StreamModel {
             },
         };
         let horizon = self.chunker.decided_end_frame();
-        self.bouts.on_occurrences(
-            &new,
+        let bouts = self.bouts.on_occurrences(
+            &out[first..],
             &mut self.chunker,
             horizon,
             flush,
             &self.config,
             &ctx,
-            out,
         );
+        out.extend(bouts);
     }
 }
 
