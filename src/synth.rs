@@ -498,6 +498,33 @@ impl Synthetic {
         bouts
     }
 
+    /// How bout events find the planted bouts of two repetitions or more: `(bouts, started,
+    /// exact)`, the planted bouts, those a `bout_started` overlapping them ends within half a
+    /// repetition of their second repetition's end, and those a `bout_ended` overlapping them
+    /// counts exactly. `events`: (kind, first frame, one past the last, count) of each.
+    pub fn bout_recovery(
+        &self,
+        events: &[(crate::chunk::EventKind, u64, u64, u32)],
+    ) -> (usize, usize, usize) {
+        use crate::chunk::EventKind::{BoutEnded, BoutStarted};
+        let (mut n, mut started, mut exact) = (0, 0, 0);
+        for b in self.planted_bouts().into_iter().filter(|b| b.len() >= 2) {
+            n += 1;
+            let (first, second) = (&self.planted[b.start], &self.planted[b.start + 1]);
+            let last = &self.planted[b.end - 1];
+            let half = (first.end_frame - first.start_frame) / 2;
+            let overlaps = |a: u64, e: u64| a < last.end_frame && e > first.start_frame;
+            started += usize::from(events.iter().any(|&(k, a, e, _)| {
+                k == BoutStarted && overlaps(a, e) && e <= second.end_frame + half
+            }));
+            exact +=
+                usize::from(events.iter().any(|&(k, a, e, c)| {
+                    k == BoutEnded && overlaps(a, e) && c as usize == b.len()
+                }));
+        }
+        (n, started, exact)
+    }
+
     /// The ground truth (spec, units, planted occurrences).
     pub fn truth(&self) -> Truth {
         Truth {

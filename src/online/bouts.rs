@@ -246,33 +246,6 @@ mod tests {
     use crate::online::run_recording;
     use crate::synth::{SynthSpec, Synthetic};
 
-    /// Per planted bout (of 2 or more repetitions): whether a `bout_started` came within its
-    /// first two repetitions and whether a `bout_ended` carried its exact count.
-    pub(crate) fn bout_recovery(
-        s: &Synthetic,
-        events: &[(EventKind, u64, u64, u32)],
-    ) -> (usize, usize, usize) {
-        let (mut n, mut started, mut exact) = (0, 0, 0);
-        for b in s.planted_bouts().into_iter().filter(|b| b.len() >= 2) {
-            n += 1;
-            let (first, second) = (&s.planted[b.start], &s.planted[b.start + 1]);
-            let last = &s.planted[b.end - 1];
-            let rep = (first.end_frame - first.start_frame) / 2;
-            let overlaps = |a: u64, e: u64| a < last.end_frame && e > first.start_frame;
-            if events.iter().any(|&(k, a, e, _)| {
-                k == EventKind::BoutStarted && overlaps(a, e) && e <= second.end_frame + rep
-            }) {
-                started += 1;
-            }
-            if events.iter().any(|&(k, a, e, c)| {
-                k == EventKind::BoutEnded && overlaps(a, e) && c as usize == b.len()
-            }) {
-                exact += 1;
-            }
-        }
-        (n, started, exact)
-    }
-
     #[test]
     fn most_bouts_of_planted_units_start_within_two_repetitions_and_end_with_their_count() {
         // Recordings of 4 minutes with each planted unit performed 3-10 times back to back.
@@ -294,7 +267,7 @@ mod tests {
                 .iter()
                 .map(|o| (o.kind, o.word.start_frame, o.word.end_frame, o.count))
                 .collect();
-            let (k, st, ex) = bout_recovery(&s, &events);
+            let (k, st, ex) = s.bout_recovery(&events);
             eprintln!("seed {seed}: {k} bouts, {st} started in time, {ex} exact counts");
             (n, started, exact) = (n + k, started + st, exact + ex);
         }

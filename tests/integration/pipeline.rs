@@ -413,22 +413,8 @@ fn bouts_of_repeated_units_are_reported_live_with_their_counts() {
         })
         .collect();
     assert_eq!(got, want);
-    let (mut n, mut started, mut exact) = (0, 0, 0);
-    for b in synth.planted_bouts().into_iter().filter(|b| b.len() >= 2) {
-        n += 1;
-        let (first, second) = (&synth.planted[b.start], &synth.planted[b.start + 1]);
-        let last = &synth.planted[b.end - 1];
-        let half = (first.end_frame - first.start_frame) / 2;
-        let overlaps = |a: u64, e: u64| a < last.end_frame && e > first.start_frame;
-        use articulate::chunk::EventKind::{BoutEnded, BoutStarted};
-        started += usize::from(got.iter().any(|&(k, _, a, e, _)| {
-            k == BoutStarted && overlaps(a, e) && e <= second.end_frame + half
-        }));
-        exact += usize::from(
-            got.iter()
-                .any(|&(k, _, a, e, c)| k == BoutEnded && overlaps(a, e) && c as usize == b.len()),
-        );
-    }
+    let events: Vec<_> = got.iter().map(|&(k, _, a, e, c)| (k, a, e, c)).collect();
+    let (n, started, exact) = synth.bout_recovery(&events);
     eprintln!("{n} bouts: {started} started in time, {exact} with their exact count");
     assert!(n >= 20, "{n} planted bouts");
     assert!(
