@@ -716,6 +716,26 @@ pub fn run_count(n_frames: usize, period: f64) -> u32 {
     ((n_frames as f64 / period).round() as u32).max(2)
 }
 
+/// The bout of a periodic run of `symbol` over frames [start, end) with `count` cycles, its
+/// period their mean length (the cycles' spread is not measured: 0).
+pub fn periodic_run_bout(
+    keyword: u32,
+    symbol: u32,
+    start: FrameIndex,
+    end: FrameIndex,
+    count: u32,
+) -> Bout {
+    Bout {
+        keyword,
+        letters: vec![symbol],
+        count,
+        start_frame: start,
+        end_frame: end,
+        period_frames: (end - start) as f64 / f64::from(count),
+        period_spread_frames: 0.0,
+    }
+}
+
 /// A bout in a batch corpus, as the segment JSON has it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct DocBout {
@@ -844,15 +864,7 @@ pub fn corpus_bouts(
                 continue;
             };
             let count = run_count(n as usize, period);
-            let bout = Bout {
-                keyword,
-                letters: vec![l.symbol],
-                count,
-                start_frame: l.start_frame,
-                end_frame: l.end_frame,
-                period_frames: n as f64 / f64::from(count),
-                period_spread_frames: 0.0,
-            };
+            let bout = periodic_run_bout(keyword, l.symbol, l.start_frame, l.end_frame, count);
             let started = Bout {
                 count: 2,
                 end_frame: (l.start_frame + (2.0 * period).round() as u64).min(l.end_frame),

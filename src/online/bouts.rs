@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use super::Occurrence;
 use super::window::Window;
-use crate::chunk::bouts::{BoutTracker, run_count, run_cycle};
+use crate::chunk::bouts::{BoutTracker, periodic_run_bout, run_count, run_cycle};
 use crate::chunk::{Bout, EventKind, StreamChunker, stream::MAX_KEYWORD_LETTERS};
 use crate::config::Config;
 use crate::frame::FrameIndex;
@@ -184,11 +184,10 @@ impl LiveBouts {
                     None => {
                         if let Some(id) = chunker.unit_id(&[symbol]) {
                             run.started = Some((id, period));
-                            let b = run_bout(id, symbol, start, end, period, 2);
                             let b = Bout {
                                 end_frame: (start + (2.0 * period).round() as FrameIndex).min(end),
                                 period_frames: period,
-                                ..b
+                                ..periodic_run_bout(id, symbol, start, end, 2)
                             };
                             out.extend(ctx.event(EventKind::BoutStarted, &b));
                         }
@@ -198,42 +197,12 @@ impl LiveBouts {
         }
         if closed {
             if let Some((id, period)) = run.started {
-                let b = run_bout(
-                    id,
-                    symbol,
-                    start,
-                    end,
-                    period,
-                    run_count(n as usize, period),
-                );
+                let count = run_count(n as usize, period);
+                let b = periodic_run_bout(id, symbol, start, end, count);
                 out.extend(ctx.event(EventKind::BoutEnded, &b));
             }
             self.run = None;
         }
-    }
-}
-
-/// The bout of a periodic run of `symbol` over [start, end) with `count` cycles.
-fn run_bout(
-    id: u32,
-    symbol: u32,
-    start: FrameIndex,
-    end: FrameIndex,
-    period: f64,
-    count: u32,
-) -> Bout {
-    Bout {
-        keyword: id,
-        letters: vec![symbol],
-        count,
-        start_frame: start,
-        end_frame: end,
-        period_frames: if count >= 2 {
-            (end - start) as f64 / f64::from(count)
-        } else {
-            period
-        },
-        period_spread_frames: 0.0,
     }
 }
 
