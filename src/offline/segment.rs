@@ -146,43 +146,38 @@ impl Chunking {
         let ns = |frames: f64| (frames / self.frame_rate_hz * 1e9).round() as u64;
         // (document, the frame it is decided at, order, record): an occurrence at its end, a
         // bout's start at its second repetition's end, its end at its last one's.
-        let mut rows: Vec<(usize, FrameIndex, u32, crate::online::EventRecord)> = Vec::new();
-        for o in self.keywords.iter().flat_map(|k| &k.occurrences) {
-            let w = &o.word;
-            let row = crate::online::EventRecord {
-                stream: o.doc as u32,
+        // An occurrence's record; a bout's adds its kind, count and periods.
+        let record = |doc: usize, keyword: u32, letters: &[u32], start: FrameIndex, end| {
+            crate::online::EventRecord {
+                stream: doc as u32,
                 kind: EventKind::Occurrence,
-                keyword: w.keyword,
-                letters: w.letters.clone(),
-                start_frame: w.start_frame,
-                end_frame: w.end_frame,
-                start_ns: ns(w.start_frame as f64),
-                end_ns: ns(w.end_frame as f64),
+                keyword,
+                letters: letters.to_vec(),
+                start_frame: start,
+                end_frame: end,
+                start_ns: ns(start as f64),
+                end_ns: ns(end as f64),
                 count: None,
                 period_ns: None,
                 period_spread_ns: None,
                 event: None,
                 publish_ns: None,
                 decided_frame: None,
-            };
+            }
+        };
+        let mut rows: Vec<(usize, FrameIndex, u32, crate::online::EventRecord)> = Vec::new();
+        for o in self.keywords.iter().flat_map(|k| &k.occurrences) {
+            let w = &o.word;
+            let row = record(o.doc, w.keyword, &w.letters, w.start_frame, w.end_frame);
             rows.push((o.doc, w.end_frame, 0, row));
         }
         for (doc, kind, b) in &self.bouts.events {
             let row = crate::online::EventRecord {
-                stream: *doc as u32,
                 kind: *kind,
-                keyword: b.keyword,
-                letters: b.letters.clone(),
-                start_frame: b.start_frame,
-                end_frame: b.end_frame,
-                start_ns: ns(b.start_frame as f64),
-                end_ns: ns(b.end_frame as f64),
                 count: Some(b.count),
                 period_ns: Some(ns(b.period_frames)),
                 period_spread_ns: Some(ns(b.period_spread_frames)),
-                event: None,
-                publish_ns: None,
-                decided_frame: None,
+                ..record(*doc, b.keyword, &b.letters, b.start_frame, b.end_frame)
             };
             rows.push((*doc, b.end_frame, 1 + kind.code(), row));
         }
