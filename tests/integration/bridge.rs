@@ -51,11 +51,19 @@ fn bridge(env: &Env, args: &[&str]) -> Proc {
     p
 }
 
+/// A test's two host names: each test has its own, so a zenoh peer of one test that reached
+/// another's (a port reused between them, gossip) puts and takes none of its keys.
+#[derive(Clone, Copy)]
+struct Hosts {
+    lab: &'static str,
+    rig: &'static str,
+}
+
 /// The daemon's host: events out (and raw), frames in, acks out; listens on `listen`,
 /// connects to the test's subscriber on `subscriber`.
-fn daemon_bridge(env: &Env, listen: u16, subscriber: u16) -> Proc {
+fn daemon_bridge(env: &Env, hosts: Hosts, listen: u16, subscriber: u16) -> Proc {
     let (l, c) = (endpoint(listen), endpoint(subscriber));
-    let args = ["--role", "daemon", "--host", "lab", "--from", "rig"];
+    let args = ["--role", "daemon", "--host", hosts.lab, "--from", hosts.rig];
     let mut all = args.to_vec();
     all.extend(["--listen", &l, "--connect", &c, "--raw-events"]);
     bridge(env, &all)
@@ -63,7 +71,7 @@ fn daemon_bridge(env: &Env, listen: u16, subscriber: u16) -> Proc {
 
 /// The capture host: its frames out, the daemon's acks in, connecting to the daemon bridge.
 /// It listens on a loopback port of its own: zenoh's default for a peer is every interface.
-fn rig_bridge(env: &Env, daemon_port: u16) -> Proc {
+fn rig_bridge(env: &Env, hosts: Hosts, daemon_port: u16) -> Proc {
     let (c, l) = (endpoint(daemon_port), endpoint(free_port()));
     bridge(
         env,
@@ -71,9 +79,9 @@ fn rig_bridge(env: &Env, daemon_port: u16) -> Proc {
             "--role",
             "rig",
             "--host",
-            "rig",
+            hosts.rig,
             "--from",
-            "lab",
+            hosts.lab,
             "--listen",
             &l,
             "--connect",
@@ -98,7 +106,7 @@ struct Received {
 }
 
 impl Received {
-    fn new(s: &zenoh::Session) -> Self {
+    fn new(s: &zenoh::Session, hosts: Hosts) -> Self {
         let sub = |k: &str| {
             s.declare_subscriber(k)
                 .with(zenoh::handlers::FifoChannel::new(65536))
@@ -106,8 +114,8 @@ impl Received {
                 .unwrap()
         };
         Self {
-            json: sub("articulate/*/events/*"),
-            raw: sub("articulate/*/events/*/raw"),
+            json: sub(&format!("articulate/{}/events/*", hosts.lab)),
+            raw: sub(&format!("articulate/{}/events/*/raw", hosts.lab)),
             events: Vec::new(),
             raws: Vec::new(),
         }
@@ -148,19 +156,23 @@ fn frames_and_events_cross_two_bridges_and_a_killed_bridge_resumes() {
     let csv = write_csv(&rig_env, "rec.csv", &synth);
     let n_frames = synth.recording.n_frames() as u64;
 
+    let hosts = Hosts {
+        lab: "lab",
+        rig: "rig",
+    };
     let (sub_port, daemon_port) = (free_port(), free_port());
     let zsession = session(sub_port);
-    let mut received = Received::new(&zsession);
+    let mut received = Received::new(&zsession, hosts);
     let jsonl = events_jsonl(&daemon_env);
     let mut daemon = Proc::daemon(&daemon_env);
-    let mut lab = daemon_bridge(&daemon_env, daemon_port, sub_port);
-    let mut rig = rig_bridge(&rig_env, daemon_port);
+    let mut lab = daemon_bridge(&daemon_env, hosts, daemon_port, sub_port);
+    let mut rig = rig_bridge(&rig_env, hosts, daemon_port);
 
     let mut replay = Proc::replay(&rig_env, &csv, &["--speed", "10", "--wait-s", "60"]);
     received.wait_for(1);
     rig.signal(libc::SIGKILL);
     assert!(!rig.wait_exit().success());
-    let mut rig = rig_bridge(&rig_env, daemon_port);
+    let mut rig = rig_bridge(&rig_env, hosts, daemon_port);
     assert!(
         replay.wait_exit().success(),
         "{}",
@@ -179,7 +191,7 @@ fn frames_and_events_cross_two_bridges_and_a_killed_bridge_resumes() {
     // The daemon bridge dies and comes back; stream 1 crosses the restarted chain.
     lab.signal(libc::SIGKILL);
     assert!(!lab.wait_exit().success());
-    let mut lab = daemon_bridge(&daemon_env, daemon_port, sub_port);
+    let mut lab = daemon_bridge(&daemon_env, hosts, daemon_port, sub_port);
     let mut replay = Proc::replay(&rig_env, &csv, &["--speed", "0", "--stream", "1"]);
     assert!(
         replay.wait_exit().success(),
@@ -211,7 +223,10 @@ fn frames_and_events_cross_two_bridges_and_a_killed_bridge_resumes() {
     let over_zenoh: Vec<EventRecord> = received.events.iter().map(|(_, r)| r.clone()).collect();
     assert_eq!(over_zenoh, local);
     for (key, r) in &received.events {
-        assert_eq!(key, &format!("articulate/lab/events/{}", r.stream));
+        assert_eq!(
+            key,
+            &format!("articulate/{}/events/{}", hosts.lab, r.stream)
+        );
     }
     let raw: Vec<EventRecord> = received.raws.iter().map(EventRecord::from).collect();
     assert_eq!(raw, local);
@@ -242,16 +257,20 @@ fn the_bridge_keeps_order_and_refuses_bad_frames() {
     let synth = Synthetic::generate(&SynthSpec::default());
     let csv = write_csv(&rig_env, "rec.csv", &synth);
     let n_frames = synth.recording.n_frames() as u64;
+    let hosts = Hosts {
+        lab: "order-lab",
+        rig: "order-rig",
+    };
     let (sub_port, daemon_port) = (free_port(), free_port());
     let zsession = session(sub_port);
     let acks = zsession
-        .declare_subscriber("articulate/lab/acks/7")
+        .declare_subscriber(format!("articulate/{}/acks/7", hosts.lab))
         .with(zenoh::handlers::FifoChannel::new(1024))
         .wait()
         .unwrap();
     let mut daemon = Proc::daemon(&daemon_env);
-    let mut lab = daemon_bridge(&daemon_env, daemon_port, sub_port);
-    let mut rig = rig_bridge(&rig_env, daemon_port);
+    let mut lab = daemon_bridge(&daemon_env, hosts, daemon_port, sub_port);
+    let mut rig = rig_bridge(&rig_env, hosts, daemon_port);
     let mut replay = Proc::replay(&rig_env, &csv, &["--speed", "0"]);
     assert!(
         replay.wait_exit().success(),
@@ -259,9 +278,9 @@ fn the_bridge_keeps_order_and_refuses_bad_frames() {
         replay.stderr_seen.join("\n")
     );
 
-    // Bad input on stream 7 of host "rig" (the daemon bridge takes rig's frames only), then
+    // Bad input on stream 7 of the rig host (the daemon bridge takes its frames only), then
     // one good frame: its ack says the bridge has handled everything before it.
-    let key = "articulate/rig/frames/7";
+    let key = format!("articulate/{}/frames/7", hosts.rig);
     let good = Frame::new(7, 0, 1, &[1.0, 2.0]).unwrap();
     let mut bad_schema = wire::bytes_of(&good).to_vec();
     bad_schema[0] = 1;
@@ -274,7 +293,7 @@ fn the_bridge_keeps_order_and_refuses_bad_frames() {
         wire::bytes_of(&Frame::new(8, 1, 2, &[1.0, 2.0]).unwrap()).to_vec(),
         br#"{"sequence":1,"capture_ns":2,"values":[1e40,2.0]}"#.to_vec(),
     ];
-    let publisher = zsession.declare_publisher(key).wait().unwrap();
+    let publisher = zsession.declare_publisher(&key).wait().unwrap();
     // Matching: the daemon bridge's subscriber is known here before anything is put.
     let deadline = Instant::now() + WATCHDOG;
     while !publisher.matching_status().wait().unwrap().matching() {

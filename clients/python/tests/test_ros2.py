@@ -56,14 +56,14 @@ def test_ros2_events_decode_against_the_message_definition(tmp_path, procs):
     daemon = Proc.daemon(env)
     procs.append(daemon)
     bridge = Proc([articulate_bin(), "bridge", "--config", env.config, "--role", "daemon",
-                   "--host", "lab", "--listen", endpoint, "--ros2"], capture_stdout=True)
+                   "--host", "ros2_test", "--listen", endpoint, "--ros2"], capture_stdout=True)
     procs.append(bridge)
     bridge.wait_stderr("bridge ready")
 
     samples = queue.Queue()
     z = session(endpoint)
     sub = z.declare_subscriber(
-        "articulate/lab/keyword_events",
+        "articulate/ros2_test/keyword_events",
         lambda s: samples.put((str(s.key_expr), s.payload.to_bytes())))
     # Events wait in the bridge's events buffer until a zenoh subscriber matches: none is lost
     # to the subscription's propagation.
@@ -94,7 +94,7 @@ def test_ros2_events_decode_against_the_message_definition(tmp_path, procs):
 
     letter_counts = set()
     for (key, data), want in zip(received, published):
-        assert key == "articulate/lab/keyword_events"
+        assert key == "articulate/ros2_test/keyword_events"
         assert data[:4] == b"\x00\x01\x00\x00", data[:4].hex()
         msg = store.deserialize_cdr(data, TYPE)
         got = {f: getattr(msg, f) for f in FIELDS}

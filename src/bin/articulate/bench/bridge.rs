@@ -181,27 +181,30 @@ impl Drop for BridgeChild {
     }
 }
 
-/// The daemon bridge of `config` listening on `port`, taking host "rig"'s frames.
+/// This run's host names, the daemon's and the capture's. They are the process's own, so a
+/// bench and another process's bridges on loopback (a test's, another bench's) that reach
+/// each other's zenoh peers put and take none of each other's keys.
+fn hosts() -> (String, String) {
+    let pid = std::process::id();
+    (format!("bench_{pid}_lab"), format!("bench_{pid}_rig"))
+}
+
+/// The daemon bridge of `config` listening on `port`, taking the rig host's frames.
 fn lab_bridge(config: &Path, port: u16) -> anyhow::Result<BridgeChild> {
-    let args = [
-        "--host",
-        "lab",
-        "--from",
-        "rig",
-        "--listen",
-        &endpoint(port),
-    ];
+    let (lab, rig) = hosts();
+    let args = ["--host", &lab, "--from", &rig, "--listen", &endpoint(port)];
     BridgeChild::start(config, "daemon", &args.map(String::from))
 }
 
 /// The rig bridge of `config`, listening on a loopback port of its own, connecting to `port`.
 fn rig_bridge(config: &Path, port: u16) -> anyhow::Result<BridgeChild> {
     let listen = endpoint(free_port()?);
+    let (lab, rig) = hosts();
     let args = [
         "--host",
-        "rig",
+        &rig,
         "--from",
-        "lab",
+        &lab,
         "--listen",
         &listen,
         "--connect",
@@ -340,7 +343,7 @@ fn events_and_losses(
     let _sub = {
         let (arrivals, malformed) = (over_zenoh.clone(), malformed.clone());
         zsession
-            .declare_subscriber("articulate/lab/events/*")
+            .declare_subscriber(format!("articulate/{}/events/*", hosts().0))
             .callback(move |s| {
                 let now = monotonic_ns();
                 match serde_json::from_slice::<EventRecord>(&s.payload().to_bytes()) {
@@ -491,12 +494,12 @@ fn throughput(
             let stream = 100 + 2 * i as u32 + u32::from(bridged);
             let path = if bridged {
                 let publisher = zsession
-                    .declare_publisher(format!("articulate/rig/frames/{stream}"))
+                    .declare_publisher(format!("articulate/{}/frames/{stream}", hosts().1))
                     .congestion_control(zenoh::qos::CongestionControl::Block)
                     .wait()
                     .map_err(|e| anyhow::anyhow!("zenoh: cannot declare a publisher: {e}"))?;
                 let acks = zsession
-                    .declare_subscriber(format!("articulate/lab/acks/{stream}"))
+                    .declare_subscriber(format!("articulate/{}/acks/{stream}", hosts().0))
                     .with(zenoh::handlers::FifoChannel::new(65536))
                     .wait()
                     .map_err(|e| anyhow::anyhow!("zenoh: cannot subscribe to acks: {e}"))?;
