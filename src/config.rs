@@ -312,10 +312,36 @@ pub enum ChunkInit {
     Incremental,
 }
 
+/// The code length the chunker minimises.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ChunkObjective {
+    /// The study's two-part code L(d) + L(dict), eqs. 10-13: each word coded by its relative
+    /// count.
+    Unigram,
+    /// Each word coded given the word before it (the hierarchical Dirichlet-process bigram of
+    /// Goldwater et al. 2009, concentrations chosen by MDL) + L(dict): a deviation from the
+    /// study (`src/chunk/bigram.rs`). Batch chunking only; the streaming chunker stays unigram.
+    Bigram,
+}
+
+/// The smallest fixed α of the bigram code (the MDL grid's, `2^-4`).
+pub const BIGRAM_ALPHA_MIN: f64 = 0.0625;
+/// The largest fixed α of the bigram code (the MDL grid's, `2^20`).
+pub const BIGRAM_ALPHA_MAX: f64 = 1_048_576.0;
+
 /// `[chunker]`: the MDL chunker (seed study sec. 3).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ChunkerConfig {
+    /// `unigram` (the study's L(d) + L(dict)) or `bigram` (a bigram word code + L(dict)).
+    pub objective: ChunkObjective,
+    /// With `objective = "bigram"`: α₀, the concentration of the bigram code's unigram level
+    /// (Goldwater et al. 2009); 0 = chosen by MDL for each sample.
+    pub bigram_alpha0: f64,
+    /// With `objective = "bigram"`: α₁, the concentration of each context's word distribution
+    /// (Goldwater et al. 2009); 0 = chosen by MDL for each sample.
+    pub bigram_alpha1: f64,
     /// β, inverse temperature of p(z) ∝ exp(-β L), L in nats (β = 1: the code's own distribution).
     pub beta: f64,
     /// Spell each dictionary entry with a final end-of-word letter in L(dict) (a decodable
@@ -369,6 +395,9 @@ pub struct ChunkerConfig {
 impl Default for ChunkerConfig {
     fn default() -> Self {
         Self {
+            objective: ChunkObjective::Unigram,
+            bigram_alpha0: 3000.0,
+            bigram_alpha1: 100.0,
             beta: 1.0,
             dict_end_marker: true,
             sweeps: 200,
@@ -1029,6 +1058,17 @@ impl Config {
             c.beta,
             "must be > 0",
         )?;
+        for (key, alpha) in [
+            ("chunker.bigram_alpha0", c.bigram_alpha0),
+            ("chunker.bigram_alpha1", c.bigram_alpha1),
+        ] {
+            check(
+                alpha == 0.0 || (BIGRAM_ALPHA_MIN..=BIGRAM_ALPHA_MAX).contains(&alpha),
+                key,
+                alpha,
+                "must be 0 (chosen by MDL) or in [0.0625, 1048576]",
+            )?;
+        }
         check(
             c.beta_start > 0.0 && c.beta_start.is_finite(),
             "chunker.beta_start",
@@ -1485,6 +1525,27 @@ mod tests {
         assert_eq!(
             err.to_string(),
             "invalid config value input.joints = \"a,b\": names must be non-empty and hold no comma"
+        );
+    }
+
+    #[test]
+    fn chunker_objective_and_bigram_alphas_are_checked() {
+        let c = Config::from_toml_str(
+            "[chunker]\nobjective = \"bigram\"\nbigram_alpha1 = 0.0\n",
+            Path::new("x.toml"),
+        )
+        .unwrap();
+        assert_eq!(c.chunker.objective, ChunkObjective::Bigram);
+        assert_eq!(c.chunker.bigram_alpha1, 0.0);
+        let err =
+            Config::from_toml_str("[chunker]\nobjective = \"trigram\"\n", Path::new("x.toml"))
+                .unwrap_err();
+        assert!(err.to_string().contains("trigram"), "{err}");
+        let err = Config::from_toml_str("[chunker]\nbigram_alpha0 = 0.01\n", Path::new("x.toml"))
+            .unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "invalid config value chunker.bigram_alpha0 = 0.01: must be 0 (chosen by MDL) or in [0.0625, 1048576]"
         );
     }
 

@@ -19,9 +19,10 @@ use std::collections::BTreeMap;
 use rand::seq::SliceRandom;
 use rand::{Rng, RngExt};
 
+use super::bigram::BigramCode;
 use super::mdl::{FxHashMap, WordId};
 use super::segmenter::Segmenter;
-use crate::config::{ChunkInit, ChunkerConfig, ScanOrder};
+use crate::config::{ChunkInit, ChunkObjective, ChunkerConfig, ScanOrder};
 
 /// One sweep's description lengths.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -68,6 +69,9 @@ pub struct ChunkResult {
     pub best_dl_dict: f64,
     /// The L of the initial segmentation of the first restart.
     pub initial_total: f64,
+    /// With `objective = "bigram"`: α₀ and α₁ of the bigram code at the best sample.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bigram_alphas: Option<[f64; 2]>,
 }
 
 impl ChunkResult {
@@ -190,14 +194,25 @@ pub fn type_sweep(
         for &(p, _) in &block {
             visited[p + site.len1 - 1] = true;
         }
-        ln_split_counts(seg, &site, &block, beta, &mut ln_p);
-        let m = sample_index(&ln_p, beta.is_infinite(), rng);
-        for _ in m..n {
-            seg.lex.remove(site.w1);
-            seg.lex.remove(site.w2);
-            seg.lex.add(site.w);
-        }
-        block.shuffle(rng);
+        let m = if seg.bigram.is_some() {
+            block.shuffle(rng);
+            ln_split_counts_by_flips(seg, &site, &block, beta, &mut ln_p);
+            let m = sample_index(&ln_p, beta.is_infinite(), rng);
+            for &(p, _) in &block[m..] {
+                seg.set(p + site.len1 - 1, false);
+            }
+            m
+        } else {
+            ln_split_counts(seg, &site, &block, beta, &mut ln_p);
+            let m = sample_index(&ln_p, beta.is_infinite(), rng);
+            for _ in m..n {
+                seg.lex.remove(site.w1);
+                seg.lex.remove(site.w2);
+                seg.lex.add(site.w);
+            }
+            block.shuffle(rng);
+            m
+        };
         flips += set_block(seg, &mut occ, &site, &block, m);
     }
     seg.refresh();
@@ -355,6 +370,38 @@ fn ln_split_counts(
     }
 }
 
+/// [`ln_split_counts`] under the bigram objective, where L depends on which places are split
+/// (each place has its own neighbouring words), not only on how many: `ln_p[m]` is ln C(n, m) -
+/// β L with the first `m` places of the (shuffled) `block` split, each reached by flipping the
+/// place's separator (a search move, as the block sweep is). The segmenter is left with all n
+/// places split.
+fn ln_split_counts_by_flips(
+    seg: &mut Segmenter,
+    site: &BlockSite,
+    block: &[(usize, bool)],
+    beta: f64,
+    ln_p: &mut Vec<f64>,
+) {
+    let n = block.len();
+    for &(p, _) in block {
+        seg.set(p + site.len1 - 1, false);
+    }
+    ln_p.clear();
+    let mut ln_choose = 0.0;
+    for m in 0..=n {
+        if m > 0 {
+            seg.set(block[m - 1].0 + site.len1 - 1, true);
+            ln_choose += ((n - m + 1) as f64 / m as f64).ln();
+        }
+        let l = seg.dl_total();
+        ln_p.push(if beta.is_infinite() {
+            -l
+        } else {
+            ln_choose - beta * l
+        });
+    }
+}
+
 /// Splits the first `m` places of `block` (shuffled) and merges the rest: their separators and
 /// word ids, and in `occ` the words a changed place creates. Returns the number of separators
 /// that changed.
@@ -420,9 +467,17 @@ pub fn incremental_init(
     rng: &mut impl Rng,
 ) -> Vec<bool> {
     let p = config.init_boundary_prob;
-    let mut seg = Segmenter::new(&[], config.dict_end_marker, |_| false);
+    let bigram = config.objective == ChunkObjective::Bigram;
+    let mut seg =
+        Segmenter::with_bigram(&[], config.dict_end_marker, bigram_code(config), |_| false);
     let mut new_sites = Vec::new();
+    // The bigram code's α are re-chosen each time the corpus read so far grew by 5%.
+    let mut fitted_at = 0;
     for doc in docs {
+        if bigram && seg.letters.len() as f64 >= 1.05 * fitted_at as f64 {
+            seg.fit_code();
+            fitted_at = seg.letters.len().max(1);
+        }
         let first = seg.letters.len();
         seg.extend(doc, |_| rng.random::<f64>() < p);
         new_sites.clear();
@@ -454,9 +509,10 @@ pub fn incremental_init(
 pub fn chunk_corpus(docs: &[Vec<u32>], config: &ChunkerConfig, rng: &mut impl Rng) -> ChunkResult {
     let (dense, symbols) = densify(docs);
     let mut trace = Vec::new();
-    let mut best: Option<(f64, Vec<bool>)> = None;
+    let mut best: Option<(f64, Vec<bool>, Option<[f64; 2]>)> = None;
     let mut initial_total = f64::NAN;
-    let mut seg = Segmenter::new(&dense, config.dict_end_marker, |_| false);
+    let code = bigram_code(config);
+    let mut seg = Segmenter::with_bigram(&dense, config.dict_end_marker, code, |_| false);
     let mut sites = seg.free_sites();
     for restart in 0..config.restarts.max(1) {
         let init = match config.init {
@@ -469,8 +525,9 @@ pub fn chunk_corpus(docs: &[Vec<u32>], config: &ChunkerConfig, rng: &mut impl Rn
             ChunkInit::Incremental => incremental_init(&dense, config, rng),
         };
         seg.restore(&init);
+        seg.fit_code();
         if restart == 0 {
-            initial_total = seg.lexicon().dl_total();
+            initial_total = seg.dl_total();
         }
         let n_sweeps = config.sweeps + config.greedy_sweeps;
         sites.sort_unstable();
@@ -484,33 +541,48 @@ pub fn chunk_corpus(docs: &[Vec<u32>], config: &ChunkerConfig, rng: &mut impl Rn
             if config.block_every > 0 && (s + 1).is_multiple_of(config.block_every) {
                 flips += type_sweep(&mut seg, &mut sites, beta, rng);
             }
-            let lex = seg.lexicon();
-            let total = lex.dl_total();
+            seg.fit_code();
+            let total = seg.dl_total();
             trace.push(TracePoint {
                 restart,
                 sweep: s,
                 beta,
-                dl_doc: lex.dl_doc(),
-                dl_dict: lex.dl_dict(),
+                dl_doc: seg.dl_words(),
+                dl_dict: seg.dl_dict(),
                 dl_total: total,
                 flips,
             });
-            if best.as_ref().is_none_or(|(b, _)| total < *b) {
-                best = Some((total, seg.bounds().to_vec()));
+            if best.as_ref().is_none_or(|(b, ..)| total < *b) {
+                best = Some((total, seg.bounds().to_vec(), alphas(&seg)));
             }
         }
         if n_sweeps == 0 {
-            let total = seg.lexicon().dl_total();
-            if best.as_ref().is_none_or(|(b, _)| total < *b) {
-                best = Some((total, seg.bounds().to_vec()));
+            let total = seg.dl_total();
+            if best.as_ref().is_none_or(|(b, ..)| total < *b) {
+                best = Some((total, seg.bounds().to_vec(), alphas(&seg)));
             }
         }
     }
-    let (_, bound) = best.unwrap_or_default();
+    let (_, bound, alphas) = best.unwrap_or_default();
     if !bound.is_empty() {
         seg.restore(&bound);
     }
+    if let (Some(code), Some(alphas)) = (&mut seg.bigram, alphas) {
+        code.set_alphas(alphas);
+    }
     finish(&seg, docs, &symbols, trace, initial_total)
+}
+
+/// The bigram code's α₀ and α₁, if the objective is bigram.
+fn alphas(seg: &Segmenter) -> Option<[f64; 2]> {
+    seg.bigram().map(BigramCode::alphas)
+}
+
+/// A fresh bigram code if the objective is bigram, with the config's α (0: chosen by MDL).
+pub(crate) fn bigram_code(config: &ChunkerConfig) -> Option<BigramCode> {
+    let fixed = |a: f64| (a > 0.0).then_some(a);
+    (config.objective == ChunkObjective::Bigram)
+        .then(|| BigramCode::new(fixed(config.bigram_alpha0), fixed(config.bigram_alpha1)))
 }
 
 fn finish(
@@ -532,6 +604,7 @@ fn finish(
         word_ends.push(ends);
     }
     let lex = seg.lexicon();
+    let bigram_alphas = alphas(seg);
     let mut dictionary: Vec<DictEntry> = lex
         .words()
         .map(|(w, count)| DictEntry {
@@ -548,16 +621,18 @@ fn finish(
         word_ends,
         dictionary,
         trace,
-        best_total: lex.dl_total(),
-        best_dl_doc: lex.dl_doc(),
-        best_dl_dict: lex.dl_dict(),
+        best_total: seg.dl_total(),
+        best_dl_doc: seg.dl_words(),
+        best_dl_dict: seg.dl_dict(),
         initial_total,
+        bigram_alphas,
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::chunk::bigram::{self, BOUNDARY};
     use crate::chunk::mdl::description_length;
     use crate::metrics::token_prf;
     use crate::rng::seeded;
@@ -620,6 +695,33 @@ mod tests {
         Flip(usize),
         Sample(usize),
         Block,
+        Compact,
+        Fit,
+    }
+
+    /// Applies `ops` to the segmenter (sites are indexed modulo their number).
+    fn run_ops(seg: &mut Segmenter, ops: Vec<Op>, rng: &mut impl Rng) {
+        let mut sites = seg.free_sites();
+        for op in ops {
+            if sites.is_empty() {
+                break;
+            }
+            match op {
+                Op::Flip(k) => {
+                    let i = sites[k % sites.len()];
+                    let b = !seg.bounds()[i];
+                    seg.set(i, b);
+                }
+                Op::Sample(k) => {
+                    seg.sample_site(sites[k % sites.len()], 0.7, rng);
+                }
+                Op::Block => {
+                    type_sweep(seg, &mut sites, 1.0, rng);
+                }
+                Op::Compact => seg.compact(),
+                Op::Fit => seg.fit_code(),
+            }
+        }
     }
 
     fn corpus() -> impl Strategy<Value = Vec<Vec<u32>>> {
@@ -647,26 +749,7 @@ mod tests {
             seed in any::<u64>(),
         ) {
             let mut seg = Segmenter::new(&docs, end_marker, |i| (init >> (i % 64)) & 1 == 1);
-            let mut sites = seg.free_sites();
-            let mut rng = seeded(seed);
-            for op in ops {
-                if sites.is_empty() {
-                    break;
-                }
-                match op {
-                    Op::Flip(k) => {
-                        let i = sites[k % sites.len()];
-                        let b = !seg.bounds()[i];
-                        seg.set(i, b);
-                    }
-                    Op::Sample(k) => {
-                        seg.sample_site(sites[k % sites.len()], 0.7, &mut rng);
-                    }
-                    Op::Block => {
-                        type_sweep(&mut seg, &mut sites, 1.0, &mut rng);
-                    }
-                }
-            }
+            run_ops(&mut seg, ops, &mut seeded(seed));
             let words = words_of(&seg);
             let (dl_doc, dl_dict) = description_length(words.iter().map(Vec::as_slice), end_marker);
             let lex = seg.lexicon();
@@ -691,6 +774,212 @@ mod tests {
                     prop_assert!(seg.bounds()[end - 1]);
                 }
             }
+        }
+    }
+
+    fn bigram_ops() -> impl Strategy<Value = Vec<Op>> {
+        prop::collection::vec(
+            prop_oneof![
+                4 => any::<usize>().prop_map(Op::Flip),
+                2 => any::<usize>().prop_map(Op::Sample),
+                1 => Just(Op::Block),
+                1 => Just(Op::Compact),
+                1 => Just(Op::Fit),
+            ],
+            0..60,
+        )
+    }
+
+    proptest! {
+        #[test]
+        fn bigram_code_length_equals_a_recomputation_from_scratch(
+            docs in corpus(),
+            init in any::<u64>(),
+            ops in bigram_ops(),
+            alpha0 in prop::option::of(0.1f64..1e4),
+            alpha1 in prop::option::of(0.1f64..1e4),
+            seed in any::<u64>(),
+        ) {
+            let code = BigramCode::new(alpha0, alpha1);
+            let mut seg = Segmenter::with_bigram(&docs, true, Some(code), |i| (init >> (i % 64)) & 1 == 1);
+            run_ops(&mut seg, ops, &mut seeded(seed));
+            let [a0, a1] = seg.bigram().unwrap().alphas();
+            if let Some(a) = alpha0 {
+                prop_assert_eq!(a0, a);
+            }
+            if let Some(a) = alpha1 {
+                prop_assert_eq!(a1, a);
+            }
+            let words = seg.doc_words();
+            let expect = bigram::words_code_length(&words, a0, a1);
+            let got = seg.dl_words();
+            // ln Γ(n + α) - ln Γ(α) of a large α cancels digits: the scale of those terms.
+            let n_letters: usize = docs.iter().map(Vec::len).sum();
+            let scale = 1.0 + expect.abs() + 2.0 * n_letters as f64 * (1.0 + a0.max(a1)).ln();
+            prop_assert!((got - expect).abs() < 1e-10 * scale, "{} {}", got, expect);
+            let (_, dl_dict) = description_length(words.iter().flatten().copied(), true);
+            prop_assert!((seg.dl_dict() - dl_dict).abs() < 1e-9 * (1.0 + dl_dict));
+            prop_assert!((seg.dl_total() - expect - dl_dict).abs() < 1e-10 * scale + 1e-9 * (1.0 + dl_dict));
+            // The bigram tokens: one per word plus one per non-empty document, which begins
+            // after the boundary token once.
+            let n_words: usize = words.iter().map(Vec::len).sum();
+            let code = seg.bigram().unwrap();
+            prop_assert_eq!(code.n_pairs(), (n_words + words.len()) as u64);
+            let starts: u64 = words
+                .iter()
+                .map(|d| d[0])
+                .collect::<std::collections::BTreeSet<_>>()
+                .into_iter()
+                .map(|w| code.pair_count(BOUNDARY, seg.lexicon().get(w).unwrap()))
+                .sum();
+            prop_assert_eq!(starts, words.len() as u64);
+            prop_assert_eq!(seg.lexicon().n_tokens(), n_words as u64);
+        }
+    }
+
+    /// The L of every segmentation of `docs` from scratch (bigram word code at α + L(dict)), in
+    /// the order of the free sites' bits.
+    fn every_bigram_segmentation(docs: &[Vec<u32>], alphas: [f64; 2]) -> Vec<(f64, Vec<bool>)> {
+        let seg = Segmenter::new(docs, true, |_| false);
+        let free = seg.free_sites();
+        let n = seg.letters().len();
+        (0..1u64 << free.len())
+            .map(|mask| {
+                let mut bound: Vec<bool> = (0..n).map(|i| seg.is_forced(i)).collect();
+                for (k, &i) in free.iter().enumerate() {
+                    bound[i] = (mask >> k) & 1 == 1;
+                }
+                let s = Segmenter::new(docs, true, |i| bound[i]);
+                let words = s.doc_words();
+                let l = bigram::words_code_length(&words, alphas[0], alphas[1])
+                    + description_length(words.iter().flatten().copied(), true).1;
+                (l, bound)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn bigram_chunker_finds_the_enumerated_optimum() {
+        // "ab" and "cd" mostly together, and also alone. 16 free sites: all 65 536
+        // segmentations are enumerated.
+        let (a, b, c, d) = (0, 1, 2, 3);
+        let docs = vec![
+            vec![a, b, c, d],
+            vec![a, b, c, d],
+            vec![a, b, c, d],
+            vec![a, b],
+            vec![c, d],
+            vec![a, b, c, d, a, b],
+        ];
+        let alphas = [1.0, 1.0];
+        let all = every_bigram_segmentation(&docs, alphas);
+        let (l_min, best) = all
+            .iter()
+            .min_by(|x, y| x.0.total_cmp(&y.0))
+            .cloned()
+            .unwrap();
+        // The optimum is unique and splits every "abcd" into "ab cd".
+        let second = all
+            .iter()
+            .filter(|(_, z)| *z != best)
+            .map(|(l, _)| *l)
+            .fold(f64::INFINITY, f64::min);
+        assert!(second > l_min + 1e-6, "{l_min} {second}");
+        // Every word has two letters: a separator after every odd letter.
+        let expect: Vec<usize> = (1..22).step_by(2).collect();
+        let split: Vec<usize> = (0..best.len()).filter(|&i| best[i]).collect();
+        assert_eq!(split, expect);
+        let config = ChunkerConfig {
+            objective: ChunkObjective::Bigram,
+            bigram_alpha0: alphas[0],
+            bigram_alpha1: alphas[1],
+            ..ChunkerConfig::default()
+        };
+        let result = chunk_corpus(&docs, &config, &mut seeded(0));
+        assert!(
+            (result.best_total - l_min).abs() < 1e-9,
+            "{} {l_min}",
+            result.best_total
+        );
+        assert_eq!(result.word_ends[0], vec![2, 4]);
+        assert_eq!(result.word_ends[5], vec![2, 4, 6]);
+        assert_eq!(result.bigram_alphas, Some(alphas));
+    }
+
+    #[test]
+    fn unigram_merges_a_collocation_that_bigram_keeps_as_two_words() {
+        // 12 x "abcd", once "ab", once "cd". Unigram: 12 tokens of "abcd" are cheaper than 24
+        // of "ab" and "cd" (L 24.66 against 27.39 nats); bigram: "cd" after "ab" costs little
+        // (26.97 against 33.60 at α₀ = α₁ = 1).
+        let (a, b, c, d) = (0, 1, 2, 3);
+        let mut docs = vec![vec![a, b, c, d]; 12];
+        docs.push(vec![a, b]);
+        docs.push(vec![c, d]);
+        let merged: Vec<Vec<Vec<u32>>> = docs.iter().map(|doc| vec![doc.clone()]).collect();
+        let mut split = merged.clone();
+        for doc in &mut split[..12] {
+            *doc = vec![vec![a, b], vec![c, d]];
+        }
+        let flat = |ws: &[Vec<Vec<u32>>]| ws.iter().flatten().cloned().collect::<Vec<_>>();
+        let unigram_l = |ws: &[Vec<Vec<u32>>]| {
+            let (l, dict) = description_length(flat(ws).iter().map(Vec::as_slice), true);
+            l + dict
+        };
+        let bigram_l = |ws: &[Vec<Vec<u32>>]| {
+            bigram::words_code_length(ws, 1.0, 1.0)
+                + description_length(flat(ws).iter().map(Vec::as_slice), true).1
+        };
+        assert!(
+            (unigram_l(&merged) - 24.66).abs() < 0.01 && (unigram_l(&split) - 27.39).abs() < 0.01
+        );
+        assert!(
+            (bigram_l(&split) - 26.97).abs() < 0.01 && (bigram_l(&merged) - 33.60).abs() < 0.01
+        );
+        let unigram = chunk_corpus(&docs, &ChunkerConfig::default(), &mut seeded(0));
+        let bigram = ChunkerConfig {
+            objective: ChunkObjective::Bigram,
+            bigram_alpha0: 1.0,
+            bigram_alpha1: 1.0,
+            ..ChunkerConfig::default()
+        };
+        let bigram = chunk_corpus(&docs, &bigram, &mut seeded(0));
+        for k in 0..12 {
+            assert_eq!(unigram.word_ends[k], vec![4], "unigram, document {k}");
+            assert_eq!(bigram.word_ends[k], vec![2, 4], "bigram, document {k}");
+        }
+        assert!(bigram.best_total <= bigram_l(&split) + 1e-9);
+    }
+
+    #[test]
+    fn bigram_alphas_chosen_by_mdl_minimise_the_best_samples_code_length() {
+        let (docs, _, _) = planted(6, 8, 80);
+        let config = ChunkerConfig {
+            objective: ChunkObjective::Bigram,
+            bigram_alpha0: 0.0,
+            bigram_alpha1: 0.0,
+            sweeps: 30,
+            ..ChunkerConfig::default()
+        };
+        let result = chunk_corpus(&docs, &config, &mut seeded(4));
+        let [a0, a1] = result.bigram_alphas.unwrap();
+        // Rebuild the best sample's words and check that no grid neighbour of either α
+        // prices them lower.
+        let docs_words: Vec<Vec<Vec<u32>>> = docs
+            .iter()
+            .enumerate()
+            .map(|(k, d)| result.words(k).map(|r| d[r].to_vec()).collect())
+            .collect();
+        let l = |a0: f64, a1: f64| bigram::words_code_length(&docs_words, a0, a1);
+        let here = l(a0, a1);
+        assert!((here + result.best_dl_dict - result.best_total).abs() < 1e-9 * here);
+        let step = 0.25f64.exp2();
+        for (b0, b1) in [
+            (a0 * step, a1),
+            (a0 / step, a1),
+            (a0, a1 * step),
+            (a0, a1 / step),
+        ] {
+            assert!(l(b0, b1) >= here, "α ({b0}, {b1}) beats ({a0}, {a1})");
         }
     }
 

@@ -231,6 +231,7 @@ mod tests {
             best_dl_doc: 0.0,
             best_dl_dict: 0.0,
             initial_total: 0.0,
+            bigram_alphas: None,
         }
     }
 

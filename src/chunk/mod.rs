@@ -3,10 +3,12 @@
 //! - [`document`]: letters with frame spans ([`Letter`], [`Document::from_labels`]) and the text
 //!   formats of `articulate chunk`.
 //! - [`mdl`]: the two-part code length L(d) + L(dict) (eqs. 10-13), kept incrementally.
+//! - [`bigram`]: the bigram word code of `objective = "bigram"` (a deviation from the study).
 //! - [`gibbs`]: the Gibbs sampler over separator bits (eqs. 14-16) and [`chunk_corpus`].
 //! - [`keywords`]: unit motions (sec. 3.3) with every occurrence.
 //! - [`stream`]: the daemon's incremental chunker with a stable keyword registry.
 
+pub mod bigram;
 pub mod bouts;
 pub mod document;
 pub mod gibbs;

@@ -2,10 +2,13 @@
 //! incrementally: the state both the batch sampler ([`super::gibbs`]) and the streaming chunker
 //! ([`super::stream`]) move. [`Segmenter::sample_site`] is one Gibbs step of eq. 16: it removes
 //! the words around a separator from the [`Lexicon`], evaluates L = L(d) + L(dict) with each
-//! alternative added back and draws the separator.
+//! alternative added back and draws the separator. With the bigram objective
+//! ([`Segmenter::with_bigram`]) L(d) is the bigram word code of [`super::bigram`] instead,
+//! and a flip also moves the bigrams with the words before and after the site.
 
 use rand::{Rng, RngExt};
 
+use super::bigram::{BOUNDARY, BigramCode};
 use super::mdl::{Lexicon, WordId};
 
 /// Separator bits over a corpus of letters, with the lexicon of the words they make.
@@ -20,6 +23,8 @@ pub struct Segmenter {
     /// starts), so the current words around a site need no lookup.
     pub(super) start_id: Vec<WordId>,
     pub(super) lex: Lexicon,
+    /// The bigram word code, when the objective is `bigram` (L(d) of the lexicon is then unused).
+    pub(super) bigram: Option<BigramCode>,
 }
 
 impl Segmenter {
@@ -37,7 +42,24 @@ impl Segmenter {
             forced: Vec::with_capacity(n),
             start_id: Vec::with_capacity(n),
             lex: Lexicon::with_end_marker(end_marker),
+            bigram: None,
         };
+        for doc in docs {
+            seg.extend(doc, &mut init);
+        }
+        seg
+    }
+
+    /// Like [`Segmenter::new`], and with a (fresh) bigram code the objective is that code plus
+    /// L(dict).
+    pub fn with_bigram(
+        docs: &[Vec<u32>],
+        end_marker: bool,
+        bigram: Option<BigramCode>,
+        mut init: impl FnMut(usize) -> bool,
+    ) -> Segmenter {
+        let mut seg = Segmenter::new(&[], end_marker, |_| false);
+        seg.bigram = bigram;
         for doc in docs {
             seg.extend(doc, &mut init);
         }
@@ -56,19 +78,30 @@ impl Segmenter {
             self.start_id.push(WordId::MAX);
         }
         let mut start = first;
+        let mut prev = BOUNDARY;
         for i in first..self.letters.len() {
             if self.bound[i] {
                 let id = self.lex.intern(&self.letters[start..=i]);
                 self.lex.add(id);
                 self.start_id[start] = id;
                 start = i + 1;
+                if let Some(code) = &mut self.bigram {
+                    code.add(prev, id);
+                    prev = id;
+                }
             }
+        }
+        if let Some(code) = &mut self.bigram
+            && !doc.is_empty()
+        {
+            code.add(prev, BOUNDARY);
         }
     }
 
     /// Lets the separator after the last letter be sampled (it was a document end); the
     /// streaming chunker calls this before appending the next letter.
     pub(crate) fn unforce_last(&mut self) {
+        debug_assert!(self.bigram.is_none(), "the streaming chunker is unigram");
         if let Some(f) = self.forced.last_mut() {
             *f = false;
         }
@@ -78,6 +111,7 @@ impl Segmenter {
     /// for which `keep` returns true stays counted in the lexicon (a streaming chunker's memory
     /// of the words that left its history).
     pub(crate) fn drain_front(&mut self, n: usize, mut keep: impl FnMut(&[u32]) -> bool) {
+        debug_assert!(self.bigram.is_none(), "the streaming chunker is unigram");
         debug_assert!(
             n == 0 || self.bound[n - 1],
             "drain_front({n}) splits a word"
@@ -102,16 +136,132 @@ impl Segmenter {
     /// Drops interned words with count 0 when they outnumber the live ones (bounded memory).
     pub(crate) fn compact_if_sparse(&mut self) {
         if self.lex.n_interned() > 4 * self.lex.n_types() + 1024 {
-            self.lex.compact();
-            // Ids changed: look the current words up again.
-            let mut start = 0;
-            for i in 0..self.letters.len() {
-                if self.bound[i] {
-                    self.start_id[start] = self.lex.intern(&self.letters[start..=i]);
-                    start = i + 1;
+            self.compact();
+        }
+    }
+
+    /// Drops the interned words with count 0 (word ids change; the code lengths do not).
+    pub(crate) fn compact(&mut self) {
+        self.lex.compact();
+        // Ids changed: look the current words up again.
+        let mut start = 0;
+        for i in 0..self.letters.len() {
+            if self.bound[i] {
+                self.start_id[start] = self.lex.intern(&self.letters[start..=i]);
+                start = i + 1;
+            }
+        }
+        self.recount_bigrams();
+    }
+
+    /// Rebuilds the bigram counts from the current words (after their ids changed).
+    fn recount_bigrams(&mut self) {
+        let Some(mut code) = self.bigram.take() else {
+            return;
+        };
+        let mut pairs = Vec::with_capacity(self.letters.len());
+        let mut prev = BOUNDARY;
+        let mut start = 0;
+        for i in 0..self.letters.len() {
+            if self.bound[i] {
+                let id = self.start_id[start];
+                pairs.push((prev, id));
+                prev = id;
+                start = i + 1;
+                if self.forced[i] {
+                    pairs.push((prev, BOUNDARY));
+                    prev = BOUNDARY;
                 }
             }
         }
+        code.recount(pairs);
+        self.bigram = Some(code);
+    }
+
+    /// The current words of each non-empty document, in order.
+    pub fn doc_words(&self) -> Vec<Vec<&[u32]>> {
+        let mut docs = vec![Vec::new()];
+        let mut start = 0;
+        for i in 0..self.letters.len() {
+            if self.bound[i] {
+                docs.last_mut()
+                    .expect("a document")
+                    .push(&self.letters[start..=i]);
+                start = i + 1;
+                if self.forced[i] {
+                    docs.push(Vec::new());
+                }
+            }
+        }
+        docs.pop();
+        docs
+    }
+
+    /// The bigram code, if the objective is `bigram`.
+    pub fn bigram(&self) -> Option<&BigramCode> {
+        self.bigram.as_ref()
+    }
+
+    /// The code length of the words given the dictionary: L(d) (eq. 10), or the bigram word
+    /// code's, nats.
+    #[inline]
+    pub fn dl_words(&self) -> f64 {
+        match &self.bigram {
+            Some(code) => code.dl_words(),
+            None => self.lex.dl_doc(),
+        }
+    }
+
+    /// L(dict), eq. 12, nats.
+    #[inline]
+    pub fn dl_dict(&self) -> f64 {
+        self.lex.dl_dict()
+    }
+
+    /// The objective L: [`Segmenter::dl_words`] + L(dict), nats.
+    #[inline]
+    pub fn dl_total(&self) -> f64 {
+        self.dl_words() + self.lex.dl_dict()
+    }
+
+    /// With the bigram objective, re-chooses the α that are not fixed as the grid values that
+    /// minimise L for the current words ([`BigramCode::fit_alphas`], repeated until neither
+    /// moves); a no-op for the unigram code, which has no parameter.
+    pub fn fit_code(&mut self) {
+        if let Some(code) = &mut self.bigram {
+            for _ in 0..64 {
+                if !code.fit_alphas() {
+                    break;
+                }
+            }
+        }
+    }
+
+    /// The word before the word starting at letter `s` (`BOUNDARY` at a document's start).
+    #[inline]
+    fn word_before(&self, s: usize) -> WordId {
+        if s == 0 || self.forced[s - 1] {
+            BOUNDARY
+        } else {
+            self.start_id[self.word_start(s - 1)]
+        }
+    }
+
+    /// The word after the word ending at letter `e - 1` (`BOUNDARY` at a document's end).
+    #[inline]
+    fn word_after(&self, e: usize) -> WordId {
+        if self.forced[e - 1] {
+            BOUNDARY
+        } else {
+            self.start_id[e]
+        }
+    }
+
+    /// The words before and after the span of site `i`'s words.
+    #[inline]
+    fn site_context(&self, i: usize) -> (WordId, WordId) {
+        let (s, e) = (self.word_start(i), self.word_end(i + 1));
+        (self.word_before(s), self.word_after(e))
     }
 
     /// The letters (dense).
@@ -216,6 +366,22 @@ impl Segmenter {
     #[inline]
     fn apply(&mut self, i: usize, b: bool, [w, w1, w2]: [WordId; 3]) {
         let s = self.word_start(i);
+        let context = self.bigram.is_some().then(|| self.site_context(i));
+        if let (Some((p, q)), Some(code)) = (context, &mut self.bigram) {
+            let lex = &mut self.lex;
+            if b {
+                move_words(lex, code, p, q, &[w], false);
+                move_words(lex, code, p, q, &[w1, w2], true);
+                self.start_id[s] = w1;
+                self.start_id[i + 1] = w2;
+            } else {
+                move_words(lex, code, p, q, &[w1, w2], false);
+                move_words(lex, code, p, q, &[w], true);
+                self.start_id[s] = w;
+            }
+            self.bound[i] = b;
+            return;
+        }
         if b {
             self.lex.remove(w);
             self.lex.add(w1);
@@ -246,6 +412,9 @@ impl Segmenter {
     pub fn sample_site(&mut self, i: usize, beta: f64, rng: &mut impl Rng) -> bool {
         debug_assert!(!self.forced[i], "separator {i} is forced");
         let ids = self.site_words(i);
+        if self.bigram.is_some() {
+            return self.sample_site_bigram(i, ids, beta, rng);
+        }
         let (l0, l1) = self.cost_both(i, ids);
         let b = if beta.is_infinite() {
             if l1 == l0 { self.bound[i] } else { l1 < l0 }
@@ -261,6 +430,34 @@ impl Segmenter {
         changed
     }
 
+    /// [`Segmenter::sample_site`] under the bigram objective: L of the current state from the
+    /// running sums, the alternative's after moving to it, and back if it is not drawn (fewer
+    /// count updates than taking both states' words out and in, as [`Segmenter::cost_both`]
+    /// does).
+    fn sample_site_bigram(
+        &mut self,
+        i: usize,
+        ids: [WordId; 3],
+        beta: f64,
+        rng: &mut impl Rng,
+    ) -> bool {
+        let was = self.bound[i];
+        let l_now = self.dl_total();
+        self.apply(i, !was, ids);
+        let l_alt = self.dl_total();
+        let (l0, l1) = if was { (l_alt, l_now) } else { (l_now, l_alt) };
+        let b = if beta.is_infinite() {
+            if l1 == l0 { was } else { l1 < l0 }
+        } else {
+            let p1 = 1.0 / (1.0 + (beta * (l1 - l0)).exp());
+            rng.random::<f64>() < p1
+        };
+        if b == was {
+            self.apply(i, was, ids);
+        }
+        b != was
+    }
+
     /// The positions whose separator is free (not a document end).
     pub fn free_sites(&self) -> Vec<usize> {
         (0..self.letters.len())
@@ -271,6 +468,7 @@ impl Segmenter {
     /// Adds `n` occurrences of a word that is not in the letters (remembered from a history
     /// that was dropped) to the lexicon.
     pub(crate) fn remember(&mut self, word: &[u32], n: u64) {
+        debug_assert!(self.bigram.is_none(), "the streaming chunker is unigram");
         let id = self.lex.intern(word);
         for _ in 0..n {
             self.lex.add(id);
@@ -289,6 +487,9 @@ impl Segmenter {
     /// Recomputes the lexicon's sums (removes floating-point drift).
     pub fn refresh(&mut self) {
         self.lex.refresh();
+        if let Some(code) = &mut self.bigram {
+            code.refresh();
+        }
     }
 
     /// Replaces all separators (a saved sample) and recounts.
@@ -300,5 +501,34 @@ impl Segmenter {
             }
         }
         self.refresh();
+    }
+}
+
+/// Adds (`add`) or removes the words `ws` standing between `p` and `q`: their counts and the
+/// bigrams `p ws[0]`, `ws[0] ws[1]`, ..., `ws[last] q`.
+#[inline]
+fn move_words(
+    lex: &mut Lexicon,
+    code: &mut BigramCode,
+    p: WordId,
+    q: WordId,
+    ws: &[WordId],
+    add: bool,
+) {
+    let mut prev = p;
+    for &w in ws.iter().chain(std::iter::once(&q)) {
+        if add {
+            code.add(prev, w);
+        } else {
+            code.remove(prev, w);
+        }
+        prev = w;
+    }
+    for &w in ws {
+        if add {
+            lex.add(w);
+        } else {
+            lex.remove(w);
+        }
     }
 }

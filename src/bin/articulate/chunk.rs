@@ -119,6 +119,9 @@ pub fn run(args: ChunkArgs) -> anyhow::Result<ExitCode> {
             result.best_dl_dict,
             elapsed.as_secs_f64()
         );
+        if let Some([alpha0, alpha1]) = result.bigram_alphas {
+            eprintln!("bigram code: L(d) is the bigram word code, alpha0 {alpha0} alpha1 {alpha1}");
+        }
     }
     Ok(ExitCode::SUCCESS)
 }
