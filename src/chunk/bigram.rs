@@ -106,6 +106,8 @@ pub struct BigramCode {
     fitted: [bool; 2],
     /// `ln(m + α₁)` for m < [`LN_TABLE`].
     ln_ctx_step: Vec<f64>,
+    /// `ln(t + α₀)` for t < [`LN_TABLE`].
+    ln_top_step: Vec<f64>,
 }
 
 impl BigramCode {
@@ -126,6 +128,7 @@ impl BigramCode {
             ln_alpha: [0.0; 2],
             fitted: [alpha0.is_none(), alpha1.is_none()],
             ln_ctx_step: Vec::new(),
+            ln_top_step: Vec::new(),
         };
         code.set_alphas([alpha0.unwrap_or(1.0), alpha1.unwrap_or(1.0)]);
         code
@@ -142,6 +145,7 @@ impl BigramCode {
         self.alpha = [alpha0, alpha1];
         self.ln_alpha = [alpha0.ln(), alpha1.ln()];
         self.ln_ctx_step = (0..LN_TABLE).map(|m| (m as f64 + alpha1).ln()).collect();
+        self.ln_top_step = (0..LN_TABLE).map(|t| (t as f64 + alpha0).ln()).collect();
         self.ln_ctx = self.ln_ctx_at(alpha1);
         self.ln_top = ln_rising(alpha0, self.n_pair_types);
     }
@@ -162,6 +166,15 @@ impl BigramCode {
         match self.ln_ctx_step.get(m as usize) {
             Some(&v) => v,
             None => (m as f64 + self.alpha[1]).ln(),
+        }
+    }
+
+    /// ln Γ(T + 1 + α₀) - ln Γ(T + α₀) = ln(T + α₀).
+    #[inline]
+    fn top_step(&self, t: u64) -> f64 {
+        match self.ln_top_step.get(t as usize) {
+            Some(&v) => v,
+            None => (t as f64 + self.alpha[0]).ln(),
         }
     }
 
@@ -187,7 +200,7 @@ impl BigramCode {
         self.ln_ctx += self.ctx_step(m);
         self.ctx_tokens[sc] = m + 1;
         if n == 0 {
-            self.ln_top += (self.n_pair_types as f64 + self.alpha[0]).ln();
+            self.ln_top += self.top_step(self.n_pair_types);
             self.n_pair_types += 1;
             let sw = slot(w);
             Self::grow(&mut self.tables, sw);
@@ -220,7 +233,7 @@ impl BigramCode {
         self.ln_ctx -= self.ctx_step(m);
         if n == 0 {
             self.n_pair_types -= 1;
-            self.ln_top -= (self.n_pair_types as f64 + self.alpha[0]).ln();
+            self.ln_top -= self.top_step(self.n_pair_types);
             let sw = slot(w);
             let t = self.tables[sw] - 1;
             self.tables[sw] = t;
