@@ -244,6 +244,71 @@ impl BigramCode {
         }
     }
 
+    /// The change of [`BigramCode::dl_words`] if the words `from` between `p` and `q` were
+    /// replaced by `to` (the bigrams `p from[0]`, ..., `from[last] q` removed and those of `to`
+    /// added), computed from the counts without changing them: the single-site sampler's
+    /// alternative, which is usually not taken.
+    pub fn delta(&self, p: WordId, q: WordId, from: &[WordId], to: &[WordId]) -> f64 {
+        // Counts changed so far by this move: (key, change), a handful each.
+        let mut pairs: [((WordId, WordId), i64); 8] = [((0, 0), 0); 8];
+        let mut ctxs: [(usize, i64); 8] = [(0, 0); 8];
+        let mut tabs: [(usize, i64); 8] = [(0, 0); 8];
+        let (mut n_pairs, mut n_ctxs, mut n_tabs) = (0, 0, 0);
+        let mut t = self.n_pair_types;
+        let mut d = 0.0;
+        let mut bump = |c: WordId, w: WordId, up: bool| {
+            let sign = if up { 1 } else { -1 };
+            let pk = find(&mut pairs, &mut n_pairs, (c, w));
+            let n = (self.pair_count(c, w) as i64 + pairs[pk].1) as u64;
+            debug_assert!(up || n > 0, "removing bigram ({c}, {w}) with count 0");
+            pairs[pk].1 += sign;
+            let ck = find(&mut ctxs, &mut n_ctxs, slot(c));
+            let m = (self.ctx_tokens.get(slot(c)).copied().unwrap_or(0) as i64 + ctxs[ck].1) as u64;
+            ctxs[ck].1 += sign;
+            // Σ ln Γ(n(c,w)) and Σ_c [ln Γ(n_c + α₁) - ln Γ(α₁)].
+            if up {
+                d -= ln_or_zero(n);
+                d += self.ctx_step(m);
+            } else {
+                d += ln_or_zero(n - 1);
+                d -= self.ctx_step(m - 1);
+            }
+            let new_type = if up { n == 0 } else { n == 1 };
+            if new_type {
+                let tk = find(&mut tabs, &mut n_tabs, slot(w));
+                let tw =
+                    (self.tables.get(slot(w)).copied().unwrap_or(0) as i64 + tabs[tk].1) as u64;
+                tabs[tk].1 += sign;
+                // -T ln α₁, ln Γ(T + α₀), -K ln α₀, -Σ ln Γ(t(w)).
+                if up {
+                    d -= self.ln_alpha[1];
+                    d += self.top_step(t);
+                    t += 1;
+                    d -= ln_or_zero(tw);
+                    if tw == 0 {
+                        d -= self.ln_alpha[0];
+                    }
+                } else {
+                    d += self.ln_alpha[1];
+                    t -= 1;
+                    d -= self.top_step(t);
+                    d += ln_or_zero(tw - 1);
+                    if tw == 1 {
+                        d += self.ln_alpha[0];
+                    }
+                }
+            }
+        };
+        for (ws, up) in [(from, false), (to, true)] {
+            let mut prev = p;
+            for &w in ws.iter().chain(std::iter::once(&q)) {
+                bump(prev, w, up);
+                prev = w;
+            }
+        }
+        d
+    }
+
     /// The contexts' part of L at α₁ = `alpha1`, nats (from the counts: for fitting α₁).
     fn dl_contexts_at(&self, alpha1: f64) -> f64 {
         self.ln_ctx_at(alpha1) - self.n_pair_types as f64 * alpha1.ln() - self.ln_pairs
@@ -317,6 +382,17 @@ impl BigramCode {
         }
         self.refresh();
     }
+}
+
+/// The index of `key` in the first `*n` entries of `list`, appended (with change 0) if absent.
+#[inline]
+fn find<K: PartialEq + Copy>(list: &mut [(K, i64)], n: &mut usize, key: K) -> usize {
+    if let Some(k) = list[..*n].iter().position(|e| e.0 == key) {
+        return k;
+    }
+    list[*n] = (key, 0);
+    *n += 1;
+    *n - 1
 }
 
 /// ln Γ(n + α) - ln Γ(α).

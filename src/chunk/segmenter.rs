@@ -430,10 +430,9 @@ impl Segmenter {
         changed
     }
 
-    /// [`Segmenter::sample_site`] under the bigram objective: L of the current state from the
-    /// running sums, the alternative's after moving to it, and back if it is not drawn (fewer
-    /// count updates than taking both states' words out and in, as [`Segmenter::cost_both`]
-    /// does).
+    /// [`Segmenter::sample_site`] under the bigram objective: the alternative's change of L
+    /// from the counts ([`BigramCode::delta`] and the lexicon moved there and back), and the
+    /// bigrams moved only if the alternative is drawn.
     fn sample_site_bigram(
         &mut self,
         i: usize,
@@ -441,19 +440,48 @@ impl Segmenter {
         beta: f64,
         rng: &mut impl Rng,
     ) -> bool {
+        let [w, w1, w2] = ids;
         let was = self.bound[i];
-        let l_now = self.dl_total();
-        self.apply(i, !was, ids);
-        let l_alt = self.dl_total();
-        let (l0, l1) = if was { (l_alt, l_now) } else { (l_now, l_alt) };
-        let b = if beta.is_infinite() {
-            if l1 == l0 { was } else { l1 < l0 }
+        let (p, q) = self.site_context(i);
+        let (from, to): (&[WordId], &[WordId]) = if was {
+            (&[w1, w2], &[w])
         } else {
-            let p1 = 1.0 / (1.0 + (beta * (l1 - l0)).exp());
+            (&[w], &[w1, w2])
+        };
+        // The lexicon moves to the alternative (O(1) unless a word enters or leaves the
+        // dictionary); the bigrams' change is computed without moving them.
+        let dict_now = self.lex.dl_dict();
+        move_lexicon(&mut self.lex, from, false);
+        move_lexicon(&mut self.lex, to, true);
+        let code = self.bigram.as_ref().expect("bigram objective");
+        let delta = code.delta(p, q, from, to) + self.lex.dl_dict() - dict_now;
+        // L1 - L0: the alternative's change, seen from the state without the separator.
+        let l1_minus_l0 = if was { -delta } else { delta };
+        let b = if beta.is_infinite() {
+            if l1_minus_l0 == 0.0 {
+                was
+            } else {
+                l1_minus_l0 < 0.0
+            }
+        } else {
+            let p1 = 1.0 / (1.0 + (beta * l1_minus_l0).exp());
             rng.random::<f64>() < p1
         };
         if b == was {
-            self.apply(i, was, ids);
+            move_lexicon(&mut self.lex, to, false);
+            move_lexicon(&mut self.lex, from, true);
+        } else {
+            let code = self.bigram.as_mut().expect("bigram objective");
+            move_bigrams(code, p, q, from, false);
+            move_bigrams(code, p, q, to, true);
+            let s = self.word_start(i);
+            if b {
+                self.start_id[s] = w1;
+                self.start_id[i + 1] = w2;
+            } else {
+                self.start_id[s] = w;
+            }
+            self.bound[i] = b;
         }
         b != was
     }
@@ -515,6 +543,13 @@ fn move_words(
     ws: &[WordId],
     add: bool,
 ) {
+    move_bigrams(code, p, q, ws, add);
+    move_lexicon(lex, ws, add);
+}
+
+/// The bigrams of [`move_words`].
+#[inline]
+fn move_bigrams(code: &mut BigramCode, p: WordId, q: WordId, ws: &[WordId], add: bool) {
     let mut prev = p;
     for &w in ws.iter().chain(std::iter::once(&q)) {
         if add {
@@ -524,11 +559,51 @@ fn move_words(
         }
         prev = w;
     }
+}
+
+/// The word counts of [`move_words`].
+#[inline]
+fn move_lexicon(lex: &mut Lexicon, ws: &[WordId], add: bool) {
     for &w in ws {
         if add {
             lex.add(w);
         } else {
             lex.remove(w);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #[test]
+        fn bigram_delta_equals_the_change_of_a_flip(
+            docs in prop::collection::vec(prop::collection::vec(0u32..3, 1..10), 1..5),
+            init in any::<u64>(),
+            alpha0 in 0.1f64..1e3,
+            alpha1 in 0.1f64..1e3,
+        ) {
+            let code = BigramCode::new(Some(alpha0), Some(alpha1));
+            let mut seg = Segmenter::with_bigram(&docs, true, Some(code), |i| (init >> (i % 64)) & 1 == 1);
+            for i in seg.free_sites() {
+                let [w, w1, w2] = seg.site_words(i);
+                let (p, q) = seg.site_context(i);
+                let was = seg.bound[i];
+                let (from, to): (&[WordId], &[WordId]) =
+                    if was { (&[w1, w2], &[w]) } else { (&[w], &[w1, w2]) };
+                let predicted = seg.bigram().unwrap().delta(p, q, from, to);
+                let before = seg.dl_words();
+                seg.set(i, !was);
+                let actual = seg.dl_words() - before;
+                prop_assert!((predicted - actual).abs() < 1e-9 * (1.0 + before.abs()), "{} {}", predicted, actual);
+                // Every other site is flipped back, so contexts change between sites.
+                if i % 2 == 0 {
+                    seg.set(i, was);
+                }
+            }
         }
     }
 }
