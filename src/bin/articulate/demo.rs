@@ -127,9 +127,19 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     events.drain(|e| show(e, &mut got, rate))?;
     let _ = std::fs::remove_file(&config_path);
 
-    print_keywords(&got, rate);
+    // Bout events are reported beside the occurrences; the table and the scores are of the
+    // occurrences (as `eval --events` scores them).
+    let (bouts, occurrences): (Vec<UnitMotionEvent>, Vec<UnitMotionEvent>) = got
+        .iter()
+        .partition(|e| e.kind() != articulate::chunk::EventKind::Occurrence);
+    print_keywords(&occurrences, rate);
+    let ended = bouts
+        .iter()
+        .filter(|e| e.kind() == articulate::chunk::EventKind::BoutEnded)
+        .count();
+    println!("{ended} repetition bouts");
     if let Some(truth) = truth {
-        print_scores(&truth, &got);
+        print_scores(&truth, &occurrences);
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -229,8 +239,8 @@ fn replay(
     Ok(())
 }
 
-/// Prints a line per keyword of the events `got` (its letters, count and durations in seconds
-/// at `rate` Hz), then the numbers of events and keywords.
+/// Prints a line per keyword of the occurrences `got` (its letters, count and durations in
+/// seconds at `rate` Hz), then the numbers of occurrences and keywords.
 fn print_keywords(got: &[UnitMotionEvent], rate: f64) {
     println!();
     println!("keyword  letters              count  mean s  min s  max s");
@@ -254,10 +264,10 @@ fn print_keywords(got: &[UnitMotionEvent], rate: f64) {
             d.len()
         );
     }
-    println!("{} events, {} keywords", got.len(), by_kw.len());
+    println!("{} occurrences, {} keywords", got.len(), by_kw.len());
 }
 
-/// Prints how the events `got` score against the planted unit motions of `truth`.
+/// Prints how the occurrences `got` score against the planted unit motions of `truth`.
 fn print_scores(truth: &Truth, got: &[UnitMotionEvent]) {
     let detected: Vec<Span> = got.iter().map(UnitMotionEvent::span).collect();
     let s = unit_motion_scores(&truth.planted_spans(), &detected, 0.5);
