@@ -142,6 +142,21 @@ struct OpenBout {
     n_letters: u64,
     #[serde(default)]
     n_periods: u32,
+    /// The place in `pattern` of a repetition's first letter (the bout's first letter's).
+    #[serde(default)]
+    rep_start: usize,
+    /// Frames summed and letters taken at each place in `pattern`, after the first cycle.
+    #[serde(default)]
+    letter_frames: Vec<f64>,
+    #[serde(default)]
+    letter_count: Vec<u32>,
+    /// Whether `cycle_start` is the start of a letter at `pattern`'s first place.
+    #[serde(default)]
+    cycle_started: bool,
+    /// A letter outside the cycle just after the bout's last: a gap, if the next letter
+    /// continues the cycle.
+    #[serde(default)]
+    gap: Option<(u32, FrameIndex, FrameIndex)>,
 }
 
 impl OpenBout {
@@ -174,15 +189,92 @@ impl OpenBout {
             phase: 0,
             n_letters: 0,
             n_periods: 0,
+            rep_start: 0,
+            letter_frames: Vec::new(),
+            letter_count: Vec::new(),
+            cycle_started: false,
+            gap: None,
+        }
+    }
+
+    /// Following the letters: the next letter `l` (symbol, first frame, one past the last).
+    ///
+    /// - A letter that continues the cycle is taken.
+    /// - A gap between two bouts of one unit that the model labels as the unit's neighbouring
+    ///   letter (the pose held) makes that letter last longer than in the bout's other cycles. A
+    ///   letter at a repetition's boundary lasting longer than its mean in the bout by more than
+    ///   `max_gap_ratio` times the mean cycle is a repetition and a gap too long to continue
+    ///   the bout: a repetition's last letter is taken and ends the bout, its first ends it and
+    ///   may begin the next. The means leave the bout's first cycle out: the letters at its
+    ///   start are cut by it (a model that merges a unit's last and first letters reads one
+    ///   letter where repetitions meet, twice as long as at the bout's start). Not checked with
+    ///   `held` false.
+    /// - One letter outside the cycle is a gap: the bout goes on when the letter after it
+    ///   continues the cycle and the gap is at most `max_gap_ratio` times the mean cycle (as
+    ///   between occurrences, [`follows`]); otherwise the bout ended before the gap.
+    fn follow(&mut self, l: (u32, FrameIndex, FrameIndex), max_gap_ratio: f64, held: bool) -> Next {
+        let m = self.pattern.len();
+        if self.letter_count.len() != m {
+            self.letter_frames = vec![0.0; m];
+            self.letter_count = vec![0; m];
+        }
+        let cycle = self.letter_count.iter().all(|&n| n > 0).then(|| {
+            (0..m)
+                .map(|j| self.letter_frames[j] / f64::from(self.letter_count[j]))
+                .sum::<f64>()
+        });
+        let continues = l.0 == self.pattern[self.phase];
+        if let Some(gap) = self.gap.take() {
+            let short = cycle.is_some_and(|c| (gap.2 - gap.1) as f64 <= max_gap_ratio * c);
+            if !(short && continues) {
+                return Next::Ended;
+            }
+        } else if !continues {
+            self.gap = Some(l);
+            return Next::Continues;
+        }
+        let i = self.phase;
+        let frames = (l.2 - l.1) as f64;
+        let long = held
+            && cycle.is_some_and(|c| {
+                let mean = self.letter_frames[i] / f64::from(self.letter_count[i]);
+                frames - mean > max_gap_ratio * c
+            });
+        if long && i == self.rep_start {
+            return Next::Ended;
+        }
+        if i == 0 {
+            if self.cycle_started {
+                let period = (l.1 - self.cycle_start) as f64;
+                self.sum_period += period;
+                self.sum_period_sq += period * period;
+                self.n_periods += 1;
+            }
+            self.cycle_start = l.1;
+            self.cycle_started = true;
+        }
+        if self.n_letters >= m as u64 {
+            self.letter_frames[i] += frames;
+            self.letter_count[i] += 1;
+        }
+        self.phase = (i + 1) % m;
+        self.n_letters += 1;
+        self.end_frame = l.2;
+        if long && i == (self.rep_start + m - 1) % m {
+            Next::EndsAfter
+        } else {
+            Next::Continues
         }
     }
 
     /// The bout as it stands: its complete cycles, the last one's own length as its period.
     fn bout(&self) -> Bout {
         if !self.pattern.is_empty() {
-            // Following the letters: round(letters / cycle) repetitions over the span.
+            // Following the letters: the cycles of which more than half the letters were seen
+            // (letters / cycle rounded, a half down: a model that merges a unit's last and
+            // first letters reads n repetitions of two letters as 2n + 1 letters).
             let m = self.pattern.len() as f64;
-            let count = ((self.n_letters as f64 / m).round() as u32).max(2);
+            let count = ((self.n_letters as f64 / m - 0.5).ceil() as u32).max(2);
             let mean = (self.end_frame - self.start_frame) as f64 / f64::from(count);
             let spread = if self.n_periods >= 2 {
                 let n = f64::from(self.n_periods);
@@ -217,6 +309,16 @@ impl OpenBout {
     }
 }
 
+/// What a letter does to a bout that follows the letters ([`OpenBout::follow`]).
+enum Next {
+    /// The bout goes on (the letter continues it, or may be a gap within it).
+    Continues,
+    /// The letter continues the bout and ends it.
+    EndsAfter,
+    /// The bout ended before the letter (or before the gap before it).
+    Ended,
+}
+
 /// The longest keyword a bout is looked for in the letters (the live payload's letter capacity).
 const MAX_PATTERN_LETTERS: usize = 32;
 
@@ -226,6 +328,60 @@ fn follows(a: &Repetition, b: &Repetition, config: &BoutsConfig) -> bool {
     b.start_frame >= a.end_frame
         && ((b.start_frame - a.end_frame) as f64)
             <= config.max_gap_ratio * 0.5 * (a.n_frames() + b.n_frames())
+}
+
+/// The ids of units by their letters: a stream's keyword registry
+/// ([`crate::chunk::StreamChunker`]), a batch corpus's keywords and bout units ([`UnitNames`]).
+pub trait Names {
+    /// The id registered for exactly these letters, if any.
+    fn known(&self, letters: &[u32]) -> Option<u32>;
+    /// The id of these letters, registered now if they have none (`None`: no id left).
+    fn name(&mut self, letters: &[u32]) -> Option<u32>;
+}
+
+/// Names of a batch corpus: its keywords' ids, and after them the ids given to bout units that
+/// are no keywords (in the order they are first named).
+#[derive(Debug, Clone, Default)]
+pub struct UnitNames {
+    ids: std::collections::BTreeMap<Vec<u32>, u32>,
+    next: u32,
+    units: Vec<BoutUnit>,
+}
+
+impl UnitNames {
+    /// The names of `keywords` (id, letters); a new unit gets the next id after `first_new - 1`.
+    pub fn new(keywords: impl IntoIterator<Item = (u32, Vec<u32>)>, first_new: u32) -> Self {
+        Self {
+            ids: keywords.into_iter().map(|(id, l)| (l, id)).collect(),
+            next: first_new,
+            units: Vec::new(),
+        }
+    }
+
+    /// The units named that are no keywords, in the order they were named.
+    pub fn into_units(self) -> Vec<BoutUnit> {
+        self.units
+    }
+}
+
+impl Names for UnitNames {
+    fn known(&self, letters: &[u32]) -> Option<u32> {
+        self.ids.get(letters).copied()
+    }
+
+    fn name(&mut self, letters: &[u32]) -> Option<u32> {
+        if let Some(id) = self.known(letters) {
+            return Some(id);
+        }
+        let id = self.next;
+        self.next += 1;
+        self.ids.insert(letters.to_vec(), id);
+        self.units.push(BoutUnit {
+            id,
+            letters: letters.to_vec(),
+        });
+        Some(id)
+    }
 }
 
 /// Finds bouts in a sequence of keyword occurrences given in frame order, one at a time: the
@@ -245,6 +401,9 @@ pub struct BoutTracker {
     /// The most letters kept (0: all).
     #[serde(default)]
     letter_capacity: usize,
+    /// End of the latest bout ended: a bout following the letters begins after it.
+    #[serde(default)]
+    bout_end: FrameIndex,
 }
 
 impl BoutTracker {
@@ -261,51 +420,48 @@ impl BoutTracker {
         }
     }
 
-    /// Takes the next letter of the stream or document (in order, before the occurrences that
-    /// cover it are pushed): an open bout that follows its letters grows by it, or ends when it
-    /// breaks the cycle.
+    /// Takes the next letter of the stream or document (symbol, first frame, one past the last;
+    /// in order, before the occurrences that cover it are pushed): an open bout that follows its
+    /// letters grows by it, or ends when it breaks the cycle; otherwise the newest letters may
+    /// open a bout. `min_period`: the shortest cycle, frames, of a cycle no name is known for.
     pub fn push_letter(
         &mut self,
-        symbol: u32,
-        start: FrameIndex,
-        end: FrameIndex,
-        known: &dyn Fn(&[u32]) -> Option<u32>,
+        letter: (u32, FrameIndex, FrameIndex),
+        names: &mut dyn Names,
+        config: &BoutsConfig,
+        min_period: FrameIndex,
         out: &mut Vec<(EventKind, Bout)>,
     ) {
-        self.letters.push_back((symbol, start, end));
+        self.letters.push_back(letter);
         if self.letter_capacity > 0 && self.letters.len() > self.letter_capacity {
             self.letters.pop_front();
         }
         let Some(open) = &mut self.open else {
-            self.detect_in_letters(known, out);
+            self.detect_in_letters(names, config, min_period, out);
             return;
         };
-        if open.pattern.is_empty() || start < open.end_frame {
+        if open.pattern.is_empty() || letter.1 < open.end_frame {
             return;
         }
-        if symbol == open.pattern[open.phase] {
-            if open.phase == 0 {
-                let period = (start - open.cycle_start) as f64;
-                open.sum_period += period;
-                open.sum_period_sq += period * period;
-                open.n_periods += 1;
-                open.cycle_start = start;
+        match open.follow(letter, config.max_gap_ratio, true) {
+            Next::Continues => self.last_end = self.last_end.max(open.end_frame),
+            Next::EndsAfter => self.end_open(out),
+            Next::Ended => {
+                self.end_open(out);
+                // The letters after the bout may already be two cycles of another.
+                self.detect_in_letters(names, config, min_period, out);
             }
-            open.phase = (open.phase + 1) % open.pattern.len();
-            open.n_letters += 1;
-            open.end_frame = end;
-            self.last_end = self.last_end.max(end);
-        } else {
-            self.end_open(out);
         }
     }
 
-    /// Opens a bout when the newest letters are a keyword's letters twice over, from any of its
-    /// letters on (`known` names the keyword of a letter sequence): a repetition is seen in the
-    /// letters before the chunker decides its word.
+    /// Opens a bout when the newest letters are one cycle of letters twice over, from any of
+    /// its letters on: a repetition is seen in the letters before the chunker decides its word
+    /// (or before any word of it is a keyword). The cycle is named by [`Self::name_cycle`].
     fn detect_in_letters(
         &mut self,
-        known: &dyn Fn(&[u32]) -> Option<u32>,
+        names: &mut dyn Names,
+        config: &BoutsConfig,
+        min_period: FrameIndex,
         out: &mut Vec<(EventKind, Bout)>,
     ) {
         let n = self.letters.len();
@@ -323,12 +479,7 @@ impl BoutTracker {
             if repeated_root(&pattern).is_some() {
                 continue;
             }
-            // A cycle has no phase of its own: the letters may repeat a keyword from any of its
-            // letters on (the keyword's own phase first).
-            let Some((keyword, letters)) = (0..m).find_map(|r| {
-                let rotated: Vec<u32> = pattern[r..].iter().chain(&pattern[..r]).copied().collect();
-                known(&rotated).map(|id| (id, rotated))
-            }) else {
+            let Some((keyword, letters)) = self.name_cycle(&pattern, a, names, min_period) else {
                 continue;
             };
             let rep = |i: usize| Repetition {
@@ -339,9 +490,68 @@ impl BoutTracker {
             };
             let (first, second) = (rep(a), rep(b));
             let open = OpenBout::of_two(vec![keyword], keyword, letters, &[first], &[second]);
-            self.open_bout(open, pattern, out);
+            self.open_bout(open, pattern, config.max_gap_ratio, out);
             return;
         }
+    }
+
+    /// The unit that `pattern`, the newest letters, repeats (its two cycles begin at letter
+    /// `a`), as its id and letters. A cycle has no phase of its own: the model may register a
+    /// unit performed as "0 8 12 ..." as "8 12 0". So, in order:
+    /// - of its rotations with a name, the one named first (the smallest id): the same
+    ///   motion keeps its name whichever rotation became a keyword later;
+    /// - else a rotation a named word repeats (a keyword "8 17 8 17" names "8 17"), named as
+    ///   that word's occurrences are split into repetitions;
+    /// - else, when no named word is part of it and its two cycles are a plausible repetition
+    ///   (their letters back to back, each cycle at least `min_period` frames, neither more
+    ///   than twice the other, as the keywords' stable durations allow), a new name for its
+    ///   rotation that sorts first: a unit repeated before any word of it is a keyword.
+    fn name_cycle(
+        &self,
+        pattern: &[u32],
+        a: usize,
+        names: &mut dyn Names,
+        min_period: FrameIndex,
+    ) -> Option<(u32, Vec<u32>)> {
+        let m = pattern.len();
+        let rotations: Vec<Vec<u32>> = (0..m)
+            .map(|r| pattern[r..].iter().chain(&pattern[..r]).copied().collect())
+            .collect();
+        let first_named = |form: &dyn Fn(&[u32]) -> Vec<u32>| {
+            rotations
+                .iter()
+                .filter_map(|r| names.known(&form(r)).map(|id| (id, r)))
+                .min_by_key(|(id, _)| *id)
+                .map(|(id, r)| (id, r.clone()))
+        };
+        if let Some(named) = first_named(&|r| r.to_vec()) {
+            return Some(named);
+        }
+        for k in 2..=MAX_PATTERN_LETTERS / m {
+            if let Some((_, r)) = first_named(&|r| r.repeat(k)) {
+                return names.name(&r).map(|id| (id, r));
+            }
+        }
+        // A cycle that holds a named word is that word with other letters between its
+        // repetitions: its bouts are the word's, their gaps judged as between occurrences.
+        let holds_named = (2..m).any(|len| {
+            (0..m).any(|at| {
+                let part: Vec<u32> = (0..len).map(|i| pattern[(at + i) % m]).collect();
+                names.known(&part).is_some()
+            })
+        });
+        if holds_named {
+            return None;
+        }
+        let l = &self.letters;
+        let cycle = |i: usize| l[i + m - 1].2 - l[i].1;
+        let (c1, c2) = (cycle(a), cycle(a + m));
+        let back_to_back = (a..a + 2 * m - 1).all(|i| l[i].2 == l[i + 1].1);
+        if !back_to_back || c1.min(c2) < min_period.max(1) || c1.max(c2) > 2 * c1.min(c2) {
+            return None;
+        }
+        let r = rotations.into_iter().min()?;
+        names.name(&r).map(|id| (id, r))
     }
 
     /// Opens `open` (its `bout_started`, spanning its first two cycles), following the letters
@@ -350,10 +560,11 @@ impl BoutTracker {
         &mut self,
         mut open: OpenBout,
         pattern: Vec<u32>,
+        max_gap_ratio: f64,
         out: &mut Vec<(EventKind, Bout)>,
     ) {
         let started = open.bout();
-        let broken = self.follow_letters(&mut open, pattern);
+        let broken = self.follow_letters(&mut open, pattern, max_gap_ratio);
         out.push((EventKind::BoutStarted, started));
         self.open = Some(open);
         self.chain.clear();
@@ -362,10 +573,12 @@ impl BoutTracker {
         }
     }
 
-    /// Ends the open bout: its `bout_ended`; occurrences within it are not taken again.
+    /// Ends the open bout: its `bout_ended`; occurrences within it are not taken again, and
+    /// the next bout does not reach back into it.
     fn end_open(&mut self, out: &mut Vec<(EventKind, Bout)>) {
         if let Some(open) = self.open.take() {
             self.last_end = self.last_end.max(open.end_frame);
+            self.bout_end = self.bout_end.max(open.end_frame);
             out.push((EventKind::BoutEnded, open.bout()));
             self.chain.clear();
         }
@@ -373,10 +586,15 @@ impl BoutTracker {
 
     /// Has a bout just opened follow its letters when they are at hand: from the first place its
     /// cycle's letters appear in full within its first repetition, back over the letters before
-    /// it that continue the cycle and forward over those after it; it ends at once if a letter
-    /// already breaks the cycle. `false`: the letters are not at hand (the bout follows the
-    /// occurrences).
-    fn follow_letters(&mut self, open: &mut OpenBout, pattern: Vec<u32>) -> bool {
+    /// it that continue the cycle (back to back, after the previous bout), then forward over
+    /// those after; it ends at once if a letter already breaks the cycle. `false`: the letters
+    /// are not at hand (the bout follows the occurrences), or they continue it.
+    fn follow_letters(
+        &mut self,
+        open: &mut OpenBout,
+        pattern: Vec<u32>,
+        max_gap_ratio: f64,
+    ) -> bool {
         let (buf, m) = (&self.letters, pattern.len());
         if m == 0 {
             return false;
@@ -391,51 +609,55 @@ impl BoutTracker {
         if buf[j0].1 >= open.first.end_frame {
             return false;
         }
-        let at = |j: usize| pattern[(j as i64 - j0 as i64).rem_euclid(m as i64) as usize];
+        let place = |j: usize| (j as i64 - j0 as i64).rem_euclid(m as i64) as usize;
         let mut jb = j0;
-        while jb > 0 && buf[jb - 1].0 == at(jb - 1) && buf[jb - 1].2 == buf[jb].1 {
+        while jb > 0
+            && buf[jb - 1].0 == pattern[place(jb - 1)]
+            && buf[jb - 1].2 == buf[jb].1
+            && buf[jb - 1].1 >= self.bout_end
+        {
             jb -= 1;
         }
-        let mut je = j0;
-        while je < buf.len() && buf[je].0 == at(je) {
-            je += 1;
-        }
-        let (mut sum, mut sum_sq, mut n, mut cycle_start) = (0.0, 0.0, 0, None::<FrameIndex>);
-        for j in (jb..je).filter(|&j| (j as i64 - j0 as i64).rem_euclid(m as i64) == 0) {
-            if let Some(c) = cycle_start {
-                let p = (buf[j].1 - c) as f64;
-                (sum, sum_sq, n) = (sum + p, sum_sq + p * p, n + 1);
-            }
-            cycle_start = Some(buf[j].1);
-        }
-        open.start_frame = buf[jb].1;
-        open.end_frame = buf[je - 1].2;
-        open.cycle_start = cycle_start.unwrap_or(buf[j0].1);
-        open.n_letters = (je - jb) as u64;
-        open.phase = (je - j0) % m;
-        (open.sum_period, open.sum_period_sq, open.n_periods) = (sum, sum_sq, n);
+        // From letter jb on, one at a time, as they came (none is taken as held: they made the
+        // two cycles that opened the bout, or continue them).
         open.pattern = pattern;
+        open.rep_start = place(jb);
+        open.phase = open.rep_start;
+        open.start_frame = buf[jb].1;
+        (open.n_letters, open.n_periods, open.cycle_started) = (0, 0, false);
+        (open.sum_period, open.sum_period_sq) = (0.0, 0.0);
+        open.letter_count.clear();
+        open.gap = None;
+        let mut broken = false;
+        for &l in buf.range(jb..) {
+            if !matches!(open.follow(l, max_gap_ratio, false), Next::Continues) {
+                broken = true;
+                break;
+            }
+        }
+        if !open.cycle_started {
+            open.cycle_start = open.start_frame;
+        }
         self.last_end = self.last_end.max(open.end_frame);
-        // A letter after the matched ones already breaks the cycle.
-        je < buf.len()
+        broken
     }
 
     /// Takes a keyword occurrence ([`BoutTracker::push`]); one whose letters are a shorter word
     /// repeated k times goes in as its k repetitions, split where `letter_spans` (the frames of
     /// each of its letters, asked for only then) says, or whole when they are not known.
-    /// `id_of` names the shorter word (`None`: no id left; the occurrence is left out).
+    /// `names` names the shorter word (`None`: no id left; the occurrence is left out).
     pub fn push_occurrence(
         &mut self,
         word: &super::Occurrence,
         letter_spans: impl FnOnce() -> Option<Vec<(FrameIndex, FrameIndex)>>,
         config: &BoutsConfig,
-        id_of: &mut dyn FnMut(&[u32]) -> Option<u32>,
+        names: &mut dyn Names,
         out: &mut Vec<(EventKind, Bout)>,
     ) {
         let root = repeated_root(&word.letters);
         let spans = root.and_then(|_| letter_spans());
         if let (Some((p, k)), Some(spans)) = (root, spans) {
-            let Some(unit) = id_of(&word.letters[..p]) else {
+            let Some(unit) = names.name(&word.letters[..p]) else {
                 return;
             };
             for i in 0..k {
@@ -445,7 +667,7 @@ impl BoutTracker {
                     start_frame: spans[i * p].0,
                     end_frame: spans[(i + 1) * p - 1].1,
                 };
-                self.push(rep, config, id_of, out);
+                self.push(rep, config, names, out);
             }
             return;
         }
@@ -455,17 +677,17 @@ impl BoutTracker {
             start_frame: word.start_frame,
             end_frame: word.end_frame,
         };
-        self.push(rep, config, id_of, out);
+        self.push(rep, config, names, out);
     }
 
     /// Takes the next occurrence (frames after the previous one's; an earlier one is ignored)
-    /// and appends the bout events it decides. `id_of` names a cycle of keywords by its
+    /// and appends the bout events it decides. `names` names a cycle of keywords by its
     /// letters (`None`: no id left; the cycle is not reported).
     pub fn push(
         &mut self,
         rep: Repetition,
         config: &BoutsConfig,
-        id_of: &mut dyn FnMut(&[u32]) -> Option<u32>,
+        names: &mut dyn Names,
         out: &mut Vec<(EventKind, Bout)>,
     ) {
         if rep.end_frame <= rep.start_frame {
@@ -529,7 +751,7 @@ impl BoutTracker {
         if self.chain.len() > keep {
             self.chain.drain(..self.chain.len() - keep);
         }
-        self.detect(config, id_of, out);
+        self.detect(config, names, out);
     }
 
     /// Opens a bout when the chain ends with two repetitions of a cycle of at most `max_cycle`
@@ -537,7 +759,7 @@ impl BoutTracker {
     fn detect(
         &mut self,
         config: &BoutsConfig,
-        id_of: &mut dyn FnMut(&[u32]) -> Option<u32>,
+        names: &mut dyn Names,
         out: &mut Vec<(EventKind, Bout)>,
     ) {
         let n = self.chain.len();
@@ -557,7 +779,7 @@ impl BoutTracker {
                 (second[0].unit, first[0].letters.clone())
             } else {
                 let letters = cycle_letters(second);
-                match id_of(&letters) {
+                match names.name(&letters) {
                     Some(id) => (id, letters),
                     None => continue,
                 }
@@ -578,7 +800,7 @@ impl BoutTracker {
                 })
                 .collect();
             let open = OpenBout::of_two(units, keyword, letters, first, second);
-            self.open_bout(open, pattern, out);
+            self.open_bout(open, pattern, config.max_gap_ratio, out);
             return;
         }
     }
@@ -608,6 +830,7 @@ impl BoutTracker {
         self.chain.clear();
         self.letters.clear();
         self.last_end = 0;
+        self.bout_end = 0;
     }
 }
 
@@ -793,22 +1016,11 @@ pub fn corpus_bouts(
     config: &BoutsConfig,
     frame_rate_hz: f64,
 ) -> CorpusBouts {
-    let word_ids: std::collections::BTreeMap<Vec<u32>, u32> =
-        keywords.iter().map(|k| (k.letters.clone(), k.id)).collect();
-    let mut ids = word_ids.clone();
-    let mut units = Vec::new();
-    let n_keywords = keywords.len() as u32;
-    let mut id_of = |letters: &[u32]| -> Option<u32> {
-        let next = n_keywords + units.len() as u32;
-        let id = *ids.entry(letters.to_vec()).or_insert(next);
-        if id == next {
-            units.push(BoutUnit {
-                id,
-                letters: letters.to_vec(),
-            });
-        }
-        Some(id)
-    };
+    let mut names = UnitNames::new(
+        keywords.iter().map(|k| (k.id, k.letters.clone())),
+        keywords.len() as u32,
+    );
+    let min_period = (config.min_period_s * frame_rate_hz).ceil() as FrameIndex;
     let mut events: Vec<(usize, EventKind, Bout, bool)> = Vec::new();
     for (d, doc) in docs.iter().enumerate() {
         let mut occ: Vec<&super::DocOccurrence> = keywords
@@ -820,9 +1032,9 @@ pub fn corpus_bouts(
         let mut tracker = BoutTracker::new();
         let mut out = Vec::new();
         // The letters first, as a stream settles them before it decides their words.
-        let known = |letters: &[u32]| word_ids.get(letters).copied();
         for l in &doc.letters {
-            tracker.push_letter(l.symbol, l.start_frame, l.end_frame, &known, &mut out);
+            let letter = (l.symbol, l.start_frame, l.end_frame);
+            tracker.push_letter(letter, &mut names, config, min_period, &mut out);
         }
         for o in occ {
             let first = o.word.start_letter as usize;
@@ -835,7 +1047,7 @@ pub fn corpus_bouts(
                         .collect(),
                 )
             };
-            tracker.push_occurrence(&o.word, spans, config, &mut id_of, &mut out);
+            tracker.push_occurrence(&o.word, spans, config, &mut names, &mut out);
         }
         tracker.finish(&mut out);
         events.extend(out.into_iter().map(|(kind, b)| (d, kind, b, false)));
@@ -843,7 +1055,6 @@ pub fn corpus_bouts(
             continue;
         }
         let min_run = (config.min_run_s * frame_rate_hz).ceil() as u64;
-        let min_period = (config.min_period_s * frame_rate_hz).ceil() as usize;
         for l in &doc.letters {
             let n = l.end_frame - l.start_frame;
             if n < min_run.max(1) {
@@ -853,14 +1064,12 @@ pub fn corpus_bouts(
                 l.start_frame as usize * n_dims,
                 l.end_frame as usize * n_dims,
             );
-            let Some(period) = frames
-                .get(d)
-                .and_then(|f| f.get(a..b))
-                .and_then(|run| run_cycle(run, n_dims, min_period, config.min_autocorrelation))
-            else {
+            let Some(period) = frames.get(d).and_then(|f| f.get(a..b)).and_then(|run| {
+                run_cycle(run, n_dims, min_period as usize, config.min_autocorrelation)
+            }) else {
                 continue;
             };
-            let Some(keyword) = id_of(&[l.symbol]) else {
+            let Some(keyword) = names.name(&[l.symbol]) else {
                 continue;
             };
             let count = run_count(n as usize, period);
@@ -899,7 +1108,7 @@ pub fn corpus_bouts(
     bouts.sort_by_key(|b| (b.doc, b.bout.start_frame, b.periodic_run));
     CorpusBouts {
         bouts,
-        units,
+        units: names.into_units(),
         events: events.into_iter().map(|(d, k, b, _)| (d, k, b)).collect(),
     }
 }
@@ -922,13 +1131,9 @@ mod tests {
         let config = BoutsConfig::default();
         let mut t = BoutTracker::new();
         let mut out = Vec::new();
-        let mut names = std::collections::BTreeMap::new();
-        let mut id_of = |l: &[u32]| {
-            let next = 100 + names.len() as u32;
-            Some(*names.entry(l.to_vec()).or_insert(next))
-        };
+        let mut names = UnitNames::new([], 100);
         for &(u, s, e) in reps {
-            t.push(rep(u, s, e), &config, &mut id_of, &mut out);
+            t.push(rep(u, s, e), &config, &mut names, &mut out);
         }
         t.finish(&mut out);
         out
@@ -1002,9 +1207,9 @@ mod tests {
         let config = BoutsConfig::default();
         let mut t = BoutTracker::new();
         let mut out = Vec::new();
-        let mut id_of = |_: &[u32]| None;
+        let mut names = UnitNames::default();
         for (s, e) in [(0, 10), (10, 20), (20, 30)] {
-            t.push(rep(1, s, e), &config, &mut id_of, &mut out);
+            t.push(rep(1, s, e), &config, &mut names, &mut out);
         }
         t.idle(52, &config, &mut out);
         assert_eq!(
@@ -1016,24 +1221,24 @@ mod tests {
         assert_eq!(out.len(), 2);
         assert_eq!((out[1].0, out[1].1.count), (EventKind::BoutEnded, 3));
         // A late occurrence inside what was already taken is left out.
-        t.push(rep(1, 15, 25), &config, &mut id_of, &mut out);
+        t.push(rep(1, 15, 25), &config, &mut names, &mut out);
         assert_eq!(out.len(), 2);
     }
 
     #[test]
     fn a_bout_opens_on_a_keyword_spelt_twice_in_the_letters_and_follows_them_to_the_break() {
-        // Letters of 10 frames: 9, then [1 2 3] four times, then 7.
+        // Letters of 10 frames: 9, then [1 2 3] four times, then 7 and 8.
         let symbols: Vec<u32> = std::iter::once(9)
             .chain([1, 2, 3].repeat(4))
-            .chain(std::iter::once(7))
+            .chain([7, 8])
             .collect();
-        let known = |l: &[u32]| (l == [1, 2, 3]).then_some(5);
+        let mut names = UnitNames::new([(5, vec![1, 2, 3])], 100);
         let config = BoutsConfig::default();
         let mut t = BoutTracker::new();
         let mut out = Vec::new();
         for (i, &s) in symbols.iter().enumerate() {
             let at = 10 * i as FrameIndex;
-            t.push_letter(s, at, at + 10, &known, &mut out);
+            t.push_letter((s, at, at + 10), &mut names, &config, 1, &mut out);
             if i == 6 {
                 // The second [1 2 3] just settled: the bout started, spanning the first two.
                 assert_eq!(out.len(), 1);
@@ -1043,7 +1248,8 @@ mod tests {
                 );
             }
         }
-        // The 7 broke the cycle: four repetitions over frames 10-130, one every 30 frames.
+        // The 7 could have been a gap within the bout; the 8 after it broke the cycle: four
+        // repetitions over frames 10-130, one every 30 frames.
         assert_eq!(out.len(), 2);
         let b = &out[1].1;
         assert_eq!(
@@ -1054,9 +1260,9 @@ mod tests {
         // The same letters from another phase ([2 3 1] twice) open a bout of the same keyword.
         let mut t2 = BoutTracker::new();
         let mut out2 = Vec::new();
-        for (i, &s) in [9, 2, 3, 1, 2, 3, 1, 7].iter().enumerate() {
+        for (i, &s) in [9, 2, 3, 1, 2, 3, 1, 7, 8].iter().enumerate() {
             let at = 10 * i as FrameIndex;
-            t2.push_letter(s, at, at + 10, &known, &mut out2);
+            t2.push_letter((s, at, at + 10), &mut names, &config, 1, &mut out2);
         }
         let b2 = &out2[1].1;
         assert_eq!(
@@ -1070,16 +1276,193 @@ mod tests {
             (5, &[1, 2, 3][..], 2, 10, 70)
         );
         // Occurrences the chunker decides later within the bout add nothing.
-        let mut id_of = |_: &[u32]| None;
+        let mut names = UnitNames::default();
         for k in 0..4 {
             t.push(
                 rep(5, 10 + 30 * k, 40 + 30 * k),
                 &config,
-                &mut id_of,
+                &mut names,
                 &mut out,
             );
         }
         assert_eq!(out.len(), 2);
+    }
+
+    /// Feeds letters (symbol, frames) back to back from frame 0 with `names`, then ends.
+    fn letters(
+        seq: &[(u32, FrameIndex)],
+        names: &mut UnitNames,
+        min_period: FrameIndex,
+    ) -> Vec<(EventKind, Bout)> {
+        let config = BoutsConfig::default();
+        let mut t = BoutTracker::new();
+        let mut out = Vec::new();
+        let mut at = 0;
+        for &(symbol, n) in seq {
+            t.push_letter((symbol, at, at + n), names, &config, min_period, &mut out);
+            at += n;
+        }
+        t.finish(&mut out);
+        out
+    }
+
+    /// The (count, first frame, one past the last) of each bout ended.
+    fn ended(out: &[(EventKind, Bout)]) -> Vec<(u32, FrameIndex, FrameIndex)> {
+        out.iter()
+            .filter(|(k, _)| *k == EventKind::BoutEnded)
+            .map(|(_, b)| (b.count, b.start_frame, b.end_frame))
+            .collect()
+    }
+
+    #[test]
+    fn a_cycle_no_keyword_names_is_a_bout_when_its_cycles_are_a_plausible_repetition() {
+        // 9, then [2 1] four times (cycles of 20 frames), then 7: no name is known.
+        let seq: Vec<(u32, FrameIndex)> = std::iter::once((9, 10))
+            .chain([(2, 10), (1, 10)].repeat(4))
+            .chain(std::iter::once((7, 10)))
+            .collect();
+        let mut names = UnitNames::new([], 100);
+        let out = letters(&seq, &mut names, 20);
+        assert_eq!(ended(&out), [(4, 10, 90)]);
+        // Named by the rotation that sorts first, registered as a new unit.
+        assert_eq!(
+            (out[1].1.keyword, out[1].1.letters.as_slice()),
+            (100, &[1, 2][..])
+        );
+        assert_eq!(names.clone().into_units().len(), 1);
+        // Once named, the same cycle in the other phase gets the same id.
+        let out = letters(
+            &[(1, 10), (2, 10), (1, 10), (2, 10), (7, 10)],
+            &mut names,
+            20,
+        );
+        assert_eq!(out[1].1.keyword, 100);
+        // Cycles shorter than the shortest period, or one more than twice the other: no bout.
+        assert!(letters(&seq, &mut UnitNames::new([], 100), 21).is_empty());
+        let uneven = [(9, 10), (2, 10), (1, 10), (2, 30), (1, 11), (7, 10)];
+        assert!(letters(&uneven, &mut UnitNames::new([], 100), 5).is_empty());
+        let even = [(9, 10), (2, 10), (1, 10), (2, 30), (1, 10), (7, 10)];
+        assert_eq!(
+            ended(&letters(&even, &mut UnitNames::new([], 100), 5)).len(),
+            1
+        );
+        // A keyword with another letter between its repetitions, [1 2 3] 9 [1 2 3] 9: no cycle
+        // of its own (the gaps, a third of the keyword, are too long for a bout of it).
+        let spaced = [[(1, 10), (2, 10), (3, 10), (9, 10)]; 2].concat();
+        assert_eq!(letters(&spaced, &mut UnitNames::new([], 100), 5).len(), 2);
+        let named = &mut UnitNames::new([(5, vec![1, 2, 3])], 100);
+        assert!(letters(&spaced, named, 5).is_empty());
+    }
+
+    #[test]
+    fn a_cycle_is_named_first_by_its_oldest_rotation_then_by_a_word_that_repeats_it() {
+        let seq = [(9, 10), (2, 10), (1, 10), (2, 10), (1, 10), (7, 10)];
+        // Both rotations are keywords: the one named first (the smallest id) names the bout.
+        let mut names = UnitNames::new([(8, vec![2, 1]), (3, vec![1, 2])], 100);
+        assert_eq!(letters(&seq, &mut names, 1)[1].1.keyword, 3);
+        // A keyword [1 2 1 2] names the cycle [1 2], as its occurrences are split.
+        let mut names = UnitNames::new([(4, vec![1, 2, 1, 2])], 100);
+        let out = letters(&seq, &mut names, 1);
+        assert_eq!(
+            (out[1].1.keyword, out[1].1.letters.as_slice()),
+            (100, &[1, 2][..])
+        );
+        assert_eq!(names.known(&[1, 2]), Some(100));
+    }
+
+    #[test]
+    fn a_letter_held_over_a_gap_at_a_repetitions_boundary_ends_the_bout() {
+        // [1 2 3] with letters of 10 frames; the gap before the next bout of the same unit is
+        // labelled as the unit's last letter, 3, held 10 frames longer (a third of a cycle).
+        let rep = [(1, 10), (2, 10), (3, 10)];
+        let mut held_last = vec![(9, 10)];
+        held_last.extend(rep.repeat(3));
+        held_last.extend([(1, 10), (2, 10), (3, 20)]);
+        held_last.extend(rep.repeat(3));
+        held_last.push((9, 10));
+        let named = || UnitNames::new([(5, vec![1, 2, 3])], 100);
+        assert_eq!(
+            ended(&letters(&held_last, &mut named(), 1)),
+            [(4, 10, 140), (3, 140, 230)]
+        );
+        // Labelled as its first letter, 1: the held letter begins the next bout.
+        let mut held_first = vec![(9, 10)];
+        held_first.extend(rep.repeat(4));
+        held_first.extend([(1, 20), (2, 10), (3, 10)]);
+        held_first.extend(rep.repeat(2));
+        held_first.push((9, 10));
+        assert_eq!(
+            ended(&letters(&held_first, &mut named(), 1)),
+            [(4, 10, 130), (3, 130, 230)]
+        );
+        // A middle letter that long is the motion's own variation: one bout.
+        let mut held_middle = vec![(9, 10)];
+        held_middle.extend(rep.repeat(4));
+        held_middle.extend([(1, 10), (2, 20), (3, 10)]);
+        held_middle.extend(rep.repeat(2));
+        held_middle.push((9, 10));
+        assert_eq!(
+            ended(&letters(&held_middle, &mut named(), 1)),
+            [(7, 10, 230)]
+        );
+    }
+
+    #[test]
+    fn one_short_letter_outside_the_cycle_is_a_gap_within_the_bout_and_a_long_one_ends_it() {
+        let rep = [(1, 10), (2, 10), (3, 10)];
+        let named = || UnitNames::new([(5, vec![1, 2, 3])], 100);
+        let with_gap = |gap: FrameIndex| {
+            let mut seq = vec![(9, 10)];
+            seq.extend(rep.repeat(3));
+            seq.push((8, gap));
+            seq.extend(rep.repeat(3));
+            seq.push((9, 10));
+            seq
+        };
+        // 7 frames <= 0.25 x a cycle of 30: one bout of six over the gap.
+        assert_eq!(
+            ended(&letters(&with_gap(7), &mut named(), 1)),
+            [(6, 10, 197)]
+        );
+        // 8 frames: two bouts, the second from the letter after the gap.
+        assert_eq!(
+            ended(&letters(&with_gap(8), &mut named(), 1)),
+            [(3, 10, 100), (3, 108, 198)]
+        );
+    }
+
+    #[test]
+    fn a_cycle_counts_when_more_than_half_its_letters_were_seen() {
+        // A model that merges a unit's last and first letters reads three repetitions of
+        // "8 17 8" as 8 17 8 17 8 17 8: seven letters of the cycle [8 17], three repetitions.
+        let seq = [
+            (5, 10),
+            (8, 10),
+            (17, 10),
+            (8, 20),
+            (17, 10),
+            (8, 20),
+            (17, 10),
+            (8, 10),
+            (5, 10),
+        ];
+        let mut names = UnitNames::new([(2, vec![8, 17])], 100);
+        assert_eq!(ended(&letters(&seq, &mut names, 1)), [(3, 10, 100)]);
+        // Of a cycle of three, two letters seen count as one more repetition.
+        let seq = [
+            (9, 10),
+            (1, 10),
+            (2, 10),
+            (3, 10),
+            (1, 10),
+            (2, 10),
+            (3, 10),
+            (1, 10),
+            (2, 10),
+            (9, 10),
+        ];
+        let mut names = UnitNames::new([(5, vec![1, 2, 3])], 100);
+        assert_eq!(ended(&letters(&seq, &mut names, 1)), [(3, 10, 90)]);
     }
 
     #[test]
@@ -1087,15 +1470,15 @@ mod tests {
         let config = BoutsConfig::default();
         let mut t = BoutTracker::new();
         let mut out = Vec::new();
-        let mut id_of = |_: &[u32]| None;
+        let mut names = UnitNames::default();
         for (s, e) in [(100, 110), (110, 120)] {
-            t.push(rep(1, s, e), &config, &mut id_of, &mut out);
+            t.push(rep(1, s, e), &config, &mut names, &mut out);
         }
         // Another keyword's, and one too far before the bout, change nothing.
-        t.push(rep(2, 90, 100), &config, &mut id_of, &mut out);
-        t.push(rep(1, 70, 80), &config, &mut id_of, &mut out);
-        t.push(rep(1, 90, 100), &config, &mut id_of, &mut out);
-        t.push(rep(1, 120, 130), &config, &mut id_of, &mut out);
+        t.push(rep(2, 90, 100), &config, &mut names, &mut out);
+        t.push(rep(1, 70, 80), &config, &mut names, &mut out);
+        t.push(rep(1, 90, 100), &config, &mut names, &mut out);
+        t.push(rep(1, 120, 130), &config, &mut names, &mut out);
         t.finish(&mut out);
         let b = &out[1].1;
         assert_eq!((b.count, b.start_frame, b.end_frame), (4, 90, 130));

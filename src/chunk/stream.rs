@@ -866,6 +866,17 @@ impl StreamChunker {
     }
 }
 
+/// A stream names bout units in its keyword registry: the same letters keep one id.
+impl super::bouts::Names for StreamChunker {
+    fn known(&self, letters: &[u32]) -> Option<u32> {
+        self.registry.get(letters).copied()
+    }
+
+    fn name(&mut self, letters: &[u32]) -> Option<u32> {
+        self.unit_id(letters)
+    }
+}
+
 /// What [`StreamChunker::report`] records of a reported occurrence: its letter range among the
 /// reported ones (at `p`, which moves past it), its keyword and frames, and the event.
 struct Reported<'a> {

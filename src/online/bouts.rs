@@ -99,12 +99,11 @@ impl LiveBouts {
     ) -> Vec<Occurrence> {
         let cfg = &config.bouts;
         let mut found = Vec::new();
-        let mut id_of = |letters: &[u32]| chunker.unit_id(letters);
         for o in new {
             let w = &o.word;
             let spans = || (ctx.letter_spans)(w.start_frame, w.letters.len());
             self.tracker
-                .push_occurrence(w, spans, cfg, &mut id_of, &mut found);
+                .push_occurrence(w, spans, cfg, chunker, &mut found);
         }
         if flush {
             self.tracker.finish(&mut found);
@@ -117,20 +116,21 @@ impl LiveBouts {
             .collect()
     }
 
-    /// Takes a letter the stream settled: a bout that follows its letters grows by it or ends.
+    /// Takes a letter the stream settled (symbol, first frame, one past the last): a bout that
+    /// follows its letters grows by it or ends, or the newest letters open one.
     pub(super) fn on_letter(
         &mut self,
-        symbol: u32,
-        start: FrameIndex,
-        end: FrameIndex,
-        chunker: &StreamChunker,
+        letter: (u32, FrameIndex, FrameIndex),
+        chunker: &mut StreamChunker,
+        config: &Config,
         ctx: &EventContext<'_>,
         out: &mut Vec<Occurrence>,
     ) {
         let mut found = Vec::new();
-        let known = |letters: &[u32]| chunker.registry().get(letters).copied();
+        let cfg = &config.bouts;
+        let min_period = (cfg.min_period_s * config.keywords.frame_rate_hz).ceil() as FrameIndex;
         self.tracker
-            .push_letter(symbol, start, end, &known, &mut found);
+            .push_letter(letter, chunker, cfg, min_period, &mut found);
         out.extend(found.iter().filter_map(|(kind, b)| ctx.event(*kind, b)));
     }
 
@@ -218,12 +218,14 @@ mod tests {
     #[test]
     fn most_bouts_of_planted_units_start_within_two_repetitions_and_end_with_their_count() {
         // Recordings of 4 minutes with each planted unit performed 3-10 times back to back.
-        // Measured over seeds 1-4: 80% of 92 bouts started within two repetitions, 73% ended
-        // with their exact count (seed 2, whose model merges one unit's first and last letters,
-        // 12 and 7 of 20; the other seeds 86% and 83%). An off-by-one count or a bout that never
-        // ends fails this.
+        // Measured over seeds 1-10: of 226 bouts, 221 (98%) started within two repetitions and
+        // 206 (91%) ended with their exact count; per seed, started / exact of bouts: 23/23 of
+        // 23, 18/12 of 20, 26/25 of 26, 22/21 of 23, 25/25 of 25, 21/20 of 21, 24/22 of 24,
+        // 22/21 of 22, 20/18 of 22, 20/19 of 20. (Seed 2's model reads the filler between two
+        // bouts of a unit as the unit's own letter: nothing in the letters separates them.) An
+        // off-by-one count or a bout that never ends fails this.
         let (mut n, mut started, mut exact) = (0, 0, 0);
-        for seed in [1, 2, 3, 4] {
+        for seed in 1..=10 {
             let s = Synthetic::generate(&SynthSpec {
                 seed,
                 n_frames: 14_400,
@@ -240,13 +242,13 @@ mod tests {
             eprintln!("seed {seed}: {k} bouts, {st} started in time, {ex} exact counts");
             (n, started, exact) = (n + k, started + st, exact + ex);
         }
-        assert!(n >= 80, "{n} bouts");
+        assert!(n >= 200, "{n} bouts");
         assert!(
-            started as f64 >= 0.6 * n as f64,
+            started as f64 >= 0.93 * n as f64,
             "{started} of {n} started in time"
         );
         assert!(
-            exact as f64 >= 0.5 * n as f64,
+            exact as f64 >= 0.88 * n as f64,
             "{exact} of {n} counted exactly"
         );
     }

@@ -882,10 +882,9 @@ impl StreamModel {
                 letter_spans: &|_, _| None,
             };
             self.bouts.on_letter(
-                l.symbol,
-                l.start_frame,
-                l.end_frame,
-                &self.chunker,
+                (l.symbol, l.start_frame, l.end_frame),
+                &mut self.chunker,
+                &self.config,
                 &ctx,
                 out,
             );

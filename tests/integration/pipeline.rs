@@ -354,75 +354,93 @@ fn the_demo_finds_the_unit_motions_of_the_bundled_recording() {
     assert!(figure("recall") >= 0.9, "{summary}");
 }
 
-/// Repetition bouts through real processes: a recording whose planted units are each performed
-/// 3-10 times back to back, replayed into the daemon and listened to. The daemon's bout events
-/// (kind, keyword, frames, count) are exactly those of the same recording through the pipeline
-/// in process, and most planted bouts get a `bout_started` within their first two repetitions
-/// and a `bout_ended` with their exact count (in process over seeds 1-4: 80% and 73%; this seed:
-/// 21 and 19 of 26).
+/// Repetition bouts through real processes: ten recordings whose planted units are each
+/// performed 3-10 times back to back, replayed at once into one daemon (recording k on stream
+/// k) and listened to. Each stream's bout events (kind, keyword, frames, count) are exactly
+/// those of the same recording through the daemon's pipeline in process, and nearly every
+/// planted bout gets a `bout_started` within its first two repetitions and a `bout_ended`
+/// with its exact count (measured: of 226 bouts, 222 started in time and 205 counted exactly;
+/// per stream 1-10, started / exact of bouts: 23/22 of 23, 19/18 of 20, 26/24 of 26, 23/22 of
+/// 23, 23/22 of 25, 20/18 of 21, 24/21 of 24, 22/20 of 22, 22/19 of 22, 20/19 of 20).
 #[test]
 fn bouts_of_repeated_units_are_reported_live_with_their_counts() {
     let env = Env::new("bouts", "", "[daemon]\nring_frames = 65536\n");
-    let config = articulate::config::Config::load(&env.config).unwrap();
-    let synth = Synthetic::generate(&SynthSpec {
-        seed: 3,
-        n_frames: 14_400,
-        repetitions: [3, 10],
-        ..SynthSpec::default()
-    });
-    let csv = write_csv(&env, "rec.csv", &synth);
+    let config = std::sync::Arc::new(articulate::config::Config::load(&env.config).unwrap());
+    let recordings: Vec<(u32, Synthetic, std::path::PathBuf)> = (1..=10)
+        .map(|k: u32| {
+            let synth = Synthetic::generate(&SynthSpec {
+                seed: u64::from(k),
+                n_frames: 14_400,
+                repetitions: [3, 10],
+                ..SynthSpec::default()
+            });
+            let csv = write_csv(&env, &format!("rec{k}.csv"), &synth);
+            (k, synth, csv)
+        })
+        .collect();
     let mut daemon = Proc::daemon(&env);
     let mut listener = Proc::listen(&env);
-    let mut replay = Proc::replay(&env, &csv, &["--speed", "0"]);
-    assert!(replay.wait_exit().success());
-    daemon.terminate();
-    let kind = |k: articulate::chunk::EventKind| k != articulate::chunk::EventKind::Occurrence;
-    let got: Vec<_> = listener
-        .listened_events()
-        .into_iter()
-        .filter(|e| kind(e.kind))
-        .map(|e| {
-            (
-                e.kind,
-                e.keyword,
-                e.start_frame,
-                e.end_frame,
-                e.count.unwrap(),
-            )
-        })
-        .collect();
-    let rec = articulate::frame::Recording::read(&csv).unwrap();
-    let run = articulate::offline::live_model::LiveModel::run_as_daemon(
-        std::sync::Arc::new(config),
-        0,
-        &rec,
-        None,
-    )
-    .unwrap();
-    let want: Vec<_> = run
-        .bouts
+    let mut replays: Vec<Proc> = recordings
         .iter()
-        .map(|o| {
-            (
-                o.kind,
-                o.word.keyword,
-                o.word.start_frame,
-                o.word.end_frame,
-                o.count,
-            )
-        })
+        .map(|(k, _, csv)| Proc::replay(&env, csv, &["--speed", "0", "--stream", &k.to_string()]))
         .collect();
-    assert_eq!(got, want);
-    let events: Vec<_> = got.iter().map(|&(k, _, a, e, c)| (k, a, e, c)).collect();
-    let (n, started, exact) = synth.bout_recovery(&events);
-    eprintln!("{n} bouts: {started} started in time, {exact} with their exact count");
-    assert!(n >= 20, "{n} planted bouts");
+    for r in &mut replays {
+        assert!(r.wait_exit().success(), "{}", r.stderr_seen.join("\n"));
+    }
+    daemon.terminate();
+    let listened = listener.listened_events();
+    let (mut n, mut started, mut exact) = (0, 0, 0);
+    for (k, synth, csv) in &recordings {
+        let got: Vec<_> = listened
+            .iter()
+            .filter(|e| e.stream == *k && e.kind != articulate::chunk::EventKind::Occurrence)
+            .map(|e| {
+                (
+                    e.kind,
+                    e.keyword,
+                    e.start_frame,
+                    e.end_frame,
+                    e.count.unwrap(),
+                )
+            })
+            .collect();
+        let rec = articulate::frame::Recording::read(csv).unwrap();
+        let run = articulate::offline::live_model::LiveModel::run_as_daemon(
+            config.clone(),
+            *k,
+            &rec,
+            None,
+        )
+        .unwrap();
+        let want: Vec<_> = run
+            .bouts
+            .iter()
+            .map(|o| {
+                (
+                    o.kind,
+                    o.word.keyword,
+                    o.word.start_frame,
+                    o.word.end_frame,
+                    o.count,
+                )
+            })
+            .collect();
+        assert_eq!(got, want, "stream {k}");
+        let events: Vec<_> = got
+            .iter()
+            .map(|&(kind, _, a, e, c)| (kind, a, e, c))
+            .collect();
+        let (b, st, ex) = synth.bout_recovery(&events);
+        eprintln!("stream {k}: {b} bouts, {st} started in time, {ex} with their exact count");
+        (n, started, exact) = (n + b, started + st, exact + ex);
+    }
+    assert!(n >= 200, "{n} planted bouts");
     assert!(
-        started as f64 >= 0.6 * n as f64,
+        started as f64 >= 0.93 * n as f64,
         "{started} of {n} started in time"
     );
     assert!(
-        exact as f64 >= 0.5 * n as f64,
+        exact as f64 >= 0.88 * n as f64,
         "{exact} of {n} with their count"
     );
 }
