@@ -475,6 +475,16 @@ impl BoutTracker {
             {
                 continue;
             }
+            // Two letters in turn is also how a model flickers between two poses: such a cycle
+            // needs a third repetition before it, named or not.
+            if m == 2
+                && !(a >= 2
+                    && self.letters[a - 2].0 == self.letters[a].0
+                    && self.letters[a - 1].0 == self.letters[a + 1].0
+                    && self.letters[a - 2].1 >= self.last_end)
+            {
+                continue;
+            }
             let pattern: Vec<u32> = (b..n).map(|j| self.letters[j].0).collect();
             if repeated_root(&pattern).is_some() {
                 continue;
@@ -502,10 +512,11 @@ impl BoutTracker {
     ///   motion keeps its name whichever rotation became a keyword later;
     /// - else a rotation a named word repeats (a keyword "8 17 8 17" names "8 17"), named as
     ///   that word's occurrences are split into repetitions;
-    /// - else, when no named word is part of it and its two cycles are a plausible repetition
-    ///   (their letters back to back, each cycle at least `min_period` frames, neither more
-    ///   than twice the other, as the keywords' stable durations allow), a new name for its
-    ///   rotation that sorts first: a unit repeated before any word of it is a keyword.
+    /// - else, when no named word is part of it and its newest two cycles (three for a cycle of
+    ///   two letters) are a plausible repetition (their letters back to back, each cycle at
+    ///   least `min_period` frames, none more than twice another, as the keywords' stable
+    ///   durations allow), a new name for its rotation that sorts first: a unit repeated
+    ///   before any word of it is a keyword.
     fn name_cycle(
         &self,
         pattern: &[u32],
@@ -543,11 +554,17 @@ impl BoutTracker {
         if holds_named {
             return None;
         }
+        // (A cycle of two letters has a third repetition before these two.)
+        let n_cycles = if m == 2 { 3 } else { 2 };
         let l = &self.letters;
-        let cycle = |i: usize| l[i + m - 1].2 - l[i].1;
-        let (c1, c2) = (cycle(a), cycle(a + m));
-        let back_to_back = (a..a + 2 * m - 1).all(|i| l[i].2 == l[i + 1].1);
-        if !back_to_back || c1.min(c2) < min_period.max(1) || c1.max(c2) > 2 * c1.min(c2) {
+        let from = (a + 2 * m).checked_sub(n_cycles * m)?;
+        let cycles: Vec<FrameIndex> = (0..n_cycles)
+            .map(|c| l[from + c * m + m - 1].2 - l[from + c * m].1)
+            .collect();
+        let (shortest, longest) = (cycles.iter().min()?, cycles.iter().max()?);
+        let repeats = (from..a).all(|i| l[i].0 == l[i + m].0) && l[from].1 >= self.last_end;
+        let back_to_back = (from..a + 2 * m - 1).all(|i| l[i].2 == l[i + 1].1);
+        if !repeats || !back_to_back || *shortest < min_period.max(1) || *longest > 2 * shortest {
             return None;
         }
         let r = rotations.into_iter().min()?;
@@ -1316,35 +1333,40 @@ mod tests {
 
     #[test]
     fn a_cycle_no_keyword_names_is_a_bout_when_its_cycles_are_a_plausible_repetition() {
-        // 9, then [2 1] four times (cycles of 20 frames), then 7: no name is known.
+        // 9, then [2 3 1] three times (cycles of 30 frames), then 7: no name is known.
         let seq: Vec<(u32, FrameIndex)> = std::iter::once((9, 10))
-            .chain([(2, 10), (1, 10)].repeat(4))
+            .chain([(2, 10), (3, 10), (1, 10)].repeat(3))
             .chain(std::iter::once((7, 10)))
             .collect();
         let mut names = UnitNames::new([], 100);
-        let out = letters(&seq, &mut names, 20);
-        assert_eq!(ended(&out), [(4, 10, 90)]);
+        let out = letters(&seq, &mut names, 30);
+        assert_eq!(ended(&out), [(3, 10, 100)]);
         // Named by the rotation that sorts first, registered as a new unit.
         assert_eq!(
             (out[1].1.keyword, out[1].1.letters.as_slice()),
-            (100, &[1, 2][..])
+            (100, &[1, 2, 3][..])
         );
         assert_eq!(names.clone().into_units().len(), 1);
-        // Once named, the same cycle in the other phase gets the same id.
-        let out = letters(
-            &[(1, 10), (2, 10), (1, 10), (2, 10), (7, 10)],
-            &mut names,
-            20,
-        );
-        assert_eq!(out[1].1.keyword, 100);
+        // Once named, the same cycle in another phase gets the same id.
+        let other = [[(3, 10), (1, 10), (2, 10)]; 2].concat();
+        assert_eq!(letters(&other, &mut names, 30)[1].1.keyword, 100);
         // Cycles shorter than the shortest period, or one more than twice the other: no bout.
-        assert!(letters(&seq, &mut UnitNames::new([], 100), 21).is_empty());
-        let uneven = [(9, 10), (2, 10), (1, 10), (2, 30), (1, 11), (7, 10)];
+        assert!(letters(&seq, &mut UnitNames::new([], 100), 31).is_empty());
+        let uneven = [(2, 10), (3, 10), (1, 10), (2, 40), (3, 10), (1, 11)];
         assert!(letters(&uneven, &mut UnitNames::new([], 100), 5).is_empty());
-        let even = [(9, 10), (2, 10), (1, 10), (2, 30), (1, 10), (7, 10)];
+        let even = [(2, 10), (3, 10), (1, 10), (2, 40), (3, 10), (1, 10)];
         assert_eq!(
             ended(&letters(&even, &mut UnitNames::new([], 100), 5)).len(),
             1
+        );
+        // Two letters in turn need three cycles, named or not (a model flickers so between
+        // two poses).
+        let two = |k: usize| [[(2, 10), (1, 10)]; 3][..k].concat();
+        assert!(letters(&two(2), &mut UnitNames::new([], 100), 5).is_empty());
+        assert!(letters(&two(2), &mut UnitNames::new([(5, vec![1, 2])], 100), 5).is_empty());
+        assert_eq!(
+            ended(&letters(&two(3), &mut UnitNames::new([], 100), 5)),
+            [(3, 0, 60)]
         );
         // A keyword with another letter between its repetitions, [1 2 3] 9 [1 2 3] 9: no cycle
         // of its own (the gaps, a third of the keyword, are too long for a bout of it).
@@ -1356,7 +1378,16 @@ mod tests {
 
     #[test]
     fn a_cycle_is_named_first_by_its_oldest_rotation_then_by_a_word_that_repeats_it() {
-        let seq = [(9, 10), (2, 10), (1, 10), (2, 10), (1, 10), (7, 10)];
+        let seq = [
+            (9, 10),
+            (2, 10),
+            (1, 10),
+            (2, 10),
+            (1, 10),
+            (2, 10),
+            (1, 10),
+            (7, 10),
+        ];
         // Both rotations are keywords: the one named first (the smallest id) names the bout.
         let mut names = UnitNames::new([(8, vec![2, 1]), (3, vec![1, 2])], 100);
         assert_eq!(letters(&seq, &mut names, 1)[1].1.keyword, 3);
