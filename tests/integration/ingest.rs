@@ -111,7 +111,11 @@ fn a_sigkilled_publisher_restarted_continues_the_stream() {
         ],
         true,
     );
-    assert!(second.wait_exit().success());
+    assert!(
+        second.wait_exit().success(),
+        "{}",
+        second.stderr_seen.join("\n")
+    );
     let sent = sent_frames(&second.stdout_lines());
     daemon.signal(libc::SIGTERM);
     assert!(daemon.wait_exit().success());
