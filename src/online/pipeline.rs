@@ -871,7 +871,7 @@ impl StreamModel {
                 period_ns: self.period_ns,
                 times: &|a, b| {
                     // The letter closing now is not in the times yet: its end from its last frame.
-                    let (start, end) = span_ns(times, a, b);
+                    let (start, end) = span_ns(times, a, b, self.period_ns);
                     let end = if b == l.end_frame {
                         l.last_ns + self.period_ns as u64
                     } else {
@@ -930,7 +930,7 @@ impl StreamModel {
         let first = out.len();
         for word in events {
             let (start, end) = (word.start_frame, word.end_frame);
-            let (start_ns, end_ns) = span_ns(&self.times, start, end);
+            let (start_ns, end_ns) = span_ns(&self.times, start, end, self.period_ns);
             if let Some(r) = &mut self.refit {
                 r.reported(start, end, word.keyword);
             }
@@ -946,12 +946,12 @@ impl StreamModel {
                 period_spread_ns: 0,
             });
         }
-        let times = &self.times;
+        let (times, period_ns) = (&self.times, self.period_ns);
         let ctx = EventContext {
             stream_id: self.stream_id,
             decided_frame,
-            period_ns: self.period_ns,
-            times: &|a, b| span_ns(times, a, b),
+            period_ns,
+            times: &|a, b| span_ns(times, a, b, period_ns),
             letter_spans: &|start, n| {
                 let i = times.iter().position(|t| t.start_frame == start)?;
                 let spans: Vec<(FrameIndex, FrameIndex)> = times
@@ -976,22 +976,39 @@ impl StreamModel {
     }
 }
 
-/// Capture times of the frames [start, end) from the letters' times: the first frame's, and
-/// the end of the letter that ends at `end` (0 when no letter starts or ends there); capture
+/// Capture times of the frames [start, end) from the letters' times: the start of the letter
+/// that starts at `start` and the end of the letter that ends at `end`. A frame no kept letter
+/// starts or ends at (a bout that reaches back past the letters kept) is placed from the
+/// nearest kept letter at the frame period (`period_ns`); 0 when no letter is kept. Capture
 /// times never run backwards in a stream (the daemon's ingest sees to it), but an event's span
 /// must not, whatever the frames said.
-fn span_ns(times: &VecDeque<LetterTimes>, start: FrameIndex, end: FrameIndex) -> (u64, u64) {
-    let start_ns = times
-        .iter()
-        .find(|t| t.start_frame == start)
-        .map_or(0, |t| t.start_ns);
-    let end_ns = times
-        .iter()
-        .rev()
-        .find(|t| t.end_frame == end)
-        .map_or(0, |t| t.end_ns)
-        .max(start_ns);
-    (start_ns, end_ns)
+fn span_ns(
+    times: &VecDeque<LetterTimes>,
+    start: FrameIndex,
+    end: FrameIndex,
+    period_ns: f64,
+) -> (u64, u64) {
+    let from = |frame: FrameIndex, at_frame: FrameIndex, at_ns: u64| {
+        (at_ns as f64 + (frame as f64 - at_frame as f64) * period_ns).max(0.0) as u64
+    };
+    let start_ns = match times.iter().find(|t| t.start_frame == start) {
+        Some(t) => t.start_ns,
+        None => times
+            .iter()
+            .rev()
+            .find(|t| t.start_frame <= start)
+            .or(times.front())
+            .map_or(0, |t| from(start, t.start_frame, t.start_ns)),
+    };
+    let end_ns = match times.iter().rev().find(|t| t.end_frame == end) {
+        Some(t) => t.end_ns,
+        None => times
+            .iter()
+            .find(|t| t.end_frame >= end)
+            .or(times.back())
+            .map_or(0, |t| from(end, t.end_frame, t.end_ns)),
+    };
+    (start_ns, end_ns.max(start_ns))
 }
 
 /// The result of [`run_recording`].
@@ -1210,6 +1227,24 @@ pub fn factory(
 mod tests {
     use super::*;
     use crate::synth::{SynthSpec, Synthetic};
+
+    #[test]
+    fn a_span_past_the_letters_kept_is_placed_from_the_nearest_at_the_frame_period() {
+        // Letters [100, 110) and [110, 130), frames 1 ms apart from 1 s.
+        let letter = |a: FrameIndex, b: FrameIndex| LetterTimes {
+            start_frame: a,
+            end_frame: b,
+            start_ns: 1_000_000_000 + a * 1_000_000,
+            end_ns: 1_000_000_000 + b * 1_000_000,
+        };
+        let times: VecDeque<LetterTimes> = [letter(100, 110), letter(110, 130)].into();
+        let ns = |a, b| span_ns(&times, a, b, 1e6);
+        assert_eq!(ns(110, 130), (1_110_000_000, 1_130_000_000));
+        // A bout reaching back 40 frames before the oldest letter kept, and one beyond the last.
+        assert_eq!(ns(60, 110), (1_060_000_000, 1_110_000_000));
+        assert_eq!(ns(100, 150), (1_100_000_000, 1_150_000_000));
+        assert_eq!(span_ns(&VecDeque::new(), 60, 110, 1e6), (0, 0));
+    }
 
     /// The seeded synthetic recording of `SynthSpec::default()` with `seed` and `n_frames`.
     fn synthetic(seed: u64, n_frames: usize) -> Synthetic {
