@@ -213,10 +213,14 @@ fn a_panicking_stream_fails_alone_and_the_daemon_exits_3() {
         1,
         "one WARN"
     );
+    // Stream 0 got every frame once: accepted and processed, none lost. (Received may exceed
+    // 4800 on a loaded machine: frames the daemon's one worker had not taken in time are
+    // refused as a gap and sent again.)
     let s0 = by_id[&0];
     assert_eq!(
-        (received_once(s0), s0.processed, s0.failed),
-        (4800, 4800, false)
+        (s0.accepted, s0.processed, s0.lost, s0.failed),
+        (4800, 4800, 0, false),
+        "{s0:?}"
     );
     // Quarantined, and not rewritten at shutdown: the next daemon does not repeat the failure.
     assert!(!state.path().join("stream-1.json").exists());
