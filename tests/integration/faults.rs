@@ -214,8 +214,8 @@ fn a_panicking_stream_fails_alone_and_the_daemon_exits_3() {
         "one WARN"
     );
     // Stream 0 got every frame once: accepted and processed, none lost. (Received may exceed
-    // 4800 on a loaded machine: frames the daemon's one worker had not taken in time are
-    // refused as a gap and sent again.)
+    // 4800 on a loaded machine: a frame lost in flight leaves a gap, the frames after it are
+    // refused and sent again.)
     let s0 = by_id[&0];
     assert_eq!(
         (s0.accepted, s0.processed, s0.lost, s0.failed),
