@@ -554,7 +554,8 @@ impl BoutTracker {
         if holds_named {
             return None;
         }
-        // (A cycle of two letters has a third repetition before these two.)
+        // (A cycle of two letters has a third repetition before these two: `detect_in_letters`
+        // checked its letters.)
         let n_cycles = if m == 2 { 3 } else { 2 };
         let l = &self.letters;
         let from = (a + 2 * m).checked_sub(n_cycles * m)?;
@@ -562,9 +563,8 @@ impl BoutTracker {
             .map(|c| l[from + c * m + m - 1].2 - l[from + c * m].1)
             .collect();
         let (shortest, longest) = (cycles.iter().min()?, cycles.iter().max()?);
-        let repeats = (from..a).all(|i| l[i].0 == l[i + m].0) && l[from].1 >= self.last_end;
         let back_to_back = (from..a + 2 * m - 1).all(|i| l[i].2 == l[i + 1].1);
-        if !repeats || !back_to_back || *shortest < min_period.max(1) || *longest > 2 * shortest {
+        if !back_to_back || *shortest < min_period.max(1) || *longest > 2 * shortest {
             return None;
         }
         let r = rotations.into_iter().min()?;
