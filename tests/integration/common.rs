@@ -428,9 +428,11 @@ pub fn assert_no_failures(failures: &[String]) {
     );
 }
 
-/// Frames of a stream the daemon received once: a reliable capture may send a frame again (a
-/// probe after a second of silent acks), which the daemon counts as received and rejects as a
-/// duplicate.
+/// Frames of a stream the daemon received once. A reliable capture sends a frame again in two
+/// cases, and the daemon counts each copy as received: a probe after a second of silent acks
+/// (the copy is rejected as a duplicate), and the frames after one lost in flight on a loaded
+/// machine (rejected as a gap, then sent again from the missing one).
 pub fn received_once(s: &articulate::daemon::StreamStats) -> u64 {
-    s.received - s.rejected.get("duplicate").copied().unwrap_or(0)
+    let refused = |reason: &str| s.rejected.get(reason).copied().unwrap_or(0);
+    s.received - refused("duplicate") - refused("gap")
 }

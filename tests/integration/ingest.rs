@@ -81,7 +81,8 @@ fn every_frame_sent_by_replay_is_received_accepted_and_processed() {
     let s = &env.final_stats().streams[0];
     assert_eq!(
         (received_once(s), s.accepted, s.processed, s.dropped),
-        (sent, sent, sent, 0)
+        (sent, sent, sent, 0),
+        "{s:?}"
     );
 }
 

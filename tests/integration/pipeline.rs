@@ -46,7 +46,8 @@ fn three_processes_find_the_planted_unit_motions_while_other_subscribers_die_or_
     assert_eq!(sent, synth.recording.n_frames() as u64);
     assert_eq!(
         (received_once(s), s.accepted, s.processed, s.dropped),
-        (sent, sent, sent, 0)
+        (sent, sent, sent, 0),
+        "{s:?}"
     );
     // Every event the daemon published reached the healthy listener, in order.
     assert_eq!(events.len() as u64, stats.events_published);
@@ -143,7 +144,8 @@ fn three_streams_share_the_worker_pool_and_each_finds_its_own_units() {
         assert_eq!(sent[k], n);
         assert_eq!(
             (received_once(s), s.accepted, s.processed, s.dropped),
-            (n, n, n, 0)
+            (n, n, n, 0),
+            "{s:?}"
         );
         let mut mine: Vec<_> = events.iter().filter(|e| e.stream == k as u32).collect();
         assert_eq!(mine.len() as u64, s.events);
