@@ -52,10 +52,13 @@ def test_python_capture_and_subscribers_get_the_rust_paths_events(tmp_path, proc
     before_ns = ac.monotonic_ns()
     daemon = Proc.daemon(env)
     controller = python_example("controller.py", "--service", env.events, "--on", "0=first")
+    procs += [daemon, controller]
+    # The controller subscribes before the first frame is sent: an event published before a
+    # subscriber exists never reaches it.
+    controller.wait_stderr("listening on")
     replay = python_example("replay_csv.py", BUNDLED_CSV, "--service", env.frames,
                             "--speed", "0")
-    procs += [daemon, controller, replay]
-    controller.wait_stderr("listening on")
+    procs.append(replay)
     events = []
     assert collect_until_exit(replay, sub, events) == 0, "\n".join(replay.stderr_seen)
     assert replay.stdout_lines()[0].startswith("sent 4800 frames")
