@@ -117,6 +117,29 @@ pub enum EmissionKind {
 }
 
 impl ModelConfig {
+    /// κ for frames at `rate_hz`: a fixed `kappa` as it is; `"auto"`: κ = α (d · rate − 1), 0 if
+    /// d is shorter than a frame, d = `state_duration_s`.
+    ///
+    /// Under the prior a state's self-transition probability is about ρ = κ / (α + κ) (its
+    /// share α β_k of the rest left aside), so a state is kept for 1 / (1 − ρ) = (α + κ) / α
+    /// frames on average; this κ makes that d seconds at any rate. The study's α = 0.1, κ = 1
+    /// is 11 frames: 1.1 s at 10 Hz, 0.09 s at 120 Hz.
+    pub fn kappa_at(&self, rate_hz: f64) -> f64 {
+        match self.kappa {
+            Kappa::Fixed(k) => k,
+            Kappa::Auto => self.alpha * (self.state_duration_s * rate_hz - 1.0).max(0.0),
+        }
+    }
+
+    /// This config with κ fixed at [`kappa_at`](Self::kappa_at)`(rate_hz)`: what a model of
+    /// frames at `rate_hz` is built from.
+    pub fn at_rate(&self, rate_hz: f64) -> Self {
+        Self {
+            kappa: Kappa::Fixed(self.kappa_at(rate_hz)),
+            ..self.clone()
+        }
+    }
+
     /// r, the previous frames a state's emission reads: `ar_lags` with `emission = "ar"`, else 0.
     pub fn lags(&self) -> usize {
         match self.emission {
@@ -135,41 +158,96 @@ pub enum EmissionWeight {
     Fixed(f64),
 }
 
+/// `[model] kappa`: derived from `state_duration_s` and the frame rate (`"auto"`), or a fixed
+/// number.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Kappa {
+    /// `"auto"`: κ = α (d · rate − 1), d = `state_duration_s` ([`ModelConfig::kappa_at`]).
+    Auto,
+    /// A fixed κ ≥ 0.
+    Fixed(f64),
+}
+
+/// Serialises `None` as `"auto"` and `Some(v)` as the number.
+fn serialize_auto_or<S: serde::Serializer>(v: Option<f64>, s: S) -> Result<S::Ok, S::Error> {
+    match v {
+        None => s.serialize_str("auto"),
+        Some(v) => s.serialize_f64(v),
+    }
+}
+
+/// Reads `"auto"` (as `None`) or a number; `expecting` says what else was expected.
+fn deserialize_auto_or<'de, D: serde::Deserializer<'de>>(
+    d: D,
+    expecting: &'static str,
+) -> Result<Option<f64>, D::Error> {
+    struct Visitor(&'static str);
+    impl serde::de::Visitor<'_> for Visitor {
+        type Value = Option<f64>;
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str(self.0)
+        }
+        fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<Self::Value, E> {
+            if v == "auto" {
+                Ok(None)
+            } else {
+                Err(E::invalid_value(serde::de::Unexpected::Str(v), &self))
+            }
+        }
+        fn visit_f64<E: serde::de::Error>(self, v: f64) -> Result<Self::Value, E> {
+            Ok(Some(v))
+        }
+        fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<Self::Value, E> {
+            Ok(Some(v as f64))
+        }
+        fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<Self::Value, E> {
+            Ok(Some(v as f64))
+        }
+    }
+    d.deserialize_any(Visitor(expecting))
+}
+
 impl Serialize for EmissionWeight {
     fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        match self {
-            Self::Auto => s.serialize_str("auto"),
-            Self::Fixed(w) => s.serialize_f64(*w),
-        }
+        serialize_auto_or(
+            match self {
+                Self::Auto => None,
+                Self::Fixed(w) => Some(*w),
+            },
+            s,
+        )
     }
 }
 
 impl<'de> Deserialize<'de> for EmissionWeight {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        struct Visitor;
-        impl serde::de::Visitor<'_> for Visitor {
-            type Value = EmissionWeight;
-            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-                f.write_str("\"auto\" or a number in (0, 1]")
-            }
-            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<Self::Value, E> {
-                if v == "auto" {
-                    Ok(EmissionWeight::Auto)
-                } else {
-                    Err(E::invalid_value(serde::de::Unexpected::Str(v), &self))
-                }
-            }
-            fn visit_f64<E: serde::de::Error>(self, v: f64) -> Result<Self::Value, E> {
-                Ok(EmissionWeight::Fixed(v))
-            }
-            fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<Self::Value, E> {
-                Ok(EmissionWeight::Fixed(v as f64))
-            }
-            fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<Self::Value, E> {
-                Ok(EmissionWeight::Fixed(v as f64))
-            }
-        }
-        d.deserialize_any(Visitor)
+        Ok(
+            match deserialize_auto_or(d, "\"auto\" or a number in (0, 1]")? {
+                None => Self::Auto,
+                Some(w) => Self::Fixed(w),
+            },
+        )
+    }
+}
+
+impl Serialize for Kappa {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        serialize_auto_or(
+            match self {
+                Self::Auto => None,
+                Self::Fixed(k) => Some(*k),
+            },
+            s,
+        )
+    }
+}
+
+impl<'de> Deserialize<'de> for Kappa {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        Ok(match deserialize_auto_or(d, "\"auto\" or a number >= 0")? {
+            None => Self::Auto,
+            Some(k) => Self::Fixed(k),
+        })
     }
 }
 
@@ -193,8 +271,12 @@ pub struct ModelConfig {
     pub alpha: f64,
     /// γ, top-level (β) concentration.
     pub gamma: f64,
-    /// κ, self-transition bonus.
-    pub kappa: f64,
+    /// κ, the self-transition bonus: `auto` derives it from `state_duration_s` and the frame
+    /// rate ([`ModelConfig::kappa_at`]), a number fixes it (the study: 1).
+    pub kappa: Kappa,
+    /// With `kappa = "auto"`: d, the expected stay in a state under the prior, in seconds, so the
+    /// stickiness means the same time at any frame rate.
+    pub state_duration_s: f64,
     /// `auto` (multiples of the data variance) or `absolute` (d_s, d_f).
     pub prior: PriorMode,
     /// With `auto`: Σ₀ = this · diag(var) (mean prior covariance).
@@ -248,7 +330,8 @@ impl Default for ModelConfig {
             truncation: 30,
             alpha: 0.1,
             gamma: 0.1,
-            kappa: 1.0,
+            kappa: Kappa::Auto,
+            state_duration_s: 0.5,
             prior: PriorMode::Auto,
             mean_prior_scale: 10.0,
             cov_prior_scale: 1.0,
@@ -448,7 +531,7 @@ impl Default for KeywordsConfig {
             r_tau: 0.5,
             tau_min_s: 1.0,
             duration_trim: 0.05,
-            frame_rate_hz: 60.0,
+            frame_rate_hz: DEFAULT_FRAME_RATE_HZ,
         }
     }
 }
@@ -556,6 +639,9 @@ pub struct WindowFrames {
     /// Frames a birth's new state is fitted to (a quarter second, at least one frame).
     pub birth_span: usize,
 }
+
+/// `[keywords] frame_rate_hz`'s default: the rate taken for frames whose file states none.
+pub const DEFAULT_FRAME_RATE_HZ: f64 = 60.0;
 
 /// The longest window, fit, settle delay or refit age in frames a config may ask for: 2^20
 /// frames (4.9 hours at 60 Hz). A stream holds its fit frames, its window and (until its last
@@ -967,11 +1053,19 @@ impl Config {
             m.gamma,
             "must be > 0",
         )?;
+        if let Kappa::Fixed(k) = m.kappa {
+            check(
+                k >= 0.0 && k.is_finite(),
+                "model.kappa",
+                k,
+                "must be \"auto\" or a number >= 0",
+            )?;
+        }
         check(
-            m.kappa >= 0.0 && m.kappa.is_finite(),
-            "model.kappa",
-            m.kappa,
-            "must be >= 0",
+            m.state_duration_s > 0.0 && m.state_duration_s <= 86400.0,
+            "model.state_duration_s",
+            m.state_duration_s,
+            "must be > 0 and at most 86400 (a day)",
         )?;
         for (key, v) in [
             ("model.mean_prior_scale", m.mean_prior_scale),
@@ -1502,7 +1596,7 @@ mod tests {
     #[test]
     fn partial_file_overrides_only_named_keys() {
         let c = Config::from_toml_str("[model]\nkappa = 5.0\n", Path::new("x.toml")).unwrap();
-        assert_eq!(c.model.kappa, 5.0);
+        assert_eq!(c.model.kappa, Kappa::Fixed(5.0));
         assert_eq!(c.model.alpha, ModelConfig::default().alpha);
         assert_eq!(c.window, WindowConfig::default());
     }
@@ -1607,6 +1701,54 @@ mod tests {
             err.to_string(),
             "invalid config value daemon.stats_interval_s = 0: must be > 0 and at most 86400 (a day)"
         );
+    }
+
+    #[test]
+    fn kappa_is_auto_or_a_number_and_auto_keeps_the_expected_stay_in_seconds() {
+        let parse = |v: &str| {
+            Config::from_toml_str(&format!("[model]\nkappa = {v}\n"), Path::new("x.toml"))
+        };
+        assert_eq!(parse("\"auto\"").unwrap().model.kappa, Kappa::Auto);
+        assert_eq!(parse("0").unwrap().model.kappa, Kappa::Fixed(0.0));
+        assert_eq!(parse("2.5").unwrap().model.kappa, Kappa::Fixed(2.5));
+        for v in ["-1", "nan", "inf"] {
+            let err = parse(v).unwrap_err().to_string();
+            assert!(
+                err.starts_with("invalid config value model.kappa = ")
+                    && err.ends_with("must be \"auto\" or a number >= 0"),
+                "{v}: {err}"
+            );
+        }
+        let err = parse("\"sticky\"").unwrap_err().to_string();
+        assert!(err.contains("expected \"auto\" or a number >= 0"), "{err}");
+        for v in ["0", "-1", "1e6", "nan"] {
+            let err = Config::from_toml_str(
+                &format!("[model]\nstate_duration_s = {v}\n"),
+                Path::new("x.toml"),
+            )
+            .unwrap_err()
+            .to_string();
+            assert!(err.contains("model.state_duration_s"), "{v}: {err}");
+        }
+        // The prior's expected stay, (alpha + kappa) / alpha frames, is state_duration_s seconds
+        // at every rate; a fixed kappa ignores the rate.
+        let m = ModelConfig {
+            state_duration_s: 0.5,
+            ..ModelConfig::default()
+        };
+        for rate in [10.0, 30.0, 120.0, 1000.0] {
+            let kappa = m.kappa_at(rate);
+            let stay_s = (m.alpha + kappa) / m.alpha / rate;
+            assert!((stay_s - 0.5).abs() < 1e-12, "{rate}: {stay_s}");
+            assert_eq!(m.at_rate(rate).kappa, Kappa::Fixed(kappa));
+        }
+        // Shorter than a frame: no stickiness at all.
+        assert_eq!(m.kappa_at(1.0), 0.0);
+        let fixed = ModelConfig {
+            kappa: Kappa::Fixed(1.0),
+            ..m
+        };
+        assert_eq!((fixed.kappa_at(10.0), fixed.kappa_at(120.0)), (1.0, 1.0));
     }
 
     #[test]

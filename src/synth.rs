@@ -23,7 +23,7 @@ use crate::frame::Recording;
 use crate::rng::SeedRng;
 
 mod hmm;
-pub use hmm::{SyntheticHmm, sticky_gaussian_hmm, sticky_var_chain};
+pub use hmm::{SyntheticHmm, smooth_pose_chain, sticky_gaussian_hmm, sticky_var_chain};
 
 /// What to generate.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

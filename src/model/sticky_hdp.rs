@@ -144,7 +144,9 @@ impl StickyHdpHmm {
     /// A model with L = `config.truncation` states for data of the priors' dimension, its
     /// emissions untempered ([`from_config`](Self::from_config) applies `emission_weight`). The
     /// parameters are a neutral start (β uniform, π at its prior mean, every θ_k at the prior
-    /// mean); call [`init_from_data`](Self::init_from_data) or set states before sampling.
+    /// mean); call [`init_from_data`](Self::init_from_data) or set states before sampling. A
+    /// `kappa = "auto"` is taken at [`ModelConfig::at_rate`]'s rate when the config was fixed
+    /// there, else at the default frame rate ([`crate::config::DEFAULT_FRAME_RATE_HZ`]).
     pub fn new(config: &ModelConfig, priors: Priors) -> Result<Self, ModelError> {
         let n_dims = priors.n_dims;
         let n_states = config.truncation;
@@ -157,7 +159,7 @@ impl StickyHdpHmm {
             n_pad,
             alpha: config.alpha,
             gamma: config.gamma,
-            kappa: config.kappa,
+            kappa: config.kappa_at(crate::config::DEFAULT_FRAME_RATE_HZ),
             config: config.clone(),
             fixed_beta: false,
             ln_beta: vec![0.0; n_states],
@@ -218,7 +220,7 @@ impl StickyHdpHmm {
         let finite = ModelConfig {
             truncation: n_states,
             alpha: row_concentration * n_states as f64,
-            kappa: 0.0,
+            kappa: crate::config::Kappa::Fixed(0.0),
             resample_hyperparameters: false,
             ..config.clone()
         };
@@ -1032,7 +1034,7 @@ mod tests {
         let sticky = ModelConfig {
             truncation: 6,
             alpha: 1.0,
-            kappa: 500.0,
+            kappa: crate::config::Kappa::Fixed(500.0),
             cov_prior_scale: 0.1,
             ..ModelConfig::default()
         };
@@ -1046,7 +1048,7 @@ mod tests {
             switches(&pred)
         );
         let loose = ModelConfig {
-            kappa: 0.0,
+            kappa: crate::config::Kappa::Fixed(0.0),
             ..sticky
         };
         let (z, _) = run(&data, &loose, 60, 1);

@@ -216,6 +216,15 @@ pub fn segment(
         .map(|b| reduction.project(b))
         .collect::<Result<_, _>>()?;
     let seqs: Vec<&[f64]> = reduced.iter().map(Vec::as_slice).collect();
+    let frame_rate_hz = recordings
+        .first()
+        .and_then(|r| r.frame_rate_hz)
+        .unwrap_or(config.keywords.frame_rate_hz);
+    // The model's stickiness is a duration in seconds: κ is fixed here at the frames' rate.
+    let config = &Config {
+        model: config.model.at_rate(frame_rate_hz),
+        ..config.clone()
+    };
     let mut rng = seeded(config.sampler.seed);
     let kind = config.baseline.model;
     let input = FitInput {
@@ -233,10 +242,6 @@ pub fn segment(
     } else {
         fit_sampler(&input, &mut rng, &mut on_sweep)?
     };
-    let frame_rate_hz = recordings
-        .first()
-        .and_then(|r| r.frame_rate_hz)
-        .unwrap_or(config.keywords.frame_rate_hz);
     let chunking = Chunking::of_labels(
         &labels,
         &seqs,
@@ -408,6 +413,7 @@ fn fit_sampler(
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use crate::config::Kappa;
     use crate::metrics::hamming_error;
     use crate::model::baum_welch::planted_hmm;
 
@@ -451,6 +457,68 @@ pub(crate) mod tests {
         let pred: Vec<i64> = s.labels.iter().flatten().map(|&z| z as i64).collect();
         let h = hamming_error(&truth, &pred);
         (s, h)
+    }
+
+    /// Hamming errors of the defaults on one smooth motion captured at 120 Hz and at 30 Hz
+    /// (every 4th frame), sampler seeds 1-3, each with `edit` applied to the config: (against
+    /// the truth at 120 Hz, at 30 Hz, between the two after matching), each the mean of the seeds.
+    fn two_rates(edit: impl Fn(&mut Config)) -> (f64, f64, f64) {
+        let chain = crate::synth::smooth_pose_chain(1, 120.0, 240.0, 6, 6);
+        let d = chain.n_dims;
+        let at = |step: usize, rate: f64| Recording {
+            name: format!("r{rate}"),
+            path: format!("r{rate}.csv").into(),
+            n_dims: d,
+            channels: None,
+            frame_rate_hz: Some(rate),
+            values: chain
+                .data
+                .chunks_exact(d)
+                .step_by(step)
+                .flatten()
+                .copied()
+                .collect(),
+        };
+        let (hi, lo) = (at(1, 120.0), at(4, 30.0));
+        let truth: Vec<i64> = chain.labels.iter().map(|&l| i64::from(l)).collect();
+        let truth_lo: Vec<i64> = truth.iter().step_by(4).copied().collect();
+        let mut sums = (0.0, 0.0, 0.0);
+        for seed in 1..=3 {
+            let mut config = Config::default();
+            config.sampler.seed = seed;
+            edit(&mut config);
+            let labels = |r: &Recording| -> Vec<i64> {
+                let seg = segment(std::slice::from_ref(r), &config, |_, _| {}).unwrap();
+                seg.labels[0].iter().map(|&l| i64::from(l)).collect()
+            };
+            let (z_hi, z_lo) = (labels(&hi), labels(&lo));
+            let z_lo_up: Vec<i64> = (0..z_hi.len()).map(|t| z_lo[t / 4]).collect();
+            sums.0 += hamming_error(&truth, &z_hi) / 3.0;
+            sums.1 += hamming_error(&truth_lo, &z_lo) / 3.0;
+            sums.2 += hamming_error(&z_hi, &z_lo_up) / 3.0;
+        }
+        sums
+    }
+
+    #[test]
+    fn the_same_motion_at_120_and_30_hz_segments_alike() {
+        // Measured: defaults 0.024 / 0.032 / 0.039; a stickiness blind to the rate (the study's
+        // kappa = 1: a stay of 11 frames, 0.09 s at 120 Hz against 0.37 s at 30 Hz) 0.168 /
+        // 0.031 / 0.177; untempered emissions 0.683 / 0.214 / 0.615. docs/results.md has the
+        // real-data counterpart (CMU mocap at 120 and 30 fps).
+        let alike =
+            |(hi, lo, between): (f64, f64, f64)| hi <= 0.12 && lo <= 0.12 && between <= 0.12;
+        let defaults = two_rates(|_| {});
+        let blind = two_rates(|c| c.model.kappa = Kappa::Fixed(1.0));
+        let raw =
+            two_rates(|c| c.model.emission_weight = crate::config::EmissionWeight::Fixed(1.0));
+        eprintln!(
+            "Hamming at 120 Hz / 30 Hz / between: defaults {defaults:.3?}; kappa 1 {blind:.3?}; \
+             untempered {raw:.3?}"
+        );
+        assert!(alike(defaults), "defaults {defaults:?}");
+        assert!(!alike(blind), "kappa 1 {blind:?}");
+        assert!(!alike(raw), "untempered {raw:?}");
     }
 
     #[test]

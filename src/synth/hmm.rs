@@ -54,6 +54,87 @@ pub fn sticky_gaussian_hmm(
     }
 }
 
+/// Generates `seconds` of motion at `rate_hz` that passes smoothly between `n_states` poses in
+/// `n_dims` dimensions, the way motion capture oversamples a body: each pose (its mean drawn
+/// from N(0, I)) is held for 2 to 6 s (uniform; never the same pose twice in a row), the path
+/// between poses is the pose sequence smoothed by a Gaussian kernel of 0.1 s, and the jitter about
+/// it is white noise smoothed by a Gaussian kernel of 0.03 s, of standard deviation 0.35 per
+/// dimension. The labels are the held poses. Every 4th frame of a chain at 120 Hz is the same
+/// motion captured at 30 Hz.
+pub fn smooth_pose_chain(
+    seed: u64,
+    rate_hz: f64,
+    seconds: f64,
+    n_states: usize,
+    n_dims: usize,
+) -> SyntheticHmm {
+    let mut rng = seeded(seed);
+    let n_frames = (seconds * rate_hz) as usize;
+    let means: Vec<Vec<f64>> = (0..n_states)
+        .map(|_| (0..n_dims).map(|_| normal(&mut rng)).collect())
+        .collect();
+    let mut labels = Vec::with_capacity(n_frames);
+    let mut prev = usize::MAX;
+    while labels.len() < n_frames {
+        let k = rng.random_range(0..n_states);
+        if k == prev && n_states > 1 {
+            continue;
+        }
+        let hold = (rng.random_range(2.0..6.0) * rate_hz) as usize;
+        labels.extend(std::iter::repeat_n(k as u32, hold));
+        prev = k;
+    }
+    labels.truncate(n_frames);
+    let path = smooth_columns(
+        &labels
+            .iter()
+            .flat_map(|&k| means[k as usize].iter().copied())
+            .collect::<Vec<_>>(),
+        n_dims,
+        0.1 * rate_hz,
+        false,
+    );
+    let white: Vec<f64> = (0..n_frames * n_dims).map(|_| normal(&mut rng)).collect();
+    let jitter = smooth_columns(&white, n_dims, 0.03 * rate_hz, true);
+    let data = path
+        .iter()
+        .zip(&jitter)
+        .map(|(p, j)| p + 0.35 * j)
+        .collect();
+    SyntheticHmm {
+        data,
+        labels,
+        n_dims,
+    }
+}
+
+/// Each column of the row-major `values` (`d` columns) filtered by a Gaussian kernel of `sigma`
+/// frames, the ends padded with their first and last value; `unit_power`: the kernel scaled so
+/// white noise keeps its variance (else it sums to 1, so a held level keeps its value).
+fn smooth_columns(values: &[f64], d: usize, sigma: f64, unit_power: bool) -> Vec<f64> {
+    let n = values.len() / d;
+    let half = (4.0 * sigma).ceil() as isize;
+    let mut kernel: Vec<f64> = (-half..=half)
+        .map(|i| (-0.5 * (i as f64 / sigma).powi(2)).exp())
+        .collect();
+    let norm = if unit_power {
+        kernel.iter().map(|k| k * k).sum::<f64>().sqrt()
+    } else {
+        kernel.iter().sum()
+    };
+    kernel.iter_mut().for_each(|k| *k /= norm);
+    let mut out = vec![0.0; values.len()];
+    for t in 0..n as isize {
+        for (i, k) in kernel.iter().enumerate() {
+            let src = (t + i as isize - half).clamp(0, n as isize - 1) as usize;
+            for c in 0..d {
+                out[t as usize * d + c] += k * values[src * d + c];
+            }
+        }
+    }
+    out
+}
+
 /// Generates `n_frames` frames of a K-state sticky switching VAR(r) chain in D dimensions, like
 /// the autoregressive peer's benchmark generator: state k is y_t = Σ_l A_kl y_{t−l} + b_k + e_t
 /// with each A_kl a random orthonormal matrix times a diagonal uniform in [0.2, 0.9 / r) (so

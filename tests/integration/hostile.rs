@@ -346,10 +346,13 @@ fn asf_amc_oversize_skeletons_and_frame_numbers_are_one_line_errors() {
 }
 
 /// Hostile values for a key whose default is `default`: TOML spellings of non-finite,
-/// negative and oversize numbers of its type.
+/// negative and oversize numbers of its type (a number for keys that take `"auto"` or one).
 fn hostile_values(default: &toml::Value) -> &'static [&'static str] {
     match default {
         toml::Value::Float(_) => &["inf", "-inf", "nan", "1e300", "-1e300", "1e-300"],
+        toml::Value::String(s) if s == "auto" => {
+            &["inf", "-inf", "nan", "1e300", "-1e300", "1e-300"]
+        }
         toml::Value::Integer(_) => &["-1", "1000000000000000", "9223372036854775807"],
         toml::Value::Array(_) => &["[inf]", "[1e300]", "[-1.0]"],
         _ => &[],
@@ -387,6 +390,7 @@ fn accepted(key: &str, value: &str) -> bool {
         | "baseline.epsilon"
         | "keywords.tau_min_s" => finite_positive,
         "model.nu_offset" => value == "1e300",
+        "model.emission_weight" | "model.state_duration_s" => value == "1e-300",
         "window.memory_half_life_s" => finite_positive || value == "inf",
         "window.tick_s"
         | "window.settle_s"

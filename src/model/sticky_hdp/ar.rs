@@ -297,27 +297,37 @@ mod tests {
 
     fn recovers(seed: u64) {
         let (data, truth) = switching_var(seed, 3000, 0.99);
-        let (model, z) = fit(&data, 1, 100, 2);
+        let (mut model, z) = fit(&data, 1, 100, 2);
         assert_eq!(z.len(), truth.len());
         let pred: Vec<i64> = z.iter().map(|&s| i64::from(s)).collect();
         let h = hamming_error(&truth, &pred);
         assert!(h <= 0.02, "seed {seed}: Hamming error {h}");
-        // Each regime's majority state carries its A to within 0.05.
-        let states = model.ar_states().unwrap();
-        for (k, a) in regimes().iter().enumerate() {
+        // Each regime's majority state carries its A to within 0.05, averaged over 20 more
+        // sweeps' draws (the posterior mean, not one draw's noise: a single draw of the
+        // largest of the D x (D + 1) entries' errors reaches 0.07 on a correct sampler).
+        let majority = |z: &[u32], k: usize| {
             let mut votes = [0usize; 10];
-            for (t, &s) in truth.iter().zip(&z) {
+            for (t, &s) in truth.iter().zip(z) {
                 if *t == k as i64 {
                     votes[s as usize] += 1;
                 }
             }
-            let best = (0..10).max_by_key(|&j| votes[j]).unwrap();
-            let err = (&states[best].a - a).abs().max();
-            assert!(
-                err < 0.05,
-                "seed {seed}: regime {k}: A off by {err}\n{}",
-                states[best].a
-            );
+            (0..10).max_by_key(|&j| votes[j]).unwrap()
+        };
+        let regimes = regimes();
+        let mut mean_a: Vec<DMatrix<f64>> = regimes.iter().map(|a| a * 0.0).collect();
+        let (mut rng, mut labels) = (seeded(seed + 100), vec![z]);
+        let draws = 20;
+        for _ in 0..draws {
+            model.sweep(&[&data], &mut labels, &mut rng).unwrap();
+            let states = model.ar_states().unwrap();
+            for (k, m) in mean_a.iter_mut().enumerate() {
+                *m += &states[majority(&labels[0], k)].a / draws as f64;
+            }
+        }
+        for (k, (a, m)) in regimes.iter().zip(&mean_a).enumerate() {
+            let err = (m - a).abs().max();
+            assert!(err < 0.05, "seed {seed}: regime {k}: A off by {err}\n{m}");
         }
     }
 

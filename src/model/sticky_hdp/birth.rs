@@ -537,17 +537,29 @@ mod tests {
 
     #[test]
     fn no_state_is_born_for_motions_the_states_explain() {
-        for seed in 0..5 {
+        // The gain is a collapsed posterior's, so a proposal fitted to the worst-explained
+        // frames can still win now and then by chance: measured 1 of these 200 proposals with
+        // the default stickiness (kappa 2.9 at 60 Hz), none with kappa 1 or 6. A criterion
+        // 10 nats too lenient (accepting gains above -10) lets 5 of them through.
+        let mut born = Vec::new();
+        for seed in 0..10 {
             let window = blocks(&[1, 0, 1, 0], 200 + seed);
             let (mut model, mut labels) = streaming_model(&window, seed);
             let mut rng = seeded(seed + 60);
             for attempt in 0..20 {
-                let birth = model
+                if let Some(b) = model
                     .propose_birth(&window, &mut labels[0], 10, &mut rng)
-                    .unwrap();
-                assert!(birth.is_none(), "seed {seed}, attempt {attempt}: {birth:?}");
+                    .unwrap()
+                {
+                    born.push((seed, attempt, b));
+                }
                 model.sweep(&[&window], &mut labels, &mut rng).unwrap();
             }
         }
+        assert!(
+            born.len() <= 2,
+            "{} of 200 proposals born: {born:?}",
+            born.len()
+        );
     }
 }
