@@ -312,17 +312,46 @@ fn checked_span(
     Ok(Span { start, end })
 }
 
-/// Reads true segments: `{"segments":[{"start":..,"end":..}, ..]}` (frames, end exclusive).
+/// A synthetic recording's truth file (`Synthetic::truth`, what `examples/make_synthetic`
+/// writes beside its CSV): the planted occurrences are the true segments.
+#[derive(Deserialize)]
+struct TruthFile {
+    planted: Vec<PlantedEntry>,
+}
+
+#[derive(Deserialize)]
+struct PlantedEntry {
+    start_frame: FrameIndex,
+    end_frame: FrameIndex,
+}
+
+/// Reads true segments: `{"segments":[{"start":..,"end":..}, ..]}` (frames, end exclusive), or
+/// a synthetic recording's truth file, whose `planted` occurrences (`start_frame`, `end_frame`)
+/// are the segments.
 pub fn read_segments(path: &Path) -> Result<Vec<Span>, EvalError> {
     let text = read_text(path)?;
-    let file: SegmentsFile = serde_json::from_str(&text).map_err(|e| EvalError::Parse {
+    let parse_error = |e: serde_json::Error| EvalError::Parse {
         path: path.to_path_buf(),
         line: e.line(),
-        message: format!("expected {{\"segments\":[{{\"start\":..,\"end\":..}}]}}: {e}"),
-    })?;
-    file.segments
-        .iter()
-        .map(|s| checked_span(path, 1, s.start, s.end))
+        message: format!(
+            "expected {{\"segments\":[{{\"start\":..,\"end\":..}}]}} or a synthetic truth file \
+             with \"planted\": {e}"
+        ),
+    };
+    let value: serde_json::Value = serde_json::from_str(&text).map_err(parse_error)?;
+    let spans: Vec<(FrameIndex, FrameIndex)> = if value.get("planted").is_some() {
+        let file: TruthFile = serde_json::from_value(value).map_err(parse_error)?;
+        file.planted
+            .iter()
+            .map(|p| (p.start_frame, p.end_frame))
+            .collect()
+    } else {
+        let file: SegmentsFile = serde_json::from_value(value).map_err(parse_error)?;
+        file.segments.iter().map(|s| (s.start, s.end)).collect()
+    };
+    spans
+        .into_iter()
+        .map(|(start, end)| checked_span(path, 1, start, end))
         .collect()
 }
 
@@ -600,6 +629,16 @@ mod tests {
         )
         .unwrap();
         assert_eq!(read_segments(&s).unwrap()[1], Span { start: 12, end: 30 });
+        // A synthetic recording's own truth file: its planted occurrences.
+        let synth = crate::synth::Synthetic::generate(&crate::synth::SynthSpec::default());
+        std::fs::write(&s, serde_json::to_string(&synth.truth()).unwrap()).unwrap();
+        assert_eq!(read_segments(&s).unwrap(), synth.planted_spans());
+        std::fs::write(&s, r#"{"planted":[{"unit":0,"start_frame":4}]}"#).unwrap();
+        let err = read_segments(&s).unwrap_err().to_string();
+        assert!(err.contains("end_frame"), "{err}");
+        std::fs::write(&s, r#"{"segmints":[]}"#).unwrap();
+        let err = read_segments(&s).unwrap_err().to_string();
+        assert!(err.contains("or a synthetic truth file"), "{err}");
         std::fs::write(&s, r#"{"segments":[{"start":5,"end":5}]}"#).unwrap();
         assert!(
             read_segments(&s)

@@ -34,7 +34,8 @@ pub struct EvalArgs {
     /// A directory of predicted <stem>.labels (e.g. `segment --labels-dir`).
     #[arg(long, value_name = "DIR", requires = "truth_dir")]
     pub pred_dir: Option<PathBuf>,
-    /// True unit-motion segments: {"segments":[{"start":..,"end":..}]} (frames, end exclusive).
+    /// True unit-motion segments: {"segments":[{"start":..,"end":..}]} (frames, end exclusive), or
+    /// a synthetic recording's truth file (its "planted" occurrences).
     #[arg(long, value_name = "S.json", requires = "events")]
     pub truth_segments: Option<PathBuf>,
     /// Unit-motion events, JSON Lines with start_frame and end_frame (`segment --events-out`,
