@@ -15,6 +15,8 @@ use rand::Rng;
 use rand_distr::{ChiSquared, Distribution, StandardNormal};
 
 use super::ModelError;
+use super::aligned::AlignedVec;
+use super::emission::{LANES, Simd, padded};
 use crate::config::{ModelConfig, PriorMode};
 
 /// ln(2π).
@@ -230,59 +232,164 @@ impl SuffStats {
     }
 }
 
-/// Per-state sufficient statistics of one pass in flat buffers: for state k, n, Σ y (D) and the
-/// packed lower triangle of Σ y yᵀ (row i holds (i, 0..=i)), so the per-frame update is a few
-/// short contiguous loops with no bounds checks of a matrix index.
+/// Per-state sufficient statistics of one pass in flat buffers: for state k, n, Σ y and the
+/// lower triangle of Σ y yᵀ, each row i (entries (i, 0..=i)) starting a padded row of `width` =
+/// D rounded up to [`LANES`] values. Frames are added in runs of one state ([`add_frames`]),
+/// up to eight at a time: each 8-lane block of a row is loaded once, takes
+/// `acc = acc + y_i · y[block]` for every frame of the group in order (a multiply then an add,
+/// so the sums are rounded exactly as one frame at a time), and is stored once. Columns beyond
+/// i in a row's last block collect unused products; frames are zero-padded to `width`. With
+/// autoregressive inputs of (r + 1) D = 36 values a frame is 100 blocks where the scalar
+/// triangle was 666 multiply-adds, and the accumulator's memory is touched once per group.
+///
+/// [`add_frames`]: StatsAccumulator::add_frames
 #[derive(Debug, Clone, Default)]
 pub struct StatsAccumulator {
     n_dims: usize,
+    width: usize,
     stride: usize,
-    buf: Vec<f64>,
+    buf: AlignedVec,
+    /// Up to [`GROUP`] frames being added, each zero-padded to `width`.
+    frames: AlignedVec,
+    /// The CPU has AVX-512F.
+    avx512: bool,
 }
 
+/// Frames of one state added per pass over its accumulator.
+const GROUP: usize = 8;
+
 impl StatsAccumulator {
-    /// Zeroed statistics for `n_states` states of dimension D (reuses the buffer).
+    /// Zeroed statistics for `n_states` states of dimension D (reuses the buffers).
     pub fn reset(&mut self, n_states: usize, n_dims: usize) {
         self.n_dims = n_dims;
-        self.stride = 1 + n_dims + n_dims * (n_dims + 1) / 2;
-        self.buf.clear();
-        self.buf.resize(n_states * self.stride, 0.0);
+        self.width = padded(n_dims);
+        // n, then the sum's padded row, then D padded rows: a multiple of LANES, so every
+        // state's block starts on a 64-byte line.
+        self.stride = (n_dims + 2) * self.width;
+        let len = n_states * self.stride;
+        if self.buf.len() < len {
+            self.buf.resize(len);
+        }
+        self.buf[..len].fill(0.0);
+        if self.frames.len() < GROUP * self.width {
+            self.frames.resize(GROUP * self.width);
+        }
+        self.frames.fill(0.0);
+        self.avx512 = Simd::detect() == Simd::Avx512;
     }
 
     /// Adds frame `y` to state k.
-    #[inline]
     pub fn add(&mut self, k: usize, y: &[f64]) {
-        let d = self.n_dims;
+        assert_eq!(y.len(), self.n_dims);
+        self.add_frames(k, y, 0, 1);
+    }
+
+    /// Adds `count` frames to state k, frame f being `data[f · step..f · step + D]` (`step`
+    /// = D for consecutive frames; smaller for the overlapping inputs of autoregressive
+    /// states, whose D here is (r + 1) times the frame's).
+    pub fn add_frames(&mut self, k: usize, data: &[f64], step: usize, count: usize) {
+        let (d, w) = (self.n_dims, self.width);
+        assert!((k + 1) * self.stride <= self.buf.len());
+        assert!(count == 0 || (count - 1) * step + d <= data.len());
         let acc = &mut self.buf[k * self.stride..(k + 1) * self.stride];
-        let (n, rest) = acc.split_first_mut().expect("stride >= 1");
-        *n += 1.0;
-        let (sum, mut outer) = rest.split_at_mut(d);
-        for (s, v) in sum.iter_mut().zip(y) {
-            *s += v;
-        }
-        for (i, &yi) in y.iter().enumerate() {
-            let (row, tail) = outer.split_at_mut(i + 1);
-            for (o, &yj) in row.iter_mut().zip(&y[..=i]) {
-                *o += yi * yj;
+        let mut f = 0;
+        while f < count {
+            let g = (count - f).min(GROUP);
+            for (i, frame) in self.frames.chunks_exact_mut(w).take(g).enumerate() {
+                let start = (f + i) * step;
+                frame[..d].copy_from_slice(&data[start..start + d]);
             }
-            outer = tail;
+            for _ in 0..g {
+                acc[0] += 1.0;
+            }
+            let frames = &self.frames[..g * w];
+            #[cfg(target_arch = "x86_64")]
+            if self.avx512 {
+                // SAFETY: avx512 is set only when the CPU reports avx512f.
+                unsafe { add_group_avx512(&mut acc[w..], frames, w, d) };
+                f += g;
+                continue;
+            }
+            add_group(&mut acc[w..], frames, w, d);
+            f += g;
         }
     }
 
     /// Writes the statistics into `out` (one per state, symmetric outer products).
     pub fn write_to(&self, out: &mut [SuffStats]) {
-        let d = self.n_dims;
+        let (d, w) = (self.n_dims, self.width);
         for (k, s) in out.iter_mut().enumerate() {
             let acc = &self.buf[k * self.stride..(k + 1) * self.stride];
             s.n = acc[0];
-            s.sum.as_mut_slice().copy_from_slice(&acc[1..1 + d]);
-            let mut idx = 1 + d;
+            s.sum.as_mut_slice().copy_from_slice(&acc[w..w + d]);
             for i in 0..d {
-                for j in 0..=i {
-                    s.outer[(i, j)] = acc[idx];
-                    s.outer[(j, i)] = acc[idx];
-                    idx += 1;
+                let row = &acc[(i + 2) * w..(i + 2) * w + i + 1];
+                for (j, &v) in row.iter().enumerate() {
+                    s.outer[(i, j)] = v;
+                    s.outer[(j, i)] = v;
                 }
+            }
+        }
+    }
+}
+
+/// A group of frames (each `w` wide, zero-padded) into a state's sum and triangle rows (`acc`:
+/// the sum's row then D rows, each `w` wide), block by block, frames in order.
+fn add_group(acc: &mut [f64], frames: &[f64], w: usize, d: usize) {
+    assert!(acc.len() >= (d + 1) * w && w.is_multiple_of(LANES) && d <= w);
+    let (sum, rows) = acc.split_at_mut(w);
+    for frame in frames.chunks_exact(w) {
+        for (s, &v) in sum.iter_mut().zip(frame) {
+            *s += v;
+        }
+    }
+    for i in 0..d {
+        let cols = (i / LANES + 1) * LANES;
+        let row = &mut rows[i * w..i * w + cols];
+        for frame in frames.chunks_exact(w) {
+            let yi = frame[i];
+            for (o, &yj) in row.iter_mut().zip(&frame[..cols]) {
+                *o += yi * yj;
+            }
+        }
+    }
+}
+
+/// [`add_group`] in AVX-512 registers: the same multiplies and adds in the same order, eight
+/// lanes at a time, each block loaded and stored once per group.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn add_group_avx512(acc: &mut [f64], frames: &[f64], w: usize, d: usize) {
+    use std::arch::x86_64::*;
+    assert!(acc.len() >= (d + 1) * w && w.is_multiple_of(LANES) && d <= w);
+    assert!(frames.len().is_multiple_of(w));
+    let n_frames = frames.len() / w;
+    let (ap, fp) = (acc.as_mut_ptr(), frames.as_ptr());
+    // SAFETY: the sum's row is acc[..w] and row i acc[(i + 1)·w..(i + 2)·w], whose blocks at
+    // c < (i / 8 + 1)·8 <= w are read and written; frame g is read at g·w + c + 8 <= n_frames·w
+    // and at g·w + i, i < d <= w: all within the asserted lengths.
+    unsafe {
+        let mut c = 0;
+        while c < w {
+            let mut s = _mm512_loadu_pd(ap.add(c));
+            for g in 0..n_frames {
+                s = _mm512_add_pd(s, _mm512_loadu_pd(fp.add(g * w + c)));
+            }
+            _mm512_storeu_pd(ap.add(c), s);
+            c += LANES;
+        }
+        for i in 0..d {
+            let row = ap.add((i + 1) * w);
+            let mut c = 0;
+            while c <= i {
+                let mut o = _mm512_loadu_pd(row.add(c));
+                for g in 0..n_frames {
+                    let f = fp.add(g * w);
+                    let p = _mm512_mul_pd(_mm512_set1_pd(*f.add(i)), _mm512_loadu_pd(f.add(c)));
+                    o = _mm512_add_pd(o, p);
+                }
+                _mm512_storeu_pd(row.add(c), o);
+                c += LANES;
             }
         }
     }
@@ -614,6 +721,42 @@ mod tests {
         let mut flat = vec![SuffStats::new(d); l];
         acc.write_to(&mut flat);
         assert_eq!(flat, direct);
+    }
+
+    #[test]
+    fn runs_of_overlapping_inputs_match_frame_by_frame_statistics_with_either_kernel() {
+        let mut rng = seeded(4);
+        // Widths inside one block, across blocks and the 36 inputs of D = 12, r = 2; runs
+        // shorter than, equal to and longer than a group; the inputs overlap as AR inputs do.
+        for (n, step) in [(3, 3), (9, 3), (36, 12), (8, 8)] {
+            for avx512 in [false, true] {
+                if avx512 && Simd::detect() != Simd::Avx512 {
+                    continue;
+                }
+                let l = 3;
+                let runs = [(0, 1), (2, 8), (1, 19), (0, 5), (2, 16), (1, 3)];
+                let total: usize = runs.iter().map(|r| r.1).sum();
+                let data: Vec<f64> = (0..(total - 1) * step + n)
+                    .map(|_| Distribution::<f64>::sample(&StandardNormal, &mut rng) + 1e3)
+                    .collect();
+                let mut acc = StatsAccumulator::default();
+                acc.reset(l, n);
+                acc.avx512 = avx512;
+                let mut direct = vec![SuffStats::new(n); l];
+                let mut t = 0;
+                for &(k, len) in &runs {
+                    acc.add_frames(k, &data[t * step..], step, len);
+                    for f in t..t + len {
+                        direct[k].add(&data[f * step..f * step + n]);
+                    }
+                    t += len;
+                }
+                direct.iter_mut().for_each(SuffStats::symmetrize);
+                let mut flat = vec![SuffStats::new(n); l];
+                acc.write_to(&mut flat);
+                assert_eq!(flat, direct, "n {n} step {step} avx512 {avx512}");
+            }
+        }
     }
 
     #[test]

@@ -646,15 +646,22 @@ impl StickyHdpHmm {
                 usize::MAX
             }
         };
-        let (d, n) = (self.n_dims, self.n_input);
+        let d = self.n_dims;
+        // Runs of one state go to the statistics together (a sticky chain's runs are long).
+        let mut start = 0;
         for (t, &zt) in z.iter().enumerate() {
             let k = zt as usize;
-            self.acc.add(k, &data[t * d..t * d + n]);
             if prev != usize::MAX {
                 self.n_trans[prev * l + k] += 1;
+                if k != prev {
+                    self.acc.add_frames(prev, &data[start * d..], d, t - start);
+                    start = t;
+                }
             }
             prev = k;
         }
+        self.acc
+            .add_frames(prev, &data[start * d..], d, z.len() - start);
     }
 
     /// Steps 3-6 of the sweep, given this sweep's labels' counts and statistics (and memory's).
