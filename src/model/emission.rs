@@ -443,16 +443,44 @@ pub(crate) unsafe fn ln_lik_row_avx512_intrinsics(t: Rows<'_>, input: &[f64], ou
     }
 }
 
-/// Four consecutive frames' emission rows at once (AVX-512): each W and B entry is loaded once
-/// and used by four independent FMA chains. `inputs` is the four frames' inputs overlapped as
-/// stored: the r frames before the first, then the four frames ((r + 4) D values); frame f's
-/// row goes to `out[f * n_pad..(f + 1) * n_pad]`.
+/// The emission rows of `n_frames` consecutive frames (a multiple of 4) with AVX-512, four
+/// frames at a time: each W and B entry is loaded once and used by four frames' FMA chains.
+/// `inputs` is the frames' inputs overlapped as stored: the r frames before the first, then
+/// the frames ((r + n_frames) D values); frame f's row goes to
+/// `out[f * n_pad..(f + 1) * n_pad]`. The loop runs lane group by lane group, so one group's
+/// W and B entries (D(D + 1)/2 + rD² lines, 23 KB at D = 12, r = 2) stay in L1 while every
+/// frame of the block reads them; frame by frame over all groups would stream the whole table
+/// (164 KB at L = 50) from L2 for every four frames.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
 #[inline]
-pub(crate) unsafe fn ln_lik_rows4_avx512(t: Rows<'_>, inputs: &[f64], out: &mut [f64]) {
+pub(crate) unsafe fn ln_lik_rows_block_avx512(
+    t: Rows<'_>,
+    inputs: &[f64],
+    out: &mut [f64],
+    n_frames: usize,
+) {
+    assert!(n_frames.is_multiple_of(4));
+    t.check(n_frames, inputs.len(), out.len());
+    let (xp, op) = (inputs.as_ptr(), out.as_mut_ptr());
+    for kb in (0..t.n_pad).step_by(8) {
+        for f in (0..n_frames).step_by(4) {
+            // SAFETY: frames f..f + 4 lie within the checked n_frames, so their inputs start at
+            // f·D and their rows at f·n_pad within the checked lengths; kb + 8 <= n_pad.
+            unsafe { rows4_group_avx512(t, xp.add(f * t.d), op.add(f * t.n_pad), kb) };
+        }
+    }
+}
+
+/// Lane group `kb` (8 states) of four consecutive frames' rows: `xp` points at the first
+/// frame's input ((r + 4) D values readable), `op` at its row (4 rows of n_pad writable).
+/// The sum over the lag values runs in two halves (even and odd j), so eight FMA chains are
+/// in flight instead of four.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+#[inline]
+unsafe fn rows4_group_avx512(t: Rows<'_>, xp: *const f64, op: *mut f64, kb: usize) {
     use std::arch::x86_64::*;
-    t.check(4, inputs.len(), out.len());
     let Rows {
         d,
         lag,
@@ -462,58 +490,68 @@ pub(crate) unsafe fn ln_lik_rows4_avx512(t: Rows<'_>, inputs: &[f64], out: &mut 
         b,
         c,
     } = t;
-    let (wp, ap, bp, cp, xp, op) = (
-        w.as_ptr(),
-        a.as_ptr(),
-        b.as_ptr(),
-        c.as_ptr(),
-        inputs.as_ptr(),
-        out.as_mut_ptr(),
-    );
-    let half = _mm512_set1_pd(-0.5);
-    // SAFETY (whole body): W entry e is read at e·n_pad + kb < d(d+1)/2·n_pad, B entry e at
-    // e·n_pad + kb < d·lag·n_pad, b at i·n_pad + kb, c at kb, frame f's input at
-    // f·d + j < 3d + lag + d, out at f·n_pad + kb: all within the checked lengths.
-    unsafe {
-        let yp = xp.add(lag);
-        for kb in (0..n_pad).step_by(8) {
-            let (mut s0, mut s1, mut s2, mut s3) = (
-                _mm512_setzero_pd(),
-                _mm512_setzero_pd(),
-                _mm512_setzero_pd(),
-                _mm512_setzero_pd(),
-            );
-            let mut wq = wp.add(kb);
-            let mut aq = ap.add(kb);
-            for i in 0..d {
-                let bi = _mm512_loadu_pd(bp.add(i * n_pad + kb));
-                let (mut a0, mut a1, mut a2, mut a3) = (bi, bi, bi, bi);
-                for j in 0..lag {
-                    let av = _mm512_loadu_pd(aq);
-                    a0 = _mm512_fmadd_pd(av, _mm512_set1_pd(*xp.add(j)), a0);
-                    a1 = _mm512_fmadd_pd(av, _mm512_set1_pd(*xp.add(d + j)), a1);
-                    a2 = _mm512_fmadd_pd(av, _mm512_set1_pd(*xp.add(2 * d + j)), a2);
-                    a3 = _mm512_fmadd_pd(av, _mm512_set1_pd(*xp.add(3 * d + j)), a3);
-                    aq = aq.add(n_pad);
-                }
-                for j in 0..=i {
-                    let wv = _mm512_loadu_pd(wq);
-                    a0 = _mm512_fnmadd_pd(wv, _mm512_set1_pd(*yp.add(j)), a0);
-                    a1 = _mm512_fnmadd_pd(wv, _mm512_set1_pd(*yp.add(d + j)), a1);
-                    a2 = _mm512_fnmadd_pd(wv, _mm512_set1_pd(*yp.add(2 * d + j)), a2);
-                    a3 = _mm512_fnmadd_pd(wv, _mm512_set1_pd(*yp.add(3 * d + j)), a3);
-                    wq = wq.add(n_pad);
-                }
-                s0 = _mm512_fmadd_pd(a0, a0, s0);
-                s1 = _mm512_fmadd_pd(a1, a1, s1);
-                s2 = _mm512_fmadd_pd(a2, a2, s2);
-                s3 = _mm512_fmadd_pd(a3, a3, s3);
+    let (wp, ap, bp, cp) = (w.as_ptr(), a.as_ptr(), b.as_ptr(), c.as_ptr());
+    // acc[f] ± v · x[f][j] for the four frames' inputs x[f].
+    #[inline(always)]
+    unsafe fn fma4<const NEG: bool>(
+        v: __m512d,
+        x: &[*const f64; 4],
+        j: usize,
+        acc: &mut [__m512d; 4],
+    ) {
+        for (a, xf) in acc.iter_mut().zip(x) {
+            // SAFETY: the caller passes j within every frame's input, and is itself an
+            // avx512f function this one is inlined into.
+            unsafe {
+                let xj = _mm512_set1_pd(*xf.add(j));
+                *a = if NEG {
+                    _mm512_fnmadd_pd(v, xj, *a)
+                } else {
+                    _mm512_fmadd_pd(v, xj, *a)
+                };
             }
-            let cv = _mm512_loadu_pd(cp.add(kb));
-            _mm512_storeu_pd(op.add(kb), _mm512_fmadd_pd(half, s0, cv));
-            _mm512_storeu_pd(op.add(n_pad + kb), _mm512_fmadd_pd(half, s1, cv));
-            _mm512_storeu_pd(op.add(2 * n_pad + kb), _mm512_fmadd_pd(half, s2, cv));
-            _mm512_storeu_pd(op.add(3 * n_pad + kb), _mm512_fmadd_pd(half, s3, cv));
+        }
+    }
+    // SAFETY (whole body): W entry e is read at e·n_pad + kb < d(d+1)/2·n_pad, B entry e at
+    // e·n_pad + kb < d·lag·n_pad, b at i·n_pad + kb, c at kb (the table's lengths, checked by
+    // the callers), frame f's input at f·d + j < 3d + lag + d and its row at f·n_pad + kb
+    // (the caller's contract).
+    unsafe {
+        let xs = [xp, xp.add(d), xp.add(2 * d), xp.add(3 * d)];
+        let ys = xs.map(|x| x.add(lag));
+        let mut sq = [_mm512_setzero_pd(); 4];
+        let mut wq = wp.add(kb);
+        let mut aq = ap.add(kb);
+        for i in 0..d {
+            let mut acc = [_mm512_loadu_pd(bp.add(i * n_pad + kb)); 4];
+            let mut odd = [_mm512_setzero_pd(); 4];
+            let mut j = 0;
+            while j + 2 <= lag {
+                fma4::<false>(_mm512_loadu_pd(aq), &xs, j, &mut acc);
+                fma4::<false>(_mm512_loadu_pd(aq.add(n_pad)), &xs, j + 1, &mut odd);
+                aq = aq.add(2 * n_pad);
+                j += 2;
+            }
+            if j < lag {
+                fma4::<false>(_mm512_loadu_pd(aq), &xs, j, &mut acc);
+                aq = aq.add(n_pad);
+            }
+            if lag > 1 {
+                for (a, o) in acc.iter_mut().zip(odd) {
+                    *a = _mm512_add_pd(*a, o);
+                }
+            }
+            for j in 0..=i {
+                fma4::<true>(_mm512_loadu_pd(wq), &ys, j, &mut acc);
+                wq = wq.add(n_pad);
+            }
+            for (s, a) in sq.iter_mut().zip(acc) {
+                *s = _mm512_fmadd_pd(a, a, *s);
+            }
+        }
+        let (half, cv) = (_mm512_set1_pd(-0.5), _mm512_loadu_pd(cp.add(kb)));
+        for (f, s) in sq.into_iter().enumerate() {
+            _mm512_storeu_pd(op.add(f * n_pad + kb), _mm512_fmadd_pd(half, s, cv));
         }
     }
 }
@@ -634,7 +672,7 @@ mod tests {
 
     #[test]
     #[cfg(target_arch = "x86_64")]
-    fn the_four_frame_block_equals_four_single_rows() {
+    fn the_block_of_frames_equals_single_rows() {
         use crate::model::mniw::{ArState, regressor_len};
         if !Simd::Avx512.available() {
             return;
@@ -657,15 +695,16 @@ mod tests {
                     table.set_ar_state(k, &ArState::new(a, cov, k).unwrap());
                 }
             }
-            let inputs: Vec<f64> = (0..(r + 4) * d)
+            let n_frames = 12;
+            let inputs: Vec<f64> = (0..(r + n_frames) * d)
                 .map(|_| rng.random_range(-2.0..2.0))
                 .collect();
             let n_pad = table.n_pad();
-            let mut block = vec![0.0; 4 * n_pad];
+            let mut block = vec![0.0; n_frames * n_pad];
             // SAFETY: the CPU has AVX-512 (checked above).
-            unsafe { ln_lik_rows4_avx512(table.rows(), &inputs, &mut block) };
+            unsafe { ln_lik_rows_block_avx512(table.rows(), &inputs, &mut block, n_frames) };
             let mut one = vec![0.0; n_pad];
-            for f in 0..4 {
+            for f in 0..n_frames {
                 table.ln_lik_row(&inputs[f * d..(f + r + 1) * d], &mut one);
                 for k in 0..n_pad {
                     let (x, y) = (block[f * n_pad + k], one[k]);

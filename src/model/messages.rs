@@ -203,29 +203,31 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
     while end > 0 {
         let start = end.saturating_sub(CHUNK);
         let mut t = start;
-        while t < end {
-            #[cfg(target_arch = "x86_64")]
-            if AVX512 && t + 4 <= end {
-                // Four frames' log-likelihood rows straight into their b rows.
-                let out = &mut b[t * n_pad..(t + 4) * n_pad];
-                // SAFETY: AVX512 is true only inside backward_avx512, which requires avx512f.
-                unsafe {
-                    super::emission::ln_lik_rows4_avx512(
-                        rows,
-                        &data[t * n_dims..(t + 4) * n_dims + lag],
-                        out,
-                    )
-                };
-                for row in out.chunks_exact_mut(n_pad) {
-                    let ln_max = lane_max(row);
-                    ln_scale += ln_max;
-                    for r in row.iter_mut() {
-                        *r = fast_exp_impl::<FMA>(*r - ln_max);
-                    }
+        #[cfg(target_arch = "x86_64")]
+        if AVX512 {
+            // The chunk's log-likelihood rows, four frames at a time, straight into their b
+            // rows (lane group by lane group, so each group's table entries stay in L1).
+            let n4 = (end - start) / 4 * 4;
+            let out = &mut b[start * n_pad..(start + n4) * n_pad];
+            // SAFETY: AVX512 is true only inside backward_avx512, which requires avx512f.
+            unsafe {
+                super::emission::ln_lik_rows_block_avx512(
+                    rows,
+                    &data[start * n_dims..(start + n4) * n_dims + lag],
+                    out,
+                    n4,
+                )
+            };
+            for row in out.chunks_exact_mut(n_pad) {
+                let ln_max = lane_max(row);
+                ln_scale += ln_max;
+                for r in row.iter_mut() {
+                    *r = fast_exp_impl::<FMA>(*r - ln_max);
                 }
-                t += 4;
-                continue;
             }
+            t += n4;
+        }
+        while t < end {
             let y = &data[t * n_dims..(t + 1) * n_dims + lag];
             #[cfg(target_arch = "x86_64")]
             if AVX512 {
