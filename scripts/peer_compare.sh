@@ -8,14 +8,22 @@
 #
 # usage: scripts/peer_compare.sh PEER_DIR [OUT_DIR]
 #   PEER_DIR the peer package (its install.sh; PEER_VENV: an existing venv made by it)
-# Installs the peer into $PEER_VENV (default /tmp/articulate-peer-venv) when missing (2-3 min).
+# Installs the peer into $PEER_VENV (default /tmp/articulate-peer-venv) when missing (2-3 min);
+# a venv that already has it is reused.
 set -euo pipefail
 here="$(cd "$(dirname "$0")/.." && pwd)"
 peer="${1:?usage: scripts/peer_compare.sh PEER_DIR [OUT_DIR]}"
 out="${2:-$(mktemp -d)}"
 venv="${PEER_VENV:-/tmp/articulate-peer-venv}"
 mkdir -p "$out"
-[ -x "$venv/bin/python" ] && "$venv/bin/python" -c "import pyhsmm" 2>/dev/null || "$peer/install.sh" "$venv" >&2
+# Whether the venv already holds a peer package: both pyhsmm packages import logsumexp from
+# scipy.misc, which this scipy no longer has, so the check sets it as the bench scripts do (a
+# bare `import pyhsmm` fails, which would reinstall the venv on every run).
+has() {
+  [ -x "$venv/bin/python" ] && MPLBACKEND=Agg "$venv/bin/python" -c \
+    "import scipy.misc, scipy.special; scipy.misc.logsumexp = scipy.special.logsumexp; import $1" 2>/dev/null
+}
+has pyhsmm || "$peer/install.sh" "$venv" >&2
 cargo build --release --quiet --manifest-path "$here/Cargo.toml"
 bin="$here/target/release/articulate"
 ham() { "$venv/bin/python" - "$1" "$2" <<'PY'
@@ -31,7 +39,7 @@ PY
 }
 echo "| T | L | pyhsmm s/sweep | articulate s/sweep | speed-up | pyhsmm Hamming | articulate Hamming | articulate states |"
 echo "|---|---|---|---|---|---|---|---|"
-for tl in "600 20" "6000 20" "6000 50" "60000 20" "60000 50"; do
+for tl in "600 20" "600 50" "6000 20" "6000 50" "60000 20" "60000 50"; do
   set -- $tl; T=$1; L=$2
   log="$out/peer_T${T}_L${L}.log"
   PEER_DATA_DIR="$out" PEER_VENV="$venv" "$peer/run_bench.sh" --T "$T" --L "$L" --sweeps 100 --skip-hmmlearn > "$log" 2>&1
@@ -48,7 +56,7 @@ for tl in "600 20" "6000 20" "6000 50" "60000 20" "60000 50"; do
 done
 
 [ "${AR:-1}" = 0 ] && exit 0
-"$venv/bin/python" -c "import autoregressive" 2>/dev/null || "$peer/install.sh" "$venv" >&2
+has autoregressive || "$peer/install.sh" "$venv" >&2
 echo
 echo "| T | D | r | L | pyhsmm-ar s/sweep | articulate s/sweep | speed-up | pyhsmm-ar Hamming | articulate Hamming | articulate states |"
 echo "|---|---|---|---|---|---|---|---|---|---|"
