@@ -344,11 +344,9 @@ fn message_step_kernel<const FMA: bool>(
     }
 }
 
-/// The AVX-512 message step with explicit intrinsics: pairs of 8-lane blocks with the sum over
-/// j split four ways (eight zmm accumulators), then single blocks.
-// Long on purpose (113 lines): one #[target_feature] body of intrinsics, the pair-block loop
-// and the single-block tail sharing the asserted bounds of its one SAFETY argument. Split, each
-// part would be an unsafe function of its own to be checked against the messages bench.
+/// The AVX-512 message step with explicit intrinsics: up to four 8-lane blocks at once, each
+/// broadcast b(j) shared by all of them, with the sum over j split two ways (up to eight zmm
+/// accumulators): L = 50 (7 blocks) runs as 4 + 3, L = 20 as 3.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
 #[inline]
@@ -359,7 +357,6 @@ unsafe fn message_step_avx512(
     n_states: usize,
     n_pad: usize,
 ) {
-    use std::arch::x86_64::*;
     assert!(
         LANES == 8
             && pi_t.len() >= n_states * n_pad
@@ -367,101 +364,63 @@ unsafe fn message_step_avx512(
             && m.len() >= n_pad
             && n_pad.is_multiple_of(8)
     );
-    let (pp, bp, mp) = (pi_t.as_ptr(), b.as_ptr(), m.as_mut_ptr());
     let n_blocks = n_pad / 8;
     let mut blk = 0;
-    // SAFETY (whole body): every load reads row j < n_states at offset kb + 16 <= n_pad (or
-    // kb + 8 for single blocks), within the asserted lengths; stores write m[kb..kb + 16].
+    // SAFETY (every call): blocks blk..blk + G lie within n_pad, the asserted lengths hold.
     unsafe {
-        while blk + 2 <= n_blocks {
-            let kb = blk * 8;
-            let (mut a0, mut a1, mut a2, mut a3) = (
-                _mm512_setzero_pd(),
-                _mm512_setzero_pd(),
-                _mm512_setzero_pd(),
-                _mm512_setzero_pd(),
-            );
-            let (mut c0, mut c1, mut c2, mut c3) = (
-                _mm512_setzero_pd(),
-                _mm512_setzero_pd(),
-                _mm512_setzero_pd(),
-                _mm512_setzero_pd(),
-            );
-            let mut j = 0;
-            while j + 4 <= n_states {
-                let r = pp.add(j * n_pad + kb);
-                let b0 = _mm512_set1_pd(*bp.add(j));
-                let b1 = _mm512_set1_pd(*bp.add(j + 1));
-                let b2 = _mm512_set1_pd(*bp.add(j + 2));
-                let b3 = _mm512_set1_pd(*bp.add(j + 3));
-                a0 = _mm512_fmadd_pd(_mm512_loadu_pd(r), b0, a0);
-                c0 = _mm512_fmadd_pd(_mm512_loadu_pd(r.add(8)), b0, c0);
-                a1 = _mm512_fmadd_pd(_mm512_loadu_pd(r.add(n_pad)), b1, a1);
-                c1 = _mm512_fmadd_pd(_mm512_loadu_pd(r.add(n_pad + 8)), b1, c1);
-                a2 = _mm512_fmadd_pd(_mm512_loadu_pd(r.add(2 * n_pad)), b2, a2);
-                c2 = _mm512_fmadd_pd(_mm512_loadu_pd(r.add(2 * n_pad + 8)), b2, c2);
-                a3 = _mm512_fmadd_pd(_mm512_loadu_pd(r.add(3 * n_pad)), b3, a3);
-                c3 = _mm512_fmadd_pd(_mm512_loadu_pd(r.add(3 * n_pad + 8)), b3, c3);
-                j += 4;
-            }
-            while j < n_states {
-                let r = pp.add(j * n_pad + kb);
-                let b0 = _mm512_set1_pd(*bp.add(j));
-                a0 = _mm512_fmadd_pd(_mm512_loadu_pd(r), b0, a0);
-                c0 = _mm512_fmadd_pd(_mm512_loadu_pd(r.add(8)), b0, c0);
-                j += 1;
-            }
-            _mm512_storeu_pd(
-                mp.add(kb),
-                _mm512_add_pd(_mm512_add_pd(a0, a1), _mm512_add_pd(a2, a3)),
-            );
-            _mm512_storeu_pd(
-                mp.add(kb + 8),
-                _mm512_add_pd(_mm512_add_pd(c0, c1), _mm512_add_pd(c2, c3)),
-            );
-            blk += 2;
+        while n_blocks - blk >= 4 {
+            message_blocks_avx512::<4>(pi_t, b, m, n_states, n_pad, blk * 8);
+            blk += 4;
         }
-        if blk < n_blocks {
-            let kb = blk * 8;
-            let (mut a0, mut a1, mut a2, mut a3) = (
-                _mm512_setzero_pd(),
-                _mm512_setzero_pd(),
-                _mm512_setzero_pd(),
-                _mm512_setzero_pd(),
-            );
-            let mut j = 0;
-            while j + 4 <= n_states {
-                let r = pp.add(j * n_pad + kb);
-                a0 = _mm512_fmadd_pd(_mm512_loadu_pd(r), _mm512_set1_pd(*bp.add(j)), a0);
-                a1 = _mm512_fmadd_pd(
-                    _mm512_loadu_pd(r.add(n_pad)),
-                    _mm512_set1_pd(*bp.add(j + 1)),
-                    a1,
-                );
-                a2 = _mm512_fmadd_pd(
-                    _mm512_loadu_pd(r.add(2 * n_pad)),
-                    _mm512_set1_pd(*bp.add(j + 2)),
-                    a2,
-                );
-                a3 = _mm512_fmadd_pd(
-                    _mm512_loadu_pd(r.add(3 * n_pad)),
-                    _mm512_set1_pd(*bp.add(j + 3)),
-                    a3,
-                );
-                j += 4;
+        match n_blocks - blk {
+            3 => message_blocks_avx512::<3>(pi_t, b, m, n_states, n_pad, blk * 8),
+            2 => message_blocks_avx512::<2>(pi_t, b, m, n_states, n_pad, blk * 8),
+            1 => message_blocks_avx512::<1>(pi_t, b, m, n_states, n_pad, blk * 8),
+            _ => {}
+        }
+    }
+}
+
+/// m[kb..kb + 8G] = Σ_j π_t[j][kb..] b(j): G blocks, the sum over j in two halves (even and
+/// odd j). The caller guarantees kb + 8G <= n_pad and the lengths `message_step_avx512`
+/// asserts.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+#[inline]
+unsafe fn message_blocks_avx512<const G: usize>(
+    pi_t: &[f64],
+    b: &[f64],
+    m: &mut [f64],
+    n_states: usize,
+    n_pad: usize,
+    kb: usize,
+) {
+    use std::arch::x86_64::*;
+    let (pp, bp, mp) = (pi_t.as_ptr(), b.as_ptr(), m.as_mut_ptr());
+    // SAFETY (whole body): row j < n_states is read at j·n_pad + kb + 8g + 8 <= n_states·n_pad,
+    // b at j < n_states, m written at kb + 8g + 8 <= n_pad (the caller's contract).
+    unsafe {
+        let mut even = [_mm512_setzero_pd(); G];
+        let mut odd = [_mm512_setzero_pd(); G];
+        let mut j = 0;
+        while j + 2 <= n_states {
+            let (r0, r1) = (pp.add(j * n_pad + kb), pp.add((j + 1) * n_pad + kb));
+            let (b0, b1) = (_mm512_set1_pd(*bp.add(j)), _mm512_set1_pd(*bp.add(j + 1)));
+            for g in 0..G {
+                even[g] = _mm512_fmadd_pd(_mm512_loadu_pd(r0.add(8 * g)), b0, even[g]);
+                odd[g] = _mm512_fmadd_pd(_mm512_loadu_pd(r1.add(8 * g)), b1, odd[g]);
             }
-            while j < n_states {
-                a0 = _mm512_fmadd_pd(
-                    _mm512_loadu_pd(pp.add(j * n_pad + kb)),
-                    _mm512_set1_pd(*bp.add(j)),
-                    a0,
-                );
-                j += 1;
+            j += 2;
+        }
+        if j < n_states {
+            let r0 = pp.add(j * n_pad + kb);
+            let b0 = _mm512_set1_pd(*bp.add(j));
+            for g in 0..G {
+                even[g] = _mm512_fmadd_pd(_mm512_loadu_pd(r0.add(8 * g)), b0, even[g]);
             }
-            _mm512_storeu_pd(
-                mp.add(kb),
-                _mm512_add_pd(_mm512_add_pd(a0, a1), _mm512_add_pd(a2, a3)),
-            );
+        }
+        for g in 0..G {
+            _mm512_storeu_pd(mp.add(kb + 8 * g), _mm512_add_pd(even[g], odd[g]));
         }
     }
 }
