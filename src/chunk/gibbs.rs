@@ -352,16 +352,31 @@ fn ln_split_counts(
     for _ in 0..n {
         seg.lex.add(w);
     }
-    ln_p.clear();
-    let mut ln_choose = 0.0;
-    for m in 0..=n {
+    fill_ln_split(n, beta, ln_p, |m| {
         if m > 0 {
             seg.lex.remove(w);
             seg.lex.add(w1);
             seg.lex.add(w2);
+        }
+        seg.lex.dl_total()
+    });
+}
+
+/// `ln_p[m]` = ln C(n, m) - β L(m) (-L(m) when β is infinite) for m = 0 ..= n, where
+/// `split_and_dl(m)` splits the m-th place (none for m = 0) and returns L after it.
+fn fill_ln_split(
+    n: usize,
+    beta: f64,
+    ln_p: &mut Vec<f64>,
+    mut split_and_dl: impl FnMut(usize) -> f64,
+) {
+    ln_p.clear();
+    let mut ln_choose = 0.0;
+    for m in 0..=n {
+        if m > 0 {
             ln_choose += ((n - m + 1) as f64 / m as f64).ln();
         }
-        let l = seg.lex.dl_total();
+        let l = split_and_dl(m);
         ln_p.push(if beta.is_infinite() {
             -l
         } else {
@@ -386,20 +401,12 @@ fn ln_split_counts_by_flips(
     for &(p, _) in block {
         seg.set(p + site.len1 - 1, false);
     }
-    ln_p.clear();
-    let mut ln_choose = 0.0;
-    for m in 0..=n {
+    fill_ln_split(n, beta, ln_p, |m| {
         if m > 0 {
             seg.set(block[m - 1].0 + site.len1 - 1, true);
-            ln_choose += ((n - m + 1) as f64 / m as f64).ln();
         }
-        let l = seg.dl_total();
-        ln_p.push(if beta.is_infinite() {
-            -l
-        } else {
-            ln_choose - beta * l
-        });
-    }
+        seg.dl_total()
+    });
 }
 
 /// Splits the first `m` places of `block` (shuffled) and merges the rest: their separators and
@@ -509,7 +516,7 @@ pub fn incremental_init(
 pub fn chunk_corpus(docs: &[Vec<u32>], config: &ChunkerConfig, rng: &mut impl Rng) -> ChunkResult {
     let (dense, symbols) = densify(docs);
     let mut trace = Vec::new();
-    let mut best: Option<(f64, Vec<bool>, Option<[f64; 2]>)> = None;
+    let mut best: Best = None;
     let mut initial_total = f64::NAN;
     let code = bigram_code(config);
     let mut seg = Segmenter::with_bigram(&dense, config.dict_end_marker, code, |_| false);
@@ -552,15 +559,10 @@ pub fn chunk_corpus(docs: &[Vec<u32>], config: &ChunkerConfig, rng: &mut impl Rn
                 dl_total: total,
                 flips,
             });
-            if best.as_ref().is_none_or(|(b, ..)| total < *b) {
-                best = Some((total, seg.bounds().to_vec(), alphas(&seg)));
-            }
+            keep_if_best(&mut best, &seg, total);
         }
         if n_sweeps == 0 {
-            let total = seg.dl_total();
-            if best.as_ref().is_none_or(|(b, ..)| total < *b) {
-                best = Some((total, seg.bounds().to_vec(), alphas(&seg)));
-            }
+            keep_if_best(&mut best, &seg, seg.dl_total());
         }
     }
     let (_, bound, alphas) = best.unwrap_or_default();
@@ -571,6 +573,16 @@ pub fn chunk_corpus(docs: &[Vec<u32>], config: &ChunkerConfig, rng: &mut impl Rn
         code.set_alphas(alphas);
     }
     finish(&seg, docs, &symbols, trace, initial_total)
+}
+
+/// The lowest description length seen, with its separators and bigram α.
+type Best = Option<(f64, Vec<bool>, Option<[f64; 2]>)>;
+
+/// Keeps the segmenter's state in `best` if its description length `total` is the lowest yet.
+fn keep_if_best(best: &mut Best, seg: &Segmenter, total: f64) {
+    if best.as_ref().is_none_or(|(b, ..)| total < *b) {
+        *best = Some((total, seg.bounds().to_vec(), alphas(seg)));
+    }
 }
 
 /// The bigram code's α₀ and α₁, if the objective is bigram.
