@@ -27,6 +27,20 @@ pub struct Segmenter {
     pub(super) bigram: Option<BigramCode>,
 }
 
+/// Each word's first and last letter (inclusive), in corpus order, from the separator bits.
+fn word_spans(bound: &[bool]) -> impl Iterator<Item = (usize, usize)> + '_ {
+    let mut start = 0;
+    bound
+        .iter()
+        .enumerate()
+        .filter(|(_, b)| **b)
+        .map(move |(end, _)| {
+            let span = (start, end);
+            start = end + 1;
+            span
+        })
+}
+
 impl Segmenter {
     /// A segmenter over documents of dense letters with the given separators (`bound[i]` after
     /// letter `i` of the concatenated documents; document ends are set regardless).
@@ -144,12 +158,8 @@ impl Segmenter {
     pub(crate) fn compact(&mut self) {
         self.lex.compact();
         // Ids changed: look the current words up again.
-        let mut start = 0;
-        for i in 0..self.letters.len() {
-            if self.bound[i] {
-                self.start_id[start] = self.lex.intern(&self.letters[start..=i]);
-                start = i + 1;
-            }
+        for (start, end) in word_spans(&self.bound) {
+            self.start_id[start] = self.lex.intern(&self.letters[start..=end]);
         }
         self.recount_bigrams();
     }
@@ -161,17 +171,13 @@ impl Segmenter {
         };
         let mut pairs = Vec::with_capacity(self.letters.len());
         let mut prev = BOUNDARY;
-        let mut start = 0;
-        for i in 0..self.letters.len() {
-            if self.bound[i] {
-                let id = self.start_id[start];
-                pairs.push((prev, id));
-                prev = id;
-                start = i + 1;
-                if self.forced[i] {
-                    pairs.push((prev, BOUNDARY));
-                    prev = BOUNDARY;
-                }
+        for (start, end) in word_spans(&self.bound) {
+            let id = self.start_id[start];
+            pairs.push((prev, id));
+            prev = id;
+            if self.forced[end] {
+                pairs.push((prev, BOUNDARY));
+                prev = BOUNDARY;
             }
         }
         code.recount(pairs);
@@ -181,16 +187,12 @@ impl Segmenter {
     /// The current words of each non-empty document, in order.
     pub fn doc_words(&self) -> Vec<Vec<&[u32]>> {
         let mut docs = vec![Vec::new()];
-        let mut start = 0;
-        for i in 0..self.letters.len() {
-            if self.bound[i] {
-                docs.last_mut()
-                    .expect("a document")
-                    .push(&self.letters[start..=i]);
-                start = i + 1;
-                if self.forced[i] {
-                    docs.push(Vec::new());
-                }
+        for (start, end) in word_spans(&self.bound) {
+            docs.last_mut()
+                .expect("a document")
+                .push(&self.letters[start..=end]);
+            if self.forced[end] {
+                docs.push(Vec::new());
             }
         }
         docs.pop();
@@ -271,14 +273,7 @@ impl Segmenter {
 
     /// The current words, in corpus order.
     pub fn words(&self) -> impl Iterator<Item = &[u32]> + '_ {
-        let mut start = 0;
-        (0..self.letters.len())
-            .filter(|&i| self.bound[i])
-            .map(move |i| {
-                let w = &self.letters[start..=i];
-                start = i + 1;
-                w
-            })
+        word_spans(&self.bound).map(|(start, end)| &self.letters[start..=end])
     }
 
     /// The separator bits.
