@@ -97,6 +97,19 @@ fn bridge_record(p: &mut Proc) -> serde_json::Value {
     serde_json::from_str(lines.last().expect("a counters line")).unwrap()
 }
 
+/// The number after `word` in `text` (a replay's or bridge's summary line).
+fn number_after(text: &str, word: &str) -> u64 {
+    let at = text
+        .find(word)
+        .unwrap_or_else(|| panic!("no {word:?} in {text}"))
+        + word.len();
+    text[at..]
+        .split(|c: char| !c.is_ascii_digit())
+        .next()
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no number after {word:?} in {text}"))
+}
+
 /// Events off zenoh: the JSON record and the raw payload of each, by arrival.
 struct Received {
     json: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
@@ -246,10 +259,10 @@ fn frames_and_events_cross_two_bridges_and_a_killed_bridge_resumes() {
     assert!(rig_counts["acks_in"].as_u64().unwrap() > 0, "{rig_counts}");
 }
 
-/// With one reliable stream and nothing killed, the daemon sees the frames exactly as the
-/// capture sent them: no gap, no duplicate beyond probes, no resume asked (a bridge that lost or
-/// reordered a frame would cause one). Bad frames put on zenoh are refused and counted by
-/// the daemon's bridge, which goes on.
+/// With one reliable stream and nothing killed, the daemon gets every frame once: the zenoh
+/// leg loses none, and no resume is asked but for frames an iceoryx2 leg counted as held back
+/// (a bridge that lost or reordered a frame would cause one). Bad frames put on zenoh are
+/// refused and counted by the daemon's bridge, which goes on.
 #[test]
 fn the_bridge_keeps_order_and_refuses_bad_frames() {
     let daemon_env = Env::new("bridge-order", "", DEMO_CONFIG);
@@ -277,6 +290,8 @@ fn the_bridge_keeps_order_and_refuses_bad_frames() {
         "{}",
         replay.stderr_seen.join("\n")
     );
+    let replay_said = replay.stdout_lines().join("\n");
+    let undelivered_at_rig = number_after(&replay_said, "undelivered ");
 
     // Bad input on stream 7 of the rig host (the daemon bridge takes its frames only), then
     // one good frame: its ack says the bridge has handled everything before it.
@@ -340,14 +355,31 @@ fn the_bridge_keeps_order_and_refuses_bad_frames() {
         (&3.into(), &1.into(), &1.into(), &1.into(), &1.into()),
         "{counts}"
     );
-    assert_eq!(counts["frames_undelivered"], 0, "{counts}");
-    let _ = bridge_record(&mut rig);
+    let rig_counts = bridge_record(&mut rig);
+    // The zenoh leg loses nothing: every frame the rig bridge put reached the daemon bridge
+    // (beside them, the two good frames of stream 7 put here).
+    assert_eq!(
+        counts["frames_in"].as_u64(),
+        rig_counts["frames_out"].as_u64().map(|n| n + 2),
+        "{counts} {rig_counts}"
+    );
     daemon.terminate();
     let stats = daemon_env.final_stats();
     let s = stats.streams.iter().find(|s| s.stream == 0).unwrap();
     assert_eq!(
-        (received_once(s), s.accepted, s.processed, s.resumes, s.lost),
-        (n_frames, n_frames, n_frames, 0, 0)
+        (received_once(s), s.accepted, s.processed, s.lost),
+        (n_frames, n_frames, n_frames, 0),
+        "{s:?}"
+    );
+    // A resume asks again for a frame that did not arrive in order. The iceoryx2 legs may
+    // hold a frame back past the bounded publishers' limit on a loaded machine (the replay
+    // into the rig bridge, the daemon bridge into the daemon); both count it. A bridge that
+    // lost or reordered a frame would cause a resume neither explains.
+    let held_back = undelivered_at_rig + counts["frames_undelivered"].as_u64().unwrap();
+    assert!(
+        s.resumes <= held_back,
+        "{} resumes, {held_back} frames held back: {replay_said} {counts} {rig_counts}",
+        s.resumes
     );
     assert!(s.rejected.values().all(|&n| n == 0), "{:?}", s.rejected);
     // The good frames of stream 7 reached the daemon, nothing else of it.

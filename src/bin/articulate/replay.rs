@@ -211,7 +211,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         .is_some_and(|d| d >= last_seq);
     out.line(&format!(
         "acknowledged {} frames up to frame {last_seq} ({}); skipped {skipped} the daemon had, \
-         re-sent {}, lost {}",
+         re-sent {}, lost {}, undelivered {}",
         n_frames as u64 - stats.lost.min(n_frames as u64),
         if durable {
             "durable"
@@ -219,7 +219,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             "processed, not yet durable: the stage had nothing to checkpoint"
         },
         stats.resent,
-        stats.lost
+        stats.lost,
+        stats.undelivered
     ))
     .context("cannot write to standard output")?;
     Ok(ExitCode::SUCCESS)
