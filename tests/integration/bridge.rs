@@ -381,7 +381,17 @@ fn the_bridge_keeps_order_and_refuses_bad_frames() {
         "{} resumes, {held_back} frames held back: {replay_said} {counts} {rig_counts}",
         s.resumes
     );
-    assert!(s.rejected.values().all(|&n| n == 0), "{:?}", s.rejected);
+    // Nothing refused, but, after a frame held back, the frames behind it (gaps) and those
+    // sent again that had arrived (duplicates).
+    let after_held_back =
+        |reason: &str| held_back > 0 && (reason == "gap" || reason == "duplicate");
+    assert!(
+        s.rejected
+            .iter()
+            .all(|(reason, &n)| n == 0 || after_held_back(reason)),
+        "{:?}",
+        s.rejected
+    );
     // The good frames of stream 7 reached the daemon, nothing else of it.
     let s7 = stats.streams.iter().find(|s| s.stream == 7).unwrap();
     assert_eq!((s7.received, s7.accepted), (2, 2));
