@@ -93,6 +93,14 @@ pub struct Args {
     /// Experiments: `daemon.workers` of the event phase's daemon (default: the config's).
     #[arg(long, hide = true)]
     pub daemon_workers: Option<usize>,
+    /// Experiments: run only the streams phase and print its figures as JSON.
+    #[arg(long, hide = true)]
+    pub streams_only: bool,
+    /// Experiments: the config of the streams phase's daemon (default: the built-in one; the
+    /// phase's own stats interval and stream limit apply over it), e.g. `[model] emission =
+    /// "ar"`.
+    #[arg(long, hide = true)]
+    pub streams_config: Option<std::path::PathBuf>,
 }
 
 /// Durations and sizes of one run.
@@ -113,6 +121,8 @@ struct Plan {
     event_workers: Option<usize>,
     /// The speed of the event phase's runs with a `state_dir` (journal on and off).
     durability_speed: f64,
+    /// The config of the streams phase's daemon.
+    streams_config: articulate::config::Config,
 }
 
 const RATE_HZ: f64 = 60.0;
@@ -139,6 +149,7 @@ impl Plan {
                 rss_simulated_s: 180.0,
                 event_workers: None,
                 durability_speed: 4.0,
+                streams_config: articulate::config::Config::default(),
             }
         } else {
             Self {
@@ -162,6 +173,7 @@ impl Plan {
                 rss_simulated_s: 3600.0,
                 event_workers: None,
                 durability_speed: 2.0,
+                streams_config: articulate::config::Config::default(),
             }
         }
     }
@@ -183,6 +195,9 @@ impl Plan {
             plan.event_speed = 1.0;
         }
         plan.event_workers = args.daemon_workers;
+        if let Some(path) = &args.streams_config {
+            plan.streams_config = articulate::config::Config::load(path)?;
+        }
         Ok(plan)
     }
 }
@@ -342,6 +357,20 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         } else {
             print_bridge(&b);
         }
+        return Ok(ExitCode::SUCCESS);
+    }
+    if args.streams_only {
+        phase("streams_sustained");
+        let streams = streams_sustained(&node, &plan, &rec)?;
+        let v = serde_json::json!({
+            "load_avg_start": load,
+            "load_avg_end": report::load_avg(),
+            "streams_config": args.streams_config,
+            "streams_sustained": streams.sustained,
+            "streams_probes": streams.probes,
+            "wall_s": started.elapsed().as_secs_f64(),
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(ExitCode::SUCCESS);
     }
     phase("ipc_one_way");

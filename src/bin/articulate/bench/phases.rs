@@ -497,7 +497,7 @@ pub(super) fn streams_sustained(
     plan: &Plan,
     rec: &Recording,
 ) -> anyhow::Result<search::StepOutcome> {
-    let mut config = Config::default();
+    let mut config = plan.streams_config.clone();
     config.daemon.stats_interval = Duration::from_millis(250);
     config.daemon.max_streams = plan.step.max + 1;
     let frames = config.window_frames();
