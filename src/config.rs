@@ -728,6 +728,11 @@ pub struct DaemonConfig {
     /// again (same numbers), and those decided but not yet sent when it died are lost unless
     /// decided again.
     pub journal: bool,
+    /// Run the model workers under Linux's `SCHED_BATCH` policy (`batch_workers`): the kernel
+    /// treats them as CPU-bound and lets the ingest and publisher threads run at once when a
+    /// frame or an event arrives, instead of after a worker's time slice. Their share of the
+    /// CPU is unchanged and no privilege is needed. Off: the default policy.
+    pub batch_workers: bool,
 }
 
 impl Default for DaemonConfig {
@@ -747,6 +752,7 @@ impl Default for DaemonConfig {
             model: None,
             latency_stats: false,
             journal: true,
+            batch_workers: true,
         }
     }
 }

@@ -129,7 +129,7 @@ pub fn run(
         counters: Arc::new(DaemonCounters::default()),
         failpoint: worker::failpoint_from_env()?,
     };
-    let workers = spawn_workers(n_workers, &job_rx, &ctx)?;
+    let workers = spawn_workers(n_workers, d.batch_workers, &job_rx, &ctx)?;
     drop(job_rx);
     let mut ingest = Ingest::new(d.max_streams, d.ring_frames, registry.clone(), job_tx)
         .with_acks(event_tx, epoch)
@@ -324,21 +324,53 @@ fn open_checkpoints(config: &Config) -> crate::Result<Checkpoints> {
 }
 
 /// Starts `n_workers` worker threads (`worker-<i>`), each taking streams from `job_rx`
-/// ([`worker_loop`]).
+/// ([`worker_loop`]); with `batch`, under the batch scheduling policy ([`batch_policy`]),
+/// taken before this returns (a worker that cannot take it warns and works on).
 fn spawn_workers(
     n_workers: usize,
+    batch: bool,
     job_rx: &crossbeam_channel::Receiver<Arc<DaemonStream>>,
     ctx: &WorkerContext,
 ) -> crate::Result<Vec<std::thread::JoinHandle<()>>> {
-    Ok((0..n_workers)
+    // Each worker drops its sender once its policy is set (or it could not be).
+    let (policy_tx, policy_rx) = crossbeam_channel::bounded::<()>(0);
+    let workers = (0..n_workers)
         .map(|i| {
-            let (jobs, ctx) = (job_rx.clone(), ctx.clone());
+            let (jobs, ctx, policy_tx) = (job_rx.clone(), ctx.clone(), policy_tx.clone());
             std::thread::Builder::new()
                 .name(format!("worker-{i}"))
-                .spawn(move || worker_loop(jobs, ctx))
+                .spawn(move || {
+                    if batch && let Err(e) = batch_policy() {
+                        // Only the ingest tail suffers: say so, and go on.
+                        tracing::warn!("worker-{i}: cannot take the batch scheduling policy: {e}");
+                    }
+                    drop(policy_tx);
+                    worker_loop(jobs, ctx)
+                })
                 .map_err(|e| IpcError::iceoryx("spawn a worker thread", e))
         })
-        .collect::<Result<_, _>>()?)
+        .collect::<Result<Vec<_>, _>>()?;
+    drop(policy_tx);
+    // Nothing is ever sent: this returns once every sender is dropped.
+    let _ = policy_rx.recv();
+    Ok(workers)
+}
+
+/// Puts the calling thread under `SCHED_BATCH` (Linux: allowed without privilege, same nice
+/// value and CPU share), so that a woken ingest thread no longer waits for a worker's slice.
+/// Measured in docs/performance.md ("Targets"): the ingest tail p99 fell from ~1 ms to ~0.3 ms.
+fn batch_policy() -> std::io::Result<()> {
+    #[cfg(target_os = "linux")]
+    {
+        let param = libc::sched_param { sched_priority: 0 };
+        // SAFETY: pid 0 is the calling thread; `param` is a valid sched_param.
+        if unsafe { libc::sched_setscheduler(0, libc::SCHED_BATCH, &param) } != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        Ok(())
+    }
+    #[cfg(not(target_os = "linux"))]
+    Err(std::io::Error::other("no batch policy on this system"))
 }
 
 /// Shuts the threads down in order once ingest has ended (and with it the job channel): the

@@ -175,3 +175,49 @@ fn a_full_ring_drops_the_oldest_frames_and_counts_them() {
     assert_eq!((received_once(s), s.accepted), (n as u64, n as u64));
     assert_eq!(s.processed + s.dropped, s.accepted);
 }
+
+/// Each thread of process `pid`: its name and its scheduling policy (`/proc`'s stat field 41;
+/// 0 is the default policy, 3 `SCHED_BATCH`).
+fn thread_policies(pid: u32) -> Vec<(String, u32)> {
+    let mut out = Vec::new();
+    for task in std::fs::read_dir(format!("/proc/{pid}/task")).unwrap() {
+        let dir = task.unwrap().path();
+        let name = std::fs::read_to_string(dir.join("comm")).unwrap();
+        let stat = std::fs::read_to_string(dir.join("stat")).unwrap();
+        // The fields after the name's closing parenthesis start at field 3.
+        let after = &stat[stat.rfind(')').unwrap() + 2..];
+        let policy = after.split(' ').nth(41 - 3).unwrap().parse().unwrap();
+        out.push((name.trim().to_string(), policy));
+    }
+    out.sort();
+    out
+}
+
+/// The model workers run under the batch scheduling policy, so that a frame's arrival wakes
+/// the ingest thread at once rather than after a worker's time slice; every other thread
+/// (ingest, the publisher) keeps the default policy. `batch_workers = false` leaves the
+/// workers on the default too.
+#[test]
+fn the_workers_run_under_the_batch_policy_and_the_other_threads_do_not() {
+    for (extra, worker_policy) in [
+        ("workers = 2", 3),
+        ("workers = 2\nbatch_workers = false", 0),
+    ] {
+        let env = Env::new("batch-policy", extra, "");
+        let mut daemon = Proc::daemon(&env);
+        let policies = thread_policies(daemon.child.id());
+        daemon.terminate();
+        let (workers, others): (Vec<_>, Vec<_>) = policies
+            .iter()
+            .partition(|(name, _)| name.starts_with("worker-"));
+        assert_eq!(workers.len(), 2, "{extra}: {policies:?}");
+        assert!(
+            workers.iter().all(|&&(_, p)| p == worker_policy),
+            "{extra}: {policies:?}"
+        );
+        assert!(
+            others.len() >= 2 && others.iter().all(|&&(_, p)| p == 0),
+            "{extra}: {policies:?}"
+        );
+    }
+}
