@@ -291,7 +291,7 @@ fn the_bridge_keeps_order_and_refuses_bad_frames() {
         replay.stderr_seen.join("\n")
     );
     let replay_said = replay.stdout_lines().join("\n");
-    let undelivered_at_rig = number_after(&replay_said, "undelivered ");
+    let undelivered_at_rig = number_after(&replay_said, ", undelivered ");
 
     // Bad input on stream 7 of the rig host (the daemon bridge takes its frames only), then
     // one good frame: its ack says the bridge has handled everything before it.

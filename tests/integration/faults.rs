@@ -27,8 +27,10 @@ fn replay_stream_from(env: &Env, csv: &std::path::Path, stream: u32, first: u64)
 }
 
 /// `replay CSV --stream N [--first-sequence F]` of a stream the daemon failed: every frame is
-/// sent, and replay exits 2 saying the daemon discarded them; the frames sent.
-fn replay_failed_stream(env: &Env, csv: &std::path::Path, stream: u32, first: u64) -> u64 {
+/// sent, and replay exits 2 saying the daemon discarded them. Returns how many frames it sent,
+/// and how many of them no daemon took (held back past the bounded publisher's limit on a
+/// loaded machine; a failed stream's frames are not sent again).
+fn replay_failed_stream(env: &Env, csv: &std::path::Path, stream: u32, first: u64) -> (u64, u64) {
     let (id, first) = (stream.to_string(), first.to_string());
     let args = ["--speed", "0", "--stream", &id, "--first-sequence", &first];
     let mut r = Proc::replay(env, csv, &args);
@@ -40,7 +42,15 @@ fn replay_failed_stream(env: &Env, csv: &std::path::Path, stream: u32, first: u6
         "{}",
         r.stderr_seen.join("\n")
     );
-    sent_frames(&r.stdout_lines())
+    let lines = r.stdout_lines();
+    let sent = lines.iter().find(|l| l.starts_with("sent ")).unwrap();
+    let undelivered = sent
+        .rsplit(", ")
+        .next()
+        .and_then(|t| t.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no undelivered count in {sent:?}"));
+    (sent_frames(&lines), undelivered)
 }
 
 /// The seeded recording of these tests: `n_frames` of `SynthSpec::default()`.
@@ -180,7 +190,8 @@ fn a_panicking_stream_fails_alone_and_the_daemon_exits_3() {
     // Stream 1 continues from its checkpoint (frames 0-1499) and panics 100 frames on.
     let mut daemon = Proc::daemon_env(&env, &[("ARTICULATE_FAILPOINT_PANIC", "1:1600")]);
     let mut listener = Proc::listen(&env);
-    assert_eq!(replay_failed_stream(&env, &short, 1, 1500), 1500);
+    let (sent, mut undelivered) = replay_failed_stream(&env, &short, 1, 1500);
+    assert_eq!(sent, 1500);
     let error = daemon.wait_stderr("stream failed");
     assert!(
         error.contains("ERROR") && error.contains("on frame 1600"),
@@ -188,7 +199,9 @@ fn a_panicking_stream_fails_alone_and_the_daemon_exits_3() {
     );
     // The failed stream's publisher goes on: its frames are rejected from now on, and replay
     // is told.
-    assert_eq!(replay_failed_stream(&env, &short, 1, 3000), 1500);
+    let (sent, later) = replay_failed_stream(&env, &short, 1, 3000);
+    assert_eq!(sent, 1500);
+    undelivered += later;
     assert_eq!(replay_stream(&env, &full, 0), 4800);
     daemon.signal(libc::SIGTERM);
     let status = daemon.wait_exit();
@@ -202,11 +215,17 @@ fn a_panicking_stream_fails_alone_and_the_daemon_exits_3() {
     let by_id: BTreeMap<u32, _> = stats.streams.iter().map(|s| (s.stream, s)).collect();
     let s1 = by_id[&1];
     assert!(s1.failed);
-    // Every frame sent arrived (a frame the replay sent again to a silent daemon is rejected
-    // too, so received may exceed 3000).
-    assert!(s1.received >= 3000 && s1.processed == 100, "{s1:?}");
+    // Every frame sent and taken arrived (a frame the replay sent again to a silent daemon is
+    // rejected too, so received may exceed that).
+    assert!(
+        s1.received + undelivered >= 3000 && s1.processed == 100,
+        "{undelivered} undelivered, {s1:?}"
+    );
     assert_eq!(s1.accepted + s1.rejected["stream_failed"], s1.received);
-    assert!(s1.rejected["stream_failed"] >= 1500, "{s1:?}");
+    assert!(
+        s1.rejected["stream_failed"] + later >= 1500,
+        "{later} undelivered, {s1:?}"
+    );
     assert_eq!(s1.processed + s1.discarded + s1.dropped, s1.accepted);
     assert_eq!(
         daemon.stderr_count("reason=\"stream_failed\""),
