@@ -14,7 +14,7 @@ use articulate::online::EventRecord;
 use articulate::synth::{SynthSpec, Synthetic};
 use zenoh::Wait;
 
-use crate::common::{Env, Proc, WATCHDOG, received_once, write_csv};
+use crate::common::{Env, Proc, WATCHDOG, received_once, replay_undelivered, write_csv};
 
 const DEMO_CONFIG: &str = include_str!("../../examples/data/demo.toml");
 
@@ -95,19 +95,6 @@ fn bridge_record(p: &mut Proc) -> serde_json::Value {
     p.terminate();
     let lines = p.stdout_lines();
     serde_json::from_str(lines.last().expect("a counters line")).unwrap()
-}
-
-/// The number after `word` in `text` (a replay's or bridge's summary line).
-fn number_after(text: &str, word: &str) -> u64 {
-    let at = text
-        .find(word)
-        .unwrap_or_else(|| panic!("no {word:?} in {text}"))
-        + word.len();
-    text[at..]
-        .split(|c: char| !c.is_ascii_digit())
-        .next()
-        .and_then(|n| n.parse().ok())
-        .unwrap_or_else(|| panic!("no number after {word:?} in {text}"))
 }
 
 /// Events off zenoh: the JSON record and the raw payload of each, by arrival.
@@ -290,8 +277,9 @@ fn the_bridge_keeps_order_and_refuses_bad_frames() {
         "{}",
         replay.stderr_seen.join("\n")
     );
-    let replay_said = replay.stdout_lines().join("\n");
-    let undelivered_at_rig = number_after(&replay_said, ", undelivered ");
+    let replay_lines = replay.stdout_lines();
+    let undelivered_at_rig = replay_undelivered(&replay_lines);
+    let replay_said = replay_lines.join("\n");
 
     // Bad input on stream 7 of the rig host (the daemon bridge takes its frames only), then
     // one good frame: its ack says the bridge has handled everything before it.

@@ -322,6 +322,22 @@ pub fn sent_frames(lines: &[String]) -> u64 {
     line.split_whitespace().nth(1).unwrap().parse().unwrap()
 }
 
+/// The frames a replay's publisher could not deliver, from its stdout: the last
+/// ", undelivered N" (the final line's, or the "sent" line's when it ended before that).
+pub fn replay_undelivered(lines: &[String]) -> u64 {
+    let text = lines.join("\n");
+    let word = ", undelivered ";
+    let at = text
+        .rfind(word)
+        .unwrap_or_else(|| panic!("no {word:?} in {text}"))
+        + word.len();
+    text[at..]
+        .split(|c: char| !c.is_ascii_digit())
+        .next()
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no number after {word:?} in {text}"))
+}
+
 /// True if an iceoryx2 node of process `pid` still exists (alive or dead).
 pub fn node_of_pid_exists(pid: u32) -> bool {
     use iceoryx2::node::{NodeState, NodeView};

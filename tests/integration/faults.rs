@@ -5,7 +5,9 @@ use articulate::ipc::ports::{self, FramePublisher};
 use articulate::online::EventRecord;
 use articulate::synth::{SynthSpec, Synthetic};
 
-use crate::common::{Env, Proc, csv_part, received_once, sent_frames, write_csv};
+use crate::common::{
+    Env, Proc, csv_part, received_once, replay_undelivered, sent_frames, write_csv,
+};
 
 /// A ring that holds a whole recording (no drop may make the result depend on timing).
 const RING: &str = "ring_frames = 16384";
@@ -43,14 +45,7 @@ fn replay_failed_stream(env: &Env, csv: &std::path::Path, stream: u32, first: u6
         r.stderr_seen.join("\n")
     );
     let lines = r.stdout_lines();
-    let sent = lines.iter().find(|l| l.starts_with("sent ")).unwrap();
-    let undelivered = sent
-        .rsplit(", ")
-        .next()
-        .and_then(|t| t.split(' ').next())
-        .and_then(|n| n.parse().ok())
-        .unwrap_or_else(|| panic!("no undelivered count in {sent:?}"));
-    (sent_frames(&lines), undelivered)
+    (sent_frames(&lines), replay_undelivered(&lines))
 }
 
 /// The seeded recording of these tests: `n_frames` of `SynthSpec::default()`.

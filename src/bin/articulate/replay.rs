@@ -171,7 +171,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     // sent are still waited for.
     let mut out = Out::default();
     out.line(&format!(
-        "sent {sent} frames of {} in {secs:.2} s ({:.0} frames/s), {} undelivered so far",
+        "sent {sent} frames of {} in {secs:.2} s ({:.0} frames/s), undelivered {} so far",
         args.file.display(),
         sent as f64 / secs.max(1e-9),
         publisher.stats().undelivered
