@@ -330,7 +330,7 @@ impl MlHmm {
             SweepTrace::occupancy(&self.stats, total, |n| n >= 1.0);
         Ok(SweepTrace {
             ln_lik,
-            ln_joint: ln_lik,
+            ln_joint: Some(ln_lik),
             states_used,
             states_used_1pct,
             alpha: 0.0,

@@ -38,11 +38,17 @@ pub fn dirichlet_ln<R: Rng + ?Sized>(
         *lo = ln_gamma_draw(a.max(f64::MIN_POSITIVE), rng);
         best = best.max(*lo);
     }
-    let sum: f64 = ln_out.iter().map(|l| (l - best).exp()).sum();
+    // One exp per entry: p_k = e^(ln g_k − best) / Σ, ln p_k = ln g_k − best − ln Σ.
+    let mut sum = 0.0;
+    for (lo, o) in ln_out.iter().zip(out.iter_mut()) {
+        *o = (lo - best).exp();
+        sum += *o;
+    }
     let ln_norm = best + sum.ln();
+    let inv = 1.0 / sum;
     for (lo, o) in ln_out.iter_mut().zip(out.iter_mut()) {
         *lo -= ln_norm;
-        *o = lo.exp();
+        *o *= inv;
     }
 }
 

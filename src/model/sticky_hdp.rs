@@ -55,8 +55,10 @@ pub struct SweepTrace {
     /// ln p(y | π, π₀, θ) with z summed out, under the parameters the sweep started from.
     pub ln_lik: f64,
     /// ln p(y, z, θ_used | β, α, κ) at the end of the sweep, π and π₀ integrated out (see
-    /// `StickyHdpHmm::ln_joint`).
-    pub ln_joint: f64,
+    /// `StickyHdpHmm::ln_joint`); `None` when the model does not score its sweeps
+    /// ([`StickyHdpHmm::set_scored`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ln_joint: Option<f64>,
     /// States with at least one frame.
     pub states_used: usize,
     /// States with at least 1% of the frames.
@@ -124,6 +126,8 @@ pub struct StickyHdpHmm {
     memory: Option<Memory>,
     /// Whether a sweep resamples the parameters (else only the labels, given fixed parameters).
     adapt: bool,
+    /// Whether a sweep computes its `ln_joint` (a batch fit keeps its best-scored sample).
+    scored: bool,
     // Sweep buffers.
     msg: MessageWorkspace,
     stats: Vec<SuffStats>,
@@ -175,6 +179,7 @@ impl StickyHdpHmm {
             table: EmissionTable::new(n_dims, n_states),
             memory: None,
             adapt: true,
+            scored: true,
             msg: MessageWorkspace::default(),
             stats: vec![SuffStats::new(n_dims); n_states],
             post: Vec::new(),
@@ -355,6 +360,14 @@ impl StickyHdpHmm {
     /// model); with `true` (the default), the whole blocked Gibbs sweep.
     pub fn set_adapt(&mut self, adapt: bool) {
         self.adapt = adapt;
+    }
+
+    /// With `false`, sweeps leave [`SweepTrace::ln_joint`] out: a stream's sweeps, which
+    /// keep no best sample, then skip its cost (the emission and prior densities of every state
+    /// and the label sequence's Dirichlet-multinomial terms, a few percent of a window's sweep).
+    /// `true` is the default.
+    pub fn set_scored(&mut self, scored: bool) {
+        self.scored = scored;
     }
 
     /// Moves an evicted frame with its (now fixed) label into memory, seated under the current
@@ -621,7 +634,7 @@ impl StickyHdpHmm {
             self.sample_parameters(rng)?;
         }
 
-        let ln_joint = self.ln_joint();
+        let ln_joint = self.scored.then(|| self.ln_joint());
         let (states_used, states_used_1pct) =
             SweepTrace::occupancy(&self.stats, total, |n| n > 0.0);
         Ok(SweepTrace {
@@ -1027,7 +1040,7 @@ mod tests {
             "states with >= 1% of frames: {}",
             trace.states_used_1pct
         );
-        assert!(trace.ln_lik.is_finite() && trace.ln_joint.is_finite());
+        assert!(trace.ln_lik.is_finite() && trace.ln_joint.is_some_and(f64::is_finite));
     }
 
     #[test]

@@ -388,9 +388,11 @@ fn fit_sampler(
     for i in 0..n_sweeps {
         let t = model.sweep(seqs, &mut labels, rng)?;
         on_sweep(i + 1, &t);
-        if best.as_ref().is_none_or(|b| t.ln_joint > b.0) {
+        // A model made here scores every sweep (`StickyHdpHmm::set_scored` defaults to on).
+        let score = t.ln_joint.unwrap_or(f64::NEG_INFINITY);
+        if best.as_ref().is_none_or(|b| score > b.0) {
             best = Some((
-                t.ln_joint,
+                score,
                 i + 1,
                 labels.clone(),
                 ModelSnapshot::of(&model, &labels),

@@ -210,6 +210,8 @@ fn configure(model: &mut StickyHdpHmm, window: &crate::config::WindowConfig) {
         model.set_memory(None);
     }
     model.set_adapt(window.adapt);
+    // A stream keeps no best sample, so its sweeps skip the log joint density.
+    model.set_scored(false);
 }
 
 /// One stream's model state.
