@@ -162,6 +162,58 @@ fn lane_max(xs: &[f64]) -> f64 {
         .fold(f64::NEG_INFINITY, |a, x| if x > a { x } else { a })
 }
 
+/// row(k) = (row(k) · inv) · m(k), returning the new row's largest entry.
+#[inline(always)]
+fn scale_row(row: &mut [f64], m: &[f64], inv: f64) -> f64 {
+    for (rc, mc) in row.chunks_exact_mut(LANES).zip(m.chunks_exact(LANES)) {
+        for l in 0..LANES {
+            rc[l] = (rc[l] * inv) * mc[l];
+        }
+    }
+    lane_max(row)
+}
+
+/// [`lane_max`] in zmm registers (the scalar loops compiled to scalar code inside the AVX-512
+/// kernel). `vmaxpd(c, acc)` returns `acc` when `c` is NaN, as `lane_max` skips NaN; the
+/// result is the same value.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn lane_max_avx512(xs: &[f64]) -> f64 {
+    use std::arch::x86_64::*;
+    debug_assert!(xs.len().is_multiple_of(LANES));
+    let mut acc = _mm512_set1_pd(f64::NEG_INFINITY);
+    for c in xs.chunks_exact(LANES) {
+        // SAFETY: c holds LANES = 8 values.
+        acc = _mm512_max_pd(unsafe { _mm512_loadu_pd(c.as_ptr()) }, acc);
+    }
+    _mm512_reduce_max_pd(acc)
+}
+
+/// [`scale_row`] in zmm registers, fused with the maximum: the same products in the same
+/// order, so the same row.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn scale_row_avx512(row: &mut [f64], m: &[f64], inv: f64) -> f64 {
+    use std::arch::x86_64::*;
+    debug_assert!(row.len().is_multiple_of(LANES) && m.len() >= row.len());
+    let iv = _mm512_set1_pd(inv);
+    let mut acc = _mm512_set1_pd(f64::NEG_INFINITY);
+    for (rc, mc) in row.chunks_exact_mut(LANES).zip(m.chunks_exact(LANES)) {
+        // SAFETY: rc and mc hold LANES = 8 values each.
+        unsafe {
+            let v = _mm512_mul_pd(
+                _mm512_mul_pd(_mm512_loadu_pd(rc.as_ptr()), iv),
+                _mm512_loadu_pd(mc.as_ptr()),
+            );
+            _mm512_storeu_pd(rc.as_mut_ptr(), v);
+            acc = _mm512_max_pd(v, acc);
+        }
+    }
+    _mm512_reduce_max_pd(acc)
+}
+
 /// One sequence's backward pass, every per-frame step fused and inlined. Rows b_t are kept
 /// with their maximum near 1 (not normalised to sum 1: every use is scale-free per frame);
 /// the log of every dropped scale factor goes into the returned ln C_1, with the logs of the
@@ -219,7 +271,8 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
                 )
             };
             for row in out.chunks_exact_mut(n_pad) {
-                let ln_max = lane_max(row);
+                // SAFETY: AVX512 is true only inside backward_avx512, which requires avx512f.
+                let ln_max = unsafe { lane_max_avx512(row) };
                 ln_scale += ln_max;
                 for r in row.iter_mut() {
                     *r = fast_exp_impl::<FMA>(*r - ln_max);
@@ -248,12 +301,15 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
         }
         for t in (start..end).rev() {
             let row = &mut b[t * n_pad..(t + 1) * n_pad];
-            for (rc, mc) in row.chunks_exact_mut(LANES).zip(m.chunks_exact(LANES)) {
-                for l in 0..LANES {
-                    rc[l] = (rc[l] * inv) * mc[l];
-                }
-            }
-            let mut row_max = lane_max(row);
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: AVX512 is true only inside backward_avx512, which requires avx512f.
+            let mut row_max = if AVX512 {
+                unsafe { scale_row_avx512(row, m, inv) }
+            } else {
+                scale_row(row, m, inv)
+            };
+            #[cfg(not(target_arch = "x86_64"))]
+            let mut row_max = scale_row(row, m, inv);
             if row_max <= 1e-290 || row_max.is_nan() {
                 // Rare: the product underflowed; rebuild this row in log space.
                 let y = &data[t * n_dims..(t + 1) * n_dims + lag];
