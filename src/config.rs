@@ -610,7 +610,7 @@ impl Default for WindowConfig {
     fn default() -> Self {
         Self {
             seconds: 20.0,
-            tick_s: 0.1,
+            tick_s: 0.2,
             sweeps_per_tick: 2,
             settle_s: 2.0,
             fit_s: 20.0,
