@@ -463,11 +463,78 @@ pub(crate) unsafe fn ln_lik_rows_block_avx512(
     assert!(n_frames.is_multiple_of(4));
     t.check(n_frames, inputs.len(), out.len());
     let (xp, op) = (inputs.as_ptr(), out.as_mut_ptr());
+    // Gaussian rows of small D have their loops unrolled at compile time (0: any D and lag).
+    // SAFETY: the lengths were checked above; each arm's D is t.d and its lag 0.
+    unsafe {
+        match (t.lag, t.d) {
+            (0, 1) => groups::<1>(t, xp, op, n_frames),
+            (0, 2) => groups::<2>(t, xp, op, n_frames),
+            (0, 3) => groups::<3>(t, xp, op, n_frames),
+            (0, 4) => groups::<4>(t, xp, op, n_frames),
+            (0, 5) => groups::<5>(t, xp, op, n_frames),
+            (0, 6) => groups::<6>(t, xp, op, n_frames),
+            (0, 7) => groups::<7>(t, xp, op, n_frames),
+            (0, 8) => groups::<8>(t, xp, op, n_frames),
+            _ => groups::<0>(t, xp, op, n_frames),
+        }
+    }
+}
+
+/// Every lane group and block of four frames of [`ln_lik_rows_block_avx512`] (which checked
+/// the lengths): by [`rows4_gauss_avx512`] for Gaussian states of dimension `D` > 0, else by
+/// [`rows4_group_avx512`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+#[inline]
+unsafe fn groups<const D: usize>(t: Rows<'_>, xp: *const f64, op: *mut f64, n_frames: usize) {
     for kb in (0..t.n_pad).step_by(8) {
         for f in (0..n_frames).step_by(4) {
             // SAFETY: frames f..f + 4 lie within the checked n_frames, so their inputs start at
             // f·D and their rows at f·n_pad within the checked lengths; kb + 8 <= n_pad.
-            unsafe { rows4_group_avx512(t, xp.add(f * t.d), op.add(f * t.n_pad), kb) };
+            unsafe {
+                let (x, o) = (xp.add(f * t.d), op.add(f * t.n_pad));
+                if D == 0 {
+                    rows4_group_avx512(t, x, o, kb)
+                } else {
+                    rows4_gauss_avx512::<D>(t, x, o, kb)
+                }
+            };
+        }
+    }
+}
+
+/// [`rows4_group_avx512`] for Gaussian states (no lag values) of dimension `D`, known at
+/// compile time so the triangle's loops unroll; the same FMAs in the same order.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+#[inline]
+unsafe fn rows4_gauss_avx512<const D: usize>(t: Rows<'_>, xp: *const f64, op: *mut f64, kb: usize) {
+    use std::arch::x86_64::*;
+    debug_assert!(t.d == D && t.lag == 0);
+    let Rows { n_pad, w, b, c, .. } = t;
+    let (wp, bp, cp) = (w.as_ptr(), b.as_ptr(), c.as_ptr());
+    // SAFETY (whole body): W entry e is read at e·n_pad + kb < D(D+1)/2·n_pad, b at i·n_pad +
+    // kb, c at kb (the table's lengths, checked by the caller), frame f's input at f·D + j <
+    // 4D and its row at f·n_pad + kb (the caller's contract).
+    unsafe {
+        let mut sq = [_mm512_setzero_pd(); 4];
+        let mut e = 0;
+        for i in 0..D {
+            let mut acc = [_mm512_loadu_pd(bp.add(i * n_pad + kb)); 4];
+            for j in 0..=i {
+                let wv = _mm512_loadu_pd(wp.add((e + j) * n_pad + kb));
+                for (f, a) in acc.iter_mut().enumerate() {
+                    *a = _mm512_fnmadd_pd(wv, _mm512_set1_pd(*xp.add(f * D + j)), *a);
+                }
+            }
+            e += i + 1;
+            for (s, a) in sq.iter_mut().zip(acc) {
+                *s = _mm512_fmadd_pd(a, a, *s);
+            }
+        }
+        let (half, cv) = (_mm512_set1_pd(-0.5), _mm512_loadu_pd(cp.add(kb)));
+        for (f, s) in sq.into_iter().enumerate() {
+            _mm512_storeu_pd(op.add(f * n_pad + kb), _mm512_fmadd_pd(half, s, cv));
         }
     }
 }
@@ -678,8 +745,23 @@ mod tests {
             return;
         }
         let mut rng = seeded(8);
-        // Lane groups 1, 2, 3 and 7 (blocks of 3 + 3 + 1), Gaussian and AR tables.
-        for (d, r, l) in [(3, 1, 5), (2, 0, 9), (4, 2, 17), (12, 2, 50), (5, 0, 30)] {
+        // Lane groups 1, 2, 3 and 7 (blocks of 3 + 3 + 1), AR tables and Gaussian ones of
+        // every dimension with an unrolled kernel (1-8) and one beyond (9).
+        let gaussian = [
+            (1, 3),
+            (2, 9),
+            (3, 4),
+            (4, 12),
+            (5, 30),
+            (6, 20),
+            (7, 8),
+            (8, 11),
+            (9, 8),
+        ];
+        let cases = [(3, 1, 5), (4, 2, 17), (12, 2, 50)]
+            .into_iter()
+            .chain(gaussian.map(|(d, l)| (d, 0, l)));
+        for (d, r, l) in cases {
             let mut table = EmissionTable::with_lags(d, r, l).with_simd(Simd::Avx512);
             table.set_weight(0.7);
             for k in 0..l {
