@@ -253,7 +253,7 @@ fn measure(
     let (lossless, event_hop, events) = events_and_losses(node, plan, dir, &rig)?;
 
     // 3. Throughput through one bridge against straight.
-    let throughput = throughput(node, plan, dir)?;
+    let (throughput, throughput_undelivered) = throughput(node, plan, dir)?;
     let median = |bridged: bool| {
         let mut v: Vec<f64> = throughput
             .iter()
@@ -281,6 +281,7 @@ fn measure(
         throughput_in_flight: plan.in_flight,
         throughput,
         throughput_ratio: ratio,
+        throughput_undelivered,
     })
 }
 
@@ -474,7 +475,7 @@ fn throughput(
     node: &Node<Svc>,
     plan: &BridgePlan,
     dir: &Path,
-) -> anyhow::Result<Vec<ThroughputPass>> {
+) -> anyhow::Result<(Vec<ThroughputPass>, u64)> {
     let mut config = Config::default();
     config.daemon.ring_frames = 16384;
     // No model during the passes (each stream's fit waits for more frames than a pass
@@ -527,10 +528,19 @@ fn throughput(
     }
     let lab_counts = lab.stop()?;
     daemon.stop()?;
-    if lab_counts["frames_undelivered"] != 0 {
-        bail!("the daemon bridge could not deliver frames: {lab_counts}");
+    // Frames the daemon took for over a second are held back and sent again when it asks (the
+    // passes above only end when every frame was processed): counted and reported, as a pass
+    // that contains such a stall is slower, rather than ending the whole bench.
+    let undelivered = lab_counts["frames_undelivered"].as_u64().with_context(|| {
+        format!("no frames_undelivered in the daemon bridge's counters: {lab_counts}")
+    })?;
+    if undelivered != 0 {
+        tracing::warn!(
+            undelivered,
+            "the daemon bridge held frames back past its publisher's limit during the throughput passes"
+        );
     }
-    Ok(passes)
+    Ok((passes, undelivered))
 }
 
 /// One throughput pass: `plan.throughput_frames` frames of `stream`, at most

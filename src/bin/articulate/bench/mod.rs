@@ -321,8 +321,8 @@ fn print_bridge(b: &report::BridgeReport) {
         );
     }
     println!(
-        " frames/s through 1 bridge / straight: {:.2} ({} in flight)",
-        b.throughput_ratio, b.throughput_in_flight
+        " frames/s through 1 bridge / straight: {:.2} ({} in flight; {} frames held back and sent again)",
+        b.throughput_ratio, b.throughput_in_flight, b.throughput_undelivered
     );
 }
 

@@ -162,6 +162,10 @@ pub struct BridgeReport {
     pub throughput: Vec<ThroughputPass>,
     /// Median frames/s through the bridge / median straight.
     pub throughput_ratio: f64,
+    /// Frames the daemon bridge held back during the passes (the daemon took none of them for
+    /// over a second) and sent again when the daemon asked; a pass with any ran slower.
+    #[serde(default)]
+    pub throughput_undelivered: u64,
 }
 
 /// The report of one `articulate bench` run (the `--json` output).
