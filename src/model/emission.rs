@@ -623,6 +623,132 @@ unsafe fn rows4_group_avx512(t: Rows<'_>, xp: *const f64, op: *mut f64, kb: usiz
     }
 }
 
+/// Four consecutive frames' emission rows with AVX2 (`n_frames` a multiple of 4), lane group
+/// (4 states) by lane group: [`ln_lik_rows_block_avx512`] with 4-lane blocks, one kernel for
+/// every shape ([`rows4_avx2`]), whose Gaussian rows of D <= 8 have D fixed at compile time.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+pub(crate) unsafe fn ln_lik_rows_block_avx2(
+    t: Rows<'_>,
+    inputs: &[f64],
+    out: &mut [f64],
+    n_frames: usize,
+) {
+    assert!(n_frames.is_multiple_of(4));
+    t.check(n_frames, inputs.len(), out.len());
+    let (xp, op) = (inputs.as_ptr(), out.as_mut_ptr());
+    // SAFETY: the lengths were checked above; each arm's D is t.d and its lag 0.
+    unsafe {
+        match (t.lag, t.d) {
+            (0, 1) => groups_avx2::<1>(t, xp, op, n_frames),
+            (0, 2) => groups_avx2::<2>(t, xp, op, n_frames),
+            (0, 3) => groups_avx2::<3>(t, xp, op, n_frames),
+            (0, 4) => groups_avx2::<4>(t, xp, op, n_frames),
+            (0, 5) => groups_avx2::<5>(t, xp, op, n_frames),
+            (0, 6) => groups_avx2::<6>(t, xp, op, n_frames),
+            (0, 7) => groups_avx2::<7>(t, xp, op, n_frames),
+            (0, 8) => groups_avx2::<8>(t, xp, op, n_frames),
+            _ => groups_avx2::<0>(t, xp, op, n_frames),
+        }
+    }
+}
+
+/// Every 4-state lane group and block of four frames of [`ln_lik_rows_block_avx2`] (which
+/// checked the lengths).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn groups_avx2<const D: usize>(t: Rows<'_>, xp: *const f64, op: *mut f64, n_frames: usize) {
+    for kb in (0..t.n_pad).step_by(4) {
+        for f in (0..n_frames).step_by(4) {
+            // SAFETY: frames f..f + 4 lie within the checked n_frames, so their inputs start at
+            // f·d and their rows at f·n_pad within the checked lengths; kb + 4 <= n_pad.
+            unsafe { rows4_avx2::<D>(t, xp.add(f * t.d), op.add(f * t.n_pad), kb) };
+        }
+    }
+}
+
+/// Lane group `kb` (4 states) of four consecutive frames' rows (`xp`: the first frame's input,
+/// (r + 4) d values readable; `op`: its row, 4 rows of n_pad writable). `D` > 0: Gaussian
+/// states of that dimension (t.d == D, no lags), so the loops unroll; 0: any d and lag, the
+/// sum over the lag values in two halves. Each frame's FMAs are those of
+/// [`ln_lik_row_kernel`] in the same order except the lag halves.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn rows4_avx2<const D: usize>(t: Rows<'_>, xp: *const f64, op: *mut f64, kb: usize) {
+    use std::arch::x86_64::*;
+    let (d, lag) = if D > 0 { (D, 0) } else { (t.d, t.lag) };
+    debug_assert!(D == 0 || (t.d == D && t.lag == 0));
+    let Rows {
+        n_pad, w, a, b, c, ..
+    } = t;
+    let (wp, ap, bp, cp) = (w.as_ptr(), a.as_ptr(), b.as_ptr(), c.as_ptr());
+    // acc[f] ± v · x[f][j] for the four frames' inputs x[f].
+    #[inline(always)]
+    unsafe fn fma4<const NEG: bool>(
+        v: __m256d,
+        x: &[*const f64; 4],
+        j: usize,
+        acc: &mut [__m256d; 4],
+    ) {
+        for (a, xf) in acc.iter_mut().zip(x) {
+            // SAFETY: the caller passes j within every frame's input, and is itself an avx2
+            // function this one is inlined into.
+            unsafe {
+                let xj = _mm256_set1_pd(*xf.add(j));
+                *a = if NEG {
+                    _mm256_fnmadd_pd(v, xj, *a)
+                } else {
+                    _mm256_fmadd_pd(v, xj, *a)
+                };
+            }
+        }
+    }
+    // SAFETY (whole body): W entry e is read at e·n_pad + kb < d(d+1)/2·n_pad, B entry e at
+    // e·n_pad + kb < d·lag·n_pad, b at i·n_pad + kb, c at kb (the table's lengths, checked by
+    // the callers), frame f's input at f·d + j < 3d + lag + d and its row at f·n_pad + kb
+    // (the caller's contract).
+    unsafe {
+        let xs = [xp, xp.add(d), xp.add(2 * d), xp.add(3 * d)];
+        let ys = xs.map(|x| x.add(lag));
+        let mut sq = [_mm256_setzero_pd(); 4];
+        let mut wq = wp.add(kb);
+        let mut aq = ap.add(kb);
+        for i in 0..d {
+            let mut acc = [_mm256_loadu_pd(bp.add(i * n_pad + kb)); 4];
+            if lag > 0 {
+                let mut odd = [_mm256_setzero_pd(); 4];
+                let mut j = 0;
+                while j + 2 <= lag {
+                    fma4::<false>(_mm256_loadu_pd(aq), &xs, j, &mut acc);
+                    fma4::<false>(_mm256_loadu_pd(aq.add(n_pad)), &xs, j + 1, &mut odd);
+                    aq = aq.add(2 * n_pad);
+                    j += 2;
+                }
+                if j < lag {
+                    fma4::<false>(_mm256_loadu_pd(aq), &xs, j, &mut acc);
+                    aq = aq.add(n_pad);
+                }
+                for (a, o) in acc.iter_mut().zip(odd) {
+                    *a = _mm256_add_pd(*a, o);
+                }
+            }
+            for j in 0..=i {
+                fma4::<true>(_mm256_loadu_pd(wq), &ys, j, &mut acc);
+                wq = wq.add(n_pad);
+            }
+            for (s, a) in sq.iter_mut().zip(acc) {
+                *s = _mm256_fmadd_pd(a, a, *s);
+            }
+        }
+        let (half, cv) = (_mm256_set1_pd(-0.5), _mm256_loadu_pd(cp.add(kb)));
+        for (f, s) in sq.into_iter().enumerate() {
+            _mm256_storeu_pd(op.add(f * n_pad + kb), _mm256_fmadd_pd(half, s, cv));
+        }
+    }
+}
+
 /// exp(x) for x ≤ 709 as straight-line arithmetic (so loops over it vectorise): Cody–Waite
 /// reduction x = n ln2 + r, |r| ≤ ln2/2, a degree-11 Taylor polynomial (truncation error
 /// below 7e-15 relative) evaluated by Estrin's scheme, and 2ⁿ built from its bits. Below −708
@@ -741,9 +867,6 @@ mod tests {
     #[cfg(target_arch = "x86_64")]
     fn the_block_of_frames_equals_single_rows() {
         use crate::model::mniw::{ArState, regressor_len};
-        if !Simd::Avx512.available() {
-            return;
-        }
         let mut rng = seeded(8);
         // Lane groups 1, 2, 3 and 7 (blocks of 3 + 3 + 1), AR tables and Gaussian ones of
         // every dimension with an unrolled kernel (1-8) and one beyond (9).
@@ -761,8 +884,15 @@ mod tests {
         let cases = [(3, 1, 5), (4, 2, 17), (12, 2, 50)]
             .into_iter()
             .chain(gaussian.map(|(d, l)| (d, 0, l)));
-        for (d, r, l) in cases {
-            let mut table = EmissionTable::with_lags(d, r, l).with_simd(Simd::Avx512);
+        let sets = [Simd::Avx512, Simd::Avx2Fma]
+            .into_iter()
+            .filter(|s| s.available())
+            .collect::<Vec<_>>();
+        for (simd, (d, r, l)) in sets
+            .iter()
+            .flat_map(|&s| cases.clone().map(move |c| (s, c)))
+        {
+            let mut table = EmissionTable::with_lags(d, r, l).with_simd(simd);
             table.set_weight(0.7);
             for k in 0..l {
                 let m = DMatrix::from_fn(d, d, |_, _| rng.random_range(-1.0..1.0));
@@ -783,8 +913,14 @@ mod tests {
                 .collect();
             let n_pad = table.n_pad();
             let mut block = vec![0.0; n_frames * n_pad];
-            // SAFETY: the CPU has AVX-512 (checked above).
-            unsafe { ln_lik_rows_block_avx512(table.rows(), &inputs, &mut block, n_frames) };
+            // SAFETY: the CPU has the kernel set (filtered above).
+            unsafe {
+                if simd == Simd::Avx512 {
+                    ln_lik_rows_block_avx512(table.rows(), &inputs, &mut block, n_frames)
+                } else {
+                    ln_lik_rows_block_avx2(table.rows(), &inputs, &mut block, n_frames)
+                }
+            };
             let mut one = vec![0.0; n_pad];
             for f in 0..n_frames {
                 table.ln_lik_row(&inputs[f * d..(f + r + 1) * d], &mut one);
@@ -792,7 +928,7 @@ mod tests {
                     let (x, y) = (block[f * n_pad + k], one[k]);
                     assert!(
                         x == y || (x - y).abs() < 1e-12 * (1.0 + y.abs()),
-                        "d {d} r {r} l {l} frame {f} state {k}: {x} vs {y}"
+                        "{simd:?} d {d} r {r} l {l} frame {f} state {k}: {x} vs {y}"
                     );
                 }
             }

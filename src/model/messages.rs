@@ -9,6 +9,12 @@
 //! row maximum, each message is divided by its maximum, and a row whose product underflows is
 //! recomputed in log space. Forward sampling then draws z_1 ∝ π₀(k) b_1(k) and
 //! z_t ∝ π_{z_{t−1}}(k) b_t(k). ln p(y_{1:T} | π, θ) falls out of the normalisers.
+//!
+//! Most entries of a row are negligible after burn-in (the states far from the frame, whose
+//! parameters are prior draws). A message step then sums over the entries that can matter and
+//! keeps the result only when it provably moves no entry of the message by more than
+//! [`SPARSE_TOLERANCE`] relative (the dense sum's own rounding); otherwise it takes the dense
+//! step (`message_step_sparse`).
 
 use rand::Rng;
 use rand::RngExt;
@@ -73,6 +79,12 @@ pub struct MessageWorkspace {
     ll: AlignedVec,
     /// The message m_{t+1,t}.
     m: AlignedVec,
+    /// The states a sparse message step sums over.
+    active: Vec<u32>,
+    /// Message steps taken sparsely and densely since the workspace was made.
+    steps: [u64; 2],
+    /// Every message step dense (the tests' reference).
+    dense_only: bool,
 }
 
 impl MessageWorkspace {
@@ -85,6 +97,15 @@ impl MessageWorkspace {
             self.ll.resize(n_pad);
             self.m.resize(n_pad);
         }
+        if self.active.len() < n_pad {
+            self.active.resize(n_pad, 0);
+        }
+    }
+
+    /// How many message steps were sparse and how many dense since the workspace was made
+    /// ([`SPARSE_TOLERANCE`]).
+    pub fn message_steps(&self) -> (u64, u64) {
+        (self.steps[0], self.steps[1])
     }
 
     /// The normalised b_t row (tests).
@@ -236,8 +257,18 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
     // Frame t's input is data[t·D..(t + 1)·D + lag]: the r frames it conditions on, then itself.
     let n_frames = emitting_frames(data.len(), n_dims, table.lags());
     let n_states = table.n_states();
-    let MessageWorkspace { b, ll, m } = ws;
+    let MessageWorkspace {
+        b,
+        ll,
+        m,
+        active,
+        steps,
+        dense_only,
+    } = ws;
     let m = &mut m[..n_pad];
+    // The smallest entry of the last message relative to the row it came from (see
+    // `message_step_sparse`); 0 until a step has measured it.
+    let mut m_floor = 0.0f64;
     let ll = &mut ll[..n_pad];
     m[..n_states].fill(1.0);
     m[n_states..].fill(0.0);
@@ -256,23 +287,26 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
         let start = end.saturating_sub(CHUNK);
         let mut t = start;
         #[cfg(target_arch = "x86_64")]
-        if AVX512 {
+        if AVX512 || FMA {
             // The chunk's log-likelihood rows, four frames at a time, straight into their b
             // rows (lane group by lane group, so each group's table entries stay in L1).
             let n4 = (end - start) / 4 * 4;
             let out = &mut b[start * n_pad..(start + n4) * n_pad];
-            // SAFETY: AVX512 is true only inside backward_avx512, which requires avx512f.
-            unsafe {
-                super::emission::ln_lik_rows_block_avx512(
-                    rows,
-                    &data[start * n_dims..(start + n4) * n_dims + lag],
-                    out,
-                    n4,
-                )
-            };
-            for row in out.chunks_exact_mut(n_pad) {
+            let inputs = &data[start * n_dims..(start + n4) * n_dims + lag];
+            if AVX512 {
                 // SAFETY: AVX512 is true only inside backward_avx512, which requires avx512f.
-                let ln_max = unsafe { lane_max_avx512(row) };
+                unsafe { super::emission::ln_lik_rows_block_avx512(rows, inputs, out, n4) };
+            } else {
+                // SAFETY: FMA (without AVX512) is true only inside backward_avx2 (avx2, fma).
+                unsafe { super::emission::ln_lik_rows_block_avx2(rows, inputs, out, n4) };
+            }
+            for row in out.chunks_exact_mut(n_pad) {
+                let ln_max = if AVX512 {
+                    // SAFETY: AVX512 is true only inside backward_avx512, which requires avx512f.
+                    unsafe { lane_max_avx512(row) }
+                } else {
+                    lane_max(row)
+                };
                 ln_scale += ln_max;
                 for r in row.iter_mut() {
                     *r = fast_exp_impl::<FMA>(*r - ln_max);
@@ -319,15 +353,44 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
                 row_max = 1.0;
             }
             if t > 0 {
-                #[cfg(target_arch = "x86_64")]
-                if AVX512 {
-                    // SAFETY: AVX512 is true only inside backward_avx512, which requires avx512f.
-                    unsafe { message_step_avx512(pi_t, row, m, n_states, n_pad) };
+                // A sparse step first when the last message predicts one can be exact enough
+                // (`message_step_sparse`), else the dense one. Not in the AVX-512 kernel,
+                // whose dense step has not been measured against it.
+                let try_sparse = !AVX512 && n_states >= SPARSE_MIN_STATES && !*dense_only;
+                let floor = m_floor * row_max;
+                let sparse = try_sparse && {
+                    #[cfg(target_arch = "x86_64")]
+                    if FMA {
+                        // SAFETY: FMA (without AVX512) is true only inside backward_avx2 (avx2, fma).
+                        unsafe {
+                            message_step_sparse_avx2(pi_t, row, m, active, n_states, n_pad, floor)
+                        }
+                    } else {
+                        message_step_sparse::<FMA>(pi_t, row, m, active, n_states, n_pad, floor)
+                    }
+                    #[cfg(not(target_arch = "x86_64"))]
+                    message_step_sparse::<FMA>(pi_t, row, m, active, n_states, n_pad, floor)
+                };
+                if sparse {
+                    steps[0] += 1;
                 } else {
+                    #[cfg(target_arch = "x86_64")]
+                    if AVX512 {
+                        // SAFETY: AVX512 is true only inside backward_avx512, which requires avx512f.
+                        unsafe { message_step_avx512(pi_t, row, m, n_states, n_pad) };
+                    } else if FMA {
+                        // SAFETY: FMA (without AVX512) is true only inside backward_avx2 (avx2, fma).
+                        unsafe { message_step_avx2(pi_t, row, m, n_states, n_pad) };
+                    } else {
+                        message_step_kernel::<FMA>(pi_t, row, m, n_states, n_pad);
+                    }
+                    #[cfg(not(target_arch = "x86_64"))]
                     message_step_kernel::<FMA>(pi_t, row, m, n_states, n_pad);
+                    steps[1] += 1;
                 }
-                #[cfg(not(target_arch = "x86_64"))]
-                message_step_kernel::<FMA>(pi_t, row, m, n_states, n_pad);
+                if try_sparse {
+                    m_floor = state_min(m, n_states) / row_max;
+                }
                 prod *= row_max;
                 inv = 1.0 / row_max;
                 if prod <= 1e-150 {
@@ -389,15 +452,106 @@ fn message_step_kernel<const FMA: bool>(
             && m.len() >= n_pad
             && n_pad.is_multiple_of(LANES)
     );
+    message_tiles::<FMA>(pi_t, b, m, n_states, |j| j, n_pad);
+}
+
+/// m over every block of `n_pad` states from the `count` rows `idx(0..count)` of π_t (each
+/// below the asserted row count): tiles of two blocks, the sum four ways.
+#[inline(always)]
+fn message_tiles<const FMA: bool>(
+    pi_t: &[f64],
+    b: &[f64],
+    m: &mut [f64],
+    count: usize,
+    idx: impl Fn(usize) -> usize + Copy,
+    n_pad: usize,
+) {
     let n_blocks = n_pad / LANES;
     let mut blk = 0;
     while blk + 2 <= n_blocks {
-        message_tile::<2, 4, FMA>(pi_t, b, m, n_states, n_pad, blk * LANES);
+        message_tile::<2, 4, FMA>(pi_t, b, m, count, idx, n_pad, blk * LANES);
         blk += 2;
     }
     if blk < n_blocks {
-        message_tile::<1, 4, FMA>(pi_t, b, m, n_states, n_pad, blk * LANES);
+        message_tile::<1, 4, FMA>(pi_t, b, m, count, idx, n_pad, blk * LANES);
     }
+}
+
+/// The smallest of m[0..n_states], lane-wise so it vectorises.
+#[inline(always)]
+fn state_min(m: &[f64], n_states: usize) -> f64 {
+    let mut acc = [f64::INFINITY; LANES];
+    let full = n_states / LANES * LANES;
+    for c in m[..full].chunks_exact(LANES) {
+        for l in 0..LANES {
+            acc[l] = if c[l] < acc[l] { c[l] } else { acc[l] };
+        }
+    }
+    for (l, &v) in m[full..n_states].iter().enumerate() {
+        acc[l] = if v < acc[l] { v } else { acc[l] };
+    }
+    acc.iter()
+        .copied()
+        .fold(f64::INFINITY, |a, x| if x < a { x } else { a })
+}
+
+/// The largest relative change a sparse message step may make to any entry of the message:
+/// below the rounding bound of the dense sum itself (n_states products added in f64, about
+/// n_states · 1.1e-16), so a sparse step is as exact as the dense one.
+pub const SPARSE_TOLERANCE: f64 = 1e-15;
+
+/// The fewest states for which a message step tries the sparse sum: at L = 20 (AVX2, the
+/// messages bench and `segment` of the peer chain) finding the entries costs what the skipped
+/// products save; at L = 50 it is 1.3-1.5x faster.
+pub const SPARSE_MIN_STATES: usize = 32;
+
+/// The message step summed over the states whose row entry b(j) can matter, m(k) =
+/// Σ_{j active} π_t[j][k] b(j); returns false (m then undefined, the caller takes the dense
+/// step) when that cannot be shown to be within [`SPARSE_TOLERANCE`] of the dense sum, or
+/// would not be cheaper.
+///
+/// `floor` predicts the smallest entry of the message (the last message's smallest entry
+/// relative to its row, times this row's maximum). An entry b(j) is left out when it is not
+/// above `SPARSE_TOLERANCE · floor / (2 n_states)` (with a floor of 0, only the zeros). What is left out of any m(k) is at most the sum
+/// `s` of the left-out entries (each π_t[j][k] <= 1), so the step is kept only when every
+/// m(k), k < n_states, is at least `s / SPARSE_TOLERANCE`: then every entry is within that
+/// relative tolerance of the dense sum whatever the transition probabilities are. A NaN entry
+/// is never active and makes `s` NaN, so such a row always takes the dense step.
+#[inline(always)]
+fn message_step_sparse<const FMA: bool>(
+    pi_t: &[f64],
+    b: &[f64],
+    m: &mut [f64],
+    active: &mut [u32],
+    n_states: usize,
+    n_pad: usize,
+    floor: f64,
+) -> bool {
+    assert!(
+        pi_t.len() >= n_states * n_pad
+            && b.len() >= n_states
+            && m.len() >= n_pad
+            && active.len() >= n_states
+            && n_pad.is_multiple_of(LANES)
+    );
+    let cut = SPARSE_TOLERANCE * floor / (2 * n_states) as f64;
+    // Lane-wise sums of the left-out entries (independent adds), the active states in order.
+    let mut left_out = [0.0f64; LANES];
+    let mut n_active = 0;
+    for (k, &v) in b[..n_states].iter().enumerate() {
+        let keep = v > cut;
+        active[n_active] = k as u32;
+        n_active += keep as usize;
+        left_out[k % LANES] += if keep { 0.0 } else { v };
+    }
+    // The dense step's cost is n_states rows; below 3/4 of them the sparse one is cheaper.
+    if 4 * n_active > 3 * n_states {
+        return false;
+    }
+    let active = &active[..n_active];
+    message_tiles::<FMA>(pi_t, b, m, n_active, |j| active[j] as usize, n_pad);
+    let s: f64 = left_out.iter().sum();
+    s == 0.0 || state_min(m, n_states) * SPARSE_TOLERANCE >= s
 }
 
 /// The AVX-512 message step with explicit intrinsics: up to four 8-lane blocks at once, each
@@ -481,6 +635,161 @@ unsafe fn message_blocks_avx512<const G: usize>(
     }
 }
 
+/// The AVX2 message step with explicit intrinsics: [`message_step_avx512`] with 4-lane ymm
+/// blocks, up to four of them (eight accumulators) sharing each broadcast b(j).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn message_step_avx2(pi_t: &[f64], b: &[f64], m: &mut [f64], n_states: usize, n_pad: usize) {
+    assert!(
+        pi_t.len() >= n_states * n_pad
+            && b.len() >= n_states
+            && m.len() >= n_pad
+            && n_pad.is_multiple_of(4)
+    );
+    // SAFETY: every j < n_states, the asserted lengths hold.
+    unsafe { message_blocks_all_avx2(pi_t, b, m, n_states, |j| j, n_pad) };
+}
+
+/// Every block of m from the `count` rows `idx(0..count)` of π_t, in 4-lane blocks: four at a
+/// time, then the rest. The caller guarantees each idx(j) is a row of π_t and an entry of b, and
+/// m holds n_pad (a multiple of 4) values.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn message_blocks_all_avx2(
+    pi_t: &[f64],
+    b: &[f64],
+    m: &mut [f64],
+    count: usize,
+    idx: impl Fn(usize) -> usize + Copy,
+    n_pad: usize,
+) {
+    let n_blocks = n_pad / 4;
+    let mut blk = 0;
+    // SAFETY (every call): blocks blk..blk + G lie within n_pad; the rest is the caller's.
+    unsafe {
+        while n_blocks - blk >= 4 {
+            message_blocks_avx2::<4>(pi_t, b, m, count, idx, n_pad, blk * 4);
+            blk += 4;
+        }
+        match n_blocks - blk {
+            3 => message_blocks_avx2::<3>(pi_t, b, m, count, idx, n_pad, blk * 4),
+            2 => message_blocks_avx2::<2>(pi_t, b, m, count, idx, n_pad, blk * 4),
+            1 => message_blocks_avx2::<1>(pi_t, b, m, count, idx, n_pad, blk * 4),
+            _ => {}
+        }
+    }
+}
+
+/// m[kb..kb + 4G] = Σ_j π_t[idx(j)][kb..] b(idx(j)) over j < count: G 4-lane blocks, the sum
+/// in two halves (even and odd j), as [`message_blocks_avx512`] does with 8 lanes. The caller
+/// guarantees kb + 4G <= n_pad and that each idx(j) is a row of π_t and an entry of b.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn message_blocks_avx2<const G: usize>(
+    pi_t: &[f64],
+    b: &[f64],
+    m: &mut [f64],
+    count: usize,
+    idx: impl Fn(usize) -> usize,
+    n_pad: usize,
+    kb: usize,
+) {
+    use std::arch::x86_64::*;
+    let (pp, bp, mp) = (pi_t.as_ptr(), b.as_ptr(), m.as_mut_ptr());
+    // SAFETY (whole body): row i = idx(j) is read at i·n_pad + kb + 4g + 4 <= pi_t.len(), b
+    // at i, m written at kb + 4g + 4 <= n_pad (the caller's contract).
+    unsafe {
+        let mut even = [_mm256_setzero_pd(); G];
+        let mut odd = [_mm256_setzero_pd(); G];
+        let mut j = 0;
+        while j + 2 <= count {
+            let (i0, i1) = (idx(j), idx(j + 1));
+            let (r0, r1) = (pp.add(i0 * n_pad + kb), pp.add(i1 * n_pad + kb));
+            let (b0, b1) = (_mm256_set1_pd(*bp.add(i0)), _mm256_set1_pd(*bp.add(i1)));
+            for g in 0..G {
+                even[g] = _mm256_fmadd_pd(_mm256_loadu_pd(r0.add(4 * g)), b0, even[g]);
+                odd[g] = _mm256_fmadd_pd(_mm256_loadu_pd(r1.add(4 * g)), b1, odd[g]);
+            }
+            j += 2;
+        }
+        if j < count {
+            let i0 = idx(j);
+            let r0 = pp.add(i0 * n_pad + kb);
+            let b0 = _mm256_set1_pd(*bp.add(i0));
+            for g in 0..G {
+                even[g] = _mm256_fmadd_pd(_mm256_loadu_pd(r0.add(4 * g)), b0, even[g]);
+            }
+        }
+        for g in 0..G {
+            _mm256_storeu_pd(mp.add(kb + 4 * g), _mm256_add_pd(even[g], odd[g]));
+        }
+    }
+}
+
+/// [`message_step_sparse`] with AVX2: the compaction by vector compares and `movemask`, the
+/// sums by [`message_blocks_avx2`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn message_step_sparse_avx2(
+    pi_t: &[f64],
+    b: &[f64],
+    m: &mut [f64],
+    active: &mut [u32],
+    n_states: usize,
+    n_pad: usize,
+    floor: f64,
+) -> bool {
+    use std::arch::x86_64::*;
+    assert!(
+        pi_t.len() >= n_states * n_pad
+            && b.len() >= n_pad
+            && m.len() >= n_pad
+            && active.len() >= n_pad
+            && n_pad.is_multiple_of(4)
+            && n_states <= n_pad
+    );
+    let cut_s = SPARSE_TOLERANCE * floor / (2 * n_states) as f64;
+    let cut = _mm256_set1_pd(cut_s);
+    let mut left_out = _mm256_setzero_pd();
+    let mut n_active = 0;
+    let full = n_states / 4 * 4;
+    for kb in (0..full).step_by(4) {
+        // SAFETY: kb + 4 <= n_states <= b.len().
+        let v = unsafe { _mm256_loadu_pd(b.as_ptr().add(kb)) };
+        let keep_v = _mm256_cmp_pd::<_CMP_GT_OQ>(v, cut);
+        left_out = _mm256_add_pd(left_out, _mm256_andnot_pd(keep_v, v));
+        let mut bits = _mm256_movemask_pd(keep_v) as u32;
+        while bits != 0 {
+            active[n_active] = kb as u32 + bits.trailing_zeros();
+            n_active += 1;
+            bits &= bits - 1;
+        }
+    }
+    let mut tail = 0.0;
+    for (k, &v) in b[full..n_states].iter().enumerate() {
+        let keep = v > cut_s;
+        active[n_active] = (full + k) as u32;
+        n_active += keep as usize;
+        tail += if keep { 0.0 } else { v };
+    }
+    // The dense step's cost is n_states rows; below 3/4 of them the sparse one is cheaper.
+    if 4 * n_active > 3 * n_states {
+        return false;
+    }
+    let active = &active[..n_active];
+    // SAFETY: every active j < n_states, the lengths asserted.
+    unsafe { message_blocks_all_avx2(pi_t, b, m, n_active, |j| active[j] as usize, n_pad) };
+    let mut lanes = [0.0f64; 4];
+    // SAFETY: lanes holds 4 values.
+    unsafe { _mm256_storeu_pd(lanes.as_mut_ptr(), left_out) };
+    let s = lanes.iter().sum::<f64>() + tail;
+    s == 0.0 || state_min(m, n_states) * SPARSE_TOLERANCE >= s
+}
+
 /// G blocks of LANES states starting at `kb`, the sum over j split S ways so G·S independent
 /// FMA chains hide the FMA latency.
 #[inline(always)]
@@ -488,18 +797,22 @@ fn message_tile<const G: usize, const S: usize, const FMA: bool>(
     pi_t: &[f64],
     b: &[f64],
     m: &mut [f64],
-    n_states: usize,
+    count: usize,
+    idx: impl Fn(usize) -> usize,
     n_pad: usize,
     kb: usize,
 ) {
-    debug_assert!(kb + G * LANES <= n_pad && pi_t.len() >= n_states * n_pad && b.len() >= n_states);
+    debug_assert!(kb + G * LANES <= n_pad);
     let (pp, bp) = (pi_t.as_ptr(), b.as_ptr());
     let mut acc = [[[0.0f64; LANES]; G]; S];
     let mut j = 0;
-    while j + S <= n_states {
+    while j + S <= count {
         for s in 0..S {
-            // SAFETY: j + s < n_states and kb + G·LANES <= n_pad (asserted by the caller).
-            let (bj, row) = unsafe { (*bp.add(j + s), pp.add((j + s) * n_pad + kb)) };
+            let i = idx(j + s);
+            debug_assert!((i + 1) * n_pad <= pi_t.len() && i < b.len());
+            // SAFETY: idx(j) is below the row count the caller asserted for pi_t and b, and
+            // kb + G·LANES <= n_pad.
+            let (bj, row) = unsafe { (*bp.add(i), pp.add(i * n_pad + kb)) };
             for g in 0..G {
                 // SAFETY: as above.
                 let p =
@@ -511,9 +824,11 @@ fn message_tile<const G: usize, const S: usize, const FMA: bool>(
         }
         j += S;
     }
-    while j < n_states {
+    while j < count {
+        let i = idx(j);
+        debug_assert!((i + 1) * n_pad <= pi_t.len() && i < b.len());
         // SAFETY: as above.
-        let (bj, row) = unsafe { (*bp.add(j), pp.add(j * n_pad + kb)) };
+        let (bj, row) = unsafe { (*bp.add(i), pp.add(i * n_pad + kb)) };
         for g in 0..G {
             // SAFETY: as above.
             let p = unsafe { std::ptr::read_unaligned(row.add(g * LANES) as *const [f64; LANES]) };
@@ -841,6 +1156,162 @@ mod tests {
             }
             table
         });
+    }
+
+    /// L states, 8 of them near the data (a sticky 8-state chain) and the rest far from it, as
+    /// after a sampler's burn-in; transitions with entries spread over 1e-60..1 and the
+    /// diagonal heavy, like Dirichlet draws with small concentrations.
+    fn wide_problem(simd: Simd, l: usize, n_frames: usize) -> (EmissionTable, Vec<f64>, Vec<f64>) {
+        use rand::RngExt;
+        let d = 6;
+        let chain = crate::synth::sticky_gaussian_hmm(7, n_frames, 8, d, 0.95, 5.0);
+        let mut rng = seeded(3);
+        let mut table = EmissionTable::new(d, l).with_simd(simd);
+        for k in 0..l {
+            let spread = if k < 8 { 4.0 } else { 40.0 };
+            let mean = DVector::from_fn(d, |_, _| rng.random_range(-spread..spread));
+            let var = if k < 8 { 1.0 } else { 0.3 };
+            table.set_state(
+                k,
+                &Gaussian::new(mean, DMatrix::identity(d, d) * var, k).unwrap(),
+            );
+        }
+        let mut pi = vec![0.0; l * l];
+        for j in 0..l {
+            let row = &mut pi[j * l..(j + 1) * l];
+            for (k, v) in row.iter_mut().enumerate() {
+                *v = if j == k {
+                    50.0
+                } else {
+                    10f64.powf(-60.0 * rng.random::<f64>().powi(2))
+                };
+            }
+            let total: f64 = row.iter().sum();
+            row.iter_mut().for_each(|v| *v /= total);
+        }
+        (table, pi, chain.data)
+    }
+
+    #[test]
+    fn sparse_message_steps_agree_with_dense_ones() {
+        let _flush = FlushSubnormals::new();
+        for (simd, l) in Simd::all_available()
+            .into_iter()
+            .flat_map(|simd| [(simd, 20), (simd, 50)])
+        {
+            let (table, pi, data) = wide_problem(simd, l, 3000);
+            let (_, at) = pad(&pi, l);
+            let n_pad = padded(l);
+            let mut sparse = MessageWorkspace::default();
+            let ln_sparse = backward(&table, &at, &data, 6, &mut sparse);
+            let mut dense = MessageWorkspace {
+                dense_only: true,
+                ..MessageWorkspace::default()
+            };
+            let ln_dense = backward(&table, &at, &data, 6, &mut dense);
+            let (n_sparse, n_dense) = sparse.message_steps();
+            assert_eq!(n_sparse + n_dense, 2999);
+            if simd != Simd::Avx512 && l >= SPARSE_MIN_STATES {
+                assert!(
+                    n_sparse > 2000,
+                    "{simd:?}, L = {l}: {n_sparse} sparse steps of 2999"
+                );
+            } else {
+                assert_eq!(n_sparse, 0, "{simd:?}, L = {l}");
+            }
+            assert_eq!(dense.message_steps(), (0, 2999));
+            assert!(
+                (ln_sparse - ln_dense).abs() < 1e-9,
+                "{ln_sparse} vs {ln_dense}"
+            );
+            for t in 0..3000 {
+                let (a, b) = (sparse.row(t, n_pad), dense.row(t, n_pad));
+                for k in 0..l {
+                    assert!(
+                        (a[k] - b[k]).abs() <= 1e-10 * b[k].abs(),
+                        "{simd:?}, L = {l}, frame {t}, state {k}: {} vs {}",
+                        a[k],
+                        b[k]
+                    );
+                }
+            }
+        }
+    }
+
+    /// The sparse step of every kernel set on one hand-made row: (whether it was kept, m).
+    fn sparse_steps(
+        pi_t: &[f64],
+        b: &[f64],
+        n_states: usize,
+        floor: f64,
+    ) -> Vec<(Simd, bool, Vec<f64>)> {
+        let n_pad = padded(n_states);
+        [Simd::Portable, Simd::Avx2Fma]
+            .into_iter()
+            .filter(|s| s.available())
+            .map(|simd| {
+                let (mut m, mut active) = (vec![f64::NAN; n_pad], vec![0u32; n_pad]);
+                let (pt, bb, mm, aa) = (pi_t, b, &mut m[..], &mut active[..]);
+                let kept = match simd {
+                    #[cfg(target_arch = "x86_64")]
+                    // SAFETY: the CPU reports this kernel set (filtered above).
+                    Simd::Avx2Fma => unsafe {
+                        message_step_sparse_avx2(pt, bb, mm, aa, n_states, n_pad, floor)
+                    },
+                    _ => message_step_sparse::<false>(pt, bb, mm, aa, n_states, n_pad, floor),
+                };
+                (simd, kept, m)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_sparse_step_is_kept_only_when_no_entry_can_move_beyond_the_tolerance() {
+        // Five states carry the row, fifteen are 1e-30 of it and left out at a floor of 1.
+        let (l, n_pad) = (20, padded(20));
+        let b: Vec<f64> = (0..n_pad)
+            .map(|j| {
+                if j < 5 {
+                    1.0
+                } else if j < l {
+                    1e-30
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let mut pi_t = vec![0.0; l * n_pad];
+        for j in 0..l {
+            for k in 0..l {
+                pi_t[j * n_pad + k] = 1.0 / l as f64;
+            }
+        }
+        let dense: Vec<f64> = (0..l)
+            .map(|k| (0..l).map(|j| pi_t[j * n_pad + k] * b[j]).sum())
+            .collect();
+        for (simd, kept, m) in sparse_steps(&pi_t, &b, l, 1.0) {
+            assert!(kept, "{simd:?}");
+            for k in 0..l {
+                assert!(
+                    (m[k] - dense[k]).abs() <= 1e-14 * dense[k],
+                    "{simd:?} {k}: {}",
+                    m[k]
+                );
+            }
+        }
+        // State 0 now goes only to a left-out state: its entry would be 0 instead of 1e-30.
+        for j in 0..l {
+            pi_t[j * n_pad] = if j == 10 { 1.0 } else { 0.0 };
+        }
+        for (simd, kept, _) in sparse_steps(&pi_t, &b, l, 1.0) {
+            assert!(!kept, "{simd:?}");
+        }
+        // A NaN entry is never left out silently.
+        let mut nan = b.clone();
+        nan[7] = f64::NAN;
+        for (simd, kept, _) in sparse_steps(&pi_t, &nan, l, 1.0) {
+            assert!(!kept, "{simd:?}");
+        }
     }
 
     #[test]
