@@ -406,6 +406,10 @@ pub enum ChunkObjective {
     /// Goldwater et al. 2009, concentrations chosen by MDL) + L(dict): a deviation from the
     /// study (`src/chunk/bigram.rs`). Batch chunking only; the streaming chunker stays unigram.
     Bigram,
+    /// Both: a chain under each code, and the segmentation with the shorter description length
+    /// under proper codes with MDL-chosen parameters is kept (`src/chunk/select.rs`). The
+    /// default; the streaming chunker stays unigram.
+    Auto,
 }
 
 /// The smallest fixed α of the bigram code (the MDL grid's, `2^-4`).
@@ -417,12 +421,13 @@ pub const BIGRAM_ALPHA_MAX: f64 = 1_048_576.0;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ChunkerConfig {
-    /// `unigram` (the study's L(d) + L(dict)) or `bigram` (a bigram word code + L(dict)).
+    /// `unigram` (the study's L(d) + L(dict)), `bigram` (a bigram word code + L(dict)) or
+    /// `auto` (a chain under each; the shorter description is kept).
     pub objective: ChunkObjective,
-    /// With `objective = "bigram"`: α₀, the concentration of the bigram code's unigram level
+    /// With `objective = "bigram"` (and the bigram chain of `auto`): α₀, the concentration of the bigram code's unigram level
     /// (Goldwater et al. 2009); 0 = chosen by MDL for each sample.
     pub bigram_alpha0: f64,
-    /// With `objective = "bigram"`: α₁, the concentration of each context's word distribution
+    /// With `objective = "bigram"` (and the bigram chain of `auto`): α₁, the concentration of each context's word distribution
     /// (Goldwater et al. 2009); 0 = chosen by MDL for each sample.
     pub bigram_alpha1: f64,
     /// β, inverse temperature of p(z) ∝ exp(-β L), L in nats (β = 1: the code's own distribution).
@@ -475,10 +480,26 @@ pub struct ChunkerConfig {
     pub lexicon_memory: bool,
 }
 
+impl ChunkerConfig {
+    /// The config of a chunking that a stream goes on from (its refits): `auto` becomes the
+    /// streaming chunker's unigram code, so the stream does not continue under one code from
+    /// words chosen under another; `unigram` and `bigram` are kept as asked for.
+    pub fn for_stream(&self) -> Self {
+        let objective = match self.objective {
+            ChunkObjective::Auto => ChunkObjective::Unigram,
+            other => other,
+        };
+        Self {
+            objective,
+            ..self.clone()
+        }
+    }
+}
+
 impl Default for ChunkerConfig {
     fn default() -> Self {
         Self {
-            objective: ChunkObjective::Unigram,
+            objective: ChunkObjective::Auto,
             bigram_alpha0: 3000.0,
             bigram_alpha1: 100.0,
             beta: 1.0,
@@ -1626,6 +1647,29 @@ mod tests {
             err.to_string(),
             "invalid config value input.joints = \"a,b\": names must be non-empty and hold no comma"
         );
+    }
+
+    #[test]
+    fn streams_chunk_auto_as_unigram_and_keep_an_explicit_objective() {
+        assert_eq!(ChunkerConfig::default().objective, ChunkObjective::Auto);
+        let c = Config::from_toml_str("[chunker]\nobjective = \"auto\"\n", Path::new("x.toml"))
+            .unwrap();
+        let stream = c.chunker.for_stream();
+        assert_eq!(stream.objective, ChunkObjective::Unigram);
+        assert_eq!(
+            ChunkerConfig {
+                objective: c.chunker.objective,
+                ..stream
+            },
+            c.chunker
+        );
+        for o in [ChunkObjective::Unigram, ChunkObjective::Bigram] {
+            let c = ChunkerConfig {
+                objective: o,
+                ..ChunkerConfig::default()
+            };
+            assert_eq!(c.for_stream(), c);
+        }
     }
 
     #[test]

@@ -33,7 +33,7 @@
 
 use statrs::function::gamma::ln_gamma;
 
-use super::mdl::{FxHashMap, WordId};
+use super::mdl::WordId;
 
 /// The end-of-document token: the context of a document's first word and the word after its
 /// last.
@@ -81,7 +81,7 @@ fn ln_or_zero(n: u64) -> f64 {
 #[derive(Debug, Clone)]
 pub struct BigramCode {
     /// n(c, w) (only lookups; nothing iterates it in its own order).
-    pairs: FxHashMap<(WordId, WordId), u64>,
+    pairs: PairTable,
     /// n_c, by [`slot`].
     ctx_tokens: Vec<u64>,
     /// t(w), by [`slot`].
@@ -115,7 +115,7 @@ impl BigramCode {
     /// at 1. Fixed values must be finite and positive.
     pub fn new(alpha0: Option<f64>, alpha1: Option<f64>) -> Self {
         let mut code = Self {
-            pairs: FxHashMap::default(),
+            pairs: PairTable::default(),
             ctx_tokens: Vec::new(),
             tables: Vec::new(),
             n_pair_types: 0,
@@ -152,7 +152,7 @@ impl BigramCode {
 
     /// n(c, w).
     pub fn pair_count(&self, c: WordId, w: WordId) -> u64 {
-        self.pairs.get(&(c, w)).copied().unwrap_or(0)
+        self.pairs.get(c, w)
     }
 
     /// The number of bigram tokens (one per word and one per document end).
@@ -188,11 +188,7 @@ impl BigramCode {
     /// Adds one bigram `c w`.
     #[inline]
     pub fn add(&mut self, c: WordId, w: WordId) {
-        let n = {
-            let e = self.pairs.entry((c, w)).or_insert(0);
-            *e += 1;
-            *e - 1
-        };
+        let n = self.pairs.add(c, w);
         self.ln_pairs += ln_or_zero(n);
         let sc = slot(c);
         Self::grow(&mut self.ctx_tokens, sc);
@@ -216,16 +212,7 @@ impl BigramCode {
     /// Removes one bigram `c w` (which must be counted).
     #[inline]
     pub fn remove(&mut self, c: WordId, w: WordId) {
-        let n = match self.pairs.get_mut(&(c, w)) {
-            Some(e) => {
-                *e -= 1;
-                *e
-            }
-            None => panic!("removing bigram ({c}, {w}) with count 0"),
-        };
-        if n == 0 {
-            self.pairs.remove(&(c, w));
-        }
+        let n = self.pairs.remove(c, w);
         self.ln_pairs -= ln_or_zero(n);
         let sc = slot(c);
         let m = self.ctx_tokens[sc] - 1;
@@ -256,6 +243,16 @@ impl BigramCode {
         let (mut n_pairs, mut n_ctxs, mut n_tabs) = (0, 0, 0);
         let mut t = self.n_pair_types;
         let mut d = 0.0;
+        // The bigrams' counts are far apart in memory: their loads are started together.
+        for (ws, c0) in [(from, p), (to, p)] {
+            let mut prev = c0;
+            for &w in ws.iter().chain(std::iter::once(&q)) {
+                self.pairs.prefetch(prev, w);
+                prefetch(&self.ctx_tokens, slot(prev));
+                prefetch(&self.tables, slot(w));
+                prev = w;
+            }
+        }
         let mut bump = |c: WordId, w: WordId, up: bool| {
             let sign = if up { 1 } else { -1 };
             let pk = find(&mut pairs, &mut n_pairs, (c, w));
@@ -345,7 +342,7 @@ impl BigramCode {
         self.ln_top = ln_rising(self.alpha[0], self.n_pair_types);
         self.ln_tables = self.tables.iter().map(|&t| ln_gamma_int(t)).sum();
         // Summed in sorted order: nothing that affects results iterates the map's order.
-        let mut counts: Vec<u64> = self.pairs.values().copied().collect();
+        let mut counts: Vec<u64> = self.pairs.counts().collect();
         counts.sort_unstable();
         self.ln_pairs = counts.into_iter().map(ln_gamma_int).sum();
     }
@@ -372,6 +369,21 @@ impl BigramCode {
         changed
     }
 
+    /// The smallest [`BigramCode::dl_words`] over every pair of [`ALPHA_GRID`] values, with
+    /// that pair: the code length when both α are chosen by MDL for these counts, found over the
+    /// whole grid (the two levels' parts depend on one α each, so each is minimised on its own).
+    pub fn grid_minimum(&self) -> (f64, [f64; 2]) {
+        let best = |f: &dyn Fn(f64) -> f64| {
+            ALPHA_GRID
+                .map(alpha_at)
+                .map(|a| (f(a), a))
+                .fold((f64::INFINITY, 1.0), |b, c| if c.0 < b.0 { c } else { b })
+        };
+        let (l0, a0) = best(&|a| self.dl_unigram_level_at(a));
+        let (l1, a1) = best(&|a| self.dl_contexts_at(a));
+        (l0 + l1, [a0, a1])
+    }
+
     /// Rebuilds every count from a sequence of bigrams (keeping α).
     pub fn recount(&mut self, bigrams: impl IntoIterator<Item = (WordId, WordId)>) {
         let fitted = self.fitted;
@@ -382,6 +394,158 @@ impl BigramCode {
         }
         self.refresh();
     }
+}
+
+/// The bigram counts n(c, w): an open-addressing table (linear probing, at most three quarters
+/// full, backward-shift deletion) of 12-byte slots, so a lookup touches one slot's cache line,
+/// the lookups of one site can be started together ([`PairTable::prefetch`]), and Brent's ~10 000
+/// bigrams fit a core's L2 cache (192 KiB); a general hash map's separate control bytes cost a
+/// second dependent miss per lookup, which dominated the bigram sampler.
+#[derive(Debug, Clone, Default)]
+struct PairTable {
+    /// `n == 0` marks an empty slot (a bigram whose count falls to 0 leaves the table).
+    /// Capacity 0 or a power of 2.
+    slots: Vec<PairSlot>,
+    /// Occupied slots.
+    len: usize,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct PairSlot {
+    c: WordId,
+    w: WordId,
+    /// The count (a bigram token per word: below 2^32 for any corpus held in memory).
+    n: u32,
+}
+
+impl PairTable {
+    /// The home slot of `(c, w)` (Fibonacci hashing of the packed pair; capacity a power of 2).
+    #[inline]
+    fn home(&self, c: WordId, w: WordId) -> usize {
+        let key = (u64::from(c) << 32) | u64::from(w);
+        let bits = self.slots.len().trailing_zeros();
+        (key.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> (64 - bits)) as usize
+    }
+
+    /// The slot holding `(c, w)`, or the empty slot where it would go.
+    #[inline]
+    fn find(&self, c: WordId, w: WordId) -> usize {
+        let mask = self.slots.len() - 1;
+        let mut i = self.home(c, w);
+        loop {
+            let s = &self.slots[i];
+            if s.n == 0 || (s.c == c && s.w == w) {
+                return i;
+            }
+            i = (i + 1) & mask;
+        }
+    }
+
+    /// n(c, w).
+    #[inline]
+    fn get(&self, c: WordId, w: WordId) -> u64 {
+        if self.slots.is_empty() {
+            return 0;
+        }
+        u64::from(self.slots[self.find(c, w)].n)
+    }
+
+    /// Starts loading the home slot of `(c, w)` into the cache.
+    #[inline]
+    fn prefetch(&self, c: WordId, w: WordId) {
+        if !self.slots.is_empty() {
+            prefetch(&self.slots, self.home(c, w));
+        }
+    }
+
+    /// Counts one more `(c, w)`; returns the count before.
+    #[inline]
+    fn add(&mut self, c: WordId, w: WordId) -> u64 {
+        if 4 * (self.len + 1) > 3 * self.slots.len() {
+            self.grow();
+        }
+        let i = self.find(c, w);
+        let s = &mut self.slots[i];
+        if s.n == 0 {
+            *s = PairSlot { c, w, n: 0 };
+            self.len += 1;
+        }
+        s.n = s.n.checked_add(1).expect("a bigram counted 2^32 times");
+        u64::from(s.n - 1)
+    }
+
+    /// Counts one less `(c, w)` (which must be counted); returns the count after.
+    #[inline]
+    fn remove(&mut self, c: WordId, w: WordId) -> u64 {
+        let mut i = if self.slots.is_empty() {
+            0
+        } else {
+            self.find(c, w)
+        };
+        match self.slots.get_mut(i) {
+            Some(s) if s.n > 0 => s.n -= 1,
+            _ => panic!("removing bigram ({c}, {w}) with count 0"),
+        }
+        let n = u64::from(self.slots[i].n);
+        if n == 0 {
+            // Backward-shift deletion: later slots of the probe run move up to keep every
+            // entry reachable from its home.
+            self.len -= 1;
+            let mask = self.slots.len() - 1;
+            let mut j = i;
+            loop {
+                j = (j + 1) & mask;
+                let s = self.slots[j];
+                if s.n == 0 {
+                    break;
+                }
+                let h = self.home(s.c, s.w);
+                // Move s to i unless its home lies cyclically in (i, j].
+                let stays = if i <= j {
+                    i < h && h <= j
+                } else {
+                    i < h || h <= j
+                };
+                if !stays {
+                    self.slots[i] = s;
+                    self.slots[j].n = 0;
+                    i = j;
+                }
+            }
+        }
+        n
+    }
+
+    /// Doubles the capacity (at least 16 slots) and reinserts every entry.
+    fn grow(&mut self) {
+        let capacity = (2 * self.slots.len()).max(16);
+        let old = std::mem::replace(&mut self.slots, vec![PairSlot::default(); capacity]);
+        for s in old.into_iter().filter(|s| s.n > 0) {
+            let i = self.find(s.c, s.w);
+            self.slots[i] = s;
+        }
+    }
+
+    /// The nonzero counts, in slot order.
+    fn counts(&self) -> impl Iterator<Item = u64> + '_ {
+        self.slots
+            .iter()
+            .filter(|s| s.n > 0)
+            .map(|s| u64::from(s.n))
+    }
+}
+
+/// Starts loading `v[i]` into the cache, if it exists (a hint: no effect on results).
+#[inline]
+fn prefetch<T>(v: &[T], i: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(x) = v.get(i) {
+        let p = std::ptr::from_ref(x).cast::<i8>();
+        // SAFETY: a prefetch reads nothing and writes nothing; `p` points into `v`.
+        unsafe { std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(p) };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (v, i);
 }
 
 /// The index of `key` in the first `*n` entries of `list`, appended (with change 0) if absent.
@@ -494,6 +658,57 @@ mod tests {
         code.add(a, a);
         let expect = words_code_length(&[vec!['a', 'a']], 2.0, 1.0);
         assert!((code.dl_words() - expect).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_pair_table_counts_like_a_map_through_growth_and_deletions() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(5);
+        let mut table = PairTable::default();
+        let mut map: std::collections::BTreeMap<(WordId, WordId), u64> = Default::default();
+        for step in 0..20_000 {
+            // Few distinct words, so probe runs collide, wrap and shift back on deletion.
+            let key = (rng.random_range(0..40), rng.random_range(0..40));
+            let key = if step % 97 == 0 {
+                (BOUNDARY, key.1)
+            } else {
+                key
+            };
+            let n = map.get(&key).copied().unwrap_or(0);
+            if n > 0 && rng.random::<f64>() < 0.55 {
+                assert_eq!(table.remove(key.0, key.1), n - 1);
+                if n == 1 {
+                    map.remove(&key);
+                } else {
+                    map.insert(key, n - 1);
+                }
+            } else {
+                assert_eq!(table.add(key.0, key.1), n);
+                map.insert(key, n + 1);
+            }
+            if step % 1000 == 0 {
+                for (&(c, w), &n) in &map {
+                    assert_eq!(table.get(c, w), n, "({c}, {w}) at step {step}");
+                }
+                assert_eq!(table.len, map.len());
+                let mut counts: Vec<u64> = table.counts().collect();
+                counts.sort_unstable();
+                let mut expect: Vec<u64> = map.values().copied().collect();
+                expect.sort_unstable();
+                assert_eq!(counts, expect);
+            }
+        }
+        assert_eq!(table.get(1000, 1000), 0);
+        assert!(4 * table.len <= 3 * table.slots.len());
+        assert_eq!(std::mem::size_of::<PairSlot>(), 12);
+    }
+
+    #[test]
+    #[should_panic(expected = "count 0")]
+    fn the_pair_table_refuses_to_remove_an_absent_pair() {
+        let mut table = PairTable::default();
+        table.add(1, 2);
+        table.remove(2, 1);
     }
 
     #[test]

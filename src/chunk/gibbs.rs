@@ -22,6 +22,7 @@ use rand::{Rng, RngExt};
 use super::bigram::BigramCode;
 use super::mdl::{FxHashMap, WordId};
 use super::segmenter::Segmenter;
+use super::select;
 use crate::config::{ChunkInit, ChunkObjective, ChunkerConfig, ScanOrder};
 
 /// One sweep's description lengths.
@@ -69,9 +70,31 @@ pub struct ChunkResult {
     pub best_dl_dict: f64,
     /// The L of the initial segmentation of the first restart.
     pub initial_total: f64,
-    /// With `objective = "bigram"`: α₀ and α₁ of the bigram code at the best sample.
+    /// With the bigram code: α₀ and α₁ of the bigram code at the best sample.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bigram_alphas: Option<[f64; 2]>,
+    /// The code the words were found under (`unigram` or `bigram`; with `objective = "auto"`,
+    /// the kept chain's).
+    #[serde(default = "unigram")]
+    pub objective: ChunkObjective,
+    /// With `objective = "auto"`: each chain's segmentation priced by [`super::select`]
+    /// (unigram chain first); the result is the one with the shorter description length.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub candidates: Vec<Candidate>,
+}
+
+/// One chain of `objective = "auto"` and how its segmentation was priced.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Candidate {
+    /// The code the chain searched (`unigram` or `bigram`).
+    pub objective: ChunkObjective,
+    /// Its segmentation under the codes of the choice.
+    pub description: select::Description,
+}
+
+/// The objective of a result saved before results named theirs.
+fn unigram() -> ChunkObjective {
+    ChunkObjective::Unigram
 }
 
 impl ChunkResult {
@@ -512,8 +535,57 @@ pub fn incremental_init(
 
 /// Chunks a corpus: documents of letter symbols (any `u32`; consecutive repeats are allowed and
 /// kept) into words, minimising L(d) + L(dict) by Gibbs sampling. Deterministic for the RNG's
-/// state. Empty documents give no words.
-pub fn chunk_corpus(docs: &[Vec<u32>], config: &ChunkerConfig, rng: &mut impl Rng) -> ChunkResult {
+/// state. Empty documents give no words. With `objective = "auto"`, a chain under the unigram
+/// code and one under the bigram code run side by side (two threads), and the result is the
+/// chain whose segmentation has the shorter description length of [`super::select`]. The
+/// unigram chain draws from `rng` as `objective = "unigram"` does (so where it is kept, the
+/// result is that objective's); the bigram chain from [`crate::rng::child`]`(s, 1)`, `s` the
+/// first draw of a copy of `rng`.
+pub fn chunk_corpus<R: Rng + Clone>(
+    docs: &[Vec<u32>],
+    config: &ChunkerConfig,
+    rng: &mut R,
+) -> ChunkResult {
+    if config.objective != ChunkObjective::Auto {
+        return chunk_chain(docs, config, rng);
+    }
+    let with = |objective: ChunkObjective| ChunkerConfig {
+        objective,
+        ..config.clone()
+    };
+    let bigram_seed = rng.clone().random::<u64>();
+    let bigram_chain = || {
+        let mut rng = crate::rng::child(bigram_seed, 1);
+        chunk_chain(docs, &with(ChunkObjective::Bigram), &mut rng)
+    };
+    let (unigram, bigram) = std::thread::scope(|scope| {
+        // On a machine that cannot start a thread the chains run one after the other.
+        let handle = std::thread::Builder::new()
+            .name("chunk-bigram".into())
+            .spawn_scoped(scope, bigram_chain)
+            .ok();
+        let unigram = chunk_chain(docs, &with(ChunkObjective::Unigram), rng);
+        let bigram = match handle {
+            Some(h) => h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)),
+            None => bigram_chain(),
+        };
+        (unigram, bigram)
+    });
+    let candidates: Vec<Candidate> = [&unigram, &bigram]
+        .iter()
+        .map(|r| Candidate {
+            objective: r.objective,
+            description: select::describe(docs, &r.word_ends, r.best_dl_dict),
+        })
+        .collect();
+    let keep_bigram = candidates[1].description.length() < candidates[0].description.length();
+    let mut result = if keep_bigram { bigram } else { unigram };
+    result.candidates = candidates;
+    result
+}
+
+/// One objective's chains (`config.objective` is `unigram` or `bigram`).
+fn chunk_chain(docs: &[Vec<u32>], config: &ChunkerConfig, rng: &mut impl Rng) -> ChunkResult {
     let (dense, symbols) = densify(docs);
     let mut trace = Vec::new();
     let mut best: Best = None;
@@ -638,6 +710,12 @@ fn finish(
         best_dl_dict: seg.dl_dict(),
         initial_total,
         bigram_alphas,
+        objective: if bigram_alphas.is_some() {
+            ChunkObjective::Bigram
+        } else {
+            ChunkObjective::Unigram
+        },
+        candidates: Vec::new(),
     }
 }
 
@@ -947,7 +1025,11 @@ mod tests {
         assert!(
             (bigram_l(&split) - 26.97).abs() < 0.01 && (bigram_l(&merged) - 33.60).abs() < 0.01
         );
-        let unigram = chunk_corpus(&docs, &ChunkerConfig::default(), &mut seeded(0));
+        let unigram = ChunkerConfig {
+            objective: ChunkObjective::Unigram,
+            ..ChunkerConfig::default()
+        };
+        let unigram = chunk_corpus(&docs, &unigram, &mut seeded(0));
         let bigram = ChunkerConfig {
             objective: ChunkObjective::Bigram,
             bigram_alpha0: 1.0,
@@ -998,17 +1080,28 @@ mod tests {
     /// Documents, their gold word ends, and the lexicon they were drawn from.
     pub(crate) type Planted = (Vec<Vec<u32>>, Vec<Vec<usize>>, Vec<Vec<u32>>);
 
-    /// Documents of words drawn from a random lexicon, with the gold word ends.
-    pub(crate) fn planted(seed: u64, n_words: usize, n_docs: usize) -> Planted {
-        let mut rng = seeded(seed);
+    /// `n` distinct words of lengths in `lengths` over letters `0..letters`.
+    fn random_lexicon(
+        rng: &mut impl Rng,
+        n: usize,
+        lengths: std::ops::Range<usize>,
+        letters: u32,
+    ) -> Vec<Vec<u32>> {
         let mut lexicon: Vec<Vec<u32>> = Vec::new();
-        while lexicon.len() < n_words {
-            let len = rng.random_range(2..6);
-            let w: Vec<u32> = (0..len).map(|_| rng.random_range(0..8)).collect();
+        while lexicon.len() < n {
+            let len = rng.random_range(lengths.clone());
+            let w: Vec<u32> = (0..len).map(|_| rng.random_range(0..letters)).collect();
             if !lexicon.contains(&w) {
                 lexicon.push(w);
             }
         }
+        lexicon
+    }
+
+    /// Documents of words drawn from a random lexicon, with the gold word ends.
+    pub(crate) fn planted(seed: u64, n_words: usize, n_docs: usize) -> Planted {
+        let mut rng = seeded(seed);
+        let lexicon = random_lexicon(&mut rng, n_words, 2..6, 8);
         let (mut docs, mut gold) = (Vec::new(), Vec::new());
         for _ in 0..n_docs {
             let (mut doc, mut ends) = (Vec::new(), Vec::new());
@@ -1044,6 +1137,127 @@ mod tests {
             .map(|p| p.dl_total)
             .fold(f64::INFINITY, f64::min);
         assert!((result.best_total - min).abs() < 1e-6 * min);
+    }
+
+    /// One document of planted units (words of 3 letters over letters 0-7), each followed by
+    /// one background letter (8-13) that is a word of its own: the shape of a motion letter
+    /// document, with the gold word ends.
+    fn units_among_background(seed: u64, n_units: usize) -> (Vec<Vec<u32>>, Vec<Vec<usize>>) {
+        let mut rng = seeded(seed);
+        let units: Vec<Vec<u32>> = vec![vec![0, 1, 2], vec![3, 4, 5], vec![6, 7, 0], vec![2, 5, 7]];
+        let (mut doc, mut ends) = (Vec::new(), Vec::new());
+        for _ in 0..n_units {
+            doc.extend_from_slice(&units[rng.random_range(0..units.len())]);
+            ends.push(doc.len());
+            doc.push(rng.random_range(8..14));
+            ends.push(doc.len());
+        }
+        (vec![doc], vec![ends])
+    }
+
+    /// Utterances of one to three phrases over a lexicon of 16 words (10 letters), where word
+    /// 2k is followed by word 2k + 1 half of the time: collocations that a unigram code
+    /// prefers as single words, the shape of child-directed speech.
+    fn collocations(seed: u64, n_docs: usize) -> (Vec<Vec<u32>>, Vec<Vec<usize>>) {
+        let mut rng = seeded(seed);
+        let lexicon = random_lexicon(&mut rng, 16, 2..5, 10);
+        let (mut docs, mut gold) = (Vec::new(), Vec::new());
+        for _ in 0..n_docs {
+            let (mut doc, mut ends) = (Vec::new(), Vec::new());
+            for _ in 0..rng.random_range(1..4) {
+                let first = rng.random_range(0..lexicon.len());
+                let pair = first % 2 == 0 && rng.random::<f64>() < 0.5;
+                for w in if pair {
+                    first..first + 2
+                } else {
+                    first..first + 1
+                } {
+                    doc.extend_from_slice(&lexicon[w]);
+                    ends.push(doc.len());
+                }
+            }
+            docs.push(doc);
+            gold.push(ends);
+        }
+        (docs, gold)
+    }
+
+    /// The chain of one objective alone, with the defaults otherwise.
+    fn chain_alone(docs: &[Vec<u32>], objective: ChunkObjective, seed: u64) -> ChunkResult {
+        let config = ChunkerConfig {
+            objective,
+            ..ChunkerConfig::default()
+        };
+        chunk_corpus(docs, &config, &mut seeded(seed))
+    }
+
+    #[test]
+    fn auto_keeps_units_that_the_bigram_chain_merges_with_background_letters() {
+        for seed in [1, 2] {
+            let (docs, gold) = units_among_background(seed, 80);
+            let auto = chunk_corpus(&docs, &ChunkerConfig::default(), &mut seeded(3));
+            let bigram = chain_alone(&docs, ChunkObjective::Bigram, 3);
+            let f = |r: &ChunkResult| token_prf(&gold, &r.word_ends).f;
+            assert_eq!(auto.objective, ChunkObjective::Unigram, "seed {seed}");
+            assert!(f(&auto) > 0.99, "seed {seed}: auto F {:.3}", f(&auto));
+            assert!(f(&bigram) < 0.5, "seed {seed}: bigram F {:.3}", f(&bigram));
+        }
+    }
+
+    #[test]
+    fn auto_keeps_the_bigram_chains_words_where_they_describe_the_corpus_shorter() {
+        let (docs, gold) = collocations(2, 400);
+        let auto = chunk_corpus(&docs, &ChunkerConfig::default(), &mut seeded(3));
+        let unigram = chain_alone(&docs, ChunkObjective::Unigram, 3);
+        let f = |r: &ChunkResult| token_prf(&gold, &r.word_ends).f;
+        assert_eq!(auto.objective, ChunkObjective::Bigram);
+        assert!(f(&auto) > 0.9, "auto F {:.3}", f(&auto));
+        assert!(f(&unigram) < 0.75, "unigram F {:.3}", f(&unigram));
+    }
+
+    #[test]
+    fn auto_is_the_chain_with_the_shorter_description_each_as_run_alone() {
+        for (docs, _) in [units_among_background(4, 40), collocations(5, 120)] {
+            let config = ChunkerConfig {
+                sweeps: 30,
+                ..ChunkerConfig::default()
+            };
+            let auto = chunk_corpus(&docs, &config, &mut seeded(7));
+            // The unigram chain draws from the caller's generator, the bigram chain from a
+            // child stream of its first draw.
+            let first = seeded(7).random::<u64>();
+            let rngs = [seeded(7), crate::rng::child(first, 1)];
+            let alone: Vec<ChunkResult> = [ChunkObjective::Unigram, ChunkObjective::Bigram]
+                .into_iter()
+                .zip(rngs)
+                .map(|(objective, mut rng)| {
+                    let c = ChunkerConfig {
+                        objective,
+                        ..config.clone()
+                    };
+                    chunk_corpus(&docs, &c, &mut rng)
+                })
+                .collect();
+            assert_eq!(auto.candidates.len(), 2);
+            for (c, r) in auto.candidates.iter().zip(&alone) {
+                assert_eq!(c.objective, r.objective);
+                assert_eq!(
+                    c.description,
+                    select::describe(&docs, &r.word_ends, r.best_dl_dict)
+                );
+            }
+            let lengths: Vec<f64> = auto
+                .candidates
+                .iter()
+                .map(|c| c.description.length())
+                .collect();
+            let kept = usize::from(lengths[1] < lengths[0]);
+            let expect = ChunkResult {
+                candidates: auto.candidates.clone(),
+                ..alone[kept].clone()
+            };
+            assert_eq!(auto, expect);
+        }
     }
 
     #[test]

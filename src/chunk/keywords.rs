@@ -232,6 +232,8 @@ mod tests {
             best_dl_dict: 0.0,
             initial_total: 0.0,
             bigram_alphas: None,
+            objective: crate::config::ChunkObjective::Unigram,
+            candidates: Vec::new(),
         }
     }
 

@@ -5,6 +5,7 @@
 //! - [`mdl`]: the two-part code length L(d) + L(dict) (eqs. 10-13), kept incrementally.
 //! - [`bigram`]: the bigram word code of `objective = "bigram"` (a deviation from the study).
 //! - [`gibbs`]: the Gibbs sampler over separator bits (eqs. 14-16) and [`chunk_corpus`].
+//! - [`select`]: the description length by which `objective = "auto"` keeps one chain's words.
 //! - [`keywords`]: unit motions (sec. 3.3) with every occurrence.
 //! - [`stream`]: the daemon's incremental chunker with a stable keyword registry.
 
@@ -15,11 +16,12 @@ pub mod gibbs;
 pub mod keywords;
 pub mod mdl;
 pub mod segmenter;
+pub mod select;
 pub mod stream;
 
 pub use bouts::{Bout, BoutTracker, EventKind, Repetition};
 pub use document::{Document, Letter, TextCorpus, TextFormat};
-pub use gibbs::{ChunkResult, DictEntry, TracePoint, chunk_corpus};
+pub use gibbs::{Candidate, ChunkResult, DictEntry, TracePoint, chunk_corpus};
 pub use keywords::{DocOccurrence, Keyword, Occurrence};
 pub use stream::{ChunkerResume, KeywordMemory, StreamChunker, StreamChunkerState};
 

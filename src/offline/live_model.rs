@@ -164,8 +164,13 @@ impl LiveModel {
     /// A stream's refit (`window.refit_at_s`, the daemon's [`crate::online::BatchFit`]): the
     /// batch pipeline over its frames `rec`, the live model of that fit remembering the first
     /// `remembered` rows (the stream feeds it the rest), and every keyword occurrence in rows of
-    /// `rec`.
+    /// `rec`. The fit's words are found under the streaming chunker's code (with `[chunker]
+    /// objective = "auto"`, the unigram one: the stream goes on from them).
     pub fn refit(rec: &Recording, remembered: usize, config: &Config) -> crate::Result<Refitted> {
+        let config = &Config {
+            chunker: config.chunker.for_stream(),
+            ..config.clone()
+        };
         let recordings = std::slice::from_ref(rec);
         let seg = crate::offline::segment::segment(recordings, config, |_, _| {})?;
         let mut rng = crate::rng::child(config.sampler.seed, 2);

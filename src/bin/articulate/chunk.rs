@@ -7,6 +7,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use articulate::chunk::{TextCorpus, TextFormat, chunk_corpus};
+use articulate::config::ChunkObjective;
 use articulate::config::Config;
 use articulate::metrics::{boundary_prf, token_prf, word_ends_of_spaced};
 
@@ -121,6 +122,17 @@ pub fn run(args: ChunkArgs) -> anyhow::Result<ExitCode> {
         );
         if let Some([alpha0, alpha1]) = result.bigram_alphas {
             eprintln!("bigram code: L(d) is the bigram word code, alpha0 {alpha0} alpha1 {alpha1}");
+        }
+        if let [u, b] = result.candidates.as_slice() {
+            let kept = match result.objective {
+                ChunkObjective::Bigram => "bigram",
+                _ => "unigram",
+            };
+            eprintln!(
+                "objective auto: kept the {kept} chain; description lengths: unigram chain {:.1}, bigram chain {:.1} nats",
+                u.description.length(),
+                b.description.length()
+            );
         }
     }
     Ok(ExitCode::SUCCESS)

@@ -63,7 +63,9 @@ pub struct SegmentArgs {
     #[arg(long)]
     pub events_out: Option<PathBuf>,
     /// Write a live model for `daemon --model` (sticky-hdp only): the reduction, the fitted
-    /// states with every frame in their memory, the lexicon and the keywords with their ids.
+    /// states with every frame in their memory, the lexicon and the keywords with their ids
+    /// (the run then chunks under the streaming chunker's code: `[chunker] objective = "auto"`
+    /// runs as "unigram").
     #[arg(long, value_name = "M.json")]
     pub save_model: Option<PathBuf>,
     /// How input files become frames.
@@ -87,6 +89,11 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
         }
         if let Some(k) = args.states {
             c.baseline.states = k;
+        }
+        // A model file is what streams go on from: its words (and so the batch events' ids,
+        // which are the model's) are found under the streaming chunker's code.
+        if args.save_model.is_some() {
+            c.chunker = c.chunker.for_stream();
         }
     })?;
     let recordings = read_all_with(&args.files, &args.input.read_options(&config.input))?;
