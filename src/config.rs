@@ -424,11 +424,13 @@ pub struct ChunkerConfig {
     /// `unigram` (the study's L(d) + L(dict)), `bigram` (a bigram word code + L(dict)) or
     /// `auto` (a chain under each; the shorter description is kept).
     pub objective: ChunkObjective,
-    /// With `objective = "bigram"` (and the bigram chain of `auto`): α₀, the concentration of the bigram code's unigram level
-    /// (Goldwater et al. 2009); 0 = chosen by MDL for each sample.
+    /// With `objective = "bigram"` (and the bigram chain of `auto`): α₀, the concentration of
+    /// the bigram code's unigram level (Goldwater et al. 2009); 0 = chosen by MDL for each
+    /// sample.
     pub bigram_alpha0: f64,
-    /// With `objective = "bigram"` (and the bigram chain of `auto`): α₁, the concentration of each context's word distribution
-    /// (Goldwater et al. 2009); 0 = chosen by MDL for each sample.
+    /// With `objective = "bigram"` (and the bigram chain of `auto`): α₁, the concentration of
+    /// each context's word distribution (Goldwater et al. 2009); 0 = chosen by MDL for each
+    /// sample.
     pub bigram_alpha1: f64,
     /// β, inverse temperature of p(z) ∝ exp(-β L), L in nats (β = 1: the code's own distribution).
     pub beta: f64,

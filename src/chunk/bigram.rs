@@ -48,6 +48,14 @@ pub fn alpha_at(k: i32) -> f64 {
     (f64::from(k) / 4.0).exp2()
 }
 
+/// The smallest `f(α)` over the α of [`ALPHA_GRID`], with that α (the first one on a tie).
+pub fn grid_argmin(f: impl Fn(f64) -> f64) -> (f64, f64) {
+    ALPHA_GRID
+        .map(alpha_at)
+        .map(|a| (f(a), a))
+        .fold((f64::INFINITY, 1.0), |b, c| if c.0 < b.0 { c } else { b })
+}
+
 /// The grid index nearest to `alpha` (clamped to the grid).
 fn grid_index(alpha: f64) -> i32 {
     let k = (4.0 * alpha.log2()).round();
@@ -244,8 +252,8 @@ impl BigramCode {
         let mut t = self.n_pair_types;
         let mut d = 0.0;
         // The bigrams' counts are far apart in memory: their loads are started together.
-        for (ws, c0) in [(from, p), (to, p)] {
-            let mut prev = c0;
+        for ws in [from, to] {
+            let mut prev = p;
             for &w in ws.iter().chain(std::iter::once(&q)) {
                 self.pairs.prefetch(prev, w);
                 prefetch(&self.ctx_tokens, slot(prev));
@@ -373,14 +381,8 @@ impl BigramCode {
     /// that pair: the code length when both α are chosen by MDL for these counts, found over the
     /// whole grid (the two levels' parts depend on one α each, so each is minimised on its own).
     pub fn grid_minimum(&self) -> (f64, [f64; 2]) {
-        let best = |f: &dyn Fn(f64) -> f64| {
-            ALPHA_GRID
-                .map(alpha_at)
-                .map(|a| (f(a), a))
-                .fold((f64::INFINITY, 1.0), |b, c| if c.0 < b.0 { c } else { b })
-        };
-        let (l0, a0) = best(&|a| self.dl_unigram_level_at(a));
-        let (l1, a1) = best(&|a| self.dl_contexts_at(a));
+        let (l0, a0) = grid_argmin(|a| self.dl_unigram_level_at(a));
+        let (l1, a1) = grid_argmin(|a| self.dl_contexts_at(a));
         (l0 + l1, [a0, a1])
     }
 

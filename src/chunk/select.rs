@@ -26,7 +26,7 @@
 
 use statrs::function::gamma::ln_gamma;
 
-use super::bigram::{ALPHA_GRID, BOUNDARY, BigramCode, alpha_at};
+use super::bigram::{BOUNDARY, BigramCode, grid_argmin};
 use super::mdl::{FxHashMap, WordId};
 
 /// A segmentation priced by the codes of the choice (nats).
@@ -97,19 +97,13 @@ pub fn unigram_code(counts: impl IntoIterator<Item = u64>) -> (f64, f64) {
         k += 1;
         ln_fact += ln_gamma(c as f64);
     }
-    ALPHA_GRID
-        .map(alpha_at)
-        .map(|a| {
-            let l = ln_gamma(n as f64 + a) - ln_gamma(a) - k as f64 * a.ln() - ln_fact;
-            (l, a)
-        })
-        .fold((f64::INFINITY, 1.0), |b, c| if c.0 < b.0 { c } else { b })
+    grid_argmin(|a| ln_gamma(n as f64 + a) - ln_gamma(a) - k as f64 * a.ln() - ln_fact)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::chunk::bigram::words_code_length;
+    use crate::chunk::bigram::{ALPHA_GRID, alpha_at, words_code_length};
 
     /// -ln of the probability of `tokens` read one at a time from a Chinese restaurant of
     /// concentration `alpha`, every token of a type at the type's one table: the type's first

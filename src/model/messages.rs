@@ -172,15 +172,26 @@ unsafe fn backward_avx512(
 /// The largest entry, lane-wise so it vectorises (`xs.len()` a multiple of [`LANES`]).
 #[inline(always)]
 fn lane_max(xs: &[f64]) -> f64 {
-    let mut acc = [f64::NEG_INFINITY; LANES];
-    for c in xs.chunks_exact(LANES) {
+    lane_fold(xs, f64::NEG_INFINITY, |x, acc| x > acc)
+}
+
+/// The extreme of `xs` under `wins(x, acc)` (x replaces acc when it wins; `init` if empty),
+/// folded lane-wise so it vectorises, then across the lanes.
+#[inline(always)]
+fn lane_fold(xs: &[f64], init: f64, wins: impl Fn(f64, f64) -> bool) -> f64 {
+    let mut acc = [init; LANES];
+    let full = xs.len() / LANES * LANES;
+    for c in xs[..full].chunks_exact(LANES) {
         for l in 0..LANES {
-            acc[l] = if c[l] > acc[l] { c[l] } else { acc[l] };
+            acc[l] = if wins(c[l], acc[l]) { c[l] } else { acc[l] };
         }
+    }
+    for (l, &v) in xs[full..].iter().enumerate() {
+        acc[l] = if wins(v, acc[l]) { v } else { acc[l] };
     }
     acc.iter()
         .copied()
-        .fold(f64::NEG_INFINITY, |a, x| if x > a { x } else { a })
+        .fold(init, |a, x| if wins(x, a) { x } else { a })
 }
 
 /// row(k) = (row(k) · inv) · m(k), returning the new row's largest entry.
@@ -480,19 +491,28 @@ fn message_tiles<const FMA: bool>(
 /// The smallest of m[0..n_states], lane-wise so it vectorises.
 #[inline(always)]
 fn state_min(m: &[f64], n_states: usize) -> f64 {
-    let mut acc = [f64::INFINITY; LANES];
-    let full = n_states / LANES * LANES;
-    for c in m[..full].chunks_exact(LANES) {
-        for l in 0..LANES {
-            acc[l] = if c[l] < acc[l] { c[l] } else { acc[l] };
-        }
-    }
-    for (l, &v) in m[full..n_states].iter().enumerate() {
-        acc[l] = if v < acc[l] { v } else { acc[l] };
-    }
-    acc.iter()
-        .copied()
-        .fold(f64::INFINITY, |a, x| if x < a { x } else { a })
+    lane_fold(&m[..n_states], f64::INFINITY, |x, acc| x < acc)
+}
+
+/// The largest entry a sparse step leaves out, for the predicted smallest message entry
+/// `floor` (see [`message_step_sparse`]).
+#[inline(always)]
+fn sparse_cut(floor: f64, n_states: usize) -> f64 {
+    SPARSE_TOLERANCE * floor / (2 * n_states) as f64
+}
+
+/// Whether a sparse step over `n_active` of `n_states` rows is cheaper than the dense one: the
+/// dense step's cost is n_states rows, so below 3/4 of them.
+#[inline(always)]
+fn sparse_is_cheaper(n_active: usize, n_states: usize) -> bool {
+    4 * n_active <= 3 * n_states
+}
+
+/// Whether the sparse m, with left-out entries summing to `left_out`, is within
+/// [`SPARSE_TOLERANCE`] of the dense sum in every entry (see [`message_step_sparse`]).
+#[inline(always)]
+fn sparse_is_exact(m: &[f64], n_states: usize, left_out: f64) -> bool {
+    left_out == 0.0 || state_min(m, n_states) * SPARSE_TOLERANCE >= left_out
 }
 
 /// The largest relative change a sparse message step may make to any entry of the message:
@@ -534,7 +554,7 @@ fn message_step_sparse<const FMA: bool>(
             && active.len() >= n_states
             && n_pad.is_multiple_of(LANES)
     );
-    let cut = SPARSE_TOLERANCE * floor / (2 * n_states) as f64;
+    let cut = sparse_cut(floor, n_states);
     // Lane-wise sums of the left-out entries (independent adds), the active states in order.
     let mut left_out = [0.0f64; LANES];
     let mut n_active = 0;
@@ -544,14 +564,12 @@ fn message_step_sparse<const FMA: bool>(
         n_active += keep as usize;
         left_out[k % LANES] += if keep { 0.0 } else { v };
     }
-    // The dense step's cost is n_states rows; below 3/4 of them the sparse one is cheaper.
-    if 4 * n_active > 3 * n_states {
+    if !sparse_is_cheaper(n_active, n_states) {
         return false;
     }
     let active = &active[..n_active];
     message_tiles::<FMA>(pi_t, b, m, n_active, |j| active[j] as usize, n_pad);
-    let s: f64 = left_out.iter().sum();
-    s == 0.0 || state_min(m, n_states) * SPARSE_TOLERANCE >= s
+    sparse_is_exact(m, n_states, left_out.iter().sum())
 }
 
 /// The AVX-512 message step with explicit intrinsics: up to four 8-lane blocks at once, each
@@ -752,7 +770,7 @@ unsafe fn message_step_sparse_avx2(
             && n_pad.is_multiple_of(4)
             && n_states <= n_pad
     );
-    let cut_s = SPARSE_TOLERANCE * floor / (2 * n_states) as f64;
+    let cut_s = sparse_cut(floor, n_states);
     let cut = _mm256_set1_pd(cut_s);
     let mut left_out = _mm256_setzero_pd();
     let mut n_active = 0;
@@ -776,8 +794,7 @@ unsafe fn message_step_sparse_avx2(
         n_active += keep as usize;
         tail += if keep { 0.0 } else { v };
     }
-    // The dense step's cost is n_states rows; below 3/4 of them the sparse one is cheaper.
-    if 4 * n_active > 3 * n_states {
+    if !sparse_is_cheaper(n_active, n_states) {
         return false;
     }
     let active = &active[..n_active];
@@ -786,8 +803,7 @@ unsafe fn message_step_sparse_avx2(
     let mut lanes = [0.0f64; 4];
     // SAFETY: lanes holds 4 values.
     unsafe { _mm256_storeu_pd(lanes.as_mut_ptr(), left_out) };
-    let s = lanes.iter().sum::<f64>() + tail;
-    s == 0.0 || state_min(m, n_states) * SPARSE_TOLERANCE >= s
+    sparse_is_exact(m, n_states, lanes.iter().sum::<f64>() + tail)
 }
 
 /// G blocks of LANES states starting at `kb`, the sum over j split S ways so G·S independent
