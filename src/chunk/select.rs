@@ -89,7 +89,7 @@ pub fn describe(docs: &[Vec<u32>], word_ends: &[Vec<usize>], dict: f64) -> Descr
 }
 
 /// The Dirichlet-process unigram code of tokens with these type counts (zero counts ignored),
-/// minimised over α on [`ALPHA_GRID`]: `(length, α)`.
+/// minimised over α on [`super::bigram::ALPHA_GRID`]: `(length, α)`.
 pub fn unigram_code(counts: impl IntoIterator<Item = u64>) -> (f64, f64) {
     let (mut n, mut k, mut ln_fact) = (0u64, 0u64, 0.0);
     for c in counts.into_iter().filter(|&c| c > 0) {
