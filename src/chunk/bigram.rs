@@ -398,11 +398,13 @@ impl BigramCode {
     }
 }
 
-/// The bigram counts n(c, w): an open-addressing table (linear probing, at most three quarters
-/// full, backward-shift deletion) of 12-byte slots, so a lookup touches one slot's cache line,
-/// the lookups of one site can be started together ([`PairTable::prefetch`]), and Brent's ~10 000
-/// bigrams fit a core's L2 cache (192 KiB); a general hash map's separate control bytes cost a
-/// second dependent miss per lookup, which dominated the bigram sampler.
+/// The bigram counts n(c, w): an open-addressing table (linear probing, at most half full,
+/// backward-shift deletion) of 12-byte slots, so a lookup touches one slot's cache line and the
+/// lookups of one site can be started together ([`PairTable::prefetch`]); a general hash map's
+/// separate control bytes cost a second dependent miss per lookup, which dominated the bigram
+/// sampler. Most lookups are of the alternative's bigrams, which are usually absent: an absent
+/// key probes about 2.5 slots at half load against 8.5 at three quarters (Knuth's estimates for
+/// linear probing), 8% of the bigram chain's time on Brent.
 #[derive(Debug, Clone, Default)]
 struct PairTable {
     /// `n == 0` marks an empty slot (a bigram whose count falls to 0 leaves the table).
@@ -463,7 +465,7 @@ impl PairTable {
     /// Counts one more `(c, w)`; returns the count before.
     #[inline]
     fn add(&mut self, c: WordId, w: WordId) -> u64 {
-        if 4 * (self.len + 1) > 3 * self.slots.len() {
+        if 2 * (self.len + 1) > self.slots.len() {
             self.grow();
         }
         let i = self.find(c, w);

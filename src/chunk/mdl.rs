@@ -38,6 +38,23 @@ pub fn xlnx(n: u64) -> f64 {
     }
 }
 
+/// A word of at most 15 letters, each below 256, as one integer: the length in the low byte
+/// and letter `j` in byte `j + 1` (one-to-one on such words); `None` for any other word.
+#[inline]
+fn pack(letters: &[u32]) -> Option<u128> {
+    if letters.len() > 15 {
+        return None;
+    }
+    let mut key = letters.len() as u128;
+    for (j, &a) in letters.iter().enumerate() {
+        if a > 0xff {
+            return None;
+        }
+        key |= u128::from(a) << (8 * (j + 1));
+    }
+    Some(key)
+}
+
 /// The lexicon's map (rustc's Fx hash: fast and deterministic). Only used for lookups; nothing
 /// that affects results iterates the map.
 pub use rustc_hash::FxHashMap;
@@ -48,6 +65,10 @@ pub type WordId = u32;
 /// Word and letter counts of a segmented corpus with its code lengths, updated incrementally.
 #[derive(Debug, Clone, Default)]
 pub struct Lexicon {
+    /// The ids of words that [`pack`] fits in one integer (nearly all: dense alphabets are
+    /// small and words short), looked up without following a pointer to their letters.
+    short_ids: FxHashMap<u128, WordId>,
+    /// The ids of the other words.
     ids: FxHashMap<Box<[u32]>, WordId>,
     /// Letters of word `id` are `arena[spans[id].0 .. spans[id].0 + spans[id].1]`.
     arena: Vec<u32>,
@@ -63,6 +84,12 @@ pub struct Lexicon {
     s_letters: f64,
     /// Whether every dictionary entry ends with an end-of-word letter (see [`Lexicon::with_end_marker`]).
     end_marker: bool,
+    /// Scratch of [`Lexicon::dict_delta`] (empty between calls): each word's net change.
+    net: Vec<(WordId, i64)>,
+    /// Scratch of [`Lexicon::dict_delta`] (all 0 between calls): each letter's change of `#(a)`,
+    /// with the letters touched.
+    letter_change: Vec<i64>,
+    touched: Vec<u32>,
 }
 
 impl Lexicon {
@@ -84,7 +111,8 @@ impl Lexicon {
     /// The id of the word with these letters, interning it (with count 0) if new.
     #[inline]
     pub fn intern(&mut self, letters: &[u32]) -> WordId {
-        if let Some(&id) = self.ids.get(letters) {
+        let key = pack(letters);
+        if let Some(id) = self.lookup(key, letters) {
             return id;
         }
         let id = WordId::try_from(self.spans.len()).expect("more than 2^32 word types");
@@ -92,13 +120,25 @@ impl Lexicon {
         self.arena.extend_from_slice(letters);
         self.spans.push((start, letters.len() as u32));
         self.counts.push(0);
-        self.ids.insert(letters.into(), id);
+        match key {
+            Some(k) => self.short_ids.insert(k, id),
+            None => self.ids.insert(letters.into(), id),
+        };
         id
+    }
+
+    #[inline]
+    fn lookup(&self, key: Option<u128>, letters: &[u32]) -> Option<WordId> {
+        match key {
+            Some(k) => self.short_ids.get(&k),
+            None => self.ids.get(letters),
+        }
+        .copied()
     }
 
     /// The id of a word if it was interned.
     pub fn get(&self, letters: &[u32]) -> Option<WordId> {
-        self.ids.get(letters).copied()
+        self.lookup(pack(letters), letters)
     }
 
     /// The letters of word `id`.
@@ -186,6 +226,76 @@ impl Lexicon {
         } else {
             self.n_dict_letters -= n;
         }
+    }
+
+    /// The change of [`Lexicon::dl_dict`] if one occurrence of each of `from` were removed and
+    /// one of each of `to` added (a word listed twice counts twice), computed from the counts
+    /// without changing them: only words that enter or leave the dictionary change it. The
+    /// single-site sampler's alternative, which is usually not taken.
+    pub fn dict_delta(&mut self, from: &[WordId], to: &[WordId]) -> f64 {
+        // The usual case, decided from the counts alone: every word stays in the dictionary.
+        let removed = from.len() as u64;
+        if from.iter().all(|&w| self.counts[w as usize] > removed)
+            && to.iter().all(|&w| self.counts[w as usize] > 0)
+        {
+            return 0.0;
+        }
+        let mut net = std::mem::take(&mut self.net);
+        for (ws, d) in [(from, -1), (to, 1)] {
+            for &w in ws {
+                match net.iter_mut().find(|(id, _)| *id == w) {
+                    Some(e) => e.1 += d,
+                    None => net.push((w, d)),
+                }
+            }
+        }
+        let (mut types, mut dict_letters) = (self.n_types as i64, self.n_dict_letters as i64);
+        let mut change = std::mem::take(&mut self.letter_change);
+        let mut touched = std::mem::take(&mut self.touched);
+        for &(id, d) in &net {
+            let n = self.counts[id as usize] as i64;
+            debug_assert!(n + d >= 0, "removing word {id} more often than counted");
+            let sign = match (n > 0, n + d > 0) {
+                (false, true) => 1,
+                (true, false) => -1,
+                _ => continue,
+            };
+            let letters = self.letters(id);
+            for &a in letters {
+                let a = a as usize;
+                if a >= change.len() {
+                    change.resize(a + 1, 0);
+                }
+                if change[a] == 0 {
+                    touched.push(a as u32);
+                }
+                change[a] += sign;
+            }
+            types += sign;
+            dict_letters += sign * (letters.len() as i64 + i64::from(self.end_marker));
+        }
+        net.clear();
+        self.net = net;
+        // Σ #(a) ln #(a) over the letters whose count changes (a letter whose changes cancel
+        // adds 0), and the end-of-word letter.
+        let mut d_letters = 0.0;
+        for &a in &touched {
+            let m = self.letter_count(a);
+            let m2 = (m as i64 + change[a as usize]) as u64;
+            d_letters += xlnx(m2) - xlnx(m);
+            change[a as usize] = 0;
+        }
+        touched.clear();
+        self.letter_change = change;
+        self.touched = touched;
+        if types == self.n_types as i64 {
+            if dict_letters == self.n_dict_letters as i64 && d_letters == 0.0 {
+                return 0.0;
+            }
+        } else if self.end_marker {
+            d_letters += xlnx(types as u64) - xlnx(self.n_types as u64);
+        }
+        xlnx(dict_letters as u64) - xlnx(self.n_dict_letters) - d_letters
     }
 
     /// L(d), eq. 10, in nats.
@@ -304,6 +414,63 @@ mod tests {
         assert_eq!(lex.n_tokens(), 0);
         assert_eq!(lex.letter_count(0), 0);
         assert!(lex.dl_total().abs() < 1e-12);
+    }
+
+    proptest::proptest! {
+        /// Removing `from` and adding `to` changes L(dict) by what `dict_delta` predicted, with
+        /// repeated words, words entering and leaving, and letters whose changes cancel.
+        #[test]
+        fn dict_delta_equals_the_change_of_the_move(
+            words in proptest::collection::vec(proptest::collection::vec(0u32..4, 1..5), 1..8),
+            counts in proptest::collection::vec(0u64..3, 8),
+            from in proptest::collection::vec(0usize..8, 0..3),
+            to in proptest::collection::vec(0usize..8, 0..3),
+            end_marker in proptest::bool::ANY,
+        ) {
+            let mut lex = Lexicon::with_end_marker(end_marker);
+            let ids: Vec<WordId> = words.iter().map(|w| lex.intern(w)).collect();
+            for (&id, &n) in ids.iter().zip(&counts) {
+                for _ in 0..n {
+                    lex.add(id);
+                }
+            }
+            let from: Vec<WordId> = from.iter().map(|&k| ids[k % ids.len()]).collect();
+            let to: Vec<WordId> = to.iter().map(|&k| ids[k % ids.len()]).collect();
+            for &w in &from {
+                // Only what is counted can be removed.
+                proptest::prop_assume!(
+                    from.iter().filter(|&&v| v == w).count() as u64 <= lex.count(w)
+                );
+            }
+            let predicted = lex.dict_delta(&from, &to);
+            let before = lex.dl_dict();
+            for &w in &from {
+                lex.remove(w);
+            }
+            for &w in &to {
+                lex.add(w);
+            }
+            let actual = lex.dl_dict() - before;
+            proptest::prop_assert!((predicted - actual).abs() < 1e-9 * (1.0 + before), "{} {}", predicted, actual);
+        }
+    }
+
+    #[test]
+    fn short_and_long_words_intern_apart_and_alike() {
+        let mut lex = Lexicon::new();
+        let long: Vec<u32> = (0..16).collect();
+        let words: [&[u32]; 7] = [&[], &[0], &[0, 0], &[1, 0], &[256], &long, &long[..15]];
+        let ids: Vec<WordId> = words.iter().map(|w| lex.intern(w)).collect();
+        assert_eq!(ids, (0..7).collect::<Vec<_>>());
+        for (w, &id) in words.iter().zip(&ids) {
+            assert_eq!(lex.intern(w), id);
+            assert_eq!(lex.get(w), Some(id));
+            assert_eq!(lex.letters(id), *w);
+        }
+        assert_eq!(lex.get(&[0, 1]), None);
+        assert_eq!(pack(&[0]), Some(1));
+        assert_eq!(pack(&[256]), None);
+        assert_eq!(pack(&long), None);
     }
 
     #[test]

@@ -426,8 +426,8 @@ impl Segmenter {
     }
 
     /// [`Segmenter::sample_site`] under the bigram objective: the alternative's change of L
-    /// from the counts ([`BigramCode::delta`] and the lexicon moved there and back), and the
-    /// bigrams moved only if the alternative is drawn.
+    /// from the counts ([`BigramCode::delta`], [`Lexicon::dict_delta`]), and the counts moved
+    /// only if the alternative is drawn.
     fn sample_site_bigram(
         &mut self,
         i: usize,
@@ -443,13 +443,10 @@ impl Segmenter {
         } else {
             (&[w], &[w1, w2])
         };
-        // The lexicon moves to the alternative (O(1) unless a word enters or leaves the
-        // dictionary); the bigrams' change is computed without moving them.
-        let dict_now = self.lex.dl_dict();
-        move_lexicon(&mut self.lex, from, false);
-        move_lexicon(&mut self.lex, to, true);
+        // The change is computed from the counts without moving them: the words' part (the
+        // bigrams) and the dictionary's (words that would enter or leave it).
         let code = self.bigram.as_ref().expect("bigram objective");
-        let delta = code.delta(p, q, from, to) + self.lex.dl_dict() - dict_now;
+        let delta = code.delta(p, q, from, to) + self.lex.dict_delta(from, to);
         // L1 - L0: the alternative's change, seen from the state without the separator.
         let l1_minus_l0 = if was { -delta } else { delta };
         let b = if beta.is_infinite() {
@@ -462,13 +459,10 @@ impl Segmenter {
             let p1 = 1.0 / (1.0 + (beta * l1_minus_l0).exp());
             rng.random::<f64>() < p1
         };
-        if b == was {
-            move_lexicon(&mut self.lex, to, false);
-            move_lexicon(&mut self.lex, from, true);
-        } else {
+        if b != was {
             let code = self.bigram.as_mut().expect("bigram objective");
-            move_bigrams(code, p, q, from, false);
-            move_bigrams(code, p, q, to, true);
+            move_words(&mut self.lex, code, p, q, from, false);
+            move_words(&mut self.lex, code, p, q, to, true);
             let s = self.word_start(i);
             if b {
                 self.start_id[s] = w1;
