@@ -386,11 +386,15 @@ impl BigramCode {
         (l0 + l1, [a0, a1])
     }
 
-    /// Rebuilds every count from a sequence of bigrams (keeping α).
+    /// Rebuilds every count from a sequence of bigrams (keeping α and the tables that depend
+    /// on it: 2^17 logarithms, which the lexicon's compactions rebuilt each time otherwise).
     pub fn recount(&mut self, bigrams: impl IntoIterator<Item = (WordId, WordId)>) {
-        let fitted = self.fitted;
-        *self = Self::new(Some(self.alpha[0]), Some(self.alpha[1]));
-        self.fitted = fitted;
+        self.pairs.clear();
+        self.ctx_tokens.clear();
+        self.tables.clear();
+        (self.n_pair_types, self.n_dishes) = (0, 0);
+        // The running sums restart at the empty corpus's (and are recomputed below).
+        (self.ln_ctx, self.ln_pairs, self.ln_tables, self.ln_top) = (0.0, 0.0, 0.0, 0.0);
         for (c, w) in bigrams {
             self.add(c, w);
         }
@@ -521,6 +525,12 @@ impl PairTable {
     }
 
     /// Doubles the capacity (at least 16 slots) and reinserts every entry.
+    /// Empties the table, keeping its capacity.
+    fn clear(&mut self) {
+        self.slots.fill(PairSlot::default());
+        self.len = 0;
+    }
+
     fn grow(&mut self) {
         let capacity = (2 * self.slots.len()).max(16);
         let old = std::mem::replace(&mut self.slots, vec![PairSlot::default(); capacity]);
