@@ -84,8 +84,6 @@ pub struct Lexicon {
     s_letters: f64,
     /// Whether every dictionary entry ends with an end-of-word letter (see [`Lexicon::with_end_marker`]).
     end_marker: bool,
-    /// Scratch of [`Lexicon::dict_delta`] (empty between calls): each word's net change.
-    net: Vec<(WordId, i64)>,
     /// Scratch of [`Lexicon::dict_delta`] (all 0 between calls): each letter's change of `#(a)`,
     /// with the letters touched.
     letter_change: Vec<i64>,
@@ -228,39 +226,51 @@ impl Lexicon {
         }
     }
 
-    /// The change of [`Lexicon::dl_dict`] if one occurrence of each of `from` were removed and
-    /// one of each of `to` added (a word listed twice counts twice), computed from the counts
-    /// without changing them: only words that enter or leave the dictionary change it. The
-    /// single-site sampler's alternative, which is usually not taken.
-    pub fn dict_delta(&mut self, from: &[WordId], to: &[WordId]) -> f64 {
-        // The usual case, decided from the counts alone: every word stays in the dictionary.
-        let removed = from.len() as u64;
-        if from.iter().all(|&w| self.counts[w as usize] > removed)
-            && to.iter().all(|&w| self.counts[w as usize] > 0)
-        {
+    /// The change of [`Lexicon::dl_dict`] if a separator between the words `w1` and `w2` were
+    /// removed (`split = false`: one occurrence each of `w1` and `w2` replaced by one of `w`) or
+    /// set (`split`: one `w` replaced by `w1` and `w2`), where `w` is spelled `w1` then `w2`;
+    /// computed from the counts without changing them. Only words that enter or leave the
+    /// dictionary change it, and since `w`'s letters are `w1`'s and `w2`'s, each of those two
+    /// spellings changes the letter counts by a coefficient of -2..=2: when a word leaves as its
+    /// two parts enter (or the reverse) the letters cancel, and the cost does not depend on the
+    /// words' length. The single-site sampler's alternative, which is usually not taken.
+    pub fn dict_delta(&mut self, [w, w1, w2]: [WordId; 3], split: bool) -> f64 {
+        debug_assert!(
+            self.letters(w).len() == self.letters(w1).len() + self.letters(w2).len()
+                && self.letters(w).starts_with(self.letters(w1))
+                && self.letters(w).ends_with(self.letters(w2)),
+            "word {w} is not word {w1} then word {w2}"
+        );
+        let count = |id: WordId| self.counts[id as usize] as i64;
+        // +1 if a word with count n enters the dictionary when its count changes by d, -1 if
+        // it leaves it.
+        let enters = |n: i64, d: i64| {
+            debug_assert!(n + d >= 0, "removing a word more often than counted");
+            i64::from(n + d > 0) - i64::from(n > 0)
+        };
+        // The change of each part's count; `w` changes by the opposite.
+        let s = if split { 1 } else { -1 };
+        let e = enters(count(w), -s);
+        // Coefficients of w1's and of w2's letters, and the change of the number of types.
+        let (c1, c2, types) = if w1 == w2 {
+            let e1 = enters(count(w1), 2 * s);
+            (2 * e + e1, 0, e + e1)
+        } else {
+            let (e1, e2) = (enters(count(w1), s), enters(count(w2), s));
+            (e + e1, e + e2, e + e1 + e2)
+        };
+        if (c1, c2, types) == (0, 0, 0) {
             return 0.0;
         }
-        let mut net = std::mem::take(&mut self.net);
-        for (ws, d) in [(from, -1), (to, 1)] {
-            for &w in ws {
-                match net.iter_mut().find(|(id, _)| *id == w) {
-                    Some(e) => e.1 += d,
-                    None => net.push((w, d)),
-                }
-            }
-        }
-        let (mut types, mut dict_letters) = (self.n_types as i64, self.n_dict_letters as i64);
         let mut change = std::mem::take(&mut self.letter_change);
         let mut touched = std::mem::take(&mut self.touched);
-        for &(id, d) in &net {
-            let n = self.counts[id as usize] as i64;
-            debug_assert!(n + d >= 0, "removing word {id} more often than counted");
-            let sign = match (n > 0, n + d > 0) {
-                (false, true) => 1,
-                (true, false) => -1,
-                _ => continue,
-            };
+        let mut dict_letters = self.n_dict_letters as i64 + i64::from(self.end_marker) * types;
+        for (id, c) in [(w1, c1), (w2, c2)] {
+            if c == 0 {
+                continue;
+            }
             let letters = self.letters(id);
+            dict_letters += c * letters.len() as i64;
             for &a in letters {
                 let a = a as usize;
                 if a >= change.len() {
@@ -269,13 +279,9 @@ impl Lexicon {
                 if change[a] == 0 {
                     touched.push(a as u32);
                 }
-                change[a] += sign;
+                change[a] += c;
             }
-            types += sign;
-            dict_letters += sign * (letters.len() as i64 + i64::from(self.end_marker));
         }
-        net.clear();
-        self.net = net;
         // Σ #(a) ln #(a) over the letters whose count changes (a letter whose changes cancel
         // adds 0), and the end-of-word letter.
         let mut d_letters = 0.0;
@@ -288,12 +294,9 @@ impl Lexicon {
         touched.clear();
         self.letter_change = change;
         self.touched = touched;
-        if types == self.n_types as i64 {
-            if dict_letters == self.n_dict_letters as i64 && d_letters == 0.0 {
-                return 0.0;
-            }
-        } else if self.end_marker {
-            d_letters += xlnx(types as u64) - xlnx(self.n_types as u64);
+        if self.end_marker && types != 0 {
+            let t = self.n_types as i64;
+            d_letters += xlnx((t + types) as u64) - xlnx(t as u64);
         }
         xlnx(dict_letters as u64) - xlnx(self.n_dict_letters) - d_letters
     }
@@ -417,38 +420,43 @@ mod tests {
     }
 
     proptest::proptest! {
-        /// Removing `from` and adding `to` changes L(dict) by what `dict_delta` predicted, with
-        /// repeated words, words entering and leaving, and letters whose changes cancel.
+        /// Setting or removing the separator between two words changes L(dict) by what
+        /// `dict_delta` predicted: words entering and leaving, a word split into two equal
+        /// halves, letters shared by the parts.
         #[test]
-        fn dict_delta_equals_the_change_of_the_move(
-            words in proptest::collection::vec(proptest::collection::vec(0u32..4, 1..5), 1..8),
-            counts in proptest::collection::vec(0u64..3, 8),
-            from in proptest::collection::vec(0usize..8, 0..3),
-            to in proptest::collection::vec(0usize..8, 0..3),
+        fn dict_delta_equals_the_change_of_the_flip(
+            w1 in proptest::collection::vec(0u32..4, 1..6),
+            w2 in proptest::collection::vec(0u32..4, 1..6),
+            same in proptest::bool::ANY,
+            others in proptest::collection::vec(proptest::collection::vec(0u32..4, 1..5), 0..4),
+            counts in proptest::collection::vec(0u64..4, 7),
+            split in proptest::bool::ANY,
             end_marker in proptest::bool::ANY,
         ) {
+            let w2 = if same { w1.clone() } else { w2 };
+            let w: Vec<u32> = w1.iter().chain(&w2).copied().collect();
             let mut lex = Lexicon::with_end_marker(end_marker);
-            let ids: Vec<WordId> = words.iter().map(|w| lex.intern(w)).collect();
-            for (&id, &n) in ids.iter().zip(&counts) {
+            let ids = [lex.intern(&w), lex.intern(&w1), lex.intern(&w2)];
+            let all: Vec<WordId> =
+                ids.iter().copied().chain(others.iter().map(|o| lex.intern(o))).collect();
+            for (&id, &n) in all.iter().zip(&counts) {
                 for _ in 0..n {
                     lex.add(id);
                 }
             }
-            let from: Vec<WordId> = from.iter().map(|&k| ids[k % ids.len()]).collect();
-            let to: Vec<WordId> = to.iter().map(|&k| ids[k % ids.len()]).collect();
-            for &w in &from {
+            let (from, to): (Vec<WordId>, Vec<WordId>) =
+                if split { (vec![ids[0]], vec![ids[1], ids[2]]) } else { (vec![ids[1], ids[2]], vec![ids[0]]) };
+            for &v in &from {
                 // Only what is counted can be removed.
-                proptest::prop_assume!(
-                    from.iter().filter(|&&v| v == w).count() as u64 <= lex.count(w)
-                );
+                proptest::prop_assume!(from.iter().filter(|&&u| u == v).count() as u64 <= lex.count(v));
             }
-            let predicted = lex.dict_delta(&from, &to);
+            let predicted = lex.dict_delta(ids, split);
             let before = lex.dl_dict();
-            for &w in &from {
-                lex.remove(w);
+            for &v in &from {
+                lex.remove(v);
             }
-            for &w in &to {
-                lex.add(w);
+            for &v in &to {
+                lex.add(v);
             }
             let actual = lex.dl_dict() - before;
             proptest::prop_assert!((predicted - actual).abs() < 1e-9 * (1.0 + before), "{} {}", predicted, actual);

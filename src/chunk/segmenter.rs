@@ -446,7 +446,7 @@ impl Segmenter {
         // The change is computed from the counts without moving them: the words' part (the
         // bigrams) and the dictionary's (words that would enter or leave it).
         let code = self.bigram.as_ref().expect("bigram objective");
-        let delta = code.delta(p, q, from, to) + self.lex.dict_delta(from, to);
+        let delta = code.delta(p, q, from, to) + self.lex.dict_delta(ids, !was);
         // L1 - L0: the alternative's change, seen from the state without the separator.
         let l1_minus_l0 = if was { -delta } else { delta };
         let b = if beta.is_infinite() {
