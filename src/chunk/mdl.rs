@@ -226,6 +226,30 @@ impl Lexicon {
         }
     }
 
+    /// The change of [`Lexicon::dl_doc`] for the flip of [`Lexicon::dict_delta`] (the same
+    /// arguments), from the counts: N changes by one and three counts (two if `w1 = w2`) by one
+    /// or two.
+    pub fn doc_delta(&self, [w, w1, w2]: [WordId; 3], split: bool) -> f64 {
+        let s: i64 = if split { 1 } else { -1 };
+        // Σ #(w) ln #(w) after minus before, for a count n changing by d.
+        let step = |id: WordId, d: i64| {
+            let n = self.counts[id as usize];
+            debug_assert!(
+                n as i64 + d >= 0,
+                "removing word {id} more often than counted"
+            );
+            xlnx((n as i64 + d) as u64) - xlnx(n)
+        };
+        let parts = if w1 == w2 {
+            step(w1, 2 * s)
+        } else {
+            step(w1, s) + step(w2, s)
+        };
+        let n = self.n_tokens;
+        let n2 = (n as i64 + s) as u64;
+        xlnx(n2) - xlnx(n) - (step(w, -s) + parts)
+    }
+
     /// The change of [`Lexicon::dl_dict`] if a separator between the words `w1` and `w2` were
     /// removed (`split = false`: one occurrence each of `w1` and `w2` replaced by one of `w`) or
     /// set (`split`: one `w` replaced by `w1` and `w2`), where `w` is spelled `w1` then `w2`;
@@ -420,11 +444,11 @@ mod tests {
     }
 
     proptest::proptest! {
-        /// Setting or removing the separator between two words changes L(dict) by what
-        /// `dict_delta` predicted: words entering and leaving, a word split into two equal
-        /// halves, letters shared by the parts.
+        /// Setting or removing the separator between two words changes L(dict) and L(d) by
+        /// what `dict_delta` and `doc_delta` predicted: words entering and leaving, a word split
+        /// into two equal halves, letters shared by the parts.
         #[test]
-        fn dict_delta_equals_the_change_of_the_flip(
+        fn dict_and_doc_deltas_equal_the_change_of_the_flip(
             w1 in proptest::collection::vec(0u32..4, 1..6),
             w2 in proptest::collection::vec(0u32..4, 1..6),
             same in proptest::bool::ANY,
@@ -451,7 +475,8 @@ mod tests {
                 proptest::prop_assume!(from.iter().filter(|&&u| u == v).count() as u64 <= lex.count(v));
             }
             let predicted = lex.dict_delta(ids, split);
-            let before = lex.dl_dict();
+            let predicted_doc = lex.doc_delta(ids, split);
+            let (before, before_doc) = (lex.dl_dict(), lex.dl_doc());
             for &v in &from {
                 lex.remove(v);
             }
@@ -460,6 +485,8 @@ mod tests {
             }
             let actual = lex.dl_dict() - before;
             proptest::prop_assert!((predicted - actual).abs() < 1e-9 * (1.0 + before), "{} {}", predicted, actual);
+            let actual_doc = lex.dl_doc() - before_doc;
+            proptest::prop_assert!((predicted_doc - actual_doc).abs() < 1e-9 * (1.0 + before_doc), "{} {}", predicted_doc, actual_doc);
         }
     }
 

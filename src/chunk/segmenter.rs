@@ -335,29 +335,6 @@ impl Segmenter {
         ids
     }
 
-    /// L(d) + L(dict) without (`.0`) and with (`.1`) separator `i`, leaving the state as it was.
-    #[inline]
-    fn cost_both(&mut self, i: usize, [w, w1, w2]: [WordId; 3]) -> (f64, f64) {
-        if self.bound[i] {
-            self.lex.remove(w1);
-            self.lex.remove(w2);
-        } else {
-            self.lex.remove(w);
-        }
-        self.lex.add(w);
-        let l0 = self.lex.dl_total();
-        self.lex.remove(w);
-        self.lex.add(w1);
-        self.lex.add(w2);
-        let l1 = self.lex.dl_total();
-        if !self.bound[i] {
-            self.lex.remove(w1);
-            self.lex.remove(w2);
-            self.lex.add(w);
-        }
-        (l0, l1)
-    }
-
     #[inline]
     fn apply(&mut self, i: usize, b: bool, [w, w1, w2]: [WordId; 3]) {
         let s = self.word_start(i);
@@ -403,50 +380,29 @@ impl Segmenter {
 
     /// Resamples separator `i` (not forced) from its conditional at inverse temperature `beta`;
     /// `beta = ∞` takes the lower L (keeping the current bit on a tie). Returns whether it changed.
+    ///
+    /// The alternative's change of L is computed from the counts without moving them (the words'
+    /// part: [`Lexicon::doc_delta`] or [`BigramCode::delta`]; the dictionary's:
+    /// [`Lexicon::dict_delta`]), and the counts move only if the alternative is drawn.
     #[inline]
     pub fn sample_site(&mut self, i: usize, beta: f64, rng: &mut impl Rng) -> bool {
         debug_assert!(!self.forced[i], "separator {i} is forced");
         let ids = self.site_words(i);
-        if self.bigram.is_some() {
-            return self.sample_site_bigram(i, ids, beta, rng);
-        }
-        let (l0, l1) = self.cost_both(i, ids);
-        let b = if beta.is_infinite() {
-            if l1 == l0 { self.bound[i] } else { l1 < l0 }
-        } else {
-            // p(z=1) = e^{-βL1} / (e^{-βL0} + e^{-βL1}).
-            let p1 = 1.0 / (1.0 + (beta * (l1 - l0)).exp());
-            rng.random::<f64>() < p1
-        };
-        let changed = b != self.bound[i];
-        if changed {
-            self.apply(i, b, ids);
-        }
-        changed
-    }
-
-    /// [`Segmenter::sample_site`] under the bigram objective: the alternative's change of L
-    /// from the counts ([`BigramCode::delta`], [`Lexicon::dict_delta`]), and the counts moved
-    /// only if the alternative is drawn.
-    fn sample_site_bigram(
-        &mut self,
-        i: usize,
-        ids: [WordId; 3],
-        beta: f64,
-        rng: &mut impl Rng,
-    ) -> bool {
         let [w, w1, w2] = ids;
         let was = self.bound[i];
-        let (p, q) = self.site_context(i);
-        let (from, to): (&[WordId], &[WordId]) = if was {
-            (&[w1, w2], &[w])
-        } else {
-            (&[w], &[w1, w2])
+        let words = match &self.bigram {
+            Some(code) => {
+                let (p, q) = self.site_context(i);
+                let (from, to): (&[WordId], &[WordId]) = if was {
+                    (&[w1, w2], &[w])
+                } else {
+                    (&[w], &[w1, w2])
+                };
+                code.delta(p, q, from, to)
+            }
+            None => self.lex.doc_delta(ids, !was),
         };
-        // The change is computed from the counts without moving them: the words' part (the
-        // bigrams) and the dictionary's (words that would enter or leave it).
-        let code = self.bigram.as_ref().expect("bigram objective");
-        let delta = code.delta(p, q, from, to) + self.lex.dict_delta(ids, !was);
+        let delta = words + self.lex.dict_delta(ids, !was);
         // L1 - L0: the alternative's change, seen from the state without the separator.
         let l1_minus_l0 = if was { -delta } else { delta };
         let b = if beta.is_infinite() {
@@ -456,21 +412,12 @@ impl Segmenter {
                 l1_minus_l0 < 0.0
             }
         } else {
+            // p(z=1) = e^{-βL1} / (e^{-βL0} + e^{-βL1}).
             let p1 = 1.0 / (1.0 + (beta * l1_minus_l0).exp());
             rng.random::<f64>() < p1
         };
         if b != was {
-            let code = self.bigram.as_mut().expect("bigram objective");
-            move_words(&mut self.lex, code, p, q, from, false);
-            move_words(&mut self.lex, code, p, q, to, true);
-            let s = self.word_start(i);
-            if b {
-                self.start_id[s] = w1;
-                self.start_id[i + 1] = w2;
-            } else {
-                self.start_id[s] = w;
-            }
-            self.bound[i] = b;
+            self.apply(i, b, ids);
         }
         b != was
     }
