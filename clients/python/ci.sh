@@ -17,6 +17,12 @@ if [[ -z "${ARTICULATE_BIN:-}" ]]; then
     export ARTICULATE_BIN="$root/target/release/articulate"
 fi
 
+# One set-up at a time: a second run in this checkout (a developer's run beside
+# `cargo test`) waits here instead of deleting the venv the first one is installing into.
+mkdir -p "$root/target"
+exec 9>"$root/target/python-venv.lock"
+flock 9
+
 # Recreated when the pinned requirements change; reinstalled when the package's files do.
 want="$(cat "$client/requirements-test.txt" | sha256sum | cut -d' ' -f1)"
 if [[ ! -x "$venv/bin/python" || "$(cat "$venv/.requirements" 2>/dev/null)" != "$want" ]]; then
@@ -36,5 +42,7 @@ if [[ "$(cat "$venv/.package" 2>/dev/null)" != "$pkg" ]]; then
         --no-build-isolation --force-reinstall "$venv/package-src"
     echo "$pkg" > "$venv/.package"
 fi
+flock -u 9
+exec 9>&-
 cd "$client"
 exec "$venv/bin/python" -m pytest -p no:cacheprovider "$@"
