@@ -91,7 +91,11 @@ pub enum LiveModelError {
 }
 
 impl LiveModel {
-    /// The live model of a batch fit of `recordings` with `config`.
+    /// The live model of a batch fit of `recordings` with `config`. The stream goes on from the
+    /// fit's words with its streaming (unigram) chunker, so a fit meant for a model file is best
+    /// chunked with [`crate::config::ChunkerConfig::for_stream`] (as `segment --save-model`
+    /// does): an `auto` fit that kept the bigram code's words hands the stream words chosen
+    /// under another code (docs/chunking.md, "Streams stay unigram").
     pub fn of_fit(
         recordings: &[Recording],
         seg: &Segmentation,
