@@ -141,6 +141,7 @@ pub fn run(
         started,
         registry: registry.clone(),
         orphan: ingest.orphan.clone(),
+        connection_failures: ingest.connection_failures.clone(),
         publish: publish_counters.clone(),
         daemon: ctx.counters.clone(),
         checkpoints_rejected: ctx.checkpoints.rejected.clone(),
@@ -208,6 +209,8 @@ struct StatsSource {
     started: Instant,
     registry: Registry<StreamWork>,
     orphan: Arc<ingest::StreamCounters>,
+    /// [`ingest::Ingest::connection_failures`].
+    connection_failures: Arc<std::sync::atomic::AtomicU64>,
     publish: Arc<PublishCounters>,
     daemon: Arc<DaemonCounters>,
     checkpoints_rejected: Arc<AtomicU64>,
@@ -227,6 +230,7 @@ impl StatsSource {
             &self.publish,
             &self.daemon,
             self.checkpoints_rejected.load(Ordering::Relaxed),
+            self.connection_failures.load(Ordering::Relaxed),
             self.latency.as_ref(),
             final_record,
         );

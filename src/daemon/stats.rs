@@ -88,6 +88,10 @@ pub struct Stats {
     pub streams_released: u64,
     /// Checkpoint files quarantined as `*.rejected`.
     pub checkpoints_rejected: u64,
+    /// Times the frames subscriber could not connect to a capture's publisher (each followed
+    /// by a reconnect; docs/ipc.md, "A publisher that cannot be connected").
+    #[serde(default)]
+    pub publisher_connection_failures: u64,
     /// True in the final record written at shutdown.
     pub final_record: bool,
     /// With `daemon.latency_stats`: frame capture -> accepted into its ring, µs.
@@ -113,6 +117,7 @@ pub(super) fn snapshot<W>(
     publish: &PublishCounters,
     daemon: &DaemonCounters,
     checkpoints_rejected: u64,
+    publisher_connection_failures: u64,
     latency: Option<&LatencyHooks>,
     final_record: bool,
 ) -> Stats {
@@ -160,6 +165,7 @@ pub(super) fn snapshot<W>(
         streams_failed: daemon.streams_failed.load(Ordering::Relaxed),
         streams_released: daemon.streams_released.load(Ordering::Relaxed),
         checkpoints_rejected,
+        publisher_connection_failures,
         final_record,
         ingest_latency_us: latency.and_then(|l| l.ingest.percentiles_us()),
         event_latency_us: latency.and_then(|l| l.event.percentiles_us()),

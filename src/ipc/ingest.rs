@@ -438,6 +438,8 @@ pub struct Ingest<W = ()> {
     work: Sender<Arc<Stream<W>>>,
     /// Rejections of frames that belong to no served stream (too many streams, malformed).
     pub orphan: Arc<StreamCounters>,
+    /// Times the frames subscriber could not connect to a publisher (see [`run`]).
+    pub connection_failures: Arc<AtomicU64>,
     warned: [bool; N_REASONS],
     warned_lost: bool,
     latency: Option<Arc<crate::latency::SharedLatency>>,
@@ -463,6 +465,7 @@ impl<W: Default> Ingest<W> {
             registry,
             work,
             orphan: Arc::new(StreamCounters::default()),
+            connection_failures: Arc::new(AtomicU64::new(0)),
             warned: [false; N_REASONS],
             warned_lost: false,
             latency: None,
@@ -757,11 +760,26 @@ impl<W: Default> Ingest<W> {
     }
 }
 
+/// The first wait before the frames subscriber is made again after it could not connect to a
+/// publisher; doubled after every attempt that fails too, up to [`RECONNECT_MAX`].
+pub const RECONNECT_FIRST: Duration = Duration::from_secs(1);
+
+/// The longest wait between two attempts to reconnect the frames subscriber.
+pub const RECONNECT_MAX: Duration = Duration::from_secs(60);
+
 /// Runs the ingest loop on this thread until SIGINT/SIGTERM: sleeps in a WaitSet on the frames
 /// listener and a `tick` interval, drains the subscriber into `ingest` on each wake-up, and calls
 /// `on_tick` every `tick`. With `idle` (`daemon.stream_idle_s`), streams idle that long are
 /// released ([`Ingest::release_idle`], checked every quarter of it). `on_ready` runs once the
 /// ports exist (before any wait).
+///
+/// A publisher the subscriber cannot connect to (its data segment cannot be opened, or its
+/// creator did not finish it within iceoryx2's `creation_timeout`) would otherwise be left
+/// unconnected until the set of publishers changes, its frames never read. Each such failure is
+/// counted ([`Ingest::connection_failures`]) and logged, and after a wait ([`RECONNECT_FIRST`],
+/// checked every [`RECONNECT_FIRST`], doubling to [`RECONNECT_MAX`] while attempts fail) a new
+/// subscriber is made, which connects to every publisher as it is created; the old one is
+/// drained before it is dropped (a frame both received is rejected by its sequence number).
 pub fn run<W: Default>(
     node: &Node<Svc>,
     service: &str,
@@ -771,11 +789,32 @@ pub fn run<W: Default>(
     on_ready: impl FnOnce(),
     mut on_tick: impl FnMut(&mut Ingest<W>),
 ) -> Result<(), IpcError> {
-    let subscriber = ports::frames_service(node, service)?
-        .subscriber_builder()
-        .buffer_size(ports::FRAMES_BUFFER)
-        .create()
-        .map_err(|e| IpcError::iceoryx("create frames subscriber", e))?;
+    let failures = ingest.connection_failures.clone();
+    let connect = || {
+        let failures = failures.clone();
+        ports::frames_service(node, service)?
+            .subscriber_builder()
+            .buffer_size(ports::FRAMES_BUFFER)
+            .set_degradation_handler(
+                move |_: iceoryx2::port::DegradationCause,
+                      info: &iceoryx2::port::DegradationInfo| {
+                    failures.fetch_add(1, Ordering::Relaxed);
+                    tracing::warn!(
+                        publisher = %format!("{:032x}", info.sender_port_id),
+                        "could not connect to a frames publisher: its frames are not received \
+                         until the subscriber reconnects"
+                    );
+                    iceoryx2::port::DegradationAction::Ignore
+                },
+            )
+            .create()
+            .map_err(|e| IpcError::iceoryx("create frames subscriber", e))
+    };
+    let subscriber = std::cell::RefCell::new(connect()?);
+    // Failures already answered by a new subscriber, and when the next attempt may be made.
+    let mut answered = 0;
+    let mut backoff = RECONNECT_FIRST;
+    let mut next_attempt = std::time::Instant::now() + backoff;
     let listener = ports::wake_service(node, service)?
         .listener_builder()
         .create()
@@ -789,6 +828,9 @@ pub fn run<W: Default>(
     let on_interval = waitset
         .attach_interval(tick)
         .map_err(|e| IpcError::iceoryx("attach stats interval", e))?;
+    let on_reconnect_check = waitset
+        .attach_interval(RECONNECT_FIRST)
+        .map_err(|e| IpcError::iceoryx("attach reconnect interval", e))?;
     let on_idle_check = match idle {
         None => None,
         Some(idle) => Some(
@@ -799,12 +841,44 @@ pub fn run<W: Default>(
     };
     let mut failure = None;
     let drain = |ingest: &mut Ingest<W>| -> Result<(), IpcError> {
+        let subscriber = subscriber.borrow();
         while let Some(sample) = subscriber
             .receive()
             .map_err(|e| IpcError::iceoryx("receive frames", e))?
         {
             let _ = ingest.accept(sample.payload());
         }
+        Ok(())
+    };
+    // A new subscriber if a connection failed since the last one was made and the wait is
+    // over (see above).
+    let mut reconnect = |ingest: &mut Ingest<W>| -> Result<(), IpcError> {
+        let seen = failures.load(Ordering::Relaxed);
+        let now = std::time::Instant::now();
+        if seen == answered || now < next_attempt {
+            return Ok(());
+        }
+        let connected = match connect() {
+            Ok(fresh) => {
+                drain(ingest)?;
+                let _old = subscriber.replace(fresh);
+                // Failures of the new subscriber's own connections ask for the next attempt.
+                answered = seen;
+                failures.load(Ordering::Relaxed) == seen
+            }
+            Err(e) => {
+                // The old subscriber goes on serving the publishers it has; tried again later.
+                tracing::warn!(error = %e, "could not make a new frames subscriber");
+                false
+            }
+        };
+        if connected {
+            tracing::warn!("the frames subscriber reconnected to every publisher");
+            backoff = RECONNECT_FIRST;
+        } else {
+            backoff = (2 * backoff).min(RECONNECT_MAX);
+        }
+        next_attempt = now + backoff;
         Ok(())
     };
     drain(ingest)?;
@@ -826,6 +900,11 @@ pub fn run<W: Default>(
                 return CallbackProgression::Stop;
             }
             on_tick(ingest);
+        } else if id.has_event_from(&on_reconnect_check) {
+            if let Err(e) = reconnect(ingest) {
+                failure = Some(e);
+                return CallbackProgression::Stop;
+            }
         } else if let (Some(check), Some(idle)) = (&on_idle_check, idle)
             && id.has_event_from(check)
         {

@@ -230,6 +230,12 @@ impl FramePublisher {
         })
     }
 
+    /// The publisher's port id, as iceoryx2 names it in its logs and in the names of the port's
+    /// shared memory (`iox2_…_<id>.data` for its data segment).
+    pub fn port_id(&self) -> u128 {
+        self.publisher.id().value()
+    }
+
     /// Daemons ready to take frames: subscribers that also listen for wake-ups (a daemon
     /// creates its listener after its subscriber, so this counts daemons fully up).
     pub fn n_subscribers(&self) -> usize {

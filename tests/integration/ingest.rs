@@ -221,3 +221,45 @@ fn the_workers_run_under_the_batch_policy_and_the_other_threads_do_not() {
         );
     }
 }
+
+/// A capture the daemon's subscriber cannot connect to when it starts (its publisher's data
+/// segment is moved out of /dev/shm, as if its creator had not finished it in time) is
+/// reported, counted, and connected by a new subscriber once it can be: its frames arrive.
+/// Without the reconnect the daemon would never read them (iceoryx2 retries a failed
+/// connection only when the set of publishers changes).
+#[test]
+fn a_publisher_that_could_not_be_connected_is_connected_later() {
+    let env = Env::new("unconnected", "workers = 1", "");
+    let node = ports::node("it-unconnected").unwrap();
+    let publisher = FramePublisher::new(&node, &env.frames).unwrap();
+    let suffix = format!("_{}.data", publisher.port_id());
+    let segment = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.to_string_lossy().ends_with(&suffix))
+        .unwrap_or_else(|| panic!("no /dev/shm file ends with {suffix}"));
+    let hidden = segment.with_extension("hidden");
+    std::fs::rename(&segment, &hidden).unwrap();
+    // The subscriber is made (and its connections tried) before the daemon says it is ready.
+    let mut daemon = Proc::daemon(&env);
+    assert_eq!(
+        daemon.stderr_count("could not connect to a frames publisher"),
+        1
+    );
+    std::fs::rename(&hidden, &segment).unwrap();
+    daemon.wait_stderr("the frames subscriber reconnected to every publisher");
+    let timeout = std::time::Duration::from_secs(60);
+    for seq in 0..10 {
+        assert!(
+            publisher
+                .send_delivered(&node, &frame(seq, &[0.5; 8]), timeout)
+                .unwrap()
+        );
+    }
+    daemon.signal(libc::SIGTERM);
+    assert!(daemon.wait_exit().success());
+    let stats = env.final_stats();
+    assert!(stats.publisher_connection_failures >= 1);
+    assert_eq!(stats.streams.len(), 1);
+    assert_eq!(stats.streams[0].accepted, 10);
+}
