@@ -524,13 +524,13 @@ impl PairTable {
         n
     }
 
-    /// Doubles the capacity (at least 16 slots) and reinserts every entry.
     /// Empties the table, keeping its capacity.
     fn clear(&mut self) {
         self.slots.fill(PairSlot::default());
         self.len = 0;
     }
 
+    /// Doubles the capacity (at least 16 slots) and reinserts every entry.
     fn grow(&mut self) {
         let capacity = (2 * self.slots.len()).max(16);
         let old = std::mem::replace(&mut self.slots, vec![PairSlot::default(); capacity]);
@@ -713,7 +713,7 @@ mod tests {
             }
         }
         assert_eq!(table.get(1000, 1000), 0);
-        assert!(4 * table.len <= 3 * table.slots.len());
+        assert!(2 * table.len <= table.slots.len());
         assert_eq!(std::mem::size_of::<PairSlot>(), 12);
     }
 
