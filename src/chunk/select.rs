@@ -27,7 +27,7 @@
 use statrs::function::gamma::ln_gamma;
 
 use super::bigram::{BOUNDARY, BigramCode, grid_argmin};
-use super::mdl::{FxHashMap, WordId};
+use super::mdl::Lexicon;
 
 /// A segmentation priced by the codes of the choice (nats).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -54,8 +54,7 @@ impl Description {
 /// Prices the segmentation of `docs` (letter symbols) whose words end at `word_ends` (per
 /// document, exclusive ends, as in [`super::ChunkResult`]), with `dict` its L(dict).
 pub fn describe(docs: &[Vec<u32>], word_ends: &[Vec<usize>], dict: f64) -> Description {
-    let mut ids: FxHashMap<&[u32], WordId> = FxHashMap::default();
-    let mut counts: Vec<u64> = Vec::new();
+    let mut lex = Lexicon::new();
     let mut code = BigramCode::new(None, None);
     let mut n_docs = 0;
     for (doc, ends) in docs.iter().zip(word_ends) {
@@ -65,19 +64,16 @@ pub fn describe(docs: &[Vec<u32>], word_ends: &[Vec<usize>], dict: f64) -> Descr
         n_docs += 1;
         let (mut start, mut prev) = (0, BOUNDARY);
         for &end in ends {
-            let next = WordId::try_from(counts.len()).expect("more than 2^32 word types");
-            let id = *ids.entry(&doc[start..end]).or_insert(next);
-            if id == next {
-                counts.push(0);
-            }
-            counts[id as usize] += 1;
+            let id = lex.intern(&doc[start..end]);
+            lex.add(id);
             code.add(prev, id);
             (start, prev) = (end, id);
         }
         code.add(prev, BOUNDARY);
     }
     code.refresh();
-    let (unigram, unigram_alpha) = unigram_code(counts.iter().copied().chain([n_docs]));
+    let counts = lex.words().map(|(_, n)| n);
+    let (unigram, unigram_alpha) = unigram_code(counts.chain([n_docs]));
     let (bigram, bigram_alphas) = code.grid_minimum();
     Description {
         unigram,
