@@ -210,7 +210,7 @@ struct StatsSource {
     registry: Registry<StreamWork>,
     orphan: Arc<ingest::StreamCounters>,
     /// [`ingest::Ingest::connection_failures`].
-    connection_failures: Arc<std::sync::atomic::AtomicU64>,
+    connection_failures: Arc<AtomicU64>,
     publish: Arc<PublishCounters>,
     daemon: Arc<DaemonCounters>,
     checkpoints_rejected: Arc<AtomicU64>,
