@@ -3,11 +3,12 @@
 //! `z_l = 1` puts a separator after letter `l`. The last letter of every document always carries
 //! one (documents never share a word). Sampling `z_l` given the rest only changes the words
 //! around `l`: either one word `w = [s, e)` (no separator) or the two words `w1 = [s, l]` and
-//! `w2 = [l+1, e)` (separator). [`Segmenter::sample_site`] removes the current words from the
-//! [`Lexicon`](super::mdl::Lexicon), evaluates L = L(d) + L(dict) with each alternative added back, and draws
-//! `z_l = 1` with probability `1 / (1 + exp(β (L₁ - L₀)))`. Finding `s` and `e` and hashing the
-//! words costs O(word length); the count updates are O(1) (plus O(length) when a word enters or
-//! leaves the dictionary).
+//! `w2 = [l+1, e)` (separator). [`Segmenter::sample_site`] computes L₁ - L₀ (L = L(d) + L(dict))
+//! from the counts of the [`Lexicon`](super::mdl::Lexicon) without changing them, draws `z_l = 1`
+//! with probability `1 / (1 + exp(β (L₁ - L₀)))`, and moves the counts only if `z_l` changes.
+//! Finding `s` and `e` and hashing the words costs O(word length); the pricing is O(1) plus the
+//! letters of a part whose dictionary entry changes without the other's (O(length)), and so is a
+//! move.
 //!
 //! [`chunk_corpus`] runs `restarts` chains of `sweeps` sweeps (random or sequential scan), with
 //! an optional geometric annealing of β over the first `anneal_sweeps` sweeps, optional
