@@ -280,6 +280,10 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
     // The smallest entry of the last message relative to the row it came from (see
     // `message_step_sparse`); 0 until a step has measured it.
     let mut m_floor = 0.0f64;
+    // Where sparse steps keep failing (rows with most entries above the cut, as Gaussian
+    // states give), they are tried less often: `wait` dense steps before the next attempt,
+    // `backoff` the wait after the next declined one.
+    let (mut wait, mut backoff) = (0u32, 1u32);
     let ll = &mut ll[..n_pad];
     m[..n_states].fill(1.0);
     m[n_states..].fill(0.0);
@@ -369,7 +373,9 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
                 // whose dense step has not been measured against it.
                 let try_sparse = !AVX512 && n_states >= SPARSE_MIN_STATES && !*dense_only;
                 let floor = m_floor * row_max;
-                let sparse = try_sparse && {
+                let attempt = try_sparse && wait == 0;
+                wait = wait.saturating_sub(1);
+                let sparse = attempt && {
                     #[cfg(target_arch = "x86_64")]
                     if FMA {
                         // SAFETY: FMA (without AVX512) is true only inside backward_avx2 (avx2, fma).
@@ -399,7 +405,15 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
                     message_step_kernel::<FMA>(pi_t, row, m, n_states, n_pad);
                     steps[1] += 1;
                 }
-                if try_sparse {
+                if attempt {
+                    if sparse {
+                        backoff = 1;
+                    } else {
+                        wait = backoff;
+                        backoff = (2 * backoff).min(SPARSE_MAX_WAIT);
+                    }
+                }
+                if try_sparse && wait == 0 {
                     m_floor = state_min(m, n_states) / row_max;
                 }
                 prod *= row_max;
@@ -501,12 +515,18 @@ fn sparse_cut(floor: f64, n_states: usize) -> f64 {
     SPARSE_TOLERANCE * floor / (2 * n_states) as f64
 }
 
-/// Whether a sparse step over `n_active` of `n_states` rows is cheaper than the dense one: the
-/// dense step's cost is n_states rows, so below 3/4 of them.
+/// Whether a sparse step over `n_active` of `n_states` rows is cheaper than the dense one: at
+/// most half of them. The dense step's cost is n_states rows, but finding the active ones and
+/// the exactness check come on top: measured on the peer's chains at L = 50 (AVX2), sparse
+/// steps kept at up to 3/4 of the rows made the backward pass 4-9% slower than dense steps.
 #[inline(always)]
 fn sparse_is_cheaper(n_active: usize, n_states: usize) -> bool {
-    4 * n_active <= 3 * n_states
+    2 * n_active <= n_states
 }
+
+/// The most dense steps taken before a sparse step is tried again, after attempts that were
+/// not kept (each declined attempt doubles the wait, from 1; a kept one resets it).
+const SPARSE_MAX_WAIT: u32 = 64;
 
 /// Whether the sparse m, with left-out entries summing to `left_out`, is within
 /// [`SPARSE_TOLERANCE`] of the dense sum in every entry (see [`message_step_sparse`]).
@@ -747,8 +767,27 @@ unsafe fn message_blocks_avx2<const G: usize>(
     }
 }
 
-/// [`message_step_sparse`] with AVX2: the compaction by vector compares and `movemask`, the
-/// sums by [`message_blocks_avx2`].
+/// For each 4-bit mask, the positions of its set bits, packed low (the rest 0).
+#[cfg(target_arch = "x86_64")]
+const PACK_4: [[u32; 4]; 16] = {
+    let mut table = [[0u32; 4]; 16];
+    let mut mask = 0;
+    while mask < 16 {
+        let (mut bit, mut n) = (0, 0);
+        while bit < 4 {
+            if mask & (1 << bit) != 0 {
+                table[mask][n] = bit as u32;
+                n += 1;
+            }
+            bit += 1;
+        }
+        mask += 1;
+    }
+    table
+};
+
+/// [`message_step_sparse`] with AVX2: the active states counted, then compacted, by vector
+/// compares, `movemask` and [`PACK_4`]; the sums by [`message_blocks_avx2`].
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[inline]
@@ -773,30 +812,47 @@ unsafe fn message_step_sparse_avx2(
     let cut_s = sparse_cut(floor, n_states);
     let cut = _mm256_set1_pd(cut_s);
     let mut left_out = _mm256_setzero_pd();
-    let mut n_active = 0;
     let full = n_states / 4 * 4;
+    // First the count (compares, masks and popcounts, no branch on the data), so a step that
+    // would not be cheaper costs one pass over b.
+    let mut n_active = 0;
     for kb in (0..full).step_by(4) {
         // SAFETY: kb + 4 <= n_states <= b.len().
         let v = unsafe { _mm256_loadu_pd(b.as_ptr().add(kb)) };
         let keep_v = _mm256_cmp_pd::<_CMP_GT_OQ>(v, cut);
         left_out = _mm256_add_pd(left_out, _mm256_andnot_pd(keep_v, v));
-        let mut bits = _mm256_movemask_pd(keep_v) as u32;
-        while bits != 0 {
-            active[n_active] = kb as u32 + bits.trailing_zeros();
-            n_active += 1;
-            bits &= bits - 1;
-        }
+        n_active += _mm256_movemask_pd(keep_v).count_ones() as usize;
     }
     let mut tail = 0.0;
-    for (k, &v) in b[full..n_states].iter().enumerate() {
+    for &v in &b[full..n_states] {
         let keep = v > cut_s;
-        active[n_active] = (full + k) as u32;
         n_active += keep as usize;
         tail += if keep { 0.0 } else { v };
     }
     if !sparse_is_cheaper(n_active, n_states) {
         return false;
     }
+    // Then the active states in order, without a branch on the data: each 4-state block's
+    // mask picks its row of PACK_4 (the kept offsets, packed low), which is stored whole and
+    // the write position advanced by the mask's popcount.
+    let mut n = 0;
+    for kb in (0..full).step_by(4) {
+        // SAFETY: kb + 4 <= n_states <= b.len(); the store writes active[n..n + 4] with
+        // n <= kb, so within kb + 4 <= n_states <= active.len().
+        unsafe {
+            let v = _mm256_loadu_pd(b.as_ptr().add(kb));
+            let bits = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(v, cut)) as usize;
+            let offsets = _mm_loadu_si128(PACK_4[bits].as_ptr() as *const __m128i);
+            let idx = _mm_add_epi32(offsets, _mm_set1_epi32(kb as i32));
+            _mm_storeu_si128(active.as_mut_ptr().add(n) as *mut __m128i, idx);
+            n += bits.count_ones() as usize;
+        }
+    }
+    for (k, &v) in b[full..n_states].iter().enumerate() {
+        active[n] = (full + k) as u32;
+        n += (v > cut_s) as usize;
+    }
+    debug_assert_eq!(n, n_active);
     let active = &active[..n_active];
     // SAFETY: every active j < n_states, the lengths asserted.
     unsafe { message_blocks_all_avx2(pi_t, b, m, n_active, |j| active[j] as usize, n_pad) };
