@@ -246,6 +246,34 @@ unsafe fn scale_row_avx512(row: &mut [f64], m: &[f64], inv: f64) -> f64 {
     _mm512_reduce_max_pd(acc)
 }
 
+/// [`scale_row`] in ymm registers, fused with the maximum, as [`scale_row_avx512`] (the
+/// portable loop compiles to scalar multiplies here too): the same products in the same
+/// order, so the same row. `row.len()` is a multiple of 4.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn scale_row_avx2(row: &mut [f64], m: &[f64], inv: f64) -> f64 {
+    use std::arch::x86_64::*;
+    debug_assert!(row.len().is_multiple_of(4) && m.len() >= row.len());
+    let iv = _mm256_set1_pd(inv);
+    let mut acc = _mm256_set1_pd(f64::NEG_INFINITY);
+    for (rc, mc) in row.chunks_exact_mut(4).zip(m.chunks_exact(4)) {
+        // SAFETY: rc and mc hold 4 values each.
+        unsafe {
+            let v = _mm256_mul_pd(
+                _mm256_mul_pd(_mm256_loadu_pd(rc.as_ptr()), iv),
+                _mm256_loadu_pd(mc.as_ptr()),
+            );
+            _mm256_storeu_pd(rc.as_mut_ptr(), v);
+            acc = _mm256_max_pd(v, acc);
+        }
+    }
+    let mut lanes = [0.0f64; 4];
+    // SAFETY: lanes holds 4 values.
+    unsafe { _mm256_storeu_pd(lanes.as_mut_ptr(), acc) };
+    lanes.into_iter().fold(f64::NEG_INFINITY, f64::max)
+}
+
 /// One sequence's backward pass, every per-frame step fused and inlined. Rows b_t are kept
 /// with their maximum near 1 (not normalised to sum 1: every use is scale-free per frame);
 /// the log of every dropped scale factor goes into the returned ln C_1, with the logs of the
@@ -354,6 +382,9 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
             // SAFETY: AVX512 is true only inside backward_avx512, which requires avx512f.
             let mut row_max = if AVX512 {
                 unsafe { scale_row_avx512(row, m, inv) }
+            } else if FMA {
+                // SAFETY: FMA (without AVX512) is true only inside backward_avx2 (avx2, fma).
+                unsafe { scale_row_avx2(row, m, inv) }
             } else {
                 scale_row(row, m, inv)
             };
