@@ -104,6 +104,9 @@ pub(crate) struct Rows<'a> {
     pub lag: usize,
     /// States padded to the lane width.
     pub n_pad: usize,
+    /// The states rounded up to a multiple of 4: the columns the AVX2 kernels compute (the
+    /// 4-lane blocks beyond them hold only padding states).
+    pub n_cols4: usize,
     /// W, packed lower triangles.
     pub w: &'a [f64],
     /// B, D × rD per state.
@@ -264,6 +267,7 @@ impl EmissionTable {
             d: self.n_dims,
             lag: self.n_lag,
             n_pad: self.n_pad,
+            n_cols4: self.n_states.div_ceil(4) * 4,
             w: &self.w,
             a: &self.a,
             b: &self.b,
@@ -309,6 +313,7 @@ pub(crate) fn ln_lik_row_kernel<const FMA: bool>(t: Rows<'_>, input: &[f64], out
         a,
         b,
         c,
+        ..
     } = t;
     let (wp, ap, bp, xp) = (w.as_ptr(), a.as_ptr(), b.as_ptr(), input.as_ptr());
     // SAFETY: lag + d <= input.len() was checked.
@@ -368,6 +373,7 @@ pub(crate) unsafe fn ln_lik_row_avx512_intrinsics(t: Rows<'_>, input: &[f64], ou
         a,
         b,
         c,
+        ..
     } = t;
     let (wp, ap, bp, cp, xp, op) = (
         w.as_ptr(),
@@ -556,6 +562,7 @@ unsafe fn rows4_group_avx512(t: Rows<'_>, xp: *const f64, op: *mut f64, kb: usiz
         a,
         b,
         c,
+        ..
     } = t;
     let (wp, ap, bp, cp) = (w.as_ptr(), a.as_ptr(), b.as_ptr(), c.as_ptr());
     // acc[f] ± v · x[f][j] for the four frames' inputs x[f].
@@ -626,6 +633,8 @@ unsafe fn rows4_group_avx512(t: Rows<'_>, xp: *const f64, op: *mut f64, kb: usiz
 /// Four consecutive frames' emission rows with AVX2 (`n_frames` a multiple of 4), lane group
 /// (4 states) by lane group: [`ln_lik_rows_block_avx512`] with 4-lane blocks, one kernel for
 /// every shape ([`rows4_avx2`]), whose Gaussian rows of D <= 8 have D fixed at compile time.
+/// Only the lane groups up to [`Rows::n_cols4`] are computed; the rest of each row, padding
+/// states only, is set to −∞.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 pub(crate) unsafe fn ln_lik_rows_block_avx2(
@@ -651,6 +660,12 @@ pub(crate) unsafe fn ln_lik_rows_block_avx2(
             _ => groups_avx2::<0>(t, xp, op, n_frames),
         }
     }
+    // The blocks of padding states only are not computed: their value is known.
+    if t.n_cols4 < t.n_pad {
+        for row in out[..n_frames * t.n_pad].chunks_exact_mut(t.n_pad) {
+            row[t.n_cols4..].fill(f64::NEG_INFINITY);
+        }
+    }
 }
 
 /// Every 4-state lane group and block of four frames of [`ln_lik_rows_block_avx2`] (which
@@ -659,7 +674,7 @@ pub(crate) unsafe fn ln_lik_rows_block_avx2(
 #[target_feature(enable = "avx2,fma")]
 #[inline]
 unsafe fn groups_avx2<const D: usize>(t: Rows<'_>, xp: *const f64, op: *mut f64, n_frames: usize) {
-    for kb in (0..t.n_pad).step_by(4) {
+    for kb in (0..t.n_cols4).step_by(4) {
         for f in (0..n_frames).step_by(4) {
             // SAFETY: frames f..f + 4 lie within the checked n_frames, so their inputs start at
             // f·d and their rows at f·n_pad within the checked lengths; kb + 4 <= n_pad.

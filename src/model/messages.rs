@@ -292,6 +292,10 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
 ) -> f64 {
     let rows = table.rows();
     let (d, lag, n_pad) = (rows.d, rows.lag, rows.n_pad);
+    // The columns the kernels compute: the AVX2 ones skip the last 4-lane blocks when they
+    // hold only padding states (at L = 20, n_pad = 24 but 20 columns), whose entries stay 0 in
+    // b and m.
+    let n_cols = if FMA && !AVX512 { rows.n_cols4 } else { n_pad };
     debug_assert_eq!(d, n_dims);
     // Frame t's input is data[t·D..(t + 1)·D + lag]: the r frames it conditions on, then itself.
     let n_frames = emitting_frames(data.len(), n_dims, table.lags());
@@ -344,6 +348,7 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
                 unsafe { super::emission::ln_lik_rows_block_avx2(rows, inputs, out, n4) };
             }
             for row in out.chunks_exact_mut(n_pad) {
+                let (row, padding) = row.split_at_mut(n_cols);
                 let ln_max = if AVX512 {
                     // SAFETY: AVX512 is true only inside backward_avx512, which requires avx512f.
                     unsafe { lane_max_avx512(row) }
@@ -354,6 +359,7 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
                 for r in row.iter_mut() {
                     *r = fast_exp_impl::<FMA>(*r - ln_max);
                 }
+                padding.fill(0.0);
             }
             t += n4;
         }
@@ -384,7 +390,7 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
                 unsafe { scale_row_avx512(row, m, inv) }
             } else if FMA {
                 // SAFETY: FMA (without AVX512) is true only inside backward_avx2 (avx2, fma).
-                unsafe { scale_row_avx2(row, m, inv) }
+                unsafe { scale_row_avx2(&mut row[..n_cols], m, inv) }
             } else {
                 scale_row(row, m, inv)
             };
@@ -411,7 +417,9 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
                     if FMA {
                         // SAFETY: FMA (without AVX512) is true only inside backward_avx2 (avx2, fma).
                         unsafe {
-                            message_step_sparse_avx2(pi_t, row, m, active, n_states, n_pad, floor)
+                            message_step_sparse_avx2(
+                                pi_t, row, m, active, n_states, n_pad, n_cols, floor,
+                            )
                         }
                     } else {
                         message_step_sparse::<FMA>(pi_t, row, m, active, n_states, n_pad, floor)
@@ -428,7 +436,7 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
                         unsafe { message_step_avx512(pi_t, row, m, n_states, n_pad) };
                     } else if FMA {
                         // SAFETY: FMA (without AVX512) is true only inside backward_avx2 (avx2, fma).
-                        unsafe { message_step_avx2(pi_t, row, m, n_states, n_pad) };
+                        unsafe { message_step_avx2(pi_t, row, m, n_states, n_pad, n_cols) };
                     } else {
                         message_step_kernel::<FMA>(pi_t, row, m, n_states, n_pad);
                     }
@@ -709,20 +717,30 @@ unsafe fn message_blocks_avx512<const G: usize>(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[inline]
-unsafe fn message_step_avx2(pi_t: &[f64], b: &[f64], m: &mut [f64], n_states: usize, n_pad: usize) {
+unsafe fn message_step_avx2(
+    pi_t: &[f64],
+    b: &[f64],
+    m: &mut [f64],
+    n_states: usize,
+    n_pad: usize,
+    n_cols: usize,
+) {
     assert!(
         pi_t.len() >= n_states * n_pad
             && b.len() >= n_states
             && m.len() >= n_pad
             && n_pad.is_multiple_of(4)
+            && n_cols.is_multiple_of(4)
+            && n_cols <= n_pad
     );
     // SAFETY: every j < n_states, the asserted lengths hold.
-    unsafe { message_blocks_all_avx2(pi_t, b, m, n_states, |j| j, n_pad) };
+    unsafe { message_blocks_all_avx2(pi_t, b, m, n_states, |j| j, n_pad, n_cols) };
 }
 
-/// Every block of m from the `count` rows `idx(0..count)` of π_t, in 4-lane blocks: four at a
-/// time, then the rest. The caller guarantees each idx(j) is a row of π_t and an entry of b, and
-/// m holds n_pad (a multiple of 4) values.
+/// The first `n_cols` entries of m from the `count` rows `idx(0..count)` of π_t (rows of
+/// `n_pad`), in 4-lane blocks: four at a time, then the rest. The caller guarantees each idx(j)
+/// is a row of π_t and an entry of b, and n_cols <= n_pad, both multiples of 4, with m
+/// holding n_pad values.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[inline]
@@ -733,8 +751,9 @@ unsafe fn message_blocks_all_avx2(
     count: usize,
     idx: impl Fn(usize) -> usize + Copy,
     n_pad: usize,
+    n_cols: usize,
 ) {
-    let n_blocks = n_pad / 4;
+    let n_blocks = n_cols / 4;
     let mut blk = 0;
     // SAFETY (every call): blocks blk..blk + G lie within n_pad; the rest is the caller's.
     unsafe {
@@ -817,8 +836,9 @@ const PACK_4: [[u32; 4]; 16] = {
     table
 };
 
-/// [`message_step_sparse`] with AVX2: the active states counted, then compacted, by vector
-/// compares, `movemask` and [`PACK_4`]; the sums by [`message_blocks_avx2`].
+/// [`message_step_sparse`] with AVX2 over the first `n_cols` entries of m (n_states <= n_cols
+/// <= n_pad, multiples of 4): the active states counted, then compacted, by vector compares,
+/// `movemask` and [`PACK_4`]; the sums by [`message_blocks_avx2`].
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[inline]
@@ -829,6 +849,7 @@ unsafe fn message_step_sparse_avx2(
     active: &mut [u32],
     n_states: usize,
     n_pad: usize,
+    n_cols: usize,
     floor: f64,
 ) -> bool {
     use std::arch::x86_64::*;
@@ -838,7 +859,9 @@ unsafe fn message_step_sparse_avx2(
             && m.len() >= n_pad
             && active.len() >= n_pad
             && n_pad.is_multiple_of(4)
-            && n_states <= n_pad
+            && n_cols.is_multiple_of(4)
+            && n_states <= n_cols
+            && n_cols <= n_pad
     );
     let cut_s = sparse_cut(floor, n_states);
     let cut = _mm256_set1_pd(cut_s);
@@ -886,7 +909,7 @@ unsafe fn message_step_sparse_avx2(
     debug_assert_eq!(n, n_active);
     let active = &active[..n_active];
     // SAFETY: every active j < n_states, the lengths asserted.
-    unsafe { message_blocks_all_avx2(pi_t, b, m, n_active, |j| active[j] as usize, n_pad) };
+    unsafe { message_blocks_all_avx2(pi_t, b, m, n_active, |j| active[j] as usize, n_pad, n_cols) };
     let mut lanes = [0.0f64; 4];
     // SAFETY: lanes holds 4 values.
     unsafe { _mm256_storeu_pd(lanes.as_mut_ptr(), left_out) };
@@ -1296,6 +1319,54 @@ mod tests {
     }
 
     #[test]
+    fn every_kernel_set_gives_the_same_backward_rows() {
+        // L = 9, 20, 50 leave a 4-lane block of padding states only, which the AVX2 kernels
+        // skip; L = 13 does not. Every state is near the data, so every entry counts.
+        let _flush = FlushSubnormals::new();
+        for l in [9, 13, 20, 50] {
+            let n_pad = padded(l);
+            let passes: Vec<(Simd, f64, MessageWorkspace)> = Simd::all_available()
+                .into_iter()
+                .map(|simd| {
+                    let (mut table, pi, data) = wide_problem(simd, l, 1000);
+                    let mut rng = seeded(5);
+                    for k in 0..l {
+                        let mean = DVector::from_fn(6, |_, _| rng.random_range(-4.0..4.0));
+                        let var = rng.random_range(0.5..2.0);
+                        let g = Gaussian::new(mean, DMatrix::identity(6, 6) * var, k).unwrap();
+                        table.set_state(k, &g);
+                    }
+                    let (_, at) = pad(&pi, l);
+                    let mut ws = MessageWorkspace {
+                        dense_only: true,
+                        ..MessageWorkspace::default()
+                    };
+                    let ln_c = backward(&table, &at, &data, 6, &mut ws);
+                    (simd, ln_c, ws)
+                })
+                .collect();
+            let (_, ln_ref, reference) = &passes[0];
+            for (simd, ln_c, ws) in &passes[1..] {
+                assert!(
+                    (ln_c - ln_ref).abs() < 1e-9,
+                    "{simd:?}, L = {l}: {ln_c} vs {ln_ref}"
+                );
+                for t in 0..1000 {
+                    let (a, b) = (ws.row(t, n_pad), reference.row(t, n_pad));
+                    for k in 0..n_pad {
+                        assert!(
+                            (a[k] - b[k]).abs() <= 1e-10 * b[k].abs(),
+                            "{simd:?}, L = {l}, frame {t}, state {k}: {} vs {}",
+                            a[k],
+                            b[k]
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
     fn sparse_message_steps_agree_with_dense_ones() {
         let _flush = FlushSubnormals::new();
         for (simd, l) in Simd::all_available()
@@ -1359,7 +1430,8 @@ mod tests {
                     #[cfg(target_arch = "x86_64")]
                     // SAFETY: the CPU reports this kernel set (filtered above).
                     Simd::Avx2Fma => unsafe {
-                        message_step_sparse_avx2(pt, bb, mm, aa, n_states, n_pad, floor)
+                        let n_cols = n_states.div_ceil(4) * 4;
+                        message_step_sparse_avx2(pt, bb, mm, aa, n_states, n_pad, n_cols, floor)
                     },
                     _ => message_step_sparse::<false>(pt, bb, mm, aa, n_states, n_pad, floor),
                 };
