@@ -19,9 +19,10 @@ use super::niw::{Gaussian, LN_2PI};
 pub const LANES: usize = 8;
 
 /// Which kernels the CPU runs (decided once).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Simd {
-    /// Portable loops (SSE2 on x86-64).
+    /// Portable loops (SSE2 on x86-64); the default, which every CPU runs.
+    #[default]
     Portable,
     /// AVX2 with fused multiply-add.
     Avx2Fma,

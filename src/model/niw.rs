@@ -251,8 +251,8 @@ pub struct StatsAccumulator {
     buf: AlignedVec,
     /// Up to [`GROUP`] frames being added, each zero-padded to `width`.
     frames: AlignedVec,
-    /// The CPU has AVX-512F.
-    avx512: bool,
+    /// The kernel set the groups are added with.
+    simd: Simd,
 }
 
 /// Frames of one state added per pass over its accumulator.
@@ -275,7 +275,7 @@ impl StatsAccumulator {
             self.frames.resize(GROUP * self.width);
         }
         self.frames.fill(0.0);
-        self.avx512 = Simd::detect() == Simd::Avx512;
+        self.simd = Simd::detect();
     }
 
     /// Adds frame `y` to state k.
@@ -303,14 +303,15 @@ impl StatsAccumulator {
                 acc[0] += 1.0;
             }
             let frames = &self.frames[..g * w];
-            #[cfg(target_arch = "x86_64")]
-            if self.avx512 {
-                // SAFETY: avx512 is set only when the CPU reports avx512f.
-                unsafe { add_group_avx512(&mut acc[w..], frames, w, d) };
-                f += g;
-                continue;
+            match self.simd {
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: Avx512 is only selected when the CPU reports avx512f.
+                Simd::Avx512 => unsafe { add_group_avx512(&mut acc[w..], frames, w, d) },
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: Avx2Fma is only selected when the CPU reports avx2.
+                Simd::Avx2Fma => unsafe { add_group_avx2(&mut acc[w..], frames, w, d) },
+                _ => add_group(&mut acc[w..], frames, w, d),
             }
-            add_group(&mut acc[w..], frames, w, d);
             f += g;
         }
     }
@@ -390,6 +391,48 @@ unsafe fn add_group_avx512(acc: &mut [f64], frames: &[f64], w: usize, d: usize) 
                 }
                 _mm512_storeu_pd(row.add(c), o);
                 c += LANES;
+            }
+        }
+    }
+}
+
+/// [`add_group`] in AVX2 registers, as [`add_group_avx512`] with four lanes: the same
+/// multiplies and adds in the same order (no FMA), each block loaded and stored once per
+/// group. Row i's blocks run to the one holding column i (the portable kernel's last
+/// 8-column block may go further; those columns are never read).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn add_group_avx2(acc: &mut [f64], frames: &[f64], w: usize, d: usize) {
+    use std::arch::x86_64::*;
+    assert!(acc.len() >= (d + 1) * w && w.is_multiple_of(4) && d <= w);
+    assert!(frames.len().is_multiple_of(w));
+    let n_frames = frames.len() / w;
+    let (ap, fp) = (acc.as_mut_ptr(), frames.as_ptr());
+    // SAFETY: the sum's row is acc[..w] and row i acc[(i + 1)·w..(i + 2)·w], whose blocks at
+    // c < (i / 4 + 1)·4 <= w are read and written; frame g is read at g·w + c + 4 <= n_frames·w
+    // and at g·w + i, i < d <= w: all within the asserted lengths.
+    unsafe {
+        let mut c = 0;
+        while c < w {
+            let mut s = _mm256_loadu_pd(ap.add(c));
+            for g in 0..n_frames {
+                s = _mm256_add_pd(s, _mm256_loadu_pd(fp.add(g * w + c)));
+            }
+            _mm256_storeu_pd(ap.add(c), s);
+            c += 4;
+        }
+        for i in 0..d {
+            let row = ap.add((i + 1) * w);
+            let mut c = 0;
+            while c <= i {
+                let mut o = _mm256_loadu_pd(row.add(c));
+                for g in 0..n_frames {
+                    let f = fp.add(g * w);
+                    let p = _mm256_mul_pd(_mm256_set1_pd(*f.add(i)), _mm256_loadu_pd(f.add(c)));
+                    o = _mm256_add_pd(o, p);
+                }
+                _mm256_storeu_pd(row.add(c), o);
+                c += 4;
             }
         }
     }
@@ -724,15 +767,12 @@ mod tests {
     }
 
     #[test]
-    fn runs_of_overlapping_inputs_match_frame_by_frame_statistics_with_either_kernel() {
+    fn runs_of_overlapping_inputs_match_frame_by_frame_statistics_with_every_kernel() {
         let mut rng = seeded(4);
         // Widths inside one block, across blocks and the 36 inputs of D = 12, r = 2; runs
         // shorter than, equal to and longer than a group; the inputs overlap as AR inputs do.
         for (n, step) in [(3, 3), (9, 3), (36, 12), (8, 8)] {
-            for avx512 in [false, true] {
-                if avx512 && Simd::detect() != Simd::Avx512 {
-                    continue;
-                }
+            for simd in Simd::all_available() {
                 let l = 3;
                 let runs = [(0, 1), (2, 8), (1, 19), (0, 5), (2, 16), (1, 3)];
                 let total: usize = runs.iter().map(|r| r.1).sum();
@@ -741,7 +781,7 @@ mod tests {
                     .collect();
                 let mut acc = StatsAccumulator::default();
                 acc.reset(l, n);
-                acc.avx512 = avx512;
+                acc.simd = simd;
                 let mut direct = vec![SuffStats::new(n); l];
                 let mut t = 0;
                 for &(k, len) in &runs {
@@ -754,7 +794,7 @@ mod tests {
                 direct.iter_mut().for_each(SuffStats::symmetrize);
                 let mut flat = vec![SuffStats::new(n); l];
                 acc.write_to(&mut flat);
-                assert_eq!(flat, direct, "n {n} step {step} avx512 {avx512}");
+                assert_eq!(flat, direct, "n {n} step {step} {simd:?}");
             }
         }
     }
