@@ -81,6 +81,10 @@ pub struct MessageWorkspace {
     m: AlignedVec,
     /// The states a sparse message step sums over.
     active: Vec<u32>,
+    /// Per state j, the largest transition probability into it from another state,
+    /// max_{k != j} π_k(j), and its own π_j(j) (see [`SparseWeights`]).
+    col_max: AlignedVec,
+    diag: AlignedVec,
     /// Message steps taken sparsely and densely since the workspace was made.
     steps: [u64; 2],
     /// Every message step dense (the tests' reference).
@@ -96,6 +100,8 @@ impl MessageWorkspace {
         if self.ll.len() < n_pad {
             self.ll.resize(n_pad);
             self.m.resize(n_pad);
+            self.col_max.resize(n_pad);
+            self.diag.resize(n_pad);
         }
         if self.active.len() < n_pad {
             self.active.resize(n_pad, 0);
@@ -305,9 +311,18 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
         ll,
         m,
         active,
+        col_max,
+        diag,
         steps,
         dense_only,
     } = ws;
+    if !AVX512 && n_states >= SPARSE_MIN_STATES && !*dense_only {
+        sparse_weights(pi_t, n_states, n_pad, col_max, diag);
+    }
+    let weights = SparseWeights {
+        col_max: &col_max[..n_pad],
+        diag: &diag[..n_pad],
+    };
     let m = &mut m[..n_pad];
     // The smallest entry of the last message relative to the row it came from (see
     // `message_step_sparse`); 0 until a step has measured it.
@@ -418,14 +433,18 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
                         // SAFETY: FMA (without AVX512) is true only inside backward_avx2 (avx2, fma).
                         unsafe {
                             message_step_sparse_avx2(
-                                pi_t, row, m, active, n_states, n_pad, n_cols, floor,
+                                pi_t, row, m, active, weights, n_states, n_pad, n_cols, floor,
                             )
                         }
                     } else {
-                        message_step_sparse::<FMA>(pi_t, row, m, active, n_states, n_pad, floor)
+                        message_step_sparse::<FMA>(
+                            pi_t, row, m, active, weights, n_states, n_pad, floor,
+                        )
                     }
                     #[cfg(not(target_arch = "x86_64"))]
-                    message_step_sparse::<FMA>(pi_t, row, m, active, n_states, n_pad, floor)
+                    message_step_sparse::<FMA>(
+                        pi_t, row, m, active, weights, n_states, n_pad, floor,
+                    )
                 };
                 if sparse {
                     steps[0] += 1;
@@ -584,24 +603,65 @@ pub const SPARSE_TOLERANCE: f64 = 1e-15;
 /// products save; at L = 50 it is 1.3-1.5x faster.
 pub const SPARSE_MIN_STATES: usize = 32;
 
+/// What a sparse message step needs of π besides π_t, per state j < n_states (0 beyond):
+/// `col_max[j]` = max_{k != j} π_k(j), the most any other state's message takes from b(j),
+/// and `diag[j]` = π_j(j), the state's own term. Taken from π_t once per backward pass.
+#[derive(Debug, Clone, Copy)]
+struct SparseWeights<'a> {
+    col_max: &'a [f64],
+    diag: &'a [f64],
+}
+
+/// Fills [`SparseWeights`]' arrays from π_t (`pi_t[j * n_pad + k] = π_k(j)`).
+fn sparse_weights(
+    pi_t: &[f64],
+    n_states: usize,
+    n_pad: usize,
+    col_max: &mut [f64],
+    diag: &mut [f64],
+) {
+    for j in 0..n_pad {
+        let (mut most, mut own) = (0.0f64, 0.0);
+        if j < n_states {
+            let row = &pi_t[j * n_pad..j * n_pad + n_states];
+            own = row[j];
+            for (k, &p) in row.iter().enumerate() {
+                // A NaN probability makes the weight NaN, so every step with it is dense.
+                if k != j && (p > most || p.is_nan()) {
+                    most = p;
+                }
+            }
+        }
+        col_max[j] = most;
+        diag[j] = own;
+    }
+}
+
 /// The message step summed over the states whose row entry b(j) can matter, m(k) =
-/// Σ_{j active} π_t[j][k] b(j); returns false (m then undefined, the caller takes the dense
-/// step) when that cannot be shown to be within [`SPARSE_TOLERANCE`] of the dense sum, or
-/// would not be cheaper.
+/// Σ_{j active} π_t[j][k] b(j), plus each left-out state's own term π_k(k) b(k); returns
+/// false (m then undefined, the caller takes the dense step) when that cannot be shown to be
+/// within [`SPARSE_TOLERANCE`] of the dense sum, or would not be cheaper.
 ///
 /// `floor` predicts the smallest entry of the message (the last message's smallest entry
-/// relative to its row, times this row's maximum). An entry b(j) is left out when it is not
-/// above `SPARSE_TOLERANCE · floor / (2 n_states)` (with a floor of 0, only the zeros). What is left out of any m(k) is at most the sum
-/// `s` of the left-out entries (each π_t[j][k] <= 1), so the step is kept only when every
-/// m(k), k < n_states, is at least `s / SPARSE_TOLERANCE`: then every entry is within that
-/// relative tolerance of the dense sum whatever the transition probabilities are. A NaN entry
-/// is never active and makes `s` NaN, so such a row always takes the dense step.
+/// relative to its row, times this row's maximum). State j is left out when its weighted
+/// entry P_j b(j), with P_j = max_{k != j} π_k(j) (`weights.col_max`), is not above
+/// `SPARSE_TOLERANCE · floor / (2 n_states)` (with a floor of 0, only the zeros). Its own
+/// term is added back, so what is left out of any m(k) is Σ_{j left out, j != k} π_k(j) b(j)
+/// <= s = Σ_{j left out} P_j b(j), and the step is kept only when every m(k), k < n_states,
+/// is at least `s / SPARSE_TOLERANCE`: then every entry is within that relative tolerance of
+/// the dense sum. The weights matter for sticky chains: a state with no frames is reached
+/// from the others with tiny probabilities (its β is tiny), so its entry can be left out
+/// where b(j) alone could not (Gaussian rows at L = 50 kept 35-40 of 50 entries under the
+/// unweighted bound). A NaN entry or weight is never active and makes `s` NaN, so such a row
+/// always takes the dense step.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn message_step_sparse<const FMA: bool>(
     pi_t: &[f64],
     b: &[f64],
     m: &mut [f64],
     active: &mut [u32],
+    weights: SparseWeights<'_>,
     n_states: usize,
     n_pad: usize,
     floor: f64,
@@ -611,6 +671,8 @@ fn message_step_sparse<const FMA: bool>(
             && b.len() >= n_states
             && m.len() >= n_pad
             && active.len() >= n_states
+            && weights.col_max.len() >= n_states
+            && weights.diag.len() >= n_states
             && n_pad.is_multiple_of(LANES)
     );
     let cut = sparse_cut(floor, n_states);
@@ -618,16 +680,23 @@ fn message_step_sparse<const FMA: bool>(
     let mut left_out = [0.0f64; LANES];
     let mut n_active = 0;
     for (k, &v) in b[..n_states].iter().enumerate() {
-        let keep = v > cut;
+        let w = weights.col_max[k] * v;
+        let keep = w > cut;
         active[n_active] = k as u32;
         n_active += keep as usize;
-        left_out[k % LANES] += if keep { 0.0 } else { v };
+        left_out[k % LANES] += if keep { 0.0 } else { w };
     }
     if !sparse_is_cheaper(n_active, n_states) {
         return false;
     }
     let active = &active[..n_active];
     message_tiles::<FMA>(pi_t, b, m, n_active, |j| active[j] as usize, n_pad);
+    for (k, &v) in b[..n_states].iter().enumerate() {
+        let keep = weights.col_max[k] * v > cut;
+        if !keep {
+            m[k] = fmadd::<FMA>(weights.diag[k], v, m[k]);
+        }
+    }
     sparse_is_exact(m, n_states, left_out.iter().sum())
 }
 
@@ -847,6 +916,7 @@ unsafe fn message_step_sparse_avx2(
     b: &[f64],
     m: &mut [f64],
     active: &mut [u32],
+    weights: SparseWeights<'_>,
     n_states: usize,
     n_pad: usize,
     n_cols: usize,
@@ -858,6 +928,8 @@ unsafe fn message_step_sparse_avx2(
             && b.len() >= n_pad
             && m.len() >= n_pad
             && active.len() >= n_pad
+            && weights.col_max.len() >= n_states
+            && weights.diag.len() >= n_states
             && n_pad.is_multiple_of(4)
             && n_cols.is_multiple_of(4)
             && n_states <= n_cols
@@ -865,23 +937,30 @@ unsafe fn message_step_sparse_avx2(
     );
     let cut_s = sparse_cut(floor, n_states);
     let cut = _mm256_set1_pd(cut_s);
+    let (bp, pp, dp) = (b.as_ptr(), weights.col_max.as_ptr(), weights.diag.as_ptr());
+    // Block kb's entries b and whether each is kept (P_j b(j) above the cut), with P_j b(j).
+    // SAFETY (every call): kb + 4 <= n_states, within b and both weights (asserted).
+    let block = |kb: usize| unsafe {
+        let v = _mm256_loadu_pd(bp.add(kb));
+        let w = _mm256_mul_pd(_mm256_loadu_pd(pp.add(kb)), v);
+        (v, w, _mm256_cmp_pd::<_CMP_GT_OQ>(w, cut))
+    };
     let mut left_out = _mm256_setzero_pd();
     let full = n_states / 4 * 4;
     // First the count (compares, masks and popcounts, no branch on the data), so a step that
     // would not be cheaper costs one pass over b.
     let mut n_active = 0;
     for kb in (0..full).step_by(4) {
-        // SAFETY: kb + 4 <= n_states <= b.len().
-        let v = unsafe { _mm256_loadu_pd(b.as_ptr().add(kb)) };
-        let keep_v = _mm256_cmp_pd::<_CMP_GT_OQ>(v, cut);
-        left_out = _mm256_add_pd(left_out, _mm256_andnot_pd(keep_v, v));
+        let (_, w, keep_v) = block(kb);
+        left_out = _mm256_add_pd(left_out, _mm256_andnot_pd(keep_v, w));
         n_active += _mm256_movemask_pd(keep_v).count_ones() as usize;
     }
     let mut tail = 0.0;
-    for &v in &b[full..n_states] {
-        let keep = v > cut_s;
+    for k in full..n_states {
+        let w = weights.col_max[k] * b[k];
+        let keep = w > cut_s;
         n_active += keep as usize;
-        tail += if keep { 0.0 } else { v };
+        tail += if keep { 0.0 } else { w };
     }
     if !sparse_is_cheaper(n_active, n_states) {
         return false;
@@ -891,25 +970,45 @@ unsafe fn message_step_sparse_avx2(
     // the write position advanced by the mask's popcount.
     let mut n = 0;
     for kb in (0..full).step_by(4) {
-        // SAFETY: kb + 4 <= n_states <= b.len(); the store writes active[n..n + 4] with
-        // n <= kb, so within kb + 4 <= n_states <= active.len().
+        let bits = _mm256_movemask_pd(block(kb).2) as usize;
+        // SAFETY: the store writes active[n..n + 4] with n <= kb, so within kb + 4 <= n_states
+        // <= active.len().
         unsafe {
-            let v = _mm256_loadu_pd(b.as_ptr().add(kb));
-            let bits = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(v, cut)) as usize;
             let offsets = _mm_loadu_si128(PACK_4[bits].as_ptr() as *const __m128i);
             let idx = _mm_add_epi32(offsets, _mm_set1_epi32(kb as i32));
             _mm_storeu_si128(active.as_mut_ptr().add(n) as *mut __m128i, idx);
-            n += bits.count_ones() as usize;
         }
+        n += bits.count_ones() as usize;
     }
-    for (k, &v) in b[full..n_states].iter().enumerate() {
-        active[n] = (full + k) as u32;
-        n += (v > cut_s) as usize;
+    for k in full..n_states {
+        active[n] = k as u32;
+        n += (weights.col_max[k] * b[k] > cut_s) as usize;
     }
     debug_assert_eq!(n, n_active);
     let active = &active[..n_active];
     // SAFETY: every active j < n_states, the lengths asserted.
     unsafe { message_blocks_all_avx2(pi_t, b, m, n_active, |j| active[j] as usize, n_pad, n_cols) };
+    // The left-out states' own terms: m(k) += π_k(k) b(k) where k was not kept (adding 0
+    // elsewhere, which leaves those entries as they are).
+    for kb in (0..full).step_by(4) {
+        let (v, _, keep_v) = block(kb);
+        // SAFETY: kb + 4 <= n_states <= m.len() and diag.len().
+        unsafe {
+            let own = _mm256_andnot_pd(keep_v, v);
+            let mk = _mm256_fmadd_pd(
+                own,
+                _mm256_loadu_pd(dp.add(kb)),
+                _mm256_loadu_pd(m.as_ptr().add(kb)),
+            );
+            _mm256_storeu_pd(m.as_mut_ptr().add(kb), mk);
+        }
+    }
+    for k in full..n_states {
+        let keep = weights.col_max[k] * b[k] > cut_s;
+        if !keep {
+            m[k] = weights.diag[k].mul_add(b[k], m[k]);
+        }
+    }
     let mut lanes = [0.0f64; 4];
     // SAFETY: lanes holds 4 values.
     unsafe { _mm256_storeu_pd(lanes.as_mut_ptr(), left_out) };
@@ -1420,6 +1519,12 @@ mod tests {
         floor: f64,
     ) -> Vec<(Simd, bool, Vec<f64>)> {
         let n_pad = padded(n_states);
+        let (mut col_max, mut diag) = (vec![0.0; n_pad], vec![0.0; n_pad]);
+        sparse_weights(pi_t, n_states, n_pad, &mut col_max, &mut diag);
+        let w = SparseWeights {
+            col_max: &col_max,
+            diag: &diag,
+        };
         [Simd::Portable, Simd::Avx2Fma]
             .into_iter()
             .filter(|s| s.available())
@@ -1431,13 +1536,54 @@ mod tests {
                     // SAFETY: the CPU reports this kernel set (filtered above).
                     Simd::Avx2Fma => unsafe {
                         let n_cols = n_states.div_ceil(4) * 4;
-                        message_step_sparse_avx2(pt, bb, mm, aa, n_states, n_pad, n_cols, floor)
+                        message_step_sparse_avx2(pt, bb, mm, aa, w, n_states, n_pad, n_cols, floor)
                     },
-                    _ => message_step_sparse::<false>(pt, bb, mm, aa, n_states, n_pad, floor),
+                    _ => message_step_sparse::<false>(pt, bb, mm, aa, w, n_states, n_pad, floor),
                 };
                 (simd, kept, m)
             })
             .collect()
+    }
+
+    /// Every kernel set's sparse step at a floor of 1 is kept and within 1e-14 of the dense sum.
+    fn assert_sparse_step_kept_and_dense(pi_t: &[f64], b: &[f64], l: usize) {
+        let n_pad = padded(l);
+        let dense: Vec<f64> = (0..l)
+            .map(|k| (0..l).map(|j| pi_t[j * n_pad + k] * b[j]).sum())
+            .collect();
+        for (simd, kept, m) in sparse_steps(pi_t, b, l, 1.0) {
+            assert!(kept, "{simd:?}");
+            for k in 0..l {
+                assert!(
+                    (m[k] - dense[k]).abs() <= 1e-14 * dense[k],
+                    "{simd:?} {k}: {} vs {}",
+                    m[k],
+                    dense[k]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_sparse_step_keeps_the_own_term_of_a_state_it_leaves_out() {
+        // States 4-7 are reached from the others with probability 1e-30, so they are left out
+        // (P_j b(j) = 1e-33), but each keeps half its own mass: m(k) = 0.5 b(k) + 0.5, and
+        // without its own term m(k) would be 0.5, 1e-3 off.
+        let (l, n_pad) = (8, padded(8));
+        let b: Vec<f64> = (0..n_pad).map(|j| if j < 4 { 1.0 } else { 1e-3 }).collect();
+        let mut pi_t = vec![0.0; l * n_pad];
+        for j in 0..l {
+            for k in 0..l {
+                // pi_t[j][k] = π_k(j).
+                pi_t[j * n_pad + k] = match (k < 4, j < 4) {
+                    (true, true) => 0.25,
+                    (false, true) => 0.125,
+                    (false, false) if j == k => 0.5,
+                    _ => 1e-30,
+                };
+            }
+        }
+        assert_sparse_step_kept_and_dense(&pi_t, &b, l);
     }
 
     #[test]
@@ -1461,19 +1607,7 @@ mod tests {
                 pi_t[j * n_pad + k] = 1.0 / l as f64;
             }
         }
-        let dense: Vec<f64> = (0..l)
-            .map(|k| (0..l).map(|j| pi_t[j * n_pad + k] * b[j]).sum())
-            .collect();
-        for (simd, kept, m) in sparse_steps(&pi_t, &b, l, 1.0) {
-            assert!(kept, "{simd:?}");
-            for k in 0..l {
-                assert!(
-                    (m[k] - dense[k]).abs() <= 1e-14 * dense[k],
-                    "{simd:?} {k}: {}",
-                    m[k]
-                );
-            }
-        }
+        assert_sparse_step_kept_and_dense(&pi_t, &b, l);
         // State 0 now goes only to a left-out state: its entry would be 0 instead of 1e-30.
         for j in 0..l {
             pi_t[j * n_pad] = if j == 10 { 1.0 } else { 0.0 };
