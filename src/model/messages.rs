@@ -316,7 +316,11 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
         steps,
         dense_only,
     } = ws;
-    if !AVX512 && n_states >= SPARSE_MIN_STATES && !*dense_only {
+    // Sparse message steps are tried first when the last message predicts one can be exact
+    // enough (`message_step_sparse`), else the dense one is taken. Not in the AVX-512 kernel,
+    // whose dense step has not been measured against it.
+    let try_sparse = !AVX512 && n_states >= SPARSE_MIN_STATES && !*dense_only;
+    if try_sparse {
         sparse_weights(pi_t, n_states, n_pad, col_max, diag);
     }
     let weights = SparseWeights {
@@ -420,10 +424,6 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
                 row_max = 1.0;
             }
             if t > 0 {
-                // A sparse step first when the last message predicts one can be exact enough
-                // (`message_step_sparse`), else the dense one. Not in the AVX-512 kernel,
-                // whose dense step has not been measured against it.
-                let try_sparse = !AVX512 && n_states >= SPARSE_MIN_STATES && !*dense_only;
                 let floor = m_floor * row_max;
                 let attempt = try_sparse && wait == 0;
                 wait = wait.saturating_sub(1);
@@ -945,6 +945,11 @@ unsafe fn message_step_sparse_avx2(
         let w = _mm256_mul_pd(_mm256_loadu_pd(pp.add(kb)), v);
         (v, w, _mm256_cmp_pd::<_CMP_GT_OQ>(w, cut))
     };
+    // The same for one state of the tail beyond the last whole block.
+    let weighted = |k: usize| {
+        let w = weights.col_max[k] * b[k];
+        (w, w > cut_s)
+    };
     let mut left_out = _mm256_setzero_pd();
     let full = n_states / 4 * 4;
     // First the count (compares, masks and popcounts, no branch on the data), so a step that
@@ -957,8 +962,7 @@ unsafe fn message_step_sparse_avx2(
     }
     let mut tail = 0.0;
     for k in full..n_states {
-        let w = weights.col_max[k] * b[k];
-        let keep = w > cut_s;
+        let (w, keep) = weighted(k);
         n_active += keep as usize;
         tail += if keep { 0.0 } else { w };
     }
@@ -982,7 +986,7 @@ unsafe fn message_step_sparse_avx2(
     }
     for k in full..n_states {
         active[n] = k as u32;
-        n += (weights.col_max[k] * b[k] > cut_s) as usize;
+        n += weighted(k).1 as usize;
     }
     debug_assert_eq!(n, n_active);
     let active = &active[..n_active];
@@ -1004,8 +1008,7 @@ unsafe fn message_step_sparse_avx2(
         }
     }
     for k in full..n_states {
-        let keep = weights.col_max[k] * b[k] > cut_s;
-        if !keep {
+        if !weighted(k).1 {
             m[k] = weights.diag[k].mul_add(b[k], m[k]);
         }
     }
@@ -1417,6 +1420,29 @@ mod tests {
         (table, pi, chain.data)
     }
 
+    /// Rows 0..n_frames of two backward passes agree to 1e-10 relative in their first `states`
+    /// entries.
+    fn assert_rows_agree(
+        a: &MessageWorkspace,
+        b: &MessageWorkspace,
+        n_frames: usize,
+        states: usize,
+        n_pad: usize,
+        what: &str,
+    ) {
+        for t in 0..n_frames {
+            let (x, y) = (a.row(t, n_pad), b.row(t, n_pad));
+            for k in 0..states {
+                assert!(
+                    (x[k] - y[k]).abs() <= 1e-10 * y[k].abs(),
+                    "{what}, frame {t}, state {k}: {} vs {}",
+                    x[k],
+                    y[k]
+                );
+            }
+        }
+    }
+
     #[test]
     fn every_kernel_set_gives_the_same_backward_rows() {
         // L = 9, 20, 50 leave a 4-lane block of padding states only, which the AVX2 kernels
@@ -1450,17 +1476,14 @@ mod tests {
                     (ln_c - ln_ref).abs() < 1e-9,
                     "{simd:?}, L = {l}: {ln_c} vs {ln_ref}"
                 );
-                for t in 0..1000 {
-                    let (a, b) = (ws.row(t, n_pad), reference.row(t, n_pad));
-                    for k in 0..n_pad {
-                        assert!(
-                            (a[k] - b[k]).abs() <= 1e-10 * b[k].abs(),
-                            "{simd:?}, L = {l}, frame {t}, state {k}: {} vs {}",
-                            a[k],
-                            b[k]
-                        );
-                    }
-                }
+                assert_rows_agree(
+                    ws,
+                    reference,
+                    1000,
+                    n_pad,
+                    n_pad,
+                    &format!("{simd:?}, L = {l}"),
+                );
             }
         }
     }
@@ -1497,17 +1520,14 @@ mod tests {
                 (ln_sparse - ln_dense).abs() < 1e-9,
                 "{ln_sparse} vs {ln_dense}"
             );
-            for t in 0..3000 {
-                let (a, b) = (sparse.row(t, n_pad), dense.row(t, n_pad));
-                for k in 0..l {
-                    assert!(
-                        (a[k] - b[k]).abs() <= 1e-10 * b[k].abs(),
-                        "{simd:?}, L = {l}, frame {t}, state {k}: {} vs {}",
-                        a[k],
-                        b[k]
-                    );
-                }
-            }
+            assert_rows_agree(
+                &sparse,
+                &dense,
+                3000,
+                l,
+                n_pad,
+                &format!("{simd:?}, L = {l}"),
+            );
         }
     }
 
