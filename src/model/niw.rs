@@ -356,87 +356,73 @@ fn add_group(acc: &mut [f64], frames: &[f64], w: usize, d: usize) {
     }
 }
 
-/// [`add_group`] in AVX-512 registers: the same multiplies and adds in the same order, eight
-/// lanes at a time, each block loaded and stored once per group.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn add_group_avx512(acc: &mut [f64], frames: &[f64], w: usize, d: usize) {
-    use std::arch::x86_64::*;
-    assert!(acc.len() >= (d + 1) * w && w.is_multiple_of(LANES) && d <= w);
-    assert!(frames.len().is_multiple_of(w));
-    let n_frames = frames.len() / w;
-    let (ap, fp) = (acc.as_mut_ptr(), frames.as_ptr());
-    // SAFETY: the sum's row is acc[..w] and row i acc[(i + 1)·w..(i + 2)·w], whose blocks at
-    // c < (i / 8 + 1)·8 <= w are read and written; frame g is read at g·w + c + 8 <= n_frames·w
-    // and at g·w + i, i < d <= w: all within the asserted lengths.
-    unsafe {
-        let mut c = 0;
-        while c < w {
-            let mut s = _mm512_loadu_pd(ap.add(c));
-            for g in 0..n_frames {
-                s = _mm512_add_pd(s, _mm512_loadu_pd(fp.add(g * w + c)));
-            }
-            _mm512_storeu_pd(ap.add(c), s);
-            c += LANES;
-        }
-        for i in 0..d {
-            let row = ap.add((i + 1) * w);
-            let mut c = 0;
-            while c <= i {
-                let mut o = _mm512_loadu_pd(row.add(c));
-                for g in 0..n_frames {
-                    let f = fp.add(g * w);
-                    let p = _mm512_mul_pd(_mm512_set1_pd(*f.add(i)), _mm512_loadu_pd(f.add(c)));
-                    o = _mm512_add_pd(o, p);
+/// [`add_group`] in vector registers of `$lanes` f64 lanes: the same multiplies and adds in the
+/// same order (no FMA), each block loaded and stored once per group. Row i's blocks run to
+/// the one holding column i (the portable kernel's last 8-column block may go further; those
+/// columns are never read). One body for the AVX-512 and AVX2 kernels.
+macro_rules! add_group_simd {
+    ($name:ident, $feature:literal, $lanes:literal, $load:ident, $store:ident, $add:ident,
+     $mul:ident, $set1:ident) => {
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = $feature)]
+        unsafe fn $name(acc: &mut [f64], frames: &[f64], w: usize, d: usize) {
+            use std::arch::x86_64::*;
+            assert!(acc.len() >= (d + 1) * w && w.is_multiple_of($lanes) && d <= w);
+            assert!(frames.len().is_multiple_of(w));
+            let n_frames = frames.len() / w;
+            let (ap, fp) = (acc.as_mut_ptr(), frames.as_ptr());
+            // SAFETY: the sum's row is acc[..w] and row i acc[(i + 1)·w..(i + 2)·w], whose
+            // blocks at c < (i / lanes + 1)·lanes <= w are read and written; frame g is read at
+            // g·w + c + lanes <= n_frames·w and at g·w + i, i < d <= w: all within the asserted
+            // lengths.
+            unsafe {
+                let mut c = 0;
+                while c < w {
+                    let mut s = $load(ap.add(c));
+                    for g in 0..n_frames {
+                        s = $add(s, $load(fp.add(g * w + c)));
+                    }
+                    $store(ap.add(c), s);
+                    c += $lanes;
                 }
-                _mm512_storeu_pd(row.add(c), o);
-                c += LANES;
+                for i in 0..d {
+                    let row = ap.add((i + 1) * w);
+                    let mut c = 0;
+                    while c <= i {
+                        let mut o = $load(row.add(c));
+                        for g in 0..n_frames {
+                            let f = fp.add(g * w);
+                            o = $add(o, $mul($set1(*f.add(i)), $load(f.add(c))));
+                        }
+                        $store(row.add(c), o);
+                        c += $lanes;
+                    }
+                }
             }
         }
-    }
+    };
 }
 
-/// [`add_group`] in AVX2 registers, as [`add_group_avx512`] with four lanes: the same
-/// multiplies and adds in the same order (no FMA), each block loaded and stored once per
-/// group. Row i's blocks run to the one holding column i (the portable kernel's last
-/// 8-column block may go further; those columns are never read).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn add_group_avx2(acc: &mut [f64], frames: &[f64], w: usize, d: usize) {
-    use std::arch::x86_64::*;
-    assert!(acc.len() >= (d + 1) * w && w.is_multiple_of(4) && d <= w);
-    assert!(frames.len().is_multiple_of(w));
-    let n_frames = frames.len() / w;
-    let (ap, fp) = (acc.as_mut_ptr(), frames.as_ptr());
-    // SAFETY: the sum's row is acc[..w] and row i acc[(i + 1)·w..(i + 2)·w], whose blocks at
-    // c < (i / 4 + 1)·4 <= w are read and written; frame g is read at g·w + c + 4 <= n_frames·w
-    // and at g·w + i, i < d <= w: all within the asserted lengths.
-    unsafe {
-        let mut c = 0;
-        while c < w {
-            let mut s = _mm256_loadu_pd(ap.add(c));
-            for g in 0..n_frames {
-                s = _mm256_add_pd(s, _mm256_loadu_pd(fp.add(g * w + c)));
-            }
-            _mm256_storeu_pd(ap.add(c), s);
-            c += 4;
-        }
-        for i in 0..d {
-            let row = ap.add((i + 1) * w);
-            let mut c = 0;
-            while c <= i {
-                let mut o = _mm256_loadu_pd(row.add(c));
-                for g in 0..n_frames {
-                    let f = fp.add(g * w);
-                    let p = _mm256_mul_pd(_mm256_set1_pd(*f.add(i)), _mm256_loadu_pd(f.add(c)));
-                    o = _mm256_add_pd(o, p);
-                }
-                _mm256_storeu_pd(row.add(c), o);
-                c += 4;
-            }
-        }
-    }
-}
+add_group_simd!(
+    add_group_avx512,
+    "avx512f",
+    8,
+    _mm512_loadu_pd,
+    _mm512_storeu_pd,
+    _mm512_add_pd,
+    _mm512_mul_pd,
+    _mm512_set1_pd
+);
+add_group_simd!(
+    add_group_avx2,
+    "avx2",
+    4,
+    _mm256_loadu_pd,
+    _mm256_storeu_pd,
+    _mm256_add_pd,
+    _mm256_mul_pd,
+    _mm256_set1_pd
+);
 
 /// ln Γ_D(a), the multivariate Gamma function.
 pub fn ln_mvgamma(d: usize, a: f64) -> f64 {
