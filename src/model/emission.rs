@@ -262,6 +262,40 @@ impl EmissionTable {
         }
     }
 
+    /// This table's states `keep` (in that order) as the states of `out`, which is remade when
+    /// it is not a table of `keep.len()` states of this table's dimension, lag order and
+    /// weight. Every factor is copied, so `out`'s rows are this table's columns `keep`.
+    pub fn gather_into(&self, keep: &[u32], out: &mut EmissionTable) {
+        let k = keep.len();
+        if out.n_states != k
+            || out.n_dims != self.n_dims
+            || out.n_lag != self.n_lag
+            || out.weight != self.weight
+        {
+            *out = EmissionTable::with_lags(self.n_dims, self.lags(), k);
+            out.weight = self.weight;
+        }
+        out.simd = self.simd;
+        let (n_pad, out_pad) = (self.n_pad, out.n_pad);
+        let gather = |src: &[f64], dst: &mut [f64]| {
+            for (s, d) in src.chunks_exact(n_pad).zip(dst.chunks_exact_mut(out_pad)) {
+                for (d, &j) in d.iter_mut().zip(keep) {
+                    *d = s[j as usize];
+                }
+            }
+        };
+        gather(&self.w, &mut out.w);
+        gather(&self.a, &mut out.a);
+        gather(&self.b, &mut out.b);
+        gather(&self.c, &mut out.c);
+    }
+
+    /// c_k = −½ w (D ln 2π + ln|Σ_k|) for every state: the largest value state k's row entry
+    /// takes (at a whitened residual of zero), padding states −∞.
+    pub fn peaks(&self) -> &[f64] {
+        &self.c[..self.n_pad]
+    }
+
     /// The arrays, for fused kernels.
     pub(crate) fn rows(&self) -> Rows<'_> {
         Rows {

@@ -15,6 +15,11 @@
 //! keeps the result only when it provably moves no entry of the message by more than
 //! [`SPARSE_TOLERANCE`] relative (the dense sum's own rounding); otherwise it takes the dense
 //! step (`message_step_sparse`).
+//!
+//! A model may also run the pass without some of its states altogether (states with no frames
+//! whose inflow is astronomically small: [`LeftOut`]); the pass then bounds what those states
+//! could have added to every message and to every forward draw, and the caller keeps the pass
+//! only when that bound is within the same tolerance ([`Slack`]).
 
 use rand::Rng;
 use rand::RngExt;
@@ -89,6 +94,80 @@ pub struct MessageWorkspace {
     steps: [u64; 2],
     /// Every message step dense (the tests' reference).
     dense_only: bool,
+    /// The states the model left out of the next pass, when the pass is to bound them.
+    left_out: Option<LeftOut>,
+    /// What the last pass with `left_out` set measured.
+    slack: Slack,
+}
+
+/// States a model leaves out of a backward pass, in the terms the pass needs to bound what they
+/// could add: with S the left-out states, c_j the largest value of state j's log-density (its
+/// table's constant, the row entry at a residual of zero) and P_j the largest probability of
+/// entering j from any state kept in the pass or at a sequence's first frame,
+/// `ln_mass` = ln Σ_{j ∈ S} P_j e^{c_j} and `ln_peak` = max_{j ∈ S} c_j. A pass with nothing
+/// left out (`ln_mass` = −∞) still measures its [`Slack`], for the model to choose the next
+/// sweep's states.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LeftOut {
+    /// ln Σ_{j ∈ S} P_j e^{c_j}.
+    pub ln_mass: f64,
+    /// max_{j ∈ S} c_j (an upper bound will do).
+    pub ln_peak: f64,
+}
+
+/// What a backward pass with [`LeftOut`] states measured: the pass is as exact as one with every
+/// state when `ln_mass` is at most [`MessageWorkspace::slack`], the smaller of the message
+/// steps' slack and the first frame's.
+///
+/// The bound. Rows are scaled per frame: row_t(k) = e^{ln e_t(k) − ln max_t} · m_t(k) / r_{t+1},
+/// with ln max_t the largest log-density of the kept states at frame t, m_t the message from
+/// frame t + 1 and r_{t+1} the largest entry of row t + 1. A left-out state's true entry is at
+/// most e^{c_j − ln max_t} M_t, where M_t bounds m_t(j) / r_{t+1} for every left-out j: m_t(j)
+/// averages row t + 1 over π_j, so M_{t−1} = max(1, e^{ln_peak − ln max_t} M_t / r_t) (times
+/// 1 + 1e-6 for the kept entries' own rounding), from M_{T−1} = 1. What the left-out states add
+/// to any message entry m_{t−1}(k), k kept, is then at most e^{ln_mass − ln max_t} M_t, and the
+/// pass requires that to be within [`SPARSE_TOLERANCE`] of the smallest kept entry of m_{t−1}:
+/// `messages` is the smallest over t of ln tol + ln min_k m_{t−1}(k) + ln max_t − ln M_t. As the
+/// forward draw at frame t ≥ 1 from a kept state k weighs the row by π_k, its total is
+/// m_{t−1}(k), so the same bound keeps every draw within the tolerance; the first frame's draw
+/// is checked against its own total. Logarithms of m and r are taken from their binary
+/// exponents (lower bounds, so the slack is never overstated).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Slack {
+    /// The smallest slack of the message steps (−∞ when one could not be bounded).
+    messages: f64,
+    /// ln max_0, the first frame's largest kept log-density.
+    ln_max_first: f64,
+    /// ln M_0.
+    ln_m_first: f64,
+}
+
+impl Default for Slack {
+    fn default() -> Self {
+        Self {
+            messages: f64::NEG_INFINITY,
+            ln_max_first: 0.0,
+            ln_m_first: f64::INFINITY,
+        }
+    }
+}
+
+/// ln SPARSE_TOLERANCE.
+const LN_TOLERANCE: f64 = -34.538776394910684;
+
+/// ln(1 + 1e-6): the growth allowed to M per step for the kept entries' accumulated rounding
+/// (each step moves them by at most [`SPARSE_TOLERANCE`] relative).
+const LN_M_GROWTH: f64 = 1e-6;
+
+/// A lower bound of ln x from x's binary exponent (within ln 2 below it), −∞ for x not a
+/// positive normal number.
+#[inline(always)]
+fn ln_lower(x: f64) -> f64 {
+    if x >= f64::MIN_POSITIVE {
+        (((x.to_bits() >> 52) as i64 - 1023) as f64) * std::f64::consts::LN_2
+    } else {
+        f64::NEG_INFINITY
+    }
 }
 
 impl MessageWorkspace {
@@ -117,6 +196,27 @@ impl MessageWorkspace {
     /// The normalised b_t row (tests).
     pub fn row(&self, t: usize, n_pad: usize) -> &[f64] {
         &self.b[t * n_pad..(t + 1) * n_pad]
+    }
+
+    /// Makes the next passes bound the states `left_out` (None: measure nothing).
+    pub fn set_left_out(&mut self, left_out: Option<LeftOut>) {
+        self.left_out = left_out;
+    }
+
+    /// The last pass's slack ([`Slack`]; meaningful after a pass with
+    /// [`set_left_out`](Self::set_left_out) given): the smaller of the message steps' and the
+    /// first frame's, ln tol + ln Σ_k init(k) b_1(k) + ln max_0 − ln M_0, with `init` the first
+    /// frame's distribution over the pass's states (π₀, or the row of the state a sequence
+    /// continues from), padded to the row width `n_pad`.
+    pub fn slack(&self, init: &[f64], n_pad: usize) -> f64 {
+        let total: f64 = init[..n_pad]
+            .iter()
+            .zip(&self.b[..n_pad])
+            .map(|(p, b)| p * b)
+            .sum();
+        let first =
+            LN_TOLERANCE + ln_lower(total) + self.slack.ln_max_first - self.slack.ln_m_first;
+        self.slack.messages.min(first)
     }
 }
 
@@ -315,7 +415,18 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
         diag,
         steps,
         dense_only,
+        left_out,
+        slack,
     } = ws;
+    let track = *left_out;
+    // M_t of the bound on left-out states ([`Slack`]), in logs, and the smallest slack so far.
+    let (mut ln_m, mut least) = (0.0f64, f64::INFINITY);
+    // Per frame of a chunk, for the bound (worked out after the chunk's recursion, so it stays
+    // off the recursion's registers): the largest kept log-density, the row's largest entry
+    // and the smallest entry of the message it gave.
+    let mut ln_maxes = [0.0f64; 64];
+    let mut row_maxes = [0.0f64; 64];
+    let mut least_ms = [0.0f64; 64];
     // Sparse message steps are tried first when the last message predicts one can be exact
     // enough (`message_step_sparse`), else the dense one is taken. Not in the AVX-512 kernel,
     // whose dense step has not been measured against it.
@@ -348,6 +459,7 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
     // across frames, so throughput-bound), then the recursion over the chunk, the only
     // sequential part.
     const CHUNK: usize = 64;
+    const _: () = assert!(CHUNK == 64, "ln_maxes holds one chunk");
     let mut end = n_frames;
     while end > 0 {
         let start = end.saturating_sub(CHUNK);
@@ -366,7 +478,7 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
                 // SAFETY: FMA (without AVX512) is true only inside backward_avx2 (avx2, fma).
                 unsafe { super::emission::ln_lik_rows_block_avx2(rows, inputs, out, n4) };
             }
-            for row in out.chunks_exact_mut(n_pad) {
+            for (row, slot) in out.chunks_exact_mut(n_pad).zip(ln_maxes.iter_mut()) {
                 let (row, padding) = row.split_at_mut(n_cols);
                 let ln_max = if AVX512 {
                     // SAFETY: AVX512 is true only inside backward_avx512, which requires avx512f.
@@ -374,6 +486,7 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
                 } else {
                     lane_max(row)
                 };
+                *slot = ln_max;
                 ln_scale += ln_max;
                 for r in row.iter_mut() {
                     *r = fast_exp_impl::<FMA>(*r - ln_max);
@@ -394,6 +507,7 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
             #[cfg(not(target_arch = "x86_64"))]
             ln_lik_row_kernel::<FMA>(rows, y, ll);
             let ln_max = lane_max(ll);
+            ln_maxes[t - start] = ln_max;
             ln_scale += ln_max;
             let row = &mut b[t * n_pad..(t + 1) * n_pad];
             for (r, &l) in row.iter_mut().zip(ll.iter()) {
@@ -422,6 +536,8 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
                 let ln_max = lane_max(ll);
                 ln_scale += log_space_row(&ll[..n_states], ln_max, &m[..n_states], inv, row);
                 row_max = 1.0;
+                // The row's scale is no longer the one the bound assumes: not bounded.
+                least = f64::NEG_INFINITY;
             }
             if t > 0 {
                 let floor = m_floor * row_max;
@@ -471,8 +587,11 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
                         backoff = (2 * backoff).min(SPARSE_MAX_WAIT);
                     }
                 }
-                if try_sparse && wait == 0 {
-                    m_floor = state_min(m, n_states) / row_max;
+                if (try_sparse && wait == 0) || track.is_some() {
+                    let least_m = state_min(m, n_states);
+                    m_floor = least_m / row_max;
+                    least_ms[t - start] = least_m;
+                    row_maxes[t - start] = row_max;
                 }
                 prod *= row_max;
                 inv = 1.0 / row_max;
@@ -482,7 +601,21 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
                 }
             }
         }
+        if let Some(lo) = track {
+            for t in (start.max(1)..end).rev() {
+                let (ln_max, i) = (ln_maxes[t - start], t - start);
+                least = least.min(LN_TOLERANCE + ln_lower(least_ms[i]) + ln_max - ln_m);
+                ln_m = LN_M_GROWTH + (lo.ln_peak - ln_max + ln_m - ln_lower(row_maxes[i])).max(0.0);
+            }
+        }
         end = start;
+    }
+    if track.is_some() {
+        *slack = Slack {
+            messages: least,
+            ln_max_first: if n_frames > 0 { ln_maxes[0] } else { 0.0 },
+            ln_m_first: ln_m,
+        };
     }
     ln_scale + prod.ln()
 }
@@ -1742,6 +1875,170 @@ mod tests {
         assert!(
             (ln_lik - expect).abs() < 1e-6 * expect.abs(),
             "{ln_lik} vs {expect}"
+        );
+    }
+    /// The bound on left-out states ([`Slack`]) against the full model's own rows: on random
+    /// models with three states in use and three whose inflow is anywhere from 1e-120 to 1e-3,
+    /// whenever a pass over the kept states says its bound holds, what the left-out states add
+    /// to every kept message entry and to the first frame's draw (computed from the full
+    /// model's pass) is within the tolerance; and both outcomes occur, including passes whose
+    /// left-out states would have mattered, which the bound must refuse.
+    #[test]
+    fn a_pass_without_left_out_states_holds_only_when_they_could_not_matter() {
+        use rand::RngExt;
+        let (l, kept, t_len) = (6usize, 3usize, 40usize);
+        let mut rng = seeded(11);
+        let (mut held, mut refused, mut mattered) = (0, 0, 0);
+        for case in 0..600 {
+            let hard = case % 2 == 0;
+            // Kept states 0..3 near the data, left-out ones anywhere, some right on it.
+            let params: Vec<(f64, f64)> = (0..l)
+                .map(|k| {
+                    if k < kept && !hard {
+                        (k as f64 * 2.0, rng.random_range(0.3..1.5))
+                    } else if k < kept {
+                        // Two broad states on the data (their log-densities well below 0) and
+                        // one far from it (the smallest message entries are its).
+                        if k == kept - 1 {
+                            (30.0, 0.5)
+                        } else {
+                            let decades = rng.random_range(-1.0..3.0);
+                            (k as f64 * 2.0, (decades * std::f64::consts::LN_10).exp())
+                        }
+                    } else {
+                        // In every other case left-out states on the data and tight (their
+                        // rows near their peaks, far above the kept states'), else anywhere.
+                        if !hard {
+                            return (rng.random_range(-6.0..10.0), rng.random_range(0.05..2.0));
+                        }
+                        let near = rng.random_range(0..kept - 1) as f64 * 2.0;
+                        let mean = near;
+                        (
+                            mean,
+                            (rng.random_range(-2.5..0.3) * std::f64::consts::LN_10).exp(),
+                        )
+                    }
+                })
+                .collect();
+            let states = Gaussian::scalars(&params);
+            let visited = if hard { kept - 1 } else { kept };
+            let data: Vec<f64> = (0..t_len)
+                .map(|t| {
+                    // Hard cases' frames sit on the left-out states' means (the bound's peaks
+                    // are then their rows' values).
+                    let noise = if hard {
+                        0.0
+                    } else {
+                        rng.random_range(-0.3..0.3)
+                    };
+                    (t / 10 % visited) as f64 * 2.0 + noise
+                })
+                .collect();
+            let mut pi = vec![0.0; l * l];
+            let mut pi0 = vec![0.0; l];
+            let decade = std::f64::consts::LN_10;
+            let ln_in: Vec<f64> = (0..l)
+                .map(|_| rng.random_range(-120.0..-3.0) * decade)
+                .collect();
+            for j in 0..l {
+                let row = &mut pi[j * l..(j + 1) * l];
+                for (k, r) in row.iter_mut().enumerate() {
+                    *r = if k == j {
+                        0.9
+                    } else if k >= kept {
+                        ln_in[k].exp() * rng.random_range(0.1..1.0)
+                    } else {
+                        // Transitions among the kept states from likely to astronomically
+                        // rare (so their messages' smallest entries range as widely), or not.
+                        if hard {
+                            (rng.random_range(-30.0..-1.0) * decade).exp()
+                        } else {
+                            0.05
+                        }
+                    };
+                }
+                let sum: f64 = row.iter().sum();
+                row.iter_mut().for_each(|r| *r /= sum);
+                pi0[j] = if j < kept {
+                    1.0
+                } else {
+                    ln_in[j].exp() * rng.random_range(0.1..1.0)
+                };
+            }
+            let s0: f64 = pi0.iter().sum();
+            pi0.iter_mut().for_each(|p| *p /= s0);
+            let mut full = EmissionTable::new(1, l);
+            for (k, g) in states.iter().enumerate() {
+                full.set_state(k, g);
+            }
+            // The full model's rows.
+            let (a, at) = pad(&pi, l);
+            let p = padded(l);
+            let mut ws = MessageWorkspace {
+                dense_only: true,
+                ..Default::default()
+            };
+            backward(&full, &at, &data, 1, &mut ws);
+            // The kept states' model and the left-out states' terms.
+            let keep: Vec<u32> = (0..kept as u32).collect();
+            let mut table = EmissionTable::new(1, 1);
+            full.gather_into(&keep, &mut table);
+            let peaks = full.peaks();
+            let weight = |j: usize| {
+                let from_kept = (0..kept).map(|k| pi[k * l + j]).fold(pi0[j], f64::max);
+                from_kept.ln() + peaks[j]
+            };
+            let terms: Vec<f64> = (kept..l).map(weight).collect();
+            let top = terms.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let ln_mass = top + terms.iter().map(|w| (w - top).exp()).sum::<f64>().ln();
+            let ln_peak = (kept..l)
+                .map(|j| peaks[j])
+                .fold(f64::NEG_INFINITY, f64::max);
+            let sub: Vec<f64> = (0..kept)
+                .flat_map(|j| (0..kept).map(move |k| (j, k)))
+                .map(|(j, k)| pi[j * l + k])
+                .collect();
+            let (_, sub_t) = pad(&sub, kept);
+            let mut cws = MessageWorkspace::default();
+            cws.set_left_out(Some(LeftOut { ln_mass, ln_peak }));
+            backward(&table, &sub_t, &data, 1, &mut cws);
+            let mut init = pi0[..kept].to_vec();
+            init.resize(padded(kept), 0.0);
+            let slack = cws.slack(&init, padded(kept));
+            // What the left-out states add, relative, in the full model: to m_{t-1}(k) for
+            // every kept k, and to the first frame's total.
+            let mut worst = 0.0f64;
+            for t in 0..t_len {
+                let row = ws.row(t, p);
+                let sources: Vec<&[f64]> = if t == 0 {
+                    vec![&pi0[..]]
+                } else {
+                    (0..kept).map(|k| &a[k * p..k * p + l]).collect()
+                };
+                for w in sources {
+                    let part =
+                        |r: std::ops::Range<usize>| -> f64 { r.map(|j| w[j] * row[j]).sum() };
+                    let (inside, outside) = (part(0..kept), part(kept..l));
+                    worst = worst.max(outside / inside);
+                }
+            }
+            assert!(worst.is_finite(), "case {case}: {worst}");
+            if ln_mass <= slack {
+                held += 1;
+                assert!(
+                    worst <= SPARSE_TOLERANCE,
+                    "case {case}: the bound held but the left-out states add {worst:e}"
+                );
+            } else {
+                refused += 1;
+            }
+            if worst > SPARSE_TOLERANCE {
+                mattered += 1;
+            }
+        }
+        assert!(
+            held >= 40 && refused >= 40 && mattered >= 40,
+            "{held} {refused} {mattered}"
         );
     }
 }

@@ -34,12 +34,11 @@ use super::hyper::{
     resample_gamma, transition_params,
 };
 use super::memory::Memory;
-use super::messages::{
-    FlushSubnormals, MessageWorkspace, backward, emitting_frames, sample_forward,
-};
+use super::messages::{FlushSubnormals, MessageWorkspace, emitting_frames};
 use super::mniw::ArStats;
 mod ar;
 mod birth;
+mod dormant;
 use ar::ArEmissions;
 pub use birth::Birth;
 
@@ -130,6 +129,8 @@ pub struct StickyHdpHmm {
     scored: bool,
     // Sweep buffers.
     msg: MessageWorkspace,
+    /// The sweep's model without its dormant states.
+    dormant: dormant::Dormant,
     stats: Vec<SuffStats>,
     /// Window + memory statistics (θ's conditional when there is memory).
     post: Vec<SuffStats>,
@@ -181,6 +182,7 @@ impl StickyHdpHmm {
             adapt: true,
             scored: true,
             msg: MessageWorkspace::default(),
+            dormant: dormant::Dormant::default(),
             stats: vec![SuffStats::new(n_dims); n_states],
             post: Vec::new(),
             acc: StatsAccumulator::default(),
@@ -584,7 +586,7 @@ impl StickyHdpHmm {
         rng: &mut R,
     ) -> Result<SweepTrace, ModelError> {
         let start = Instant::now();
-        let (d, l, p) = (self.n_dims, self.n_states, self.n_pad);
+        let (d, l) = (self.n_dims, self.n_states);
         let r = self.lags();
         assert_eq!(seqs.len(), labels.len(), "one label buffer per sequence");
         super::count_frames(seqs, d)?;
@@ -605,6 +607,7 @@ impl StickyHdpHmm {
             .and_then(Memory::last)
             .map(|j| j as usize);
         let flush = FlushSubnormals::new();
+        self.plan_dormant(continues);
         for (i, (data, z)) in seqs.iter().zip(labels.iter_mut()).enumerate() {
             let n_frames = data.len() / d;
             z.resize(n_frames, 0);
@@ -612,19 +615,9 @@ impl StickyHdpHmm {
                 z.fill(0);
                 continue;
             }
-            let ln_scale = backward(&self.table, &self.pi_t, data, d, &mut self.msg);
             let pred = if i == 0 { continues } else { None };
-            let (init, ln_init) = match pred {
-                Some(j) => (
-                    &self.pi[j * p..(j + 1) * p],
-                    &self.ln_pi[j * l..(j + 1) * l],
-                ),
-                None => (&self.pi0[..], &self.ln_pi0[..]),
-            };
             let (cond, emit) = z.split_at_mut(r);
-            ln_lik += sample_forward(
-                &self.pi, init, ln_init, ln_scale, l, p, &self.msg, emit, rng,
-            );
+            ln_lik += self.draw_labels(data, emit, pred, rng);
             cond.fill(emit[0]);
             self.tally(data, emit, pred);
         }
@@ -1018,6 +1011,56 @@ mod tests {
         [0.0, 4.0, -1.0],
         [3.0, 3.0, 3.0],
     ];
+
+    /// Leaving dormant states out keeps the full model's chain: two chains from one seed at
+    /// L = 40 for 4 planted states, one with every state in every pass, take the same labels
+    /// in every sweep (a pick can only differ where a draw falls within the tolerance of a
+    /// boundary), while most passes leave states out; and the chain recovers the states.
+    #[test]
+    fn leaving_dormant_states_out_keeps_the_full_models_chain() {
+        let (data, truth) = sticky_hmm(23, 3000, &MEANS, 0.7, 0.97);
+        let config = ModelConfig {
+            truncation: 40,
+            ..ModelConfig::default()
+        };
+        let priors =
+            Priors::from_config(&config, &crate::reduce::column_variance(&data, 3)).unwrap();
+        let mut models = [true, false].map(|on| {
+            let mut m = StickyHdpHmm::new(&config, priors.clone()).unwrap();
+            m.set_leave_out_dormant(on);
+            m
+        });
+        let mut rngs = [seeded(4), seeded(4)];
+        for (m, rng) in models.iter_mut().zip(rngs.iter_mut()) {
+            m.initialize(&[&data], rng).unwrap();
+        }
+        let mut labels = [vec![Vec::new()], vec![Vec::new()]];
+        let (mut differ, sweeps) = (0usize, 60);
+        for _ in 0..sweeps {
+            for ((m, rng), z) in models
+                .iter_mut()
+                .zip(rngs.iter_mut())
+                .zip(labels.iter_mut())
+            {
+                m.sweep(&[&data], z, rng).unwrap();
+            }
+            differ += labels[0][0]
+                .iter()
+                .zip(&labels[1][0])
+                .filter(|(a, b)| a != b)
+                .count();
+        }
+        assert!(differ == 0, "{differ} labels differ over {sweeps} sweeps");
+        let (kept, redone) = models[0].dormant_passes();
+        assert!(
+            kept >= sweeps as u64 / 2 && redone < kept,
+            "passes without dormant states: {kept} held, {redone} redone"
+        );
+        assert_eq!(models[1].dormant_passes(), (0, 0));
+        let pred: Vec<i64> = labels[0][0].iter().map(|&s| s as i64).collect();
+        let h = hamming_error(&truth, &pred);
+        assert!(h < 0.02, "Hamming error {h}");
+    }
 
     #[test]
     fn recovers_planted_states_with_the_study_settings() {
