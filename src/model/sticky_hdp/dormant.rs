@@ -128,7 +128,8 @@ impl StickyHdpHmm {
     pub(super) fn plan_dormant(&mut self, pred: Option<usize>) {
         let (l, p) = (self.n_states, self.n_pad);
         let dm = &mut self.dormant;
-        if dm.least.is_finite() {
+        // A pass that could not bound its states measured −∞: the next sweep measures again.
+        if dm.least < f64::INFINITY {
             dm.slack = dm.least;
             dm.age = 0;
         } else {
