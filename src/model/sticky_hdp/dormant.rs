@@ -217,6 +217,11 @@ impl StickyHdpHmm {
             dm.pi = AlignedVec::zeros(kp * kp);
             dm.pi_t = AlignedVec::zeros(kp * kp);
             dm.pi0 = vec![0.0; kp];
+        } else {
+            // The padding of fewer kept states than last sweep's must be zero again.
+            dm.pi.fill(0.0);
+            dm.pi_t.fill(0.0);
+            dm.pi0.fill(0.0);
         }
         dm.ln_pi0.resize(kept, 0.0);
         dm.ln_init.resize(kept, 0.0);
