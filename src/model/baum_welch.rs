@@ -26,7 +26,7 @@ use super::niw::{Gaussian, SuffStats};
 use super::sticky_hdp::SweepTrace;
 
 /// ln Σ exp(x) over a slice (−∞ for an empty or all −∞ slice).
-fn ln_sum_exp(xs: impl Iterator<Item = f64> + Clone) -> f64 {
+pub(crate) fn ln_sum_exp(xs: impl Iterator<Item = f64> + Clone) -> f64 {
     let max = xs.clone().fold(f64::NEG_INFINITY, f64::max);
     if max == f64::NEG_INFINITY {
         return max;

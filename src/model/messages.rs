@@ -424,9 +424,9 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
     // Per frame of a chunk, for the bound (worked out after the chunk's recursion, so it stays
     // off the recursion's registers): the largest kept log-density, the row's largest entry
     // and the smallest entry of the message it gave.
-    let mut ln_maxes = [0.0f64; 64];
-    let mut row_maxes = [0.0f64; 64];
-    let mut least_ms = [0.0f64; 64];
+    let mut ln_maxes = [0.0f64; CHUNK];
+    let mut row_maxes = [0.0f64; CHUNK];
+    let mut least_ms = [0.0f64; CHUNK];
     // Sparse message steps are tried first when the last message predicts one can be exact
     // enough (`message_step_sparse`), else the dense one is taken. Not in the AVX-512 kernel,
     // whose dense step has not been measured against it.
@@ -459,7 +459,6 @@ fn backward_kernel<const FMA: bool, const AVX512: bool>(
     // across frames, so throughput-bound), then the recursion over the chunk, the only
     // sequential part.
     const CHUNK: usize = 64;
-    const _: () = assert!(CHUNK == 64, "ln_maxes holds one chunk");
     let mut end = n_frames;
     while end > 0 {
         let start = end.saturating_sub(CHUNK);

@@ -19,6 +19,7 @@
 
 use super::StickyHdpHmm;
 use crate::model::aligned::AlignedVec;
+use crate::model::baum_welch::ln_sum_exp;
 use crate::model::emission::{EmissionTable, padded};
 use crate::model::messages::{LeftOut, backward, sample_forward};
 use rand::Rng;
@@ -51,9 +52,8 @@ pub(super) struct Dormant {
     /// Whether sweeps may leave states out (tests compare a chain with every state in).
     pub enabled: bool,
     mode: Mode,
-    /// The kept states, ascending; `index[j]` is state j's place among them.
+    /// The kept states, ascending.
     keep: Vec<u32>,
-    index: Vec<u32>,
     /// Whether each state is left out this sweep.
     out: Vec<bool>,
     /// ln P_j + c_j per state (scratch), and the left-out states sorted by it.
@@ -83,7 +83,6 @@ impl Default for Dormant {
             enabled: true,
             mode: Mode::Plain,
             keep: Vec::new(),
-            index: Vec::new(),
             out: Vec::new(),
             weight: Vec::new(),
             order: Vec::new(),
@@ -99,15 +98,6 @@ impl Default for Dormant {
             passes: [0; 2],
         }
     }
-}
-
-/// ln Σ e^{x_i}.
-fn ln_sum_exp(xs: impl Iterator<Item = f64> + Clone) -> f64 {
-    let top = xs.clone().fold(f64::NEG_INFINITY, f64::max);
-    if top == f64::NEG_INFINITY || top.is_nan() {
-        return top;
-    }
-    top + xs.map(|x| (x - top).exp()).sum::<f64>().ln()
 }
 
 impl StickyHdpHmm {
@@ -145,10 +135,14 @@ impl StickyHdpHmm {
             return;
         }
         let peaks = self.table.peaks();
-        let ln_peak = (0..l)
-            .filter(|&k| dm.out[k])
-            .map(|k| peaks[k])
-            .fold(f64::NEG_INFINITY, f64::max);
+        // The largest peak of the states marked out.
+        let peak_out = |out: &[bool]| {
+            (0..l)
+                .filter(|&k| out[k])
+                .map(|k| peaks[k])
+                .fold(f64::NEG_INFINITY, f64::max)
+        };
+        let ln_peak = peak_out(&dm.out);
         // A pass that measures without leaving states out costs the bound's bookkeeping for
         // nothing, so a full sweep measures only when the slack is unknown or old.
         let measure = if dm.slack.is_finite() && dm.age < REMEASURE {
@@ -200,18 +194,11 @@ impl StickyHdpHmm {
         if kept.div_ceil(4) >= l.div_ceil(4) {
             return;
         }
-        let ln_peak = (0..l)
-            .filter(|&k| dm.out[k])
-            .map(|k| peaks[k])
-            .fold(f64::NEG_INFINITY, f64::max);
+        let ln_peak = peak_out(&dm.out);
         dm.mode = Mode::Compact(LeftOut { ln_mass, ln_peak });
         dm.keep.clear();
         dm.keep
             .extend((0..l as u32).filter(|&k| !dm.out[k as usize]));
-        dm.index.resize(l, u32::MAX);
-        for (a, &k) in dm.keep.iter().enumerate() {
-            dm.index[k as usize] = a as u32;
-        }
         let kp = padded(kept);
         if dm.pi.len() != kp * kp {
             dm.pi = AlignedVec::zeros(kp * kp);
@@ -266,7 +253,8 @@ impl StickyHdpHmm {
                 let ln_scale = backward(table, &dm.pi_t, data, d, &mut self.msg);
                 let (init, ln_init) = match pred {
                     Some(c) => {
-                        let a = dm.index[c] as usize;
+                        // pred is never left out: its place among the kept states.
+                        let a = dm.keep.partition_point(|&k| (k as usize) < c);
                         (&dm.pi[a * kp..(a + 1) * kp], &dm.ln_init[..])
                     }
                     None => (&dm.pi0[..], &dm.ln_pi0[..]),
