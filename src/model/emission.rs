@@ -667,7 +667,7 @@ unsafe fn rows4_group_avx512(t: Rows<'_>, xp: *const f64, op: *mut f64, kb: usiz
 
 /// Four consecutive frames' emission rows with AVX2 (`n_frames` a multiple of 4), lane group
 /// (4 states) by lane group: [`ln_lik_rows_block_avx512`] with 4-lane blocks, one kernel for
-/// every shape ([`rows4_avx2`]), whose Gaussian rows of D <= 8 have D fixed at compile time.
+/// every shape ([`rows_avx2`]), whose Gaussian rows of D <= 8 have D fixed at compile time.
 /// Only the lane groups up to [`Rows::n_cols4`] are computed; the rest of each row, padding
 /// states only, is set to −∞.
 #[cfg(target_arch = "x86_64")]
@@ -704,29 +704,45 @@ pub(crate) unsafe fn ln_lik_rows_block_avx2(
 }
 
 /// Every 4-state lane group and block of four frames of [`ln_lik_rows_block_avx2`] (which
-/// checked the lengths).
+/// checked the lengths): the lane groups in pairs, the odd one alone ([`rows_avx2`]).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[inline]
 unsafe fn groups_avx2<const D: usize>(t: Rows<'_>, xp: *const f64, op: *mut f64, n_frames: usize) {
-    for kb in (0..t.n_cols4).step_by(4) {
+    let mut kb = 0;
+    while kb + 8 <= t.n_cols4 {
         for f in (0..n_frames).step_by(4) {
             // SAFETY: frames f..f + 4 lie within the checked n_frames, so their inputs start at
-            // f·d and their rows at f·n_pad within the checked lengths; kb + 4 <= n_pad.
-            unsafe { rows4_avx2::<D>(t, xp.add(f * t.d), op.add(f * t.n_pad), kb) };
+            // f·d and their rows at f·n_pad within the checked lengths; kb + 8 <= n_pad.
+            unsafe { rows_avx2::<D, 2>(t, xp.add(f * t.d), op.add(f * t.n_pad), kb) };
+        }
+        kb += 8;
+    }
+    if kb < t.n_cols4 {
+        for f in (0..n_frames).step_by(4) {
+            // SAFETY: as above, with kb + 4 <= n_pad.
+            unsafe { rows_avx2::<D, 1>(t, xp.add(f * t.d), op.add(f * t.n_pad), kb) };
         }
     }
 }
 
-/// Lane group `kb` (4 states) of four consecutive frames' rows (`xp`: the first frame's input,
-/// (r + 4) d values readable; `op`: its row, 4 rows of n_pad writable). `D` > 0: Gaussian
-/// states of that dimension (t.d == D, no lags), so the loops unroll; 0: any d and lag, the
-/// sum over the lag values in two halves. Each frame's FMAs are those of
-/// [`ln_lik_row_kernel`] in the same order except the lag halves.
+/// `G` 4-state lane groups from `kb` (G = 1 or 2) of four consecutive frames' rows (`xp`: the
+/// first frame's input, (r + 4) d values readable; `op`: its row, 4 rows of n_pad writable).
+/// `D` > 0: Gaussian states of that dimension (t.d == D, no lags), so the loops unroll; 0: any
+/// d and lag. Each frame's FMAs are those of [`ln_lik_row_kernel`] in the same order, except
+/// that with one group the sum over the lag values runs in two halves, so that eight FMA
+/// chains are in flight, as the two FMA pipes need; two groups have eight chains anyway, and
+/// share each input broadcast, which made the autoregressive sweeps 1.1-1.15x faster (the
+/// Gaussian rows, unrolled, time alike; three groups spill their accumulators and were slower).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[inline]
-unsafe fn rows4_avx2<const D: usize>(t: Rows<'_>, xp: *const f64, op: *mut f64, kb: usize) {
+unsafe fn rows_avx2<const D: usize, const G: usize>(
+    t: Rows<'_>,
+    xp: *const f64,
+    op: *mut f64,
+    kb: usize,
+) {
     use std::arch::x86_64::*;
     let (d, lag) = if D > 0 { (D, 0) } else { (t.d, t.lag) };
     debug_assert!(D == 0 || (t.d == D && t.lag == 0));
@@ -734,67 +750,83 @@ unsafe fn rows4_avx2<const D: usize>(t: Rows<'_>, xp: *const f64, op: *mut f64, 
         n_pad, w, a, b, c, ..
     } = t;
     let (wp, ap, bp, cp) = (w.as_ptr(), a.as_ptr(), b.as_ptr(), c.as_ptr());
-    // acc[f] ± v · x[f][j] for the four frames' inputs x[f].
+    // acc[g][f] ± v[g] · x[f][j] for the groups' table entries v and the frames' inputs x.
     #[inline(always)]
-    unsafe fn fma4<const NEG: bool>(
-        v: __m256d,
+    unsafe fn fma_groups<const NEG: bool, const G: usize>(
+        v: [__m256d; G],
         x: &[*const f64; 4],
         j: usize,
-        acc: &mut [__m256d; 4],
+        acc: &mut [[__m256d; 4]; G],
     ) {
-        for (a, xf) in acc.iter_mut().zip(x) {
+        for (f, xf) in x.iter().enumerate() {
             // SAFETY: the caller passes j within every frame's input, and is itself an avx2
             // function this one is inlined into.
             unsafe {
                 let xj = _mm256_set1_pd(*xf.add(j));
-                *a = if NEG {
-                    _mm256_fnmadd_pd(v, xj, *a)
-                } else {
-                    _mm256_fmadd_pd(v, xj, *a)
-                };
+                for (acc, v) in acc.iter_mut().zip(v) {
+                    acc[f] = if NEG {
+                        _mm256_fnmadd_pd(v, xj, acc[f])
+                    } else {
+                        _mm256_fmadd_pd(v, xj, acc[f])
+                    };
+                }
             }
         }
     }
-    // SAFETY (whole body): W entry e is read at e·n_pad + kb < d(d+1)/2·n_pad, B entry e at
-    // e·n_pad + kb < d·lag·n_pad, b at i·n_pad + kb, c at kb (the table's lengths, checked by
-    // the callers), frame f's input at f·d + j < 3d + lag + d and its row at f·n_pad + kb
-    // (the caller's contract).
+    // SAFETY (whole body): W entry e is read at e·n_pad + kb + 4g < d(d+1)/2·n_pad, B entry e
+    // at e·n_pad + kb + 4g < d·lag·n_pad, b at i·n_pad + kb + 4g, c at kb + 4g (the table's
+    // lengths, checked by the callers, with kb + 4G <= n_pad), frame f's input at
+    // f·d + j < 3d + lag + d and its row at f·n_pad + kb + 4g (the caller's contract).
     unsafe {
         let xs = [xp, xp.add(d), xp.add(2 * d), xp.add(3 * d)];
         let ys = xs.map(|x| x.add(lag));
-        let mut sq = [_mm256_setzero_pd(); 4];
+        let lanes =
+            |p: *const f64| std::array::from_fn::<_, G, _>(|g| _mm256_loadu_pd(p.add(4 * g)));
+        let mut sq = [[_mm256_setzero_pd(); 4]; G];
         let mut wq = wp.add(kb);
         let mut aq = ap.add(kb);
         for i in 0..d {
-            let mut acc = [_mm256_loadu_pd(bp.add(i * n_pad + kb)); 4];
-            if lag > 0 {
-                let mut odd = [_mm256_setzero_pd(); 4];
+            let mut acc = lanes(bp.add(i * n_pad + kb)).map(|v| [v; 4]);
+            if lag > 0 && G == 1 {
+                let mut odd = [[_mm256_setzero_pd(); 4]; G];
                 let mut j = 0;
                 while j + 2 <= lag {
-                    fma4::<false>(_mm256_loadu_pd(aq), &xs, j, &mut acc);
-                    fma4::<false>(_mm256_loadu_pd(aq.add(n_pad)), &xs, j + 1, &mut odd);
+                    fma_groups::<false, G>(lanes(aq), &xs, j, &mut acc);
+                    fma_groups::<false, G>(lanes(aq.add(n_pad)), &xs, j + 1, &mut odd);
                     aq = aq.add(2 * n_pad);
                     j += 2;
                 }
                 if j < lag {
-                    fma4::<false>(_mm256_loadu_pd(aq), &xs, j, &mut acc);
+                    fma_groups::<false, G>(lanes(aq), &xs, j, &mut acc);
                     aq = aq.add(n_pad);
                 }
-                for (a, o) in acc.iter_mut().zip(odd) {
-                    *a = _mm256_add_pd(*a, o);
+                for (acc, odd) in acc.iter_mut().zip(odd) {
+                    for (a, o) in acc.iter_mut().zip(odd) {
+                        *a = _mm256_add_pd(*a, o);
+                    }
+                }
+            } else {
+                for j in 0..lag {
+                    fma_groups::<false, G>(lanes(aq), &xs, j, &mut acc);
+                    aq = aq.add(n_pad);
                 }
             }
             for j in 0..=i {
-                fma4::<true>(_mm256_loadu_pd(wq), &ys, j, &mut acc);
+                fma_groups::<true, G>(lanes(wq), &ys, j, &mut acc);
                 wq = wq.add(n_pad);
             }
-            for (s, a) in sq.iter_mut().zip(acc) {
-                *s = _mm256_fmadd_pd(a, a, *s);
+            for (sq, acc) in sq.iter_mut().zip(acc) {
+                for (s, a) in sq.iter_mut().zip(acc) {
+                    *s = _mm256_fmadd_pd(a, a, *s);
+                }
             }
         }
-        let (half, cv) = (_mm256_set1_pd(-0.5), _mm256_loadu_pd(cp.add(kb)));
-        for (f, s) in sq.into_iter().enumerate() {
-            _mm256_storeu_pd(op.add(f * n_pad + kb), _mm256_fmadd_pd(half, s, cv));
+        let half = _mm256_set1_pd(-0.5);
+        for (g, sq) in sq.into_iter().enumerate() {
+            let cv = _mm256_loadu_pd(cp.add(kb + 4 * g));
+            for (f, s) in sq.into_iter().enumerate() {
+                _mm256_storeu_pd(op.add(f * n_pad + kb + 4 * g), _mm256_fmadd_pd(half, s, cv));
+            }
         }
     }
 }
