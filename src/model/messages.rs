@@ -1876,6 +1876,78 @@ mod tests {
             "{ln_lik} vs {expect}"
         );
     }
+
+    /// One model of the left-out bound: the full model's pass, and the pass over states
+    /// 0..kept with the rest left out (scalar Gaussian states `params`, π row-major L × L).
+    /// Returns whether the kept pass's bound held, and the most the left-out states add,
+    /// relative, in the full model to any kept state's message entry m_{t−1}(k) or to the
+    /// first frame's total.
+    fn left_out_case(
+        params: &[(f64, f64)],
+        data: &[f64],
+        pi: &[f64],
+        pi0: &[f64],
+        kept: usize,
+    ) -> (bool, f64) {
+        let (l, t_len) = (params.len(), data.len());
+        let states = Gaussian::scalars(params);
+        let mut full = EmissionTable::new(1, l);
+        for (k, g) in states.iter().enumerate() {
+            full.set_state(k, g);
+        }
+        // The full model's rows.
+        let (a, at) = pad(pi, l);
+        let p = padded(l);
+        let mut ws = MessageWorkspace {
+            dense_only: true,
+            ..Default::default()
+        };
+        backward(&full, &at, data, 1, &mut ws);
+        // The kept states' model and the left-out states' terms.
+        let keep: Vec<u32> = (0..kept as u32).collect();
+        let mut table = EmissionTable::new(1, 1);
+        full.gather_into(&keep, &mut table);
+        let peaks = full.peaks();
+        let weight = |j: usize| {
+            let from_kept = (0..kept).map(|k| pi[k * l + j]).fold(pi0[j], f64::max);
+            from_kept.ln() + peaks[j]
+        };
+        let terms: Vec<f64> = (kept..l).map(weight).collect();
+        let top = terms.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let ln_mass = top + terms.iter().map(|w| (w - top).exp()).sum::<f64>().ln();
+        let ln_peak = (kept..l)
+            .map(|j| peaks[j])
+            .fold(f64::NEG_INFINITY, f64::max);
+        let sub: Vec<f64> = (0..kept)
+            .flat_map(|j| (0..kept).map(move |k| (j, k)))
+            .map(|(j, k)| pi[j * l + k])
+            .collect();
+        let (_, sub_t) = pad(&sub, kept);
+        let mut cws = MessageWorkspace::default();
+        cws.set_left_out(Some(LeftOut { ln_mass, ln_peak }));
+        backward(&table, &sub_t, data, 1, &mut cws);
+        let mut init = pi0[..kept].to_vec();
+        init.resize(padded(kept), 0.0);
+        let slack = cws.slack(&init, padded(kept));
+        // What the left-out states add, relative, in the full model: to m_{t-1}(k) for
+        // every kept k, and to the first frame's total.
+        let mut worst = 0.0f64;
+        for t in 0..t_len {
+            let row = ws.row(t, p);
+            let sources: Vec<&[f64]> = if t == 0 {
+                vec![&pi0[..]]
+            } else {
+                (0..kept).map(|k| &a[k * p..k * p + l]).collect()
+            };
+            for w in sources {
+                let part = |r: std::ops::Range<usize>| -> f64 { r.map(|j| w[j] * row[j]).sum() };
+                let (inside, outside) = (part(0..kept), part(kept..l));
+                worst = worst.max(outside / inside);
+            }
+        }
+        (ln_mass <= slack, worst)
+    }
+
     /// The bound on left-out states ([`Slack`]) against the full model's own rows: on random
     /// models with three states in use and three whose inflow is anywhere from 1e-120 to 1e-3,
     /// whenever a pass over the kept states says its bound holds, what the left-out states add
@@ -1919,7 +1991,6 @@ mod tests {
                     }
                 })
                 .collect();
-            let states = Gaussian::scalars(&params);
             let visited = if hard { kept - 1 } else { kept };
             let data: Vec<f64> = (0..t_len)
                 .map(|t| {
@@ -1966,63 +2037,9 @@ mod tests {
             }
             let s0: f64 = pi0.iter().sum();
             pi0.iter_mut().for_each(|p| *p /= s0);
-            let mut full = EmissionTable::new(1, l);
-            for (k, g) in states.iter().enumerate() {
-                full.set_state(k, g);
-            }
-            // The full model's rows.
-            let (a, at) = pad(&pi, l);
-            let p = padded(l);
-            let mut ws = MessageWorkspace {
-                dense_only: true,
-                ..Default::default()
-            };
-            backward(&full, &at, &data, 1, &mut ws);
-            // The kept states' model and the left-out states' terms.
-            let keep: Vec<u32> = (0..kept as u32).collect();
-            let mut table = EmissionTable::new(1, 1);
-            full.gather_into(&keep, &mut table);
-            let peaks = full.peaks();
-            let weight = |j: usize| {
-                let from_kept = (0..kept).map(|k| pi[k * l + j]).fold(pi0[j], f64::max);
-                from_kept.ln() + peaks[j]
-            };
-            let terms: Vec<f64> = (kept..l).map(weight).collect();
-            let top = terms.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            let ln_mass = top + terms.iter().map(|w| (w - top).exp()).sum::<f64>().ln();
-            let ln_peak = (kept..l)
-                .map(|j| peaks[j])
-                .fold(f64::NEG_INFINITY, f64::max);
-            let sub: Vec<f64> = (0..kept)
-                .flat_map(|j| (0..kept).map(move |k| (j, k)))
-                .map(|(j, k)| pi[j * l + k])
-                .collect();
-            let (_, sub_t) = pad(&sub, kept);
-            let mut cws = MessageWorkspace::default();
-            cws.set_left_out(Some(LeftOut { ln_mass, ln_peak }));
-            backward(&table, &sub_t, &data, 1, &mut cws);
-            let mut init = pi0[..kept].to_vec();
-            init.resize(padded(kept), 0.0);
-            let slack = cws.slack(&init, padded(kept));
-            // What the left-out states add, relative, in the full model: to m_{t-1}(k) for
-            // every kept k, and to the first frame's total.
-            let mut worst = 0.0f64;
-            for t in 0..t_len {
-                let row = ws.row(t, p);
-                let sources: Vec<&[f64]> = if t == 0 {
-                    vec![&pi0[..]]
-                } else {
-                    (0..kept).map(|k| &a[k * p..k * p + l]).collect()
-                };
-                for w in sources {
-                    let part =
-                        |r: std::ops::Range<usize>| -> f64 { r.map(|j| w[j] * row[j]).sum() };
-                    let (inside, outside) = (part(0..kept), part(kept..l));
-                    worst = worst.max(outside / inside);
-                }
-            }
+            let (holds, worst) = left_out_case(&params, &data, &pi, &pi0, kept);
             assert!(worst.is_finite(), "case {case}: {worst}");
-            if ln_mass <= slack {
+            if holds {
                 held += 1;
                 assert!(
                     worst <= SPARSE_TOLERANCE,
@@ -2039,5 +2056,50 @@ mod tests {
             held >= 40 && refused >= 40 && mattered >= 40,
             "{held} {refused} {mattered}"
         );
+    }
+
+    /// The same check on models where the bound is tight, so that every term of it counts:
+    /// both frames sit on the left-out state's mean (its row entry is its peak), the one kept
+    /// state B with frames elsewhere has the smallest message entry, m_0(B) = π_B(A) = ε (far
+    /// below the row's largest entry), A is broad (the rows' largest log-density well below 0)
+    /// and the left-out state's inflow P sweeps from 1e-60 to 1e-10. A bound that compared with
+    /// the row's largest entry instead of the message's smallest, or dropped the row's largest
+    /// log-density, holds for inflows that move m_0(B) by far more than the tolerance.
+    #[test]
+    fn a_tight_left_out_bound_holds_exactly_up_to_the_tolerance() {
+        // A broad on the data, B far from it, C (left out) tight on it.
+        let params = [(0.0, 1e6), (1e4, 1.0), (0.0, 100.0)];
+        let data = [0.0, 0.0];
+        let (mut held, mut mattered) = (0, 0);
+        for eps in [1e-20, 1e-8] {
+            for step in 0..=200 {
+                let inflow = 10f64.powf(-60.0 + 0.25 * step as f64);
+                let pi = [
+                    0.9,
+                    0.1 - inflow,
+                    inflow,
+                    eps,
+                    1.0 - eps - inflow,
+                    inflow,
+                    0.05,
+                    0.05,
+                    0.9,
+                ];
+                let pi0 = [0.999, 0.001 - inflow, inflow];
+                let (holds, worst) = left_out_case(&params, &data, &pi, &pi0, 2);
+                if holds {
+                    held += 1;
+                    assert!(
+                        worst <= SPARSE_TOLERANCE,
+                        "ε {eps:e}, inflow {inflow:e}: the bound held but the left-out state adds {worst:e}"
+                    );
+                }
+                if worst > SPARSE_TOLERANCE {
+                    mattered += 1;
+                }
+            }
+        }
+        // The bound is tight: it holds up to within a few nats of the tolerance.
+        assert!(held >= 2 * 60 && mattered >= 2 * 60, "{held} {mattered}");
     }
 }
