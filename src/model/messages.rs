@@ -1935,7 +1935,7 @@ mod tests {
         for t in 0..t_len {
             let row = ws.row(t, p);
             let sources: Vec<&[f64]> = if t == 0 {
-                vec![&pi0[..]]
+                vec![pi0]
             } else {
                 (0..kept).map(|k| &a[k * p..k * p + l]).collect()
             };
