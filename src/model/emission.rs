@@ -665,9 +665,10 @@ unsafe fn rows4_group_avx512(t: Rows<'_>, xp: *const f64, op: *mut f64, kb: usiz
     }
 }
 
-/// Four consecutive frames' emission rows with AVX2 (`n_frames` a multiple of 4), lane group
-/// (4 states) by lane group: [`ln_lik_rows_block_avx512`] with 4-lane blocks, one kernel for
-/// every shape ([`rows_avx2`]), whose Gaussian rows of D <= 8 have D fixed at compile time.
+/// Four consecutive frames' emission rows with AVX2 (`n_frames` a multiple of 4), two lane
+/// groups (4 states each) at a time: [`ln_lik_rows_block_avx512`] with 4-lane blocks, one
+/// kernel for every shape ([`rows_avx2`]), whose Gaussian rows of D <= 8 have D fixed at
+/// compile time.
 /// Only the lane groups up to [`Rows::n_cols4`] are computed; the rest of each row, padding
 /// states only, is set to −∞.
 #[cfg(target_arch = "x86_64")]

@@ -177,7 +177,7 @@ impl MniwPrior {
                 .iter()
                 .map(|x| x.ln())
                 .sum::<f64>();
-        let (_, ln_det_sn) = cholesky_and_ln_det(&post.scale, state)?;
+        let ln_det_sn = post.ln_det_scale;
         Ok(-0.5 * stats.n * df * std::f64::consts::PI.ln()
             + 0.5 * df * (self.ln_det_k0 - ln_det_kn)
             + 0.5 * self.nu0 * self.ln_det_s0
@@ -301,6 +301,10 @@ pub struct ArPosterior {
     pub nu: f64,
     /// S_n, D × D.
     pub scale: DMatrix<f64>,
+    /// The lower Cholesky factor of S_n.
+    pub scale_chol: DMatrix<f64>,
+    /// ln|S_n|.
+    pub ln_det_scale: f64,
 }
 
 impl ArPosterior {
@@ -316,12 +320,15 @@ impl ArPosterior {
         let sn = &prior.s0 + &stats.syy + &prior.m0 * &prior.k0 * prior.m0.transpose()
             - &mean * &kn * mean.transpose();
         let sn = (&sn + sn.transpose()) * 0.5;
+        let (scale_chol, ln_det_scale) = cholesky_and_ln_det(&sn, state)?;
         Ok(Self {
             mean,
             precision: kn,
             precision_chol: kc.l(),
             nu: prior.nu0 + stats.n,
             scale: sn,
+            scale_chol,
+            ln_det_scale,
         })
     }
 
@@ -332,15 +339,8 @@ impl ArPosterior {
     }
 
     /// Draws Σ ~ IW(ν_n, S_n).
-    pub fn sample_cov<R: Rng + ?Sized>(
-        &self,
-        state: usize,
-        rng: &mut R,
-    ) -> Result<DMatrix<f64>, ModelError> {
-        let chol = Cholesky::<f64, Dyn>::new(self.scale.clone())
-            .ok_or(ModelError::Cholesky { state })?
-            .l();
-        Ok(sample_inverse_wishart(self.nu, &chol, rng))
+    pub fn sample_cov<R: Rng + ?Sized>(&self, rng: &mut R) -> DMatrix<f64> {
+        sample_inverse_wishart(self.nu, &self.scale_chol, rng)
     }
 
     /// Draws A | Σ ~ MN(M_n, Σ, K_n⁻¹) given the lower Cholesky factor of Σ:
@@ -365,7 +365,7 @@ impl ArPosterior {
         state: usize,
         rng: &mut R,
     ) -> Result<ArState, ModelError> {
-        let cov = self.sample_cov(state, rng)?;
+        let cov = self.sample_cov(rng);
         let chol = Cholesky::<f64, Dyn>::new(cov.clone())
             .ok_or(ModelError::Cholesky { state })?
             .l();
@@ -543,7 +543,7 @@ mod tests {
         let n = 40_000;
         let mut sum_cov = DMatrix::<f64>::zeros(2, 2);
         for _ in 0..n {
-            sum_cov += post.sample_cov(0, &mut rng).unwrap();
+            sum_cov += post.sample_cov(&mut rng);
         }
         let mean_cov = post.mean_cov();
         let rel = ((sum_cov / n as f64) - &mean_cov).abs().max() / mean_cov.abs().max();

@@ -25,6 +25,9 @@ pub(super) struct ArEmissions {
     pub lags: usize,
     pub prior: MniwPrior,
     pub states: Vec<ArState>,
+    /// The conditional of a state with no frames (the prior itself), factored once: most
+    /// states of a settled chain hold none, and each would otherwise factor K₀ and S₀ again.
+    pub prior_post: Option<ArPosterior>,
 }
 
 impl ArEmissions {
@@ -73,6 +76,7 @@ impl StickyHdpHmm {
             lags,
             prior,
             states: vec![s0.clone(); l],
+            prior_post: None,
         });
         for k in 0..l {
             model.set_ar_state(k, s0.clone());
@@ -168,11 +172,20 @@ impl StickyHdpHmm {
         stats: &ArStats,
         rng: &mut R,
     ) -> Result<(), ModelError> {
-        let ar = self.ar.as_ref().expect("autoregressive states");
-        let post = ArPosterior::new(&ar.prior, stats, k)?;
-        let cov = post.sample_cov(k, rng)?;
+        let ar = self.ar.as_mut().expect("autoregressive states");
+        // No frames: the cached prior conditional (taken out while self is borrowed below).
+        let empty = stats.n == 0.0;
+        let cached = if empty { ar.prior_post.take() } else { None };
+        let post = match cached {
+            Some(post) => post,
+            None => ArPosterior::new(&ar.prior, stats, k)?,
+        };
+        let cov = post.sample_cov(rng);
         let g = self.factorable(cov, k)?;
         let a = post.sample_a(&g.chol, rng);
+        if empty {
+            self.ar.as_mut().expect("autoregressive states").prior_post = Some(post);
+        }
         self.set_ar_state(
             k,
             ArState {
@@ -270,6 +283,57 @@ mod tests {
 
     fn fit(data: &[f64], lags: usize, sweeps: usize, seed: u64) -> (StickyHdpHmm, Vec<u32>) {
         fit_weighted(data, lags, sweeps, seed, EmissionWeight::Fixed(1.0))
+    }
+
+    /// A state with no frames draws θ from the prior through the cached conditional, also
+    /// when the draws alternate with a state's that has frames (whose conditional must not be
+    /// the one cached): the cache equals the prior's conditional computed afresh, and 4000
+    /// draws' mean Σ and A match E(Σ) = S₀ / (ν₀ − D − 1) and E(A) = M₀ within five standard
+    /// errors of the draws themselves.
+    #[test]
+    fn a_state_without_frames_draws_from_the_cached_prior() {
+        let (data, _) = switching_var(6, 1500, 0.99);
+        let (mut model, _) = fit(&data, 1, 10, 2);
+        let lags = model.lags();
+        let full = (0..model.n_states)
+            .find(|&k| model.conditional_stats(k).n > 10.0)
+            .expect("a state with frames");
+        let with_frames = ArStats::from_inputs(model.conditional_stats(full), model.n_dims, lags);
+        let (prior, d) = (model.ar.as_ref().unwrap().prior.clone(), model.n_dims);
+        let none = ArStats::new(d, prior.n_regressors());
+        let fresh = ArPosterior::new(&prior, &none, 1).unwrap();
+        let (n, empty) = (4000, (full + 1) % model.n_states);
+        let mut rng = seeded(5);
+        let (mut covs, mut as_) = (Vec::new(), Vec::new());
+        for _ in 0..n {
+            model.draw_ar_state(full, &with_frames, &mut rng).unwrap();
+            model.draw_ar_state(empty, &none, &mut rng).unwrap();
+            let st = &model.ar.as_ref().unwrap().states[empty];
+            covs.push(st.cov.clone());
+            as_.push(st.a.clone());
+        }
+        let cached = model.ar.as_ref().unwrap().prior_post.as_ref().unwrap();
+        assert_eq!(cached.mean, fresh.mean);
+        assert_eq!(cached.scale, fresh.scale);
+        assert_eq!(cached.precision_chol, fresh.precision_chol);
+        let expect_cov = &prior.s0 / (prior.nu0 - d as f64 - 1.0);
+        let check = |draws: &[DMatrix<f64>], expect: &DMatrix<f64>, what: &str| {
+            for i in 0..expect.nrows() {
+                for j in 0..expect.ncols() {
+                    let xs: Vec<f64> = draws.iter().map(|m| m[(i, j)]).collect();
+                    let mean = xs.iter().sum::<f64>() / n as f64;
+                    let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n as f64;
+                    let se = (var / n as f64).sqrt();
+                    assert!(
+                        (mean - expect[(i, j)]).abs() <= 5.0 * se,
+                        "{what}[{i},{j}]: mean {mean} against {} (se {se})",
+                        expect[(i, j)]
+                    );
+                }
+            }
+        };
+        check(&covs, &expect_cov, "Σ");
+        check(&as_, &prior.m0, "A");
     }
 
     #[test]
