@@ -1912,9 +1912,7 @@ mod tests {
             let from_kept = (0..kept).map(|k| pi[k * l + j]).fold(pi0[j], f64::max);
             from_kept.ln() + peaks[j]
         };
-        let terms: Vec<f64> = (kept..l).map(weight).collect();
-        let top = terms.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let ln_mass = top + terms.iter().map(|w| (w - top).exp()).sum::<f64>().ln();
+        let ln_mass = crate::model::baum_welch::ln_sum_exp((kept..l).map(weight));
         let ln_peak = (kept..l)
             .map(|j| peaks[j])
             .fold(f64::NEG_INFINITY, f64::max);
@@ -1946,6 +1944,11 @@ mod tests {
             }
         }
         (ln_mass <= slack, worst)
+    }
+
+    #[test]
+    fn the_bounds_log_tolerance_is_that_of_the_sparse_steps() {
+        assert_eq!(LN_TOLERANCE, SPARSE_TOLERANCE.ln());
     }
 
     /// The bound on left-out states ([`Slack`]) against the full model's own rows: on random
