@@ -366,11 +366,14 @@ impl ArPosterior {
         rng: &mut R,
     ) -> Result<ArState, ModelError> {
         let cov = self.sample_cov(rng);
-        let chol = Cholesky::<f64, Dyn>::new(cov.clone())
-            .ok_or(ModelError::Cholesky { state })?
-            .l();
+        let (chol, ln_det) = cholesky_and_ln_det(&cov, state)?;
         let a = self.sample_a(&chol, rng);
-        ArState::new(a, cov, state)
+        Ok(ArState {
+            a,
+            cov,
+            chol,
+            ln_det,
+        })
     }
 }
 
